@@ -1,0 +1,3 @@
+from magfuse.cli import main
+
+raise SystemExit(main())

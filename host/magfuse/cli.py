@@ -1,0 +1,45 @@
+"""The `magfuse` command: one verb per step of the user's workflow.
+
+Each verb lives in the module that does the work and registers itself here through `register(subparsers)`,
+so this file stays a table of contents.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from magfuse import __version__
+from magfuse.errors import UserError
+
+# Modules that contribute verbs, in the order `magfuse --help` lists them.
+_VERB_MODULES = ("magfuse.sim.cli",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="magfuse",
+        description="Indoor positioning from ESP32 RSSI and HMC5883L magnetometer fingerprints.",
+        epilog="Example: magfuse sim render --scenario lab --out out/lab",
+    )
+    parser.add_argument("--version", action="version", version=f"magfuse {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+    import importlib
+
+    for name in _VERB_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"magfuse: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("magfuse: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,7 @@
+"""The one exception type a user sees: a clear sentence, a non-zero exit, no traceback."""
+
+
+class UserError(Exception):
+    """Bad input from the user (a file, a flag, a port). The CLI prints it as one sentence and exits 2."""
+
+    exit_code = 2

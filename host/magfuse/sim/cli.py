@@ -1,0 +1,52 @@
+"""`magfuse sim ...`: the simulated world from the command line."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sim", help="the simulated world: render scenarios, run simulated boards")
+    sim = p.add_subparsers(dest="sim_verb", metavar="SIMVERB")
+    sim.required = True
+
+    r = sim.add_parser(
+        "render",
+        help="render a scenario's floor plan, RSSI and magnetic heatmaps (the paper's Figs. 3-8)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example:\n  magfuse sim render --scenario lab --out out/lab",
+    )
+    r.add_argument("--scenario", required=True, help="room, lab, or a scenario .toml file")
+    r.add_argument("--out", required=True, type=Path, help="folder for the PNG files")
+    r.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    r.set_defaults(func=_render)
+
+
+def _render(args) -> int:
+    from magfuse.sim import World, load_scenario
+    from magfuse.sim.render import render_survey
+
+    scn = load_scenario(args.scenario)
+    world = World(scn, seed=args.seed)
+    survey = world.survey(world.grid_points())
+    rssi = survey.mean_rssi()
+    written = render_survey(
+        args.out,
+        scn,
+        survey.xy,
+        rssi,
+        survey.mag_calibrated_ut(),
+        scn.anchor_ids,
+        scn.survey.grid_step_m,
+        f"simulated, seed {args.seed}",
+    )
+    heard = np.isfinite(rssi)
+    print(
+        f"{scn.name}: {len(survey.xy)} grid points, {len(scn.anchors)} anchors, "
+        f"RSSI {np.nanmin(rssi):.0f}..{np.nanmax(rssi):.0f} dBm, {heard.mean():.1%} of anchor readings heard; "
+        f"wrote {len(written)} figures to {args.out}"
+    )
+    return 0

@@ -1,0 +1,188 @@
+"""The simulated world: one scenario, one seed, everything a survey can measure.
+
+    >>> from magfuse.sim import World, load_scenario
+    >>> w = World(load_scenario("lab"), seed=0)
+    >>> s = w.paper_survey()                     # grid + random test points, 10 samples each
+    >>> s.mean_rssi().shape, s.mag_ut().shape     # (1428, 5) and (1428, 3)
+
+Same scenario and seed, same world and same survey. Survey time advances with seconds_per_point, so the
+slow radio drift separates the grid survey from the test points measured after it, as over the paper's day.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from magfuse.sim import magnetic as mag
+from magfuse.sim.magnetic import MagneticModel
+from magfuse.sim.radio import RadioModel
+from magfuse.sim.scenario import Scenario
+
+MAX_BEACONS_FACTOR = 3  # the node listens for up to 3x the samples it needs before calling an anchor missing
+
+
+@dataclass
+class SurveyData:
+    """A rendered survey: raw samples per point, as the mobile node would take them."""
+
+    scenario: Scenario
+    xy: np.ndarray  # (N, 2) true positions, m
+    heading: np.ndarray  # (N,) rad
+    t_s: np.ndarray  # (N,) seconds since the survey began
+    kind: np.ndarray  # (N,) "grid" or "test"
+    rssi: np.ndarray  # (N, A, n) integer dBm, NaN where fewer than n beacons were heard
+    mag_counts: np.ndarray  # (N, n, 3) HMC5883L counts, -4096 on overflow
+    gain_code: int
+
+    @property
+    def anchor_ids(self) -> tuple[int, ...]:
+        return self.scenario.anchor_ids
+
+    def mean_rssi(self) -> np.ndarray:
+        """Average of the samples heard per anchor, (N, A); NaN for an anchor not heard at all."""
+        heard = ~np.isnan(self.rssi)
+        total = np.where(heard, self.rssi, 0.0).sum(axis=2)
+        count = heard.sum(axis=2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, total / count, np.nan)
+
+    def mag_ut(self) -> np.ndarray:
+        """Mean of the valid magnetometer samples in the sensor frame, uT, (N, 3); NaN if none valid."""
+        ut = mag.counts_to_ut(self.mag_counts, self.gain_code)
+        valid = ~np.isnan(ut)
+        count = valid.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, np.where(valid, ut, 0.0).sum(axis=1) / count, np.nan)
+
+    def mag_calibrated_ut(self) -> np.ndarray:
+        """mag_ut() with the robot's own iron removed using the true A and b, m = A^-1 (B - b).
+
+        The paper calibrates the magnetometer before the survey; this is what a perfect calibration gives.
+        """
+        r = self.scenario.robot
+        return (self.mag_ut() - np.array(r.hard_iron_ut)) @ np.linalg.inv(np.array(r.soft_iron)).T
+
+    def select(self, mask: np.ndarray) -> SurveyData:
+        return SurveyData(
+            self.scenario,
+            self.xy[mask],
+            self.heading[mask],
+            self.t_s[mask],
+            self.kind[mask],
+            self.rssi[mask],
+            self.mag_counts[mask],
+            self.gain_code,
+        )
+
+
+class World:
+    """A scenario made concrete for one seed: radio channel, magnetic field, grid and test points."""
+
+    def __init__(self, scn: Scenario, seed: int = 0):
+        self.scenario = scn
+        self.seed = seed
+        self.radio = RadioModel(scn, seed)
+        self.magnetic = MagneticModel(scn, seed)
+
+    # ------------------------------------------------------------------------------------- the floor
+
+    def reachable(self, xy: np.ndarray) -> np.ndarray:
+        """Points the sensor can be put on: inside the room and clear of every blocking obstacle."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        x, y = xy[:, 0], xy[:, 1]
+        scn = self.scenario
+        ok = (x >= 0) & (x <= scn.width_m) & (y >= 0) & (y <= scn.depth_m)
+        for ob in scn.obstacles:
+            if ob.blocks_grid and not ob.is_wall:
+                ok &= ~ob.contains(x, y, scn.survey.clearance_m)
+        return ok
+
+    def grid_points(self, step_m: float | None = None) -> np.ndarray:
+        """The survey grid: step grid_step_m (or step_m), grid_margin_m from the walls, reachable only; (N, 2)."""
+        sv = self.scenario.survey
+        step = step_m or sv.grid_step_m
+        xs = _axis(self.scenario.width_m, sv.grid_margin_m, step)
+        ys = _axis(self.scenario.depth_m, sv.grid_margin_m, step)
+        xx, yy = np.meshgrid(xs, ys, indexing="ij")
+        pts = np.column_stack([xx.ravel(), yy.ravel()])
+        return pts[self.reachable(pts)]
+
+    def test_points(self) -> np.ndarray:
+        """Random off-grid reachable points (seeded by the scenario), at least 3 cm from any grid point."""
+        sv = self.scenario.survey
+        if sv.test_points == 0:
+            return np.zeros((0, 2))
+        rng = np.random.default_rng([sv.test_points_seed, 20])
+        grid = self.grid_points()
+        out: list[np.ndarray] = []
+        m = sv.grid_margin_m
+        while len(out) < sv.test_points:
+            p = rng.uniform([m, m], [self.scenario.width_m - m, self.scenario.depth_m - m])
+            near_grid = np.min(np.hypot(*(grid - p).T)) < 0.03
+            if self.reachable(p)[0] and not near_grid:
+                out.append(p)
+        return np.array(out)
+
+    # ------------------------------------------------------------------------------------ the physics
+
+    def mean_rssi(self, xy, heading=None, t_s=0.0) -> np.ndarray:
+        """Noise-free RSSI (dBm, float) of every anchor at points, (N, A)."""
+        heading = self._heading(heading)
+        return self.radio.mean_rssi(xy, heading, t_s, self.scenario.robot.sensor_height_m)
+
+    def field_world(self, xy) -> np.ndarray:
+        """True magnetic field at sensor height in the plan frame, uT, (N, 3)."""
+        return self.magnetic.field_world(xy, self.scenario.robot.sensor_height_m)
+
+    def field_sensor(self, xy, heading=None) -> np.ndarray:
+        """What an ideal sensor reads before noise and quantisation: eq. 1 applied in the body frame, uT."""
+        r = self.scenario.robot
+        body = mag.to_body(self.field_world(xy), self._heading(heading))
+        return mag.apply_iron(body, np.array(r.soft_iron), np.array(r.hard_iron_ut))
+
+    def magnetometer(self, xy, heading=None, n: int = 10, rng=None, gain_code=None) -> np.ndarray:
+        """n HMC5883L readings per point, counts, (N, n, 3)."""
+        rng = rng if rng is not None else np.random.default_rng([self.seed, 30])
+        gain = self.scenario.sensor.gain_code if gain_code is None else gain_code
+        b = self.field_sensor(xy, heading)
+        return mag.hmc_counts(np.repeat(b[:, None, :], n, axis=1), gain, self.scenario.sensor.noise_ut, rng)
+
+    # ----------------------------------------------------------------------------------- the surveys
+
+    def survey(self, xy, kind=None, heading=None, t_s=None, n: int | None = None, rng=None) -> SurveyData:
+        """Measure at points as the mobile node does: n beacons per anchor, n magnetometer samples."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        sv = self.scenario.survey
+        n = n or sv.samples_per_point
+        rng = rng if rng is not None else np.random.default_rng([self.seed, 40])
+        heading = np.broadcast_to(self._heading(heading), (len(xy),)).astype(float)
+        if t_s is None:
+            t_s = np.arange(len(xy)) * sv.seconds_per_point
+        t_s = np.broadcast_to(np.asarray(t_s, dtype=float), (len(xy),))
+        mean = self.mean_rssi(xy, heading, t_s)
+        rssi = self.radio.samples(mean, n, rng, MAX_BEACONS_FACTOR * n)
+        counts = self.magnetometer(xy, heading, n, rng)
+        kind = np.broadcast_to(np.asarray("grid" if kind is None else kind), (len(xy),))
+        return SurveyData(self.scenario, xy, heading, t_s, kind, rssi, counts, self.scenario.sensor.gain_code)
+
+    def paper_survey(self, rng=None) -> SurveyData:
+        """The paper's data collection: every grid point in order, then the random test points later."""
+        grid, test = self.grid_points(), self.test_points()
+        sv = self.scenario.survey
+        t_grid = np.arange(len(grid)) * sv.seconds_per_point
+        t_test = t_grid[-1] + sv.test_delay_h * 3600 + np.arange(len(test)) * sv.seconds_per_point
+        xy = np.concatenate([grid, test])
+        kind = np.array(["grid"] * len(grid) + ["test"] * len(test))
+        return self.survey(xy, kind=kind, t_s=np.concatenate([t_grid, t_test]), rng=rng)
+
+    def _heading(self, heading):
+        if heading is None:
+            return np.radians(self.scenario.robot.heading_deg)
+        return np.asarray(heading, dtype=float)
+
+
+def _axis(length: float, margin: float, step: float) -> np.ndarray:
+    n = int(np.floor((length - 2 * margin) / step + 1e-9)) + 1
+    return np.round(margin + step * np.arange(n), 6)
