@@ -1,0 +1,331 @@
+"""HMC5883L three-axis magnetometer over a machine.I2C-like bus (Honeywell HMC5883L datasheet, rev. E).
+
+Runs unchanged on MicroPython and CPython (the host imports it as ``magfuse.fw.hmc5883l``)::
+
+    from machine import I2C
+    import hmc5883l
+
+    mag = hmc5883l.HMC5883L(I2C(0, scl=18, sda=19, freq=400_000), gain=1)
+    counts = mag.read_raw()            # (x, y, z) counts; an axis reads -4096 on overflow
+    if not hmc5883l.overflowed(counts):
+        print(mag.to_ut(counts))       # microtesla at the current gain
+    ok, st = mag.self_test()           # datasheet "Self Test Operation"; configuration is restored
+
+The driver only talks to the bus object (readfrom_mem_into / readfrom_mem / writeto_mem / scan), so
+firmware/hal/hmc5883l_model.py drives it in tests. Waits go through ``sleep_ms`` (injectable).
+"""
+
+import struct
+import time
+
+try:
+    from micropython import const
+except ImportError:  # CPython: the host imports this very file as magfuse.fw.hmc5883l
+
+    def const(x):
+        return x
+
+
+import errno
+
+_ENODEV = getattr(errno, "ENODEV", 19)
+_ETIMEDOUT = getattr(errno, "ETIMEDOUT", 110)
+
+ADDRESS = const(0x1E)
+QMC5883L_ADDRESS = const(0x0D)
+QMC5883P_ADDRESS = const(0x2C)
+
+# Configuration register A, DO2..DO0: typical output rate in continuous mode (datasheet Table 5).
+RATE_0_75HZ = const(0)
+RATE_1_5HZ = const(1)
+RATE_3HZ = const(2)
+RATE_7_5HZ = const(3)
+RATE_15HZ = const(4)
+RATE_30HZ = const(5)
+RATE_75HZ = const(6)
+RATE_HZ = (0.75, 1.5, 3.0, 7.5, 15.0, 30.0, 75.0)
+
+# Configuration register A, MS1..MS0: measurement configuration (datasheet Table 6).
+BIAS_NONE = const(0)
+BIAS_POSITIVE = const(1)
+BIAS_NEGATIVE = const(2)
+
+# Mode register, MD1..MD0 (datasheet Table 12). The chip also reports 0b11 as idle.
+MODE_CONTINUOUS = const(0)
+MODE_SINGLE = const(1)
+MODE_IDLE = const(2)
+
+# Configuration register B, GN2..GN0 -> LSB per gauss (datasheet Table 9). 1 gauss = 100 uT.
+GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
+AVERAGING = (1, 2, 4, 8)  # MA1..MA0 = 00, 01, 10, 11
+OVERFLOW = const(-4096)  # a data register's value on ADC over/underflow or bias math overflow
+
+# Self test (datasheet "Self Test Operation"): gain 5, limits for that gain only.
+SELF_TEST_GAIN = const(5)
+SELF_TEST_MIN = const(243)
+SELF_TEST_MAX = const(575)
+
+_REG_CRA = const(0x00)
+_REG_CRB = const(0x01)
+_REG_MODE = const(0x02)
+_REG_DATA = const(0x03)  # X MSB; six bytes X, Z, Y, each big-endian two's complement
+_REG_STATUS = const(0x09)
+_REG_ID = const(0x0A)  # 'H', '4', '3' at 0x0A..0x0C
+_QMC_REG_ID = const(0x0D)
+_STATUS_RDY = const(0x01)
+_STATUS_LOCK = const(0x02)
+_CRA_SELF_TEST_POS = const(0x71)  # 8-average, 15 Hz, positive bias (datasheet self-test step 1)
+_CRA_SELF_TEST_NEG = const(0x72)
+_MEASURE_MS = const(6)  # "wait 6 ms" after a mode write before data is ready
+_NAN = float("nan")
+_UT_PER_GAUSS = 100.0
+_NT_PER_GAUSS = 100_000.0
+# Output period per rate code, ms, rounded up.
+_PERIOD_MS = (1334, 667, 334, 134, 67, 34, 14)
+
+
+def _cpython_sleep_ms(ms):
+    time.sleep(ms / 1000)
+
+
+_sleep_ms = getattr(time, "sleep_ms", _cpython_sleep_ms)
+
+
+def overflowed(counts):
+    """True if any axis of a raw reading is the overflow marker -4096."""
+    return counts[0] == OVERFLOW or counts[1] == OVERFLOW or counts[2] == OVERFLOW
+
+
+def counts_to_ut(count, gain):
+    """One axis' count to microtesla at gain code 0..7; -4096 (overflow) gives NaN."""
+    if count == OVERFLOW:
+        return _NAN
+    return count * _UT_PER_GAUSS / GAIN_LSB_PER_GAUSS[gain]
+
+
+class HMC5883L:
+    """Driver for one HMC5883L; ``i2c`` is a ready machine.I2C/SoftI2C (or a fake with the same methods).
+
+    gain: code 0..7 (GAIN_LSB_PER_GAUSS); averaging: 1/2/4/8; rate: RATE_* code; mode: MODE_*.
+    sleep_ms: the wait function (default time.sleep_ms); poll_ms: status poll interval; timeout_ms: how long
+    read_raw() waits for data (default: three output periods at the current rate).
+    """
+
+    def __init__(
+        self,
+        i2c,
+        address=ADDRESS,
+        *,
+        gain=1,
+        averaging=8,
+        rate=RATE_15HZ,
+        mode=MODE_CONTINUOUS,
+        sleep_ms=None,
+        poll_ms=5,
+        timeout_ms=None,
+    ):
+        self._i2c = i2c
+        self._addr = address
+        self._sleep = sleep_ms if sleep_ms is not None else _sleep_ms
+        self._poll_ms = poll_ms
+        self._timeout_ms = timeout_ms
+        # Scratch buffers, allocated once: the read path then allocates nothing but its result tuple.
+        self._data = bytearray(6)
+        self._status = bytearray(1)
+        self._wbuf = bytearray(1)
+        self._cra = 0
+        self._mode = MODE_IDLE
+        self._discard = 0
+        self.gain = 1
+        self.lsb_per_gauss = GAIN_LSB_PER_GAUSS[1]
+        self._check_id()
+        self.configure(averaging=averaging, rate=rate, bias=BIAS_NONE)
+        self.set_gain(gain)
+        self.set_mode(mode)
+
+    # --- identification -------------------------------------------------------------------------------------
+
+    def _check_id(self):
+        ident = bytearray(3)
+        try:
+            self._i2c.readfrom_mem_into(self._addr, _REG_ID, ident)
+        except OSError:
+            raise OSError(_ENODEV, self._absent_message()) from None
+        if ident != b"H43":
+            raise OSError(
+                _ENODEV,
+                f"HMC5883L: the device at 0x{self._addr:02X} has ID {_hex(ident)}, expected "
+                "48 34 33 ('H43'); a clone such as the QMC5883L 'version A' / DA5883?",
+            )
+
+    def _absent_message(self):
+        # Most "GY-271 HMC5883L" boards carry a QMC5883L (or the newer QMC5883P): name it, it is the usual cause.
+        try:
+            found = self._i2c.scan()
+        except OSError:
+            found = []
+        where = f"HMC5883L: nothing answers at 0x{self._addr:02X}; "
+        if QMC5883L_ADDRESS in found:
+            return where + (
+                "found a QMC5883L clone at 0x0D, not an HMC5883L; it needs a QMC5883L driver "
+                "(data X, Y, Z little-endian at 0x00, ID register 0x0D reads 0xFF)"
+            )
+        if QMC5883P_ADDRESS in found:
+            return where + (
+                "found a QMC5883P clone at 0x2C, not an HMC5883L; it needs a QMC5883P driver "
+                "(chip ID 0x80 at register 0x00)"
+            )
+        seen = ", ".join(f"0x{a:02X}" for a in found) if found else "no devices"
+        return where + f"check SDA/SCL wiring, 3.3 V supply and pull-ups (bus scan: {seen})"
+
+    # --- configuration --------------------------------------------------------------------------------------
+
+    def _write(self, reg, value):
+        self._wbuf[0] = value
+        self._i2c.writeto_mem(self._addr, reg, self._wbuf)
+
+    def configure(self, *, averaging=None, rate=None, bias=None):
+        """Write configuration register A; arguments left None keep their current value."""
+        cra = self._cra
+        if averaging is not None:
+            if averaging not in AVERAGING:
+                raise ValueError("averaging must be 1, 2, 4 or 8")
+            cra = (cra & 0x1F) | (AVERAGING.index(averaging) << 5)
+        if rate is not None:
+            if not 0 <= rate <= RATE_75HZ:
+                raise ValueError("rate code must be 0..6 (7 is reserved)")
+            cra = (cra & 0x63) | (rate << 2)
+        if bias is not None:
+            if not 0 <= bias <= BIAS_NEGATIVE:
+                raise ValueError("bias must be BIAS_NONE, BIAS_POSITIVE or BIAS_NEGATIVE")
+            cra = (cra & 0x7C) | bias
+        self._cra = cra
+        self._write(_REG_CRA, cra)
+
+    @property
+    def averaging(self):
+        """Samples averaged per output (1, 2, 4 or 8)."""
+        return AVERAGING[(self._cra >> 5) & 3]
+
+    @property
+    def rate(self):
+        """Output rate code (RATE_*)."""
+        return (self._cra >> 2) & 7
+
+    @property
+    def bias(self):
+        """Measurement configuration (BIAS_*)."""
+        return self._cra & 3
+
+    @property
+    def mode(self):
+        """Operating mode (MODE_*)."""
+        return self._mode
+
+    def set_gain(self, gain):
+        """Set the gain code 0..7 (configuration register B); the next fresh reading is dropped."""
+        if not 0 <= gain <= 7:
+            raise ValueError("gain code must be 0..7")
+        self._write(_REG_CRB, gain << 5)
+        self.gain = gain
+        self.lsb_per_gauss = GAIN_LSB_PER_GAUSS[gain]
+        # Datasheet: the first measurement after a gain change still uses the old gain. Flush whatever is
+        # latched now (made before the change), then drop the next measurement too.
+        self._i2c.readfrom_mem_into(self._addr, _REG_DATA, self._data)
+        self._discard = 1
+
+    def set_mode(self, mode):
+        """Continuous, single (each read_raw() starts one measurement) or idle."""
+        if mode == MODE_SINGLE:
+            # The chip goes idle after every single measurement anyway; read_raw() starts each one.
+            self._write(_REG_MODE, MODE_IDLE)
+        elif mode == MODE_CONTINUOUS or mode == MODE_IDLE:
+            self._write(_REG_MODE, mode)
+        else:
+            raise ValueError("mode must be MODE_CONTINUOUS, MODE_SINGLE or MODE_IDLE")
+        self._mode = mode
+
+    # --- reading --------------------------------------------------------------------------------------------
+
+    def status(self):
+        """The status register: bit 0 RDY (new data), bit 1 LOCK (data registers partly read)."""
+        self._i2c.readfrom_mem_into(self._addr, _REG_STATUS, self._status)
+        return self._status[0]
+
+    def ready(self):
+        """True when a new measurement is in the data registers (RDY)."""
+        return bool(self.status() & _STATUS_RDY)
+
+    def wait_ready(self):
+        """Poll RDY until set; OSError(ETIMEDOUT) after timeout_ms."""
+        limit = self._timeout_ms
+        if limit is None:
+            limit = 3 * _PERIOD_MS[self.rate] + 2 * _MEASURE_MS
+        waited = 0
+        while not self.status() & _STATUS_RDY:
+            if waited >= limit:
+                raise OSError(_ETIMEDOUT, f"HMC5883L at 0x{self._addr:02X}: no data ready after {waited} ms")
+            self._sleep(self._poll_ms)
+            waited += self._poll_ms
+
+    def read_raw(self):
+        """One measurement as (x, y, z) counts in X, Y, Z order; an overflowed axis reads -4096."""
+        if self._mode == MODE_IDLE:
+            raise RuntimeError("HMC5883L is idle: set_mode(MODE_CONTINUOUS) or set_mode(MODE_SINGLE) first")
+        buf = self._data
+        while True:
+            if self._mode == MODE_SINGLE:
+                self._write(_REG_MODE, MODE_SINGLE)
+                self._sleep(_MEASURE_MS)
+            self.wait_ready()
+            # All six bytes in one transfer: a partial read sets LOCK and blocks new data.
+            self._i2c.readfrom_mem_into(self._addr, _REG_DATA, buf)
+            if self._discard:
+                self._discard -= 1
+                continue
+            x, z, y = struct.unpack_from(">hhh", buf)  # registers come X, Z, Y
+            return x, y, z
+
+    def to_ut(self, counts):
+        """Counts (x, y, z) to microtesla at the current gain; overflowed axes give NaN."""
+        g = self.gain
+        return counts_to_ut(counts[0], g), counts_to_ut(counts[1], g), counts_to_ut(counts[2], g)
+
+    def to_nt(self, counts):
+        """Counts (x, y, z) to nanotesla at the current gain; overflowed axes give NaN."""
+        lsb = self.lsb_per_gauss
+        return tuple(_NAN if c == OVERFLOW else c * _NT_PER_GAUSS / lsb for c in counts)
+
+    def read_ut(self):
+        """One measurement in microtesla (NaN on an overflowed axis)."""
+        return self.to_ut(self.read_raw())
+
+    # --- self test ------------------------------------------------------------------------------------------
+
+    def self_test(self, negative=False):
+        """Datasheet self test at gain 5; returns (passed, (x, y, z) counts). Configuration is restored.
+
+        Positive bias must read 243..575 on every axis (about +452 X/Y, +421 Z); negative bias the mirror.
+        """
+        cra, gain, mode = self._cra, self.gain, self._mode
+        try:
+            # The shadow follows the chip, so waits are timed for the self test's 15 Hz, not the user's rate.
+            self._cra = _CRA_SELF_TEST_NEG if negative else _CRA_SELF_TEST_POS
+            self._write(_REG_CRA, self._cra)
+            self.set_gain(SELF_TEST_GAIN)  # also arranges to drop the first (old-gain) reading
+            self._write(_REG_MODE, MODE_CONTINUOUS)
+            self._mode = MODE_CONTINUOUS
+            self._sleep(_MEASURE_MS)
+            counts = self.read_raw()
+        finally:
+            self._cra = cra
+            self._write(_REG_CRA, cra)
+            self.set_gain(gain)
+            self.set_mode(mode)
+        lo, hi = (-SELF_TEST_MAX, -SELF_TEST_MIN) if negative else (SELF_TEST_MIN, SELF_TEST_MAX)
+        passed = lo <= counts[0] <= hi and lo <= counts[1] <= hi and lo <= counts[2] <= hi
+        return passed, counts
+
+
+def _hex(data):
+    return " ".join(f"{b:02X}" for b in data)
