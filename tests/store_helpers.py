@@ -1,0 +1,57 @@
+"""Deterministic FINGERPRINT dicts for store tests (also imported by the child process of the kill test).
+
+    >>> fp = make_fingerprint(7, (1, 2, 3), unheard=(2,))
+    >>> fp["anchors"][1]["n"], fp["anchors"][1]["mean_ddbm"]
+    (0, None)
+"""
+
+from __future__ import annotations
+
+import random
+
+MAG_OVERFLOW = -4096
+
+
+def make_fingerprint(seq: int, anchor_ids=(1, 2, 3, 4), unheard=(), omitted=(), with_mag: bool = True,
+                     n: int = 10, overflow_samples: int = 0) -> dict:
+    """A self-consistent fingerprint whose values depend only on seq (the same seq, the same values).
+
+    unheard: anchors reported with n = 0; omitted: anchors left out of the message altogether;
+    overflow_samples: how many of the n magnetometer samples read -4096 on one axis.
+    """
+    rnd = random.Random(seq * 7919 + 17)
+    anchors = []
+    for aid in anchor_ids:
+        if aid in omitted:
+            continue
+        if aid in unheard:
+            anchors.append({"id": aid, "n": 0, "samples": [], "mean_ddbm": None, "spread_ddb": 0})
+            continue
+        k = rnd.randint(1, n)
+        samples = [rnd.randint(-95, -40) for _ in range(k)]
+        mean = sum(samples) / k
+        spread = (sum((s - mean) ** 2 for s in samples) / k) ** 0.5
+        anchors.append({"id": aid, "n": k, "samples": samples, "mean_ddbm": round(mean * 10),
+                        "spread_ddb": round(spread * 10)})
+    mag = None
+    if with_mag:
+        raw = [(rnd.randint(-2048, 2047), rnd.randint(-2048, 2047), rnd.randint(-2048, 2047)) for _ in range(n)]
+        for i in range(overflow_samples):
+            raw[i] = (raw[i][0], MAG_OVERFLOW, raw[i][2])
+        valid = n - overflow_samples
+        mag = {
+            "n": valid,
+            "gain": 1,
+            "raw": raw,
+            "mean_nt": None if valid == 0 else tuple(rnd.randint(-60000, 60000) for _ in range(3)),
+            "spread_nt": (rnd.randint(0, 900), rnd.randint(0, 900), rnd.randint(0, 900)),
+            "overflow": overflow_samples > 0,
+            "calibrated": bool(seq % 2),
+            "world_frame": False,
+        }
+    return {"point_seq": seq, "t_ms": 1000 + seq, "anchors": anchors, "mag": mag}
+
+
+def plan_xy(seq: int) -> tuple[float, float, float | None]:
+    """A made-up plan position and heading for seq (heading only on odd seqs)."""
+    return (0.2 * (seq % 40), 0.2 * (seq // 40), 90.0 if seq % 2 else None)
