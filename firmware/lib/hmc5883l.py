@@ -19,7 +19,7 @@ import struct
 import time
 
 try:
-    from micropython import const
+    from micropython import const  # pyright: ignore[reportAssignmentType]
 except ImportError:  # CPython: the host imports this very file as magfuse.fw.hmc5883l
 
     def const(x):
