@@ -6,7 +6,15 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out
 
-.PHONY: setup test demo lint bench clean
+# Real boards (docs/flashing.md): make flash PORT=/dev/ttyUSB0 ROLE=anchor ID=1 IMAGE=ESP32_GENERIC-...-v1.29.0.bin
+PORT ?= /dev/ttyUSB0
+ROLE ?= anchor
+ID ?= 1
+IMAGE ?=
+CONFIG ?=
+DEPLOY_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
+
+.PHONY: setup test demo lint typecheck bench clean flash deploy
 
 setup: $(VENV)/.installed
 
@@ -22,13 +30,28 @@ test: setup
 demo: setup
 	$(BIN)/magfuse sim render --scenario room --out $(OUT)/room
 	$(BIN)/magfuse sim render --scenario lab --out $(OUT)/lab
+	$(BIN)/magfuse sim demo --scenario lab --out $(OUT)/demo
 
 lint: setup
-	$(BIN)/ruff check host tests tools
+	$(BIN)/ruff check host tests tools firmware
 	$(BIN)/ruff format --check host tests tools
+	$(BIN)/python tools/gen_wire_vectors.py --check
+
+typecheck: setup
+	$(BIN)/python -m pip install --quiet -U micropython-esp32-stubs --target typings --no-user
+	$(BIN)/pyright
+
+flash: setup
+	@test -n "$(IMAGE)" || { echo "make flash needs IMAGE=ESP32_GENERIC-<date>-v1.29.0.bin (docs/flashing.md)"; exit 2; }
+	$(BIN)/magfuse board flash --port $(PORT) --image $(IMAGE)
+	$(BIN)/magfuse board deploy $(DEPLOY_ARGS)
+
+deploy: setup
+	$(BIN)/magfuse board deploy $(DEPLOY_ARGS)
 
 bench: setup
 	$(BIN)/python tools/bench_sim_fidelity.py
+	$(BIN)/python tools/bench_collect.py
 
 clean:
 	rm -rf $(OUT) build .pytest_cache

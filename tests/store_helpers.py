@@ -1,8 +1,8 @@
 """Deterministic FINGERPRINT dicts for store tests (also imported by the child process of the kill test).
 
-    >>> fp = make_fingerprint(7, (1, 2, 3), unheard=(2,))
-    >>> fp["anchors"][1]["n"], fp["anchors"][1]["mean_ddbm"]
-    (0, None)
+>>> fp = make_fingerprint(7, (1, 2, 3), unheard=(2,))
+>>> fp["anchors"][1]["n"], fp["anchors"][1]["mean_ddbm"]
+(0, None)
 """
 
 from __future__ import annotations
@@ -12,8 +12,15 @@ import random
 MAG_OVERFLOW = -4096
 
 
-def make_fingerprint(seq: int, anchor_ids=(1, 2, 3, 4), unheard=(), omitted=(), with_mag: bool = True,
-                     n: int = 10, overflow_samples: int = 0) -> dict:
+def make_fingerprint(
+    seq: int,
+    anchor_ids=(1, 2, 3, 4),
+    unheard=(),
+    omitted=(),
+    with_mag: bool = True,
+    n: int = 10,
+    overflow_samples: int = 0,
+) -> dict:
     """A self-consistent fingerprint whose values depend only on seq (the same seq, the same values).
 
     unheard: anchors reported with n = 0; omitted: anchors left out of the message altogether;
@@ -31,11 +38,20 @@ def make_fingerprint(seq: int, anchor_ids=(1, 2, 3, 4), unheard=(), omitted=(), 
         samples = [rnd.randint(-95, -40) for _ in range(k)]
         mean = sum(samples) / k
         spread = (sum((s - mean) ** 2 for s in samples) / k) ** 0.5
-        anchors.append({"id": aid, "n": k, "samples": samples, "mean_ddbm": round(mean * 10),
-                        "spread_ddb": round(spread * 10)})
+        anchors.append(
+            {
+                "id": aid,
+                "n": k,
+                "samples": samples,
+                "mean_ddbm": round(mean * 10),
+                "spread_ddb": round(spread * 10),
+            }
+        )
     mag = None
     if with_mag:
-        raw = [(rnd.randint(-2048, 2047), rnd.randint(-2048, 2047), rnd.randint(-2048, 2047)) for _ in range(n)]
+        raw = [
+            (rnd.randint(-2048, 2047), rnd.randint(-2048, 2047), rnd.randint(-2048, 2047)) for _ in range(n)
+        ]
         for i in range(overflow_samples):
             raw[i] = (raw[i][0], MAG_OVERFLOW, raw[i][2])
         valid = n - overflow_samples

@@ -49,7 +49,10 @@ def test_with_test_appends_the_20_test_points(tmp_path, main):
 
 def test_step_and_heading_options(tmp_path, main):
     out = tmp_path / "plan.csv"
-    assert main(["plan", "grid", "--scenario", "lab", "--step", "0.5", "--heading", "90", "--out", str(out)]) == 0
+    assert (
+        main(["plan", "grid", "--scenario", "lab", "--step", "0.5", "--heading", "90", "--out", str(out)])
+        == 0
+    )
     plan = load_plan(out)
     assert out.read_text().splitlines()[0] == "seq,kind,x,y,heading_deg"
     assert all(p.heading_deg == 90.0 for p in plan.points)
@@ -89,8 +92,10 @@ def test_a_plan_is_identified_by_its_points_not_its_formatting(tmp_path):
     a = tmp_path / "a.csv"
     b = tmp_path / "b.csv"
     a.write_text("seq,kind,x,y\n0,grid,1,2\n1,test,0.5,0.25\n")
-    b.write_bytes(b"\xef\xbb\xbf# made by hand\r\nSEQ, kind, x, y, heading_deg\r\n\r\n0,grid,1.0,2.00,\r\n"
-                  b"1,test,.5,0.250,\r\n")
+    b.write_bytes(
+        b"\xef\xbb\xbf# made by hand\r\nSEQ, kind, x, y, heading_deg\r\n\r\n0,grid,1.0,2.00,\r\n"
+        b"1,test,.5,0.250,\r\n"
+    )
     pa, pb = load_plan(a), load_plan(b)
     assert pa.points == pb.points == [PlanPoint(0, "grid", 1.0, 2.0), PlanPoint(1, "test", 0.5, 0.25)]
     assert pa.sha256 == pb.sha256
@@ -120,7 +125,10 @@ BAD = [
     ("seq,kind,x,y\n0,walk,1,2\n", "line 2: kind 'walk' is neither grid nor test"),
     ("seq,kind,x,y\n0,grid,1\n", "line 2: expected 4 columns (seq,kind,x,y), found 3"),
     ("seq,kind,x,y\n0,grid,1,2,3\n", "line 2: expected 4 columns (seq,kind,x,y), found 5"),
-    ("seq,kind,x,y,heading_deg\n0,grid,1,2\n", "line 2: expected 5 columns (seq,kind,x,y,heading_deg), found 4"),
+    (
+        "seq,kind,x,y,heading_deg\n0,grid,1,2\n",
+        "line 2: expected 5 columns (seq,kind,x,y,heading_deg), found 4",
+    ),
     ("seq,kind,x,y\n1.5,grid,1,2\n", "line 2: seq '1.5' is not a whole number"),
     ("seq,kind,x,y\nx,grid,1,2\n", "line 2: seq 'x' is not a whole number"),
     ("seq,kind,x,y\n-1,grid,1,2\n", "line 2: seq -1 is negative"),

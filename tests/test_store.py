@@ -47,7 +47,9 @@ def main(monkeypatch):
 def add(st: Store, sid: int, seq: int, fp=None, anchors=ANCHORS, **kw):
     x, y, h = plan_xy(seq)
     kind = "test" if seq >= 1000 else "grid"
-    return st.add_point(sid, seq, kind, x, y, h, fp if fp is not None else make_fingerprint(seq, anchors, **kw))
+    return st.add_point(
+        sid, seq, kind, x, y, h, fp if fp is not None else make_fingerprint(seq, anchors, **kw)
+    )
 
 
 def check_point(t, i: int, fp: dict, anchors=ANCHORS) -> None:
@@ -64,7 +66,7 @@ def check_point(t, i: int, fp: dict, anchors=ANCHORS) -> None:
             assert t.rssi_mean[i, j] == a["mean_ddbm"] / 10
             assert t.rssi_spread[i, j] == a["spread_ddb"] / 10
             got = t.rssi_samples[i, j]
-            assert got[: a["n"]].tolist() == a["samples"] and np.isnan(got[a["n"]:]).all()
+            assert got[: a["n"]].tolist() == a["samples"] and np.isnan(got[a["n"] :]).all()
     m = fp["mag"]
     if m is None:
         assert not t.has_mag[i] and np.isnan(t.mag_ut[i]).all() and t.mag_gain[i] == -1
@@ -94,12 +96,28 @@ def store(tmp_path):
 
 
 def test_round_trip_points_and_samples(store):
-    sid = store.create_or_resume_survey("lab-1", SHA, [{"id": a, "x": a, "y": 2 * a, "z": 0.035} for a in ANCHORS],
-                                        plan_name="lab-plan", source="sim:lab seed 0", board_id="AA:BB",
-                                        fw_version="0.1.0", protocol_version=1, site="lab", notes="n")
-    fps = {seq: make_fingerprint(seq, ANCHORS, unheard=(3,) if seq == 4 else (), with_mag=seq != 5,
-                                 overflow_samples=10 if seq == 6 else (2 if seq == 7 else 0))
-           for seq in (3, 0, 1, 2, 4, 5, 6, 7, 1000)}
+    sid = store.create_or_resume_survey(
+        "lab-1",
+        SHA,
+        [{"id": a, "x": a, "y": 2 * a, "z": 0.035} for a in ANCHORS],
+        plan_name="lab-plan",
+        source="sim:lab seed 0",
+        board_id="AA:BB",
+        fw_version="0.1.0",
+        protocol_version=1,
+        site="lab",
+        notes="n",
+    )
+    fps = {
+        seq: make_fingerprint(
+            seq,
+            ANCHORS,
+            unheard=(3,) if seq == 4 else (),
+            with_mag=seq != 5,
+            overflow_samples=10 if seq == 6 else (2 if seq == 7 else 0),
+        )
+        for seq in (3, 0, 1, 2, 4, 5, 6, 7, 1000)
+    }
     for seq, fp in fps.items():
         add(store, sid, seq, fp)
     t = store.load_survey("lab-1", samples=True)
@@ -109,14 +127,22 @@ def test_round_trip_points_and_samples(store):
     for i, seq in enumerate(t.seq):
         x, y, h = plan_xy(int(seq))
         assert t.xy[i].tolist() == [x, y]
-        assert (math.isnan(t.heading_deg[i]) if h is None else t.heading_deg[i] == h)
+        assert math.isnan(t.heading_deg[i]) if h is None else t.heading_deg[i] == h
         assert t.kind[i] == ("test" if seq >= 1000 else "grid")
         assert t.t_ms[i] == fps[int(seq)]["t_ms"]
         check_point(t, i, fps[int(seq)])
     info = t.meta
-    assert (info.name, info.plan_name, info.source, info.board_id, info.fw_version, info.protocol_version,
-            info.site, info.notes, info.n_points) == ("lab-1", "lab-plan", "sim:lab seed 0", "AA:BB", "0.1.0",
-                                                      1, "lab", "n", len(fps))
+    assert (
+        info.name,
+        info.plan_name,
+        info.source,
+        info.board_id,
+        info.fw_version,
+        info.protocol_version,
+        info.site,
+        info.notes,
+        info.n_points,
+    ) == ("lab-1", "lab-plan", "sim:lab seed 0", "AA:BB", "0.1.0", 1, "lab", "n", len(fps))
     assert store.load_survey(info.id).seq.tolist() == t.seq.tolist()  # by id as well as by name
     assert store.load_survey("lab-1").rssi_samples is None  # samples only on request
 
@@ -128,7 +154,9 @@ def test_missing_anchor_is_null_never_a_made_up_value(store):
     rows = {r[0]: r[1:] for r in rows}
     assert rows[2] == (0, None, None) and rows[4] == (0, None, None)  # reported unheard, and not reported
     assert rows[1][1] is not None and rows[3][1] is not None
-    assert store._conn.execute("SELECT count(*) FROM rssi_samples WHERE anchor_id IN (2, 4)").fetchone()[0] == 0
+    assert (
+        store._conn.execute("SELECT count(*) FROM rssi_samples WHERE anchor_id IN (2, 4)").fetchone()[0] == 0
+    )
     t = store.load_survey("s")
     assert np.isnan(t.rssi_mean[0, [1, 3]]).all() and np.isfinite(t.rssi_mean[0, [0, 2]]).all()
     assert t.rssi_n[0, 1] == 0 and t.rssi_n[0, 3] == 0
@@ -148,9 +176,19 @@ def test_a_simulated_survey_round_trips(store):
             mean = round(10 * np.mean(heard)) if heard else None
             anchors.append({"id": aid, "n": len(heard), "samples": heard, "mean_ddbm": mean, "spread_ddb": 0})
         raw = [tuple(int(v) for v in r) for r in s.mag_counts[i]]
-        mag = {"n": len(raw), "gain": s.gain_code, "raw": raw, "mean_nt": (1, 2, 3), "spread_nt": (0, 0, 0),
-               "overflow": False, "calibrated": False, "world_frame": False}
-        store.add_point(sid, i, "grid", x, y, None, {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": mag})
+        mag = {
+            "n": len(raw),
+            "gain": s.gain_code,
+            "raw": raw,
+            "mean_nt": (1, 2, 3),
+            "spread_nt": (0, 0, 0),
+            "overflow": False,
+            "calibrated": False,
+            "world_frame": False,
+        }
+        store.add_point(
+            sid, i, "grid", x, y, None, {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": mag}
+        )
     t = store.load_survey("sim", samples=True)
     assert t.anchor_ids == w.scenario.anchor_ids
     assert t.anchor_xyz.tolist() == [[a.x, a.y, a.z] for a in w.scenario.anchors]
@@ -161,9 +199,14 @@ def test_a_simulated_survey_round_trips(store):
 
 fingerprints = st.builds(
     lambda seq, unheard, omitted, mag, ovf, n: make_fingerprint(
-        seq, ANCHORS, unheard=unheard, omitted=omitted, with_mag=mag, n=n, overflow_samples=min(ovf, n)),
-    st.integers(0, 10_000), st.sets(st.sampled_from(ANCHORS)), st.sets(st.sampled_from(ANCHORS)),
-    st.booleans(), st.integers(0, 12), st.integers(1, 12),
+        seq, ANCHORS, unheard=unheard, omitted=omitted, with_mag=mag, n=n, overflow_samples=min(ovf, n)
+    ),
+    st.integers(0, 10_000),
+    st.sets(st.sampled_from(ANCHORS)),
+    st.sets(st.sampled_from(ANCHORS)),
+    st.booleans(),
+    st.integers(0, 12),
+    st.integers(1, 12),
 )
 
 
@@ -202,18 +245,21 @@ def test_duplicate_seq_is_refused_and_the_first_point_kept(store):
         assert n == {"points": 1, "rssi": 4, "mag": 1}.get(table, n)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda fp: fp["anchors"][0].update(n=fp["anchors"][0]["n"] + 1), "samples"),
-    (lambda fp: fp["anchors"][0].update(mean_ddbm=None), "a mean exists exactly when n > 0"),
-    (lambda fp: fp["anchors"][0].update(id=9), "anchor 9 is not one of the survey's anchors"),
-    (lambda fp: fp["anchors"].append(dict(fp["anchors"][0])), "appears twice"),
-    (lambda fp: fp["anchors"][0]["samples"].__setitem__(0, -60.5), "must be an integer"),
-    (lambda fp: fp["mag"].update(gain=9), "gain code 9"),
-    (lambda fp: fp["mag"].update(mean_nt=None), "a mean exists exactly when n > 0"),
-    (lambda fp: fp["mag"].update(raw=fp["mag"]["raw"][:3]), "raw samples"),
-    (lambda fp: fp["mag"].update(mean_nt=(1, 2)), "3 components"),
-    (lambda fp: fp.pop("t_ms"), "'t_ms' is missing"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda fp: fp["anchors"][0].update(n=fp["anchors"][0]["n"] + 1), "samples"),
+        (lambda fp: fp["anchors"][0].update(mean_ddbm=None), "a mean exists exactly when n > 0"),
+        (lambda fp: fp["anchors"][0].update(id=9), "anchor 9 is not one of the survey's anchors"),
+        (lambda fp: fp["anchors"].append(dict(fp["anchors"][0])), "appears twice"),
+        (lambda fp: fp["anchors"][0]["samples"].__setitem__(0, -60.5), "must be an integer"),
+        (lambda fp: fp["mag"].update(gain=9), "gain code 9"),
+        (lambda fp: fp["mag"].update(mean_nt=None), "a mean exists exactly when n > 0"),
+        (lambda fp: fp["mag"].update(raw=fp["mag"]["raw"][:3]), "raw samples"),
+        (lambda fp: fp["mag"].update(mean_nt=(1, 2)), "3 components"),
+        (lambda fp: fp.pop("t_ms"), "'t_ms' is missing"),
+    ],
+)
 def test_inconsistent_fingerprint_is_refused_and_nothing_stored(store, change, message):
     sid = store.create_or_resume_survey("s", SHA, ANCHORS)
     fp = make_fingerprint(0, ANCHORS)
@@ -254,13 +300,16 @@ def test_same_name_and_plan_resumes_the_survey(tmp_path):
         assert [s.n_points for s in st.surveys()] == [3, 0]
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"plan_sha256": OTHER_SHA}, "follows another plan"),
-    ({"anchors": (1, 2, 3)}, "was begun with anchors"),
-    ({"anchors": (2, 1, 3, 4)}, "was begun with anchors"),
-    ({"anchors": [{"id": 1, "x": 5.0}, 2, 3, 4]}, "at other positions"),
-    ({"board_id": "BB"}, "was begun with board AA"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"plan_sha256": OTHER_SHA}, "follows another plan"),
+        ({"anchors": (1, 2, 3)}, "was begun with anchors"),
+        ({"anchors": (2, 1, 3, 4)}, "was begun with anchors"),
+        ({"anchors": [{"id": 1, "x": 5.0}, 2, 3, 4]}, "at other positions"),
+        ({"board_id": "BB"}, "was begun with board AA"),
+    ],
+)
 def test_resuming_with_other_plan_anchors_or_board_is_refused(store, kwargs, message):
     store.create_or_resume_survey("lab-1", SHA, [{"id": 1, "x": 0.05}, 2, 3, 4], board_id="AA")
     args = {"plan_sha256": SHA, "anchors": ANCHORS, "board_id": "AA", **kwargs}
@@ -364,8 +413,12 @@ CHILD = textwrap.dedent("""
 
 def run_child(path: Path, mode: str, stop: int = 100_000, kill_after: int | None = None, rng=None):
     """Run the writer; with kill_after, SIGKILL it (in hang mode: once it is inside a transaction)."""
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), mode, str(TESTS), str(stop)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(path), mode, str(TESTS), str(stop)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     printed = []
     try:
         for line in proc.stdout:
@@ -461,8 +514,20 @@ def test_export_csv_points_match_the_store(db, tmp_path, main, capsys):
     assert main(["export-csv", "--db", str(db), "--out", str(out)]) == 0
     assert "wrote" in capsys.readouterr().out
     rows = read_csv(out)
-    assert rows[0] == ["seq", "kind", "x", "y", "heading_deg", "rssi_1", "rssi_2", "rssi_3", "rssi_4",
-                       "bx", "by", "bz"]
+    assert rows[0] == [
+        "seq",
+        "kind",
+        "x",
+        "y",
+        "heading_deg",
+        "rssi_1",
+        "rssi_2",
+        "rssi_3",
+        "rssi_4",
+        "bx",
+        "by",
+        "bz",
+    ]
     with Store.open(db, create=False) as st:
         t = st.load_survey("lab-1")
     assert len(rows) == 1 + len(t)
@@ -485,13 +550,33 @@ def test_export_csv_samples_match_the_store(db, tmp_path, main):
     out = tmp_path / "samples.csv"
     assert main(["export-csv", "--db", str(db), "--survey", "lab-1", "--out", str(out), "--samples"]) == 0
     rows = read_csv(out)
-    assert rows[0] == ["seq", "kind", "x", "y", "heading_deg", "sample", "rssi_1", "rssi_2", "rssi_3",
-                       "rssi_4", "gain", "mx", "my", "mz"]
+    assert rows[0] == [
+        "seq",
+        "kind",
+        "x",
+        "y",
+        "heading_deg",
+        "sample",
+        "rssi_1",
+        "rssi_2",
+        "rssi_3",
+        "rssi_4",
+        "gain",
+        "mx",
+        "my",
+        "mz",
+    ]
     with Store.open(db, create=False) as st:
         t = st.load_survey("lab-1", samples=True)
     for i, seq in enumerate(t.seq.tolist()):
-        fp = make_fingerprint(seq, ANCHORS, unheard=(2,) if seq == 1 else (), with_mag=seq != 2,
-                              omitted=(1,) if seq == 2 else (), overflow_samples=10 if seq == 3 else 0)
+        fp = make_fingerprint(
+            seq,
+            ANCHORS,
+            unheard=(2,) if seq == 1 else (),
+            with_mag=seq != 2,
+            omitted=(1,) if seq == 2 else (),
+            overflow_samples=10 if seq == 3 else 0,
+        )
         mine = [r for r in rows[1:] if int(r[0]) == seq]
         by_id = {a["id"]: a["samples"] for a in fp["anchors"]}
         raw = fp["mag"]["raw"] if fp["mag"] else []
@@ -530,11 +615,14 @@ def test_export_csv_error_leaves_no_file(db, tmp_path, main, monkeypatch):
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--survey", "nope"], "has no survey named 'nope'; it holds lab-1"),
-    (["--db", "absent.sqlite"], "there is no store"),
-    (["--out", "no/such/folder/x.csv"], "does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--survey", "nope"], "has no survey named 'nope'; it holds lab-1"),
+        (["--db", "absent.sqlite"], "there is no store"),
+        (["--out", "no/such/folder/x.csv"], "does not exist"),
+    ],
+)
 def test_export_csv_user_errors_exit_2(db, tmp_path, main, capsys, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)
     argv = {"--db": str(db), "--out": "x.csv"}

@@ -90,7 +90,9 @@ def parse_plan(text: str, source: str = "plan") -> Plan:
                 continue
             point = _parse_row(cells, header, source, line)
             if point.seq in seen:
-                raise PlanError(f"{source} line {line}: seq {point.seq} is already used on line {seen[point.seq]}")
+                raise PlanError(
+                    f"{source} line {line}: seq {point.seq} is already used on line {seen[point.seq]}"
+                )
             seen[point.seq] = line
             points.append(point)
     except csv.Error as exc:
@@ -115,9 +117,7 @@ def _check_header(cells: list[str], source: str, line: int) -> list[str]:
 def _parse_row(cells: list[str], header: list[str], source: str, line: int) -> PlanPoint:
     where = f"{source} line {line}"
     if len(cells) != len(header):
-        raise PlanError(
-            f"{where}: expected {len(header)} columns ({','.join(header)}), found {len(cells)}"
-        )
+        raise PlanError(f"{where}: expected {len(header)} columns ({','.join(header)}), found {len(cells)}")
     seq_text, kind, x_text, y_text = cells[:4]
     if not _is_int(seq_text):
         raise PlanError(f"{where}: seq '{seq_text}' is not a whole number")
@@ -184,8 +184,9 @@ def _fmt(v: float) -> str:
     return repr(0.0 if v == 0 else v)  # no "-0.0"
 
 
-def grid_plan(scenario, step_m: float | None = None, with_test: bool = False,
-              heading_deg: float | None = None) -> list[PlanPoint]:
+def grid_plan(
+    scenario, step_m: float | None = None, with_test: bool = False, heading_deg: float | None = None
+) -> list[PlanPoint]:
     """A scenario's reachable grid in survey order (then its random test points), seq from 0.
 
     The grid and the test points depend on the scenario only (its test_points_seed), not on a world seed.
@@ -221,8 +222,13 @@ def register(sub) -> None:
     g.add_argument("--scenario", required=True, help="room, lab, or a scenario .toml file")
     g.add_argument("--step", type=float, default=None, help="grid step in metres (default: the scenario's)")
     g.add_argument("--with-test", action="store_true", help="append the scenario's random test points")
-    g.add_argument("--heading", type=float, default=None, metavar="DEG",
-                   help="fill the heading_deg column with this robot heading (default: no heading column)")
+    g.add_argument(
+        "--heading",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="fill the heading_deg column with this robot heading (default: no heading column)",
+    )
     g.add_argument("--out", required=True, type=Path, help="the plan CSV to write")
     g.set_defaults(func=_grid)
 

@@ -203,7 +203,9 @@ class SurveyTable:
     mag_overflow: np.ndarray  # (N,) bool
     mag_calibrated: np.ndarray  # (N,) bool: the node applied its calibration before averaging
     mag_world_frame: np.ndarray  # (N,) bool: the node rotated the field into the plan frame
-    rssi_samples: np.ndarray | None = field(default=None)  # (N, A, S) dBm, NaN-padded; load_survey(samples=True)
+    rssi_samples: np.ndarray | None = field(
+        default=None
+    )  # (N, A, S) dBm, NaN-padded; load_survey(samples=True)
     mag_counts: np.ndarray | None = field(default=None)  # (N, M, 3) raw counts incl. -4096, NaN-padded
 
     def __len__(self) -> int:
@@ -255,8 +257,11 @@ class Store:
             raise TypeError(f"unknown survey fields {sorted(unknown)}; known: {', '.join(META_FIELDS)}")
         if not isinstance(name, str) or not name.strip():
             raise StoreError("a survey needs a non-empty name")
-        if not (isinstance(plan_sha256, str) and len(plan_sha256) == 64
-                and all(c in "0123456789abcdef" for c in plan_sha256)):
+        if not (
+            isinstance(plan_sha256, str)
+            and len(plan_sha256) == 64
+            and all(c in "0123456789abcdef" for c in plan_sha256)
+        ):
             raise ValueError(f"plan_sha256 must be 64 lower-case hex digits, not {plan_sha256!r}")
         rows = [_anchor_row(a) for a in anchors]
         ids = [r[0] for r in rows]
@@ -266,7 +271,9 @@ class Store:
             raise StoreError(f"survey '{name}' lists an anchor twice: {ids}")
         c = self._conn
         with _transaction(c, self.path):
-            old = c.execute("SELECT id, plan_sha256, board_id FROM surveys WHERE name = ?", (name,)).fetchone()
+            old = c.execute(
+                "SELECT id, plan_sha256, board_id FROM surveys WHERE name = ?", (name,)
+            ).fetchone()
             if old is not None:
                 sid, old_sha, old_board = old
                 self._check_resume(name, sid, old_sha, old_board, plan_sha256, rows, meta.get("board_id"))
@@ -274,8 +281,23 @@ class Store:
             cur = c.execute(
                 "INSERT INTO surveys (name, created_utc, plan_sha256, plan_name, source, site, board_id,"
                 " fw_version, protocol_version, notes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (name, _utc_now(), plan_sha256, *(meta.get(k) for k in
-                 ("plan_name", "source", "site", "board_id", "fw_version", "protocol_version", "notes"))),
+                (
+                    name,
+                    _utc_now(),
+                    plan_sha256,
+                    *(
+                        meta.get(k)
+                        for k in (
+                            "plan_name",
+                            "source",
+                            "site",
+                            "board_id",
+                            "fw_version",
+                            "protocol_version",
+                            "notes",
+                        )
+                    ),
+                ),
             )
             sid = _rowid(cur)
             c.executemany(
@@ -336,10 +358,15 @@ class Store:
     def _info(self, sid: int) -> SurveyInfo:
         r = self._conn.execute(
             "SELECT id, name, created_utc, plan_sha256, plan_name, source, site, board_id, fw_version,"
-            " protocol_version, notes FROM surveys WHERE id = ?", (sid,)
+            " protocol_version, notes FROM surveys WHERE id = ?",
+            (sid,),
         ).fetchone()
-        anchor_ids = tuple(a for (a,) in self._conn.execute(
-            "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (sid,)))
+        anchor_ids = tuple(
+            a
+            for (a,) in self._conn.execute(
+                "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (sid,)
+            )
+        )
         n = self._conn.execute("SELECT count(*) FROM points WHERE survey_id = ?", (sid,)).fetchone()[0]
         return SurveyInfo(*r, anchor_ids=anchor_ids, n_points=n)
 
@@ -349,8 +376,18 @@ class Store:
         """The plan seqs this survey already holds (each one complete)."""
         return {s for (s,) in self._conn.execute("SELECT seq FROM points WHERE survey_id = ?", (survey_id,))}
 
-    def add_point(self, survey_id: int, seq: int, kind: str, x: float, y: float, heading_deg: float | None,
-                  fingerprint: Mapping, *, collected_utc: str | None = None) -> int:
+    def add_point(
+        self,
+        survey_id: int,
+        seq: int,
+        kind: str,
+        x: float,
+        y: float,
+        heading_deg: float | None,
+        fingerprint: Mapping,
+        *,
+        collected_utc: str | None = None,
+    ) -> int:
         """Store one surveyed point and all its samples in one transaction; returns the point's row id.
 
         fingerprint is the decoded FINGERPRINT message (docs/store.md, "What add_point takes"). Anchors of
@@ -365,8 +402,12 @@ class Store:
         x, y = _finite(x, "x"), _finite(y, "y")
         heading = None if heading_deg is None else _finite(heading_deg, "heading_deg")
         c = self._conn
-        anchor_ids = [a for (a,) in c.execute(
-            "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (survey_id,))]
+        anchor_ids = [
+            a
+            for (a,) in c.execute(
+                "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (survey_id,)
+            )
+        ]
         if not anchor_ids:
             raise StoreError(f"{self.path} has no survey with id {survey_id}")
         fp = _decode_fingerprint(fingerprint, anchor_ids, seq)
@@ -375,22 +416,34 @@ class Store:
             if c.execute("SELECT 1 FROM points WHERE survey_id = ? AND seq = ?", (survey_id, seq)).fetchone():
                 raise DuplicatePointError(
                     f"survey {survey_id} in {self.path} already holds point seq {seq}; it is not stored twice",
-                    survey_id, seq)
-            pid = _rowid(c.execute(
-                "INSERT INTO points (survey_id, seq, kind, x, y, heading_deg, collected_utc, t_ms, node_seq)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (survey_id, seq, kind, x, y, heading, when, fp.t_ms, fp.node_seq),
-            ))
-            c.executemany("INSERT INTO rssi (point_id, anchor_id, n_heard, mean_dbm, spread_db)"
-                          " VALUES (?, ?, ?, ?, ?)", [(pid, *r) for r in fp.rssi])
-            c.executemany("INSERT INTO rssi_samples (point_id, anchor_id, idx, dbm) VALUES (?, ?, ?, ?)",
-                          [(pid, *r) for r in fp.rssi_samples])
+                    survey_id,
+                    seq,
+                )
+            pid = _rowid(
+                c.execute(
+                    "INSERT INTO points (survey_id, seq, kind, x, y, heading_deg, collected_utc, t_ms, node_seq)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (survey_id, seq, kind, x, y, heading, when, fp.t_ms, fp.node_seq),
+                )
+            )
+            c.executemany(
+                "INSERT INTO rssi (point_id, anchor_id, n_heard, mean_dbm, spread_db) VALUES (?, ?, ?, ?, ?)",
+                [(pid, *r) for r in fp.rssi],
+            )
+            c.executemany(
+                "INSERT INTO rssi_samples (point_id, anchor_id, idx, dbm) VALUES (?, ?, ?, ?)",
+                [(pid, *r) for r in fp.rssi_samples],
+            )
             if fp.mag is not None:
-                c.execute("INSERT INTO mag (point_id, n_valid, gain_code, bx_ut, by_ut, bz_ut, sx_ut, sy_ut,"
-                          " sz_ut, overflow, calibrated, world_frame) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                          (pid, *fp.mag))
-                c.executemany("INSERT INTO mag_samples (point_id, idx, x, y, z) VALUES (?, ?, ?, ?, ?)",
-                              [(pid, *r) for r in fp.mag_samples])
+                c.execute(
+                    "INSERT INTO mag (point_id, n_valid, gain_code, bx_ut, by_ut, bz_ut, sx_ut, sy_ut,"
+                    " sz_ut, overflow, calibrated, world_frame) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (pid, *fp.mag),
+                )
+                c.executemany(
+                    "INSERT INTO mag_samples (point_id, idx, x, y, z) VALUES (?, ?, ?, ?, ?)",
+                    [(pid, *r) for r in fp.mag_samples],
+                )
         return pid
 
     # ------------------------------------------------------------------------------------- reading
@@ -399,11 +452,15 @@ class Store:
         """The survey as arrays (see SurveyTable); with samples, also the raw samples, NaN-padded."""
         info = self.survey_info(survey)
         sid, c = info.id, self._conn
-        anchors = c.execute("SELECT anchor_id, x, y, z FROM anchors WHERE survey_id = ? ORDER BY ordinal",
-                            (sid,)).fetchall()
+        anchors = c.execute(
+            "SELECT anchor_id, x, y, z FROM anchors WHERE survey_id = ? ORDER BY ordinal", (sid,)
+        ).fetchall()
         col = {a[0]: j for j, a in enumerate(anchors)}
-        pts = c.execute("SELECT id, seq, kind, x, y, heading_deg, t_ms, collected_utc FROM points"
-                        " WHERE survey_id = ? ORDER BY seq", (sid,)).fetchall()
+        pts = c.execute(
+            "SELECT id, seq, kind, x, y, heading_deg, t_ms, collected_utc FROM points"
+            " WHERE survey_id = ? ORDER BY seq",
+            (sid,),
+        ).fetchall()
         n, a = len(pts), len(anchors)
         row = {p[0]: i for i, p in enumerate(pts)}
         t = SurveyTable(
@@ -429,17 +486,21 @@ class Store:
             mag_world_frame=np.zeros(n, dtype=bool),
         )
         for pid, aid, nh, mean, spread in c.execute(
-                "SELECT r.point_id, r.anchor_id, r.n_heard, r.mean_dbm, r.spread_db FROM rssi r"
-                " JOIN points p ON p.id = r.point_id WHERE p.survey_id = ?", (sid,)):
+            "SELECT r.point_id, r.anchor_id, r.n_heard, r.mean_dbm, r.spread_db FROM rssi r"
+            " JOIN points p ON p.id = r.point_id WHERE p.survey_id = ?",
+            (sid,),
+        ):
             i, j = row[pid], col[aid]
             t.rssi_n[i, j] = nh
             if mean is not None:
                 t.rssi_mean[i, j] = mean
                 t.rssi_spread[i, j] = spread
         for pid, nv, gain, bx, by, bz, sx, sy, sz, ovf, cal, wf in c.execute(
-                "SELECT m.point_id, n_valid, gain_code, bx_ut, by_ut, bz_ut, sx_ut, sy_ut, sz_ut, overflow,"
-                " calibrated, world_frame FROM mag m JOIN points p ON p.id = m.point_id"
-                " WHERE p.survey_id = ?", (sid,)):
+            "SELECT m.point_id, n_valid, gain_code, bx_ut, by_ut, bz_ut, sx_ut, sy_ut, sz_ut, overflow,"
+            " calibrated, world_frame FROM mag m JOIN points p ON p.id = m.point_id"
+            " WHERE p.survey_id = ?",
+            (sid,),
+        ):
             i = row[pid]
             t.mag_n[i], t.mag_gain[i] = nv, gain
             t.mag_overflow[i], t.mag_calibrated[i], t.mag_world_frame[i] = bool(ovf), bool(cal), bool(wf)
@@ -453,10 +514,16 @@ class Store:
 
     def _load_samples(self, t: SurveyTable, sid: int, row: dict, col: dict) -> None:
         c = self._conn
-        rs = c.execute("SELECT s.point_id, s.anchor_id, s.idx, s.dbm FROM rssi_samples s"
-                       " JOIN points p ON p.id = s.point_id WHERE p.survey_id = ?", (sid,)).fetchall()
-        ms = c.execute("SELECT s.point_id, s.idx, s.x, s.y, s.z FROM mag_samples s"
-                       " JOIN points p ON p.id = s.point_id WHERE p.survey_id = ?", (sid,)).fetchall()
+        rs = c.execute(
+            "SELECT s.point_id, s.anchor_id, s.idx, s.dbm FROM rssi_samples s"
+            " JOIN points p ON p.id = s.point_id WHERE p.survey_id = ?",
+            (sid,),
+        ).fetchall()
+        ms = c.execute(
+            "SELECT s.point_id, s.idx, s.x, s.y, s.z FROM mag_samples s"
+            " JOIN points p ON p.id = s.point_id WHERE p.survey_id = ?",
+            (sid,),
+        ).fetchall()
         s_max = max((r[2] for r in rs), default=-1) + 1
         m_max = max((r[1] for r in ms), default=-1) + 1
         t.rssi_samples = np.full((len(t), len(t.anchor_ids), s_max), np.nan)
@@ -499,23 +566,48 @@ def _cell(v) -> str:
 def _point_rows(t: SurveyTable):
     yield ["seq", "kind", "x", "y", "heading_deg", *(f"rssi_{a}" for a in t.anchor_ids), "bx", "by", "bz"]
     for i in range(len(t)):
-        yield [_cell(int(t.seq[i])), str(t.kind[i]), _cell(t.xy[i, 0]), _cell(t.xy[i, 1]),
-               _cell(t.heading_deg[i]), *(_cell(v) for v in t.rssi_mean[i]), *(_cell(v) for v in t.mag_ut[i])]
+        yield [
+            _cell(int(t.seq[i])),
+            str(t.kind[i]),
+            _cell(t.xy[i, 0]),
+            _cell(t.xy[i, 1]),
+            _cell(t.heading_deg[i]),
+            *(_cell(v) for v in t.rssi_mean[i]),
+            *(_cell(v) for v in t.mag_ut[i]),
+        ]
 
 
 def _sample_rows(t: SurveyTable):
     assert t.rssi_samples is not None and t.mag_counts is not None
-    yield ["seq", "kind", "x", "y", "heading_deg", "sample", *(f"rssi_{a}" for a in t.anchor_ids),
-           "gain", "mx", "my", "mz"]
+    yield [
+        "seq",
+        "kind",
+        "x",
+        "y",
+        "heading_deg",
+        "sample",
+        *(f"rssi_{a}" for a in t.anchor_ids),
+        "gain",
+        "mx",
+        "my",
+        "mz",
+    ]
     for i in range(len(t)):
         k_rssi = int(t.rssi_n[i].max(initial=0))
         k_mag = int((~np.isnan(t.mag_counts[i, :, 0])).sum())
         gain = "" if t.mag_gain[i] < 0 else str(int(t.mag_gain[i]))
-        head = [_cell(int(t.seq[i])), str(t.kind[i]), _cell(t.xy[i, 0]), _cell(t.xy[i, 1]),
-                _cell(t.heading_deg[i])]
+        head = [
+            _cell(int(t.seq[i])),
+            str(t.kind[i]),
+            _cell(t.xy[i, 0]),
+            _cell(t.xy[i, 1]),
+            _cell(t.heading_deg[i]),
+        ]
         for k in range(max(k_rssi, k_mag, 1)):
-            rssi = [_int_cell(t.rssi_samples[i, j, k]) if k < t.rssi_samples.shape[2] else ""
-                    for j in range(len(t.anchor_ids))]
+            rssi = [
+                _int_cell(t.rssi_samples[i, j, k]) if k < t.rssi_samples.shape[2] else ""
+                for j in range(len(t.anchor_ids))
+            ]
             counts = [_int_cell(v) for v in t.mag_counts[i, k]] if k < k_mag else ["", "", ""]
             yield [*head, str(k), *rssi, gain, *counts]
 
@@ -572,8 +664,12 @@ def _decode_fingerprint(fp: Mapping, anchor_ids: list[int], seq: int) -> _Decode
         else:
             if spread is None:
                 raise bad(f"anchor {aid} was heard but has no spread_ddb")
-            by_id[aid] = (aid, n, _int(mean, f"anchor {aid} mean_ddbm", bad) / 10,
-                          _int(spread, f"anchor {aid} spread_ddb", bad) / 10)
+            by_id[aid] = (
+                aid,
+                n,
+                _int(mean, f"anchor {aid} mean_ddbm", bad) / 10,
+                _int(spread, f"anchor {aid} spread_ddb", bad) / 10,
+            )
             samples += [(aid, i, v) for i, v in enumerate(dbm)]
     # an anchor of the survey that the node did not report was not heard: n = 0, no mean, no made-up value
     rssi = [by_id.get(aid, (aid, 0, None, None)) for aid in anchor_ids]
@@ -586,8 +682,10 @@ def _decode_fingerprint(fp: Mapping, anchor_ids: list[int], seq: int) -> _Decode
         gain = _int(_get(m, "gain", bad), "mag gain", bad)
         if not 0 <= gain <= 7:
             raise bad(f"mag gain code {gain} is outside 0..7 (HMC5883L CRB GN bits)")
-        raw = [tuple(_int(v, "mag raw count", bad) for v in _vec3(s, "mag raw sample", bad))
-               for s in _get(m, "raw", bad)]
+        raw = [
+            tuple(_int(v, "mag raw count", bad) for v in _vec3(s, "mag raw sample", bad))
+            for s in _get(m, "raw", bad)
+        ]
         if nv < 0 or nv > len(raw):
             raise bad(f"mag n = {nv} but only {len(raw)} raw samples")
         mean = _get(m, "mean_nt", bad)
@@ -597,9 +695,13 @@ def _decode_fingerprint(fp: Mapping, anchor_ids: list[int], seq: int) -> _Decode
             mean_ut = spread_ut = (None, None, None)
         else:
             mean_ut = tuple(_int(v, "mag mean_nt", bad) / 1000 for v in _vec3(mean, "mag mean_nt", bad))
-            spread_ut = tuple(_int(v, "mag spread_nt", bad) / 1000
-                              for v in _vec3(_get(m, "spread_nt", bad), "mag spread_nt", bad))
-        flags = tuple(_flag(_get(m, k, bad), f"mag {k}", bad) for k in ("overflow", "calibrated", "world_frame"))
+            spread_ut = tuple(
+                _int(v, "mag spread_nt", bad) / 1000
+                for v in _vec3(_get(m, "spread_nt", bad), "mag spread_nt", bad)
+            )
+        flags = tuple(
+            _flag(_get(m, k, bad), f"mag {k}", bad) for k in ("overflow", "calibrated", "world_frame")
+        )
         mag_row = (nv, gain, *mean_ut, *spread_ut, *flags)
         mag_samples = [(i, *s) for i, s in enumerate(raw)]
     return _Decoded(node_seq, t_ms, rssi, samples, mag_row, mag_samples)
@@ -752,8 +854,10 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool) -> None:
                     conn.execute(stmt)
                 from magfuse import __version__
 
-                conn.executemany("INSERT INTO meta (key, value) VALUES (?, ?)",
-                                 [("created_by", f"magfuse {__version__}"), ("created_utc", _utc_now())])
+                conn.executemany(
+                    "INSERT INTO meta (key, value) VALUES (?, ?)",
+                    [("created_by", f"magfuse {__version__}"), ("created_utc", _utc_now())],
+                )
                 conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
                 conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
@@ -767,9 +871,9 @@ def register(sub) -> None:
         help="write a stored survey as CSV: one row per point, or one per raw sample",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Examples:\n  magfuse export-csv --db survey.sqlite --out survey.csv\n"
-               "  magfuse export-csv --db survey.sqlite --survey lab-1 --samples --out samples.csv\n\n"
-               "An empty rssi_<id> cell means the anchor was not heard; empty bx,by,bz mean no magnetometer\n"
-               "reading. The format is documented in docs/store.md.",
+        "  magfuse export-csv --db survey.sqlite --survey lab-1 --samples --out samples.csv\n\n"
+        "An empty rssi_<id> cell means the anchor was not heard; empty bx,by,bz mean no magnetometer\n"
+        "reading. The format is documented in docs/store.md.",
     )
     p.add_argument("--db", required=True, type=Path, help="the fingerprint store (SQLite file)")
     p.add_argument("--survey", default=None, help="survey name (needed when the store holds several)")
@@ -786,8 +890,9 @@ def _export_csv(args) -> int:
             if not names:
                 raise StoreError(f"{args.db} holds no survey yet")
             if len(names) > 1:
-                raise StoreError(f"{args.db} holds {len(names)} surveys ({', '.join(names)}); "
-                                 "choose one with --survey")
+                raise StoreError(
+                    f"{args.db} holds {len(names)} surveys ({', '.join(names)}); choose one with --survey"
+                )
             survey = names[0]
         rows = st.export_csv(survey, args.out, samples=args.samples)
     what = "sample rows" if args.samples else "points"

@@ -24,6 +24,34 @@ def register(sub) -> None:
     r.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     r.set_defaults(func=_render)
 
+    b = sim.add_parser(
+        "board",
+        help="start the real firmware under the MicroPython unix port on a simulated board",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "Example:\n  magfuse sim board --scenario lab --role mobile\n"
+            "It prints the serial port to open (a pty) and the robot's address (sim://HOST:PORT), then runs\n"
+            "until Ctrl-C."
+        ),
+    )
+    b.add_argument("--scenario", required=True, help="room, lab, or a scenario .toml file")
+    b.add_argument("--role", choices=("mobile", "anchor"), default="mobile")
+    b.add_argument("--id", type=int, help="board id (default 100 for a mobile node, 1 for an anchor)")
+    b.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    b.set_defaults(func=_board)
+
+    d = sim.add_parser(
+        "demo",
+        help="the end-to-end demo: survey a scenario through the simulated firmware into SQLite",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example:\n  magfuse sim demo --scenario lab --out out/demo",
+    )
+    d.add_argument("--scenario", default="lab", help="room, lab, or a scenario .toml file (default lab)")
+    d.add_argument("--out", required=True, type=Path, help="folder for the plan, the store and the figures")
+    d.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    d.add_argument("--limit", type=int, help="survey only the first N plan points")
+    d.set_defaults(func=_demo)
+
 
 def _render(args) -> int:
     from magfuse.sim import World, load_scenario
@@ -48,5 +76,68 @@ def _render(args) -> int:
         f"{scn.name}: {len(survey.xy)} grid points, {len(scn.anchors)} anchors, "
         f"RSSI {np.nanmin(rssi):.0f}..{np.nanmax(rssi):.0f} dBm, {heard.mean():.1%} of anchor readings heard; "
         f"wrote {len(written)} figures to {args.out}"
+    )
+    return 0
+
+
+def _board(args) -> int:
+    import signal
+    import threading
+
+    from magfuse.sim.boardsim import SimBoard
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with SimBoard(args.scenario, seed=args.seed, role=args.role, board_id=args.id) as board:
+        print(f"serial port: {board.port}")
+        print(f"robot:       {board.robot_url}")
+        print("running; Ctrl-C stops the board", flush=True)
+        try:
+            while not stop.wait(0.5):
+                if board.bridge.returncode is not None:
+                    print(f"the firmware exited with status {board.bridge.returncode}")
+                    return 1
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+def _demo(args) -> int:
+    from magfuse.collect import collect
+    from magfuse.plan import grid_plan, write_plan
+    from magfuse.sim import load_scenario
+    from magfuse.sim.boardsim import SimBoard
+    from magfuse.sim.render import render_survey
+    from magfuse.store import Store
+
+    scn = load_scenario(args.scenario)
+    args.out.mkdir(parents=True, exist_ok=True)
+    points = grid_plan(scn, with_test=True)[: args.limit]
+    plan_path = args.out / "plan.csv"
+    write_plan(plan_path, points)
+    db = args.out / "survey.sqlite"
+    print(
+        f"{scn.name}: surveying {len(points)} points through the simulated mobile node (world seed {args.seed})"
+    )
+    with SimBoard(scn, seed=args.seed) as board:
+        print(f"  board on {board.port}, robot at {board.robot_url}")
+        summary = collect(board.port, plan_path, db, scn.name, board.robot_url, scenario=scn)
+    print("  " + summary.line())
+    with Store.open(db, create=False) as store:
+        t = store.load_survey(scn.name)
+    grid = t.kind == "grid"
+    written = render_survey(
+        args.out / "figures",
+        scn,
+        t.xy[grid],
+        t.rssi_mean[grid],
+        t.mag_ut[grid],
+        t.anchor_ids,
+        scn.survey.grid_step_m,
+        "collected through the firmware",
+    )
+    print(
+        f"  store {db}: {len(t)} points ({int(grid.sum())} grid, {int((~grid).sum())} test), "
+        f"anchors {list(t.anchor_ids)}; {len(written)} figures in {args.out / 'figures'}"
     )
     return 0

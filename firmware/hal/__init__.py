@@ -1,0 +1,12 @@
+"""The hardware layer: the only firmware code that touches hardware.
+
+`hal.esp32.Board` drives a real ESP32 (machine.I2C, espnow, network.WLAN, the USB REPL UART); `hal.sim.Board`
+(never deployed to a board) is backed by the world simulator. Both offer the same small interface:
+
+    board.ticks_ms(), board.ticks_diff(a, b), board.sleep_ms(ms)
+    board.mac                      6 bytes
+    board.i2c                      a machine.I2C-like bus for the HMC5883L driver
+    board.send_beacon(msg)         anchor: broadcast one ESP-NOW beacon
+    board.recv_beacon(timeout_ms)  mobile: (msg, rssi_dbm) of the next ESP-NOW message read, or None
+    board.link                     the serial link to the host: read() -> bytes, write(buf), wait(ms)
+"""

@@ -1,0 +1,234 @@
+"""`magfuse collect`: walk a survey plan, take a fingerprint at every point, store each in one transaction.
+
+    magfuse plan grid --scenario lab --with-test --out plan.csv
+    magfuse sim board --scenario lab                  # prints the serial port and the robot's address
+    magfuse collect --port /dev/pts/3 --plan plan.csv --db survey.sqlite --robot sim://127.0.0.1:40123
+
+The robot gets to each point in one of three ways: `manual` (the operator moves the sensor and presses
+Enter), `sim://HOST:PORT` (the simulated robot is moved through the simulator, never through the board's
+link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,heading_deg]` lines, one per
+plan point, and the reported pose is what is stored). Re-running the same command resumes: points already
+stored are skipped. Bad input (no such port, no HELLO, another protocol version, a bad plan) is refused
+before the store is opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from magfuse.errors import UserError
+from magfuse.fw import wire
+from magfuse.link import BoardLink
+from magfuse.plan import PlanPoint, load_plan
+from magfuse.store import Store
+
+
+class _Manual:
+    def goto(self, p: PlanPoint, i: int, total: int) -> tuple[float, float, float | None]:
+        print(
+            f"Move the sensor to x = {p.x:.2f} m, y = {p.y:.2f} m (point {i + 1} of {total}), then press Enter"
+        )
+        if not sys.stdin.readline():
+            raise UserError("standard input closed before the survey was complete")
+        return p.x, p.y, p.heading_deg
+
+
+class _Sim:
+    def __init__(self, url: str):
+        from magfuse.sim.boardsim import RobotClient
+
+        self.robot = RobotClient(url)
+        self.last_kind = "grid"
+
+    def goto(self, p: PlanPoint, i: int, total: int):
+        if p.kind == "test" and self.last_kind == "grid":
+            self.robot.wait(self.robot_test_delay_s)
+        self.last_kind = p.kind
+        self.robot.move(p.x, p.y, p.heading_deg)
+        return p.x, p.y, p.heading_deg
+
+    robot_test_delay_s = 1800.0  # the test points come half an hour after the grid, as in the scenario files
+
+
+class _PoseStream:
+    def __init__(self, source: str):
+        self.f = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115
+        self.source = "standard input" if source == "-" else source
+        self.line = 0
+
+    def goto(self, p: PlanPoint, i: int, total: int):
+        text = self.f.readline()
+        self.line += 1
+        if not text:
+            raise UserError(f"the pose stream {self.source} ended after {self.line - 1} poses")
+        cells = text.strip().split(",")
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            vals = []
+        if len(vals) not in (2, 3) or any(v != v for v in vals):
+            raise UserError(
+                f"{self.source} line {self.line}: expected 'x,y' or 'x,y,heading_deg', got {text!r}"
+            )
+        return vals[0], vals[1], vals[2] if len(vals) == 3 else None
+
+
+def robot_for(spec: str):
+    if spec == "manual":
+        return _Manual()
+    if spec.startswith("sim://"):
+        return _Sim(spec)
+    if spec.startswith("pose:"):
+        return _PoseStream(spec[len("pose:") :])
+    raise UserError(f"--robot must be manual, sim://HOST:PORT or pose:FILE (pose:- for stdin), not {spec!r}")
+
+
+@dataclass
+class Summary:
+    collected: int = 0
+    skipped: int = 0
+    heard: int = 0
+    anchor_slots: int = 0
+    board_ms: list[int] = field(default_factory=list)
+    wall_s: float = 0.0
+    frames_bad: int = 0
+
+    def line(self) -> str:
+        heard = self.heard / self.anchor_slots if self.anchor_slots else float("nan")
+        per = sum(self.board_ms) / len(self.board_ms) / 1000 if self.board_ms else float("nan")
+        wall = self.wall_s / self.collected if self.collected else float("nan")
+        return (
+            f"{self.collected} points collected, {self.skipped} already stored; anchors heard {heard:.1%}; "
+            f"{per:.2f} s of sampling per point on the board, {wall * 1000:.0f} ms per point on the host; "
+            f"{self.frames_bad} corrupt frames skipped"
+        )
+
+
+def collect(
+    port: str,
+    plan_path: str | Path,
+    db: str | Path,
+    survey: str | None = None,
+    robot: str = "manual",
+    n: int = 10,
+    timeout_ms: int = 3000,
+    scenario=None,
+    progress: bool = True,
+) -> Summary:
+    plan = load_plan(plan_path)
+    mover = robot_for(robot)
+    name = survey or Path(plan_path).stem
+    with BoardLink(port) as link:
+        hello = link.hello()
+        summary = Summary()
+        t0 = time.monotonic()
+        with Store.open(db) as store:
+            sid = None
+            existing = {s.name: s for s in store.surveys()}
+            if name in existing:
+                sid = existing[name].id
+            done = store.done_seqs(sid) if sid is not None else set()
+            todo = [p for p in plan.points if p.seq not in done]
+            summary.skipped = len(plan.points) - len(todo)
+            bar = _progress(len(todo), name) if progress and todo else None
+            for i, p in enumerate(todo):
+                x, y, heading = mover.goto(p, i, len(todo))
+                fp = link.sample(p.seq, n, timeout_ms)
+                if i == 0:  # creates the survey, or checks that a resumed one has the same plan and anchors
+                    anchors = (
+                        list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
+                    )
+                    sid = store.create_or_resume_survey(
+                        name,
+                        plan.sha256,
+                        anchors,
+                        source=f"serial {port}",
+                        board_id=hello["board_id"],
+                        fw_version=hello["fw_version"],
+                        protocol_version=wire.VERSION,
+                        plan_name=str(plan_path),
+                        site=scenario.name if scenario is not None else None,
+                    )
+                store.add_point(sid, p.seq, p.kind, x, y, heading, fp)
+                summary.collected += 1
+                summary.board_ms.append(fp["t_ms"])
+                summary.anchor_slots += len(fp["anchors"])
+                summary.heard += sum(1 for a in fp["anchors"] if a["n"] > 0)
+                if bar is not None:
+                    bar[0].advance(bar[1])
+            if bar is not None:
+                bar[0].stop()
+        summary.wall_s = time.monotonic() - t0
+        summary.frames_bad = link.deframer.frames_bad
+    return summary
+
+
+def _progress(total: int, name: str):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    class _Rate(TextColumn):
+        def render(self, task):
+            speed = task.finished_speed or task.speed
+            return f"{speed:.1f} points/s" if speed else "- points/s"
+
+    prog = Progress(
+        TextColumn(f"collecting {name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _Rate(""),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        transient=False,
+    )
+    prog.start()
+    return prog, prog.add_task("collect", total=total)
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "collect",
+        help="survey: take a fingerprint at every plan point and store it in SQLite",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=(
+            "Examples:\n"
+            "  magfuse collect --port /dev/ttyUSB0 --plan plan.csv --db survey.sqlite\n"
+            "  magfuse collect --port /dev/pts/3 --plan plan.csv --db survey.sqlite --robot sim://127.0.0.1:40123"
+        ),
+    )
+    p.add_argument("--port", required=True, help="serial port of the mobile node (or a pyserial URL)")
+    p.add_argument("--plan", required=True, help="plan CSV (magfuse plan grid ...)")
+    p.add_argument("--db", required=True, help="fingerprint store (SQLite), created if missing")
+    p.add_argument("--survey", help="survey name (default: the plan file's name)")
+    p.add_argument("--robot", default="manual", help="manual (default), sim://HOST:PORT, pose:FILE or pose:-")
+    p.add_argument("--scenario", help="scenario (room, lab or .toml) giving the anchors' positions")
+    p.add_argument("--samples", type=int, default=10, help="samples per anchor and magnetometer (default 10)")
+    p.add_argument(
+        "--timeout-ms", type=int, default=3000, help="sampling time limit per point (default 3000)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_main)
+
+
+def _main(args) -> int:
+    scenario = None
+    if args.scenario:
+        from magfuse.sim import load_scenario
+
+        scenario = load_scenario(args.scenario)
+    s = collect(
+        args.port,
+        args.plan,
+        args.db,
+        args.survey,
+        args.robot,
+        args.samples,
+        args.timeout_ms,
+        scenario,
+        progress=not args.no_progress,
+    )
+    print(s.line())
+    return 0

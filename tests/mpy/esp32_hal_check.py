@@ -1,0 +1,16 @@
+# Constructs the ESP32 hardware layer against stand-ins and checks what it asked of them (unix port).
+import beacon
+import boardcfg
+import machine
+from hal import esp32
+
+cfg = boardcfg.validate({"schema": 1, "role": "anchor", "id": 3, "hal": "esp32"})
+b = esp32.Board(cfg)
+assert b.sta.cfg["channel"] == 1 and b.sta.cfg["txpower"] == 19.5, b.sta.cfg
+assert b.now.peers == [b"\xff" * 6]
+b.send_beacon(beacon.pack(3, 7))
+assert b.now.sent[0][1] == beacon.pack(3, 7)
+msg, rssi = b.recv_beacon(10)
+assert beacon.unpack(msg) == (3, 7) and rssi == -61
+assert ("I2C", 0, 400000) in machine.calls
+print("esp32 hal ok")

@@ -1,0 +1,213 @@
+"""End to end: the real firmware under the unix port, a pty serial line, the collector, the SQLite store."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from magfuse.cli import main
+from magfuse.collect import collect
+from magfuse.fw import wire
+from magfuse.plan import grid_plan, write_plan
+from magfuse.sim import load_scenario
+from magfuse.sim.boardsim import SimBoard
+from magfuse.sim.serialbridge import PtyBridge
+from magfuse.store import Store, StoreError
+
+
+@pytest.fixture(scope="module")
+def room_survey(tmp_path_factory):
+    """A 36-point room survey collected through the firmware, and the world that produced it."""
+    tmp = tmp_path_factory.mktemp("room")
+    scn = load_scenario("room")
+    points = grid_plan(scn)[::12][:36]
+    write_plan(tmp / "plan.csv", points)
+    with SimBoard(scn, seed=4) as board:
+        summary = collect(
+            board.port,
+            tmp / "plan.csv",
+            tmp / "s.sqlite",
+            "room",
+            board.robot_url,
+            scenario=scn,
+            progress=False,
+        )
+        world = board.server.world
+    with Store.open(tmp / "s.sqlite", create=False) as st:
+        table = st.load_survey("room", samples=True)
+    return summary, table, world, scn
+
+
+def test_a_survey_through_the_serial_link_stores_what_the_world_holds(room_survey):
+    summary, t, world, scn = room_survey
+    assert summary.collected == len(t) == 36 and summary.frames_bad == 0
+    times = np.arange(len(t)) * scn.survey.seconds_per_point  # the survey clock: one step per move
+    truth = world.mean_rssi(t.xy, None, times)
+    # 10 beacons of 1.5 dB noise, rounded to 1 dBm each: the mean sits within about 1.5 dB of the truth.
+    err = t.rssi_mean - truth
+    assert np.nanmax(np.abs(err)) < 2.0 and abs(np.nanmean(err)) < 0.3
+    counts_ut = world.field_sensor(t.xy)  # the robot's iron included: the firmware reports raw counts
+    assert np.max(np.abs(t.mag_ut - counts_ut)) < 0.3
+
+
+def test_every_point_averages_exactly_ten_samples(room_survey):
+    _, t, _, _ = room_survey
+    assert (t.rssi_n == 10).all()  # the room is small: every anchor heard ten times
+    assert (t.mag_n == 10).all()
+    np.testing.assert_allclose(np.nanmean(t.rssi_samples, axis=2), t.rssi_mean, atol=0.051)
+
+
+def test_an_anchor_that_is_not_there_is_reported_missing(tmp_path):
+    scn = load_scenario("room")
+    write_plan(tmp_path / "plan.csv", grid_plan(scn)[:3])
+    cfg = {"anchors": [1, 2, 3, 4, 5, 9]}  # anchor 9 does not exist in the world
+    with SimBoard(scn, seed=0, config=cfg) as board:
+        collect(
+            board.port,
+            tmp_path / "plan.csv",
+            tmp_path / "s.sqlite",
+            "r",
+            board.robot_url,
+            timeout_ms=800,
+            progress=False,
+        )
+    with Store.open(tmp_path / "s.sqlite", create=False) as st:
+        t = st.load_survey("r")
+    j = t.anchor_ids.index(9)
+    assert (t.rssi_n[:, j] == 0).all() and np.isnan(t.rssi_mean[:, j]).all()
+    assert np.isfinite(np.delete(t.rssi_mean, j, axis=1)).all()
+
+
+def test_a_killed_collector_resumes_without_losing_or_repeating_a_point(tmp_path):
+    scn = load_scenario("lab")
+    points = grid_plan(scn)[:40]
+    write_plan(tmp_path / "plan.csv", points)
+    db = tmp_path / "s.sqlite"
+    with SimBoard(scn, seed=1) as board:
+        cmd = [
+            sys.executable,
+            "-m",
+            "magfuse",
+            "collect",
+            "--port",
+            board.port,
+            "--plan",
+            str(tmp_path / "plan.csv"),
+            "--db",
+            str(db),
+            "--robot",
+            board.robot_url,
+            "--no-progress",
+        ]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 60
+        stored = 0
+        while time.monotonic() < deadline and stored < 8:
+            time.sleep(0.05)
+            try:  # the collector may be between creating the file and writing its schema
+                with Store.open(db, create=False) as st:
+                    stored = len(st.done_seqs(st.surveys()[0].id)) if st.surveys() else 0
+            except StoreError:
+                pass
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        assert 8 <= stored < 40, "the collector should have been killed mid-survey"
+        rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert rerun.returncode == 0, rerun.stderr
+        assert "already stored" in rerun.stdout
+    with Store.open(db, create=False) as st:
+        t = st.load_survey("plan")
+    assert sorted(t.seq.tolist()) == list(range(40))
+    assert np.isfinite(t.mag_ut).all()
+
+
+def test_a_port_that_does_not_exist_is_one_sentence_and_the_store_untouched(tmp_path, capsys):
+    write_plan(tmp_path / "plan.csv", grid_plan(load_scenario("room"))[:3])
+    rc = main(
+        [
+            "collect",
+            "--port",
+            str(tmp_path / "ttyNONE"),
+            "--plan",
+            str(tmp_path / "plan.csv"),
+            "--db",
+            str(tmp_path / "s.sqlite"),
+            "--no-progress",
+        ]
+    )
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("magfuse: error: cannot open serial port") and "\n" not in err
+    assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_board_that_never_says_hello(tmp_path, capsys):
+    write_plan(tmp_path / "plan.csv", grid_plan(load_scenario("room"))[:3])
+    silent = [sys.executable, "-c", "import sys; sys.stdin.buffer.read()"]
+    with PtyBridge(silent) as b:
+        rc = main(
+            [
+                "collect",
+                "--port",
+                b.port,
+                "--plan",
+                str(tmp_path / "plan.csv"),
+                "--db",
+                str(tmp_path / "s.sqlite"),
+                "--no-progress",
+            ]
+        )
+    assert rc == 2
+    assert "no board said HELLO" in capsys.readouterr().err
+    assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_board_of_another_protocol_version_is_refused(tmp_path, capsys):
+    write_plan(tmp_path / "plan.csv", grid_plan(load_scenario("room"))[:3])
+    hello = wire.pack(
+        wire.HELLO, {"fw_version": "future", "role": "mobile", "board_id": 7, "mac": b"\x02" * 6}
+    )
+    frame = wire.frame_bytes(wire.HELLO, 0, hello, version=2)
+    script = f"import sys, time\nsys.stdout.buffer.write({frame!r}); sys.stdout.flush(); time.sleep(10)"
+    with PtyBridge([sys.executable, "-c", script]) as b:
+        rc = main(
+            [
+                "collect",
+                "--port",
+                b.port,
+                "--plan",
+                str(tmp_path / "plan.csv"),
+                "--db",
+                str(tmp_path / "s.sqlite"),
+                "--no-progress",
+            ]
+        )
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "version" in err and "2" in err
+    assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_plan_with_bad_rows_is_refused_before_anything_is_opened(tmp_path, capsys):
+    (tmp_path / "plan.csv").write_text("seq,kind,x,y\n0,grid,0.2,0.2\n1,grid,zero,0.4\n")
+    rc = main(
+        [
+            "collect",
+            "--port",
+            "/dev/null-port",
+            "--plan",
+            str(tmp_path / "plan.csv"),
+            "--db",
+            str(tmp_path / "s.sqlite"),
+            "--no-progress",
+        ]
+    )
+    assert rc == 2
+    assert "line 3" in capsys.readouterr().err
+    assert not (tmp_path / "s.sqlite").exists()
