@@ -1,0 +1,145 @@
+"""The int8 position model: read a model artifact (docs/model-format.md) and run it, on the board and the host.
+
+    model = mlpq.load("model.mfq")                     # checks magic, version and CRC
+    model.check(board_anchors, has_mag=True)           # ValueError naming any mismatch with the board
+    x, y = model.predict(features.vector(model.feature_set, rssi, mag))
+
+The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
+int16 inputs (127 * 258 steps over [-1, 1]), int8 weights with one scale per neuron, int32 accumulators,
+tanh from an int16 table, and the few float products in double precision wherever they run (CPython and
+the unix port compute bit for bit the same; the ESP32's single-precision floats can move a rounding step).
+The same file runs under CPython, which makes it the host's int8 reference.
+"""
+
+import struct
+from binascii import crc32
+
+MAGIC = b"MFQM"
+VERSION = 1
+Q_IN = 32767  # inputs in [-1, 1] -> int16
+Q_H = 32767  # tanh table values in [-1, 1] -> int16
+
+
+def _round(v):
+    """Round half away from zero, identically in both interpreters."""
+    return int(v + 0.5) if v >= 0 else -int(0.5 - v)
+
+
+class Reader:
+    def __init__(self, buf):
+        self.buf = buf
+        self.o = 0
+
+    def take(self, fmt):
+        v = struct.unpack_from(fmt, self.buf, self.o)
+        self.o += struct.calcsize(fmt)
+        return v
+
+    def one(self, fmt):
+        return self.take(fmt)[0]
+
+    def array(self, code, n):
+        size = {"b": 1, "B": 1, "h": 2, "i": 4, "f": 4}[code]
+        v = struct.unpack_from("<" + code * n, self.buf, self.o) if n else ()
+        self.o += size * n
+        return list(v)
+
+
+class Model:
+    """A parsed artifact: see docs/model-format.md for the fields."""
+
+    def __init__(self, buf):
+        if len(buf) < 12 or bytes(buf[:4]) != MAGIC:
+            raise ValueError("not a magfuse model artifact (bad magic)")
+        (stored,) = struct.unpack_from("<I", buf, len(buf) - 4)
+        if crc32(memoryview(buf)[:-4]) & 0xFFFFFFFF != stored:
+            raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
+        r = Reader(buf)
+        r.o = 4
+        self.version = r.one("<B")
+        if self.version != VERSION:
+            raise ValueError(
+                "model artifact version " + str(self.version) + "; this firmware reads " + str(VERSION)
+            )
+        n = r.one("<B")
+        self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
+        na = r.one("<B")
+        self.anchor_ids = r.array("B", na)
+        self.floor_dbm = r.one("<f")
+        d, h = r.take("<BH")
+        self.d, self.h = d, h
+        self.in_a = r.array("f", d)
+        self.in_c = r.array("f", d)
+        self.w1_raw = bytes(buf[r.o : r.o + h * d])  # the fast path reads the weights in place
+        self.w1 = r.array("b", h * d)
+        self.b1 = r.array("i", h)
+        self.r1 = r.array("f", h)
+        lut_n = r.one("<H")
+        self.lut = r.array("h", lut_n)
+        self.w2_raw = bytes(buf[r.o : r.o + 2 * h])
+        self.w2 = r.array("b", 2 * h)
+        self.b2 = r.array("i", 2)
+        self.r2 = r.array("f", 2)
+        self.c2 = r.array("f", 2)
+        self.cov = r.array("f", 3)
+        if r.o != len(buf) - 4:
+            raise ValueError("model artifact has " + str(len(buf) - 4 - r.o) + " unexpected bytes")
+
+    def check(self, anchor_ids, has_mag):
+        """Refuse a model the board cannot feed: other anchors, or a magnetic feature set without a sensor."""
+        if list(anchor_ids) != self.anchor_ids:
+            raise ValueError(
+                "model is for anchors " + str(self.anchor_ids) + ", the board has " + str(list(anchor_ids))
+            )
+        if self.feature_set != "rssi" and not has_mag:
+            raise ValueError("model uses '" + self.feature_set + "' but the board has no magnetometer")
+
+    def quantize(self, vec):
+        """Raw feature vector -> int16 inputs."""
+        q = []
+        for i in range(self.d):
+            z = self.in_a[i] * vec[i] + self.in_c[i]
+            z = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
+            q.append(_round(z * Q_IN))
+        return q
+
+    def hidden(self, q):
+        """int16 inputs -> int16 tanh activations of the hidden layer."""
+        d, w1, lut = self.d, self.w1, self.lut
+        top = len(lut) - 1
+        out = []
+        for j in range(self.h):
+            acc = self.b1[j]
+            base = j * d
+            for i in range(d):
+                acc += w1[base + i] * q[i]
+            k = _round(acc * self.r1[j])
+            if k >= 0:
+                out.append(lut[k if k < top else top])
+            else:
+                out.append(-lut[-k if -k < top else top])
+        return out
+
+    def outputs(self, a):
+        """int16 activations -> the two int32 output accumulators."""
+        h, w2 = self.h, self.w2
+        acc = []
+        for o in range(2):
+            s = self.b2[o]
+            base = o * h
+            for j in range(h):
+                s += w2[base + j] * a[j]
+            acc.append(s)
+        return acc
+
+    def position(self, acc):
+        return acc[0] * self.r2[0] + self.c2[0], acc[1] * self.r2[1] + self.c2[1]
+
+    def predict(self, vec):
+        """(x, y) in metres for one raw feature vector."""
+        return self.position(self.outputs(self.hidden(self.quantize(vec))))
+
+
+def load(path):
+    with open(path, "rb") as f:
+        return Model(f.read())

@@ -1,0 +1,66 @@
+"""The int8 model's fast path: the dot products in viper, the rest as in mlpq (MicroPython only).
+
+    model = mlpq_fast.FastModel(open("model.mfq", "rb").read())   # same results as mlpq.Model, faster
+
+Viper reads ptr8/ptr16 unsigned, so signs are restored by hand (portable across the ESP32's 32-bit and the
+unix port's 64-bit words). tools/bench_infer.py measures it against the plain path.
+"""
+
+from array import array
+
+import micropython
+import mlpq
+
+
+@micropython.viper
+def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):  # noqa: F821 - viper pointer types
+    """acc[j] += sum_i w[j * n_in + i] * q[i] for every output j: int8 x int16 into int32."""
+    j = 0
+    while j < n_out:
+        s = 0
+        base = j * n_in
+        i = 0
+        while i < n_in:
+            wv = int(w[base + i])
+            if wv > 127:
+                wv -= 256
+            qv = int(q[i])
+            if qv > 32767:
+                qv -= 65536
+            s += wv * qv
+            i += 1
+        acc[j] = int(acc[j]) + s
+        j += 1
+
+
+class FastModel(mlpq.Model):
+    def __init__(self, buf):
+        super().__init__(buf)
+        self._q = array("h", [0] * self.d)
+        self._a = array("h", [0] * self.h)
+        self._acc1 = array("i", [0] * self.h)
+        self._acc2 = array("i", [0, 0])
+
+    def hidden(self, q):
+        for i in range(self.d):
+            self._q[i] = q[i]
+        acc = self._acc1
+        for j in range(self.h):
+            acc[j] = self.b1[j]
+        _layer(self.w1_raw, self._q, self.d, self.h, acc)  # pyright: ignore[reportArgumentType]
+        lut, r1 = self.lut, self.r1
+        top = len(lut) - 1
+        out = self._a
+        for j in range(self.h):
+            k = mlpq._round(int(acc[j]) * r1[j])
+            if k >= 0:
+                out[j] = lut[k if k < top else top]
+            else:
+                out[j] = -lut[-k if -k < top else top]
+        return out
+
+    def outputs(self, a):
+        acc = self._acc2
+        acc[0], acc[1] = self.b2[0], self.b2[1]
+        _layer(self.w2_raw, a, self.h, 2, acc)  # pyright: ignore[reportArgumentType]
+        return [int(acc[0]), int(acc[1])]

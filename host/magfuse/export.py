@@ -1,0 +1,211 @@
+"""Export a trained model: the int8 artifact the board loads (docs/model-format.md), or a float ONNX graph.
+
+    magfuse export --model model.json --format int8 --out model.mfq
+    magfuse export --model model.json --format onnx --out model.onnx
+
+Both take the raw feature vector of magfuse.fw.features.vector (RSSI in anchor order with the floor for
+anchors not heard, then the magnetic part) and include the input scaling and the output de-scaling, so
+their output is metres.
+"""
+
+from __future__ import annotations
+
+import argparse
+import struct
+from binascii import crc32
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from magfuse.atomic import atomic_write
+from magfuse.errors import UserError
+from magfuse.fw import mlpq
+
+LUT_Q = 8  # tanh table step 1/256
+LUT_MAX = 6.0  # tanh(6) = 0.99998: beyond it the table saturates
+IN_RANGE = 2.0  # scaled inputs are represented over [-2, 2], room for test points beyond the training range
+
+
+@dataclass
+class FloatMLP:
+    """The float model as trained: raw inputs -> [-1, 1] -> tanh layer -> linear layer -> metres."""
+
+    feature_set: str
+    anchor_ids: list
+    floor_dbm: float
+    in_lo: np.ndarray  # (D,) training minima of the raw inputs
+    in_hi: np.ndarray
+    w1: np.ndarray  # (H, D)
+    b1: np.ndarray  # (H,)
+    w2: np.ndarray  # (2, H)
+    b2: np.ndarray  # (2,)
+    y_lo: np.ndarray  # (2,) training minima of the targets
+    y_hi: np.ndarray
+    cov: np.ndarray  # (3,) xx, xy, yy of the position error, m^2
+
+    def input_affine(self):
+        span = self.in_hi - self.in_lo
+        a = np.where(span > 0, 2.0 / np.where(span > 0, span, 1.0), 0.0)
+        return a, np.where(span > 0, -a * self.in_lo - 1.0, 0.0)
+
+    def output_affine(self):
+        return (self.y_hi - self.y_lo) / 2.0, (self.y_hi + self.y_lo) / 2.0
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        a, c = self.input_affine()
+        h = np.tanh((x * a + c) @ self.w1.T + self.b1)
+        ya, yc = self.output_affine()
+        return (h @ self.w2.T + self.b2) * ya + yc
+
+
+def from_bundle(b: dict, model, scaler) -> FloatMLP:
+    """The FloatMLP of a bundle written by `magfuse train` (its model must be a one-hidden-layer MLP)."""
+    w = model.weights()
+    cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
+    return FloatMLP(
+        b["feature_set"],
+        list(b["anchor_ids"]),
+        float(b["floor_dbm"]),
+        scaler.lo,
+        scaler.hi,
+        np.asarray(w["w1"]),
+        np.asarray(w["b1"]),
+        np.asarray(w["w2"]),
+        np.asarray(w["b2"]),
+        np.asarray(w["y_lo"]),
+        np.asarray(w["y_hi"]),
+        np.asarray(cov, dtype=float),
+    )
+
+
+def _f32(v) -> np.ndarray:
+    return np.asarray(v, dtype="<f4")
+
+
+def int8_artifact(m: FloatMLP) -> bytes:
+    """Quantise: per-neuron int8 weights, int32 biases, int16 activations, an int16 tanh table, and a CRC."""
+    h, d = m.w1.shape
+    if d > 255 or h > 65535 or len(m.anchor_ids) > 255:
+        raise UserError(f"a {d}-input, {h}-hidden model is larger than the artifact format holds")
+    a, c = m.input_affine()
+    in_a, in_c = _f32(a / IN_RANGE), _f32(c / IN_RANGE)
+    s1 = np.max(np.abs(m.w1), axis=1) / 127.0
+    s1 = np.where(s1 > 0, s1, 1.0)
+    w1q = np.round(m.w1 / s1[:, None]).astype(np.int8)
+    unit1 = s1 * IN_RANGE / mlpq.Q_IN  # real value of one accumulator step of neuron j
+    b1q = np.round(m.b1 / unit1).astype(np.int64)
+    r1 = _f32(unit1 * (1 << LUT_Q))
+    lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
+        "<i2"
+    )
+    s2 = np.max(np.abs(m.w2), axis=1) / 127.0
+    s2 = np.where(s2 > 0, s2, 1.0)
+    w2q = np.round(m.w2 / s2[:, None]).astype(np.int8)
+    unit2 = s2 / mlpq.Q_H
+    b2q = np.round(m.b2 / unit2).astype(np.int64)
+    ya, yc = m.output_affine()
+    r2, c2 = _f32(ya * unit2), _f32(yc)
+    if np.abs(b1q).max(initial=0) >= 2**31 or np.abs(b2q).max() >= 2**31:
+        raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
+    name = m.feature_set.encode()
+    out = bytearray(mlpq.MAGIC)
+    out += struct.pack("<BB", mlpq.VERSION, len(name)) + name
+    out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
+    out += struct.pack("<fBH", m.floor_dbm, d, h)
+    out += in_a.tobytes() + in_c.tobytes() + w1q.tobytes() + b1q.astype("<i4").tobytes() + r1.tobytes()
+    out += struct.pack("<H", len(lut)) + lut.tobytes()
+    out += w2q.tobytes() + b2q.astype("<i4").tobytes() + r2.tobytes() + c2.tobytes() + _f32(m.cov).tobytes()
+    out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
+    return bytes(out)
+
+
+def int8_predict(artifact: bytes, x: np.ndarray) -> np.ndarray:
+    """The host's int8 reference: the firmware's own code (magfuse.fw.mlpq) on every row."""
+    model = mlpq.Model(artifact)
+    return np.array([model.predict([float(v) for v in row]) for row in x])
+
+
+def onnx_model(m: FloatMLP):
+    """A float ONNX graph from the weights (skl2onnx mis-shapes two-output MLPs): scaling, MLP, de-scaling."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    a, c = m.input_affine()
+    ya, yc = m.output_affine()
+    inits = [
+        numpy_helper.from_array(np.asarray(v, dtype=np.float32), name)
+        for name, v in (
+            ("in_a", a),
+            ("in_c", c),
+            ("w1t", m.w1.T),
+            ("b1", m.b1),
+            ("w2t", m.w2.T),
+            ("b2", m.b2),
+            ("out_a", ya),
+            ("out_c", yc),
+        )
+    ]
+    nodes = [
+        helper.make_node("Mul", ["features", "in_a"], ["za"]),
+        helper.make_node("Add", ["za", "in_c"], ["z"]),
+        helper.make_node("MatMul", ["z", "w1t"], ["u"]),
+        helper.make_node("Add", ["u", "b1"], ["ub"]),
+        helper.make_node("Tanh", ["ub"], ["h"]),
+        helper.make_node("MatMul", ["h", "w2t"], ["o"]),
+        helper.make_node("Add", ["o", "b2"], ["ob"]),
+        helper.make_node("Mul", ["ob", "out_a"], ["oa"]),
+        helper.make_node("Add", ["oa", "out_c"], ["position"]),
+    ]
+    d = m.w1.shape[1]
+    graph = helper.make_graph(
+        nodes,
+        "magfuse_mlp",
+        [helper.make_tensor_value_info("features", TensorProto.FLOAT, [None, d])],
+        [helper.make_tensor_value_info("position", TensorProto.FLOAT, [None, 2])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)], producer_name="magfuse")
+    model.ir_version = 8
+    meta = {
+        "feature_set": m.feature_set,
+        "anchor_ids": ",".join(str(i) for i in m.anchor_ids),
+        "floor_dbm": repr(m.floor_dbm),
+        "units": "input: raw feature vector; output: x, y in metres",
+    }
+    for k, v in meta.items():
+        model.metadata_props.add(key=k, value=v)
+    onnx.checker.check_model(model)
+    return model
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="export a trained model as the board's int8 artifact or as ONNX",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Examples:\n  magfuse export --model model.json --format int8 --out model.mfq\n"
+        "  magfuse export --model model.json --format onnx --out model.onnx",
+    )
+    p.add_argument("--model", required=True, type=Path, help="a bundle written by magfuse train")
+    p.add_argument("--format", required=True, choices=("int8", "onnx"))
+    p.add_argument("--out", required=True, type=Path)
+    p.set_defaults(func=_export)
+
+
+def _export(args) -> int:
+    from magfuse.evaluate import load_bundle
+
+    b, model, scaler = load_bundle(args.model)
+    if not hasattr(model, "weights"):
+        raise UserError(f"{args.model} holds a {b['method']} model; only MLPs export")
+    fm = from_bundle(b, model, scaler)
+    if args.format == "int8":
+        data = int8_artifact(fm)
+    else:
+        data = onnx_model(fm).SerializeToString()
+    with atomic_write(args.out, "wb") as f:
+        f.write(data)
+    h, d = fm.w1.shape
+    print(f"wrote {args.out}: {args.format}, {d} inputs ({fm.feature_set}), {h} hidden, {len(data)} bytes")
+    return 0

@@ -1,0 +1,97 @@
+"""Export: the board's int8 model computes what the host computes; ONNX equals the float model; bad
+artifacts are refused."""
+
+from __future__ import annotations
+
+import json
+import struct
+from binascii import unhexlify
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+from conftest import ROOT, VECTORS
+
+from magfuse.export import FloatMLP, int8_artifact, int8_predict, onnx_model
+from magfuse.fw import mlpq
+
+
+def _model(seed=0, d=8, h=20):
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(-95, -40, (200, 5)), rng.normal(0, 10, (200, d - 5))])
+    m = FloatMLP(
+        "rssi+bxbybz",
+        [1, 2, 3, 4, 5],
+        -100.0,
+        x.min(0),
+        x.max(0),
+        rng.normal(0, 0.5, (h, d)),
+        rng.normal(0, 0.3, h),
+        rng.normal(0, 0.2, (2, h)),
+        rng.normal(0, 0.1, 2),
+        np.array([0.2, 0.2]),
+        np.array([11.8, 7.8]),
+        np.array([0.3, 0.0, 0.2]),
+    )
+    return m, x
+
+
+def test_onnx_output_equals_the_float_model():
+    m, x = _model()
+    sess = ort.InferenceSession(onnx_model(m).SerializeToString())
+    out = sess.run(None, {"features": x.astype(np.float32)})[0]
+    assert out.shape == (len(x), 2)
+    assert np.abs(out - m.predict(x)).max() < 1e-5
+
+
+def test_int8_follows_the_float_model_closely():
+    m, x = _model()
+    err = np.hypot(*(int8_predict(int8_artifact(m), x) - m.predict(x)).T)
+    assert err.max() < 0.15 and err.mean() < 0.05  # metres; tools/bench_infer.py measures trained models
+
+
+def test_the_vectors_are_what_the_code_produces():
+    data = json.loads((VECTORS / "mlpq.json").read_text())
+    model = mlpq.Model(unhexlify(data["artifact_hex"]))
+    for v in data["vectors"]:
+        assert model.outputs(model.hidden(model.quantize(v["x"]))) == v["acc"]
+
+
+def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
+    proc = run_micropython(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
+    out = proc.stdout.decode()
+    assert proc.returncode == 0, out + proc.stderr.decode()
+    assert "80 passed, 0 failed" in out  # 40 vectors, plain and viper
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda b: b[:-9], "CRC mismatch"),
+        (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "CRC mismatch"),
+        (lambda b: b"XXXX" + b[4:], "bad magic"),
+        (lambda b: _recrc(b[:4] + b"\x02" + b[5:]), "version 2"),
+        (lambda b: _recrc(b[:-4] + b"\x00\x00"), "unexpected bytes"),
+    ],
+)
+def test_a_damaged_artifact_is_refused(damage, message):
+    m, _ = _model()
+    with pytest.raises(ValueError, match=message):
+        mlpq.Model(damage(int8_artifact(m)))
+
+
+def test_a_model_the_board_cannot_feed_is_refused():
+    m, _ = _model()
+    model = mlpq.Model(int8_artifact(m))
+    model.check([1, 2, 3, 4, 5], has_mag=True)
+    with pytest.raises(ValueError, match=r"for anchors \[1, 2, 3, 4, 5\], the board has \[1, 2, 3\]"):
+        model.check([1, 2, 3], has_mag=True)
+    with pytest.raises(ValueError, match="no magnetometer"):
+        model.check([1, 2, 3, 4, 5], has_mag=False)
+
+
+def _recrc(b: bytes) -> bytes:
+    from binascii import crc32
+
+    body = b[:-4]
+    return body + struct.pack("<I", crc32(body) & 0xFFFFFFFF)

@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Write tests/vectors/mlpq.json: an int8 artifact, raw feature vectors and the int8 reference's outputs.
+
+The artifact is quantised from a seeded random network; the expected outputs come from the firmware's own
+mlpq module under CPython. Tests check the same vectors under the MicroPython unix port (plain and viper).
+Usage: python tools/gen_mlpq_vectors.py [--check]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from magfuse.export import FloatMLP, int8_artifact
+from magfuse.fw import mlpq
+
+OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "mlpq.json"
+
+
+def build() -> dict:
+    rng = np.random.default_rng(20261214)
+    d, h = 8, 24
+    x = np.column_stack([np.round(rng.uniform(-97, -35, (40, 5))), rng.normal([8, -14, -43], 9, (40, 3))])
+    x[3, 1] = -100.0  # an anchor not heard
+    x[7] = x[7] * 1.8  # outside the training range: inputs clamp
+    m = FloatMLP(
+        "rssi+bxbybz",
+        [1, 2, 3, 4, 5],
+        -100.0,
+        x[:30].min(0),
+        x[:30].max(0),
+        rng.normal(0, 0.6, (h, d)),
+        rng.normal(0, 0.4, h),
+        rng.normal(0, 0.3, (2, h)),
+        rng.normal(0, 0.1, 2),
+        np.array([0.2, 0.2]),
+        np.array([11.8, 7.8]),
+        np.array([0.4, 0.05, 0.3]),
+    )
+    art = int8_artifact(m)
+    model = mlpq.Model(art)
+    rows = [[round(float(v), 6) for v in r] for r in x]
+    out = []
+    for r in rows:
+        acc = model.outputs(model.hidden(model.quantize(r)))
+        out.append({"x": r, "acc": acc, "pos": list(model.position(acc))})
+    return {"artifact_hex": art.hex(), "vectors": out}
+
+
+def main() -> int:
+    data = build()
+    text = json.dumps(data, indent=1) + "\n"
+    if "--check" in sys.argv:
+        if OUT.read_text() != text:
+            print(f"{OUT.name} differs from what the code produces now; regenerate it")
+            return 1
+        print(f"{OUT.name} is up to date")
+        return 0
+    OUT.write_text(text)
+    print(f"wrote {OUT} ({len(data['vectors'])} vectors, artifact {len(data['artifact_hex']) // 2} bytes)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
