@@ -5,13 +5,14 @@
     x, y = model.predict(features.vector(model.feature_set, rssi, mag))
 
 The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
-int16 inputs (127 * 258 steps over [-1, 1]), int8 weights with one scale per neuron, int32 accumulators,
-tanh from an int16 table, and the few float products in double precision wherever they run (CPython and
+int16 inputs, int8 hidden weights with one scale per neuron, the output layer as two int8 planes (coarse +
+fine), int32 accumulators, tanh from an int16 table, and the few float products in double precision wherever they run (CPython and
 the unix port compute bit for bit the same; the ESP32's single-precision floats can move a rounding step).
 The same file runs under CPython, which makes it the host's int8 reference.
 """
 
 import struct
+from array import array
 from binascii import crc32
 
 MAGIC = b"MFQM"
@@ -39,10 +40,15 @@ class Reader:
         return self.take(fmt)[0]
 
     def array(self, code, n):
+        """n values as a compact array (2 bytes per int16 on the board, not a list of objects)."""
         size = {"b": 1, "B": 1, "h": 2, "i": 4, "f": 4}[code]
-        v = struct.unpack_from("<" + code * n, self.buf, self.o) if n else ()
+        v = array(code)
+        for k in range(0, n, 64):  # in slices, so loading never needs one large temporary tuple
+            m = min(64, n - k)
+            for e in struct.unpack_from("<" + code * m, self.buf, self.o + size * k):
+                v.append(e)
         self.o += size * n
-        return list(v)
+        return v
 
 
 class Model:
@@ -64,7 +70,7 @@ class Model:
         n = r.one("<B")
         self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
         na = r.one("<B")
-        self.anchor_ids = r.array("B", na)
+        self.anchor_ids = list(r.array("B", na))
         self.floor_dbm = r.one("<f")
         d, h = r.take("<BH")
         self.d, self.h = d, h
@@ -76,8 +82,9 @@ class Model:
         self.r1 = r.array("f", h)
         lut_n = r.one("<H")
         self.lut = r.array("h", lut_n)
-        self.w2_raw = bytes(buf[r.o : r.o + 2 * h])
+        self.w2_raw = bytes(buf[r.o : r.o + 4 * h])  # hi plane (2 x H), then lo plane (2 x H)
         self.w2 = r.array("b", 2 * h)
+        self.w2_lo = r.array("b", 2 * h)
         self.b2 = r.array("i", 2)
         self.r2 = r.array("f", 2)
         self.c2 = r.array("f", 2)
@@ -121,15 +128,19 @@ class Model:
         return out
 
     def outputs(self, a):
-        """int16 activations -> the two int32 output accumulators."""
-        h, w2 = self.h, self.w2
+        """int16 activations -> the two outputs in 1/128 accumulator steps: (b2 + hi . a) * 128 + lo . a.
+
+        Each plane's dot product fits an int32 accumulator; the combination is a Python int."""
+        h, hi, lo = self.h, self.w2, self.w2_lo
         acc = []
         for o in range(2):
-            s = self.b2[o]
+            s_hi = self.b2[o]
+            s_lo = 0
             base = o * h
             for j in range(h):
-                s += w2[base + j] * a[j]
-            acc.append(s)
+                s_hi += hi[base + j] * a[j]
+                s_lo += lo[base + j] * a[j]
+            acc.append(s_hi * 128 + s_lo)
         return acc
 
     def position(self, acc):

@@ -39,7 +39,7 @@ class FastModel(mlpq.Model):
         self._q = array("h", [0] * self.d)
         self._a = array("h", [0] * self.h)
         self._acc1 = array("i", [0] * self.h)
-        self._acc2 = array("i", [0, 0])
+        self._acc2 = array("i", [0, 0, 0, 0])
 
     def hidden(self, q):
         for i in range(self.d):
@@ -60,7 +60,7 @@ class FastModel(mlpq.Model):
         return out
 
     def outputs(self, a):
-        acc = self._acc2
-        acc[0], acc[1] = self.b2[0], self.b2[1]
-        _layer(self.w2_raw, a, self.h, 2, acc)  # pyright: ignore[reportArgumentType]
-        return [int(acc[0]), int(acc[1])]
+        acc = self._acc2  # hi x, hi y, lo x, lo y: the w2_raw planes laid out as four rows
+        acc[0], acc[1], acc[2], acc[3] = self.b2[0], self.b2[1], 0, 0
+        _layer(self.w2_raw, a, self.h, 4, acc)  # pyright: ignore[reportArgumentType]
+        return [int(acc[0]) * 128 + int(acc[2]), int(acc[1]) * 128 + int(acc[3])]

@@ -1,0 +1,148 @@
+#!/usr/bin/env python3
+"""On-device inference: int8 against float, artifact size, speed and heap under the unix port.
+
+Model: the LM-trained MLP on the simulated lab (world seed 0), RSSI + Bx, By, Bz (calibrated), trained on the
+grid with a sweep of hidden sizes --hidden x --restarts (seed 0), exported to the int8 artifact.
+Rows:
+  int8 vs float  position difference on the 20 lab test points and on all 1408 grid points
+  artifact       bytes of the .mfq file, and of the float bundle's weights for comparison
+  speed          microseconds per inference under the MicroPython unix port: plain Python and the viper path,
+                 side by side in one process, with the ratio; and the host's numpy float model per row
+  heap           bytes of MicroPython heap the loaded model holds (gc.mem_free before and after loading)
+  ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
+                 core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
+Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MPY_SCRIPT = r"""
+import gc, json, sys, time
+import mlpq, mlpq_fast
+data = json.load(open(sys.argv[1]))
+art = open(sys.argv[2], "rb").read()
+gc.collect(); free0 = gc.mem_free()
+plain = mlpq.Model(art)
+gc.collect(); heap = free0 - gc.mem_free()
+fast = mlpq_fast.FastModel(art)
+rows = data["x"]
+for name, m in (("plain", plain), ("viper", fast)):
+    t = time.ticks_us()
+    for _ in range(20):
+        for r in rows:
+            m.predict(r)
+    print(name, time.ticks_diff(time.ticks_us(), t) / (20 * len(rows)))
+print("heap", heap)
+print("same", all(plain.predict(r) == fast.predict(r) for r in rows))
+"""
+
+
+def host_mhz() -> float:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        return float(re.search(r"cpu MHz\s*:\s*([\d.]+)", text).group(1))
+    except (OSError, AttributeError):
+        return float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--hidden", default="10,20,30")
+    ap.add_argument("--restarts", type=int, default=3)
+    args = ap.parse_args()
+
+    from magfuse.evaluate import Dataset
+    from magfuse.export import FloatMLP, int8_artifact, int8_predict
+    from magfuse.features import MinMax
+    from magfuse.models import mlp
+    from magfuse.sim import World, load_scenario
+
+    d = Dataset.from_sim(World(load_scenario("lab"), seed=0).paper_survey())
+    x = d.features("rssi+bxbybz")
+    grid, test = d.kind == "grid", d.kind == "test"
+    scaler = MinMax.fit(x[grid])
+    hidden = [int(h) for h in args.hidden.split(",")]
+    res = mlp.sweep(scaler.transform(x[grid]), d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0)
+    m = res.best
+    fm = FloatMLP(
+        "rssi+bxbybz",
+        list(d.anchor_ids),
+        -100.0,
+        scaler.lo,
+        scaler.hi,
+        m.W1,
+        m.b1,
+        m.W2,
+        m.b2,
+        m.y_lo,
+        m.y_hi,
+        np.zeros(3),
+    )
+    art = int8_artifact(fm, x_cal=x[grid])  # calibrated on the training rows only
+    float_bytes = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
+
+    print(
+        f"int8 inference bench: lab (world seed 0), RSSI + Bx, By, Bz, LM MLP hidden {m.hidden} "
+        f"(sweep {hidden} x {args.restarts}, seed 0)\n"
+    )
+    print(f"{'rows':12} {'mean cm':>8} {'p95 cm':>8} {'max cm':>8}   int8 against float, same inputs")
+    for name, rows in (("test (20)", test), ("grid (1408)", grid)):
+        diff = np.hypot(*(int8_predict(art, x[rows]) - fm.predict(x[rows])).T) * 100
+        print(f"{name:12} {diff.mean():8.3f} {np.percentile(diff, 95):8.3f} {diff.max():8.3f}")
+    err_f = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T) * 100
+    err_q = np.hypot(*(int8_predict(art, x[test]) - d.xy[test]).T) * 100
+    print(
+        f"test MAE: float {err_f.mean():.2f} cm, int8 {err_q.mean():.2f} cm (ratio {err_q.mean() / err_f.mean():.4f})"
+    )
+    print(f"\nartifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "x.json").write_text(json.dumps({"x": x[test].tolist()}))
+        (tmp / "m.mfq").write_bytes(art)
+        (tmp / "bench.py").write_text(MPY_SCRIPT)
+        mpy = str(Path(sys.executable).with_name("micropython"))
+        env = {"MICROPYPATH": f"{ROOT / 'firmware' / 'lib'}"}
+        out = subprocess.run(
+            [mpy, str(tmp / "bench.py"), str(tmp / "x.json"), str(tmp / "m.mfq")],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        if out.returncode:
+            raise SystemExit(out.stderr)
+        vals = dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
+    t0 = time.perf_counter()
+    for r in x[test]:
+        fm.predict(r[None, :])
+    numpy_us = (time.perf_counter() - t0) / test.sum() * 1e6
+    plain, viper = float(vals["plain"]), float(vals["viper"])
+    ghz = host_mhz() / 1000
+    print(f"\n{'variant':22} {'us/inference':>12} {'vs plain':>9}")
+    print(f"{'unix port, plain':22} {plain:12.1f} {1.0:9.2f}")
+    print(f"{'unix port, viper':22} {viper:12.1f} {viper / plain:9.2f}   (same outputs: {vals['same']})")
+    print(f"{'host numpy float':22} {numpy_us:12.1f} {numpy_us / plain:9.2f}")
+    print(f"\nheap held by the loaded model (unix port): {vals['heap']} bytes")
+    factor = ghz / 0.24 * 2
+    print(
+        f"ESP32 estimate at 240 MHz: plain {plain * factor / 1000:.1f} ms, viper {viper * factor / 1000:.1f} ms per "
+        f"inference (unix-port time x {ghz:.2f} GHz / 0.24 GHz x 2; an estimate, not a measurement)"
+    )
+
+
+if __name__ == "__main__":
+    main()
