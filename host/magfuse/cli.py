@@ -13,7 +13,16 @@ from magfuse import __version__
 from magfuse.errors import UserError
 
 # Modules that contribute verbs, in the order `magfuse --help` lists them.
-_VERB_MODULES = ("magfuse.plan", "magfuse.collect", "magfuse.store", "magfuse.board", "magfuse.sim.cli")
+_VERB_MODULES = (
+    "magfuse.plan",
+    "magfuse.collect",
+    "magfuse.store",
+    "magfuse.datasets",
+    "magfuse.evaluate",
+    "magfuse.export",
+    "magfuse.board",
+    "magfuse.sim.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,17 +12,22 @@
 Each point is stored in one transaction (WAL journal, synchronous=FULL), so a point is either complete or
 absent, even if the process is killed or the power fails; a re-run asks done_seqs() and carries on. The
 schema's version is the database's PRAGMA user_version; any other version is refused with a clear message.
+
+Points of a third-party dataset (phone scans, no wire message) go in through import_survey / add_points
+as ImportedPoint records, a whole survey in one transaction; magnetometer calibrations of a board are kept
+in the calibrations table (add_calibration, calibrations).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import numbers
 import os
 import sqlite3
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -76,6 +81,8 @@ _SCHEMA = (
         collected_utc TEXT NOT NULL,
         t_ms INTEGER NOT NULL,
         node_seq INTEGER NOT NULL,
+        location TEXT CHECK (location IS NULL OR length(location) > 0),
+        split TEXT CHECK (split IS NULL OR length(split) > 0),
         UNIQUE (survey_id, seq)
     )""",
     """CREATE TABLE rssi (
@@ -86,7 +93,7 @@ _SCHEMA = (
         spread_db REAL,
         PRIMARY KEY (point_id, anchor_id),
         CHECK ((n_heard = 0) = (mean_dbm IS NULL)),
-        CHECK ((n_heard = 0) = (spread_db IS NULL))
+        CHECK (n_heard > 0 OR spread_db IS NULL)
     ) WITHOUT ROWID""",
     """CREATE TABLE rssi_samples (
         point_id INTEGER NOT NULL,
@@ -99,7 +106,7 @@ _SCHEMA = (
     """CREATE TABLE mag (
         point_id INTEGER PRIMARY KEY REFERENCES points(id) ON DELETE CASCADE,
         n_valid INTEGER NOT NULL CHECK (n_valid >= 0),
-        gain_code INTEGER NOT NULL CHECK (gain_code BETWEEN 0 AND 7),
+        gain_code INTEGER CHECK (gain_code BETWEEN 0 AND 7),
         bx_ut REAL,
         by_ut REAL,
         bz_ut REAL,
@@ -111,8 +118,8 @@ _SCHEMA = (
         world_frame INTEGER NOT NULL CHECK (world_frame IN (0, 1)),
         CHECK ((n_valid = 0) = (bx_ut IS NULL)),
         CHECK ((bx_ut IS NULL) = (by_ut IS NULL) AND (bx_ut IS NULL) = (bz_ut IS NULL)),
-        CHECK ((bx_ut IS NULL) = (sx_ut IS NULL) AND (sx_ut IS NULL) = (sy_ut IS NULL)
-               AND (sx_ut IS NULL) = (sz_ut IS NULL))
+        CHECK (bx_ut IS NOT NULL OR sx_ut IS NULL),
+        CHECK ((sx_ut IS NULL) = (sy_ut IS NULL) AND (sx_ut IS NULL) = (sz_ut IS NULL))
     )""",
     """CREATE TABLE mag_samples (
         point_id INTEGER NOT NULL REFERENCES mag(point_id) ON DELETE CASCADE,
@@ -122,6 +129,16 @@ _SCHEMA = (
         z INTEGER NOT NULL,
         PRIMARY KEY (point_id, idx)
     ) WITHOUT ROWID""",
+    """CREATE TABLE calibrations (
+        id INTEGER PRIMARY KEY,
+        board_id TEXT NOT NULL CHECK (length(board_id) > 0),
+        created_utc TEXT NOT NULL,
+        soft_iron TEXT NOT NULL,
+        hard_iron_ut TEXT NOT NULL,
+        soft_iron_inv TEXT NOT NULL,
+        quality TEXT NOT NULL
+    )""",
+    "CREATE INDEX calibrations_board ON calibrations (board_id, created_utc)",
 )
 
 
@@ -151,6 +168,10 @@ class DuplicatePointError(StoreError):
 
 class FingerprintError(StoreError):
     """A FINGERPRINT that is not self-consistent (counts, samples, means) or names an unknown anchor."""
+
+
+class CalibrationError(StoreError):
+    """A magnetometer calibration that cannot be stored: wrong shapes, non-finite values, a singular A."""
 
 
 # ------------------------------------------------------------------------------------------- records
@@ -203,6 +224,9 @@ class SurveyTable:
     mag_overflow: np.ndarray  # (N,) bool
     mag_calibrated: np.ndarray  # (N,) bool: the node applied its calibration before averaging
     mag_world_frame: np.ndarray  # (N,) bool: the node rotated the field into the plan frame
+    location: np.ndarray  # (N,) str: the physical location; a point stored without one gets "p<seq>"
+    has_location: np.ndarray  # (N,) bool: location was stored (False: the made-up per-point label)
+    split: np.ndarray  # (N,) str: the dataset's own split label, "" where none
     rssi_samples: np.ndarray | None = field(
         default=None
     )  # (N, A, S) dBm, NaN-padded; load_survey(samples=True)
@@ -214,6 +238,53 @@ class SurveyTable:
     @property
     def name(self) -> str:
         return self.meta.name
+
+
+@dataclass(frozen=True)
+class ImportedPoint:
+    """A point of a third-party dataset, in store units (dBm, dB, uT), for import_survey and add_points.
+
+    Unlike a FINGERPRINT it carries no wire rounding, no HMC5883L gain and no raw counts: a phone's
+    magnetometer is stored as its mean (and spread, when known) with gain_code NULL. rssi_dbm holds the
+    anchors that were heard; every other anchor of the survey is stored as not heard. Each heard anchor
+    counts rssi_n readings, or len(rssi_samples[id]) when its integer dBm readings are given.
+    """
+
+    seq: int
+    kind: str
+    x: float
+    y: float
+    heading_deg: float | None = None
+    rssi_dbm: Mapping[int, float] = field(default_factory=dict)  # anchor id -> mean dBm, heard ones only
+    rssi_n: int = 1  # readings behind each mean when rssi_samples does not list them
+    rssi_spread_db: Mapping[int, float] | None = None  # anchor id -> spread, dB; None: unknown (NULL)
+    rssi_samples: Mapping[int, Sequence[int]] | None = None  # anchor id -> integer dBm readings
+    mag_ut: tuple[float, float, float] | None = None  # mean field, uT; None: no magnetometer reading
+    mag_n: int = 1  # readings behind mag_ut
+    mag_spread_ut: tuple[float, float, float] | None = None  # None: unknown (NULL)
+    t_ms: int = 0  # how long the point was sampled, ms (0: a single scan, or unknown)
+    location: str | None = None
+    split: str | None = None
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A stored magnetometer calibration of one board: eq. 1, B = A m + b (B measured, m the true field).
+
+    The board corrects a reading with m = A_inv (B - b); apply() does the same on the host.
+    """
+
+    id: int
+    board_id: str
+    created_utc: str
+    A: np.ndarray  # (3, 3) soft iron
+    b: np.ndarray  # (3,) hard iron, uT
+    A_inv: np.ndarray  # (3, 3) the inverse of A, used on the board
+    quality: dict
+
+    def apply(self, b_ut) -> np.ndarray:
+        """The corrected field m = A_inv (B - b) for readings B of shape (..., 3), uT."""
+        return (np.asarray(b_ut, dtype=float) - self.b) @ self.A_inv.T
 
 
 # --------------------------------------------------------------------------------------------- store
@@ -252,23 +323,7 @@ class Store:
         meta: any of META_FIELDS. A different plan, anchor list or board_id under an existing name is a
         SurveyMismatchError; other meta of an existing survey is kept as first written.
         """
-        unknown = set(meta) - set(META_FIELDS)
-        if unknown:
-            raise TypeError(f"unknown survey fields {sorted(unknown)}; known: {', '.join(META_FIELDS)}")
-        if not isinstance(name, str) or not name.strip():
-            raise StoreError("a survey needs a non-empty name")
-        if not (
-            isinstance(plan_sha256, str)
-            and len(plan_sha256) == 64
-            and all(c in "0123456789abcdef" for c in plan_sha256)
-        ):
-            raise ValueError(f"plan_sha256 must be 64 lower-case hex digits, not {plan_sha256!r}")
-        rows = [_anchor_row(a) for a in anchors]
-        ids = [r[0] for r in rows]
-        if not rows:
-            raise StoreError(f"survey '{name}' needs at least one anchor")
-        if len(set(ids)) != len(ids):
-            raise StoreError(f"survey '{name}' lists an anchor twice: {ids}")
+        rows = _survey_rows(name, plan_sha256, anchors, meta)
         c = self._conn
         with _transaction(c, self.path):
             old = c.execute(
@@ -278,33 +333,90 @@ class Store:
                 sid, old_sha, old_board = old
                 self._check_resume(name, sid, old_sha, old_board, plan_sha256, rows, meta.get("board_id"))
                 return sid
-            cur = c.execute(
-                "INSERT INTO surveys (name, created_utc, plan_sha256, plan_name, source, site, board_id,"
-                " fw_version, protocol_version, notes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    name,
-                    _utc_now(),
-                    plan_sha256,
-                    *(
-                        meta.get(k)
-                        for k in (
-                            "plan_name",
-                            "source",
-                            "site",
-                            "board_id",
-                            "fw_version",
-                            "protocol_version",
-                            "notes",
-                        )
-                    ),
-                ),
+            return _insert_survey(c, name, plan_sha256, rows, meta)
+
+    def import_survey(
+        self, name: str, plan_sha256: str, anchors: Iterable, points: Iterable[ImportedPoint], **meta
+    ) -> int:
+        """Create survey `name` with all its points (ImportedPoint) in ONE transaction; returns its id.
+
+        For datasets rather than live surveys: every point is checked before anything is written, and a
+        failure (a bad point, a killed process) leaves no trace of the survey. A survey of that name that
+        already exists is a StoreError; nothing is merged into it.
+        """
+        rows = _survey_rows(name, plan_sha256, anchors, meta)
+        anchor_ids = [r[0] for r in rows]
+        decoded = _decode_imported(points, anchor_ids)
+        c = self._conn
+        with _transaction(c, self.path, f"survey '{name}'"):
+            if c.execute("SELECT 1 FROM surveys WHERE name = ?", (name,)).fetchone():
+                raise StoreError(
+                    f"{self.path} already holds a survey named '{name}'; import under another --survey name"
+                )
+            sid = _insert_survey(c, name, plan_sha256, rows, meta)
+            self._insert_imported(sid, decoded)
+        return sid
+
+    def add_points(self, survey_id: int, points: Iterable[ImportedPoint]) -> int:
+        """Store many ImportedPoints in one transaction (all or none); returns how many were stored.
+
+        DuplicatePointError if any seq is stored already or repeats; the survey is then unchanged.
+        """
+        anchor_ids = self._anchor_ids(survey_id)
+        decoded = _decode_imported(points, anchor_ids)
+        with _transaction(self._conn, self.path, f"points of survey {survey_id}"):
+            self._insert_imported(survey_id, decoded)
+        return len(decoded)
+
+    def _insert_imported(self, sid: int, decoded: list[_Imported]) -> None:
+        """Insert checked points inside the caller's transaction."""
+        c = self._conn
+        seqs = [d.point[0] for d in decoded]
+        have = self.done_seqs(sid)
+        seen: set[int] = set()
+        for seq in seqs:
+            if seq in have or seq in seen:
+                raise DuplicatePointError(
+                    f"survey {sid} in {self.path} already holds point seq {seq}; it is not stored twice",
+                    sid,
+                    seq,
+                )
+            seen.add(seq)
+        when = _utc_now()
+        next_id = (c.execute("SELECT coalesce(max(id), 0) FROM points").fetchone()[0]) + 1
+        pts, rssi, samples, mag = [], [], [], []
+        for pid, d in enumerate(decoded, start=next_id):
+            pts.append((pid, sid, *d.point[:5], when, *d.point[5:]))
+            rssi += [(pid, *r) for r in d.rssi]
+            samples += [(pid, *r) for r in d.rssi_samples]
+            if d.mag is not None:
+                mag.append((pid, *d.mag))
+        c.executemany(
+            "INSERT INTO points (id, survey_id, seq, kind, x, y, heading_deg, collected_utc, t_ms, node_seq,"
+            " location, split) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            pts,
+        )
+        c.executemany(
+            "INSERT INTO rssi (point_id, anchor_id, n_heard, mean_dbm, spread_db) VALUES (?, ?, ?, ?, ?)",
+            rssi,
+        )
+        c.executemany("INSERT INTO rssi_samples (point_id, anchor_id, idx, dbm) VALUES (?, ?, ?, ?)", samples)
+        c.executemany(
+            "INSERT INTO mag (point_id, n_valid, gain_code, bx_ut, by_ut, bz_ut, sx_ut, sy_ut, sz_ut, overflow,"
+            " calibrated, world_frame) VALUES (?, ?, NULL, ?, ?, ?, ?, ?, ?, 0, 0, 0)",
+            mag,
+        )
+
+    def _anchor_ids(self, survey_id: int) -> list[int]:
+        ids = [
+            a
+            for (a,) in self._conn.execute(
+                "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (survey_id,)
             )
-            sid = _rowid(cur)
-            c.executemany(
-                "INSERT INTO anchors (survey_id, anchor_id, ordinal, x, y, z) VALUES (?, ?, ?, ?, ?, ?)",
-                [(sid, aid, i, x, y, z) for i, (aid, x, y, z) in enumerate(rows)],
-            )
-            return sid
+        ]
+        if not ids:
+            raise StoreError(f"{self.path} has no survey with id {survey_id}")
+        return ids
 
     def _check_resume(self, name, sid, old_sha, old_board, sha, rows, board) -> None:
         if old_sha != sha:
@@ -387,12 +499,16 @@ class Store:
         fingerprint: Mapping,
         *,
         collected_utc: str | None = None,
+        location: str | None = None,
+        split: str | None = None,
     ) -> int:
         """Store one surveyed point and all its samples in one transaction; returns the point's row id.
 
         fingerprint is the decoded FINGERPRINT message (docs/store.md, "What add_point takes"). Anchors of
         the survey that the fingerprint omits are stored as not heard. DuplicatePointError if seq is
         already stored, FingerprintError if the fingerprint is inconsistent; neither stores anything.
+        location: a label shared by repeated scans of one physical location (None: the point is its own
+        location); split: the dataset's own split label, if any.
         """
         seq = _int(seq, "seq", ValueError)
         if seq < 0:
@@ -401,15 +517,9 @@ class Store:
             raise ValueError(f"kind must be grid or test, not {kind!r}")
         x, y = _finite(x, "x"), _finite(y, "y")
         heading = None if heading_deg is None else _finite(heading_deg, "heading_deg")
+        location, split = _label(location, "location", ValueError), _label(split, "split", ValueError)
         c = self._conn
-        anchor_ids = [
-            a
-            for (a,) in c.execute(
-                "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (survey_id,)
-            )
-        ]
-        if not anchor_ids:
-            raise StoreError(f"{self.path} has no survey with id {survey_id}")
+        anchor_ids = self._anchor_ids(survey_id)
         fp = _decode_fingerprint(fingerprint, anchor_ids, seq)
         when = collected_utc or _utc_now()
         with _transaction(c, self.path, f"point {seq}"):
@@ -421,9 +531,9 @@ class Store:
                 )
             pid = _rowid(
                 c.execute(
-                    "INSERT INTO points (survey_id, seq, kind, x, y, heading_deg, collected_utc, t_ms, node_seq)"
-                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    (survey_id, seq, kind, x, y, heading, when, fp.t_ms, fp.node_seq),
+                    "INSERT INTO points (survey_id, seq, kind, x, y, heading_deg, collected_utc, t_ms, node_seq,"
+                    " location, split) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (survey_id, seq, kind, x, y, heading, when, fp.t_ms, fp.node_seq, location, split),
                 )
             )
             c.executemany(
@@ -457,7 +567,7 @@ class Store:
         ).fetchall()
         col = {a[0]: j for j, a in enumerate(anchors)}
         pts = c.execute(
-            "SELECT id, seq, kind, x, y, heading_deg, t_ms, collected_utc FROM points"
+            "SELECT id, seq, kind, x, y, heading_deg, t_ms, collected_utc, location, split FROM points"
             " WHERE survey_id = ? ORDER BY seq",
             (sid,),
         ).fetchall()
@@ -484,6 +594,9 @@ class Store:
             mag_overflow=np.zeros(n, dtype=bool),
             mag_calibrated=np.zeros(n, dtype=bool),
             mag_world_frame=np.zeros(n, dtype=bool),
+            location=_locations([p[1] for p in pts], [p[8] for p in pts]),
+            has_location=np.array([p[8] is not None for p in pts], dtype=bool),
+            split=np.array(["" if p[9] is None else p[9] for p in pts], dtype=str),
         )
         for pid, aid, nh, mean, spread in c.execute(
             "SELECT r.point_id, r.anchor_id, r.n_heard, r.mean_dbm, r.spread_db FROM rssi r"
@@ -502,7 +615,7 @@ class Store:
             (sid,),
         ):
             i = row[pid]
-            t.mag_n[i], t.mag_gain[i] = nv, gain
+            t.mag_n[i], t.mag_gain[i] = nv, -1 if gain is None else gain
             t.mag_overflow[i], t.mag_calibrated[i], t.mag_world_frame[i] = bool(ovf), bool(cal), bool(wf)
             if bx is not None:
                 t.mag_ut[i] = (bx, by, bz)
@@ -550,6 +663,74 @@ class Store:
                 count += 1
         return count
 
+    # -------------------------------------------------------------------------------- calibrations
+
+    def add_calibration(
+        self, board_id: str, A, b, quality: Mapping, *, created_utc: str | None = None
+    ) -> int:
+        """Store a board's magnetometer calibration (eq. 1: B = A m + b, uT); returns its id.
+
+        A is the 3x3 soft-iron matrix, b the hard-iron offset in uT; the inverse of A, which the board
+        applies (m = A^-1 (B - b)), is computed and stored with them. quality is any JSON-able mapping
+        (fit residuals, sample counts, ...). CalibrationError, and nothing stored, for a non-finite or
+        singular A, a b that is not three numbers, or a quality that is not JSON.
+        """
+
+        def bad(msg: str):
+            return CalibrationError(f"calibration of board {board_id!r}: {msg}")
+
+        if not isinstance(board_id, str) or not board_id.strip():
+            raise CalibrationError(f"a calibration needs a non-empty board id, not {board_id!r}")
+        try:
+            a = np.array(A, dtype=float)
+            off = np.array(b, dtype=float)
+        except (TypeError, ValueError):
+            raise bad("A and b must be numbers") from None
+        if a.shape != (3, 3) or off.shape != (3,):
+            raise bad(f"A must be 3x3 and b three numbers, not shapes {a.shape} and {off.shape}")
+        if not (np.isfinite(a).all() and np.isfinite(off).all()):
+            raise bad("A and b must be finite")
+        if np.linalg.cond(a) > 1e12:
+            raise bad("A is singular, so the board could not invert it")
+        a_inv = np.linalg.inv(a)
+        if not isinstance(quality, Mapping):
+            raise bad(f"quality must be a mapping, not {type(quality).__name__}")
+        try:
+            q = json.dumps(dict(quality), allow_nan=False, default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise bad(f"quality is not JSON ({exc})") from None
+        with _transaction(self._conn, self.path, f"the calibration of board {board_id}"):
+            cur = self._conn.execute(
+                "INSERT INTO calibrations (board_id, created_utc, soft_iron, hard_iron_ut, soft_iron_inv,"
+                " quality) VALUES (?, ?, ?, ?, ?, ?)",
+                (board_id, created_utc or _utc_now(), *(json.dumps(v.tolist()) for v in (a, off, a_inv)), q),
+            )
+            return _rowid(cur)
+
+    def calibrations(self, board_id: str | None = None) -> list[Calibration]:
+        """Stored calibrations, newest first (by created_utc, then id); only board_id's when given."""
+        sql = (
+            "SELECT id, board_id, created_utc, soft_iron, hard_iron_ut, soft_iron_inv, quality"
+            " FROM calibrations"
+        )
+        args: tuple = ()
+        if board_id is not None:
+            sql += " WHERE board_id = ?"
+            args = (board_id,)
+        rows = self._conn.execute(sql + " ORDER BY created_utc DESC, id DESC", args).fetchall()
+        return [
+            Calibration(
+                cid,
+                board,
+                when,
+                np.array(json.loads(a)),
+                np.array(json.loads(off)),
+                np.array(json.loads(a_inv)),
+                json.loads(q),
+            )
+            for cid, board, when, a, off, a_inv, q in rows
+        ]
+
 
 # ------------------------------------------------------------------------------------------- CSV rows
 
@@ -563,8 +744,31 @@ def _cell(v) -> str:
     return str(v)
 
 
+def _label_columns(t: SurveyTable) -> tuple[bool, bool]:
+    """Whether the CSV has a location and a split column: only when some point has a stored label."""
+    return bool(t.has_location.any()), bool((t.split != "").any())
+
+
+def _label_cells(t: SurveyTable, i: int, with_location: bool, with_split: bool) -> list[str]:
+    cells = [str(t.location[i]) if t.has_location[i] else ""] if with_location else []
+    return cells + ([str(t.split[i])] if with_split else [])
+
+
 def _point_rows(t: SurveyTable):
-    yield ["seq", "kind", "x", "y", "heading_deg", *(f"rssi_{a}" for a in t.anchor_ids), "bx", "by", "bz"]
+    wl, ws = _label_columns(t)
+    labels = ["location"] * wl + ["split"] * ws
+    yield [
+        "seq",
+        "kind",
+        "x",
+        "y",
+        "heading_deg",
+        *(f"rssi_{a}" for a in t.anchor_ids),
+        "bx",
+        "by",
+        "bz",
+        *labels,
+    ]
     for i in range(len(t)):
         yield [
             _cell(int(t.seq[i])),
@@ -574,11 +778,13 @@ def _point_rows(t: SurveyTable):
             _cell(t.heading_deg[i]),
             *(_cell(v) for v in t.rssi_mean[i]),
             *(_cell(v) for v in t.mag_ut[i]),
+            *_label_cells(t, i, wl, ws),
         ]
 
 
 def _sample_rows(t: SurveyTable):
     assert t.rssi_samples is not None and t.mag_counts is not None
+    wl, ws = _label_columns(t)
     yield [
         "seq",
         "kind",
@@ -591,6 +797,7 @@ def _sample_rows(t: SurveyTable):
         "mx",
         "my",
         "mz",
+        *(["location"] * wl + ["split"] * ws),
     ]
     for i in range(len(t)):
         k_rssi = int(t.rssi_n[i].max(initial=0))
@@ -609,7 +816,7 @@ def _sample_rows(t: SurveyTable):
                 for j in range(len(t.anchor_ids))
             ]
             counts = [_int_cell(v) for v in t.mag_counts[i, k]] if k < k_mag else ["", "", ""]
-            yield [*head, str(k), *rssi, gain, *counts]
+            yield [*head, str(k), *rssi, gain, *counts, *_label_cells(t, i, wl, ws)]
 
 
 def _int_cell(v) -> str:
@@ -707,6 +914,111 @@ def _decode_fingerprint(fp: Mapping, anchor_ids: list[int], seq: int) -> _Decode
     return _Decoded(node_seq, t_ms, rssi, samples, mag_row, mag_samples)
 
 
+@dataclass
+class _Imported:
+    point: tuple  # (seq, kind, x, y, heading_deg, t_ms, node_seq, location, split)
+    rssi: list[tuple]  # (anchor_id, n_heard, mean_dbm | None, spread_db | None), in survey anchor order
+    rssi_samples: list[tuple]  # (anchor_id, idx, dbm)
+    mag: tuple | None  # (n_valid, bx, by, bz, sx, sy, sz) in uT, spreads None when unknown
+
+
+def _decode_imported(points: Iterable[ImportedPoint], anchor_ids: list[int]) -> list[_Imported]:
+    """Check every ImportedPoint and turn it into rows; the first problem is a FingerprintError."""
+    known = set(anchor_ids)
+    out = []
+    for p in points:
+        if not isinstance(p, ImportedPoint):
+            raise TypeError(
+                f"add_points and import_survey take ImportedPoint records, not {type(p).__name__}"
+            )
+        seq = p.seq
+
+        def bad(msg: str, seq=seq):
+            return FingerprintError(f"imported point {seq}: {msg}")
+
+        seq = _int(seq, "seq", bad)
+        if seq < 0:
+            raise bad("seq must be >= 0")
+        if p.kind not in KINDS:
+            raise bad(f"kind must be grid or test, not {p.kind!r}")
+        x, y = _finite_or(p.x, "x", bad), _finite_or(p.y, "y", bad)
+        heading = None if p.heading_deg is None else _finite_or(p.heading_deg, "heading_deg", bad)
+        t_ms = _int(p.t_ms, "t_ms", bad)
+        if t_ms < 0:
+            raise bad(f"t_ms must be >= 0, not {t_ms}")
+        n_default = _int(p.rssi_n, "rssi_n", bad)
+        if n_default < 1:
+            raise bad(f"rssi_n must be >= 1, not {n_default}")
+        heard = {}
+        for aid, mean in p.rssi_dbm.items():
+            aid = _int(aid, "anchor id", bad)
+            if aid not in known:
+                raise bad(f"anchor {aid} is not one of the survey's anchors {anchor_ids}")
+            heard[aid] = _finite_or(mean, f"anchor {aid} mean RSSI", bad)
+        spreads = {}
+        for aid, v in (p.rssi_spread_db or {}).items():
+            if aid not in heard:
+                raise bad(f"anchor {aid} has a spread but no mean RSSI")
+            spreads[aid] = _finite_or(v, f"anchor {aid} spread", bad)
+            if spreads[aid] < 0:
+                raise bad(f"anchor {aid} has a negative spread {v}")
+        samples, counts = [], {}
+        for aid, dbm in (p.rssi_samples or {}).items():
+            if aid not in heard:
+                raise bad(f"anchor {aid} has samples but no mean RSSI")
+            vals = [_int(v, f"anchor {aid} sample", bad) for v in dbm]
+            if not vals:
+                raise bad(f"anchor {aid} was heard but its sample list is empty")
+            counts[aid] = len(vals)
+            samples += [(aid, i, v) for i, v in enumerate(vals)]
+        rssi = [
+            (aid, counts.get(aid, n_default), heard[aid], spreads.get(aid))
+            if aid in heard
+            else (aid, 0, None, None)
+            for aid in anchor_ids
+        ]
+        mag = None
+        if p.mag_ut is not None:
+            mean = tuple(_finite_or(v, "mag_ut", bad) for v in _vec3(p.mag_ut, "mag_ut", bad))
+            nv = _int(p.mag_n, "mag_n", bad)
+            if nv < 1:
+                raise bad(f"mag_n must be >= 1 with a mean field, not {nv}")
+            if p.mag_spread_ut is None:
+                spread: tuple = (None, None, None)
+            else:
+                spread = tuple(
+                    _finite_or(v, "mag_spread_ut", bad) for v in _vec3(p.mag_spread_ut, "mag_spread_ut", bad)
+                )
+                if min(spread) < 0:
+                    raise bad(f"mag_spread_ut must not be negative, not {p.mag_spread_ut}")
+            mag = (nv, *mean, *spread)
+        elif p.mag_spread_ut is not None:
+            raise bad("mag_spread_ut is given without mag_ut")
+        location = _label(p.location, "location", bad)
+        split = _label(p.split, "split", bad)
+        out.append(_Imported((seq, p.kind, x, y, heading, t_ms, seq, location, split), rssi, samples, mag))
+    return out
+
+
+def _label(v, what: str, bad):
+    """A location or split label: None, or a non-empty string."""
+    if v is None:
+        return None
+    if not isinstance(v, str) or not v.strip():
+        raise bad(f"{what} must be a non-empty string or None, not {v!r}")
+    return v
+
+
+def _finite_or(v, what: str, bad) -> float:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise bad(f"{what} must be a number, not {v!r}") from None
+    if not math.isfinite(f):
+        raise bad(f"{what} must be finite, not {v!r}")
+    return f
+
+
 def _get(m, key, bad):
     if not isinstance(m, Mapping):
         raise bad(f"expected a mapping with '{key}', got {type(m).__name__}")
@@ -744,9 +1056,82 @@ def _finite(v, what: str) -> float:
     return f
 
 
+def _locations(seqs: list[int], labels: list[str | None]) -> np.ndarray:
+    """Location labels with each NULL replaced by "p<seq>", prefixed with "_" until no stored label clashes."""
+    given = {v for v in labels if v is not None}
+    prefix = "p"
+    while any(f"{prefix}{s}" in given for s, v in zip(seqs, labels, strict=True) if v is None):
+        prefix = "_" + prefix
+    return np.array(
+        [f"{prefix}{s}" if v is None else v for s, v in zip(seqs, labels, strict=True)], dtype=str
+    )
+
+
 def _floats(rows, shape) -> np.ndarray:
     """Query values as a float array of shape; NULL (None) becomes NaN."""
     return np.array(rows, dtype=float).reshape(shape) if len(rows) else np.zeros(shape)
+
+
+def _json_default(o):
+    """numpy scalars and arrays in a calibration's quality become plain JSON numbers and lists."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serializable")
+
+
+def _survey_rows(name, plan_sha256, anchors: Iterable, meta: Mapping) -> list[tuple]:
+    """Check a new survey's name, plan identity, anchors and meta; the anchors as (id, x, y, z) rows."""
+    unknown = set(meta) - set(META_FIELDS)
+    if unknown:
+        raise TypeError(f"unknown survey fields {sorted(unknown)}; known: {', '.join(META_FIELDS)}")
+    if not isinstance(name, str) or not name.strip():
+        raise StoreError("a survey needs a non-empty name")
+    if not (
+        isinstance(plan_sha256, str)
+        and len(plan_sha256) == 64
+        and all(c in "0123456789abcdef" for c in plan_sha256)
+    ):
+        raise ValueError(f"plan_sha256 must be 64 lower-case hex digits, not {plan_sha256!r}")
+    rows = [_anchor_row(a) for a in anchors]
+    ids = [r[0] for r in rows]
+    if not rows:
+        raise StoreError(f"survey '{name}' needs at least one anchor")
+    if len(set(ids)) != len(ids):
+        raise StoreError(f"survey '{name}' lists an anchor twice: {ids}")
+    return rows
+
+
+def _insert_survey(c: sqlite3.Connection, name: str, plan_sha256: str, rows: list[tuple], meta) -> int:
+    """Insert a survey row and its anchors inside the caller's transaction; returns the survey id."""
+    cur = c.execute(
+        "INSERT INTO surveys (name, created_utc, plan_sha256, plan_name, source, site, board_id,"
+        " fw_version, protocol_version, notes) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        (
+            name,
+            _utc_now(),
+            plan_sha256,
+            *(
+                meta.get(k)
+                for k in (
+                    "plan_name",
+                    "source",
+                    "site",
+                    "board_id",
+                    "fw_version",
+                    "protocol_version",
+                    "notes",
+                )
+            ),
+        ),
+    )
+    sid = _rowid(cur)
+    c.executemany(
+        "INSERT INTO anchors (survey_id, anchor_id, ordinal, x, y, z) VALUES (?, ?, ?, ?, ?, ?)",
+        [(sid, aid, i, x, y, z) for i, (aid, x, y, z) in enumerate(rows)],
+    )
+    return sid
 
 
 def _anchor_row(a) -> tuple:
