@@ -61,7 +61,6 @@ class FloatMLP:
 
 def from_bundle(b: dict, model, scaler) -> FloatMLP:
     """The FloatMLP of a bundle written by `magfuse train` (its model must be a one-hidden-layer MLP)."""
-    w = model.weights()
     cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
     return FloatMLP(
         b["feature_set"],
@@ -69,12 +68,12 @@ def from_bundle(b: dict, model, scaler) -> FloatMLP:
         float(b["floor_dbm"]),
         scaler.lo,
         scaler.hi,
-        np.asarray(w["w1"]),
-        np.asarray(w["b1"]),
-        np.asarray(w["w2"]),
-        np.asarray(w["b2"]),
-        np.asarray(w["y_lo"]),
-        np.asarray(w["y_hi"]),
+        model.W1,
+        model.b1,
+        model.W2,
+        model.b2,
+        model.y_lo,
+        model.y_hi,
         np.asarray(cov, dtype=float),
     )
 
@@ -255,7 +254,8 @@ def _export(args) -> int:
         raise UserError(f"{args.model} holds a {b['method']} model; only MLPs export")
     fm = from_bundle(b, model, scaler)
     if args.format == "int8":
-        data = int8_artifact(fm)
+        cal = b.get("calibration_x")
+        data = int8_artifact(fm, None if cal is None else np.asarray(cal, dtype=float))
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:

@@ -49,7 +49,8 @@ def features_from_arrays(
         cols.append(np.where(np.isnan(rssi), floor_dbm, rssi))
     if part:
         if mag is None or np.isnan(mag).any():
-            missing = len(mag) if mag is None else int(np.isnan(mag).any(axis=1).sum())
+            rows = 0 if rssi is None else len(rssi)
+            missing = rows if mag is None else int(np.isnan(mag).any(axis=1).sum())
             raise UserError(
                 f"feature set '{fset}' needs magnetometer data, and {missing} points have none; "
                 "choose 'rssi' or survey with a magnetometer"

@@ -1,0 +1,139 @@
+"""Train, evaluate, export, report from the command line, on a survey in the store."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from magfuse.cli import main
+from magfuse.sim import World, load_scenario
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    """A room survey (every fourth grid point) imported through the generic CSV."""
+    tmp = tmp_path_factory.mktemp("eval")
+    s = World(load_scenario("room"), seed=0).paper_survey()
+    rssi, mag = s.mean_rssi(), s.mag_calibrated_ut()
+    rows = ["x,y," + ",".join(f"rssi_{a}" for a in s.anchor_ids) + ",bx,by,bz"]
+    for i in range(0, len(s.xy), 4):
+        cells = [f"{v:.3f}" for v in s.xy[i]] + ["" if np.isnan(v) else f"{v:.1f}" for v in rssi[i]]
+        rows.append(",".join(cells + [f"{v:.3f}" for v in mag[i]]))
+    (tmp / "room.csv").write_text("\n".join(rows) + "\n")
+    no_mag = [",".join(r.split(",")[:7]) for r in rows]
+    (tmp / "nomag.csv").write_text("\n".join(no_mag) + "\n")
+    db = tmp / "s.sqlite"
+    assert (
+        main(["import", "--format", "generic", "--db", str(db), "--survey", "room", str(tmp / "room.csv")])
+        == 0
+    )
+    assert (
+        main(["import", "--format", "generic", "--db", str(db), "--survey", "nomag", str(tmp / "nomag.csv")])
+        == 0
+    )
+    return tmp, db
+
+
+def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
+    tmp, db = store
+    out = tmp / "eval"
+    rc = main(
+        [
+            "evaluate",
+            "--db",
+            str(db),
+            "--survey",
+            "room",
+            "--protocol",
+            "every-second",
+            "--features",
+            "rssi,rssi+bxbybz",
+            "--methods",
+            "mlp-lm,wknn",
+            "--hidden",
+            "4-6",
+            "--restarts",
+            "2",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "protocol every-second" in text and "MAE ± STD [cm]" in text
+    assert text.count("mlp-lm") == 2 and text.count("wknn") == 2
+    results = json.loads((out / "results.json").read_text())
+    assert all(r["mae"] < 2.0 for r in results)  # metres: far better than guessing in a 6.6 x 3.6 m room
+    assert (out / "cdf.png").stat().st_size > 5000 and (out / "error_map.png").stat().st_size > 5000
+    assert main(["report", "--eval", str(out), "--out", str(tmp / "report.md")]) == 0
+    report = (tmp / "report.md").read_text()
+    assert "protocol every-second" in report and "cdf.png" in report
+
+
+def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys):
+    tmp, db = store
+    model = tmp / "model.json"
+    assert (
+        main(
+            [
+                "train",
+                "--db",
+                str(db),
+                "--survey",
+                "room",
+                "--features",
+                "rssi+bxy_bz",
+                "--protocol",
+                "every-second",
+                "--hidden",
+                "5",
+                "--restarts",
+                "2",
+                "--out",
+                str(model),
+            ]
+        )
+        == 0
+    )
+    b = json.loads(model.read_text())
+    assert (
+        b["format"] == "magfuse-model"
+        and b["feature_set"] == "rssi+bxy_bz"
+        and b["anchor_ids"] == [1, 2, 3, 4, 5]
+    )
+    assert b["report"]["protocol"] == "every-second" and "test" in b["report"]
+    assert len(b["report"]["error_cov_m2"]) == 3
+    assert main(["export", "--model", str(model), "--format", "int8", "--out", str(tmp / "m.mfq")]) == 0
+    assert main(["export", "--model", str(model), "--format", "onnx", "--out", str(tmp / "m.onnx")]) == 0
+    assert (tmp / "m.mfq").read_bytes()[:4] == b"MFQM"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--features", "rssi+bq"], "unknown feature set 'rssi+bq'"),
+        (["--survey", "nomag", "--features", "rssi+bxyz"], "needs magnetometer data"),
+        (["--protocol", "grid-test"], "too small"),  # the imported room has no test points
+        (["--protocol", "thirds"], "unknown protocol"),
+        (["--hidden", "ten"], "--hidden takes N or LO-HI"),
+    ],
+)
+def test_bad_requests_are_one_sentence_and_exit_2(store, capsys, args, message):
+    _, db = store
+    base = [
+        "evaluate",
+        "--db",
+        str(db),
+        "--survey",
+        "room",
+        "--protocol",
+        "every-second",
+        "--methods",
+        "wknn",
+    ]
+    # later flags win in argparse, so the parametrised ones override the defaults above
+    assert main(base + args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and err.count("\n") == 0

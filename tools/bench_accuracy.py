@@ -1,0 +1,184 @@
+#!/usr/bin/env python3
+"""Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
+
+For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP, then every
+baseline on the best combination, side by side, and the ratio of magfuse's MAE to the best baseline's.
+
+Datasets and protocols (each table repeats its own):
+  room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
+  lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3)
+  ipin2016   real (Barsocchi et al.), 8 most-detected APs of campaign 1, both campaigns, location-disjoint
+             5-fold cross-validation over 3 m tiles (a place's two visits are one location)
+  rtt6/<S>   real (haiyaoyu RTT data set), 6-8 fixed APs + phone magnetometer, every 10th sample,
+             location-disjoint 5-fold cross-validation over 3 m tiles of 1 m locations
+Real datasets are read in place from ../shared/datasets and skipped when absent.
+MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (the paper's full 1..100 x 10 with
+--full); the model is picked by its own 70/30 validation split of the training rows. Seeds: world 0, splits
+and initial weights 0.
+
+Usage: python tools/bench_accuracy.py [--full] [--only room,lab,ipin2016,rtt6] [--baselines all|knn,wknn,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from magfuse.evaluate import Dataset, Sweep, run
+from magfuse.features import FEATURE_SETS, LABELS
+from magfuse.protocols import make_protocol
+
+QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
+PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
+    "room": {
+        "rssi": 75.43,
+        "bxbybz": 141.48,
+        "bxy_bz": 145.12,
+        "bxyz": 167.02,
+        "rssi+bxbybz": 76.67,
+        "rssi+bxy_bz": 75.03,
+        "rssi+bxyz": 77.79,
+    },
+    "lab": {
+        "rssi": 151.58,
+        "bxbybz": 130.49,
+        "bxy_bz": 232.86,
+        "bxyz": 255.07,
+        "rssi+bxbybz": 77.27,
+        "rssi+bxy_bz": 87.63,
+        "rssi+bxyz": 126.25,
+    },
+}
+
+
+def sim_datasets():
+    from magfuse.sim import World, load_scenario
+
+    for name, protocol in (("room", "every-second"), ("lab", "grid-test")):
+        d = Dataset.from_sim(World(load_scenario(name), seed=0).paper_survey())
+        yield name, d, protocol
+
+
+def real_datasets(root: Path):
+    """Real datasets through the importers, into a temporary store."""
+    import tempfile
+
+    from magfuse import datasets
+    from magfuse.store import Store
+
+    with tempfile.TemporaryDirectory() as tmp:
+        db = Path(tmp) / "real.sqlite"
+        if (root / "ipin2016_wlan_mag").is_dir():
+            datasets.import_ipin2016(root / "ipin2016_wlan_mag", db, "ipin2016", aps=8)
+            with Store.open(db, create=False) as st:
+                yield "ipin2016", Dataset.from_table(st.load_survey("ipin2016")), "blocks:3:5"
+        rtt = root / "rtt_rss_mag_6scenarios"
+        if rtt.is_dir():
+            for scen in sorted(p.name for p in rtt.iterdir() if p.is_dir()):
+                name = f"rtt6/{scen}"
+                datasets.import_rtt6(rtt, db, name, scenario=scen, every=10)
+                with Store.open(db, create=False) as st:
+                    yield name, Dataset.from_table(st.load_survey(name)), "blocks:3:5"
+
+
+def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: list[str]) -> dict:
+    p = make_protocol(protocol_spec, d.kind, d.xy, d.location, d.split, seed=0)
+    sets = [f for f in FEATURE_SETS if d.mag is not None or f == "rssi"]
+    t0 = time.perf_counter()
+    mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
+    best = min(sets, key=lambda f: mlp[f].metrics["mae"])
+    base = {}
+    for b in baselines:
+        try:
+            base[b] = run(d, best, b, p, seed=0, sweep=sweep)
+        except Exception as exc:  # a baseline that cannot run here (e.g. no anchor positions) says why
+            base[b] = exc
+    n_train = sum(len(s.train) for s in p.splits) // len(p.splits)
+    print(
+        f"\n## {name}: {p.description}; {n_train} train / {len(p.test_rows)} test points, "
+        f"{len(d.anchor_ids)} anchors; {time.perf_counter() - t0:.0f} s"
+    )
+    paper = PAPER_TEST_MAE_CM.get(name, {})
+    print(
+        f"{'used data':18} {'method':12} {'MAE ± STD [cm]':>17} {'RMSE':>7} {'median':>7} {'p90':>7}"
+        + (f" {'paper MAE':>9}" if paper else "")
+    )
+    for f in sets:
+        m = mlp[f].metrics
+        extra = f" {paper[f]:9.2f}" if paper else ""
+        print(
+            f"{LABELS[f]:18} {'mlp-lm':12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{extra}"
+        )
+    print(f"-- every method on the best combination ({LABELS[best]}):")
+    for b, r in base.items():
+        if isinstance(r, Exception):
+            print(f"{LABELS[best]:18} {b:12} not run: {r}")
+            continue
+        m = r.metrics
+        print(
+            f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}"
+        )
+    ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception)}
+    ours = mlp[best].metrics["mae"]
+    summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"]}
+    if ok:
+        top = min(ok, key=ok.get)
+        summary["best_baseline"] = (top, ok[top])
+        print(f"ratio magfuse MLP / best baseline ({top}): {ours / ok[top]:.3f}")
+    if d.mag is not None:
+        fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"])
+        gain = 1 - mlp[fused].metrics["mae"] / mlp["rssi"].metrics["mae"]
+        summary["fusion_gain"] = gain
+        print(f"fusion ({LABELS[fused]}) vs RSSI only, MLP: {100 * gain:.1f} % lower MAE")
+    return summary
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--full", action="store_true", help="the paper's sweep: hidden 1..100 x 10 restarts")
+    ap.add_argument("--only", default="room,lab,ipin2016,rtt6")
+    ap.add_argument("--baselines", default="all")
+    ap.add_argument(
+        "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
+    )
+    args = ap.parse_args()
+    from magfuse.models.baselines import BASELINES
+
+    baselines = list(BASELINES) if args.baselines == "all" else args.baselines.split(",")
+    sweep = Sweep(tuple(range(1, 101)), 10) if args.full else Sweep(QUICK_HIDDEN, 3)
+    only = args.only.split(",")
+    print(
+        f"magfuse accuracy bench; MLP sweep hidden {sweep.hidden[0]}..{sweep.hidden[-1]} "
+        f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts; seeds 0"
+    )
+    sources = list(sim_datasets()) if {"room", "lab"} & set(only) else []
+    summaries = {}
+    for name, d, prot in sources:
+        if name in only:
+            summaries[name] = bench(name, d, prot, sweep, baselines)
+    if {"ipin2016", "rtt6"} & set(only):
+        if not args.datasets.is_dir():
+            print(f"\nreal datasets skipped: {args.datasets} is absent")
+        else:
+            for name, d, prot in real_datasets(args.datasets):
+                if name.split("/")[0] in only:
+                    summaries[name] = bench(name, d, prot, sweep, baselines)
+    print("\n## summary")
+    print(
+        f"{'dataset':22} {'best combination':18} {'MLP MAE cm':>10} {'best baseline':>22} {'ratio':>6} {'fusion gain':>11}"
+    )
+    for name, s in summaries.items():
+        bb = s.get("best_baseline")
+        bbs = f"{bb[0]} {100 * bb[1]:.1f}" if bb else "-"
+        ratio = f"{s['mlp'] / bb[1]:.3f}" if bb else "-"
+        gain = f"{100 * s['fusion_gain']:.1f} %" if "fusion_gain" in s else "-"
+        print(f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:10.2f} {bbs:>22} {ratio:>6} {gain:>11}")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
