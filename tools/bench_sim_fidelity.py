@@ -2,7 +2,7 @@
 """Fidelity of the simulated room and laboratory against the reference paper (Sarcevic et al. 2023).
 
 For each scenario: RSSI range, |B| (Bxyz) mean and spread, and the test MAE of a plain WKNN baseline on
-RSSI only and on RSSI + Bx, By, Bz, under the paper's protocols:
+RSSI only, on RSSI + Bx, By, Bz and on Bx, By, Bz alone, under the paper's protocols:
   room: train on every second grid point (even index in survey order), test on the others;
   lab:  train on all grid points, test on the 20 random off-grid points.
 Features are min-max scaled to [-1, 1] on the training points only; an anchor not heard takes -100 dBm.
@@ -10,7 +10,8 @@ WKNN: k = 4 neighbours, weights 1/distance (scikit-learn). Magnetometer readings
 robot's true A and b (the paper calibrates before each survey). World seeds 0..4; the table's headline row
 is seed 0, and the last columns give the mean and spread over the five seeds.
 
-The paper's numbers are its RSSI-only MLP test MAE (Table 2: room 75.43 cm; Table 3: lab 151.58 cm).
+The paper's numbers are its RSSI-only MLP test MAE (Table 2: room 75.43 cm; Table 3: lab 151.58 cm) and
+its Bx, By, Bz-only MLP test MAE (room 141.48 cm, lab 130.49 cm).
 The target is the simulated RSSI-only baseline within +-30 % of them, and the lab's Bxyz spread several
 times the room's (the paper's Fig. 8).
 
@@ -28,6 +29,7 @@ from sklearn.neighbors import KNeighborsRegressor
 from magfuse.sim import World, load_scenario
 
 PAPER_RSSI_TEST_MAE_CM = {"room": 75.43, "lab": 151.58}
+PAPER_B3_TEST_MAE_CM = {"room": 141.48, "lab": 130.49}  # the Bx, By, Bz-only MLP of Tables 2 and 3
 MISSING_DBM = -100.0
 
 
@@ -38,11 +40,13 @@ def split(survey, scenario: str):
     return grid, np.flatnonzero(survey.kind == "test")
 
 
-def features(survey, with_mag: bool) -> np.ndarray:
-    x = np.nan_to_num(survey.mean_rssi(), nan=MISSING_DBM)
+def features(survey, with_rssi: bool, with_mag: bool) -> np.ndarray:
+    cols = []
+    if with_rssi:
+        cols.append(np.nan_to_num(survey.mean_rssi(), nan=MISSING_DBM))
     if with_mag:
-        x = np.column_stack([x, survey.mag_calibrated_ut()])
-    return x
+        cols.append(survey.mag_calibrated_ut())
+    return np.column_stack(cols)
 
 
 def wknn_mae_cm(x: np.ndarray, xy: np.ndarray, train: np.ndarray, test: np.ndarray) -> float:
@@ -73,8 +77,9 @@ def measure(name: str, seed: int) -> dict:
         "b_std": float(np.nanstd(bxyz)),
         "b_min": float(np.nanmin(bxyz)),
         "b_max": float(np.nanmax(bxyz)),
-        "mae_rssi": wknn_mae_cm(features(s, False), s.xy, train, test),
-        "mae_fused": wknn_mae_cm(features(s, True), s.xy, train, test),
+        "mae_rssi": wknn_mae_cm(features(s, True, False), s.xy, train, test),
+        "mae_fused": wknn_mae_cm(features(s, True, True), s.xy, train, test),
+        "mae_mag": wknn_mae_cm(features(s, False, True), s.xy, train, test),
         "render_s": render_s,
     }
 
@@ -112,6 +117,16 @@ def main() -> None:
         print(
             f"{n:8} {paper:14.2f} {r['mae_rssi']:10.2f} {r['mae_rssi'] / paper:9.2f} {r['mae_fused']:11.2f}"
             f" {r['mae_fused'] / r['mae_rssi']:10.2f} {a.mean():9.2f} ± {a.std():4.1f} {b.mean():11.2f} ± {b.std():4.1f}"
+        )
+    print(
+        "\nTest MAE, cm, of the magnetic field alone (Bx, By, Bz): the paper's MLP against the WKNN baseline"
+    )
+    print(f"{'scenario':8} {'paper MLP B':>11} {'WKNN B':>8} {'sim/paper':>9} {'WKNN B over seeds':>18}")
+    for n, rs in rows.items():
+        c = np.array([x["mae_mag"] for x in rs])
+        paper = PAPER_B3_TEST_MAE_CM[n]
+        print(
+            f"{n:8} {paper:11.2f} {rs[0]['mae_mag']:8.2f} {rs[0]['mae_mag'] / paper:9.2f} {c.mean():11.2f} ± {c.std():4.1f}"
         )
     ratio = rows["lab"][0]["b_std"] / rows["room"][0]["b_std"]
     print(f"\nBxyz spread, lab / room: {ratio:.1f}x (target: several times; paper Fig. 8)")

@@ -25,7 +25,8 @@ from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, FLOOR_DBM, LABELS, MinMax, features_from_arrays, parse_feature_set
 from magfuse.protocols import Protocol, errors_m, make_protocol, metrics
 
-MLP_METHODS = {"mlp-lm": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
+MLP_METHODS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
+ENSEMBLE_K = 5
 BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 1
 
@@ -143,12 +144,20 @@ def fit_predict(
             n_jobs=sweep.n_jobs,
             groups=groups,
             make=make,
+            keep_models=method == "mlp-lm-ens",
         )
-        model = res.best
+        how = "chosen by validation error"
+        if method == "mlp-lm-ens":
+            from magfuse.models.ensemble import best_k
+
+            model = best_k(res, ENSEMBLE_K)
+            how = f"the {ENSEMBLE_K} with the lowest validation error averaged into one network"
+        else:
+            model = res.best
         info = {
             "hidden": model.hidden,
             "sweep": f"hidden {min(sweep.hidden)}..{max(sweep.hidden)} "
-            f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts, chosen by validation error",
+            f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts, {how}",
         }
         return model.predict(z_test), info, model
     model = make_model(method, d, fset, seed)
