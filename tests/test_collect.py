@@ -211,3 +211,46 @@ def test_a_plan_with_bad_rows_is_refused_before_anything_is_opened(tmp_path, cap
     assert rc == 2
     assert "line 3" in capsys.readouterr().err
     assert not (tmp_path / "s.sqlite").exists()
+
+
+def test_a_robot_reporting_its_own_pose_is_stored_where_it_says(tmp_path):
+    scn = load_scenario("room")
+    points = grid_plan(scn)[:4]
+    write_plan(tmp_path / "plan.csv", points)
+    reported = [(p.x + 0.013, p.y - 0.021) for p in points]  # the robot's own localisation, not the plan
+    (tmp_path / "poses.txt").write_text("".join(f"{x:.3f},{y:.3f}\n" for x, y in reported))
+    with SimBoard(scn, seed=2) as board:
+        collect(
+            board.port,
+            tmp_path / "plan.csv",
+            tmp_path / "s.sqlite",
+            "r",
+            f"pose:{tmp_path / 'poses.txt'}",
+            progress=False,
+        )
+    with Store.open(tmp_path / "s.sqlite", create=False) as st:
+        t = st.load_survey("r")
+    np.testing.assert_allclose(t.xy, np.round(reported, 3))
+
+
+def test_a_pose_stream_that_ends_early_is_one_sentence(tmp_path, capsys):
+    scn = load_scenario("room")
+    write_plan(tmp_path / "plan.csv", grid_plan(scn)[:3])
+    (tmp_path / "poses.txt").write_text("0.2,0.2\n")
+    with SimBoard(scn, seed=2) as board:
+        rc = main(
+            [
+                "collect",
+                "--port",
+                board.port,
+                "--plan",
+                str(tmp_path / "plan.csv"),
+                "--db",
+                str(tmp_path / "s.sqlite"),
+                "--robot",
+                f"pose:{tmp_path / 'poses.txt'}",
+                "--no-progress",
+            ]
+        )
+    assert rc == 2
+    assert "ended after 1 poses" in capsys.readouterr().err
