@@ -74,7 +74,7 @@ def test_vectors_cover_the_protocol():
     types = {v["type"] for v in DOC["messages"]}
     assert types == set(wire.TYPE_NAMES), "every message type has a vector"
     assert DOC["protocol_version"] == wire.VERSION
-    for k in ("messages", "rejects", "cobs", "rssi_stats", "mag_stats"):
+    for k in ("messages", "rejects", "cobs", "rssi_stats", "mag_stats", "mag_cal_stats", "heading"):
         assert len({v["name"] for v in DOC[k]}) == len(DOC[k]), k
     reasons = set()
     for v in DOC["rejects"]:
@@ -143,6 +143,24 @@ def test_mag_vector(v):
     ]
 
 
+@by_name("mag_cal_stats")
+def test_mag_cal_vector(v):
+    cal = sampling.calibration(v["m"], v["b_ut"])
+    rot = None if v["heading_cdeg"] is None else sampling.cos_sin_cdeg(v["heading_cdeg"])
+    n, mean, spread, overflow = sampling.mag_stats([tuple(s) for s in v["raw"]], v["gain"], cal, rot)
+    assert [n, list(mean) if mean else None, list(spread), overflow] == [
+        v["n"],
+        v["mean_nt"],
+        v["spread_nt"],
+        v["overflow"],
+    ]
+
+
+@by_name("heading")
+def test_heading_vector(v):
+    assert sampling.cos_sin_cdeg(v["heading_cdeg"]) == (v["cos_q30"], v["sin_q30"])
+
+
 def test_generator_reproduces_the_committed_vectors(capsys):
     spec = importlib.util.spec_from_file_location("gen_wire_vectors", ROOT / "tools" / "gen_wire_vectors.py")
     gen = importlib.util.module_from_spec(spec)
@@ -173,7 +191,9 @@ def _cpython_check_output() -> list[str]:
 def _expected_summary() -> str:
     counts = {
         "cobs": len(DOC["cobs"]),
+        "heading": len(DOC["heading"]),
         "mag": len(DOC["mag_stats"]),
+        "mag_cal": len(DOC["mag_cal_stats"]),
         "message": len(DOC["messages"]),
         "reject": len(DOC["rejects"]),
         "rssi": len(DOC["rssi_stats"]),
@@ -426,6 +446,13 @@ BAD_MESSAGES = [
     ("ack_ref_seq_65536", wire.ACK, {"ref_seq": 65536, "code": 0}),
     ("log_level_4", wire.LOG, {"level": 4, "text": "x"}),
     ("magraw_gain_9", wire.MAGRAW, {"index": 0, "gain": 9, "raw": (0, 0, 0), "overflow": False}),
+    ("heading_65536", wire.COMMAND, {"cmd": 5, "heading_cdeg": 65536, "age_ms": 0}),
+    ("heading_age_negative", wire.COMMAND, {"cmd": 5, "heading_cdeg": 0, "age_ms": -1}),
+    ("heading_float", wire.COMMAND, {"cmd": 5, "heading_cdeg": 90.0, "age_ms": 0}),
+    ("calibration_8_m", wire.COMMAND, {"cmd": 6, "m": [1.0] * 8, "b_ut": [0.0] * 3}),
+    ("calibration_b_missing", wire.COMMAND, {"cmd": 6, "m": [1.0] * 9, "b_ut": None}),
+    ("calibration_beyond_float32", wire.COMMAND, {"cmd": 6, "m": [1e39] + [1.0] * 8, "b_ut": [0.0] * 3}),
+    ("calibration_text", wire.COMMAND, {"cmd": 6, "m": ["1"] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("position_too_long", wire.POSITION, bytes(wire.MAX_PAYLOAD + 1)),
     ("unknown_type", 9, {}),
 ]
@@ -568,6 +595,7 @@ def fingerprints(draw):
 
 
 _u16 = st.integers(0, 65535)
+_f32 = st.floats(width=32, allow_nan=False)  # float32 values (inf included) survive the round trip exactly
 _text = st.text(max_size=60)
 MESSAGES = st.one_of(
     st.tuples(st.just(wire.FINGERPRINT), fingerprints()),
@@ -596,9 +624,16 @@ MESSAGES = st.one_of(
             st.fixed_dictionaries({"cmd": st.just(2), "json": _text}),
             st.fixed_dictionaries({"cmd": st.just(3), "n": _u16, "interval_ms": _u16}),
             st.fixed_dictionaries({"cmd": st.just(4)}),
+            st.fixed_dictionaries({"cmd": st.just(5), "heading_cdeg": _u16, "age_ms": _u16}),
             st.fixed_dictionaries(
-                {"cmd": st.sampled_from([0, 5, 6, 7, 200, 255]), "data": st.binary(max_size=80)}
+                {
+                    "cmd": st.just(6),
+                    "m": st.tuples(*[_f32] * 9),
+                    "b_ut": st.tuples(*[_f32] * 3),
+                }
             ),
+            st.fixed_dictionaries({"cmd": st.just(6), "m": st.none(), "b_ut": st.none()}),
+            st.fixed_dictionaries({"cmd": st.sampled_from([0, 7, 200, 255]), "data": st.binary(max_size=80)}),
         ),
     ),
     st.tuples(st.just(wire.ACK), st.fixed_dictionaries({"ref_seq": _u16, "code": st.integers(0, 255)})),

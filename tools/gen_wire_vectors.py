@@ -12,6 +12,9 @@ Authorities, so the vectors are not merely the codec's own output:
 * CRC-32: binascii.crc32 (IEEE 802.3, reflected, init and xorout 0xFFFFFFFF; check value 0xCBF43926);
 * averaging: an independent reference in exact decimal arithmetic (60 digits, ROUND_HALF_UP, which the
   decimal module defines as halves away from zero), asserted equal to firmware/lib/sampling.py;
+* calibrated and world-frame averaging, and the heading's cos and sin: the same rule computed with
+  Fractions from numpy's float32 rounding of M and b and a 60-digit decimal Taylor series of cos and sin,
+  asserted equal to sampling.mag_stats with a calibration and a rotation;
 * message frames: the codec's output, each decoded again and compared field by field; the ACK example
   is also derived byte by byte in docs/protocol.md.
 
@@ -401,18 +404,54 @@ def message_cases():
         ("command_mag_stream", cmd, 103, {"cmd": wire.CMD_MAG_STREAM, "n": 600, "interval_ms": 70}, ""),
         ("command_hello_request", cmd, 104, {"cmd": wire.CMD_HELLO_REQUEST}, "no arguments"),
         (
-            "command_set_heading_reserved",
+            "command_set_heading",
             cmd,
             105,
-            {"cmd": wire.CMD_SET_HEADING, "data": b"\x10\x0e"},
-            "reserved: argument bytes passed through",
+            {"cmd": wire.CMD_SET_HEADING, "heading_cdeg": 9000, "age_ms": 40},
+            "heading 90.00 deg, measured 40 ms before it was sent",
         ),
         (
-            "command_set_calibration_reserved",
+            "command_set_heading_out_of_range",
+            cmd,
+            108,
+            {"cmd": wire.CMD_SET_HEADING, "heading_cdeg": 36000, "age_ms": 65535},
+            "decodes: the board refuses it with ERROR BAD_ARGUMENT quoting the seq",
+        ),
+        (
+            "command_set_heading_none",
+            cmd,
+            111,
+            {"cmd": wire.CMD_SET_HEADING, "heading_cdeg": wire.HEADING_NONE, "age_ms": 0},
+            "heading 0xFFFF: no heading, the board forgets the one it had",
+        ),
+        (
+            "command_set_calibration",
             cmd,
             106,
-            {"cmd": wire.CMD_SET_CALIBRATION, "data": bytes(range(0, 40))},
-            "reserved, with zeros",
+            {
+                "cmd": wire.CMD_SET_CALIBRATION,
+                "m": (0.9375, -0.03125, 0.015625, -0.03125, 1.0625, -0.015625, 0.015625, -0.015625, 0.984375),
+                "b_ut": (14.0, -9.5, 6.25),
+            },
+            "M = A^-1 row-major and b in uT, 12 x float32 little-endian",
+        ),
+        (
+            "command_set_calibration_identity",
+            cmd,
+            109,
+            {
+                "cmd": wire.CMD_SET_CALIBRATION,
+                "m": (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+                "b_ut": (0.0, 0.0, 0.0),
+            },
+            "zero-heavy: 0.0 is four 0x00 bytes",
+        ),
+        (
+            "command_set_calibration_clear",
+            cmd,
+            110,
+            {"cmd": wire.CMD_SET_CALIBRATION, "m": None, "b_ut": None},
+            "no arguments: the board forgets its calibration",
         ),
         (
             "command_unknown_200",
@@ -629,6 +668,15 @@ def reject_vectors():
             "more than MAX_SAMPLES",
         ),
         ("hello_request_with_args", fb(wire.COMMAND, 1, b"\x04\x00"), {"payload": 1}, None, ""),
+        ("set_heading_short", fb(wire.COMMAND, 1, b"\x05\x28\x23\x00"), {"payload": 1}, None, "3 bytes"),
+        ("set_heading_long", fb(wire.COMMAND, 1, b"\x05" + bytes(5)), {"payload": 1}, None, ""),
+        (
+            "set_calibration_47_bytes",
+            fb(wire.COMMAND, 1, b"\x06" + bytes(47)),
+            {"payload": 1},
+            None,
+            "12 float32 or nothing",
+        ),
         (
             "magraw_gain_8",
             fb(wire.MAGRAW, 1, bytes.fromhex("00000801000200030000")),
@@ -740,6 +788,162 @@ def reject_vectors():
     return out
 
 
+# ------------------------------------------------------------------------ calibrated averaging
+
+
+def _f32_fraction(v: float) -> Fraction:
+    import numpy as np
+
+    return Fraction(float(np.float32(v)))  # the float32 nearest v, exactly
+
+
+def _dec_cos_sin(cdeg: int) -> tuple[int, int]:
+    """round(cos, sin * 2**30) of cdeg centidegrees, by a 60-digit decimal Taylor series (halves away)."""
+    with localcontext() as ctx:
+        ctx.prec = 60
+        pi = Decimal("3.14159265358979323846264338327950288419716939937510582097494")
+        x = Decimal(cdeg) * pi / Decimal(18000)
+        # reduce to (-pi, pi] so the series converges quickly
+        while x > pi:
+            x -= 2 * pi
+        c = s = Decimal(0)
+        term = Decimal(1)
+        k = 0
+        while abs(term) > Decimal(10) ** -58 or k < 4:
+            if k % 2 == 0:
+                c += term if k % 4 == 0 else -term
+            else:
+                s += term if k % 4 == 1 else -term
+            k += 1
+            term = term * x / k
+        scale = Decimal(2) ** 30
+        return (
+            int((c * scale).quantize(Decimal(1), rounding=ROUND_HALF_UP)),
+            int((s * scale).quantize(Decimal(1), rounding=ROUND_HALF_UP)),
+        )
+
+
+def ref_mag_cal(raw, gain, m, b_ut, heading_cdeg):
+    """The calibrated (and world-frame) averaging rule of docs/protocol.md section 5, in Fractions."""
+    lsb = sampling.GAIN_LSB_PER_GAUSS[gain]
+    mq = [_round_half_away(_f32_fraction(v) * 2**20) for v in m]
+    bq = [_round_half_away(_f32_fraction(v) * 1000) for v in b_ut]
+    valid = [s for s in raw if -4096 not in s]
+    overflow = len(valid) != len(raw)
+    n = len(valid)
+    if n == 0:
+        return 0, None, (0, 0, 0), overflow
+    rows = []
+    for c in valid:
+        d = [Fraction(c[i] * 100000, lsb) - bq[i] for i in range(3)]
+        v = [sum(Fraction(mq[3 * j + i], 2**20) * d[i] for i in range(3)) for j in range(3)]
+        if heading_cdeg is not None:
+            cq, sq = _dec_cos_sin(heading_cdeg)
+            cf, sf = Fraction(cq, 2**30), Fraction(sq, 2**30)
+            v = [cf * v[0] - sf * v[1], sf * v[0] + cf * v[1], v[2]]
+        rows.append(v)
+    mean, spread = [], []
+    for axis in range(3):
+        mu = sum(r[axis] for r in rows) / n
+        mean.append(_round_half_away(mu))
+        if n > 1:
+            spread.append(_sqrt_round(sum((r[axis] - mu) ** 2 for r in rows) / (n - 1)))
+        else:
+            spread.append(0)
+    return n, tuple(mean), tuple(spread), overflow
+
+
+def calibrated_vectors() -> tuple[list[dict], list[dict]]:
+    import numpy as np
+
+    rng = random.Random(20261215)
+    a = np.array([[1.06, 0.03, -0.02], [0.03, 0.95, 0.02], [-0.02, 0.02, 1.02]])  # the lab robot's iron
+    lab_m = [float(np.float32(v)) for v in np.linalg.inv(a).ravel()]
+    lab_b = [14.0, -9.5, 6.0]
+    ident = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    field = [
+        (rng.randint(-20, 20) + 320, rng.randint(-20, 20) - 150, rng.randint(-20, 20) - 470)
+        for _ in range(10)
+    ]
+    cases = [
+        ("identity_is_raw", 1, field, ident, [0.0, 0.0, 0.0], None, "M = I, b = 0: the raw rule's numbers"),
+        ("hard_iron_only", 1, field, ident, [14.0, -9.5, 6.0], None, "the mean moves by -b"),
+        ("lab_iron", 1, field, lab_m, lab_b, None, "the lab robot's soft and hard iron"),
+        ("lab_iron_heading_90", 1, field, lab_m, lab_b, 9000, "world frame: (x, y) -> (-y, x)"),
+        ("lab_iron_heading_12345", 1, field, lab_m, lab_b, 12345, "123.45 deg"),
+        ("lab_iron_heading_35999", 5, field, lab_m, lab_b, 35999, "359.99 deg, gain 5"),
+        ("with_overflow", 1, [(-4096, 0, 0)] + field[:4], lab_m, lab_b, 4500, "overflowed sample left out"),
+        ("all_overflow", 1, [(-4096, 0, 0)], lab_m, lab_b, 4500, "no valid sample: mean None"),
+        ("one_sample", 7, [(2047, -2048, 100)], lab_m, lab_b, 27000, "n 1: spread 0, full scale"),
+        (
+            "mean_tie",
+            1,
+            [(0, 0, 0), (0, 0, 0)],
+            ident,
+            [0.0005, -0.0015, 0.0025],
+            None,
+            "b rounds to whole nT",
+        ),
+        (
+            "max_64",
+            3,
+            [
+                (rng.randint(-2048, 2047), rng.randint(-2048, 2047), rng.randint(-2048, 2047))
+                for _ in range(wire.MAX_SAMPLES)
+            ],
+            lab_m,
+            lab_b,
+            31000,
+            "MAX_SAMPLES samples",
+        ),
+    ]
+    out = []
+    for name, gain, raw, m, b, heading, note in cases:
+        cal = sampling.calibration(m, b)
+        rot = None if heading is None else sampling.cos_sin_cdeg(heading)
+        got = sampling.mag_stats(raw, gain, cal, rot)
+        assert got == ref_mag_cal(raw, gain, m, b, heading), name
+        n, mean, spread, overflow = got
+        out.append(
+            {
+                "name": name,
+                "note": note,
+                "gain": gain,
+                "raw": [list(s) for s in raw],
+                "m": m,
+                "b_ut": b,
+                "heading_cdeg": heading,
+                "n": n,
+                "mean_nt": list(mean) if mean is not None else None,
+                "spread_nt": list(spread),
+                "overflow": overflow,
+            }
+        )
+    headings = []
+    for cdeg in (
+        0,
+        1,
+        100,
+        3000,
+        4499,
+        4500,
+        4501,
+        6000,
+        8999,
+        9000,
+        12345,
+        18000,
+        22500,
+        27000,
+        33333,
+        35999,
+    ):
+        got = sampling.cos_sin_cdeg(cdeg)
+        assert got == _dec_cos_sin(cdeg), cdeg
+        headings.append({"name": f"cdeg_{cdeg}", "heading_cdeg": cdeg, "cos_q30": got[0], "sin_q30": got[1]})
+    return out, headings
+
+
 def cobs_vectors():
     out = []
     for name, data, enc in COBS_EXAMPLES:
@@ -753,6 +957,7 @@ def build() -> dict:
     assert wire.MAX_FRAME == wire.HEADER_LEN + wire.MAX_PAYLOAD + wire.CRC_LEN
     assert wire.MAX_ENCODED == wire.MAX_FRAME + wire.MAX_FRAME // 254 + 1
     rssi, mag = averaging_vectors()
+    mag_cal, headings = calibrated_vectors()
     return {
         "protocol_version": wire.VERSION,
         "about": "Golden vectors of the magfuse wire protocol (docs/protocol.md), written by "
@@ -762,6 +967,8 @@ def build() -> dict:
         "cobs": cobs_vectors(),
         "rssi_stats": rssi,
         "mag_stats": mag,
+        "mag_cal_stats": mag_cal,
+        "heading": headings,
     }
 
 

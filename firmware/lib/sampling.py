@@ -14,9 +14,18 @@ Rounding (docs/protocol.md, "Averaging rule"):
 * a spread is the sample standard deviation (divisor n - 1; 0 when n < 2), rounded to nearest with halves
   up (it is never negative), computed exactly through an integer square root.
 
-This module imports nothing, so on the board it is the top-level `sampling` and on the host
-`magfuse.fw.sampling`; wire.py does not depend on it.
+Calibrated and world-frame samples (docs/calibration.md) follow the same rule: the board's calibration
+m = M (B - b) and the heading rotation are turned into integers once (`calibration`, `cos_sin_cdeg`), each
+sample is corrected exactly in integers, and the mean and spread are rounded once from the exact result:
+
+    cal = sampling.calibration([1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [14.0, -9.5, 6.0])  # M = A^-1, b in uT
+    sampling.mag_stats(raw, 1, cal, sampling.cos_sin_cdeg(9000))   # heading 90 deg: world frame
+
+This module imports only struct (a built-in of both interpreters), so on the board it is the top-level
+`sampling` and on the host `magfuse.fw.sampling`; wire.py does not depend on it.
 """
+
+import struct
 
 # HMC5883L CRB gain code GN2..GN0 -> LSB per gauss (datasheet Table 9).
 GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
@@ -86,16 +95,24 @@ def counts_to_nt(counts, gain):
     return div_round(int(counts) * NT_PER_GAUSS, GAIN_LSB_PER_GAUSS[gain])
 
 
-def mag_stats(raw, gain):
+def mag_stats(raw, gain, cal=None, rot=None):
     """Raw (x, y, z) counts at gain code 0..7 -> (n_valid, mean_nt, spread_nt, overflow).
 
     A sample with any axis at -4096 is left out of the mean and spread (it is not valid) and sets overflow.
     mean_nt is an (x, y, z) tuple of ints in nT, None when no sample is valid; spread_nt is (x, y, z) in nT,
     the sample std (0 when fewer than two samples are valid). Both are rounded once, from the exact rational
     value: mean = round(sum * 100000 / (n * lsb)), spread = round(sqrt(var_counts) * 100000 / lsb).
+
+    cal (from calibration()) corrects every valid sample first, m = M (B - b); rot (from cos_sin_cdeg(),
+    needs cal) then turns it into the world frame, w = Rz(heading) m. The statistics are those of the
+    corrected samples, still rounded once from the exact value (mag_stats_corrected).
     """
     if gain < 0 or gain > 7:
         raise ValueError("gain code must be 0..7")
+    if cal is not None:
+        return mag_stats_corrected(raw, gain, cal, rot)
+    if rot is not None:
+        raise ValueError("a world-frame rotation needs a calibration")
     lsb = GAIN_LSB_PER_GAUSS[gain]
     n = 0
     sx = sy = sz = 0
@@ -136,6 +153,197 @@ def mag_stats(raw, gain):
     return n, mean, spread, overflow
 
 
+# ----------------------------------------------------------------------- calibration and heading
+
+CAL_FRAC_BITS = 20  # M is held in units of 2**-20 (about 1e-6); b in whole nT
+ROT_FRAC_BITS = 30  # cos and sin of the heading in units of 2**-30
+HEADING_UNITS = 36000  # a heading is in centidegrees, 0..35999
+MAX_M = 100.0  # |M[i][j]| at most this
+MAX_B_UT = 1000.0  # |b[i]| at most this, uT (the HMC5883L's widest range is +-810 uT)
+MIN_DET_INV = 1000  # det(M) must exceed 1 / MIN_DET_INV: not singular, not a mirror
+_PI_Q62 = 14488038916154245685  # round(pi * 2**62)
+_Q62 = 1 << 62
+_INF = float("inf")
+
+
+def float32_exact(v):
+    """(num, exp): the float32 nearest v is exactly num * 2**exp (num a signed int); None if inf or NaN.
+
+    Integer-only from the IEEE 754 bits, so a float received as float32 gives the same pair on a board
+    with single-precision floats and on a host with doubles.
+    """
+    bits = struct.unpack("<I", struct.pack("<f", v))[0]
+    e = (bits >> 23) & 0xFF
+    f = bits & 0x7FFFFF
+    if e == 0xFF:
+        return None
+    if e == 0:
+        num, exp = f, -149  # subnormal
+    else:
+        num, exp = f | 0x800000, e - 150
+    return (-num if bits >> 31 else num), exp
+
+
+def _scaled(num, exp, mul, shift):
+    # round(num * 2**exp * mul * 2**shift), halves away from zero, in integers.
+    k = exp + shift
+    if k >= 0:
+        return (num * mul) << k
+    return div_round(num * mul, 1 << -k)
+
+
+def _checked(v, limit, where, unit):
+    # The exact float32 (num, exp) of one calibration number, or ValueError saying what is wrong with it.
+    if type(v) is not float and type(v) is not int:
+        raise ValueError(where + " is not a number")
+    if v != v or v == _INF or v == -_INF:
+        raise ValueError(where + " is not a finite number")
+    if v > limit or v < -limit:
+        raise ValueError(
+            where + " = " + str(v) + unit + " is outside -" + str(int(limit)) + ".." + str(int(limit)) + unit
+        )
+    p = float32_exact(v)
+    if p is None:  # pragma: no cover - a finite value within the limits always fits a float32
+        raise ValueError(where + " is not a finite number")
+    return p
+
+
+def det3(q):
+    """Determinant of a 3 x 3 matrix given as 9 numbers, row-major (exact for ints)."""
+    return (
+        q[0] * (q[4] * q[8] - q[5] * q[7])
+        - q[1] * (q[3] * q[8] - q[5] * q[6])
+        + q[2] * (q[3] * q[7] - q[4] * q[6])
+    )
+
+
+def calibration(m, b_ut):
+    """The board's integer calibration (mq, bq) from M = A^-1 (9 numbers, row-major) and b (3, uT).
+
+    mq[k] = round(M[k] * 2**20) and bq[i] = round(b[i] * 1000) nT, computed exactly from the float32 values
+    (the values SET_CALIBRATION carries). ValueError, with one sentence saying what is wrong, when a value
+    is not finite, |M[i][j]| > 100, |b[i]| > 1000 uT, or det(M) <= 0.001 (singular, or a mirror image).
+    """
+    if len(m) != 9 or len(b_ut) != 3:
+        raise ValueError("a calibration is 9 numbers of M and 3 of b")
+    mq = []
+    for k in range(9):
+        p = _checked(m[k], MAX_M, "M[" + str(k // 3) + "][" + str(k % 3) + "]", "")
+        mq.append(_scaled(p[0], p[1], 1, CAL_FRAC_BITS))
+    bq = []
+    for i in range(3):
+        p = _checked(b_ut[i], MAX_B_UT, "b[" + str(i) + "]", " uT")
+        bq.append(_scaled(p[0], p[1], 1000, 0))
+    d = det3(mq)
+    if d * MIN_DET_INV <= 1 << (3 * CAL_FRAC_BITS):
+        raise ValueError(
+            "M is singular or mirrors the field (det "
+            + str(d / (1 << (3 * CAL_FRAC_BITS)))
+            + "); a calibration fit gives det(M) > 0.001"
+        )
+    return tuple(mq), tuple(bq)
+
+
+def _series(x, sine):
+    # sin or cos of x (Q62 radians, 0 <= x <= pi/4) in Q62, by its Taylor series in integers.
+    x2 = (x * x) >> 62
+    term = x if sine else _Q62
+    total = term
+    k = 1 if sine else 0
+    neg = True
+    while term:
+        term = ((term * x2) >> 62) // ((k + 1) * (k + 2))
+        k += 2
+        total = total - term if neg else total + term
+        neg = not neg
+    return total
+
+
+def _q30(v):
+    return (v + (1 << 31)) >> 32
+
+
+def cos_sin_cdeg(cdeg):
+    """(round(cos h * 2**30), round(sin h * 2**30)) for a heading h in centidegrees 0..35999, in integers.
+
+    Exact at the quarter turns (9000 gives (0, 2**30)), and the same bits under every interpreter.
+    """
+    if type(cdeg) is not int or cdeg < 0 or cdeg >= HEADING_UNITS:
+        raise ValueError("heading must be an int in 0..35999 centidegrees")
+    q = cdeg // 9000
+    r = cdeg - 9000 * q
+    if r <= 4500:
+        x = r * _PI_Q62 // 18000
+        c, s = _q30(_series(x, False)), _q30(_series(x, True))
+    else:
+        x = (9000 - r) * _PI_Q62 // 18000
+        c, s = _q30(_series(x, True)), _q30(_series(x, False))
+    if q == 0:
+        return c, s
+    if q == 1:
+        return -s, c
+    if q == 2:
+        return -c, -s
+    return s, -c
+
+
+def mag_stats_corrected(raw, gain, cal, rot=None):
+    """mag_stats for calibrated (and, with rot, world-frame) samples; exact integers throughout.
+
+    For raw counts c at lsb LSB/gauss, B = c * 100000 / lsb nT and d = B - b; the corrected sample
+    m = M d is held exactly as v = mq . (c * 100000 - bq * lsb), in units of 2**-20 / lsb nT. With
+    rot = (C, S) the world-frame sample is (C vx - S vy, S vx + C vy, vz * 2**30), in units of
+    2**-50 / lsb nT. Mean and spread are then rounded once, as for raw samples.
+    """
+    lsb = GAIN_LSB_PER_GAUSS[gain]
+    mq, bq = cal
+    d0 = bq[0] * lsb
+    d1 = bq[1] * lsb
+    d2 = bq[2] * lsb
+    n = 0
+    sx = sy = sz = 0
+    qx = qy = qz = 0
+    overflow = False
+    for sample in raw:
+        x = int(sample[0])
+        y = int(sample[1])
+        z = int(sample[2])
+        if x == OVERFLOW or y == OVERFLOW or z == OVERFLOW:
+            overflow = True
+            continue
+        ex = x * NT_PER_GAUSS - d0
+        ey = y * NT_PER_GAUSS - d1
+        ez = z * NT_PER_GAUSS - d2
+        vx = mq[0] * ex + mq[1] * ey + mq[2] * ez
+        vy = mq[3] * ex + mq[4] * ey + mq[5] * ez
+        vz = mq[6] * ex + mq[7] * ey + mq[8] * ez
+        if rot is not None:
+            c = rot[0]
+            s = rot[1]
+            vx, vy, vz = c * vx - s * vy, s * vx + c * vy, vz << ROT_FRAC_BITS
+        n += 1
+        sx += vx
+        sy += vy
+        sz += vz
+        qx += vx * vx
+        qy += vy * vy
+        qz += vz * vz
+    if n == 0:
+        return 0, None, (0, 0, 0), overflow
+    unit = lsb << (CAL_FRAC_BITS + (ROT_FRAC_BITS if rot is not None else 0))
+    den = n * unit
+    mean = (div_round(sx, den), div_round(sy, den), div_round(sz, den))
+    if n < 2:
+        return n, mean, (0, 0, 0), overflow
+    den = n * (n - 1) * unit * unit
+    spread = (
+        sqrt_round(n * qx - sx * sx, den),
+        sqrt_round(n * qy - sy * sy, den),
+        sqrt_round(n * qz - sz * sz, den),
+    )
+    return n, mean, spread, overflow
+
+
 def anchor_record(anchor_id, samples):
     """The FINGERPRINT `anchors` entry for one anchor: its raw samples plus their statistics."""
     n, mean, spread = rssi_stats(samples)
@@ -148,9 +356,13 @@ def anchor_record(anchor_id, samples):
     }
 
 
-def mag_record(raw, gain):
-    """The FINGERPRINT `mag` block for uncalibrated, body-frame raw counts at gain code `gain`."""
-    n, mean, spread, overflow = mag_stats(raw, gain)
+def mag_record(raw, gain, cal=None, rot=None):
+    """The FINGERPRINT `mag` block for raw counts at gain code `gain`; `raw` always stays uncorrected.
+
+    Without cal: body frame, uncalibrated. With cal (calibration()): corrected, `calibrated` set. With rot
+    as well (cos_sin_cdeg()): rotated into the plan's frame, `world_frame` set.
+    """
+    n, mean, spread, overflow = mag_stats(raw, gain, cal, rot)
     return {
         "n": n,
         "gain": gain,
@@ -158,6 +370,6 @@ def mag_record(raw, gain):
         "mean_nt": mean,
         "spread_nt": spread,
         "overflow": overflow,
-        "calibrated": False,
-        "world_frame": False,
+        "calibrated": cal is not None,
+        "world_frame": rot is not None,
     }

@@ -45,8 +45,8 @@ CMD_SAMPLE = const(1)
 CMD_SET_CONFIG = const(2)
 CMD_MAG_STREAM = const(3)
 CMD_HELLO_REQUEST = const(4)
-CMD_SET_HEADING = const(5)  # reserved: argument bytes passed through
-CMD_SET_CALIBRATION = const(6)  # reserved: argument bytes passed through
+CMD_SET_HEADING = const(5)  # heading_cdeg u16, age_ms u16
+CMD_SET_CALIBRATION = const(6)  # M = A^-1 (9 x f32, row-major) and b (3 x f32, uT), or nothing to clear
 
 # ACK / ERROR codes.
 OK = const(0)
@@ -78,6 +78,9 @@ MAX_ANCHORS = const(16)
 MAX_SAMPLES = const(64)  # per anchor, and raw magnetometer samples per point
 MAX_TEXT = const(255)  # bytes of UTF-8 in LOG, ERROR and SET_CONFIG
 MAX_FW_VERSION = const(32)  # bytes of UTF-8 in HELLO
+CALIBRATION_LEN = const(48)  # SET_CALIBRATION arguments: 12 float32
+HEADING_NONE = const(0xFFFF)  # SET_HEADING heading_cdeg: "no heading", the node forgets the one it has
+_FLT_MAX = 3.4028234663852886e38
 
 # In-band "no value": a missing anchor's mean, and the magnetometer mean when no sample was valid.
 MISSING_DDBM = const(-32768)
@@ -248,6 +251,16 @@ def _int(v, lo, hi, name):
     # type() and not isinstance(): a bool is no count, and MicroPython's bool is not an int subclass anyway.
     if type(v) is not int or v < lo or v > hi:
         raise ValueError(name + " must be an int in " + str(lo) + ".." + str(hi) + ", got " + repr(v))
+    return v
+
+
+def _f32(v, name):
+    # A number for a float32 field. inf and NaN pass (the receiver judges values); a finite value beyond
+    # the float32 range is refused, because CPython's struct raises there and MicroPython's gives inf.
+    if type(v) is not float and type(v) is not int:
+        raise ValueError(name + " must be numbers, got " + repr(v))
+    if v == v and (v > _FLT_MAX or v < -_FLT_MAX) and v != float("inf") and v != float("-inf"):
+        raise ValueError(name + " value " + repr(v) + " does not fit a float32")
     return v
 
 
@@ -555,7 +568,7 @@ def unpack_fingerprint(p):
 
 
 def pack_command(msg):
-    """{"cmd": CMD_*, ...arguments} -> payload; reserved and unknown numbers carry {"data": bytes}."""
+    """{"cmd": CMD_*, ...arguments} -> payload; unknown numbers carry {"data": bytes}."""
     cmd = _int(msg["cmd"], 0, 255, "cmd")
     head = bytes((cmd,))
     if cmd == CMD_SAMPLE:
@@ -573,6 +586,21 @@ def pack_command(msg):
         )
     if cmd == CMD_HELLO_REQUEST:
         return head
+    if cmd == CMD_SET_HEADING:
+        return head + struct.pack(
+            "<HH",
+            _int(msg["heading_cdeg"], 0, 65535, "heading_cdeg"),
+            _int(msg["age_ms"], 0, 65535, "age_ms"),
+        )
+    if cmd == CMD_SET_CALIBRATION:
+        m = msg["m"]
+        b = msg["b_ut"]
+        if m is None and b is None:
+            return head  # no arguments: forget the calibration
+        if m is None or b is None or len(m) != 9 or len(b) != 3:
+            raise ValueError("SET_CALIBRATION needs 9 numbers m and 3 numbers b_ut, or both None")
+        vals = [_f32(v, "m") for v in m] + [_f32(v, "b_ut") for v in b]
+        return head + struct.pack("<12f", *vals)
     data = bytes(msg["data"])
     if len(data) > MAX_PAYLOAD - 1:
         raise ValueError("command data too long")
@@ -598,8 +626,20 @@ def unpack_command(p):
     if cmd == CMD_HELLO_REQUEST:
         _need(p, 1, "HELLO_REQUEST")
         return {"cmd": cmd}
-    # SET_HEADING, SET_CALIBRATION and numbers this version does not know: the handler answers
-    # UNKNOWN_COMMAND or NOT_SUPPORTED quoting the frame's seq, so the frame itself is accepted.
+    if cmd == CMD_SET_HEADING:
+        # Any u16 decodes: the board itself refuses a heading out of range, with an ERROR quoting the seq.
+        _need(p, 5, "SET_HEADING")
+        heading, age = struct.unpack_from("<HH", p, 1)
+        return {"cmd": cmd, "heading_cdeg": heading, "age_ms": age}
+    if cmd == CMD_SET_CALIBRATION:
+        if len(p) == 1:
+            return {"cmd": cmd, "m": None, "b_ut": None}
+        _need(p, 1 + CALIBRATION_LEN, "SET_CALIBRATION")
+        v = struct.unpack_from("<12f", p, 1)
+        # Values are not judged here (NaN decodes): the board answers BAD_ARGUMENT naming the bad one.
+        return {"cmd": cmd, "m": tuple(v[:9]), "b_ut": tuple(v[9:])}
+    # Numbers this version does not know: the handler answers UNKNOWN_COMMAND or NOT_SUPPORTED quoting
+    # the frame's seq, so the frame itself is accepted.
     return {"cmd": cmd, "data": bytes(p[1:])}
 
 

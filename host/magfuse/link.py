@@ -3,6 +3,9 @@
     with BoardLink("/dev/ttyUSB0") as link:       # or the pty a simulated board prints, or socket://...
         hello = link.hello()                       # checks the protocol version
         fp = link.sample(point_seq=0)              # one FINGERPRINT dict
+        link.set_heading(90.0, age_ms=15)          # the robot's heading: next SAMPLE in the world frame
+        raw = link.mag_stream(300, interval_ms=50) # MAGRAW dicts of a calibration dance
+        link.set_calibration(A_inv, b_ut)          # stored on the board (calib.json), applied from then on
 
 Corrupt frames are counted and skipped (link.deframer.stats()); every failure a user can cause (no such
 port, a board that never says HELLO, another protocol version) is a UserError of one sentence.
@@ -10,6 +13,7 @@ port, a board that never says HELLO, another protocol version) is a UserError of
 
 from __future__ import annotations
 
+import math
 import time
 
 import serial
@@ -78,6 +82,19 @@ class BoardLink:
                 )
         raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
 
+    def request(self, msg: dict, timeout_s: float = 5.0) -> int:
+        """Send a COMMAND that is answered by an ACK alone; returns its seq. An ERROR is a UserError."""
+        ref = self.send(wire.COMMAND, msg)
+        for mtype, _seq, reply in self.messages(timeout_s):
+            if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
+                if mtype == wire.ERROR or reply["code"] != wire.OK:
+                    raise UserError(
+                        f"the board refused the command: {wire.error_name(reply['code'])}: "
+                        f"{reply.get('text', '')}"
+                    )
+                return ref
+        raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
+
     # ------------------------------------------------------------------------------------ commands
 
     def hello(self, timeout_s: float = 5.0, role: str | None = "mobile") -> dict:
@@ -105,3 +122,86 @@ class BoardLink:
             timeout_ms / 1000 + 5.0,
             match=lambda fp: fp["point_seq"] == point_seq,
         )
+
+    def mag_stream(self, n: int, interval_ms: int = 50, timeout_s: float | None = None) -> list[dict]:
+        """n raw magnetometer samples (MAGRAW dicts, index 0..n-1), one every interval_ms on the board."""
+        if not 1 <= n <= 65535 or not 0 <= interval_ms <= 65535:
+            raise UserError(
+                f"a magnetometer stream takes 1..65535 samples 0..65535 ms apart, not {n} / {interval_ms}"
+            )
+        ref = self.send(wire.COMMAND, {"cmd": wire.CMD_MAG_STREAM, "n": n, "interval_ms": interval_ms})
+        if timeout_s is None:
+            timeout_s = 5.0 + n * (interval_ms + 20) / 1000  # 75 Hz output: a sample every 14 ms at best
+        got: list[dict] = []
+        acked = False
+        for mtype, _seq, reply in self.messages(timeout_s):
+            if mtype == wire.ERROR and reply["ref_seq"] == ref:
+                raise UserError(
+                    "the board refused the magnetometer stream: "
+                    f"{wire.error_name(reply['code'])}: {reply['text']}"
+                )
+            if mtype == wire.ACK and reply["ref_seq"] == ref:
+                acked = True
+            elif mtype == wire.MAGRAW and acked:
+                if reply["index"] != len(got):
+                    raise UserError(
+                        f"the magnetometer stream lost samples: got index {reply['index']} after {len(got)}"
+                    )
+                got.append(reply)
+                if len(got) == n:
+                    return got
+        raise UserError(
+            f"the magnetometer stream on {self.port_name} stopped after {len(got)} of {n} samples "
+            f"({timeout_s:.0f} s)"
+        )
+
+    def set_calibration(self, a_inv, b_ut) -> None:
+        """Store M = A^-1 (3 x 3) and b (3, uT) on the board; it corrects m = M (B - b) from then on.
+
+        Checked here first with the board's own rule (magfuse.fw.sampling.calibration), so a value the
+        board would refuse is a UserError and nothing is sent.
+        """
+        from magfuse.fw import sampling
+
+        m = [float(v) for row in a_inv for v in row]
+        b = [float(v) for v in b_ut]
+        if len(m) != 9 or len(b) != 3:
+            raise UserError("a calibration is a 3 x 3 matrix A^-1 and a 3-vector b")
+        try:
+            sampling.calibration(m, b)
+        except (ValueError, OverflowError) as exc:
+            raise UserError(f"the calibration cannot be sent to the board: {exc}") from None
+        self.request({"cmd": wire.CMD_SET_CALIBRATION, "m": m, "b_ut": b})
+
+    def clear_calibration(self) -> None:
+        """Make the board forget its calibration (it deletes calib.json and reports raw fields again)."""
+        self.request({"cmd": wire.CMD_SET_CALIBRATION, "m": None, "b_ut": None})
+
+    def set_heading(self, deg: float, age_ms: int = 0) -> None:
+        """The robot's heading (deg, anticlockwise from the plan's +x seen from above), measured age_ms ago.
+
+        An angle in -360..360 is wrapped into [0, 360) and sent in centidegrees; anything else is refused,
+        as is an age above the board's limit (2000 ms): then nothing is sent (the board would refuse it too).
+        """
+        from magfuse.fw import sampling
+
+        if isinstance(deg, bool) or not isinstance(deg, (int, float)) or not math.isfinite(deg):
+            raise UserError(f"a heading must be a finite number of degrees, not {deg!r}")
+        if not -360.0 <= deg <= 360.0:
+            raise UserError(f"heading {deg} deg is outside -360..360 degrees")
+        if not isinstance(age_ms, int) or age_ms < 0:
+            raise UserError(f"a heading's age must be a whole number of milliseconds >= 0, not {age_ms!r}")
+        if age_ms > HEADING_MAX_AGE_MS:
+            raise UserError(
+                f"the heading is stale: measured {age_ms} ms ago, the board takes headings at most "
+                f"{HEADING_MAX_AGE_MS} ms old"
+            )
+        cdeg = int(round(deg * 100)) % sampling.HEADING_UNITS
+        self.request({"cmd": wire.CMD_SET_HEADING, "heading_cdeg": cdeg, "age_ms": age_ms})
+
+    def clear_heading(self) -> None:
+        """Tell the board there is no heading (the robot is turning): its next SAMPLEs are in the sensor frame."""
+        self.request({"cmd": wire.CMD_SET_HEADING, "heading_cdeg": wire.HEADING_NONE, "age_ms": 0})
+
+
+HEADING_MAX_AGE_MS = 2000  # firmware/mobile.py HEADING_MAX_AGE_MS

@@ -213,6 +213,27 @@ def check_mag(v, rep):
     rep.line("mag", v["name"], None if same(got, want) else "got " + canon(got), got)
 
 
+def check_mag_cal(v, rep):
+    raw = [tuple(s) for s in v["raw"]]
+    try:
+        cal = sampling.calibration(v["m"], v["b_ut"])
+        h = v["heading_cdeg"]
+        rot = None if h is None else sampling.cos_sin_cdeg(h)
+        n, mean, spread, overflow = sampling.mag_stats(raw, v["gain"], cal, rot)
+    except Exception as e:
+        rep.line("mag_cal", v["name"], "raised " + repr(e), None)
+        return
+    got = to_json([n, mean, spread, overflow])
+    want = [v["n"], v["mean_nt"], v["spread_nt"], v["overflow"]]
+    rep.line("mag_cal", v["name"], None if same(got, want) else "got " + canon(got), [got, cal])
+
+
+def check_heading(v, rep):
+    got = sampling.cos_sin_cdeg(v["heading_cdeg"])
+    want = (v["cos_q30"], v["sin_q30"])
+    rep.line("heading", v["name"], None if got == want else "got " + canon(got), got)
+
+
 def main(path):
     with open(path) as f:
         doc = json.load(f)
@@ -236,6 +257,10 @@ def main(path):
         check_rssi(v, rep)
     for v in doc["mag_stats"]:
         check_mag(v, rep)
+    for v in doc["mag_cal_stats"]:
+        check_mag_cal(v, rep)
+    for v in doc["heading"]:
+        check_heading(v, rep)
     names = sorted(rep.counts.keys())
     print("summary", " ".join(k + "=" + str(rep.counts[k]) for k in names), "failures=" + str(rep.failures))
     return 1 if rep.failures else 0

@@ -59,6 +59,48 @@ def to_body(b_world: np.ndarray, heading_rad) -> np.ndarray:
     return np.stack([c * bx + s * by, -s * bx + c * by, bz], axis=-1)
 
 
+def to_world(b_body: np.ndarray, heading_rad) -> np.ndarray:
+    """The inverse of to_body(): body-frame vectors (N, 3) of a level robot at heading theta, in the plan frame.
+
+    Heading 90 deg maps body (1, 0, z) to plan (0, 1, z): the robot faces +y, so its forward axis is +y.
+    """
+    c, s = np.cos(heading_rad), np.sin(heading_rad)
+    bx, by, bz = b_body[..., 0], b_body[..., 1], b_body[..., 2]
+    return np.stack([c * bx - s * by, s * bx + c * by, bz], axis=-1)
+
+
+def body_to_plan(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """The rotation (..., 3, 3) taking body-frame vectors into the plan frame: R = Rz(yaw) Ry(pitch) Rx(roll).
+
+    Intrinsic z-y'-x'' (yaw, pitch, roll) angles, each a right-handed rotation about the body's own axis
+    (x forward, y left, z up): yaw turns the robot anticlockwise seen from above (the heading of to_body),
+    pitch about the left axis lowers the nose for a positive angle, roll about the forward axis raises the
+    left side for a positive angle. With roll = pitch = 0 this is the heading rotation of to_world().
+    """
+    roll_rad, pitch_rad, yaw_rad = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (roll_rad, pitch_rad, yaw_rad))
+    )
+    cr, sr = np.cos(roll_rad), np.sin(roll_rad)
+    cp, sp = np.cos(pitch_rad), np.sin(pitch_rad)
+    cy, sy = np.cos(yaw_rad), np.sin(yaw_rad)
+    r = np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+            np.stack([-sp, cp * sr, cp * cr], axis=-1),
+        ],
+        axis=-2,
+    )
+    return r
+
+
+def to_body_attitude(b_world: np.ndarray, roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """Plan-frame vectors (N, 3) into the body frame of a sensor at a full attitude (see body_to_plan)."""
+    r = body_to_plan(roll_rad, pitch_rad, yaw_rad)
+    # body = R^T plan, for every row; R may be one matrix or one per row.
+    return np.einsum("...ji,...j->...i", r, b_world)
+
+
 def apply_iron(m_body: np.ndarray, soft_iron: np.ndarray, hard_iron_ut: np.ndarray) -> np.ndarray:
     """Eq. 1 of the paper: B = A m + b, for m of shape (..., 3)."""
     return m_body @ np.asarray(soft_iron).T + np.asarray(hard_iron_ut)

@@ -136,10 +136,18 @@ class World:
         """True magnetic field at sensor height in the plan frame, uT, (N, 3)."""
         return self.magnetic.field_world(xy, self.scenario.robot.sensor_height_m)
 
-    def field_sensor(self, xy, heading=None) -> np.ndarray:
-        """What an ideal sensor reads before noise and quantisation: eq. 1 applied in the body frame, uT."""
+    def field_sensor(self, xy, heading=None, roll=0.0, pitch=0.0) -> np.ndarray:
+        """What an ideal sensor reads before noise and quantisation: eq. 1 applied in the body frame, uT.
+
+        heading (yaw), roll and pitch in radians (magnetic.body_to_plan); the robot on the floor is level,
+        roll = pitch = 0, and a calibration dance turns the sensor through every attitude.
+        """
         r = self.scenario.robot
-        body = mag.to_body(self.field_world(xy), self._heading(heading))
+        b = self.field_world(xy)
+        if np.any(roll) or np.any(pitch):
+            body = mag.to_body_attitude(b, roll, pitch, self._heading(heading))
+        else:
+            body = mag.to_body(b, self._heading(heading))
         return mag.apply_iron(body, np.array(r.soft_iron), np.array(r.hard_iron_ut))
 
     def magnetometer(self, xy, heading=None, n: int = 10, rng=None, gain_code=None) -> np.ndarray:
