@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
 
-For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP, then every
-baseline on the best combination, side by side, and the ratio of magfuse's MAE to the best baseline's.
+For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
+method, mlp-lm), then on the best combination magfuse's MLP (mlp-lm-ens: the sweep's five best networks by
+validation error averaged into one) and every baseline, side by side, and the ratio of magfuse's MAE to the
+best baseline's.
 
 Datasets and protocols (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
@@ -89,7 +91,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
     best = min(sets, key=lambda f: mlp[f].metrics["mae"])
-    base = {}
+    base = {"mlp-lm-ens": run(d, best, "mlp-lm-ens", p, seed=0, sweep=sweep)}
     for b in baselines:
         try:
             base[b] = run(d, best, b, p, seed=0, sweep=sweep)
@@ -122,13 +124,13 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}"
         )
-    ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception)}
-    ours = mlp[best].metrics["mae"]
+    ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b != "mlp-lm-ens"}
+    ours = base["mlp-lm-ens"].metrics["mae"]
     summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"]}
     if ok:
         top = min(ok, key=ok.get)
         summary["best_baseline"] = (top, ok[top])
-        print(f"ratio magfuse MLP / best baseline ({top}): {ours / ok[top]:.3f}")
+        print(f"ratio magfuse MLP (mlp-lm-ens) / best baseline ({top}): {ours / ok[top]:.3f}")
     if d.mag is not None:
         fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"])
         gain = 1 - mlp[fused].metrics["mae"] / mlp["rssi"].metrics["mae"]

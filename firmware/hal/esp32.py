@@ -28,6 +28,8 @@ class Board:
         i = cfg["i2c"]
         self.i2c = machine.I2C(i["id"], scl=machine.Pin(i["scl"]), sda=machine.Pin(i["sda"]), freq=i["freq"])
         self.link = StdioLink()
+        r = cfg["robot_uart"]  # positions for the robot's controller ($MFPOS lines)
+        self.robot_uart = machine.UART(r["id"], baudrate=r["baud"], tx=r["tx"], rx=r["rx"])
 
     def ticks_ms(self):
         return time.ticks_ms()

@@ -28,6 +28,7 @@ class Board:
         self.i2c = FakeI2C()
         self.chip = self.i2c.attach(HMC5883LModel(source=self._mag, clock_ms=self.ticks_ms))
         self.link = StdioLink()
+        self.robot_uart = _RobotUart(self)
 
     def _ask(self, line):
         self._sock.write(line.encode() + b"\n")
@@ -60,3 +61,14 @@ class Board:
             return None
         self._now = int(p[1])
         return unhexlify(p[5]), int(p[4])
+
+
+class _RobotUart:
+    """The robot's UART: lines go to the world server, which keeps them for the robot's side to read."""
+
+    def __init__(self, board):
+        self._board = board
+
+    def write(self, buf):
+        self._board._ask("RUART " + bytes(buf).decode().strip())
+        return len(buf)

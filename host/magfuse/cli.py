@@ -20,6 +20,7 @@ _VERB_MODULES = (
     "magfuse.datasets",
     "magfuse.evaluate",
     "magfuse.export",
+    "magfuse.deploy",
     "magfuse.board",
     "magfuse.sim.cli",
 )

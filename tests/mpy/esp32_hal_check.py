@@ -13,4 +13,5 @@ assert b.now.sent[0][1] == beacon.pack(3, 7)
 msg, rssi = b.recv_beacon(10)
 assert beacon.unpack(msg) == (3, 7) and rssi == -61
 assert ("I2C", 0, 400000) in machine.calls
+assert ("UART", 2, 115200, 17, 16) in machine.calls  # the robot's UART for $MFPOS lines
 print("esp32 hal ok")

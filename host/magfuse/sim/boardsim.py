@@ -3,11 +3,14 @@
     with SimBoard("lab", seed=0) as board:        # starts `micropython firmware/main.py` with hal = "sim"
         board.port                                 # a pty path: open it with pyserial like /dev/ttyUSB0
         RobotClient(board.robot_url).move(1.0, 2.0)   # the robot's true pose, set through the simulator
+        RobotClient(board.robot_url).attitude(10, -30, 45)   # roll, pitch, yaw: a calibration dance
 
 The world server speaks a small line protocol over loopback TCP (docs/simulator.md, "Simulated boards"):
 the firmware's simulated hardware layer (firmware/hal/sim.py) asks it for the next beacon it hears, for
-magnetometer counts and for its MAC; a robot client sets the true pose. The board's serial link carries only
-what a real board's would, so the pose never travels over it.
+magnetometer counts and for its MAC; a robot client sets the true pose (or, for a calibration dance, the
+sensor's full attitude: `ATTITUDE roll pitch yaw` in degrees, magnetic.body_to_plan; the next POSE levels
+it again). The board's serial link carries only what a real board's would, so the pose never travels
+over it.
 
 Board time is virtual: the hardware layer keeps its own clock, advanced by sleeps and by waiting for
 beacons, so a survey runs as fast as the host can drive it and the same seed gives the same survey. The
@@ -51,9 +54,12 @@ class WorldServer:
         self.anchor_ids = np.array(self.scn.anchor_ids)
         g = self.world.grid_points()
         self.pose = (float(g[0, 0]), float(g[0, 1]), np.radians(self.scn.robot.heading_deg))
+        self.tilt = (0.0, 0.0)  # (roll, pitch), rad: 0 while the robot stands on the floor
         self.survey_t_s = 0.0
         self.moves = 0
         self.beacons_sent = 0
+        self.last_beacon_ms = -1.0  # arrival time of the last beacon delivered or lost (board ms)
+        self.robot_uart_lines: list[str] = []  # what the node wrote on the robot's UART ($MFPOS lines)
         self._cache: tuple | None = None
 
     # ---------------------------------------------------------------------------------- the robot
@@ -62,9 +68,24 @@ class WorldServer:
         with self.lock:
             h = self.pose[2] if heading_deg is None else np.radians(heading_deg)
             self.pose = (x, y, h)
+            self.tilt = (0.0, 0.0)  # a move puts the robot back on the floor, level
             if self.moves:
                 self.survey_t_s += self.scn.survey.seconds_per_point
             self.moves += 1
+            self._cache = None
+
+    def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
+        """Turn the sensor in place to a full attitude (magnetic.body_to_plan): a calibration dance.
+
+        The position and the survey clock stay; yaw is the heading. The next POSE levels the robot again.
+        """
+        vals = (roll_deg, pitch_deg, yaw_deg)
+        if not all(np.isfinite(vals)):
+            raise ValueError("attitude angles must be finite")
+        with self.lock:
+            x, y, _ = self.pose
+            self.pose = (x, y, np.radians(yaw_deg))
+            self.tilt = (np.radians(roll_deg), np.radians(pitch_deg))
             self._cache = None
 
     def wait(self, seconds: float) -> None:
@@ -77,18 +98,24 @@ class WorldServer:
             x, y, h = self.pose
             xy = np.array([[x, y]])
             mean = self.world.mean_rssi(xy, h, self.survey_t_s)[0]
-            field = self.world.field_sensor(xy, h)[0]
+            field = self.world.field_sensor(xy, h, *self.tilt)[0]
             self._cache = (mean, field)
         return self._cache
 
     # ------------------------------------------------------------------------------ the board's HAL
 
     def next_beacon(self, now_ms: int, timeout_ms: int):
-        """The first beacon heard in (now, now + timeout]: (t_ms, anchor_id, seq, rssi) or None."""
+        """The first beacon heard in (now, now + timeout]: (t_ms, anchor_id, seq, rssi) or None.
+
+        Beacons arrive at fractional times but the board's clock ticks in whole ms: a beacon is delivered on
+        the tick after it arrives, and the next request starts after the last beacon delivered (or lost),
+        not after the tick, so two anchors whose beacons fall in the same millisecond are both heard.
+        """
         with self.lock:
             mean, _ = self._state()
             end = now_ms + timeout_ms
-            k0 = np.floor((now_ms - self.phase_ms) / self.period_ms).astype(int) + 1
+            lower = max(self.last_beacon_ms, now_ms - 1.0)
+            k0 = np.floor((lower - self.phase_ms) / self.period_ms).astype(int) + 1
             k1 = np.floor((end - self.phase_ms) / self.period_ms).astype(int)
             times, idx, seqs = [], [], []
             for a in range(len(self.anchor_ids)):
@@ -104,8 +131,10 @@ class WorldServer:
             rssi = self.world.radio.beacons(mean[a_idx], 1, self.rng)[:, 0]
             heard = np.flatnonzero(~np.isnan(rssi))
             if not len(heard):
+                self.last_beacon_ms = float(t[-1])
                 return None
             i = heard[0]
+            self.last_beacon_ms = float(t[i])
             # Board clocks tick in whole milliseconds; a beacon lands on the tick after it arrives.
             return int(np.ceil(t[i])), int(self.anchor_ids[a_idx[i]]), int(seq[i]), int(rssi[i])
 
@@ -134,12 +163,19 @@ class WorldServer:
                 return "M {} {} {}".format(*self.magnetometer(int(args[0])))
             if cmd == "MAC":
                 return "OK " + board_mac(int(args[0])).hex()
+            if cmd == "RUART":
+                with self.lock:
+                    self.robot_uart_lines.append(line[len("RUART ") :])
+                return "OK"
             if cmd == "SEND":
                 with self.lock:
                     self.beacons_sent += 1
                 return "OK"
             if cmd == "POSE":
                 self.move(float(args[0]), float(args[1]), float(args[2]) if len(args) > 2 else None)
+                return "OK"
+            if cmd == "ATTITUDE":
+                self.attitude(float(args[0]), float(args[1]), float(args[2]))
                 return "OK"
             if cmd == "WAIT":
                 self.wait(float(args[0]))
@@ -193,6 +229,10 @@ class RobotClient:
 
     def move(self, x: float, y: float, heading_deg: float | None = None) -> None:
         self._ask(f"POSE {x} {y}" + ("" if heading_deg is None else f" {heading_deg}"))
+
+    def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
+        """Turn the sensor in place (degrees, magnetic.body_to_plan), as in a calibration dance."""
+        self._ask(f"ATTITUDE {roll_deg!r} {pitch_deg!r} {yaw_deg!r}")
 
     def wait(self, seconds: float) -> None:
         self._ask(f"WAIT {seconds}")

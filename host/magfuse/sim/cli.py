@@ -122,22 +122,113 @@ def _demo(args) -> int:
     with SimBoard(scn, seed=args.seed) as board:
         print(f"  board on {board.port}, robot at {board.robot_url}")
         summary = collect(board.port, plan_path, db, scn.name, board.robot_url, scenario=scn)
-    print("  " + summary.line())
-    with Store.open(db, create=False) as store:
-        t = store.load_survey(scn.name)
-    grid = t.kind == "grid"
-    written = render_survey(
-        args.out / "figures",
-        scn,
-        t.xy[grid],
-        t.rssi_mean[grid],
-        t.mag_ut[grid],
-        t.anchor_ids,
-        scn.survey.grid_step_m,
-        "collected through the firmware",
-    )
-    print(
-        f"  store {db}: {len(t)} points ({int(grid.sum())} grid, {int((~grid).sum())} test), "
-        f"anchors {list(t.anchor_ids)}; {len(written)} figures in {args.out / 'figures'}"
-    )
+        print("  " + summary.line())
+        with Store.open(db, create=False) as store:
+            t = store.load_survey(scn.name)
+        grid = t.kind == "grid"
+        written = render_survey(
+            args.out / "figures",
+            scn,
+            t.xy[grid],
+            t.rssi_mean[grid],
+            t.mag_ut[grid],
+            t.anchor_ids,
+            scn.survey.grid_step_m,
+            "collected through the firmware",
+        )
+        print(
+            f"  store {db}: {len(t)} points ({int(grid.sum())} grid, {int((~grid).sum())} test), "
+            f"anchors {list(t.anchor_ids)}; {len(written)} figures in {args.out / 'figures'}"
+        )
+        if (~grid).any():
+            _demo_on_device(args, board, t)
     return 0
+
+
+REPEATS = 5
+
+
+def _demo_on_device(args, board, t) -> None:
+    """Train on the collected grid, export int8, deploy to the node, drive through the test points."""
+    import time
+
+    from magfuse.deploy import position_mode, positions, upload_model
+    from magfuse.evaluate import Dataset, Sweep, fit_predict
+    from magfuse.export import FloatMLP, int8_artifact, int8_predict
+    from magfuse.features import MinMax, features_from_arrays
+    from magfuse.link import BoardLink
+    from magfuse.sim.boardsim import RobotClient
+
+    fset = "rssi+bxbybz"
+    d = Dataset.from_table(t)
+    x = d.features(fset)
+    grid, test = np.flatnonzero(d.kind == "grid"), np.flatnonzero(d.kind == "test")
+    scaler = MinMax.fit(x[grid])
+    t0 = time.monotonic()
+    sweep = Sweep((10, 20, 30), 2)
+    _, info, model = fit_predict(
+        "mlp-lm",
+        d,
+        fset,
+        scaler.transform(x[grid]),
+        d.xy[grid],
+        scaler.transform(x[test]),
+        d.location[grid],
+        args.seed,
+        sweep,
+    )
+    fm = FloatMLP(
+        fset,
+        list(d.anchor_ids),
+        -100.0,
+        scaler.lo,
+        scaler.hi,
+        model.W1,
+        model.b1,
+        model.W2,
+        model.b2,
+        model.y_lo,
+        model.y_hi,
+        np.zeros(3),
+    )
+    art = int8_artifact(fm, x[grid])
+    host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
+    print(
+        f"  trained mlp-lm on the {len(grid)} grid points ({fset}, hidden {model.hidden}, sweep "
+        f"{list(sweep.hidden)} x {sweep.restarts}) in {time.monotonic() - t0:.0f} s; int8 artifact {len(art)} bytes"
+    )
+    robot = RobotClient(board.robot_url)
+    errs, host_here, host_int8 = [], [], []
+    with BoardLink(board.port) as link:
+        link.hello()
+        upload_model(link, art)
+        position_mode(link, 2.0)
+        for i in test:
+            robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]))
+            stream = positions(link, 10.0)
+            first = next(stream)
+            # Wait until the node's windows hold only samples taken here: one second of board time.
+            # Five positions, each from windows refilled at this stop (one second of board time apart), and
+            # five fingerprints taken here for the host's float model: errors averaged over both.
+            t_next = first["t_ms"] + 1000
+            for _ in range(REPEATS):
+                p = next(q for q in stream if q["t_ms"] >= t_next)
+                t_next = p["t_ms"] + 1000
+                errs.append(np.hypot(p["x_m"] - d.xy[i, 0], p["y_m"] - d.xy[i, 1]))
+            for k in range(REPEATS):
+                fp = link.sample(100000 + 10 * int(i) + k)
+                rssi = np.array(
+                    [[np.nan if a["mean_ddbm"] is None else a["mean_ddbm"] / 10 for a in fp["anchors"]]]
+                )
+                mag = np.array([[v / 1000 for v in fp["mag"]["mean_nt"]]])
+                xi = features_from_arrays(rssi, mag, fset)
+                host_here.append(np.hypot(*(fm.predict(xi)[0] - d.xy[i])))
+                host_int8.append(np.hypot(*(int8_predict(art, xi)[0] - d.xy[i])))
+        position_mode(link, 0)
+    dev, here = np.array(errs), np.array(host_here)
+    print(
+        f"  on the {len(test)} test points (the robot driven there, {REPEATS} readings each): on-device int8 MAE {100 * dev.mean():.1f} cm, "
+        f"host float model MAE {100 * here.mean():.1f} cm on fingerprints taken at the same stops "
+        f"(ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them {100 * np.mean(host_int8):.1f} cm); "
+        f"{100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
+    )

@@ -1,0 +1,96 @@
+"""Wire protocol v1, positioning part (docs/protocol.md, "Positions"): the POSITION payload and the
+commands that deploy a model and start positioning. Same conventions as wire.py: plain dicts, struct,
+range checks before packing, one file for board and host.
+
+    payload = pack_position({"seq": 7, "t_ms": 1200, "x_m": 3.2, "y_m": 1.5, "cov": (0.4, 0.0, 0.3),
+                             "flags": 0, "missing": 0})
+    wire.frame_bytes(wire.POSITION, seq, payload)       # POSITION frames carry this payload
+    data = pack_command(CMD_MODEL_BEGIN, {"size": 3800, "crc": 0x1234abcd})
+    wire.encode(wire.COMMAND, seq, {"cmd": CMD_MODEL_BEGIN, "data": data})
+"""
+
+import struct
+
+CMD_MODEL_BEGIN = 7  # size u32, crc32 u32 of the whole artifact
+CMD_MODEL_CHUNK = 8  # offset u32, then the bytes (at most MAX_CHUNK)
+CMD_MODEL_COMMIT = 9  # no arguments: check, store, switch
+CMD_POSITION_MODE = 10  # rate in 0.1 Hz u16 (0 = off), text u8 (1: $MFPOS lines on the robot UART)
+MAX_CHUNK = 512
+
+_POS = "<IIiifffBB"  # seq, t_ms, x_mm, y_mm, cov xx, xy, yy (m^2), flags, anchors missing
+POSITION_SIZE = struct.calcsize(_POS)
+
+
+def _u(v, hi, name):
+    v = int(v)
+    if v < 0 or v > hi:
+        raise ValueError(name + " out of range")
+    return v
+
+
+def pack_position(p):
+    x_mm, y_mm = int(round(p["x_m"] * 1000)), int(round(p["y_m"] * 1000))
+    if abs(x_mm) > 2147483647 or abs(y_mm) > 2147483647:
+        raise ValueError("position out of range")
+    c = p["cov"]
+    return struct.pack(
+        _POS,
+        _u(p["seq"], 4294967295, "seq"),
+        _u(p["t_ms"], 4294967295, "t_ms"),
+        x_mm,
+        y_mm,
+        c[0],
+        c[1],
+        c[2],
+        _u(p["flags"], 255, "flags"),
+        _u(p["missing"], 255, "missing"),
+    )
+
+
+def unpack_position(payload):
+    """The POSITION dict of a payload; ValueError when it is not one."""
+    if len(payload) != POSITION_SIZE:
+        raise ValueError(
+            "POSITION payload of " + str(len(payload)) + " bytes, expected " + str(POSITION_SIZE)
+        )
+    seq, t, x, y, cxx, cxy, cyy, flags, missing = struct.unpack(_POS, payload)
+    return {
+        "seq": seq,
+        "t_ms": t,
+        "x_m": x / 1000.0,
+        "y_m": y / 1000.0,
+        "cov": (cxx, cxy, cyy),
+        "flags": flags,
+        "missing": missing,
+    }
+
+
+def pack_command(cmd, args):
+    """The argument bytes of a positioning COMMAND (sent as wire's {"cmd": cmd, "data": bytes})."""
+    if cmd == CMD_MODEL_BEGIN:
+        return struct.pack("<II", _u(args["size"], 4294967295, "size"), _u(args["crc"], 4294967295, "crc"))
+    if cmd == CMD_MODEL_CHUNK:
+        data = bytes(args["data"])
+        if len(data) > MAX_CHUNK:
+            raise ValueError("chunk longer than " + str(MAX_CHUNK))
+        return struct.pack("<I", _u(args["offset"], 4294967295, "offset")) + data
+    if cmd == CMD_MODEL_COMMIT:
+        return b""
+    if cmd == CMD_POSITION_MODE:
+        return struct.pack("<HB", _u(args["rate_dhz"], 65535, "rate_dhz"), 1 if args["text"] else 0)
+    raise ValueError("not a positioning command: " + str(cmd))
+
+
+def unpack_command(cmd, data):
+    """The argument dict of a positioning COMMAND's data bytes; ValueError when malformed."""
+    if cmd == CMD_MODEL_BEGIN and len(data) == 8:
+        size, crc = struct.unpack("<II", data)
+        return {"size": size, "crc": crc}
+    if cmd == CMD_MODEL_CHUNK and 4 <= len(data) <= 4 + MAX_CHUNK:
+        return {"offset": struct.unpack_from("<I", data, 0)[0], "data": bytes(data[4:])}
+    if cmd == CMD_MODEL_COMMIT and len(data) == 0:
+        return {}
+    if cmd == CMD_POSITION_MODE and len(data) == 3:
+        rate, text = struct.unpack("<HB", data)
+        return {"rate_dhz": rate, "text": text == 1}
+    raise ValueError("malformed arguments for command " + str(cmd))

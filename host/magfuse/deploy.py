@@ -1,0 +1,175 @@
+"""`magfuse deploy` and `magfuse monitor`: put a model on a running mobile node, and watch its positions.
+
+    magfuse export --model model.json --format int8 --out model.mfq
+    magfuse deploy --port /dev/ttyUSB0 --model model.mfq --rate 2
+    magfuse monitor --port /dev/ttyUSB0 [--plot positions.png --scenario lab]
+
+The artifact travels over the board's own link (COMMAND MODEL_BEGIN / MODEL_CHUNK / MODEL_COMMIT,
+docs/protocol.md), so a running node takes a new model without a reflash or a REPL. The board checks the
+artifact (CRC, version, its anchors, its magnetometer) before it replaces the model it runs; a refused one
+leaves the previous model running, and the board's reason is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from binascii import crc32
+from pathlib import Path
+
+from magfuse.errors import UserError
+from magfuse.fw import mlpq, wire, wirepos
+from magfuse.link import BoardLink
+
+CHUNK = 384  # bytes of artifact per MODEL_CHUNK, well inside a frame
+
+
+def upload_model(link: BoardLink, data: bytes, timeout_s: float = 10.0) -> None:
+    """Send an artifact in chunks; the board answers each with ACK, and MODEL_COMMIT with ACK or ERROR."""
+
+    def ask(msg):
+        ref = link.send(wire.COMMAND, msg)
+        for mtype, _seq, reply in link.messages(timeout_s):
+            if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
+                if mtype == wire.ERROR:
+                    raise UserError(
+                        f"the board refused the model: {wire.error_name(reply['code'])}: {reply['text']}"
+                    )
+                return
+        raise UserError(f"no answer from the board on {link.port_name} within {timeout_s:.0f} s")
+
+    def command(cmd, args):
+        return {"cmd": cmd, "data": wirepos.pack_command(cmd, args)}
+
+    ask(command(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data) & 0xFFFFFFFF}))
+    for off in range(0, len(data), CHUNK):
+        ask(command(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + CHUNK]}))
+    ask(command(wirepos.CMD_MODEL_COMMIT, {}))
+
+
+def position_mode(link: BoardLink, rate_hz: float, text: bool = True) -> None:
+    args = {"rate_dhz": round(rate_hz * 10), "text": text}
+    data = wirepos.pack_command(wirepos.CMD_POSITION_MODE, args)
+    link.command({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, wire.ACK, 5.0)
+
+
+def positions(link: BoardLink, timeout_s: float):
+    """Yield POSITION messages as they arrive, until timeout_s passes without one."""
+    while True:
+        got = False
+        for mtype, _seq, msg in link.messages(timeout_s):
+            if mtype == wire.POSITION:
+                got = True
+                yield wirepos.unpack_position(msg)
+                break
+        if not got:
+            return
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "deploy",
+        help="send an int8 model to a running mobile node and start positioning",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example:\n  magfuse deploy --port /dev/ttyUSB0 --model model.mfq --rate 2",
+    )
+    p.add_argument("--port", required=True)
+    p.add_argument(
+        "--model", required=True, type=Path, help="an int8 artifact (magfuse export --format int8)"
+    )
+    p.add_argument("--rate", type=float, default=2.0, help="POSITION frames per second (default 2; 0 stops)")
+    p.add_argument("--no-text", action="store_true", help="no $MFPOS line on the robot UART")
+    p.set_defaults(func=_deploy)
+
+    p = sub.add_parser(
+        "monitor",
+        help="print the positions a mobile node reports",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example:\n  magfuse monitor --port /dev/ttyUSB0 --count 20 --plot track.png --scenario lab",
+    )
+    p.add_argument("--port", required=True)
+    p.add_argument(
+        "--count", type=int, default=0, help="stop after this many positions (default: until Ctrl-C)"
+    )
+    p.add_argument("--timeout", type=float, default=5.0, help="give up after this many seconds without one")
+    p.add_argument("--plot", type=Path, help="draw the positions on the floor plan into this PNG")
+    p.add_argument("--scenario", help="floor plan for --plot (room, lab or a .toml)")
+    p.set_defaults(func=_monitor)
+
+
+def _deploy(args) -> int:
+    try:
+        data = args.model.read_bytes()
+    except OSError as exc:
+        raise UserError(f"cannot read {args.model}: {exc.strerror or exc}") from None
+    try:
+        model = mlpq.Model(data)  # refuse locally what the board would refuse, before touching it
+    except ValueError as exc:
+        raise UserError(f"{args.model}: {exc}") from None
+    with BoardLink(args.port) as link:
+        hello = link.hello()
+        t0 = time.monotonic()
+        upload_model(link, data)
+        position_mode(link, args.rate, not args.no_text)
+    print(
+        f"deployed {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden) to board "
+        f"{hello['board_id']} in {time.monotonic() - t0:.1f} s; positions at {args.rate:g} Hz"
+    )
+    return 0
+
+
+def _monitor(args) -> int:
+    track = []
+    with BoardLink(args.port) as link:
+        link.hello()
+        try:
+            for p in positions(link, args.timeout):
+                track.append(p)
+                flags = (
+                    ",".join(
+                        n
+                        for bit, n in (
+                            (1, "anchors-missing"),
+                            (2, "no-mag"),
+                            (4, "heading-stale"),
+                            (8, "window-filling"),
+                        )
+                        if p["flags"] & bit
+                    )
+                    or "ok"
+                )
+                print(
+                    f"#{p['seq']:5d} t={p['t_ms'] / 1000:8.2f} s  x={p['x_m']:7.3f} m  y={p['y_m']:7.3f} m  "
+                    f"sd={p['cov'][0] ** 0.5:5.2f}/{p['cov'][2] ** 0.5:5.2f} m  {flags}",
+                    flush=True,
+                )
+                if args.count and len(track) >= args.count:
+                    break
+        except KeyboardInterrupt:
+            pass
+    if not track:
+        raise UserError(f"no POSITION from {args.port} within {args.timeout:g} s: is a model deployed?")
+    if args.plot:
+        _plot(track, args.plot, args.scenario)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _plot(track, path: Path, scenario) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    if scenario:
+        from magfuse.sim import load_scenario
+        from magfuse.sim.render import draw_plan
+
+        draw_plan(ax, load_scenario(scenario), label=False)
+    ax.plot([p["x_m"] for p in track], [p["y_m"] for p in track], ".-", ms=3, lw=0.6)
+    ax.set_aspect("equal")
+    ax.set_title(f"{len(track)} positions reported by the mobile node")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
