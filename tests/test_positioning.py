@@ -57,6 +57,13 @@ def test_a_deployed_model_reports_positions_to_host_and_robot(artifacts, capsys)
         robot.move(2.0, 1.8)
         assert main(["deploy", "--port", board.port, "--model", str(good), "--rate", "5"]) == 0
         assert "deployed" in capsys.readouterr().out
+        png = good.parent / "track.png"
+        assert (
+            main(["monitor", "--port", board.port, "--count", "3", "--plot", str(png), "--scenario", "room"])
+            == 0
+        )
+        shown = capsys.readouterr().out
+        assert shown.count(" x=") == 3 and png.stat().st_size > 5000
         with BoardLink(board.port) as link:
             link.hello()
             got = [p for _, p in zip(range(12), positions(link, 5.0), strict=False)]

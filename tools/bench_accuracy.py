@@ -63,7 +63,7 @@ def sim_datasets():
         yield name, d, protocol
 
 
-def real_datasets(root: Path):
+def real_datasets(root: Path, rtt_scenarios: list[str] | None = None):
     """Real datasets through the importers, into a temporary store."""
     import tempfile
 
@@ -79,6 +79,8 @@ def real_datasets(root: Path):
         rtt = root / "rtt_rss_mag_6scenarios"
         if rtt.is_dir():
             for scen in sorted(p.name for p in rtt.iterdir() if p.is_dir()):
+                if rtt_scenarios and scen not in rtt_scenarios:
+                    continue
                 name = f"rtt6/{scen}"
                 datasets.import_rtt6(rtt, db, name, scenario=scen, every=10)
                 with Store.open(db, create=False) as st:
@@ -144,6 +146,7 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="the paper's sweep: hidden 1..100 x 10 restarts")
     ap.add_argument("--only", default="room,lab,ipin2016,rtt6")
     ap.add_argument("--baselines", default="all")
+    ap.add_argument("--rtt-scenarios", default="", help="comma list of rtt6 scenarios (default: all six)")
     ap.add_argument(
         "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
     )
@@ -166,7 +169,8 @@ def main() -> None:
         if not args.datasets.is_dir():
             print(f"\nreal datasets skipped: {args.datasets} is absent")
         else:
-            for name, d, prot in real_datasets(args.datasets):
+            chosen = [x for x in args.rtt_scenarios.split(",") if x] or None
+            for name, d, prot in real_datasets(args.datasets, chosen):
                 if name.split("/")[0] in only:
                     summaries[name] = bench(name, d, prot, sweep, baselines)
     print("\n## summary")
