@@ -11,12 +11,11 @@ ScenarioError, a UserError, so the CLI prints one sentence and exits non-zero.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from magfuse.errors import UserError
 from magfuse.sim.materials import MATERIALS, Material, material_names
