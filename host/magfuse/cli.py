@@ -16,6 +16,7 @@ from magfuse.errors import UserError
 _VERB_MODULES = (
     "magfuse.plan",
     "magfuse.collect",
+    "magfuse.calibrate",
     "magfuse.store",
     "magfuse.datasets",
     "magfuse.evaluate",
