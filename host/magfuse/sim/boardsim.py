@@ -193,9 +193,12 @@ class WorldServer:
 
         class Handler(socketserver.StreamRequestHandler):
             def handle(self):
-                for raw in self.rfile:
-                    self.wfile.write((world.handle(raw.decode("ascii", "replace").strip()) + "\n").encode())
-                    self.wfile.flush()
+                try:
+                    for raw in self.rfile:
+                        self.wfile.write((world.handle(raw.decode("ascii", "replace").strip()) + "\n").encode())
+                        self.wfile.flush()
+                except (ConnectionResetError, BrokenPipeError):
+                    pass  # the board was switched off (its process ended): nothing to answer
 
         srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), Handler)
         srv.daemon_threads = True
