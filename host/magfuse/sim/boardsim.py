@@ -195,7 +195,9 @@ class WorldServer:
             def handle(self):
                 try:
                     for raw in self.rfile:
-                        self.wfile.write((world.handle(raw.decode("ascii", "replace").strip()) + "\n").encode())
+                        self.wfile.write(
+                            (world.handle(raw.decode("ascii", "replace").strip()) + "\n").encode()
+                        )
                         self.wfile.flush()
                 except (ConnectionResetError, BrokenPipeError):
                     pass  # the board was switched off (its process ended): nothing to answer
