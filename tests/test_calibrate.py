@@ -214,7 +214,7 @@ def clean_spot(world) -> tuple[float, float]:
 def _wired(monkeypatch):
     import magfuse.cli
 
-    monkeypatch.setattr(magfuse.cli, "_VERB_MODULES", (*magfuse.cli._VERB_MODULES, "magfuse.calibrate"))
+    assert "magfuse.calibrate" in magfuse.cli._VERB_MODULES  # the verb is wired into the one command
     return magfuse.cli.main
 
 
