@@ -47,7 +47,7 @@ def test_onnx_output_equals_the_float_model():
 def test_int8_follows_the_float_model_closely():
     m, x = _model()
     err = np.hypot(*(int8_predict(int8_artifact(m), x) - m.predict(x)).T)
-    assert err.max() < 0.15 and err.mean() < 0.05  # metres; tools/bench_infer.py measures trained models
+    assert err.max() < 0.005 and err.mean() < 0.001  # metres; tools/bench_infer.py measures trained models
 
 
 def test_the_vectors_are_what_the_code_produces():
@@ -70,7 +70,7 @@ def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
         (lambda b: b[:-9], "CRC mismatch"),
         (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "CRC mismatch"),
         (lambda b: b"XXXX" + b[4:], "bad magic"),
-        (lambda b: _recrc(b[:4] + b"\x02" + b[5:]), "version 2"),
+        (lambda b: _recrc(b[:4] + b"\x01" + b[5:]), "version 1; this firmware reads 2"),
         (lambda b: _recrc(b[:-4] + b"\x00\x00"), "unexpected bytes"),
     ],
 )

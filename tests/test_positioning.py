@@ -41,12 +41,12 @@ def artifacts(tmp_path_factory):
         np.array([0.25, 0.0, 0.2]),
     )
     good = tmp / "room.mfq"
-    good.write_bytes(int8_artifact(fm, x))
+    good.write_bytes(int8_artifact(fm))
     other = FloatMLP(
         "rssi", [1, 2, 3, 4, 9], -100.0, sc.lo, sc.hi, m.W1, m.b1, m.W2, m.b2, m.y_lo, m.y_hi, np.zeros(3)
     )
     bad = tmp / "other.mfq"
-    bad.write_bytes(int8_artifact(other, x))
+    bad.write_bytes(int8_artifact(other))
     return good, bad, fm
 
 

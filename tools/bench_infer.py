@@ -91,7 +91,7 @@ def main() -> None:
         m.y_hi,
         np.zeros(3),
     )
-    art = int8_artifact(fm, x_cal=x[grid])  # calibrated on the training rows only
+    art = int8_artifact(fm)
     float_bytes = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
 
     print(

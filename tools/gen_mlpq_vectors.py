@@ -40,7 +40,7 @@ def build() -> dict:
         np.array([11.8, 7.8]),
         np.array([0.4, 0.05, 0.3]),
     )
-    art = int8_artifact(m, x_cal=x[:30])
+    art = int8_artifact(m)
     model = mlpq.Model(art)
     rows = [[round(float(v), 6) for v in r] for r in x]
     out = []

@@ -5,10 +5,11 @@
     x, y = model.predict(features.vector(model.feature_set, rssi, mag))
 
 The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
-int16 inputs, int8 hidden weights with one scale per neuron, the output layer as two int8 planes (coarse +
-fine), int32 accumulators, tanh from an int16 table, and the few float products in double precision wherever they run (CPython and
-the unix port compute bit for bit the same; the ESP32's single-precision floats can move a rounding step).
-The same file runs under CPython, which makes it the host's int8 reference.
+int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
+per neuron, each plane's products summed in an int32 accumulator; tanh from a small int16 table with linear
+interpolation; int16 hidden activations. The few float products are evaluated in double precision wherever
+they run (CPython and the unix port compute bit for bit the same; the ESP32's single-precision floats can
+move a rounding step). The same file runs under CPython, which makes it the host's int8 reference.
 """
 
 import struct
@@ -16,7 +17,7 @@ from array import array
 from binascii import crc32
 
 MAGIC = b"MFQM"
-VERSION = 1
+VERSION = 2
 Q_IN = 32767  # inputs in [-1, 1] -> int16
 Q_H = 32767  # tanh table values in [-1, 1] -> int16
 
@@ -76,17 +77,23 @@ class Model:
         self.d, self.h = d, h
         self.in_a = r.array("f", d)
         self.in_c = r.array("f", d)
-        self.w1_raw = bytes(buf[r.o : r.o + h * d])  # the fast path reads the weights in place
+        # Weight planes: hi rows, then lo rows. The fast path reads them in place as 2 x (rows) int8 rows.
+        self.w1_raw = bytes(buf[r.o : r.o + 2 * h * d])
         self.w1 = r.array("b", h * d)
+        self.w1_lo = r.array("b", h * d)
         self.b1 = r.array("i", h)
         self.r1 = r.array("f", h)
+        self.r1_lo = array("f", [v / 128 for v in self.r1])  # exact: a power of two
         lut_n = r.one("<H")
+        if lut_n < 2:
+            raise ValueError("model artifact has a tanh table of " + str(lut_n) + " entries")
         self.lut = r.array("h", lut_n)
-        self.w2_raw = bytes(buf[r.o : r.o + 4 * h])  # hi plane (2 x H), then lo plane (2 x H)
+        self.w2_raw = bytes(buf[r.o : r.o + 4 * h])
         self.w2 = r.array("b", 2 * h)
         self.w2_lo = r.array("b", 2 * h)
         self.b2 = r.array("i", 2)
         self.r2 = r.array("f", 2)
+        self.r2_lo = array("f", [v / 128 for v in self.r2])
         self.c2 = r.array("f", 2)
         self.cov = r.array("f", 3)
         if r.o != len(buf) - 4:
@@ -110,41 +117,51 @@ class Model:
             q.append(_round(z * Q_IN))
         return q
 
+    def activation(self, j, acc_hi, acc_lo):
+        """Neuron j's int16 tanh from its two plane accumulators: the table index in 1/256 entries, then
+        linear interpolation between the two entries around it (odd symmetry for negative arguments)."""
+        t = _round(acc_hi * self.r1[j] + acc_lo * self.r1_lo[j])
+        neg = t < 0
+        if neg:
+            t = -t
+        lut = self.lut
+        k = t >> 8
+        if k >= len(lut) - 1:
+            v = lut[len(lut) - 1]
+        else:
+            v = lut[k]
+            v += ((lut[k + 1] - v) * (t & 255) + 128) >> 8
+        return -v if neg else v
+
     def hidden(self, q):
         """int16 inputs -> int16 tanh activations of the hidden layer."""
-        d, w1, lut = self.d, self.w1, self.lut
-        top = len(lut) - 1
+        d, hi, lo = self.d, self.w1, self.w1_lo
         out = []
         for j in range(self.h):
-            acc = self.b1[j]
+            s_hi = self.b1[j]
+            s_lo = 0
             base = j * d
             for i in range(d):
-                acc += w1[base + i] * q[i]
-            k = _round(acc * self.r1[j])
-            if k >= 0:
-                out.append(lut[k if k < top else top])
-            else:
-                out.append(-lut[-k if -k < top else top])
+                s_hi += hi[base + i] * q[i]
+                s_lo += lo[base + i] * q[i]
+            out.append(self.activation(j, s_hi, s_lo))
         return out
 
     def outputs(self, a):
-        """int16 activations -> the two outputs in 1/128 accumulator steps: (b2 + hi . a) * 128 + lo . a.
-
-        Each plane's dot product fits an int32 accumulator; the combination is a Python int."""
+        """int16 activations -> the four output accumulators [hi x, hi y, lo x, lo y] (b2 in the hi ones)."""
         h, hi, lo = self.h, self.w2, self.w2_lo
-        acc = []
+        acc = [self.b2[0], self.b2[1], 0, 0]
         for o in range(2):
-            s_hi = self.b2[o]
-            s_lo = 0
             base = o * h
             for j in range(h):
-                s_hi += hi[base + j] * a[j]
-                s_lo += lo[base + j] * a[j]
-            acc.append(s_hi * 128 + s_lo)
+                acc[o] += hi[base + j] * a[j]
+                acc[2 + o] += lo[base + j] * a[j]
         return acc
 
     def position(self, acc):
-        return acc[0] * self.r2[0] + self.c2[0], acc[1] * self.r2[1] + self.c2[1]
+        """(x, y) in metres: each output's hi and lo accumulators scaled, plus the de-scaling offset."""
+        r, r_lo, c = self.r2, self.r2_lo, self.c2
+        return acc[0] * r[0] + acc[2] * r_lo[0] + c[0], acc[1] * r[1] + acc[3] * r_lo[1] + c[1]
 
     def predict(self, vec):
         """(x, y) in metres for one raw feature vector."""

@@ -38,29 +38,24 @@ class FastModel(mlpq.Model):
         super().__init__(buf)
         self._q = array("h", [0] * self.d)
         self._a = array("h", [0] * self.h)
-        self._acc1 = array("i", [0] * self.h)
-        self._acc2 = array("i", [0, 0, 0, 0])
+        self._acc1 = array("i", [0] * (2 * self.h))  # hi accumulators, then lo
+        self._acc2 = array("i", [0, 0, 0, 0])  # hi x, hi y, lo x, lo y: the w2_raw planes as four rows
 
     def hidden(self, q):
         for i in range(self.d):
             self._q[i] = q[i]
-        acc = self._acc1
-        for j in range(self.h):
+        h, acc = self.h, self._acc1
+        for j in range(h):
             acc[j] = self.b1[j]
-        _layer(self.w1_raw, self._q, self.d, self.h, acc)  # pyright: ignore[reportArgumentType]
-        lut, r1 = self.lut, self.r1
-        top = len(lut) - 1
+            acc[h + j] = 0
+        _layer(self.w1_raw, self._q, self.d, 2 * h, acc)  # pyright: ignore[reportArgumentType]
         out = self._a
-        for j in range(self.h):
-            k = mlpq._round(int(acc[j]) * r1[j])
-            if k >= 0:
-                out[j] = lut[k if k < top else top]
-            else:
-                out[j] = -lut[-k if -k < top else top]
+        for j in range(h):
+            out[j] = self.activation(j, acc[j], acc[h + j])
         return out
 
     def outputs(self, a):
-        acc = self._acc2  # hi x, hi y, lo x, lo y: the w2_raw planes laid out as four rows
+        acc = self._acc2
         acc[0], acc[1], acc[2], acc[3] = self.b2[0], self.b2[1], 0, 0
         _layer(self.w2_raw, a, self.h, 4, acc)  # pyright: ignore[reportArgumentType]
-        return [int(acc[0]) * 128 + int(acc[2]), int(acc[1]) * 128 + int(acc[3])]
+        return list(acc)

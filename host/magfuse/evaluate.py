@@ -262,9 +262,7 @@ def plot_error_map(r: Result, d: Dataset, path: Path, scenario=None) -> None:
 # ------------------------------------------------------------------------------------------- bundles
 
 
-def bundle(
-    d: Dataset, fset: str, method: str, model, scaler: MinMax, report: dict, x_train: np.ndarray
-) -> dict:
+def bundle(d: Dataset, fset: str, method: str, model, scaler: MinMax, report: dict) -> dict:
     return {
         "format": BUNDLE_FORMAT,
         "version": BUNDLE_VERSION,
@@ -275,8 +273,6 @@ def bundle(
         "method": method,
         "model": model.to_dict(),
         "report": report,
-        # The raw training inputs: the int8 export calibrates its rounding on them (docs/model-format.md).
-        "calibration_x": np.round(x_train, 4).tolist(),
     }
 
 
@@ -425,7 +421,7 @@ def _train(args) -> int:
         err = errors_m(model.predict(scaler.transform(x[s.test])), d.xy[s.test])
         report["test"] = metrics(err)
     with atomic_write(args.out) as f:
-        f.write(json.dumps(bundle(d, args.features, args.method, model, scaler, report, x[train]), indent=1))
+        f.write(json.dumps(bundle(d, args.features, args.method, model, scaler, report), indent=1))
     test = report.get("test")
     print(
         f"trained {args.method} on {len(train)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "

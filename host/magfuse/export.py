@@ -22,7 +22,7 @@ from magfuse.atomic import atomic_write
 from magfuse.errors import UserError
 from magfuse.fw import mlpq
 
-LUT_Q = 9  # tanh table step 1/512 (3073 int16 entries up to 6)
+LUT_Q = 7  # tanh table step 1/128 (769 int16 entries up to 6), linearly interpolated by the reader
 LUT_MAX = 6.0  # tanh(6) = 0.99998: beyond it the table saturates
 IN_RANGE = 2.0  # scaled inputs are represented over [-2, 2], room for test points beyond the training range
 
@@ -82,82 +82,35 @@ def _f32(v) -> np.ndarray:
     return np.asarray(v, dtype="<f4")
 
 
-def gptq_rows(w: np.ndarray, z: np.ndarray, damp: float = 1e-3) -> np.ndarray:
-    """Quantise each neuron's int8 weights column by column, moving each rounding error onto the columns not
-    yet rounded through the inverse input Hessian (Frantar et al. 2022, "GPTQ"; Hassibi's optimal brain
-    surgeon), so the pre-activations on inputs like z change as little as possible. Returns float weights
-    that are exact multiples of each row's scale."""
-    scale = np.max(np.abs(w), axis=1) / 127.0
-    scale = np.where(scale > 0, scale, 1.0)
-    hess = z.T @ z / len(z)
-    hess += damp * max(float(np.mean(np.diag(hess))), 1e-12) * np.eye(len(hess))
-    u = np.linalg.cholesky(np.linalg.inv(hess)).T  # upper Cholesky factor of the inverse Hessian
-    w = w.copy()
-    out = np.zeros_like(w)
-    for i in range(w.shape[1]):
-        out[:, i] = np.clip(np.round(w[:, i] / scale), -127, 127) * scale
-        err = (w[:, i] - out[:, i]) / u[i, i]
-        w[:, i + 1 :] -= np.outer(err, u[i, i + 1 :])
-    return out
+def planes(w: np.ndarray):
+    """Each row of w as two int8 planes with one scale: w ~ s (hi + lo / 128), 15 significant bits where one
+    int8 plane has 8. Returns (s, hi, lo)."""
+    s = np.max(np.abs(w), axis=1) / 127.0
+    s = np.where(s > 0, s, 1.0)
+    hi = np.clip(np.round(w / s[:, None]), -127, 127)
+    lo = np.clip(np.round((w / s[:, None] - hi) * 128), -127, 127)
+    return s, hi.astype(np.int8), lo.astype(np.int8)
 
 
-def _quantise_layers(m: FloatMLP, x_cal: np.ndarray | None):
-    """int8 hidden weights (GPTQ on calibration inputs); then the hidden biases (int32, so free to move) and
-    the output layer are refitted to the float model's outputs on those inputs (variable projection: the
-    output layer by least squares inside a least-squares search over the biases), which absorbs most of
-    what rounding the hidden weights cost. Returns (w1, b1, w2, b2) in float."""
-    if x_cal is None or len(x_cal) <= m.w1.shape[1]:
-        s1 = np.max(np.abs(m.w1), axis=1) / 127.0
-        s1 = np.where(s1 > 0, s1, 1.0)
-        return np.round(m.w1 / s1[:, None]) * s1[:, None], m.b1, m.w2, m.b2
-    from scipy.optimize import least_squares
-
-    a, c = m.input_affine()
-    z = np.clip((x_cal * a + c) / IN_RANGE, -1, 1) * IN_RANGE
-    w1 = gptq_rows(m.w1, z)
-    target = np.tanh(z @ m.w1.T + m.b1) @ m.w2.T + m.b2
-
-    def output_layer(b1):
-        design = np.column_stack([np.tanh(z @ w1.T + b1), np.ones(len(z))])
-        sol, *_ = np.linalg.lstsq(design, target, rcond=None)
-        return design, sol
-
-    def residuals(b1):
-        design, sol = output_layer(b1)
-        return (design @ sol - target).ravel()
-
-    b1 = least_squares(residuals, m.b1, method="trf", max_nfev=30).x
-    _, sol = output_layer(b1)
-    return w1, b1, sol[:-1].T, sol[-1]
-
-
-def int8_artifact(m: FloatMLP, x_cal: np.ndarray | None = None) -> bytes:
-    """Quantise and serialise (docs/model-format.md). x_cal: raw training inputs to calibrate on (GPTQ and
-    the output refit); without them the weights are rounded plainly."""
+def int8_artifact(m: FloatMLP) -> bytes:
+    """Quantise and serialise (docs/model-format.md)."""
     h, d = m.w1.shape
     if d > 255 or h > 65535 or len(m.anchor_ids) > 255:
         raise UserError(f"a {d}-input, {h}-hidden model is larger than the artifact format holds")
-    w1f, b1f, w2f, b2f = _quantise_layers(m, x_cal)
     a, c = m.input_affine()
     in_a, in_c = _f32(a / IN_RANGE), _f32(c / IN_RANGE)
-    s1 = np.max(np.abs(w1f), axis=1) / 127.0
-    s1 = np.where(s1 > 0, s1, 1.0)
-    w1q = np.clip(np.round(w1f / s1[:, None]), -127, 127).astype(np.int8)
-    unit1 = s1 * IN_RANGE / mlpq.Q_IN  # real value of one accumulator step of neuron j
-    b1q = np.round(b1f / unit1).astype(np.int64)
-    r1 = _f32(unit1 * (1 << LUT_Q))
+    s1, hi1, lo1 = planes(m.w1)
+    unit1 = s1 * IN_RANGE / mlpq.Q_IN  # pre-activation of one hi-plane accumulator step of neuron j
+    b1q = np.round(m.b1 / unit1).astype(np.int64)
+    r1 = _f32(unit1 * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
     lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
         "<i2"
     )
-    # The output layer as two int8 planes, w = s (hi + lo / 128): 15 bits where 2 x H weights need them.
-    s2 = np.max(np.abs(w2f), axis=1) / 127.0
-    s2 = np.where(s2 > 0, s2, 1.0)
-    hi = np.clip(np.round(w2f / s2[:, None]), -127, 127)
-    lo = np.clip(np.round((w2f / s2[:, None] - hi) * 128), -127, 127)
-    unit2 = s2 / mlpq.Q_H
-    b2q = np.round(b2f / unit2).astype(np.int64)
+    s2, hi2, lo2 = planes(m.w2)
+    unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
+    b2q = np.round(m.b2 / unit2).astype(np.int64)
     ya, yc = m.output_affine()
-    r2, c2 = _f32(ya * unit2 / 128), _f32(yc)
+    r2, c2 = _f32(ya * unit2), _f32(yc)
     if np.abs(b1q).max(initial=0) >= 2**31 or np.abs(b2q).max() >= 2**31:
         raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
     name = m.feature_set.encode()
@@ -165,9 +118,10 @@ def int8_artifact(m: FloatMLP, x_cal: np.ndarray | None = None) -> bytes:
     out += struct.pack("<BB", mlpq.VERSION, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
     out += struct.pack("<fBH", m.floor_dbm, d, h)
-    out += in_a.tobytes() + in_c.tobytes() + w1q.tobytes() + b1q.astype("<i4").tobytes() + r1.tobytes()
+    out += in_a.tobytes() + in_c.tobytes() + hi1.tobytes() + lo1.tobytes()
+    out += b1q.astype("<i4").tobytes() + r1.tobytes()
     out += struct.pack("<H", len(lut)) + lut.tobytes()
-    out += hi.astype(np.int8).tobytes() + lo.astype(np.int8).tobytes() + b2q.astype("<i4").tobytes()
+    out += hi2.tobytes() + lo2.tobytes() + b2q.astype("<i4").tobytes()
     out += r2.tobytes() + c2.tobytes() + _f32(m.cov).tobytes()
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
@@ -254,8 +208,7 @@ def _export(args) -> int:
         raise UserError(f"{args.model} holds a {b['method']} model; only MLPs export")
     fm = from_bundle(b, model, scaler)
     if args.format == "int8":
-        cal = b.get("calibration_x")
-        data = int8_artifact(fm, None if cal is None else np.asarray(cal, dtype=float))
+        data = int8_artifact(fm)
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:
