@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -145,7 +146,7 @@ def _cols(cols: Sequence[int] | None) -> list[int] | None:
     return None if cols is None else [int(c) for c in cols]
 
 
-class Baseline:
+class Baseline(ABC):
     """Shared plumbing: `fit` validates and calls `_fit`; `predict` checks the model was fitted."""
 
     name = "baseline"
@@ -174,11 +175,11 @@ class Baseline:
         """Settings, plus what internal CV chose (under "chosen", empty before fit); JSON-serialisable."""
         return _jsonable({"name": self.name, **self._settings(), "chosen": dict(self.chosen_)})
 
-    def _fit(self, X: np.ndarray, Y: np.ndarray) -> None:
-        raise NotImplementedError
+    @abstractmethod
+    def _fit(self, X: np.ndarray, Y: np.ndarray) -> None: ...
 
-    def _predict(self, X: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+    @abstractmethod
+    def _predict(self, X: np.ndarray) -> np.ndarray: ...
 
     def _settings(self) -> dict:
         return {"seed": self.seed}
@@ -637,8 +638,8 @@ class _RadioMapKNN(Baseline):
         super().__init__(seed)
         self.grid_step, self.max_gap, self.k = float(grid_step), float(max_gap), int(k)
 
-    def _build_map(self, X: np.ndarray, Y: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, list[int]]:
-        raise NotImplementedError
+    @abstractmethod
+    def _build_map(self, X: np.ndarray, Y: np.ndarray, G: np.ndarray) -> tuple[np.ndarray, list[int]]: ...
 
     def _fit(self, X, Y):
         G = _map_grid(Y, self.grid_step, self.max_gap)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -211,7 +212,7 @@ def _lm_buffers(N: int, F1: int, H: int) -> dict:
 # -------------------------------------------------------------------------------------- the estimators
 
 
-class _MLP:
+class _MLP(ABC):
     """Weights, prediction and the bundle format shared by LMMLP and SklearnMLP."""
 
     name = "mlp"
@@ -239,8 +240,8 @@ class _MLP:
             )
         return _unscale(np.tanh(X @ self.W1.T + self.b1) @ self.W2.T + self.b2, self.y_lo, self.y_hi)
 
-    def params(self) -> dict:
-        raise NotImplementedError
+    @abstractmethod
+    def params(self) -> dict: ...
 
     def _summary(self) -> dict:
         h = self.history
