@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from magfuse import calibrate as cal
 from magfuse.errors import UserError
 from magfuse.link import BoardLink
+from magfuse.sim import load_scenario
 from magfuse.sim import magnetic as mag
 from magfuse.sim.boardsim import RobotClient, SimBoard, WorldServer
 from magfuse.store import Store
@@ -185,7 +186,7 @@ def test_attitude_rotation_is_zyx_intrinsic_and_reduces_to_the_heading():
 
 
 def test_world_server_attitude_request_turns_the_sensor_in_place():
-    srv = WorldServer("lab", seed=0)
+    srv = WorldServer(load_scenario("lab").without_visit_scatter(), seed=0)
     srv.move(3.0, 2.0, 30.0)
     level = srv.world.field_sensor(np.array([[3.0, 2.0]]), np.radians(30.0))[0]
     assert srv.handle("ATTITUDE 10 -20 45") == "OK"
@@ -220,7 +221,7 @@ def _wired(monkeypatch):
 
 @pytest.fixture(scope="module")
 def lab_board():
-    with SimBoard("lab", seed=3) as board:
+    with SimBoard(load_scenario("lab").without_visit_scatter(), seed=3) as board:  # checked against truth
         yield board
 
 

@@ -25,7 +25,7 @@ from magfuse.store import Store, StoreError
 def room_survey(tmp_path_factory):
     """A 36-point room survey collected through the firmware, and the world that produced it."""
     tmp = tmp_path_factory.mktemp("room")
-    scn = load_scenario("room")
+    scn = load_scenario("room").without_visit_scatter()  # compared with the world at the commanded poses
     points = grid_plan(scn)[::12][:36]
     write_plan(tmp / "plan.csv", points)
     with SimBoard(scn, seed=4) as board:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -181,7 +182,7 @@ def test_hard_and_soft_iron_apply_as_eq_1_in_the_body_frame():
 
 
 def test_calibrated_survey_undoes_the_robots_iron():
-    scn = load_scenario("lab")
+    scn = load_scenario("lab").without_visit_scatter()
     w = World(scn, 0)
     s = w.survey(w.grid_points()[:50])
     truth = mag.to_body(w.field_world(s.xy), s.heading)
@@ -244,3 +245,36 @@ def test_render_writes_the_papers_figures(tmp_path):
     expected |= {f"mag_{c}.png" for c in ("bx", "by", "bz", "bxy", "bxyz")}
     assert expected <= names
     assert all((tmp_path / n).stat().st_size > 5000 for n in expected)
+
+
+def test_each_visit_stands_off_its_commanded_pose_by_the_scenarios_scatter():
+    exact = load_scenario("lab").without_visit_scatter()
+    scn = replace(exact, robot=replace(exact.robot, heading_sigma_deg=5.0))
+    pts = World(exact, 0).grid_points()[::4]
+    s = World(scn, 0).survey(pts)
+    np.testing.assert_array_equal(s.xy, pts)  # the survey records the commanded pose
+    np.testing.assert_array_equal(s.heading, 0.0)
+    truth = mag.to_body(World(exact, 0).field_world(pts), 0.0)
+    got = s.mag_calibrated_ut()
+    turn = np.degrees(np.arctan2(truth[:, 1], truth[:, 0]) - np.arctan2(got[:, 1], got[:, 0]))
+    assert 4.0 < np.std(turn) < 6.0 and abs(np.mean(turn)) < 1.0  # the field turned by the heading error
+    np.testing.assert_allclose(got[:, 2], truth[:, 2], atol=0.3)  # a level yaw leaves Bz alone
+    # Without scatter the same survey reads the commanded pose's field.
+    np.testing.assert_allclose(World(exact, 0).survey(pts).mag_calibrated_ut(), truth, atol=0.3)
+
+
+def test_the_simulated_board_draws_a_new_scatter_on_every_move():
+    from magfuse.sim.boardsim import WorldServer
+
+    srv = WorldServer("lab", seed=0)
+    fields = []
+    for _ in range(20):
+        srv.move(3.0, 2.0, 30.0)
+        fields.append(srv._state()[1])
+        assert srv.handle("WHERE").startswith("P 3.0000 2.0000 30.00")  # the robot reports the command
+    assert np.ptp(np.array(fields)[:, :2], axis=0).max() > 0.1  # uT: the visits differ
+    exact = WorldServer(load_scenario("lab").without_visit_scatter(), seed=0)
+    exact.move(3.0, 2.0, 30.0)
+    np.testing.assert_allclose(
+        exact._state()[1], exact.world.field_sensor(np.array([[3.0, 2.0]]), np.radians(30))[0]
+    )

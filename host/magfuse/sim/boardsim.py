@@ -55,6 +55,10 @@ class WorldServer:
         g = self.world.grid_points()
         self.pose = (float(g[0, 0]), float(g[0, 1]), np.radians(self.scn.robot.heading_deg))
         self.tilt = (0.0, 0.0)  # (roll, pitch), rad: 0 while the robot stands on the floor
+        # How far the robot really stands from the pose it was sent to (World.visit_scatter), drawn per move;
+        # the pose (and WHERE) stay what was commanded, as the robot believes.
+        self.scatter_rng = np.random.default_rng([seed, 55])
+        self.scatter = (0.0, 0.0, 0.0)
         self.survey_t_s = 0.0
         self.moves = 0
         self.beacons_sent = 0
@@ -68,6 +72,8 @@ class WorldServer:
         with self.lock:
             h = self.pose[2] if heading_deg is None else np.radians(heading_deg)
             self.pose = (x, y, h)
+            dxy, dh = self.world.visit_scatter(1, self.scatter_rng)
+            self.scatter = (float(dxy[0, 0]), float(dxy[0, 1]), float(dh[0]))
             self.tilt = (0.0, 0.0)  # a move puts the robot back on the floor, level
             if self.moves:
                 self.survey_t_s += self.scn.survey.seconds_per_point
@@ -77,7 +83,8 @@ class WorldServer:
     def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
         """Turn the sensor in place to a full attitude (magnetic.body_to_plan): a calibration dance.
 
-        The position and the survey clock stay; yaw is the heading. The next POSE levels the robot again.
+        The position and the survey clock stay; yaw is the heading, set exactly (no visit scatter). The next
+        POSE levels the robot again.
         """
         vals = (roll_deg, pitch_deg, yaw_deg)
         if not all(np.isfinite(vals)):
@@ -85,6 +92,7 @@ class WorldServer:
         with self.lock:
             x, y, _ = self.pose
             self.pose = (x, y, np.radians(yaw_deg))
+            self.scatter = (0.0, 0.0, 0.0)
             self.tilt = (np.radians(roll_deg), np.radians(pitch_deg))
             self._cache = None
 
@@ -96,7 +104,8 @@ class WorldServer:
     def _state(self):
         if self._cache is None:
             x, y, h = self.pose
-            xy = np.array([[x, y]])
+            dx, dy, dh = self.scatter
+            xy, h = np.array([[x + dx, y + dy]]), h + dh
             mean = self.world.mean_rssi(xy, h, self.survey_t_s)[0]
             field = self.world.field_sensor(xy, h, *self.tilt)[0]
             self._cache = (mean, field)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -111,6 +111,10 @@ class Robot:
     hard_iron_ut: tuple[float, float, float]  # b of eq. 1
     soft_iron: tuple[tuple[float, float, float], ...]  # A of eq. 1 (3x3)
     heading_deg: float  # heading kept during the survey (the paper keeps it as constant as possible)
+    heading_sigma_deg: float = (
+        0.0  # per-visit scatter of that heading: "as constant as possible" is not exact
+    )
+    placement_sigma_m: float = 0.0  # per-visit scatter of where the robot stands around the commanded point
 
 
 @dataclass(frozen=True)
@@ -148,6 +152,10 @@ class Scenario:
     survey: Survey
     anchors: tuple[Anchor, ...]
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
+
+    def without_visit_scatter(self) -> Scenario:
+        """The same world with every visit exactly at its commanded pose (to check a pipeline against truth)."""
+        return replace(self, robot=replace(self.robot, heading_sigma_deg=0.0, placement_sigma_m=0.0))
 
     @property
     def anchor_ids(self) -> tuple[int, ...]:
@@ -293,6 +301,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         hard_iron_ut=tuple(float(v) for v in hard),  # type: ignore[arg-type]
         soft_iron=tuple(tuple(float(v) for v in r) for r in soft),
         heading_deg=f.get("heading_deg", float, 0.0, lo=-360.0, hi=360.0),
+        heading_sigma_deg=f.get("heading_sigma_deg", float, 0.0, lo=0.0, hi=90.0),
+        placement_sigma_m=f.get("placement_sigma_m", float, 0.0, lo=0.0, hi=1.0),
     )
     f.done()
 

@@ -159,8 +159,19 @@ class World:
 
     # ----------------------------------------------------------------------------------- the surveys
 
+    def visit_scatter(self, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+        """Where each of n visits really stands against where it was sent: (dxy (n, 2) m, dheading (n,) rad),
+        Gaussian with the robot's placement_sigma_m and heading_sigma_deg (zero when those are zero)."""
+        r = self.scenario.robot
+        dxy = rng.normal(0.0, 1.0, (n, 2)) * r.placement_sigma_m
+        dh = rng.normal(0.0, 1.0, n) * np.radians(r.heading_sigma_deg)
+        return dxy, dh
+
     def survey(self, xy, kind=None, heading=None, t_s=None, n: int | None = None, rng=None) -> SurveyData:
-        """Measure at points as the mobile node does: n beacons per anchor, n magnetometer samples."""
+        """Measure at points as the mobile node does: n beacons per anchor, n magnetometer samples.
+
+        The robot stands a little off each commanded point and heading (visit_scatter, its own seeded
+        stream); the survey records the commanded ones, as a real survey records its plan."""
         xy = np.atleast_2d(np.asarray(xy, dtype=float))
         sv = self.scenario.survey
         n = n or sv.samples_per_point
@@ -169,9 +180,10 @@ class World:
         if t_s is None:
             t_s = np.arange(len(xy)) * sv.seconds_per_point
         t_s = np.broadcast_to(np.asarray(t_s, dtype=float), (len(xy),))
-        mean = self.mean_rssi(xy, heading, t_s)
+        dxy, dh = self.visit_scatter(len(xy), np.random.default_rng([self.seed, 45]))
+        mean = self.mean_rssi(xy + dxy, heading + dh, t_s)
         rssi = self.radio.samples(mean, n, rng, MAX_BEACONS_FACTOR * n)
-        counts = self.magnetometer(xy, heading, n, rng)
+        counts = self.magnetometer(xy + dxy, heading + dh, n, rng)
         kind = np.broadcast_to(np.asarray("grid" if kind is None else kind), (len(xy),))
         return SurveyData(self.scenario, xy, heading, t_s, kind, rssi, counts, self.scenario.sensor.gain_code)
 
