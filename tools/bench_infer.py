@@ -8,6 +8,7 @@ Rows:
   artifact       bytes of the .mfq file, and of the float bundle's weights for comparison
   speed          microseconds per inference under the MicroPython unix port: plain Python and the viper path,
                  side by side in one process, with the ratio; and the host's numpy float model per row
+                 (each the fastest of 7 rounds over the 20 test rows)
   heap           bytes of MicroPython heap the loaded model holds (gc.mem_free before and after loading)
   ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
                  core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
@@ -40,11 +41,15 @@ gc.collect(); heap = free0 - gc.mem_free()
 fast = mlpq_fast.FastModel(art)
 rows = data["x"]
 for name, m in (("plain", plain), ("viper", fast)):
-    t = time.ticks_us()
-    for _ in range(20):
-        for r in rows:
-            m.predict(r)
-    print(name, time.ticks_diff(time.ticks_us(), t) / (20 * len(rows)))
+    best = None
+    for _ in range(7):  # the fastest of 7 rounds: the least disturbed by the rest of the machine
+        t = time.ticks_us()
+        for _ in range(10):
+            for r in rows:
+                m.predict(r)
+        us = time.ticks_diff(time.ticks_us(), t) / (10 * len(rows))
+        best = us if best is None or us < best else best
+    print(name, best)
 print("heap", heap)
 print("same", all(plain.predict(r) == fast.predict(r) for r in rows))
 """
@@ -126,10 +131,13 @@ def main() -> None:
         if out.returncode:
             raise SystemExit(out.stderr)
         vals = dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
-    t0 = time.perf_counter()
-    for r in x[test]:
-        fm.predict(r[None, :])
-    numpy_us = (time.perf_counter() - t0) / test.sum() * 1e6
+    rounds = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for r in x[test]:
+            fm.predict(r[None, :])
+        rounds.append((time.perf_counter() - t0) / test.sum() * 1e6)
+    numpy_us = min(rounds)
     plain, viper = float(vals["plain"]), float(vals["viper"])
     ghz = host_mhz() / 1000
     print(f"\n{'variant':22} {'us/inference':>12} {'vs plain':>9}")

@@ -117,25 +117,13 @@ class Model:
             q.append(_round(z * Q_IN))
         return q
 
-    def activation(self, j, acc_hi, acc_lo):
-        """Neuron j's int16 tanh from its two plane accumulators: the table index in 1/256 entries, then
-        linear interpolation between the two entries around it (odd symmetry for negative arguments)."""
-        t = _round(acc_hi * self.r1[j] + acc_lo * self.r1_lo[j])
-        neg = t < 0
-        if neg:
-            t = -t
-        lut = self.lut
-        k = t >> 8
-        if k >= len(lut) - 1:
-            v = lut[len(lut) - 1]
-        else:
-            v = lut[k]
-            v += ((lut[k + 1] - v) * (t & 255) + 128) >> 8
-        return -v if neg else v
-
     def hidden(self, q):
-        """int16 inputs -> int16 tanh activations of the hidden layer."""
-        d, hi, lo = self.d, self.w1, self.w1_lo
+        """int16 inputs -> int16 tanh activations of the hidden layer.
+
+        Neuron j's table index t is in 1/256 entries; the activation interpolates linearly between the two
+        entries around it, with odd symmetry for negative t, and saturates at the table's end."""
+        d, hi, lo, lut = self.d, self.w1, self.w1_lo, self.lut
+        top = len(lut) - 1
         out = []
         for j in range(self.h):
             s_hi = self.b1[j]
@@ -144,7 +132,17 @@ class Model:
             for i in range(d):
                 s_hi += hi[base + i] * q[i]
                 s_lo += lo[base + i] * q[i]
-            out.append(self.activation(j, s_hi, s_lo))
+            t = _round(s_hi * self.r1[j] + s_lo * self.r1_lo[j])
+            neg = t < 0
+            if neg:
+                t = -t
+            k = t >> 8
+            if k >= top:
+                v = lut[top]
+            else:
+                v = lut[k]
+                v += ((lut[k + 1] - v) * (t & 255) + 128) >> 8
+            out.append(-v if neg else v)
         return out
 
     def outputs(self, a):

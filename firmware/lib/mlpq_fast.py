@@ -33,12 +33,35 @@ def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):  # noqa: F821 
         j += 1
 
 
+@micropython.viper
+def _tanh(t: ptr16, lut: ptr16, top: int, out: ptr16, n: int):  # noqa: F821 - viper pointer types
+    """out[j] = the table's tanh at index t[j] / 256, t an int32 array (as mlpq.Model.hidden, in viper)."""
+    j = 0
+    while j < n:
+        hi = int(t[2 * j + 1])  # the int32 as two little-endian halves: a portable sign
+        if hi > 32767:
+            hi -= 65536
+        v = hi * 65536 + int(t[2 * j])
+        neg = v < 0
+        if neg:
+            v = 0 - v
+        k = v >> 8
+        if k >= top:
+            a = int(lut[top])
+        else:
+            a = int(lut[k])
+            a += ((int(lut[k + 1]) - a) * (v & 255) + 128) >> 8
+        out[j] = 0 - a if neg else a
+        j += 1
+
+
 class FastModel(mlpq.Model):
     def __init__(self, buf):
         super().__init__(buf)
         self._q = array("h", [0] * self.d)
         self._a = array("h", [0] * self.h)
         self._acc1 = array("i", [0] * (2 * self.h))  # hi accumulators, then lo
+        self._t = array("i", [0] * self.h)  # table indices in 1/256 entries
         self._acc2 = array("i", [0, 0, 0, 0])  # hi x, hi y, lo x, lo y: the w2_raw planes as four rows
 
     def hidden(self, q):
@@ -49,10 +72,11 @@ class FastModel(mlpq.Model):
             acc[j] = self.b1[j]
             acc[h + j] = 0
         _layer(self.w1_raw, self._q, self.d, 2 * h, acc)  # pyright: ignore[reportArgumentType]
-        out = self._a
+        t, r1, r1_lo, rnd = self._t, self.r1, self.r1_lo, mlpq._round
         for j in range(h):
-            out[j] = self.activation(j, acc[j], acc[h + j])
-        return out
+            t[j] = rnd(acc[j] * r1[j] + acc[h + j] * r1_lo[j])
+        _tanh(t, self.lut, len(self.lut) - 1, self._a, h)  # pyright: ignore[reportArgumentType]
+        return self._a
 
     def outputs(self, a):
         acc = self._acc2
