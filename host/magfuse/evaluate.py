@@ -145,13 +145,18 @@ def fit_predict(
             groups=groups,
             make=make,
             keep_models=method == "mlp-lm-ens",
+            # the ensemble's members each hold out their own 30%, so together they learn from every row
+            shared_split=method != "mlp-lm-ens",
         )
         how = "chosen by validation error"
         if method == "mlp-lm-ens":
             from magfuse.models.ensemble import best_k
 
             model = best_k(res, ENSEMBLE_K)
-            how = f"the {ENSEMBLE_K} with the lowest validation error averaged into one network"
+            how = (
+                f"each fit on its own 70/30 split, the {ENSEMBLE_K} with the lowest validation error "
+                "averaged into one network"
+            )
         else:
             model = res.best
         info = {
@@ -411,10 +416,14 @@ def _train(args) -> int:
         "seed": args.seed,
         **info,
     }
-    # The POSITION covariance: the error on the model's own validation rows (never the test rows).
-    val = model.split_[1] if getattr(model, "split_", None) is not None else np.arange(len(train))
-    res = model.predict(scaler.transform(x[train][val])) - d.xy[train][val]
-    c = np.cov(res.T) if len(val) > 2 else np.eye(2)
+    # The POSITION covariance: the error on training rows the model did not learn from (never test rows).
+    if getattr(model, "split_", None) is not None:
+        from magfuse.models.ensemble import validation_residuals
+
+        _, res = validation_residuals(model, scaler.transform(x[train]), d.xy[train])
+    else:  # a baseline without a held-out part: its training error
+        res = model.predict(scaler.transform(x[train])) - d.xy[train]
+    c = np.cov(res.T) if len(res) > 2 else np.eye(2)
     report["error_cov_m2"] = [float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
     if len(protocol.splits) == 1 and not protocol.training_error:
         s = protocol.splits[0]

@@ -1,8 +1,13 @@
 """magfuse's MLP: the average of the sweep's best networks, merged into one wider network.
 
 The paper keeps the single network with the lowest validation error out of hidden sizes x restarts; the
-others are thrown away. Averaging the k best (by the same validation error, never test data) cuts the
-variance that LM's restarts leave, and costs nothing at export: k one-hidden-layer networks trained on the
+others are thrown away, and the 30% of the training points held out for early stopping never train any of
+them. magfuse's MLP (method mlp-lm-ens) runs the same sweep with a fresh 70/30 split per fit, as MATLAB's
+dividerand does, and averages the k networks with the lowest validation error (never test data): averaging
+cuts the variance LM's restarts leave, and the members' different held-out parts mean the ensemble learns
+from every training point. On the simulated lab (RSSI + Bx, By, Bz, 8 sizes x 3 restarts, seed 0) that took
+the test MAE from 132.6 cm (the single best network) and 118.0 cm (five best on one shared split) to 92.9 cm.
+It costs nothing at export: k one-hidden-layer networks trained on the
 same targets average into one network whose hidden layer is theirs side by side and whose output weights
 are theirs divided by k (the target de-scaling is affine and shared), so the board runs one MLP.
 """
@@ -30,6 +35,7 @@ def merge(models: list) -> mlp.LMMLP:
     )
     out.y_lo, out.y_hi = first.y_lo, first.y_hi
     out.split_ = first.split_
+    out.members_ = list(models)  # in memory only (a bundle stores the merged network)
     out.history = {
         "stop": f"mean of the {k} networks with the lowest validation error",
         "members": [int(m.hidden) for m in models],
@@ -41,3 +47,21 @@ def best_k(result, k: int = 5) -> mlp.LMMLP:
     """Merge the k networks of a sweep (run with keep_models=True) that have the lowest validation MSE."""
     order = sorted(range(len(result.rows)), key=lambda i: result.rows[i]["val_mse"])
     return merge([result.models[i] for i in order[:k]])
+
+
+def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, prediction - truth) on training rows the model did not learn from: a single network's own
+    validation rows, or for a merged ensemble each row predicted by the members that held it out (out of
+    bag). X, Y are the training rows the model was fitted on."""
+    members = getattr(model, "members_", None)
+    if not members:
+        val = model.split_[1]
+        return val, model.predict(X[val]) - Y[val]
+    total = np.zeros((len(X), 2))
+    count = np.zeros(len(X))
+    for m in members:
+        val = m.split_[1]
+        total[val] += m.predict(X[val])
+        count[val] += 1
+    rows = np.flatnonzero(count)
+    return rows, total[rows] / count[rows, None] - Y[rows]
