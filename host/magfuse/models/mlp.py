@@ -24,6 +24,8 @@ Why LMMLP trains ~1000 networks in minutes, not the paper's hours:
   * float64 numpy throughout, no Python loop over samples; the only loops are epochs and mu trials.
   * sweep() runs fits on every core with joblib (one BLAS thread per worker), largest networks first so
     the workers finish together.
+tools/bench_train.py (simulated lab grid, 1408 rows x 8 inputs, hidden 1..100 x 10 restarts, 2 cores): LM
+311.5 s wall (576 CPU-s); sklearn's lbfgs 455.1 s (1.46x), adam 1923.6 s (6.18x) for the same sweep.
 """
 
 from __future__ import annotations
