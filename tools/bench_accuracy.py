@@ -9,6 +9,8 @@ best baseline's.
 Datasets and protocols (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
   lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3)
+  lab-200    the same lab with 200 random test points instead of 20 (not the paper's protocol: with per-point
+             errors of about 1 m STD, a 20-point MAE has a standard error near 20 cm, a 200-point one 7 cm)
   ipin2016   real (Barsocchi et al.), 8 most-detected APs of campaign 1, both campaigns, location-disjoint
              5-fold cross-validation over 3 m tiles (a place's two visits are one location)
   rtt6/<S>   real (haiyaoyu RTT data set), 6-8 fixed APs + phone magnetometer, every 10th sample,
@@ -18,7 +20,7 @@ MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (th
 --full); the model is picked by its own 70/30 validation split of the training rows. Seeds: world 0, splits
 and initial weights 0.
 
-Usage: python tools/bench_accuracy.py [--full] [--only room,lab,ipin2016,rtt6] [--baselines all|knn,wknn,...]
+Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
 """
 
 from __future__ import annotations
@@ -56,11 +58,16 @@ PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table
 
 
 def sim_datasets():
+    from dataclasses import replace
+
     from magfuse.sim import World, load_scenario
 
     for name, protocol in (("room", "every-second"), ("lab", "grid-test")):
         d = Dataset.from_sim(World(load_scenario(name), seed=0).paper_survey())
         yield name, d, protocol
+    lab = load_scenario("lab")
+    dense = replace(lab, survey=replace(lab.survey, test_points=200))
+    yield "lab-200", Dataset.from_sim(World(dense, seed=0).paper_survey()), "grid-test"
 
 
 def real_datasets(root: Path, rtt_scenarios: list[str] | None = None):
@@ -144,7 +151,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full", action="store_true", help="the paper's sweep: hidden 1..100 x 10 restarts")
-    ap.add_argument("--only", default="room,lab,ipin2016,rtt6")
+    ap.add_argument("--only", default="room,lab,lab-200,ipin2016,rtt6")
     ap.add_argument("--baselines", default="all")
     ap.add_argument("--rtt-scenarios", default="", help="comma list of rtt6 scenarios (default: all six)")
     ap.add_argument(
@@ -160,7 +167,7 @@ def main() -> None:
         f"magfuse accuracy bench; MLP sweep hidden {sweep.hidden[0]}..{sweep.hidden[-1]} "
         f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts; seeds 0"
     )
-    sources = list(sim_datasets()) if {"room", "lab"} & set(only) else []
+    sources = list(sim_datasets()) if {"room", "lab", "lab-200"} & set(only) else []
     summaries = {}
     for name, d, prot in sources:
         if name in only:
