@@ -191,7 +191,7 @@ def _demo_on_device(args, board, t) -> None:
         model.y_hi,
         np.zeros(3),
     )
-    art = int8_artifact(fm, x[grid])
+    art = int8_artifact(fm)
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
     print(
         f"  trained mlp-lm on the {len(grid)} grid points ({fset}, hidden {model.hidden}, sweep "
