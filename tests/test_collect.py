@@ -254,3 +254,10 @@ def test_a_pose_stream_that_ends_early_is_one_sentence(tmp_path, capsys):
         )
     assert rc == 2
     assert "ended after 1 poses" in capsys.readouterr().err
+
+
+def test_a_rerun_with_nothing_left_says_so_instead_of_printing_nan():
+    from magfuse.collect import Summary
+
+    assert Summary(skipped=40).line() == "nothing to collect: all 40 points of the plan are already stored"
+    assert "nan" not in Summary(collected=1, heard=5, anchor_slots=5, board_ms=[1300], wall_s=0.1).line()

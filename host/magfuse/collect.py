@@ -98,6 +98,8 @@ class Summary:
     frames_bad: int = 0
 
     def line(self) -> str:
+        if not self.collected:
+            return f"nothing to collect: all {self.skipped} points of the plan are already stored"
         heard = self.heard / self.anchor_slots if self.anchor_slots else float("nan")
         per = sum(self.board_ms) / len(self.board_ms) / 1000 if self.board_ms else float("nan")
         wall = self.wall_s / self.collected if self.collected else float("nan")
