@@ -174,7 +174,12 @@ def test_a_board_of_another_protocol_version_is_refused(tmp_path, capsys):
         wire.HELLO, {"fw_version": "future", "role": "mobile", "board_id": 7, "mac": b"\x02" * 6}
     )
     frame = wire.frame_bytes(wire.HELLO, 0, hello, version=2)
-    script = f"import sys, time\nsys.stdout.buffer.write({frame!r}); sys.stdout.flush(); time.sleep(10)"
+    # The fake board answers once the host has written (opening the port flushes what came before, as on
+    # a real line), then stays silent.
+    script = (
+        "import sys, time\nsys.stdin.buffer.read(1)\n"
+        f"sys.stdout.buffer.write({frame!r}); sys.stdout.flush(); time.sleep(10)"
+    )
     with PtyBridge([sys.executable, "-c", script]) as b:
         rc = main(
             [
