@@ -105,15 +105,31 @@ def mag_stats(raw, gain, cal=None, rot=None):
 
     cal (from calibration()) corrects every valid sample first, m = M (B - b); rot (from cos_sin_cdeg(),
     needs cal) then turns it into the world frame, w = Rz(heading) m. The statistics are those of the
-    corrected samples, still rounded once from the exact value (mag_stats_corrected).
+    corrected samples, held exactly as v = mq . (c * 100000 - bq * lsb) in units of 2**-20 / lsb nT
+    (with rot: 2**-50 / lsb nT) and rounded once, as for raw samples.
     """
     if gain < 0 or gain > 7:
         raise ValueError("gain code must be 0..7")
-    if cal is not None:
-        return mag_stats_corrected(raw, gain, cal, rot)
-    if rot is not None:
+    if rot is not None and cal is None:
         raise ValueError("a world-frame rotation needs a calibration")
     lsb = GAIN_LSB_PER_GAUSS[gain]
+    if cal is None:  # a sample in units of 1 / lsb nT: c * 100000
+        return _moments(raw, (0, 0, 0), None, None, lsb)
+    mq, bq = cal
+    unit = lsb << (CAL_FRAC_BITS + (ROT_FRAC_BITS if rot is not None else 0))
+    return _moments(raw, (bq[0] * lsb, bq[1] * lsb, bq[2] * lsb), mq, rot, unit)
+
+
+def _moments(raw, d, mq, rot, unit):
+    """(n_valid, mean, spread, overflow) of the valid samples: exact integer sums, each result rounded once
+    after dividing by `unit`.
+
+    Each valid sample of counts c becomes e = c * 100000 - d; with mq (a calibration's M in 2**-20 units)
+    v = mq . e, else v = e; with rot = (C, S) then the world-frame (C vx - S vy, S vx + C vy, vz * 2**30).
+    """
+    d0 = d[0]
+    d1 = d[1]
+    d2 = d[2]
     n = 0
     sx = sy = sz = 0
     qx = qy = qz = 0
@@ -125,30 +141,38 @@ def mag_stats(raw, gain, cal=None, rot=None):
         if x == OVERFLOW or y == OVERFLOW or z == OVERFLOW:
             overflow = True
             continue
+        vx = x * NT_PER_GAUSS - d0
+        vy = y * NT_PER_GAUSS - d1
+        vz = z * NT_PER_GAUSS - d2
+        if mq is not None:
+            vx, vy, vz = (
+                mq[0] * vx + mq[1] * vy + mq[2] * vz,
+                mq[3] * vx + mq[4] * vy + mq[5] * vz,
+                mq[6] * vx + mq[7] * vy + mq[8] * vz,
+            )
+        if rot is not None:
+            c = rot[0]
+            s = rot[1]
+            vx, vy, vz = c * vx - s * vy, s * vx + c * vy, vz << ROT_FRAC_BITS
         n += 1
-        sx += x
-        sy += y
-        sz += z
-        qx += x * x
-        qy += y * y
-        qz += z * z
+        sx += vx
+        sy += vy
+        sz += vz
+        qx += vx * vx
+        qy += vy * vy
+        qz += vz * vz
     if n == 0:
         return 0, None, (0, 0, 0), overflow
-    den = n * lsb
-    mean = (
-        div_round(sx * NT_PER_GAUSS, den),
-        div_round(sy * NT_PER_GAUSS, den),
-        div_round(sz * NT_PER_GAUSS, den),
-    )
+    den = n * unit
+    mean = (div_round(sx, den), div_round(sy, den), div_round(sz, den))
     if n < 2:
         return n, mean, (0, 0, 0), overflow
-    # std_nt^2 = (n q - s^2) / (n (n - 1)) * (100000 / lsb)^2: one exact fraction per axis.
-    den = n * (n - 1) * lsb * lsb
-    k = NT_PER_GAUSS * NT_PER_GAUSS
+    # std^2 = (n q - s^2) / (n (n - 1)) / unit^2: one exact fraction per axis.
+    den = n * (n - 1) * unit * unit
     spread = (
-        sqrt_round((n * qx - sx * sx) * k, den),
-        sqrt_round((n * qy - sy * sy) * k, den),
-        sqrt_round((n * qz - sz * sz) * k, den),
+        sqrt_round(n * qx - sx * sx, den),
+        sqrt_round(n * qy - sy * sy, den),
+        sqrt_round(n * qz - sz * sz, den),
     )
     return n, mean, spread, overflow
 
@@ -285,63 +309,6 @@ def cos_sin_cdeg(cdeg):
     if q == 2:
         return -c, -s
     return s, -c
-
-
-def mag_stats_corrected(raw, gain, cal, rot=None):
-    """mag_stats for calibrated (and, with rot, world-frame) samples; exact integers throughout.
-
-    For raw counts c at lsb LSB/gauss, B = c * 100000 / lsb nT and d = B - b; the corrected sample
-    m = M d is held exactly as v = mq . (c * 100000 - bq * lsb), in units of 2**-20 / lsb nT. With
-    rot = (C, S) the world-frame sample is (C vx - S vy, S vx + C vy, vz * 2**30), in units of
-    2**-50 / lsb nT. Mean and spread are then rounded once, as for raw samples.
-    """
-    lsb = GAIN_LSB_PER_GAUSS[gain]
-    mq, bq = cal
-    d0 = bq[0] * lsb
-    d1 = bq[1] * lsb
-    d2 = bq[2] * lsb
-    n = 0
-    sx = sy = sz = 0
-    qx = qy = qz = 0
-    overflow = False
-    for sample in raw:
-        x = int(sample[0])
-        y = int(sample[1])
-        z = int(sample[2])
-        if x == OVERFLOW or y == OVERFLOW or z == OVERFLOW:
-            overflow = True
-            continue
-        ex = x * NT_PER_GAUSS - d0
-        ey = y * NT_PER_GAUSS - d1
-        ez = z * NT_PER_GAUSS - d2
-        vx = mq[0] * ex + mq[1] * ey + mq[2] * ez
-        vy = mq[3] * ex + mq[4] * ey + mq[5] * ez
-        vz = mq[6] * ex + mq[7] * ey + mq[8] * ez
-        if rot is not None:
-            c = rot[0]
-            s = rot[1]
-            vx, vy, vz = c * vx - s * vy, s * vx + c * vy, vz << ROT_FRAC_BITS
-        n += 1
-        sx += vx
-        sy += vy
-        sz += vz
-        qx += vx * vx
-        qy += vy * vy
-        qz += vz * vz
-    if n == 0:
-        return 0, None, (0, 0, 0), overflow
-    unit = lsb << (CAL_FRAC_BITS + (ROT_FRAC_BITS if rot is not None else 0))
-    den = n * unit
-    mean = (div_round(sx, den), div_round(sy, den), div_round(sz, den))
-    if n < 2:
-        return n, mean, (0, 0, 0), overflow
-    den = n * (n - 1) * unit * unit
-    spread = (
-        sqrt_round(n * qx - sx * sx, den),
-        sqrt_round(n * qy - sy * sy, den),
-        sqrt_round(n * qz - sz * sz, den),
-    )
-    return n, mean, spread, overflow
 
 
 def anchor_record(anchor_id, samples):
