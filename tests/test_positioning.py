@@ -26,20 +26,7 @@ def artifacts(tmp_path_factory):
     x = d.features("rssi")
     sc = MinMax.fit(x)
     m = mlp.LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
-    fm = FloatMLP(
-        "rssi",
-        [1, 2, 3, 4, 5],
-        -100.0,
-        sc.lo,
-        sc.hi,
-        m.W1,
-        m.b1,
-        m.W2,
-        m.b2,
-        m.y_lo,
-        m.y_hi,
-        np.array([0.25, 0.0, 0.2]),
-    )
+    fm = FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2])
     good = tmp / "room.mfq"
     good.write_bytes(int8_artifact(fm))
     other = FloatMLP(

@@ -82,20 +82,7 @@ def main() -> None:
     hidden = [int(h) for h in args.hidden.split(",")]
     res = mlp.sweep(scaler.transform(x[grid]), d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0)
     m = res.best
-    fm = FloatMLP(
-        "rssi+bxbybz",
-        list(d.anchor_ids),
-        -100.0,
-        scaler.lo,
-        scaler.hi,
-        m.W1,
-        m.b1,
-        m.W2,
-        m.b2,
-        m.y_lo,
-        m.y_hi,
-        np.zeros(3),
-    )
+    fm = FloatMLP.from_model(m, scaler, "rssi+bxbybz", d.anchor_ids)
     art = int8_artifact(fm)
     float_bytes = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
 

@@ -44,6 +44,24 @@ class FloatMLP:
     y_hi: np.ndarray
     cov: np.ndarray  # (3,) xx, xy, yy of the position error, m^2
 
+    @classmethod
+    def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
+        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp) and the scaler of its inputs."""
+        return cls(
+            feature_set,
+            list(anchor_ids),
+            float(floor_dbm),
+            scaler.lo,
+            scaler.hi,
+            model.W1,
+            model.b1,
+            model.W2,
+            model.b2,
+            model.y_lo,
+            model.y_hi,
+            np.zeros(3) if cov is None else np.asarray(cov, dtype=float),
+        )
+
     def input_affine(self):
         span = self.in_hi - self.in_lo
         a = np.where(span > 0, 2.0 / np.where(span > 0, span, 1.0), 0.0)
@@ -62,20 +80,7 @@ class FloatMLP:
 def from_bundle(b: dict, model, scaler) -> FloatMLP:
     """The FloatMLP of a bundle written by `magfuse train` (its model must be a one-hidden-layer MLP)."""
     cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
-    return FloatMLP(
-        b["feature_set"],
-        list(b["anchor_ids"]),
-        float(b["floor_dbm"]),
-        scaler.lo,
-        scaler.hi,
-        model.W1,
-        model.b1,
-        model.W2,
-        model.b2,
-        model.y_lo,
-        model.y_hi,
-        np.asarray(cov, dtype=float),
-    )
+    return FloatMLP.from_model(model, scaler, b["feature_set"], b["anchor_ids"], b["floor_dbm"], cov)
 
 
 def _f32(v) -> np.ndarray:

@@ -177,20 +177,7 @@ def _demo_on_device(args, board, t) -> None:
         args.seed,
         sweep,
     )
-    fm = FloatMLP(
-        fset,
-        list(d.anchor_ids),
-        -100.0,
-        scaler.lo,
-        scaler.hi,
-        model.W1,
-        model.b1,
-        model.W2,
-        model.b2,
-        model.y_lo,
-        model.y_hi,
-        np.zeros(3),
-    )
+    fm = FloatMLP.from_model(model, scaler, fset, d.anchor_ids)
     art = int8_artifact(fm)
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
     print(
