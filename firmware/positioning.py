@@ -123,7 +123,7 @@ class Positioner:
         self.upload = None
         if up is None:
             return self.node.error(seq, wire.BAD_ARGUMENT, "MODEL_COMMIT without MODEL_BEGIN")
-        data = bytes(up[2])
+        data = up[2]  # no copy: the board's heap holds the upload, the new model and the previous one
         if crc32(data) & 0xFFFFFFFF != up[1]:
             return self.node.error(
                 seq, wire.BAD_FRAME, "model transfer corrupted (CRC mismatch); previous model kept"

@@ -72,13 +72,16 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
     assert "protocol every-second" in report and "cdf.png" in report
 
 
-def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys):
+@pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells"])
+def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method):
     tmp, db = store
-    model = tmp / "model.json"
+    model = tmp / f"{method}.json"
     assert (
         main(
             [
                 "train",
+                "--method",
+                method,
                 "--db",
                 str(db),
                 "--survey",
@@ -104,10 +107,14 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys):
         and b["anchor_ids"] == [1, 2, 3, 4, 5]
     )
     assert b["report"]["protocol"] == "every-second" and "test" in b["report"]
-    assert len(b["report"]["error_cov_m2"]) == 3
+    assert len(b["report"]["error_cov_m2"]) == 3 and b["report"]["error_cov_m2"][0] > 0
     assert main(["export", "--model", str(model), "--format", "int8", "--out", str(tmp / "m.mfq")]) == 0
     assert main(["export", "--model", str(model), "--format", "onnx", "--out", str(tmp / "m.onnx")]) == 0
     assert (tmp / "m.mfq").read_bytes()[:4] == b"MFQM"
+    capsys.readouterr()
+    # the bundle loads back; the imported room has no test points to evaluate it on
+    assert main(["evaluate", "--db", str(db), "--survey", "room", "--model", str(model)]) == 2
+    assert "has no test points" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -73,6 +73,29 @@ def test_a_deployed_model_reports_positions_to_host_and_robot(artifacts, capsys)
     assert f"{x:02X}" == cs.strip()
 
 
+def test_a_cells_model_runs_on_the_board():
+    """magfuse's mlp-cells (artifact head 1: a softmax over floor cells) deployed and running on the node."""
+    from magfuse.models.cells import CellMLP
+
+    d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
+    x = d.features("rssi")
+    sc = MinMax.fit(x)
+    m = CellMLP(hidden=10, members=3, seed=0, n_jobs=1).fit(sc.transform(x), d.xy, groups=d.location)
+    art = int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.3, 0.0, 0.3]))
+    assert mlpq.Model(art).head == mlpq.HEAD_CELLS
+    with SimBoard("room", seed=1) as board:
+        RobotClient(board.robot_url).move(2.0, 1.8)
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, art)
+            position_mode(link, 5.0)
+            got = [p for _, p in zip(range(10), positions(link, 5.0), strict=False)]
+            position_mode(link, 0)
+    last = got[-1]
+    assert last["flags"] & 8 == 0  # the windows are full
+    assert np.hypot(last["x_m"] - 2.0, last["y_m"] - 1.8) < 1.5
+
+
 def test_a_damaged_artifact_never_reaches_the_board(artifacts, tmp_path, capsys):
     good, _, _ = artifacts
     broken = tmp_path / "broken.mfq"

@@ -2,9 +2,11 @@
 """Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
-method, mlp-lm), then on the best combination magfuse's MLP (mlp-lm-ens: the sweep's five best networks by
-validation error averaged into one) and every baseline, side by side, and the ratio of magfuse's MAE to the
-best baseline's.
+method, mlp-lm), then on the best combination magfuse's MLP (mlp-cells: the same tanh network with a softmax
+over floor cells, five members merged into one; magfuse.models.cells), the paper's MLP ensembled (mlp-lm-ens:
+the sweep's five best networks by validation error averaged into one) and every baseline, side by side, and
+the ratio of magfuse's MAE to the best baseline's. The fusion gain is the MAE of the best RSSI + magnetic
+combination against RSSI alone, for the paper's MLP and for magfuse's.
 
 Datasets and protocols (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
@@ -17,8 +19,9 @@ Datasets and protocols (each table repeats its own):
              location-disjoint 5-fold cross-validation over 3 m tiles of 1 m locations
 Real datasets are read in place from ../shared/datasets and skipped when absent.
 MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (the paper's full 1..100 x 10 with
---full); the model is picked by its own 70/30 validation split of the training rows. Seeds: world 0, splits
-and initial weights 0.
+--full); the model is picked by its own 70/30 validation split of the training rows. mlp-cells has no sweep
+(5 members of hidden 20, alpha 0.1, cells of 4 x the point spacing). Seeds: world 0, splits, folds and
+initial weights 0.
 
 Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
 """
@@ -35,6 +38,8 @@ from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.protocols import make_protocol
 
 QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
+OURS = "mlp-cells"
+MLPS = (OURS, "mlp-lm-ens")
 PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
     "room": {
         "rssi": 75.43,
@@ -100,7 +105,9 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
     best = min(sets, key=lambda f: mlp[f].metrics["mae"])
-    base = {"mlp-lm-ens": run(d, best, "mlp-lm-ens", p, seed=0, sweep=sweep)}
+    fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"], default=None)
+    cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in dict.fromkeys(["rssi", best, fused]) if f}
+    base = {OURS: cells[best], "mlp-lm-ens": run(d, best, "mlp-lm-ens", p, seed=0, sweep=sweep)}
     for b in baselines:
         try:
             base[b] = run(d, best, b, p, seed=0, sweep=sweep)
@@ -133,18 +140,24 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}"
         )
-    ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b != "mlp-lm-ens"}
-    ours = base["mlp-lm-ens"].metrics["mae"]
+    ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
+    ours = base[OURS].metrics["mae"]
     summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"]}
     if ok:
         top = min(ok, key=ok.get)
         summary["best_baseline"] = (top, ok[top])
-        print(f"ratio magfuse MLP (mlp-lm-ens) / best baseline ({top}): {ours / ok[top]:.3f}")
-    if d.mag is not None:
-        fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"])
-        gain = 1 - mlp[fused].metrics["mae"] / mlp["rssi"].metrics["mae"]
-        summary["fusion_gain"] = gain
-        print(f"fusion ({LABELS[fused]}) vs RSSI only, MLP: {100 * gain:.1f} % lower MAE")
+        print(f"ratio magfuse MLP ({OURS}) / best baseline ({top}): {ours / ok[top]:.3f}")
+    if fused:
+        for label, res, key in (
+            ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
+            (f"magfuse MLP ({OURS})", cells, "gain"),
+        ):
+            gain = 1 - res[fused].metrics["mae"] / res["rssi"].metrics["mae"]
+            summary[key] = gain
+            print(
+                f"fusion ({LABELS[fused]}) vs RSSI only, {label}: {100 * res['rssi'].metrics['mae']:.1f} -> "
+                f"{100 * res[fused].metrics['mae']:.1f} cm, {100 * gain:.1f} % lower MAE"
+            )
     return summary
 
 
@@ -182,14 +195,17 @@ def main() -> None:
                     summaries[name] = bench(name, d, prot, sweep, baselines)
     print("\n## summary")
     print(
-        f"{'dataset':22} {'best combination':18} {'MLP MAE cm':>10} {'best baseline':>22} {'ratio':>6} {'fusion gain':>11}"
+        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'best baseline':>22} {'ratio':>6} "
+        f"{'fusion gain':>11} {'(mlp-lm)':>9}"
     )
     for name, s in summaries.items():
         bb = s.get("best_baseline")
         bbs = f"{bb[0]} {100 * bb[1]:.1f}" if bb else "-"
         ratio = f"{s['mlp'] / bb[1]:.3f}" if bb else "-"
-        gain = f"{100 * s['fusion_gain']:.1f} %" if "fusion_gain" in s else "-"
-        print(f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:10.2f} {bbs:>22} {ratio:>6} {gain:>11}")
+        gain, paper = (f"{100 * s[k]:.1f} %" if k in s else "-" for k in ("gain", "paper_gain"))
+        print(
+            f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {bbs:>22} {ratio:>6} {gain:>11} {paper:>9}"
+        )
     sys.stdout.flush()
 
 

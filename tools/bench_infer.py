@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """On-device inference: int8 against float, artifact size, speed and heap under the unix port.
 
-Model: the LM-trained MLP on the simulated lab (world seed 0), RSSI + Bx, By, Bz (calibrated), trained on the
-grid with a sweep of hidden sizes --hidden x --restarts (seed 0), exported to the int8 artifact.
-Rows:
+Models, each exported to the int8 artifact: on the simulated lab (world seed 0), RSSI + Bx, By, Bz
+(calibrated), trained on the grid (seed 0): the LM-trained MLP (the position head, chosen from a sweep of
+hidden sizes --hidden x --restarts) and magfuse's mlp-cells (the cells head, its defaults).
+Rows, per model:
   int8 vs float  position difference on the 20 lab test points and on all 1408 grid points
   artifact       bytes of the .mfq file, and of the float bundle's weights for comparison
   speed          microseconds per inference under the MicroPython unix port: plain Python and the viper path,
@@ -63,43 +64,21 @@ def host_mhz() -> float:
         return float("nan")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--hidden", default="10,20,30")
-    ap.add_argument("--restarts", type=int, default=3)
-    args = ap.parse_args()
+def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np.ndarray, grid, test) -> None:
+    """One model's table: int8 against float, size, speed and heap."""
+    from magfuse.export import int8_predict
 
-    from magfuse.evaluate import Dataset
-    from magfuse.export import FloatMLP, int8_artifact, int8_predict
-    from magfuse.features import MinMax
-    from magfuse.models import mlp
-    from magfuse.sim import World, load_scenario
-
-    d = Dataset.from_sim(World(load_scenario("lab"), seed=0).paper_survey())
-    x = d.features("rssi+bxbybz")
-    grid, test = d.kind == "grid", d.kind == "test"
-    scaler = MinMax.fit(x[grid])
-    hidden = [int(h) for h in args.hidden.split(",")]
-    res = mlp.sweep(scaler.transform(x[grid]), d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0)
-    m = res.best
-    fm = FloatMLP.from_model(m, scaler, "rssi+bxbybz", d.anchor_ids)
-    art = int8_artifact(fm)
-    float_bytes = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
-
-    print(
-        f"int8 inference bench: lab (world seed 0), RSSI + Bx, By, Bz, LM MLP hidden {m.hidden} "
-        f"(sweep {hidden} x {args.restarts}, seed 0)\n"
-    )
+    print(f"\n### {title}\n")
     print(f"{'rows':12} {'mean cm':>8} {'p95 cm':>8} {'max cm':>8}   int8 against float, same inputs")
-    for name, rows in (("test (20)", test), ("grid (1408)", grid)):
+    for name, rows in ((f"test ({test.sum()})", test), (f"grid ({grid.sum()})", grid)):
         diff = np.hypot(*(int8_predict(art, x[rows]) - fm.predict(x[rows])).T) * 100
         print(f"{name:12} {diff.mean():8.3f} {np.percentile(diff, 95):8.3f} {diff.max():8.3f}")
-    err_f = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T) * 100
-    err_q = np.hypot(*(int8_predict(art, x[test]) - d.xy[test]).T) * 100
+    err_f = np.hypot(*(fm.predict(x[test]) - truth[test]).T) * 100
+    err_q = np.hypot(*(int8_predict(art, x[test]) - truth[test]).T) * 100
     print(
         f"test MAE: float {err_f.mean():.2f} cm, int8 {err_q.mean():.2f} cm (ratio {err_q.mean() / err_f.mean():.4f})"
     )
-    print(f"\nartifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
+    print(f"artifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -113,7 +92,7 @@ def main() -> None:
             capture_output=True,
             text=True,
             env=env,
-            timeout=300,
+            timeout=600,
         )
         if out.returncode:
             raise SystemExit(out.stderr)
@@ -131,12 +110,52 @@ def main() -> None:
     print(f"{'unix port, plain':22} {plain:12.1f} {1.0:9.2f}")
     print(f"{'unix port, viper':22} {viper:12.1f} {viper / plain:9.2f}   (same outputs: {vals['same']})")
     print(f"{'host numpy float':22} {numpy_us:12.1f} {numpy_us / plain:9.2f}")
-    print(f"\nheap held by the loaded model (unix port): {vals['heap']} bytes")
+    print(f"heap held by the loaded model (unix port): {vals['heap']} bytes")
     factor = ghz / 0.24 * 2
     print(
         f"ESP32 estimate at 240 MHz: plain {plain * factor / 1000:.1f} ms, viper {viper * factor / 1000:.1f} ms per "
         f"inference (unix-port time x {ghz:.2f} GHz / 0.24 GHz x 2; an estimate, not a measurement)"
     )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--hidden", default="10,20,30")
+    ap.add_argument("--restarts", type=int, default=3)
+    args = ap.parse_args()
+
+    from magfuse.evaluate import Dataset
+    from magfuse.export import FloatMLP, int8_artifact
+    from magfuse.features import MinMax
+    from magfuse.models import mlp
+    from magfuse.models.cells import CellMLP
+    from magfuse.sim import World, load_scenario
+
+    d = Dataset.from_sim(World(load_scenario("lab"), seed=0).paper_survey())
+    fset = "rssi+bxbybz"
+    x = d.features(fset)
+    grid, test = d.kind == "grid", d.kind == "test"
+    scaler = MinMax.fit(x[grid])
+    z = scaler.transform(x[grid])
+    print("int8 inference bench: lab (world seed 0), RSSI + Bx, By, Bz, trained on the grid (seed 0)")
+    hidden = [int(h) for h in args.hidden.split(",")]
+    m = mlp.sweep(z, d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0).best
+    fm = FloatMLP.from_model(m, scaler, fset, d.anchor_ids)
+    size = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
+    bench(
+        f"LM MLP (mlp-lm), hidden {m.hidden} (sweep {hidden} x {args.restarts})",
+        fm,
+        int8_artifact(fm),
+        size,
+        x,
+        grid,
+        test,
+    )
+    c = CellMLP(seed=0).fit(z, d.xy[grid], groups=d.location[grid])
+    fc = FloatMLP.from_model(c, scaler, fset, d.anchor_ids)
+    size = sum(a.size for a in (c.W1, c.b1, c.W2, c.b2, c.centroids)) * 4
+    title = f"magfuse MLP (mlp-cells), {c.members} x {c.hidden} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
+    bench(title, fc, int8_artifact(fc), size, x, d.xy, grid, test)
 
 
 if __name__ == "__main__":

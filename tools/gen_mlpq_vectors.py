@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""Write tests/vectors/mlpq.json: an int8 artifact, raw feature vectors and the int8 reference's outputs.
+"""Write tests/vectors/mlpq.json: int8 artifacts, raw feature vectors and the int8 reference's outputs.
 
-The artifact is quantised from a seeded random network; the expected outputs come from the firmware's own
+One artifact per output head (position, cells), each quantised from a seeded random network; the expected outputs come from the firmware's own
 mlpq module under CPython. Tests check the same vectors under the MicroPython unix port (plain and viper).
 Usage: python tools/gen_mlpq_vectors.py [--check]
 """
@@ -20,34 +20,37 @@ from magfuse.fw import mlpq
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "mlpq.json"
 
 
+def _float_model(rng, x, h: int, n_cells: int) -> FloatMLP:
+    """A seeded random network on x's range: the position head, or a cells head of n_cells cells."""
+    d = x.shape[1]
+    w1, b1 = rng.normal(0, 0.6, (h, d)), rng.normal(0, 0.4, h)
+    cov = np.array([0.4, 0.05, 0.3])
+    common = ("rssi+bxbybz", [1, 2, 3, 4, 5], -100.0, x[:30].min(0), x[:30].max(0), w1, b1)
+    if not n_cells:
+        lo, hi = np.array([0.2, 0.2]), np.array([11.8, 7.8])
+        return FloatMLP(*common, rng.normal(0, 0.3, (2, h)), rng.normal(0, 0.1, 2), lo, hi, cov)
+    one = np.ones(2)
+    w2, b2 = rng.normal(0, 1.5, (n_cells, h)), rng.normal(0, 0.5, n_cells)
+    cent = rng.uniform([0.2, 0.2], [11.8, 7.8], (n_cells, 2))
+    return FloatMLP(*common, w2, b2, -one, one, cov, cent)
+
+
 def build() -> dict:
     rng = np.random.default_rng(20261214)
-    d, h = 8, 24
     x = np.column_stack([np.round(rng.uniform(-97, -35, (40, 5))), rng.normal([8, -14, -43], 9, (40, 3))])
     x[3, 1] = -100.0  # an anchor not heard
     x[7] = x[7] * 1.8  # outside the training range: inputs clamp
-    m = FloatMLP(
-        "rssi+bxbybz",
-        [1, 2, 3, 4, 5],
-        -100.0,
-        x[:30].min(0),
-        x[:30].max(0),
-        rng.normal(0, 0.6, (h, d)),
-        rng.normal(0, 0.4, h),
-        rng.normal(0, 0.3, (2, h)),
-        rng.normal(0, 0.1, 2),
-        np.array([0.2, 0.2]),
-        np.array([11.8, 7.8]),
-        np.array([0.4, 0.05, 0.3]),
-    )
-    art = int8_artifact(m)
-    model = mlpq.Model(art)
     rows = [[round(float(v), 6) for v in r] for r in x]
-    out = []
-    for r in rows:
-        acc = model.outputs(model.hidden(model.quantize(r)))
-        out.append({"x": r, "acc": acc, "pos": list(model.position(acc))})
-    return {"artifact_hex": art.hex(), "vectors": out}
+    out = {}
+    for head, h, n_cells in (("position", 24, 0), ("cells", 16, 37)):
+        art = int8_artifact(_float_model(rng, x, h, n_cells))
+        model = mlpq.Model(art)
+        vecs = []
+        for r in rows:
+            acc = model.outputs(model.hidden(model.quantize(r)))
+            vecs.append({"x": r, "acc": acc, "pos": list(model.position(acc))})
+        out[head] = {"artifact_hex": art.hex(), "vectors": vecs}
+    return out
 
 
 def main() -> int:
@@ -60,7 +63,8 @@ def main() -> int:
         print(f"{OUT.name} is up to date")
         return 0
     OUT.write_text(text)
-    print(f"wrote {OUT} ({len(data['vectors'])} vectors, artifact {len(data['artifact_hex']) // 2} bytes)")
+    sizes = ", ".join(f"{k} {len(v['artifact_hex']) // 2} bytes" for k, v in data.items())
+    print(f"wrote {OUT} (artifacts: {sizes}; {len(data['position']['vectors'])} vectors each)")
     return 0
 
 

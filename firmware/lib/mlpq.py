@@ -4,6 +4,8 @@
     model.check(board_anchors, has_mag=True)           # ValueError naming any mismatch with the board
     x, y = model.predict(features.vector(model.feature_set, rssi, mag))
 
+The output is either the position itself (head 0, the paper's two linear outputs) or logits over floor cells
+(head 1, magfuse's mlp-cells) turned into a position by a softmax over the cells' centroids.
 The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
 int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
 per neuron, each plane's products summed in an int32 accumulator; tanh from a small int16 table with linear
@@ -15,9 +17,12 @@ move a rounding step). The same file runs under CPython, which makes it the host
 import struct
 from array import array
 from binascii import crc32
+from math import exp
 
 MAGIC = b"MFQM"
-VERSION = 2
+VERSION = 3
+HEAD_POSITION = 0  # two outputs: x, y in metres
+HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
 Q_IN = 32767  # inputs in [-1, 1] -> int16
 Q_H = 32767  # tanh table values in [-1, 1] -> int16
 
@@ -41,14 +46,14 @@ class Reader:
         return self.take(fmt)[0]
 
     def array(self, code, n):
-        """n values as a compact array (2 bytes per int16 on the board, not a list of objects)."""
+        """n little-endian values as a compact array (one byte per int8 on the board, not a list of objects).
+
+        array(code, bytes) copies the raw bytes in both interpreters; both the ESP32 and the host are
+        little-endian."""
         size = {"b": 1, "B": 1, "h": 2, "i": 4, "f": 4}[code]
-        v = array(code)
-        for k in range(0, n, 64):  # in slices, so loading never needs one large temporary tuple
-            m = min(64, n - k)
-            for e in struct.unpack_from("<" + code * m, self.buf, self.o + size * k):
-                v.append(e)
-        self.o += size * n
+        end = self.o + size * n
+        v = array(code, bytes(self.buf[self.o : end]))
+        self.o = end
         return v
 
 
@@ -73,14 +78,14 @@ class Model:
         na = r.one("<B")
         self.anchor_ids = list(r.array("B", na))
         self.floor_dbm = r.one("<f")
-        d, h = r.take("<BH")
-        self.d, self.h = d, h
+        d, h, head, c = r.take("<BHBH")
+        if head not in (HEAD_POSITION, HEAD_CELLS) or c < 2 or (head == HEAD_POSITION and c != 2):
+            raise ValueError("model artifact has an unknown output head " + str(head) + " with " + str(c))
+        self.d, self.h, self.head, self.c = d, h, head, c
         self.in_a = r.array("f", d)
         self.in_c = r.array("f", d)
-        # Weight planes: hi rows, then lo rows. The fast path reads them in place as 2 x (rows) int8 rows.
-        self.w1_raw = bytes(buf[r.o : r.o + 2 * h * d])
-        self.w1 = r.array("b", h * d)
-        self.w1_lo = r.array("b", h * d)
+        # Each layer's two weight planes as one array: the hi rows, then the lo rows (the fast path's layout).
+        self.w1 = r.array("b", 2 * h * d)
         self.b1 = r.array("i", h)
         self.r1 = r.array("f", h)
         self.r1_lo = array("f", [v / 128 for v in self.r1])  # exact: a power of two
@@ -88,13 +93,12 @@ class Model:
         if lut_n < 2:
             raise ValueError("model artifact has a tanh table of " + str(lut_n) + " entries")
         self.lut = r.array("h", lut_n)
-        self.w2_raw = bytes(buf[r.o : r.o + 4 * h])
-        self.w2 = r.array("b", 2 * h)
-        self.w2_lo = r.array("b", 2 * h)
-        self.b2 = r.array("i", 2)
-        self.r2 = r.array("f", 2)
+        self.w2 = r.array("b", 2 * c * h)
+        self.b2 = r.array("i", c)
+        self.r2 = r.array("f", c)
         self.r2_lo = array("f", [v / 128 for v in self.r2])
-        self.c2 = r.array("f", 2)
+        self.c2 = r.array("f", c)
+        self.centroids = r.array("f", 2 * c if head == HEAD_CELLS else 0)
         self.cov = r.array("f", 3)
         if r.o != len(buf) - 4:
             raise ValueError("model artifact has " + str(len(buf) - 4 - r.o) + " unexpected bytes")
@@ -122,7 +126,8 @@ class Model:
 
         Neuron j's table index t is in 1/256 entries; the activation interpolates linearly between the two
         entries around it, with odd symmetry for negative t, and saturates at the table's end."""
-        d, hi, lo, lut = self.d, self.w1, self.w1_lo, self.lut
+        d, w, lut = self.d, self.w1, self.lut
+        lo = self.h * d  # where the lo plane starts
         top = len(lut) - 1
         out = []
         for j in range(self.h):
@@ -130,8 +135,8 @@ class Model:
             s_lo = 0
             base = j * d
             for i in range(d):
-                s_hi += hi[base + i] * q[i]
-                s_lo += lo[base + i] * q[i]
+                s_hi += w[base + i] * q[i]
+                s_lo += w[lo + base + i] * q[i]
             t = _round(s_hi * self.r1[j] + s_lo * self.r1_lo[j])
             neg = t < 0
             if neg:
@@ -146,20 +151,37 @@ class Model:
         return out
 
     def outputs(self, a):
-        """int16 activations -> the four output accumulators [hi x, hi y, lo x, lo y] (b2 in the hi ones)."""
-        h, hi, lo = self.h, self.w2, self.w2_lo
-        acc = [self.b2[0], self.b2[1], 0, 0]
-        for o in range(2):
+        """int16 activations -> the 2C output accumulators: C hi ones (b2 in them), then C lo ones."""
+        h, w = self.h, self.w2
+        acc = list(self.b2) + [0] * self.c
+        for o in range(2 * self.c):
             base = o * h
+            s = 0
             for j in range(h):
-                acc[o] += hi[base + j] * a[j]
-                acc[2 + o] += lo[base + j] * a[j]
+                s += w[base + j] * a[j]
+            acc[o] += s
         return acc
 
+    def values(self, acc):
+        """The C outputs: each one's hi and lo accumulators scaled, plus its offset (x, y in metres for the
+        position head, logits for the cells head)."""
+        r, r_lo, off, c = self.r2, self.r2_lo, self.c2, self.c
+        return [acc[o] * r[o] + acc[c + o] * r_lo[o] + off[o] for o in range(c)]
+
     def position(self, acc):
-        """(x, y) in metres: each output's hi and lo accumulators scaled, plus the de-scaling offset."""
-        r, r_lo, c = self.r2, self.r2_lo, self.c2
-        return acc[0] * r[0] + acc[2] * r_lo[0] + c[0], acc[1] * r[1] + acc[3] * r_lo[1] + c[1]
+        """(x, y) in metres: the two outputs, or the cells' centroids weighted by the softmax of the logits."""
+        v = self.values(acc)
+        if self.head == HEAD_POSITION:
+            return v[0], v[1]
+        top = max(v)
+        cen = self.centroids
+        sw = sx = sy = 0.0
+        for o in range(self.c):
+            p = exp(v[o] - top)
+            sw += p
+            sx += p * cen[2 * o]
+            sy += p * cen[2 * o + 1]
+        return sx / sw, sy / sw
 
     def predict(self, vec):
         """(x, y) in metres for one raw feature vector."""

@@ -62,7 +62,7 @@ class FastModel(mlpq.Model):
         self._a = array("h", [0] * self.h)
         self._acc1 = array("i", [0] * (2 * self.h))  # hi accumulators, then lo
         self._t = array("i", [0] * self.h)  # table indices in 1/256 entries
-        self._acc2 = array("i", [0, 0, 0, 0])  # hi x, hi y, lo x, lo y: the w2_raw planes as four rows
+        self._acc2 = array("i", [0] * (2 * self.c))  # C hi accumulators, then C lo: w2's 2C rows
 
     def hidden(self, q):
         for i in range(self.d):
@@ -71,7 +71,7 @@ class FastModel(mlpq.Model):
         for j in range(h):
             acc[j] = self.b1[j]
             acc[h + j] = 0
-        _layer(self.w1_raw, self._q, self.d, 2 * h, acc)  # pyright: ignore[reportArgumentType]
+        _layer(self.w1, self._q, self.d, 2 * h, acc)  # pyright: ignore[reportArgumentType]
         t, r1, r1_lo, rnd = self._t, self.r1, self.r1_lo, mlpq._round
         for j in range(h):
             t[j] = rnd(acc[j] * r1[j] + acc[h + j] * r1_lo[j])
@@ -79,7 +79,9 @@ class FastModel(mlpq.Model):
         return self._a
 
     def outputs(self, a):
-        acc = self._acc2
-        acc[0], acc[1], acc[2], acc[3] = self.b2[0], self.b2[1], 0, 0
-        _layer(self.w2_raw, a, self.h, 4, acc)  # pyright: ignore[reportArgumentType]
-        return list(acc)
+        acc, c = self._acc2, self.c
+        for o in range(c):
+            acc[o] = self.b2[o]
+            acc[c + o] = 0
+        _layer(self.w2, a, self.h, 2 * c, acc)  # pyright: ignore[reportArgumentType]
+        return acc

@@ -26,6 +26,7 @@ from magfuse.features import FEATURE_SETS, FLOOR_DBM, LABELS, MinMax, features_f
 from magfuse.protocols import Protocol, errors_m, make_protocol, metrics
 
 MLP_METHODS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
+TRAINABLE = (*sorted(MLP_METHODS), "mlp-cells")  # what `magfuse train` writes and `magfuse export` exports
 ENSEMBLE_K = 5
 BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 1
@@ -126,6 +127,17 @@ def fit_predict(
     method: str, d: Dataset, fset: str, z_train, y_train, z_test, groups, seed: int, sweep: Sweep
 ):
     """Fit on the training rows, predict the test rows; returns (pred, info, model)."""
+    if method == "mlp-cells":
+        from magfuse.models.cells import CellMLP
+
+        model = CellMLP(seed=seed, n_jobs=sweep.n_jobs).fit(z_train, y_train, groups)
+        info = {
+            "hidden": int(model.W1.shape[0]),
+            "sweep": f"none: {model.members} members of hidden {model.hidden} on a location-disjoint "
+            f"{model.members}-fold split, {len(model.centroids)} cells of {model.cell_m:.2f} m",
+            "params": model.params(),
+        }
+        return model.predict(z_test), info, model
     if method in MLP_METHODS:
         from magfuse.models import mlp
 
@@ -357,7 +369,7 @@ def register(sub) -> None:
     )
     _common(p)
     p.add_argument("--features", default="rssi+bxbybz", help=f"one of {', '.join(FEATURE_SETS)}")
-    p.add_argument("--method", default="mlp-lm", choices=sorted(MLP_METHODS))
+    p.add_argument("--method", default="mlp-lm", choices=TRAINABLE)
     p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
     p.set_defaults(func=_train)
 
@@ -371,7 +383,9 @@ def register(sub) -> None:
     _common(p)
     p.add_argument("--features", default="all", help="'all' or a comma list of feature sets")
     p.add_argument(
-        "--methods", default="mlp-lm", help="comma list: mlp-lm, mlp-lbfgs, mlp-adam and the baselines"
+        "--methods",
+        default="mlp-lm",
+        help="comma list: mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells and the baselines",
     )
     p.add_argument(
         "--model", type=Path, help="evaluate this trained bundle on the survey's test rows instead"
@@ -417,7 +431,7 @@ def _train(args) -> int:
         **info,
     }
     # The POSITION covariance: the error on training rows the model did not learn from (never test rows).
-    if getattr(model, "split_", None) is not None:
+    if getattr(model, "split_", None) is not None or getattr(model, "out_of_fold_", None) is not None:
         from magfuse.models.ensemble import validation_residuals
 
         _, res = validation_residuals(model, scaler.transform(x[train]), d.xy[train])

@@ -29,7 +29,8 @@ IN_RANGE = 2.0  # scaled inputs are represented over [-2, 2], room for test poin
 
 @dataclass
 class FloatMLP:
-    """The float model as trained: raw inputs -> [-1, 1] -> tanh layer -> linear layer -> metres."""
+    """The float model as trained: raw inputs -> [-1, 1] -> tanh layer -> linear layer -> metres, or, with
+    centroids (mlp-cells), -> logits over cells -> softmax -> the probability-weighted mean of the centroids."""
 
     feature_set: str
     anchor_ids: list
@@ -38,15 +39,22 @@ class FloatMLP:
     in_hi: np.ndarray
     w1: np.ndarray  # (H, D)
     b1: np.ndarray  # (H,)
-    w2: np.ndarray  # (2, H)
-    b2: np.ndarray  # (2,)
-    y_lo: np.ndarray  # (2,) training minima of the targets
+    w2: np.ndarray  # (C, H): C = 2 outputs, or C cells
+    b2: np.ndarray  # (C,)
+    y_lo: np.ndarray  # (2,) training minima of the targets (-1, -1 for cells: the logits are not scaled)
     y_hi: np.ndarray
     cov: np.ndarray  # (3,) xx, xy, yy of the position error, m^2
+    centroids: np.ndarray | None = None  # (C, 2) metres: the cells head
 
     @classmethod
     def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
-        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp) and the scaler of its inputs."""
+        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp or .cells) and its input scaler."""
+        cov = np.zeros(3) if cov is None else np.asarray(cov, dtype=float)
+        cent = getattr(model, "centroids", None)
+        if cent is not None:
+            one = np.ones(2)
+            args = (scaler.lo, scaler.hi, model.W1, model.b1, model.W2, model.b2, -one, one, cov, cent)
+            return cls(feature_set, list(anchor_ids), float(floor_dbm), *args)
         return cls(
             feature_set,
             list(anchor_ids),
@@ -59,7 +67,7 @@ class FloatMLP:
             model.b2,
             model.y_lo,
             model.y_hi,
-            np.zeros(3) if cov is None else np.asarray(cov, dtype=float),
+            cov,
         )
 
     def input_affine(self):
@@ -74,6 +82,10 @@ class FloatMLP:
         a, c = self.input_affine()
         h = np.tanh((x * a + c) @ self.w1.T + self.b1)
         ya, yc = self.output_affine()
+        if self.centroids is not None:
+            logit = h @ self.w2.T + self.b2
+            p = np.exp(logit - logit.max(axis=1, keepdims=True))
+            return (p @ self.centroids) / p.sum(axis=1, keepdims=True)
         return (h @ self.w2.T + self.b2) * ya + yc
 
 
@@ -100,8 +112,12 @@ def planes(w: np.ndarray):
 def int8_artifact(m: FloatMLP) -> bytes:
     """Quantise and serialise (docs/model-format.md)."""
     h, d = m.w1.shape
-    if d > 255 or h > 65535 or len(m.anchor_ids) > 255:
-        raise UserError(f"a {d}-input, {h}-hidden model is larger than the artifact format holds")
+    n_out = len(m.b2)
+    if d > 255 or h > 65535 or n_out > 65535 or len(m.anchor_ids) > 255:
+        raise UserError(
+            f"a {d}-input, {h}-hidden, {n_out}-output model is larger than the artifact format holds"
+        )
+    head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
     a, c = m.input_affine()
     in_a, in_c = _f32(a / IN_RANGE), _f32(c / IN_RANGE)
     s1, hi1, lo1 = planes(m.w1)
@@ -114,20 +130,26 @@ def int8_artifact(m: FloatMLP) -> bytes:
     s2, hi2, lo2 = planes(m.w2)
     unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
     b2q = np.round(m.b2 / unit2).astype(np.int64)
-    ya, yc = m.output_affine()
-    r2, c2 = _f32(ya * unit2), _f32(yc)
+    if head == mlpq.HEAD_CELLS:
+        r2, c2 = _f32(unit2), _f32(np.zeros(n_out))  # logits: no de-scaling
+    else:
+        ya, yc = m.output_affine()
+        r2, c2 = _f32(ya * unit2), _f32(yc)
     if np.abs(b1q).max(initial=0) >= 2**31 or np.abs(b2q).max() >= 2**31:
         raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
     name = m.feature_set.encode()
     out = bytearray(mlpq.MAGIC)
     out += struct.pack("<BB", mlpq.VERSION, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
-    out += struct.pack("<fBH", m.floor_dbm, d, h)
+    out += struct.pack("<fBHBH", m.floor_dbm, d, h, head, n_out)
     out += in_a.tobytes() + in_c.tobytes() + hi1.tobytes() + lo1.tobytes()
     out += b1q.astype("<i4").tobytes() + r1.tobytes()
     out += struct.pack("<H", len(lut)) + lut.tobytes()
     out += hi2.tobytes() + lo2.tobytes() + b2q.astype("<i4").tobytes()
-    out += r2.tobytes() + c2.tobytes() + _f32(m.cov).tobytes()
+    out += r2.tobytes() + c2.tobytes()
+    if head == mlpq.HEAD_CELLS:
+        out += _f32(m.centroids).tobytes()  # row per cell: x, y
+    out += _f32(m.cov).tobytes()
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
 
@@ -139,7 +161,8 @@ def int8_predict(artifact: bytes, x: np.ndarray) -> np.ndarray:
 
 
 def onnx_model(m: FloatMLP):
-    """A float ONNX graph from the weights (skl2onnx mis-shapes two-output MLPs): scaling, MLP, de-scaling."""
+    """A float ONNX graph from the weights (skl2onnx mis-shapes two-output MLPs): scaling, MLP, de-scaling,
+    or for the cells head: scaling, MLP, softmax, the probabilities times the centroids."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -156,6 +179,7 @@ def onnx_model(m: FloatMLP):
             ("b2", m.b2),
             ("out_a", ya),
             ("out_c", yc),
+            *([("centroids", m.centroids)] if m.centroids is not None else []),
         )
     ]
     nodes = [
@@ -166,9 +190,17 @@ def onnx_model(m: FloatMLP):
         helper.make_node("Tanh", ["ub"], ["h"]),
         helper.make_node("MatMul", ["h", "w2t"], ["o"]),
         helper.make_node("Add", ["o", "b2"], ["ob"]),
-        helper.make_node("Mul", ["ob", "out_a"], ["oa"]),
-        helper.make_node("Add", ["oa", "out_c"], ["position"]),
     ]
+    if m.centroids is not None:
+        nodes += [
+            helper.make_node("Softmax", ["ob"], ["p"], axis=-1),
+            helper.make_node("MatMul", ["p", "centroids"], ["position"]),
+        ]
+    else:
+        nodes += [
+            helper.make_node("Mul", ["ob", "out_a"], ["oa"]),
+            helper.make_node("Add", ["oa", "out_c"], ["position"]),
+        ]
     d = m.w1.shape[1]
     graph = helper.make_graph(
         nodes,

@@ -1,4 +1,5 @@
-# Checks tests/vectors/mlpq.json under MicroPython: plain and viper paths equal the host's int8 reference.
+# Checks tests/vectors/mlpq.json under MicroPython: plain and viper paths equal the host's int8 reference,
+# for both output heads.
 import json
 import sys
 from binascii import unhexlify
@@ -6,19 +7,21 @@ from binascii import unhexlify
 import mlpq
 
 data = json.load(open(sys.argv[1]))
-art = unhexlify(data["artifact_hex"])
-models = [("plain", mlpq.Model(art))]
-if sys.implementation.name == "micropython":
-    import mlpq_fast
+bad = total = 0
+for head in sorted(data):
+    art = unhexlify(data[head]["artifact_hex"])
+    models = [("plain", mlpq.Model(art))]
+    if sys.implementation.name == "micropython":
+        import mlpq_fast
 
-    models.append(("viper", mlpq_fast.FastModel(art)))
-bad = 0
-for name, m in models:
-    for v in data["vectors"]:
-        acc = m.outputs(m.hidden(m.quantize(v["x"])))
-        pos = m.position(acc)
-        if acc != v["acc"] or abs(pos[0] - v["pos"][0]) > 1e-9 or abs(pos[1] - v["pos"][1]) > 1e-9:
-            bad += 1
-            print("mismatch", name, v["x"], acc, v["acc"])
-print(f"{len(models) * len(data['vectors']) - bad} passed, {bad} failed")
+        models.append(("viper", mlpq_fast.FastModel(art)))
+    for name, m in models:
+        for v in data[head]["vectors"]:
+            total += 1
+            acc = list(m.outputs(m.hidden(m.quantize(v["x"]))))
+            pos = m.position(acc)
+            if acc != v["acc"] or abs(pos[0] - v["pos"][0]) > 1e-9 or abs(pos[1] - v["pos"][1]) > 1e-9:
+                bad += 1
+                print("mismatch", head, name, v["x"], acc, v["acc"])
+print(f"{total - bad} passed, {bad} failed")
 sys.exit(1 if bad else 0)

@@ -52,7 +52,10 @@ def best_k(result, k: int = 5) -> mlp.LMMLP:
 def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray]:
     """(rows, prediction - truth) on training rows the model did not learn from: a single network's own
     validation rows, or for a merged ensemble each row predicted by the members that held it out (out of
-    bag). X, Y are the training rows the model was fitted on."""
+    bag), or for mlp-cells its out-of-fold predictions. X, Y are the training rows the model was fitted on."""
+    oof = getattr(model, "out_of_fold_", None)
+    if oof is not None:
+        return np.arange(len(Y)), oof - Y
     members = getattr(model, "members_", None)
     if not members:
         val = model.split_[1]

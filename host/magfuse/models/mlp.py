@@ -551,11 +551,13 @@ class SklearnMLP(_MLP):
 
 
 def model_from_dict(d: dict):
-    """An LMMLP or SklearnMLP from the dict its to_dict() wrote."""
-    classes = {"LMMLP": LMMLP, "SklearnMLP": SklearnMLP}
+    """An LMMLP, SklearnMLP or CellMLP (magfuse.models.cells) from the dict its to_dict() wrote."""
+    from magfuse.models.cells import CellMLP
+
+    classes = {"LMMLP": LMMLP, "SklearnMLP": SklearnMLP, "CellMLP": CellMLP}
     cls = classes.get(d.get("class")) if isinstance(d, dict) else None
     if cls is None:
-        raise UserError("this is not a magfuse MLP (class LMMLP or SklearnMLP)")
+        raise UserError("this is not a magfuse MLP (class LMMLP, SklearnMLP or CellMLP)")
     return cls.from_dict(d)
 
 

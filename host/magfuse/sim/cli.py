@@ -165,9 +165,8 @@ def _demo_on_device(args, board, t) -> None:
     grid, test = np.flatnonzero(d.kind == "grid"), np.flatnonzero(d.kind == "test")
     scaler = MinMax.fit(x[grid])
     t0 = time.monotonic()
-    sweep = Sweep((10, 20, 30), 2)
     _, info, model = fit_predict(
-        "mlp-lm",
+        "mlp-cells",
         d,
         fset,
         scaler.transform(x[grid]),
@@ -175,14 +174,15 @@ def _demo_on_device(args, board, t) -> None:
         scaler.transform(x[test]),
         d.location[grid],
         args.seed,
-        sweep,
+        Sweep(),
     )
     fm = FloatMLP.from_model(model, scaler, fset, d.anchor_ids)
     art = int8_artifact(fm)
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
     print(
-        f"  trained mlp-lm on the {len(grid)} grid points ({fset}, hidden {model.hidden}, sweep "
-        f"{list(sweep.hidden)} x {sweep.restarts}) in {time.monotonic() - t0:.0f} s; int8 artifact {len(art)} bytes"
+        f"  trained mlp-cells on the {len(grid)} grid points ({fset}, {model.members} members x hidden "
+        f"{model.hidden}, {len(model.centroids)} cells of {model.cell_m:.2f} m) in {time.monotonic() - t0:.0f} s; "
+        f"int8 artifact {len(art)} bytes"
     )
     robot = RobotClient(board.robot_url)
     errs, host_here, host_int8 = [], [], []

@@ -1,0 +1,241 @@
+"""magfuse's MLP (method mlp-cells): the paper's tanh network with a softmax over floor cells as its output.
+
+    >>> from magfuse.models.cells import CellMLP
+    >>> model = CellMLP(seed=0).fit(X, Y, groups=locations)   # X scaled to [-1, 1], Y in metres
+    >>> model.predict(X[:3])                                  # (3, 2) metres: softmax-weighted cell centroids
+    >>> model.out_of_fold_                                    # each training row predicted by the member
+    ...                                                       # that never saw its location
+
+Why not two linear outputs: where fingerprints repeat across the floor (the magnetic field does; a few
+RSSI values do), a network trained on squared position error predicts the mean of the candidate places,
+which is none of them. On the simulated lab with 200 test points every smooth regressor lands at 80-83 cm
+(the paper's LM MLP ensembled, KELM, SVR, random forest) while the methods that pick neighbours reach
+52-64 cm (docs/baselines.md). A classifier over cells keeps the candidates apart: it gives each cell a
+probability, and the position is the probability-weighted mean of the cells' centroids.
+
+The network: x (F) -> tanh(W1 x + b1) (H) -> logits W2 h + b2 (C) -> softmax p -> p @ centroids (2). Cells
+are squares of `cell_factor` x the survey's point spacing (the median distance from a training location to
+its nearest other location), placed on the floor's grid; a cell's centroid is the mean of the training
+positions in it, so no cell points where nothing was surveyed. Each member is one scikit-learn
+MLPClassifier (tanh, L-BFGS on the cross-entropy, L2 penalty `alpha`). `members` of them are trained on
+the folds of a location-disjoint k-fold split (stratified by cell, so nearly every cell is in every
+member's training part) and merged into one network by averaging their logits: the hidden layers side by
+side, the output weights divided by k. So the board runs one network, and every training row has a
+prediction from the member that never saw its location (`out_of_fold_`, the POSITION covariance).
+
+Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen on the simulated room and
+lab; on the lab with 200 test points, RSSI + Bx, By, Bz: 47 cm, against WQS's 52 cm and the LM MLP's 82 cm
+(tools/bench_accuracy.py prints the current numbers).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from magfuse.errors import UserError
+
+__all__ = ["CellMLP", "FORMAT", "FORMAT_VERSION", "cells_of", "point_spacing"]
+
+FORMAT = "magfuse.mlp-cells"
+FORMAT_VERSION = 1
+
+
+def point_spacing(Y: np.ndarray) -> float:
+    """Median distance from each distinct location in Y to its nearest other one (metres)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.unique(np.round(np.asarray(Y, dtype=float), 6), axis=0)
+    if len(pts) < 2:
+        raise UserError("the training data holds a single location; a position model needs at least two")
+    d = cKDTree(pts).query(pts, 2)[0][:, 1]
+    return float(np.median(d))
+
+
+def cells_of(Y: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(cell index of each row of Y, centroid of each cell): squares of cell_m metres on the floor's grid."""
+    ij = np.floor(np.asarray(Y, dtype=float) / cell_m).astype(np.int64)
+    _, label = np.unique(ij, axis=0, return_inverse=True)
+    label = label.ravel()
+    n = int(label.max()) + 1
+    count = np.bincount(label, minlength=n)
+    cent = np.stack([np.bincount(label, Y[:, k], minlength=n) / count for k in range(2)], axis=1)
+    return label, cent
+
+
+def _fit_member(X, label, n_cells, hidden, alpha, max_iter, seed):
+    """One MLPClassifier on (X, label); its weights spread onto all n_cells outputs."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPClassifier
+
+    est = MLPClassifier(
+        hidden_layer_sizes=(hidden,),
+        activation="tanh",
+        solver="lbfgs",
+        alpha=alpha,
+        max_iter=max_iter,
+        random_state=seed,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        est.fit(X, label)
+    W1, b1 = est.coefs_[0].T, est.intercepts_[0]
+    W2o, b2o = est.coefs_[1].T, est.intercepts_[1]
+    seen = est.classes_
+    if len(seen) == 2:  # sklearn's binary case: one logistic output, the logit of the second class
+        W2o, b2o = np.vstack([np.zeros_like(W2o), W2o]), np.concatenate([[0.0], b2o])
+    W2 = np.zeros((n_cells, hidden))
+    # A cell this member never saw (all its locations in the held-out fold): no weights, and the lowest
+    # bias the member gives any cell, so it stays unlikely without dominating the merged logits.
+    b2 = np.full(n_cells, float(b2o.min()))
+    W2[seen], b2[seen] = W2o, b2o
+    return W1, b1, W2, b2, int(est.n_iter_)
+
+
+class CellMLP:
+    """See the module docstring. fit(X, Y, groups) -> self; predict(X) -> (N, 2) metres."""
+
+    name = "mlp-cells"
+
+    def __init__(
+        self,
+        hidden: int = 20,
+        members: int = 5,
+        alpha: float = 0.1,
+        cell_factor: float = 4.0,
+        max_iter: int = 2000,
+        seed: int = 0,
+        n_jobs: int = -1,
+    ):
+        if isinstance(hidden, bool) or not isinstance(hidden, (int, np.integer)) or hidden < 1:
+            raise UserError(f"the hidden layer needs at least 1 neuron, not {hidden!r}")
+        if not isinstance(members, (int, np.integer)) or members < 2:
+            raise UserError(f"mlp-cells needs at least 2 members (its k-fold split), not {members!r}")
+        if not cell_factor > 0:
+            raise UserError(f"the cell factor must be positive, not {cell_factor!r}")
+        self.hidden, self.members, self.alpha = int(hidden), int(members), float(alpha)
+        self.cell_factor, self.max_iter, self.seed, self.n_jobs = (
+            float(cell_factor),
+            int(max_iter),
+            int(seed),
+            n_jobs,
+        )
+        self.W1 = self.b1 = self.W2 = self.b2 = self.centroids = None
+        self.cell_m: float | None = None
+        self.history: dict = {}
+        self.out_of_fold_: np.ndarray | None = None
+        self.folds_: list[np.ndarray] = []  # the rows each member held out
+
+    def params(self) -> dict:
+        keys = ("hidden", "members", "alpha", "cell_factor", "max_iter", "seed")
+        return {k: getattr(self, k) for k in keys}
+
+    def fit(self, X, Y, groups=None) -> CellMLP:
+        from joblib import Parallel, delayed
+        from sklearn.model_selection import StratifiedGroupKFold
+
+        t0 = time.perf_counter()
+        X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
+        if X.ndim != 2 or Y.shape != (len(X), 2) or not np.isfinite(X).all() or not np.isfinite(Y).all():
+            raise UserError(f"mlp-cells takes finite X (N, F) and Y (N, 2), got {X.shape} and {Y.shape}")
+        groups = np.arange(len(X)) if groups is None else np.asarray(groups)
+        k = self.members
+        if len(np.unique(groups)) < k:
+            raise UserError(f"mlp-cells needs at least {k} training locations for its {k} members")
+        self.cell_m = self.cell_factor * point_spacing(Y)
+        label, self.centroids = cells_of(Y, self.cell_m)
+        n_cells = len(self.centroids)
+        if n_cells < 2:
+            raise UserError(
+                f"the training locations fit in one {self.cell_m:.2f} m cell; nothing to tell apart"
+            )
+        folds = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=self.seed)
+        with warnings.catch_warnings():  # cells with fewer locations than folds are expected
+            warnings.simplefilter("ignore", UserWarning)
+            splits = list(folds.split(X, label, groups))
+        seeds = np.random.SeedSequence([self.seed, 77]).generate_state(k)
+        out = Parallel(n_jobs=self.n_jobs)(
+            delayed(_fit_member)(X[tr], label[tr], n_cells, self.hidden, self.alpha, self.max_iter, int(s))
+            for (tr, _), s in zip(splits, seeds, strict=True)
+        )
+        self.W1 = np.vstack([o[0] for o in out])
+        self.b1 = np.concatenate([o[1] for o in out])
+        self.W2 = np.hstack([o[2] for o in out]) / k
+        self.b2 = np.mean([o[3] for o in out], axis=0)
+        oof = np.zeros_like(Y)
+        for (_, te), (W1, b1, W2, b2, _) in zip(splits, out, strict=True):
+            oof[te] = self._position(X[te], W1, b1, W2, b2)
+        self.out_of_fold_ = oof
+        self.folds_ = [te for _, te in splits]
+        self.history = {
+            "stop": f"{k} members on a location-disjoint {k}-fold split, logits averaged into one network",
+            "cells": n_cells,
+            "cell_m": self.cell_m,
+            "iterations": [o[4] for o in out],
+            "seconds": time.perf_counter() - t0,
+        }
+        return self
+
+    def _position(self, X, W1, b1, W2, b2) -> np.ndarray:
+        logit = np.tanh(X @ W1.T + b1) @ W2.T + b2
+        p = np.exp(logit - logit.max(axis=1, keepdims=True))
+        return (p @ self.centroids) / p.sum(axis=1, keepdims=True)
+
+    def predict(self, X) -> np.ndarray:
+        if self.W1 is None:
+            raise UserError("the mlp-cells model is not trained; fit it or load a bundle first")
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.W1.shape[1]:
+            raise UserError(
+                f"the model takes {self.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
+            )
+        return self._position(X, self.W1, self.b1, self.W2, self.b2)
+
+    def to_dict(self) -> dict:
+        if self.W1 is None:
+            raise UserError("the mlp-cells model is not trained; nothing to save")
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "class": type(self).__name__,
+            "name": self.name,
+            "params": self.params(),
+            "n_inputs": int(self.W1.shape[1]),
+            "hidden_total": int(self.W1.shape[0]),
+            "activation": "tanh",
+            "output": "softmax over cells, position = probabilities @ centroids",
+            "cell_m": self.cell_m,
+            "W1": self.W1.tolist(),
+            "b1": self.b1.tolist(),
+            "W2": self.W2.tolist(),
+            "b2": self.b2.tolist(),
+            "centroids": self.centroids.tolist(),
+            "training": self.history,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CellMLP:
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            raise UserError(f"this is not a magfuse cell MLP (format {FORMAT!r})")
+        if d.get("version") != FORMAT_VERSION:
+            raise UserError(
+                f"cell MLP format version {d.get('version')} is not the version {FORMAT_VERSION} read here"
+            )
+        try:
+            m = cls(**d["params"])
+            m.W1, m.b1, m.W2, m.b2, m.centroids = (
+                np.asarray(d[k], dtype=float) for k in ("W1", "b1", "W2", "b2", "centroids")
+            )
+            m.cell_m = float(d["cell_m"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise UserError(f"the cell MLP data is incomplete or malformed ({exc})") from None
+        H = len(m.b1)
+        F = m.W1.shape[-1] if m.W1.ndim == 2 else -1
+        C = len(m.b2)
+        shapes = [(m.W1, (H, F)), (m.W2, (C, H)), (m.centroids, (C, 2))]
+        if C < 2 or any(a.shape != s for a, s in shapes):
+            raise UserError(f"the cell MLP weights do not match a {F}-{H}-{C} network")
+        m.history = dict(d.get("training") or {})
+        return m
