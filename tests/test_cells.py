@@ -32,6 +32,10 @@ def test_cells_and_centroids_by_hand():
     np.testing.assert_allclose(cent[label[2]], [1.2, 0.3])
     np.testing.assert_allclose(cent[label[4]], [0.2, 1.5])
     assert point_spacing(np.array([[0, 0], [0, 0], [0.5, 0], [2, 0]])) == pytest.approx(0.5)
+    # a track sampled every 1 cm, cut into 1 m tiles: the spacing of the tiles, not of the samples
+    track = np.column_stack([np.arange(0, 10, 0.01), np.zeros(1000)])
+    assert point_spacing(track) == pytest.approx(0.01)
+    assert point_spacing(track, groups=np.floor(track[:, 0])) == pytest.approx(1.0)
 
 
 def test_it_locates_a_smooth_field_within_a_cell():
@@ -87,3 +91,20 @@ def test_a_tampered_dict_is_refused():
     d["centroids"] = d["centroids"][:-1]
     with pytest.raises(UserError, match="do not match"):
         CellMLP.from_dict(d)
+
+
+def test_mlp_auto_chooses_by_error_on_rows_both_held_out():
+    from magfuse.models.ensemble import held_out_choice
+    from magfuse.models.mlp import LMMLP
+
+    X, Y, loc = _field()
+    cells = CellMLP(hidden=10, members=3, seed=0, n_jobs=1).fit(X, Y, groups=loc)
+    lm = LMMLP(6, seed=0).fit(X, Y, groups=loc)
+    chosen, scores = held_out_choice({"lm": lm, "cells": cells}, X, Y)
+    val = lm.split_[1]  # the LM network held out only its validation rows: the rows both held out
+    expect = {
+        "lm": np.hypot(*(lm.predict(X[val]) - Y[val]).T).mean(),
+        "cells": np.hypot(*(cells.out_of_fold_[val] - Y[val]).T).mean(),
+    }
+    assert scores == pytest.approx(expect)
+    assert chosen == min(expect, key=expect.get)

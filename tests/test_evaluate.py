@@ -72,7 +72,7 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
     assert "protocol every-second" in report and "cdf.png" in report
 
 
-@pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells"])
+@pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells", "mlp-auto"])
 def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method):
     tmp, db = store
     model = tmp / f"{method}.json"
@@ -107,6 +107,9 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
         and b["anchor_ids"] == [1, 2, 3, 4, 5]
     )
     assert b["report"]["protocol"] == "every-second" and "test" in b["report"]
+    if method == "mlp-auto":
+        assert b["report"]["chosen"] in ("mlp-cells", "mlp-lm-ens")
+        assert b["model"]["class"] == ("CellMLP" if b["report"]["chosen"] == "mlp-cells" else "LMMLP")
     assert len(b["report"]["error_cov_m2"]) == 3 and b["report"]["error_cov_m2"][0] > 0
     assert main(["export", "--model", str(model), "--format", "int8", "--out", str(tmp / "m.mfq")]) == 0
     assert main(["export", "--model", str(model), "--format", "onnx", "--out", str(tmp / "m.onnx")]) == 0

@@ -2,10 +2,11 @@
 """Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
-method, mlp-lm), then on the best combination magfuse's MLP (mlp-cells: the same tanh network with a softmax
-over floor cells, five members merged into one; magfuse.models.cells), the paper's MLP ensembled (mlp-lm-ens:
-the sweep's five best networks by validation error averaged into one) and every baseline, side by side, and
-the ratio of magfuse's MAE to the best baseline's. The fusion gain is the MAE of the best RSSI + magnetic
+method, mlp-lm), then on the best combination magfuse's MLP (mlp-auto: of its two candidates, the one with
+the lower error on the training rows they held out), the two candidates (mlp-cells: the same tanh network
+with a softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
+sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
+ratio of magfuse's MAE to the best baseline's. The fusion gain is the MAE of the best RSSI + magnetic
 combination against RSSI alone, for the paper's MLP and for magfuse's.
 
 Datasets and protocols (each table repeats its own):
@@ -38,8 +39,8 @@ from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.protocols import make_protocol
 
 QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
-OURS = "mlp-cells"
-MLPS = (OURS, "mlp-lm-ens")
+OURS = "mlp-auto"
+MLPS = (OURS, "mlp-cells", "mlp-lm-ens")
 PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
     "room": {
         "rssi": 75.43,
@@ -107,7 +108,9 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     best = min(sets, key=lambda f: mlp[f].metrics["mae"])
     fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"], default=None)
     cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in dict.fromkeys(["rssi", best, fused]) if f}
-    base = {OURS: cells[best], "mlp-lm-ens": run(d, best, "mlp-lm-ens", p, seed=0, sweep=sweep)}
+    base = {OURS: cells[best]}
+    for m in MLPS[1:]:
+        base[m] = run(d, best, m, p, seed=0, sweep=sweep)
     for b in baselines:
         try:
             base[b] = run(d, best, b, p, seed=0, sweep=sweep)
@@ -136,9 +139,12 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
             print(f"{LABELS[best]:18} {b:12} not run: {r}")
             continue
         m = r.metrics
+        folds = r.info.get("folds", [r.info])
+        chose = [i["chosen"] for i in folds if "chosen" in i]
+        note = f"  chose {', '.join(sorted(set(chose), key=chose.index))}" if chose else ""
         print(
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
-            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}"
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{note}"
         )
     ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
     ours = base[OURS].metrics["mae"]

@@ -26,7 +26,8 @@ from magfuse.features import FEATURE_SETS, FLOOR_DBM, LABELS, MinMax, features_f
 from magfuse.protocols import Protocol, errors_m, make_protocol, metrics
 
 MLP_METHODS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
-TRAINABLE = (*sorted(MLP_METHODS), "mlp-cells")  # what `magfuse train` writes and `magfuse export` exports
+AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # what mlp-auto chooses between
+TRAINABLE = (*sorted(MLP_METHODS), "mlp-cells", "mlp-auto")  # what `magfuse train` writes and exports
 ENSEMBLE_K = 5
 BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 1
@@ -127,6 +128,15 @@ def fit_predict(
     method: str, d: Dataset, fset: str, z_train, y_train, z_test, groups, seed: int, sweep: Sweep
 ):
     """Fit on the training rows, predict the test rows; returns (pred, info, model)."""
+    if method == "mlp-auto":
+        from magfuse.models.ensemble import held_out_choice
+
+        fits = {
+            m: fit_predict(m, d, fset, z_train, y_train, z_test, groups, seed, sweep) for m in AUTO_CANDIDATES
+        }
+        chosen, scores = held_out_choice({m: f[2] for m, f in fits.items()}, z_train, y_train)
+        pred, info, model = fits[chosen]
+        return pred, {**info, "chosen": chosen, "held_out_mae_m": scores}, model
     if method == "mlp-cells":
         from magfuse.models.cells import CellMLP
 
@@ -385,7 +395,7 @@ def register(sub) -> None:
     p.add_argument(
         "--methods",
         default="mlp-lm",
-        help="comma list: mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells and the baselines",
+        help="comma list: mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells, mlp-auto and the baselines",
     )
     p.add_argument(
         "--model", type=Path, help="evaluate this trained bundle on the survey's test rows instead"
@@ -447,7 +457,7 @@ def _train(args) -> int:
         f.write(json.dumps(bundle(d, args.features, args.method, model, scaler, report), indent=1))
     test = report.get("test")
     print(
-        f"trained {args.method} on {len(train)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
+        f"trained {args.method}{' (chose ' + info['chosen'] + ')' if 'chosen' in info else ''} on {len(train)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
         + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
         + f"wrote {args.out}"
     )

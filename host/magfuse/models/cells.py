@@ -15,7 +15,8 @@ probability, and the position is the probability-weighted mean of the cells' cen
 
 The network: x (F) -> tanh(W1 x + b1) (H) -> logits W2 h + b2 (C) -> softmax p -> p @ centroids (2). Cells
 are squares of `cell_factor` x the survey's point spacing (the median distance from a training location to
-its nearest other location), placed on the floor's grid; a cell's centroid is the mean of the training
+its nearest other location; a location is a group's mean position, so a continuous track cut into 1 m
+tiles has a spacing near 1 m, not the centimetres between its samples), placed on the floor's grid; a cell's centroid is the mean of the training
 positions in it, so no cell points where nothing was surveyed. Each member is one scikit-learn
 MLPClassifier (tanh, L-BFGS on the cross-entropy, L2 penalty `alpha`). `members` of them are trained on
 the folds of a location-disjoint k-fold split (stratified by cell, so nearly every cell is in every
@@ -43,11 +44,18 @@ FORMAT = "magfuse.mlp-cells"
 FORMAT_VERSION = 1
 
 
-def point_spacing(Y: np.ndarray) -> float:
-    """Median distance from each distinct location in Y to its nearest other one (metres)."""
+def point_spacing(Y: np.ndarray, groups=None) -> float:
+    """Median distance from each location to its nearest other one (metres). A location is a group's mean
+    position (scans of one place, or one tile of a continuous track), or without groups each distinct Y."""
     from scipy.spatial import cKDTree
 
-    pts = np.unique(np.round(np.asarray(Y, dtype=float), 6), axis=0)
+    Y = np.asarray(Y, dtype=float)
+    if groups is not None:
+        _, g = np.unique(np.asarray(groups), return_inverse=True)
+        g = g.ravel()
+        n = np.bincount(g)
+        Y = np.stack([np.bincount(g, Y[:, k]) / n for k in range(2)], axis=1)
+    pts = np.unique(np.round(Y, 6), axis=0)
     if len(pts) < 2:
         raise UserError("the training data holds a single location; a position model needs at least two")
     d = cKDTree(pts).query(pts, 2)[0][:, 1]
@@ -144,7 +152,7 @@ class CellMLP:
         k = self.members
         if len(np.unique(groups)) < k:
             raise UserError(f"mlp-cells needs at least {k} training locations for its {k} members")
-        self.cell_m = self.cell_factor * point_spacing(Y)
+        self.cell_m = self.cell_factor * point_spacing(Y, groups)
         label, self.centroids = cells_of(Y, self.cell_m)
         n_cells = len(self.centroids)
         if n_cells < 2:

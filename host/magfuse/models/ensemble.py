@@ -68,3 +68,20 @@ def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray]:
         count[val] += 1
     rows = np.flatnonzero(count)
     return rows, total[rows] / count[rows, None] - Y[rows]
+
+
+def held_out_choice(models: dict, X, Y) -> tuple[str, dict]:
+    """The name of the model with the lowest held-out MAE on the training rows every model held out, and
+    each model's MAE (m) there. models maps names to fitted models with held-out predictions (a network's
+    own validation rows, an ensemble's out-of-bag rows, mlp-cells' out-of-fold rows); ties go to the first."""
+    held = {name: validation_residuals(m, X, Y) for name, m in models.items()}
+    common = None
+    for rows, _ in held.values():
+        common = set(rows.tolist()) if common is None else common & set(rows.tolist())
+    if not common:
+        raise ValueError("the models held out no training row in common; nothing to choose by")
+    scores = {}
+    for name, (rows, res) in held.items():
+        keep = np.isin(rows, list(common))
+        scores[name] = float(np.hypot(*res[keep].T).mean())
+    return min(scores, key=scores.get), scores

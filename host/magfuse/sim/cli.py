@@ -165,8 +165,9 @@ def _demo_on_device(args, board, t) -> None:
     grid, test = np.flatnonzero(d.kind == "grid"), np.flatnonzero(d.kind == "test")
     scaler = MinMax.fit(x[grid])
     t0 = time.monotonic()
+    sweep = Sweep((10, 20, 30), 2)  # mlp-auto's mlp-lm-ens candidate: a short sweep
     _, info, model = fit_predict(
-        "mlp-cells",
+        "mlp-auto",
         d,
         fset,
         scaler.transform(x[grid]),
@@ -174,14 +175,15 @@ def _demo_on_device(args, board, t) -> None:
         scaler.transform(x[test]),
         d.location[grid],
         args.seed,
-        Sweep(),
+        sweep,
     )
     fm = FloatMLP.from_model(model, scaler, fset, d.anchor_ids)
     art = int8_artifact(fm)
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
+    held = ", ".join(f"{k} {100 * v:.1f} cm" for k, v in info["held_out_mae_m"].items())
     print(
-        f"  trained mlp-cells on the {len(grid)} grid points ({fset}, {model.members} members x hidden "
-        f"{model.hidden}, {len(model.centroids)} cells of {model.cell_m:.2f} m) in {time.monotonic() - t0:.0f} s; "
+        f"  trained mlp-auto on the {len(grid)} grid points ({fset}): chose {info['chosen']} by the error on "
+        f"the grid points its candidates held out ({held}); {info['sweep']}; {time.monotonic() - t0:.0f} s; "
         f"int8 artifact {len(art)} bytes"
     )
     robot = RobotClient(board.robot_url)
