@@ -6,8 +6,9 @@ method, mlp-lm), then on the best combination magfuse's MLP (mlp-auto: of its tw
 the lower error on the training rows they held out), the two candidates (mlp-cells: the same tanh network
 with a softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
-ratio of magfuse's MAE to the best baseline's. The fusion gain is the MAE of the best RSSI + magnetic
-combination against RSSI alone, for the paper's MLP and for magfuse's.
+ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
+magnetic combinations; the fusion gain is each MLP's best RSSI + magnetic combination against its own RSSI
+alone (the paper's comparison), for the paper's MLP and for magfuse's.
 
 Datasets and protocols (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
@@ -106,8 +107,9 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
     best = min(sets, key=lambda f: mlp[f].metrics["mae"])
-    fused = min((f for f in sets if f.startswith("rssi+")), key=lambda f: mlp[f].metrics["mae"], default=None)
-    cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in dict.fromkeys(["rssi", best, fused]) if f}
+    # magfuse's MLP on RSSI alone, every RSSI + magnetic combination, and the best one
+    ours_sets = [f for f in sets if f == "rssi" or f.startswith("rssi+") or f == best]
+    cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in ours_sets}
     base = {OURS: cells[best]}
     for m in MLPS[1:]:
         base[m] = run(d, best, m, p, seed=0, sweep=sweep)
@@ -126,11 +128,12 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         f"{'used data':18} {'method':12} {'MAE ± STD [cm]':>17} {'RMSE':>7} {'median':>7} {'p90':>7}"
         + (f" {'paper MAE':>9}" if paper else "")
     )
-    for f in sets:
-        m = mlp[f].metrics
-        extra = f" {paper[f]:9.2f}" if paper else ""
+    rows = [(f, "mlp-lm", mlp[f]) for f in sets] + [(f, OURS, cells[f]) for f in ours_sets]
+    for f, method, r in rows:
+        m = r.metrics
+        extra = f" {paper[f]:9.2f}" if paper and method == "mlp-lm" else ""
         print(
-            f"{LABELS[f]:18} {'mlp-lm':12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
+            f"{LABELS[f]:18} {method:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{extra}"
         )
     print(f"-- every method on the best combination ({LABELS[best]}):")
@@ -141,7 +144,8 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         m = r.metrics
         folds = r.info.get("folds", [r.info])
         chose = [i["chosen"] for i in folds if "chosen" in i]
-        note = f"  chose {', '.join(sorted(set(chose), key=chose.index))}" if chose else ""
+        note = ", ".join(f"{c} {chose.count(c)}/{len(chose)}" for c in sorted(set(chose)))
+        note = f"  chose {note}" if chose else ""
         print(
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{note}"
@@ -153,16 +157,20 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         top = min(ok, key=ok.get)
         summary["best_baseline"] = (top, ok[top])
         print(f"ratio magfuse MLP ({OURS}) / best baseline ({top}): {ours / ok[top]:.3f}")
-    if fused:
-        for label, res, key in (
-            ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
-            (f"magfuse MLP ({OURS})", cells, "gain"),
-        ):
+    for label, res, key in (
+        ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
+        (f"magfuse MLP ({OURS})", cells, "gain"),
+    ):
+        # each method's best RSSI + magnetic combination against its RSSI alone (the paper's comparison)
+        fused = min(
+            (f for f in res if f.startswith("rssi+")), key=lambda f: res[f].metrics["mae"], default=None
+        )
+        if fused:
             gain = 1 - res[fused].metrics["mae"] / res["rssi"].metrics["mae"]
             summary[key] = gain
             print(
-                f"fusion ({LABELS[fused]}) vs RSSI only, {label}: {100 * res['rssi'].metrics['mae']:.1f} -> "
-                f"{100 * res[fused].metrics['mae']:.1f} cm, {100 * gain:.1f} % lower MAE"
+                f"fusion vs RSSI only, {label}: {100 * res['rssi'].metrics['mae']:.1f} -> "
+                f"{100 * res[fused].metrics['mae']:.1f} cm ({LABELS[fused]}), {100 * gain:.1f} % lower MAE"
             )
     return summary
 

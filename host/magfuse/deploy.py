@@ -112,7 +112,7 @@ def _deploy(args) -> int:
         upload_model(link, data)
         position_mode(link, args.rate, not args.no_text)
     print(
-        f"deployed {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden) to board "
+        f"deployed {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden, {model.c} outputs) to board "
         f"{hello['board_id']} in {time.monotonic() - t0:.1f} s; positions at {args.rate:g} Hz"
     )
     return 0

@@ -456,8 +456,9 @@ def _train(args) -> int:
     with atomic_write(args.out) as f:
         f.write(json.dumps(bundle(d, args.features, args.method, model, scaler, report), indent=1))
     test = report.get("test")
+    what = f"{args.method} (chose {info['chosen']})" if "chosen" in info else args.method
     print(
-        f"trained {args.method}{' (chose ' + info['chosen'] + ')' if 'chosen' in info else ''} on {len(train)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
+        f"trained {what} on {len(train)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
         + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
         + f"wrote {args.out}"
     )

@@ -81,11 +81,11 @@ class FloatMLP:
     def predict(self, x: np.ndarray) -> np.ndarray:
         a, c = self.input_affine()
         h = np.tanh((x * a + c) @ self.w1.T + self.b1)
-        ya, yc = self.output_affine()
         if self.centroids is not None:
             logit = h @ self.w2.T + self.b2
             p = np.exp(logit - logit.max(axis=1, keepdims=True))
             return (p @ self.centroids) / p.sum(axis=1, keepdims=True)
+        ya, yc = self.output_affine()
         return (h @ self.w2.T + self.b2) * ya + yc
 
 
@@ -251,5 +251,8 @@ def _export(args) -> int:
     with atomic_write(args.out, "wb") as f:
         f.write(data)
     h, d = fm.w1.shape
-    print(f"wrote {args.out}: {args.format}, {d} inputs ({fm.feature_set}), {h} hidden, {len(data)} bytes")
+    head = "2 outputs" if fm.centroids is None else f"softmax over {len(fm.centroids)} cells"
+    print(
+        f"wrote {args.out}: {args.format}, {d} inputs ({fm.feature_set}), {h} hidden, {head}, {len(data)} bytes"
+    )
     return 0
