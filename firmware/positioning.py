@@ -23,7 +23,6 @@ import wire
 import wirepos
 
 MODEL_PATH = "model.mfq"
-MAX_MODEL = 65536
 
 FLAG_ANCHOR_MISSING = 1
 FLAG_NO_MAG = 2
@@ -106,7 +105,7 @@ class Positioner:
         return True
 
     def begin(self, seq, size, crc):
-        if size <= 0 or size > MAX_MODEL:
+        if size <= 0 or size > mlpq.MAX_BYTES:
             return self.node.error(seq, wire.BAD_ARGUMENT, "model of " + str(size) + " bytes refused")
         self.upload = [size, crc, bytearray(size)]
         self.node.ack(seq)

@@ -140,3 +140,32 @@ def _recrc(b: bytes) -> bytes:
 
     body = b[:-4]
     return body + struct.pack("<I", crc32(body) & 0xFFFFFFFF)
+
+
+def test_an_artifact_too_large_for_the_board_is_refused_at_export(tmp_path, capsys):
+    from magfuse.cli import main
+    from magfuse.features import MinMax
+    from magfuse.models.cells import CellMLP
+
+    rng = np.random.default_rng(0)
+    m = CellMLP()
+    m.W1, m.b1 = rng.normal(size=(600, 8)), np.zeros(600)  # 2 planes x 60 cells x 600 neurons: 72 kB
+    m.W2, m.b2 = rng.normal(size=(60, 600)), np.zeros(60)
+    m.centroids, m.cell_m = rng.uniform(0, 5, (60, 2)), 0.8
+    bundle = {
+        "format": "magfuse-model",
+        "version": 1,
+        "feature_set": "rssi+bxbybz",
+        "anchor_ids": [1, 2, 3, 4, 5],
+        "floor_dbm": -100.0,
+        "scaler": MinMax.fit(rng.normal(size=(50, 8))).to_dict(),
+        "method": "mlp-cells",
+        "model": m.to_dict(),
+        "report": {},
+    }
+    (tmp_path / "big.json").write_text(json.dumps(bundle))
+    out = tmp_path / "big.mfq"
+    assert main(["export", "--model", str(tmp_path / "big.json"), "--format", "int8", "--out", str(out)]) == 2
+    assert f"a board accepts at most {mlpq.MAX_BYTES}" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["export", "--model", str(tmp_path / "big.json"), "--format", "onnx", "--out", str(out)]) == 0

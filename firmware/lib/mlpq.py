@@ -21,6 +21,7 @@ from math import exp
 
 MAGIC = b"MFQM"
 VERSION = 3
+MAX_BYTES = 65536  # the largest artifact a board accepts (it holds the upload, the new and the old model)
 HEAD_POSITION = 0  # two outputs: x, y in metres
 HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
 Q_IN = 32767  # inputs in [-1, 1] -> int16

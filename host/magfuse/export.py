@@ -246,6 +246,11 @@ def _export(args) -> int:
     fm = from_bundle(b, model, scaler)
     if args.format == "int8":
         data = int8_artifact(fm)
+        if len(data) > mlpq.MAX_BYTES:
+            raise UserError(
+                f"the int8 artifact would be {len(data)} bytes and a board accepts at most {mlpq.MAX_BYTES}; "
+                "train a smaller model (fewer hidden neurons, or fewer cells) or export ONNX for a host"
+            )
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:
