@@ -2,15 +2,17 @@
 """Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
-method, mlp-lm), then on the best combination magfuse's MLP (mlp-auto: of its two candidates, the one with
+method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
+chooses it) magfuse's MLP (mlp-auto: of its two candidates, the one with
 the lower error on the training rows they held out), the two candidates (mlp-cells: the same tanh network
 with a softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
 ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
-magnetic combinations; the fusion gain is each MLP's best RSSI + magnetic combination against its own RSSI
-alone (the paper's comparison), for the paper's MLP and for magfuse's.
+magnetic combinations; the fusion gain is each MLP's best RSSI + magnetic combination (by its validation
+error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for magfuse's.
 
-Datasets and protocols (each table repeats its own):
+val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
+rows), in cm, averaged over folds. Datasets and protocols (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
   lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3)
   lab-200    the same lab with 200 random test points instead of 20 (not the paper's protocol: with per-point
@@ -101,12 +103,18 @@ def real_datasets(root: Path, rtt_scenarios: list[str] | None = None):
                     yield name, Dataset.from_table(st.load_survey(name)), "blocks:3:5"
 
 
+def held_out(r) -> float:
+    """A result's MAE on the training rows its models held out, averaged over the protocol's folds."""
+    folds = r.info.get("folds", [r.info])
+    return sum(i["held_out_mae_m"] for i in folds) / len(folds)
+
+
 def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: list[str]) -> dict:
     p = make_protocol(protocol_spec, d.kind, d.xy, d.location, d.split, seed=0)
     sets = [f for f in FEATURE_SETS if d.mag is not None or f == "rssi"]
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
-    best = min(sets, key=lambda f: mlp[f].metrics["mae"])
+    best = min(sets, key=lambda f: held_out(mlp[f]))
     # magfuse's MLP on RSSI alone, every RSSI + magnetic combination, and the best one
     ours_sets = [f for f in sets if f == "rssi" or f.startswith("rssi+") or f == best]
     cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in ours_sets}
@@ -126,7 +134,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     paper = PAPER_TEST_MAE_CM.get(name, {})
     print(
         f"{'used data':18} {'method':12} {'MAE ± STD [cm]':>17} {'RMSE':>7} {'median':>7} {'p90':>7}"
-        + (f" {'paper MAE':>9}" if paper else "")
+        f" {'val MAE':>8}" + (f" {'paper MAE':>9}" if paper else "")
     )
     rows = [(f, "mlp-lm", mlp[f]) for f in sets] + [(f, OURS, cells[f]) for f in ours_sets]
     for f, method, r in rows:
@@ -134,9 +142,9 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         extra = f" {paper[f]:9.2f}" if paper and method == "mlp-lm" else ""
         print(
             f"{LABELS[f]:18} {method:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
-            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{extra}"
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f} {100 * held_out(r):8.1f}{extra}"
         )
-    print(f"-- every method on the best combination ({LABELS[best]}):")
+    print(f"-- every method on the best combination by the paper's MLP's validation error ({LABELS[best]}):")
     for b, r in base.items():
         if isinstance(r, Exception):
             print(f"{LABELS[best]:18} {b:12} not run: {r}")

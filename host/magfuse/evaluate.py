@@ -127,7 +127,18 @@ def make_model(method: str, d: Dataset, fset: str, seed: int):
 def fit_predict(
     method: str, d: Dataset, fset: str, z_train, y_train, z_test, groups, seed: int, sweep: Sweep
 ):
-    """Fit on the training rows, predict the test rows; returns (pred, info, model)."""
+    """Fit on the training rows, predict the test rows; returns (pred, info, model). For the MLP methods
+    info["held_out_mae_m"] is the MAE on the training rows the model held out (never test rows)."""
+    pred, info, model = _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
+    if method in MLP_METHODS or method in ("mlp-cells", "mlp-auto"):
+        from magfuse.models.ensemble import validation_residuals
+
+        _, res = validation_residuals(model, z_train, y_train)
+        info["held_out_mae_m"] = float(np.hypot(*res.T).mean())
+    return pred, info, model
+
+
+def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep):
     if method == "mlp-auto":
         from magfuse.models.ensemble import held_out_choice
 
@@ -136,7 +147,7 @@ def fit_predict(
         }
         chosen, scores = held_out_choice({m: f[2] for m, f in fits.items()}, z_train, y_train)
         pred, info, model = fits[chosen]
-        return pred, {**info, "chosen": chosen, "held_out_mae_m": scores}, model
+        return pred, {**info, "chosen": chosen, "candidates_mae_m": scores}, model
     if method == "mlp-cells":
         from magfuse.models.cells import CellMLP
 
