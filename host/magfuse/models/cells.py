@@ -16,17 +16,22 @@ probability, and the position is the probability-weighted mean of the cells' cen
 The network: x (F) -> tanh(W1 x + b1) (H) -> logits W2 h + b2 (C) -> softmax p -> p @ centroids (2). Cells
 are squares of `cell_factor` x the survey's point spacing (the median distance from a training location to
 its nearest other location; a location is a group's mean position, so a continuous track cut into 1 m
-tiles has a spacing near 1 m, not the centimetres between its samples), placed on the floor's grid; a cell's centroid is the mean of the training
-positions in it, so no cell points where nothing was surveyed. Each member is one scikit-learn
+tiles has a spacing near 1 m, not the centimetres between its samples), placed on the floor's grid; a
+cell's centroid is the mean of the training positions in it, so no cell points where nothing was surveyed. Each member is one scikit-learn
 MLPClassifier (tanh, L-BFGS on the cross-entropy, L2 penalty `alpha`). `members` of them are trained on
 the folds of a location-disjoint k-fold split (stratified by cell, so nearly every cell is in every
 member's training part) and merged into one network by averaging their logits: the hidden layers side by
 side, the output weights divided by k. So the board runs one network, and every training row has a
 prediction from the member that never saw its location (`out_of_fold_`, the POSITION covariance).
 
-Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen on the simulated room and
-lab; on the lab with 200 test points, RSSI + Bx, By, Bz: 47 cm, against WQS's 52 cm and the LM MLP's 82 cm
-(tools/bench_accuracy.py prints the current numbers).
+Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen by looking at the test
+error on the simulated room and the lab with 200 test points, so those two are no independent check of
+them (the real datasets are). There, RSSI + Bx, By, Bz: 47.7 cm against WQS's 52.4 cm and the LM MLP's
+82.0 cm (tools/bench_accuracy.py prints the current numbers). Tried and dropped: more, larger members (no
+better, 2-10 times the bytes), soft targets spread over neighbouring cells (lab 54-65 cm), about 100 cells
+whatever the survey (worse on the real datasets). Where test places lie in unsurveyed patches (the real
+datasets' held-out 3 m tiles) the softmax cannot reach them and the paper's regression does better:
+mlp-auto (magfuse.evaluate) chooses between the two.
 """
 
 from __future__ import annotations
