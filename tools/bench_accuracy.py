@@ -169,10 +169,8 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
         (f"magfuse MLP ({OURS})", cells, "gain"),
     ):
-        # each method's best RSSI + magnetic combination against its RSSI alone (the paper's comparison)
-        fused = min(
-            (f for f in res if f.startswith("rssi+")), key=lambda f: res[f].metrics["mae"], default=None
-        )
+        # each MLP's best RSSI + magnetic combination (by validation error) against its RSSI alone
+        fused = min((f for f in res if f.startswith("rssi+")), key=lambda f: held_out(res[f]), default=None)
         if fused:
             gain = 1 - res[fused].metrics["mae"] / res["rssi"].metrics["mae"]
             summary[key] = gain
