@@ -148,6 +148,7 @@ def main() -> None:
         int8_artifact(fm),
         size,
         x,
+        d.xy,
         grid,
         test,
     )
