@@ -127,14 +127,14 @@ def make_model(method: str, d: Dataset, fset: str, seed: int):
 def fit_predict(
     method: str, d: Dataset, fset: str, z_train, y_train, z_test, groups, seed: int, sweep: Sweep
 ):
-    """Fit on the training rows, predict the test rows; returns (pred, info, model). For the MLP methods
-    info["held_out_mae_m"] is the MAE on the training rows the model held out (never test rows)."""
-    pred, info, model = _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
-    if method in MLP_METHODS or method in ("mlp-cells", "mlp-auto"):
-        from magfuse.models.ensemble import validation_residuals
+    """Fit on the training rows, predict the test rows; returns (pred, info, model). For a model that held
+    training rows out (the MLP methods), info["held_out_mae_m"] is its MAE on them (never test rows)."""
+    from magfuse.models.ensemble import validation_residuals
 
-        _, res = validation_residuals(model, z_train, y_train)
-        info["held_out_mae_m"] = float(np.hypot(*res.T).mean())
+    pred, info, model = _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
+    held = validation_residuals(model, z_train, y_train)
+    if held is not None:
+        info["held_out_mae_m"] = float(np.hypot(*held[1].T).mean())
     return pred, info, model
 
 
@@ -451,13 +451,13 @@ def _train(args) -> int:
         "seed": args.seed,
         **info,
     }
-    # The POSITION covariance: the error on training rows the model did not learn from (never test rows).
-    if getattr(model, "split_", None) is not None or getattr(model, "out_of_fold_", None) is not None:
-        from magfuse.models.ensemble import validation_residuals
+    # The POSITION covariance: the error on training rows the model did not learn from (never test rows);
+    # a baseline without a held-out part gives its training error.
+    from magfuse.models.ensemble import validation_residuals
 
-        _, res = validation_residuals(model, scaler.transform(x[train]), d.xy[train])
-    else:  # a baseline without a held-out part: its training error
-        res = model.predict(scaler.transform(x[train])) - d.xy[train]
+    z = scaler.transform(x[train])
+    held = validation_residuals(model, z, d.xy[train])
+    res = held[1] if held is not None else model.predict(z) - d.xy[train]
     c = np.cov(res.T) if len(res) > 2 else np.eye(2)
     report["error_cov_m2"] = [float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
     if len(protocol.splits) == 1 and not protocol.training_error:

@@ -49,12 +49,8 @@ class FloatMLP:
     @classmethod
     def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
         """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp or .cells) and its input scaler."""
-        cov = np.zeros(3) if cov is None else np.asarray(cov, dtype=float)
-        cent = getattr(model, "centroids", None)
-        if cent is not None:
-            one = np.ones(2)
-            args = (scaler.lo, scaler.hi, model.W1, model.b1, model.W2, model.b2, -one, one, cov, cent)
-            return cls(feature_set, list(anchor_ids), float(floor_dbm), *args)
+        cent = getattr(model, "centroids", None)  # the cells head: logits, no target scaling
+        y_lo, y_hi = (model.y_lo, model.y_hi) if cent is None else (-np.ones(2), np.ones(2))
         return cls(
             feature_set,
             list(anchor_ids),
@@ -65,9 +61,10 @@ class FloatMLP:
             model.b1,
             model.W2,
             model.b2,
-            model.y_lo,
-            model.y_hi,
-            cov,
+            y_lo,
+            y_hi,
+            np.zeros(3) if cov is None else np.asarray(cov, dtype=float),
+            cent,
         )
 
     def input_affine(self):
@@ -82,9 +79,9 @@ class FloatMLP:
         a, c = self.input_affine()
         h = np.tanh((x * a + c) @ self.w1.T + self.b1)
         if self.centroids is not None:
-            logit = h @ self.w2.T + self.b2
-            p = np.exp(logit - logit.max(axis=1, keepdims=True))
-            return (p @ self.centroids) / p.sum(axis=1, keepdims=True)
+            from magfuse.models.cells import softmax_position
+
+            return softmax_position(h @ self.w2.T + self.b2, self.centroids)
         ya, yc = self.output_affine()
         return (h @ self.w2.T + self.b2) * ya + yc
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from magfuse.errors import UserError
 
-__all__ = ["CellMLP", "FORMAT", "FORMAT_VERSION", "cells_of", "point_spacing"]
+__all__ = ["CellMLP", "FORMAT", "FORMAT_VERSION", "cells_of", "point_spacing", "softmax_position"]
 
 FORMAT = "magfuse.mlp-cells"
 FORMAT_VERSION = 1
@@ -76,6 +76,12 @@ def cells_of(Y: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
     count = np.bincount(label, minlength=n)
     cent = np.stack([np.bincount(label, Y[:, k], minlength=n) / count for k in range(2)], axis=1)
     return label, cent
+
+
+def softmax_position(logit: np.ndarray, centroids: np.ndarray) -> np.ndarray:
+    """(N, 2) metres: the centroids weighted by the softmax of each row of logit (N, C)."""
+    p = np.exp(logit - logit.max(axis=1, keepdims=True))
+    return (p @ centroids) / p.sum(axis=1, keepdims=True)
 
 
 def _fit_member(X, label, n_cells, hidden, alpha, max_iter, seed):
@@ -192,9 +198,7 @@ class CellMLP:
         return self
 
     def _position(self, X, W1, b1, W2, b2) -> np.ndarray:
-        logit = np.tanh(X @ W1.T + b1) @ W2.T + b2
-        p = np.exp(logit - logit.max(axis=1, keepdims=True))
-        return (p @ self.centroids) / p.sum(axis=1, keepdims=True)
+        return softmax_position(np.tanh(X @ W1.T + b1) @ W2.T + b2, self.centroids)
 
     def predict(self, X) -> np.ndarray:
         if self.W1 is None:

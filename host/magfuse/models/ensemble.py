@@ -14,6 +14,8 @@ are theirs divided by k (the target de-scaling is affine and shared), so the boa
 
 from __future__ import annotations
 
+from functools import reduce
+
 import numpy as np
 
 from magfuse.models import mlp
@@ -49,15 +51,18 @@ def best_k(result, k: int = 5) -> mlp.LMMLP:
     return merge([result.models[i] for i in order[:k]])
 
 
-def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray]:
+def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray] | None:
     """(rows, prediction - truth) on training rows the model did not learn from: a single network's own
     validation rows, or for a merged ensemble each row predicted by the members that held it out (out of
-    bag), or for mlp-cells its out-of-fold predictions. X, Y are the training rows the model was fitted on."""
+    bag), or for mlp-cells its out-of-fold predictions; None for a model that held nothing out (a baseline).
+    X, Y are the training rows the model was fitted on."""
     oof = getattr(model, "out_of_fold_", None)
     if oof is not None:
         return np.arange(len(Y)), oof - Y
     members = getattr(model, "members_", None)
     if not members:
+        if getattr(model, "split_", None) is None:
+            return None
         val = model.split_[1]
         return val, model.predict(X[val]) - Y[val]
     total = np.zeros((len(X), 2))
@@ -75,13 +80,12 @@ def held_out_choice(models: dict, X, Y) -> tuple[str, dict]:
     each model's MAE (m) there. models maps names to fitted models with held-out predictions (a network's
     own validation rows, an ensemble's out-of-bag rows, mlp-cells' out-of-fold rows); ties go to the first."""
     held = {name: validation_residuals(m, X, Y) for name, m in models.items()}
-    common = None
-    for rows, _ in held.values():
-        common = set(rows.tolist()) if common is None else common & set(rows.tolist())
-    if not common:
+    if any(h is None for h in held.values()):
+        raise ValueError("every model to choose between must hold out training rows")
+    common = reduce(np.intersect1d, (rows for rows, _ in held.values()))
+    if not len(common):
         raise ValueError("the models held out no training row in common; nothing to choose by")
-    scores = {}
-    for name, (rows, res) in held.items():
-        keep = np.isin(rows, list(common))
-        scores[name] = float(np.hypot(*res[keep].T).mean())
+    scores = {
+        name: float(np.hypot(*res[np.isin(rows, common)].T).mean()) for name, (rows, res) in held.items()
+    }
     return min(scores, key=scores.get), scores
