@@ -16,6 +16,7 @@ from magfuse.collect import collect
 from magfuse.fw import wire
 from magfuse.plan import grid_plan, write_plan
 from magfuse.sim import load_scenario
+from magfuse.sim import magnetic as mag
 from magfuse.sim.boardsim import SimBoard
 from magfuse.sim.serialbridge import PtyBridge
 from magfuse.store import Store, StoreError
@@ -266,3 +267,52 @@ def test_a_rerun_with_nothing_left_says_so_instead_of_printing_nan():
 
     assert Summary(skipped=40).line() == "nothing to collect: all 40 points of the plan are already stored"
     assert "nan" not in Summary(collected=1, heard=5, anchor_slots=5, board_ms=[1300], wall_s=0.1).line()
+
+
+def test_a_calibrated_node_is_told_each_points_heading_and_stores_the_plans_frame(tmp_path, capsys):
+    from dataclasses import replace
+
+    from magfuse.link import BoardLink
+
+    scn = load_scenario("lab").without_visit_scatter()
+    headings = [0.0, 90.0, 200.0, 300.0, None]  # the last point gives none: the node must not keep 300
+    points = [replace(p, heading_deg=h) for p, h in zip(grid_plan(scn)[::50][:5], headings, strict=True)]
+    write_plan(tmp_path / "plan.csv", points)
+    with SimBoard(scn, seed=3) as board:
+        with BoardLink(board.port) as link:  # the scenario's own iron: the corrected field is the true one
+            link.hello()
+            link.set_calibration(np.linalg.inv(np.array(scn.robot.soft_iron)), scn.robot.hard_iron_ut)
+        collect(
+            board.port, tmp_path / "plan.csv", tmp_path / "s.sqlite", "h", board.robot_url, progress=False
+        )
+        world = board.server.world
+    assert "note:" not in capsys.readouterr().err
+    with Store.open(tmp_path / "s.sqlite", create=False) as st:
+        t = st.load_survey("h")
+    assert t.mag_calibrated.all() and list(t.mag_world_frame) == [True] * 4 + [False]
+    truth = world.field_world(t.xy[:4])  # the plan's frame, whatever way the robot faced
+    assert np.abs(t.mag_ut[:4] - truth).max() < 0.5
+    # the robot still faces 300 degrees there, and the field stays in its frame
+    body = mag.to_body(world.field_world(t.xy[4:]), np.radians(300.0))[0]
+    assert (
+        np.abs(t.mag_ut[4] - body).max() < 0.5
+        and np.abs(t.mag_ut[4] - world.field_world(t.xy[4:])[0]).max() > 5
+    )
+
+
+def test_an_uncalibrated_node_keeps_the_sensor_frame_and_says_so_once(tmp_path, capsys):
+    from dataclasses import replace
+
+    scn = load_scenario("room")
+    points = [replace(p, heading_deg=45.0 * i) for i, p in enumerate(grid_plan(scn)[:3])]
+    write_plan(tmp_path / "plan.csv", points)
+    with SimBoard(scn, seed=3) as board:
+        s = collect(
+            board.port, tmp_path / "plan.csv", tmp_path / "s.sqlite", "u", board.robot_url, progress=False
+        )
+    assert s.collected == 3
+    assert capsys.readouterr().err.count("note: the node has no magnetometer calibration") == 1
+    with Store.open(tmp_path / "s.sqlite", create=False) as st:
+        t = st.load_survey("u")
+    assert not t.mag_world_frame.any() and not t.mag_calibrated.any()
+    np.testing.assert_allclose(t.heading_deg, [0.0, 45.0, 90.0])

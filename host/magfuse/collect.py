@@ -7,7 +7,9 @@
 The robot gets to each point in one of three ways: `manual` (the operator moves the sensor and presses
 Enter), `sim://HOST:PORT` (the simulated robot is moved through the simulator, never through the board's
 link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,heading_deg]` lines, one per
-plan point, and the reported pose is what is stored). Re-running the same command resumes: points already
+plan point, and the reported pose is what is stored). Where a point has a heading (the plan's or the
+robot's), the node is told it right before it samples, so a calibrated node stores the field in the plan's
+frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. Re-running the same command resumes: points already
 stored are skipped. Bad input (no such port, no HELLO, another protocol version, a bad plan) is refused
 before the store is opened.
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 
 from magfuse.errors import UserError
 from magfuse.fw import wire
-from magfuse.link import BoardLink
+from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import PlanPoint, load_plan
 from magfuse.store import Store
 
@@ -137,8 +139,14 @@ def collect(
             todo = [p for p in plan.points if p.seq not in done]
             summary.skipped = len(plan.points) - len(todo)
             bar = _progress(len(todo), name) if progress and todo else None
+            forward, told = True, False  # send headings until the node says it cannot use one
             for i, p in enumerate(todo):
                 x, y, heading = mover.goto(p, i, len(todo))
+                if heading is not None and forward:
+                    forward = told = _tell_heading(link, heading)
+                elif heading is None and told:  # no heading here: the last one must not turn this field
+                    link.clear_heading()
+                    told = False
                 fp = link.sample(p.seq, n, timeout_ms)
                 if i == 0:  # creates the survey, or checks that a resumed one has the same plan and anchors
                     anchors = (
@@ -167,6 +175,24 @@ def collect(
         summary.wall_s = time.monotonic() - t0
         summary.frames_bad = link.deframer.frames_bad
     return summary
+
+
+def _tell_heading(link: BoardLink, heading: float) -> bool:
+    """Give the node the robot's heading right before it samples, so that a calibrated node stores the field
+    in the plan's frame (docs/calibration.md, section 6). A node without a calibration cannot use a heading:
+    that is said once, and False means do not send more."""
+    try:
+        link.set_heading(heading, age_ms=0)
+    except BoardRefused as exc:
+        if exc.code != wire.NOT_SUPPORTED:
+            raise
+        print(
+            "note: the node has no magnetometer calibration, so it cannot use the robot's heading; the field "
+            "is stored in the sensor frame (run magfuse calibrate first to store it in the plan's frame)",
+            file=sys.stderr,
+        )
+        return False
+    return True
 
 
 def _progress(total: int, name: str):

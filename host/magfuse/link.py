@@ -24,6 +24,14 @@ from magfuse.fw import wire
 BAUD = 115200
 
 
+class BoardRefused(UserError):
+    """The board answered a command with ERROR (or an ACK that is not OK); code is the wire error code."""
+
+    def __init__(self, code: int, text: str):
+        super().__init__(f"the board refused the command: {wire.error_name(code)}: {text}")
+        self.code = code
+
+
 class BoardLink:
     def __init__(self, port: str, baud: int = BAUD):
         self.port_name = port
@@ -77,9 +85,7 @@ class BoardLink:
             if mtype == expect and (match is None or match(reply)):
                 return reply
             if mtype == wire.ERROR and reply["ref_seq"] == ref:
-                raise UserError(
-                    f"the board refused the command: {wire.error_name(reply['code'])}: {reply['text']}"
-                )
+                raise BoardRefused(reply["code"], reply["text"])
         raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
 
     def request(self, msg: dict, timeout_s: float = 5.0) -> int:
@@ -88,10 +94,7 @@ class BoardLink:
         for mtype, _seq, reply in self.messages(timeout_s):
             if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
                 if mtype == wire.ERROR or reply["code"] != wire.OK:
-                    raise UserError(
-                        f"the board refused the command: {wire.error_name(reply['code'])}: "
-                        f"{reply.get('text', '')}"
-                    )
+                    raise BoardRefused(reply["code"], reply.get("text", ""))
                 return ref
         raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
 
