@@ -93,18 +93,30 @@ def test_a_tampered_dict_is_refused():
         CellMLP.from_dict(d)
 
 
-def test_mlp_auto_chooses_by_error_on_rows_both_held_out():
-    from magfuse.models.ensemble import held_out_choice
-    from magfuse.models.mlp import LMMLP
+def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
+    from magfuse.evaluate import Sweep, auto_check_split, fit_predict
 
     X, Y, loc = _field()
-    cells = CellMLP(hidden=10, members=3, seed=0, n_jobs=1).fit(X, Y, groups=loc)
-    lm = LMMLP(6, seed=0).fit(X, Y, groups=loc)
-    chosen, scores = held_out_choice({"lm": lm, "cells": cells}, X, Y)
-    val = lm.split_[1]  # the LM network held out only its validation rows: the rows both held out
-    expect = {
-        "lm": np.hypot(*(lm.predict(X[val]) - Y[val]).T).mean(),
-        "cells": np.hypot(*(cells.out_of_fold_[val] - Y[val]).T).mean(),
-    }
-    assert scores == pytest.approx(expect)
-    assert chosen == min(expect, key=expect.get)
+    check, size = auto_check_split(Y, loc, seed=0)
+    assert size == pytest.approx(3 * 0.2)  # 3 x the point spacing
+    assert sorted(np.concatenate([check.train, check.test])) == list(range(len(Y)))
+    tile = [tuple(t) for t in np.floor(Y / size).astype(int)]
+    held = {tile[i] for i in check.test}
+    assert held and not held & {tile[i] for i in check.train}  # whole tiles held out
+    assert not set(loc[check.test]) & set(loc[check.train])
+
+    sweep = Sweep((3, 6), 1, n_jobs=1)
+    pred, info, model = fit_predict("mlp-auto", None, "rssi", X, Y, X[:5], loc, 0, sweep)
+    expect = {}
+    for m in ("mlp-lm-ens", "mlp-cells"):
+        p, _, _ = fit_predict(
+            m, None, "rssi", X[check.train], Y[check.train], X[check.test], loc[check.train], 0, sweep
+        )
+        expect[m] = np.hypot(*(p - Y[check.test]).T).mean()
+    assert info["candidates_mae_m"] == pytest.approx(expect)
+    assert info["chosen"] == min(expect, key=expect.get)
+    # the chosen candidate, refitted on every training row, is the model returned
+    again, _, _ = fit_predict(info["chosen"], None, "rssi", X, Y, X[:5], loc, 0, sweep)
+    np.testing.assert_allclose(pred, again)
+    with pytest.raises(UserError, match="mlp-auto cannot hold out"):
+        auto_check_split(Y[:4], loc[:4], seed=0)

@@ -3,9 +3,9 @@
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
-chooses it) magfuse's MLP (mlp-auto: of its two candidates, the one with
-the lower error on the training rows they held out), the two candidates (mlp-cells: the same tanh network
-with a softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
+chooses it) magfuse's MLP (mlp-auto: of its two candidates, the one with the lower error on training rows
+in held-out tiles of 3 x the point spacing), the two candidates (mlp-cells: the same tanh network with a
+softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
 ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
 magnetic combinations; the fusion gain is each MLP's best RSSI + magnetic combination (by its validation

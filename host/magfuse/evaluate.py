@@ -23,10 +23,12 @@ import numpy as np
 from magfuse.atomic import atomic_write
 from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, FLOOR_DBM, LABELS, MinMax, features_from_arrays, parse_feature_set
-from magfuse.protocols import Protocol, errors_m, make_protocol, metrics
+from magfuse.protocols import Protocol, Split, errors_m, make_protocol, metrics
 
 MLP_METHODS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # what mlp-auto chooses between
+AUTO_TILE_SPACINGS = 3.0  # mlp-auto's check holds out square tiles of 3 x the point spacing...
+AUTO_CHECK_FOLDS = 5  # ...one fold in five of them
 TRAINABLE = (*sorted(MLP_METHODS), "mlp-cells", "mlp-auto")  # what `magfuse train` writes and exports
 ENSEMBLE_K = 5
 BUNDLE_FORMAT = "magfuse-model"
@@ -140,14 +142,21 @@ def fit_predict(
 
 def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep):
     if method == "mlp-auto":
-        from magfuse.models.ensemble import held_out_choice
-
-        fits = {
-            m: fit_predict(m, d, fset, z_train, y_train, z_test, groups, seed, sweep) for m in AUTO_CANDIDATES
-        }
-        chosen, scores = held_out_choice({m: f[2] for m, f in fits.items()}, z_train, y_train)
-        pred, info, model = fits[chosen]
-        return pred, {**info, "chosen": chosen, "candidates_mae_m": scores}, model
+        check, size = auto_check_split(y_train, groups, seed)
+        scores = {}
+        for m in AUTO_CANDIDATES:
+            g = None if groups is None else np.asarray(groups)[check.train]
+            p, _, _ = fit_predict(
+                m, d, fset, z_train[check.train], y_train[check.train], z_train[check.test], g, seed, sweep
+            )
+            scores[m] = float(errors_m(p, y_train[check.test]).mean())
+        chosen = min(scores, key=scores.get)  # ties go to the first candidate
+        pred, info, model = fit_predict(chosen, d, fset, z_train, y_train, z_test, groups, seed, sweep)
+        how = (
+            f"each candidate fitted on {len(check.train)} training rows and scored on the {len(check.test)} "
+            f"in held-out {size:.2f} m tiles, the better one refitted on all"
+        )
+        return pred, {**info, "chosen": chosen, "candidates_mae_m": scores, "choice": how}, model
     if method == "mlp-cells":
         from magfuse.models.cells import CellMLP
 
@@ -201,6 +210,28 @@ def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
     model = make_model(method, d, fset, seed)
     model.fit(z_train, y_train)
     return model.predict(z_test), {"params": model.params()}, model
+
+
+def auto_check_split(y_train, groups, seed: int) -> tuple[Split, float]:
+    """mlp-auto's check on the training rows: square tiles of AUTO_TILE_SPACINGS x the point spacing, one
+    fold in AUTO_CHECK_FOLDS of them held out (the rows to score on) and the rest to fit on; and the tile size
+    (m). The held-out rows lie in patches three point spacings wide that hold no training place, as where a
+    robot leaves the surveyed points or a test holds out whole patches of the floor."""
+    from magfuse.models.cells import point_spacing
+
+    y_train = np.asarray(y_train, dtype=float)
+    if groups is None:  # each distinct position is one location
+        groups = np.unique(np.round(y_train, 6), axis=0, return_inverse=True)[1].ravel()
+    size = AUTO_TILE_SPACINGS * point_spacing(y_train, groups)
+    try:
+        p = make_protocol(
+            f"blocks:{size:.3f}:{AUTO_CHECK_FOLDS}", np.full(len(y_train), "grid"), y_train, groups, seed=seed
+        )
+    except UserError as exc:
+        raise UserError(
+            f"mlp-auto cannot hold out {size:.2f} m tiles of these training points: {exc}"
+        ) from None
+    return p.splits[0], size
 
 
 def run(

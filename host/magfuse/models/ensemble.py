@@ -14,8 +14,6 @@ are theirs divided by k (the target de-scaling is affine and shared), so the boa
 
 from __future__ import annotations
 
-from functools import reduce
-
 import numpy as np
 
 from magfuse.models import mlp
@@ -73,19 +71,3 @@ def validation_residuals(model, X, Y) -> tuple[np.ndarray, np.ndarray] | None:
         count[val] += 1
     rows = np.flatnonzero(count)
     return rows, total[rows] / count[rows, None] - Y[rows]
-
-
-def held_out_choice(models: dict, X, Y) -> tuple[str, dict]:
-    """The name of the model with the lowest held-out MAE on the training rows every model held out, and
-    each model's MAE (m) there. models maps names to fitted models with held-out predictions (a network's
-    own validation rows, an ensemble's out-of-bag rows, mlp-cells' out-of-fold rows); ties go to the first."""
-    held = {name: validation_residuals(m, X, Y) for name, m in models.items()}
-    if any(h is None for h in held.values()):
-        raise ValueError("every model to choose between must hold out training rows")
-    common = reduce(np.intersect1d, (rows for rows, _ in held.values()))
-    if not len(common):
-        raise ValueError("the models held out no training row in common; nothing to choose by")
-    scores = {
-        name: float(np.hypot(*res[np.isin(rows, common)].T).mean()) for name, (rows, res) in held.items()
-    }
-    return min(scores, key=scores.get), scores

@@ -182,8 +182,8 @@ def _demo_on_device(args, board, t) -> None:
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
     held = ", ".join(f"{k} {100 * v:.1f} cm" for k, v in info["candidates_mae_m"].items())
     print(
-        f"  trained mlp-auto on the {len(grid)} grid points ({fset}): chose {info['chosen']} by the error on "
-        f"the grid points its candidates held out ({held}); {info['sweep']}; {time.monotonic() - t0:.0f} s; "
+        f"  trained mlp-auto on the {len(grid)} grid points ({fset}): chose {info['chosen']} ({held}; "
+        f"{info['choice']}); {info['sweep']}; {time.monotonic() - t0:.0f} s; "
         f"int8 artifact {len(art)} bytes"
     )
     robot = RobotClient(board.robot_url)
