@@ -183,7 +183,7 @@ def _demo_on_device(args, board, t) -> None:
     held = ", ".join(f"{k} {100 * v:.1f} cm" for k, v in info["candidates_mae_m"].items())
     print(
         f"  trained mlp-auto on the {len(grid)} grid points ({fset}): chose {info['chosen']} ({held}; "
-        f"{info['choice']}); {info['sweep']}; {time.monotonic() - t0:.0f} s; "
+        f"{info['choice']}); sweep {info['sweep']}; {time.monotonic() - t0:.0f} s; "
         f"int8 artifact {len(art)} bytes"
     )
     robot = RobotClient(board.robot_url)
