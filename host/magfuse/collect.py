@@ -9,9 +9,9 @@ Enter), `sim://HOST:PORT` (the simulated robot is moved through the simulator, n
 link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,heading_deg]` lines, one per
 plan point, and the reported pose is what is stored). Where a point has a heading (the plan's or the
 robot's), the node is told it right before it samples, so a calibrated node stores the field in the plan's
-frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. Re-running the same command resumes: points already
-stored are skipped. Bad input (no such port, no HELLO, another protocol version, a bad plan) is refused
-before the store is opened.
+frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. Re-running the same
+command resumes: points already stored are skipped. Bad input (no such port, no HELLO, another protocol
+version, a bad plan) is refused before the store is opened.
 """
 
 from __future__ import annotations

@@ -144,8 +144,8 @@ def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
     if method == "mlp-auto":
         check, size = auto_check_split(y_train, groups, seed)
         scores = {}
+        g = None if groups is None else np.asarray(groups)[check.train]
         for m in AUTO_CANDIDATES:
-            g = None if groups is None else np.asarray(groups)[check.train]
             p, _, _ = fit_predict(
                 m, d, fset, z_train[check.train], y_train[check.train], z_train[check.test], g, seed, sweep
             )
