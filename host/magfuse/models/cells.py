@@ -42,6 +42,7 @@ import warnings
 import numpy as np
 
 from magfuse.errors import UserError
+from magfuse.models.mlp import hidden_layer, network_dict, network_from_dict, require_trained
 
 __all__ = ["CellMLP", "FORMAT", "FORMAT_VERSION", "cells_of", "point_spacing", "softmax_position"]
 
@@ -201,58 +202,29 @@ class CellMLP:
         return softmax_position(np.tanh(X @ W1.T + b1) @ W2.T + b2, self.centroids)
 
     def predict(self, X) -> np.ndarray:
-        if self.W1 is None:
-            raise UserError("the mlp-cells model is not trained; fit it or load a bundle first")
-        X = np.asarray(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.W1.shape[1]:
-            raise UserError(
-                f"the model takes {self.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
-            )
-        return self._position(X, self.W1, self.b1, self.W2, self.b2)
+        return softmax_position(hidden_layer(self, X) @ self.W2.T + self.b2, self.centroids)
 
     def to_dict(self) -> dict:
-        if self.W1 is None:
-            raise UserError("the mlp-cells model is not trained; nothing to save")
-        return {
-            "format": FORMAT,
-            "version": FORMAT_VERSION,
-            "class": type(self).__name__,
-            "name": self.name,
-            "params": self.params(),
-            "n_inputs": int(self.W1.shape[1]),
-            "hidden_total": int(self.W1.shape[0]),
-            "activation": "tanh",
-            "output": "softmax over cells, position = probabilities @ centroids",
-            "cell_m": self.cell_m,
-            "W1": self.W1.tolist(),
-            "b1": self.b1.tolist(),
-            "W2": self.W2.tolist(),
-            "b2": self.b2.tolist(),
-            "centroids": self.centroids.tolist(),
-            "training": self.history,
-        }
+        require_trained(self, "nothing to save")
+        return network_dict(
+            self,
+            FORMAT,
+            FORMAT_VERSION,
+            hidden_total=int(self.W1.shape[0]),
+            output="softmax over cells, position = probabilities @ centroids",
+            cell_m=self.cell_m,
+            centroids=self.centroids.tolist(),
+            training=self.history,
+        )
 
     @classmethod
     def from_dict(cls, d: dict) -> CellMLP:
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise UserError(f"this is not a magfuse cell MLP (format {FORMAT!r})")
-        if d.get("version") != FORMAT_VERSION:
-            raise UserError(
-                f"cell MLP format version {d.get('version')} is not the version {FORMAT_VERSION} read here"
-            )
-        try:
-            m = cls(**d["params"])
-            m.W1, m.b1, m.W2, m.b2, m.centroids = (
-                np.asarray(d[k], dtype=float) for k in ("W1", "b1", "W2", "b2", "centroids")
-            )
-            m.cell_m = float(d["cell_m"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise UserError(f"the cell MLP data is incomplete or malformed ({exc})") from None
+        m = network_from_dict(cls, d, FORMAT, FORMAT_VERSION, "cell MLP", ("centroids", "cell_m"))
+        m.cell_m = float(m.cell_m)
         H = len(m.b1)
         F = m.W1.shape[-1] if m.W1.ndim == 2 else -1
         C = len(m.b2)
         shapes = [(m.W1, (H, F)), (m.W2, (C, H)), (m.centroids, (C, 2))]
         if C < 2 or any(a.shape != s for a, s in shapes):
             raise UserError(f"the cell MLP weights do not match a {F}-{H}-{C} network")
-        m.history = dict(d.get("training") or {})
         return m

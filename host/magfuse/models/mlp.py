@@ -214,6 +214,57 @@ def _lm_buffers(N: int, F1: int, H: int) -> dict:
 # -------------------------------------------------------------------------------------- the estimators
 
 
+def require_trained(model, then: str) -> None:
+    """One sentence for a one-hidden-layer model (this module's or magfuse.models.cells') not trained yet."""
+    if model.W1 is None:
+        raise UserError(f"the {model.name} model is not trained; {then}")
+
+
+def hidden_layer(model, X) -> np.ndarray:
+    """tanh(W1 x + b1) of a trained one-hidden-layer model for inputs X (N, F) scaled as in training; one
+    sentence for an untrained model or the wrong width."""
+    require_trained(model, "fit it or load a bundle first")
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2 or X.shape[1] != model.W1.shape[1]:
+        raise UserError(
+            f"the model takes {model.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
+        )
+    return np.tanh(X @ model.W1.T + model.b1)
+
+
+def network_dict(model, fmt: str, version: int, **own) -> dict:
+    """A trained one-hidden-layer model as plain JSON data: the header and tanh layer every MLP format
+    shares, its output layer's W2 and b2, then the format's own fields."""
+    return {
+        "format": fmt,
+        "version": version,
+        "class": type(model).__name__,
+        "name": model.name,
+        "params": model.params(),
+        "n_inputs": int(model.W1.shape[1]),
+        "activation": "tanh",
+        **{k: getattr(model, k).tolist() for k in ("W1", "b1", "W2", "b2")},
+        **own,
+    }
+
+
+def network_from_dict(cls, d, fmt: str, version: int, what: str, arrays: tuple = ()):
+    """cls(**params) with W1, b1, W2, b2 and the named extra arrays of a dict network_dict wrote, after
+    checking its format and version; the caller checks the shapes. what names the format in the errors."""
+    if not isinstance(d, dict) or d.get("format") != fmt:
+        raise UserError(f"this is not a magfuse {what} (format {fmt!r})")
+    if d.get("version") != version:
+        raise UserError(f"{what} format version {d.get('version')} is not the version {version} read here")
+    try:
+        m = cls(**d["params"])
+        for k in ("W1", "b1", "W2", "b2", *arrays):
+            setattr(m, k, np.asarray(d[k], dtype=float))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"the {what} data is incomplete or malformed ({exc})") from None
+    m.history = dict(d.get("training") or {})
+    return m
+
+
 class _MLP(ABC):
     """Weights, prediction and the bundle format shared by LMMLP and SklearnMLP."""
 
@@ -233,14 +284,7 @@ class _MLP(ABC):
 
     def predict(self, X) -> np.ndarray:
         """Positions (N, 2) in metres for inputs X (N, F) scaled as in training."""
-        if self.W1 is None:
-            raise UserError(f"the {self.name} model is not trained; fit it or load a bundle first")
-        X = np.asarray(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != self.W1.shape[1]:
-            raise UserError(
-                f"the model takes {self.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
-            )
-        return _unscale(np.tanh(X @ self.W1.T + self.b1) @ self.W2.T + self.b2, self.y_lo, self.y_hi)
+        return _unscale(hidden_layer(self, X) @ self.W2.T + self.b2, self.y_lo, self.y_hi)
 
     @abstractmethod
     def params(self) -> dict: ...
@@ -261,48 +305,26 @@ class _MLP(ABC):
 
     def to_dict(self) -> dict:
         """The trained network as plain JSON data: predict(x) = unscale(W2 tanh(W1 x + b1) + b2)."""
-        if self.W1 is None:
-            raise UserError(f"the {self.name} model is not trained; nothing to save")
-        return {
-            "format": FORMAT,
-            "version": FORMAT_VERSION,
-            "class": type(self).__name__,
-            "name": self.name,
-            "params": self.params(),
-            "n_inputs": int(self.W1.shape[1]),
-            "hidden": self.hidden,
-            "activation": "tanh",
-            "output": "linear, then unscaled from [-1, 1] to [y_lo, y_hi]",
-            "W1": self.W1.tolist(),
-            "b1": self.b1.tolist(),
-            "W2": self.W2.tolist(),
-            "b2": self.b2.tolist(),
-            "y_lo": self.y_lo.tolist(),
-            "y_hi": self.y_hi.tolist(),
-            "training": self._summary(),
-        }
+        require_trained(self, "nothing to save")
+        return network_dict(
+            self,
+            FORMAT,
+            FORMAT_VERSION,
+            hidden=self.hidden,
+            output="linear, then unscaled from [-1, 1] to [y_lo, y_hi]",
+            y_lo=self.y_lo.tolist(),
+            y_hi=self.y_hi.tolist(),
+            training=self._summary(),
+        )
 
     @classmethod
     def from_dict(cls, d: dict):
         """The model to_dict() wrote, ready to predict."""
-        if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise UserError("this is not a magfuse MLP (format 'magfuse.mlp')")
-        if d.get("version") != FORMAT_VERSION:
-            raise UserError(
-                f"MLP format version {d.get('version')} is not the version {FORMAT_VERSION} read here"
-            )
-        try:
-            m = cls(**d["params"])
-            m.W1, m.b1, m.W2, m.b2, m.y_lo, m.y_hi = (
-                np.asarray(d[k], dtype=float) for k in ("W1", "b1", "W2", "b2", "y_lo", "y_hi")
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise UserError(f"the MLP data is incomplete or malformed ({exc})") from None
+        m = network_from_dict(cls, d, FORMAT, FORMAT_VERSION, "MLP", ("y_lo", "y_hi"))
         H, F = m.hidden, m.W1.shape[-1] if m.W1.ndim == 2 else -1
         shapes = [(m.W1, (H, F)), (m.b1, (H,)), (m.W2, (2, H)), (m.b2, (2,)), (m.y_lo, (2,)), (m.y_hi, (2,))]
         if any(a.shape != s for a, s in shapes):
             raise UserError(f"the MLP weights do not match a {F}-{H}-2 network")
-        m.history = dict(d.get("training") or {})
         return m
 
     def _set_weights(self, W1, b1, W2, b2):
