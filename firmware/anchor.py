@@ -20,8 +20,11 @@ def run(board, cfg):
     due = board.ticks_ms()
     while True:
         board.send_beacon(beacon.pack(cfg["id"], seq))
-        seq += 1
-        due += period
+        seq = (seq + 1) & 0xFFFFFFFF
+        # ticks wrap at 2**30 ms on the board: a deadline is ticks_add()ed, never added to.
+        due = board.ticks_add(due, period)
         wait = board.ticks_diff(due, board.ticks_ms())
         if wait > 0:
             board.sleep_ms(wait)
+        elif wait < -period:
+            due = board.ticks_ms()  # fell behind by more than a beacon: resume the rate, do not burst

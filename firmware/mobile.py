@@ -230,6 +230,9 @@ class Mobile:
             samples[a] = []
         raw = []
         missing = len(expected)
+        # What the ESP-NOW ring holds was heard before this command (it keeps the oldest packets and drops
+        # new ones once full, so an idle node's ring holds the previous point's beacons): drop it.
+        board.drain_beacons()
         t0 = board.ticks_ms()
         mag = self.mag
         need_mag = mag is not None

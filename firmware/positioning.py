@@ -1,33 +1,34 @@
 """Positioning mode of the mobile node: the model on the board, positions to the host and the robot.
 
-Rolling windows hold the last n beacons of each anchor (none older than anchor_timeout_ms, so a moving robot
-does not average in where it was) and the last n magnetometer samples; at the set rate
-the node averages them exactly as a FINGERPRINT is averaged (sampling.rssi_stats / mag_stats, with the
-calibration and a fresh heading applied as in a survey), builds the feature vector with the host's own
-definition (features.vector), runs the int8 model (mlpq; the viper path on MicroPython) and sends a
-POSITION frame and, on the robot's UART, a `$MFPOS` line (docs/protocol.md, "Positions").
+The estimate itself is locate.estimate (a pure function of the windows, firmware/lib/locate.py); this module
+keeps the I/O around it. Ring buffers hold the last n beacons of each anchor, with their arrival ticks
+(none older than anchor_timeout_ms is used, so a moving robot does not average in where it was), and the
+last n magnetometer samples. At the set rate the node averages them exactly as a FINGERPRINT is averaged,
+runs the int8 model (mlpq; the viper path on MicroPython) and sends a POSITION frame and, on the robot's
+UART, a `$MFPOS` line (docs/protocol.md, "Positions"). With the fingerprints flag it first sends the
+window's samples as a FINGERPRINT whose point_seq is the POSITION's seq.
 
-A new model arrives over the link (MODEL_BEGIN, MODEL_CHUNK, MODEL_COMMIT): it is checked (CRC, version,
-anchors, magnetometer) before it replaces the running one, and written to the board's flash as model.mfq
-through a temporary file, so a refused or interrupted upload leaves the previous model running.
+A new model arrives over the link (MODEL_BEGIN, MODEL_CHUNK, MODEL_COMMIT) and is written to flash as it
+comes (model.mfq.tmp), never held in RAM whole. At MODEL_COMMIT the file's size and CRC are checked; then
+the running model is let go and the new one is loaded from flash (one model in the heap at a time, so a
+model that fits the board's budget can always replace another), checked against the board, and renamed to
+model.mfq. A refused model (corrupt, for other anchors, too large for the heap) leaves the previous one
+running: it is loaded again from model.mfq.
 """
 
+import gc
 import os
 import sys
 from binascii import crc32
 
-import features
+import locate
 import mlpq
-import sampling
 import wire
 import wirepos
+from beacon import unpack
 
 MODEL_PATH = "model.mfq"
-
-FLAG_ANCHOR_MISSING = 1
-FLAG_NO_MAG = 2
-FLAG_HEADING_STALE = 4
-FLAG_WINDOW_FILLING = 8
+UPLOAD_PATH = "model.mfq.tmp"
 
 
 def _model_class():
@@ -54,29 +55,45 @@ class Positioner:
         self.model_error = None
         self.rate_dhz = 0
         self.text = True
+        self.fingerprints = False
         self.seq = 0
         self.due = 0
-        self.upload = None  # [size, crc, bytearray] while a MODEL_BEGIN .. MODEL_COMMIT is in progress
-        self.reset_windows()
+        self.upload = None  # [size, crc so far, bytes written, open file] during MODEL_BEGIN .. COMMIT
+        self.win = locate.Windows(node.cfg["anchors"], node.cfg["samples"])
+        self.load_stored()
+
+    def load_stored(self):
+        """Load model.mfq, if any; a model the board cannot hold or use is reported at HELLO."""
+        self.model = None
+        gc.collect()
         try:
-            with open(MODEL_PATH, "rb") as f:
-                self.install(f.read())
+            self.model = self.checked(mlpq.load(MODEL_PATH, _model_class()))
+            self.model_error = None
         except OSError:
             pass  # no model yet
         except ValueError as e:
             self.model_error = "stored model not used: " + str(e)
+        except MemoryError:
+            self.model = None
+            gc.collect()
+            self.model_error = "stored model not used: it does not fit this board's heap"
+
+    def checked(self, m):
+        """m, if the board can feed it; ValueError naming the mismatch (other anchors, no magnetometer)."""
+        m.check(self.node.cfg["anchors"], self.node.mag is not None)
+        return m
 
     def reset_windows(self):
-        self.win = {}
-        for a in self.node.cfg["anchors"]:
-            self.win[a] = []
-        self.mag_win = []
-
-    def install(self, data):
-        """Parse and check an artifact against this board; ValueError names the mismatch."""
-        m = _model_class()(data)
-        m.check(self.node.cfg["anchors"], self.node.mag is not None)
-        self.model = m
+        """Start the windows afresh, and drop what the radio holds: every fix is of beacons heard from now."""
+        if len(self.win.anchors) != len(self.node.cfg["anchors"]) or self.win.n != self.node.cfg["samples"]:
+            self.win = locate.Windows(self.node.cfg["anchors"], self.node.cfg["samples"])
+        else:
+            self.win.anchors[:] = self.node.cfg["anchors"]
+            self.win.slot.clear()
+            for i in range(len(self.win.anchors)):
+                self.win.slot[self.win.anchors[i]] = i
+        self.win.clear()
+        self.node.board.drain_beacons()
 
     # ------------------------------------------------------------------------------------ commands
 
@@ -101,49 +118,88 @@ class Positioner:
         elif cmd == wirepos.CMD_MODEL_COMMIT:
             self.commit(seq)
         else:
-            self.mode(seq, a["rate_dhz"], a["text"])
+            self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"])
         return True
 
+    def _abort_upload(self):
+        up, self.upload = self.upload, None
+        if up is not None:
+            up[3].close()
+            try:
+                os.remove(UPLOAD_PATH)
+            except OSError:
+                pass
+
     def begin(self, seq, size, crc):
+        self._abort_upload()
         if size <= 0 or size > mlpq.MAX_BYTES:
             return self.node.error(seq, wire.BAD_ARGUMENT, "model of " + str(size) + " bytes refused")
-        self.upload = [size, crc, bytearray(size)]
+        try:
+            f = open(UPLOAD_PATH, "wb")
+        except OSError as e:
+            return self.node.error(seq, wire.SENSOR_FAILURE, "cannot write " + UPLOAD_PATH + ": " + str(e))
+        self.upload = [size, crc, 0, f, 0]  # ... and the length of the last chunk (a resend is acked again)
         self.node.ack(seq)
 
     def chunk(self, seq, offset, data):
         up = self.upload
-        if up is None or offset + len(data) > up[0]:
-            return self.node.error(seq, wire.BAD_ARGUMENT, "MODEL_CHUNK outside the announced model")
-        up[2][offset : offset + len(data)] = data
+        if up is not None and offset + len(data) == up[2] and len(data) == up[4]:
+            return self.node.ack(seq)  # the last chunk again (its ACK was lost): already written
+        if up is None or offset != up[2] or offset + len(data) > up[0]:
+            return self.node.error(
+                seq, wire.BAD_ARGUMENT, "MODEL_CHUNK out of order or outside the announced model"
+            )
+        try:
+            up[3].write(data)
+        except OSError as e:
+            self._abort_upload()
+            return self.node.error(seq, wire.SENSOR_FAILURE, "cannot write " + UPLOAD_PATH + ": " + str(e))
+        up[2] += len(data)
+        up[4] = len(data)
         self.node.ack(seq)
 
     def commit(self, seq):
         up = self.upload
-        self.upload = None
         if up is None:
             return self.node.error(seq, wire.BAD_ARGUMENT, "MODEL_COMMIT without MODEL_BEGIN")
-        data = up[2]  # no copy: the board's heap holds the upload, the new model and the previous one
-        if crc32(data) & 0xFFFFFFFF != up[1]:
+        up[3].close()
+        self.upload = None
+        if up[2] != up[0] or _file_crc(UPLOAD_PATH) != up[1]:
+            _remove(UPLOAD_PATH)
             return self.node.error(
-                seq, wire.BAD_FRAME, "model transfer corrupted (CRC mismatch); previous model kept"
+                seq, wire.BAD_FRAME, "model transfer corrupted (size or CRC mismatch); previous model kept"
             )
-        previous = self.model
+        had = self.model is not None
+        self.model = None  # one model in the heap at a time: the new one gets the old one's room
+        gc.collect()
         try:
-            self.install(data)
-        except ValueError as e:
-            self.model = previous
-            return self.node.error(seq, wire.MODEL_MISMATCH, str(e) + "; previous model kept")
-        with open(MODEL_PATH + ".tmp", "wb") as f:
-            f.write(data)
-        os.rename(MODEL_PATH + ".tmp", MODEL_PATH)
+            m = self.checked(mlpq.load(UPLOAD_PATH, _model_class()))
+        except (ValueError, MemoryError) as e:
+            m = None
+            why = str(e) if isinstance(e, ValueError) else "the model does not fit this board's heap"
+        if m is None:
+            gc.collect()
+            _remove(UPLOAD_PATH)
+            if had:
+                self.load_stored()
+            return self.node.error(seq, wire.MODEL_MISMATCH, why + "; previous model kept")
+        try:
+            os.remove(MODEL_PATH)
+        except OSError:
+            pass
+        os.rename(UPLOAD_PATH, MODEL_PATH)
+        self.model = m
         self.model_error = None
         self.node.ack(seq)
 
-    def mode(self, seq, rate_dhz, text):
+    def mode(self, seq, rate_dhz, text, fingerprints=False):
         if rate_dhz and self.model is None:
             return self.node.error(seq, wire.MODEL_MISMATCH, self.model_error or "no model deployed")
         self.rate_dhz = rate_dhz
         self.text = text
+        self.fingerprints = fingerprints
+        if rate_dhz:
+            self.reset_windows()
         self.due = self.node.board.ticks_ms()
         self.node.ack(seq)
 
@@ -155,77 +211,43 @@ class Positioner:
     def tick(self):
         """Read what the radio and the sensor have, and send a position when one is due."""
         node, board = self.node, self.node.board
-        n = node.cfg["samples"]
         mag = node.mag
         if mag is not None and mag.ready():
-            self.mag_win.append(mag.read_raw())
-            if len(self.mag_win) > n:
-                self.mag_win.pop(0)
+            self.win.add_mag(mag.read_raw())
         got = board.recv_beacon(5)
         if got is not None:
-            from beacon import unpack
-
             b = unpack(got[0])
-            if b is not None and b[0] in self.win:
-                w = self.win[b[0]]
-                w.append((board.ticks_ms(), got[1]))
-                if len(w) > n:
-                    w.pop(0)
+            if b is not None:
+                self.win.add_beacon(b[0], got[1], got[2])
         if board.ticks_diff(board.ticks_ms(), self.due) >= 0:
-            self.due = board.ticks_ms() + 10000 // self.rate_dhz
+            # ticks wrap at 2**30 ms: the next deadline is ticks_add()ed to this one, so the rate holds
+            self.due = board.ticks_add(self.due, 10000 // self.rate_dhz)
+            if board.ticks_diff(board.ticks_ms(), self.due) > 0:
+                self.due = board.ticks_ms()  # fell a whole period behind: do not send a burst
             self.emit()
 
     def emit(self):
-        node, model = self.node, self.model
+        node, model, board = self.node, self.model, self.node.board
         if model is None:
             return
-        n = node.cfg["samples"]
-        flags = 0
-        rssi = []
-        now = node.board.ticks_ms()
+        now = board.ticks_ms()
         horizon = node.cfg["anchor_timeout_ms"]
-        for a in node.cfg["anchors"]:
-            # A sample older than the horizon was heard somewhere else by a moving robot: it goes.
-            w = self.win[a]
-            while w and node.board.ticks_diff(now, w[0][0]) > horizon:
-                w.pop(0)
-            w = [v for _, v in w]
-            if not w:
-                flags |= FLAG_ANCHOR_MISSING
-                rssi.append(None)
-            else:
-                if len(w) < n:
-                    flags |= FLAG_WINDOW_FILLING
-                mean = sampling.rssi_stats(w)[1]
-                rssi.append(None if mean is None else mean / 10.0)
-        mag_ut = None
-        uses_mag = model.feature_set != "rssi"
-        if uses_mag and node.mag is not None and self.mag_win:
-            rot, stale = node.fresh_heading()
-            if stale and model.feature_set.endswith("bxbybz"):
-                flags |= FLAG_HEADING_STALE
-            k, mean, _, _ = sampling.mag_stats(self.mag_win, node.mag.gain, node.cal, rot)
-            if k and mean is not None:
-                mag_ut = (mean[0] / 1000.0, mean[1] / 1000.0, mean[2] / 1000.0)
-            if len(self.mag_win) < n:
-                flags |= FLAG_WINDOW_FILLING
-        if uses_mag and mag_ut is None:
-            flags |= FLAG_NO_MAG
+        gain = node.mag.gain if node.mag is not None else None
+        rot, stale = node.fresh_heading()
+        fix = locate.estimate(self.win, model, now, horizon, board.ticks_diff, gain, node.cal, rot, stale)
+        if fix is None:
             return  # without the field the model's input is undefined: no position rather than a wrong one
-        x, y = model.predict(features.vector(model.feature_set, rssi, mag_ut, model.floor_dbm))
-        missing = 0
-        for v in rssi:
-            if v is None:
-                missing += 1
-        grow = 1.0 + missing  # a rough inflation: each anchor not heard widens the uncertainty
-        cov = (model.cov[0] * grow, model.cov[1] * grow, model.cov[2] * grow)
-        t = node.board.ticks_ms() & 0xFFFFFFFF
+        if self.fingerprints:
+            fp = locate.record(self.win, now, horizon, board.ticks_diff, self.seq, gain, node.cal, rot)
+            node.send(wire.FINGERPRINT, fp)
+        x, y, cov, flags, missing = fix
+        t = now & 0xFFFFFFFF
         payload = wirepos.pack_position(
             {"seq": self.seq, "t_ms": t, "x_m": x, "y_m": y, "cov": cov, "flags": flags, "missing": missing}
         )
         node.send(wire.POSITION, payload)
-        if self.text and node.board.robot_uart is not None:
-            node.board.robot_uart.write(
+        if self.text and board.robot_uart is not None:
+            board.robot_uart.write(
                 nmea_line(
                     (
                         str(self.seq),
@@ -240,3 +262,23 @@ class Positioner:
                 ).encode()
             )
         self.seq = (self.seq + 1) & 0xFFFFFFFF
+
+
+def _remove(path):
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
+def _file_crc(path, block=256):
+    """CRC-32 of a file, read in blocks into one buffer."""
+    buf = bytearray(block)
+    view = memoryview(buf)
+    crc = 0
+    with open(path, "rb") as f:
+        while True:
+            n = f.readinto(buf)
+            if not n:
+                return crc & 0xFFFFFFFF
+            crc = crc32(view[:n], crc)

@@ -3,10 +3,14 @@
 `hal.esp32.Board` drives a real ESP32 (machine.I2C, espnow, network.WLAN, the USB REPL UART); `hal.sim.Board`
 (never deployed to a board) is backed by the world simulator. Both offer the same small interface:
 
-    board.ticks_ms(), board.ticks_diff(a, b), board.sleep_ms(ms)
+    board.ticks_ms(), board.ticks_diff(a, b), board.ticks_add(t, ms), board.sleep_ms(ms)
+                                   ticks wrap at 2**30 ms: deadlines use ticks_add, never +
     board.mac                      6 bytes
     board.i2c                      a machine.I2C-like bus for the HMC5883L driver
     board.send_beacon(msg)         anchor: broadcast one ESP-NOW beacon
-    board.recv_beacon(timeout_ms)  mobile: (msg, rssi_dbm) of the next ESP-NOW message read, or None
-    board.link                     the serial link to the host: read() -> bytes, write(buf), wait(ms)
+    board.recv_beacon(timeout_ms)  mobile: (msg, rssi_dbm, arrival tick) of the oldest ESP-NOW message
+                                   received and not yet read (the receive ring drops new ones when full),
+                                   or None after timeout_ms
+    board.drain_beacons()          mobile: drop what the receive ring holds; returns how many
+    board.link                     the serial link to the host: read() -> bytes-like, write(buf), wait(ms)
 """

@@ -8,6 +8,7 @@ import network
 from stdiolink import StdioLink
 
 BROADCAST = b"\xff" * 6
+_TICKS_MASK = 0x3FFFFFFF  # time.ticks_ms() is mp_hal_ticks_ms() modulo 2**30 (the received stamp is not)
 
 
 class Board:
@@ -23,6 +24,8 @@ class Board:
         self.mac = bytes(self.sta.config("mac"))
         self.now = espnow.ESPNow()
         self.now.active(True)
+        # recvinto fills [mac, msg, rssi, arrival ticks] in place: no allocation per beacon read.
+        self._rx = [None, bytearray(espnow.MAX_DATA_LEN), 0, 0]
         if cfg["role"] == "anchor":
             self.now.add_peer(BROADCAST)
         i = cfg["i2c"]
@@ -37,6 +40,9 @@ class Board:
     def ticks_diff(self, a, b):
         return time.ticks_diff(a, b)
 
+    def ticks_add(self, t, delta):
+        return time.ticks_add(t, delta)
+
     def sleep_ms(self, ms):
         time.sleep_ms(ms)
 
@@ -44,9 +50,20 @@ class Board:
         self.now.send(BROADCAST, msg, False)
 
     def recv_beacon(self, timeout_ms):
-        # peers_table is updated only when a message is read, so the RSSI read right after irecv() is
-        # this beacon's. irecv() reuses its buffers; the mac is copied to key the table.
-        mac, msg = self.now.irecv(timeout_ms)
-        if mac is None or msg is None:
+        """(msg, rssi_dbm, arrival tick) of the oldest beacon in ESP-NOW's receive ring, or None.
+
+        The ring (espnow.config rxbuf) keeps packets in arrival order and drops new ones when full; the
+        driver stamps each with its RSSI and mp_hal_ticks_ms() on arrival (modespnow.c recv_cb), so a
+        beacon read late still says when and how strong it was heard."""
+        rx = self._rx
+        if not self.now.recvinto(rx, timeout_ms):
             return None
-        return bytes(msg), self.now.peers_table[bytes(mac)][0]
+        return bytes(rx[1]), rx[2], rx[3] & _TICKS_MASK
+
+    def drain_beacons(self):
+        """Drop every beacon received and not yet read; returns how many."""
+        n = 0
+        while self.now.any():
+            self.now.recvinto(self._rx, 0)
+            n += 1
+        return n

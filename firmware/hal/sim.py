@@ -2,33 +2,107 @@
 
 Never deployed to a board. The world server's address comes from the environment (MAGFUSE_SIM=host:port,
 set by `magfuse sim board`); the serial link is the process's stdin/stdout, a pseudo-terminal on the host.
-Time is virtual: sleeps and beacon waits move the board's clock on at once, so surveys run at host speed.
+
+The board is held to its profile (boardprofile, docs/board-profiles.md), no kinder than an ESP32_GENERIC:
+
+* **Clock.** Board time is virtual: sleeps and radio waits move it on at once, so surveys run at host
+  speed; while the firmware waits for the host it follows the wall clock; and the firmware's own work is
+  charged at the profile's cpu_slowdown times the time it takes here (MAGFUSE_SIM_SLOWDOWN overrides, 0
+  turns it off), so an inference or a long loop costs board time as on the board. ticks_ms() wraps at the
+  profile's period (2**30) and starts MAGFUSE_SIM_TICKS_START ms into it, by default five minutes before the
+  wrap: firmware that adds to a tick without ticks_add breaks here as on a board after 12.4 days.
+* **ESP-NOW.** The world server keeps the board's receive ring (its size and drop-newest rule): beacons
+  arrive in board time whether or not the firmware reads, and recv_beacon() reads the oldest first, with
+  its arrival tick. drain_beacons() empties it. MAGFUSE_SIM_NO_DRAIN=1 makes drain_beacons() do nothing (a
+  fault to show what stale beacons do; tests only).
+* **UART.** Bytes from the host arrive at the line's baud rate into a receive buffer of uart_rx_bytes,
+  counted in board time from when the board last looked at the line or last wrote (the host answers what
+  it read); what finds the buffer full is lost, as on the board. A write blocks for the bytes beyond the
+  UART's 128-byte transmit FIFO.
 """
 
 import os
+import select
 import socket
+import sys
+import time
 from binascii import unhexlify
 
-from stdiolink import StdioLink
+import boardprofile
 
 from hal.hmc5883l_model import FakeI2C, HMC5883LModel
+
+_TX_FIFO = 128  # bytes the ESP32 UART takes without blocking (its hardware FIFO)
+_CHARGE_CAP_US = 5000  # one stretch of host time charged at most this much (a descheduled process)
+
+
+def _env_int(name, default):
+    v = os.getenv(name)
+    return default if v is None or v == "" else int(v)
 
 
 class Board:
     def __init__(self, cfg):
         self.cfg = cfg
+        self.profile = boardprofile.get(os.getenv("MAGFUSE_SIM_PROFILE") or boardprofile.DEFAULT)
         addr = os.getenv("MAGFUSE_SIM")
         if not addr:
             raise OSError("hal sim: MAGFUSE_SIM=host:port of the world server is not set")
         host, port = addr.split(":")
         self._sock = socket.socket()
         self._sock.connect(socket.getaddrinfo(host, int(port))[0][-1])
-        self._now = 0
+        self._period = self.profile["ticks_period_ms"]
+        self._start = _env_int("MAGFUSE_SIM_TICKS_START", self._period - 300000) % self._period
+        self._slow = _env_int("MAGFUSE_SIM_SLOWDOWN", self.profile["cpu_slowdown"])
+        self._drain = os.getenv("MAGFUSE_SIM_NO_DRAIN") != "1"
+        self._us = 0  # board time since boot, microseconds, unwrapped
+        self._mark = time.ticks_us()
         self.mac = unhexlify(self._ask("MAC " + str(cfg["id"])).split()[1])
         self.i2c = FakeI2C()
-        self.chip = self.i2c.attach(HMC5883LModel(source=self._mag, clock_ms=self.ticks_ms))
-        self.link = StdioLink()
+        self.chip = self.i2c.attach(HMC5883LModel(source=self._mag, clock_ms=self._ms))
+        self.link = SimUart(self)
         self.robot_uart = _RobotUart(self)
+
+    # ------------------------------------------------------------------------------------- the clock
+
+    def _enter(self):
+        """Charge the firmware's work since the last hardware call, at the board's speed."""
+        w = time.ticks_us()
+        if self._slow:
+            self._us += self._slow * min(time.ticks_diff(w, self._mark), _CHARGE_CAP_US)
+
+    def _leave(self):
+        self._mark = time.ticks_us()  # the hardware layer's own time here is not the firmware's work
+
+    def _ms(self):
+        return self._us // 1000
+
+    def _set_ms(self, ms):
+        if ms * 1000 > self._us:
+            self._us = ms * 1000
+
+    def ticks_ms(self):
+        self._enter()
+        t = (self._start + self._us // 1000) % self._period
+        self._leave()
+        return t
+
+    def ticks_diff(self, a, b):
+        half = self._period >> 1
+        return ((a - b + half) % self._period) - half
+
+    def ticks_add(self, t, delta):
+        return (t + delta) % self._period
+
+    def _wrap(self, ms):
+        return (self._start + ms) % self._period
+
+    def sleep_ms(self, ms):
+        self._enter()
+        self._us += ms * 1000
+        self._leave()
+
+    # ------------------------------------------------------------------------------------ the world
 
     def _ask(self, line):
         self._sock.write(line.encode() + b"\n")
@@ -41,26 +115,134 @@ class Board:
         p = self._ask("MAG " + str(gain)).split()
         return int(p[1]), int(p[2]), int(p[3])
 
-    def ticks_ms(self):
-        return self._now
-
-    def ticks_diff(self, a, b):
-        return a - b
-
-    def sleep_ms(self, ms):
-        self._now += ms
-
     def send_beacon(self, msg):
-        self._ask("SEND " + str(len(msg)))
-        self._now += 1
+        self._enter()
+        p = self._ask("SEND " + str(self._ms()) + " " + str(len(msg))).split()
+        self._set_ms(int(p[1]) + 1)
+        self._leave()
 
     def recv_beacon(self, timeout_ms):
-        p = self._ask("RECV " + str(self._now) + " " + str(timeout_ms)).split()
+        """(msg, rssi_dbm, arrival tick) of the oldest beacon received and not yet read, or None."""
+        self._enter()
+        p = self._ask("RECV " + str(self._ms()) + " " + str(timeout_ms)).split()
         if p[0] == "T":
-            self._now += timeout_ms
+            self._set_ms(int(p[1]))
+            self._leave()
             return None
-        self._now = int(p[1])
-        return unhexlify(p[5]), int(p[4])
+        self._set_ms(int(p[2]))
+        self._leave()
+        return unhexlify(p[6]), int(p[5]), self._wrap(int(p[1]))
+
+    def drain_beacons(self):
+        """Drop every beacon received and not yet read; returns how many."""
+        if not self._drain:
+            return 0
+        self._enter()
+        p = self._ask("DRAIN " + str(self._ms())).split()
+        self._set_ms(int(p[2]))
+        self._leave()
+        return int(p[1])
+
+
+class SimUart:
+    """The host link as the board's UART0 receives it: baud-rate arrival into a bounded buffer."""
+
+    def __init__(self, board):
+        self._b = board
+        self._in = sys.stdin.buffer
+        self._out = sys.stdout.buffer
+        self._poll = select.poll()
+        self._poll.register(sys.stdin, select.POLLIN)
+        p = board.profile
+        self._cap = p["uart_rx_bytes"]
+        self._byte_us = 10 * 1000000 // p["uart_baud"]  # start + 8 data + stop bits
+        self._rx = bytearray(self._cap)  # what the board's receive ring holds
+        self._rx_n = 0
+        self._out_buf = bytearray(self._cap)
+        self._wire = bytearray()  # bytes the host has sent that are still on the line
+        self._next_us = 0  # board time the next byte on the line completes
+        self._seen_us = 0  # board time the board last looked at the line (or wrote to it)
+        self.dropped = 0
+        self._one = bytearray(1)
+
+    def _pull(self):
+        """Take what the host has written since the board last looked: it started arriving then."""
+        b = self._b
+        got = False
+        one = self._one
+        while self._poll.poll(0):
+            # One byte at a time: a stream's readinto waits until it has filled the whole buffer.
+            if not self._in.readinto(one):
+                break
+            if not self._wire:
+                self._next_us = max(self._next_us, self._seen_us) + self._byte_us
+            self._wire.extend(one)
+            got = True
+        self._seen_us = b._us
+        return got
+
+    def _arrive(self):
+        """Move the bytes whose arrival time has come from the line into the receive buffer."""
+        now = self._b._us
+        wire = self._wire
+        k = 0
+        while k < len(wire) and self._next_us <= now:
+            if self._rx_n < self._cap:
+                self._rx[self._rx_n] = wire[k]
+                self._rx_n += 1
+            else:
+                self.dropped += 1  # the receive buffer is full: this byte is lost, as on the board
+            k += 1
+            self._next_us += self._byte_us
+        if k:
+            self._wire = wire[k:]
+
+    def wait(self, ms):
+        """Wait up to ms for input; True when bytes are ready to read."""
+        b = self._b
+        b._enter()
+        self._arrive()
+        self._pull()
+        self._arrive()
+        if not self._rx_n and not self._wire:
+            t0 = time.ticks_ms()
+            self._poll.poll(ms)  # nothing on the line: the board idles in real time
+            b._us += 1000 * min(ms, max(0, time.ticks_diff(time.ticks_ms(), t0)))
+            self._pull()
+            self._arrive()
+        if not self._rx_n and self._wire and self._next_us <= b._us + 1000 * ms:
+            b._us = self._next_us  # the first byte is on its way: wait for it
+            self._arrive()
+        b._leave()
+        return self._rx_n > 0
+
+    def read(self, limit=256):
+        """The bytes the receive buffer holds now (at most limit), as one bytes object."""
+        b = self._b
+        b._enter()
+        self._arrive()
+        self._pull()
+        self._arrive()
+        n = min(self._rx_n, limit)
+        out = bytes(self._rx[:n])
+        self._rx[: self._rx_n - n] = self._rx[n : self._rx_n]
+        self._rx_n -= n
+        b._leave()
+        return out
+
+    def write(self, buf):
+        b = self._b
+        b._enter()
+        self._arrive()
+        self._out.write(buf)
+        if hasattr(self._out, "flush"):
+            self._out.flush()
+        n = len(buf)
+        if n > _TX_FIFO:
+            b._us += (n - _TX_FIFO) * self._byte_us  # the write blocks until the FIFO takes the rest
+        self._pull()
+        self._seen_us = b._us  # the host answers what it has just read: nothing it sends comes earlier
+        b._leave()
 
 
 class _RobotUart:

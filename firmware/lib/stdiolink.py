@@ -17,25 +17,39 @@ except (ImportError, AttributeError):
 
 
 class StdioLink:
-    def __init__(self):
+    """read() fills one buffer allocated here, byte by byte through one 1-byte buffer (a board's stdin
+    read(n) blocks for all n bytes, and nothing says how many wait), so reading allocates nothing per byte;
+    it returns a memoryview of that buffer, valid until the next read()."""
+
+    def __init__(self, size=256):
         self._in = sys.stdin.buffer
         self._out = sys.stdout.buffer
         self._poll = select.poll()
         self._poll.register(sys.stdin, select.POLLIN)
+        self._buf = bytearray(size)
+        self._view = memoryview(self._buf)
+        self._one = bytearray(1)
+
+    def _ready(self, ms):
+        for _ in self._poll.ipoll(ms):  # ipoll: no list allocated per call
+            return True
+        return False
 
     def wait(self, ms):
         """Wait up to ms for input; True when bytes are ready to read."""
-        return bool(self._poll.poll(ms))
+        return self._ready(ms)
 
     def read(self, limit=256):
-        """The bytes available now (one at a time: a board's read(n) would block for all n), b"" if none."""
-        out = bytearray()
-        while len(out) < limit and self._poll.poll(0):
-            b = self._in.read(1)
-            if not b:
+        """The bytes available now (at most limit and the buffer's size), empty if none."""
+        buf, one = self._buf, self._one
+        limit = min(limit, len(buf))
+        n = 0
+        while n < limit and self._ready(0):
+            if not self._in.readinto(one):
                 break
-            out.extend(b)
-        return bytes(out)
+            buf[n] = one[0]
+            n += 1
+        return self._view[:n]
 
     def write(self, buf):
         self._out.write(buf)

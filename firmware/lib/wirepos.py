@@ -14,7 +14,9 @@ import struct
 CMD_MODEL_BEGIN = 7  # size u32, crc32 u32 of the whole artifact
 CMD_MODEL_CHUNK = 8  # offset u32, then the bytes (at most MAX_CHUNK)
 CMD_MODEL_COMMIT = 9  # no arguments: check, store, switch
-CMD_POSITION_MODE = 10  # rate in 0.1 Hz u16 (0 = off), text u8 (1: $MFPOS lines on the robot UART)
+CMD_POSITION_MODE = 10  # rate in 0.1 Hz u16 (0 = off), flags u8 (MODE_TEXT, MODE_FINGERPRINTS)
+MODE_TEXT = 1  # $MFPOS lines on the robot UART
+MODE_FINGERPRINTS = 2  # before each POSITION, the FINGERPRINT of the samples it was computed from
 MAX_CHUNK = 512
 
 _POS = "<IIiifffBB"  # seq, t_ms, x_mm, y_mm, cov xx, xy, yy (m^2), flags, anchors missing
@@ -77,7 +79,8 @@ def pack_command(cmd, args):
     if cmd == CMD_MODEL_COMMIT:
         return b""
     if cmd == CMD_POSITION_MODE:
-        return struct.pack("<HB", _u(args["rate_dhz"], 65535, "rate_dhz"), 1 if args["text"] else 0)
+        flags = (MODE_TEXT if args["text"] else 0) | (MODE_FINGERPRINTS if args.get("fingerprints") else 0)
+        return struct.pack("<HB", _u(args["rate_dhz"], 65535, "rate_dhz"), flags)
     raise ValueError("not a positioning command: " + str(cmd))
 
 
@@ -91,6 +94,12 @@ def unpack_command(cmd, data):
     if cmd == CMD_MODEL_COMMIT and len(data) == 0:
         return {}
     if cmd == CMD_POSITION_MODE and len(data) == 3:
-        rate, text = struct.unpack("<HB", data)
-        return {"rate_dhz": rate, "text": text == 1}
+        rate, flags = struct.unpack("<HB", data)
+        if flags & ~(MODE_TEXT | MODE_FINGERPRINTS):
+            raise ValueError("POSITION_MODE flags " + str(flags) + " not understood")
+        return {
+            "rate_dhz": rate,
+            "text": bool(flags & MODE_TEXT),
+            "fingerprints": bool(flags & MODE_FINGERPRINTS),
+        }
     raise ValueError("malformed arguments for command " + str(cmd))

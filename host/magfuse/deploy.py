@@ -18,37 +18,62 @@ from binascii import crc32
 from pathlib import Path
 
 from magfuse.errors import UserError
-from magfuse.fw import mlpq, wire, wirepos
+from magfuse.fw import boardprofile, mlpq, wire, wirepos
 from magfuse.link import BoardLink
 
-CHUNK = 384  # bytes of artifact per MODEL_CHUNK, well inside a frame
+RESEND_S = 2.0  # a chunk whose ACK has not come by then is sent again (the board acks a repeat too)
+TRIES = 3
 
 
-def upload_model(link: BoardLink, data: bytes, timeout_s: float = 10.0) -> None:
-    """Send an artifact in chunks; the board answers each with ACK, and MODEL_COMMIT with ACK or ERROR."""
+def chunk_size(profile: dict) -> int:
+    """The largest MODEL_CHUNK whose whole frame fits the board's UART receive buffer (flow control).
 
-    def ask(msg):
-        ref = link.send(wire.COMMAND, msg)
-        for mtype, _seq, reply in link.messages(timeout_s):
-            if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
-                if mtype == wire.ERROR:
-                    raise UserError(
-                        f"the board refused the model: {wire.error_name(reply['code'])}: {reply['text']}"
-                    )
-                return
+    One chunk is on the line at a time (the next is sent when the board has acked this one), so the board
+    never holds more than one frame of upload, whatever it is busy with meanwhile."""
+    budget = profile["uart_rx_bytes"]
+
+    def frame(n: int) -> int:
+        data = wirepos.pack_command(
+            wirepos.CMD_MODEL_CHUNK, {"offset": 0xFFFFFFFF, "data": b"\xff" * n}
+        )  # COBS worst case
+        return len(wire.encode(wire.COMMAND, 0xFFFF, {"cmd": wirepos.CMD_MODEL_CHUNK, "data": data}))
+
+    n = min(wirepos.MAX_CHUNK, budget)
+    while n > 1 and frame(n) > budget:
+        n -= 1
+    return n
+
+
+def upload_model(
+    link: BoardLink, data: bytes, timeout_s: float = 10.0, board: str = boardprofile.DEFAULT, chunk=None
+) -> None:
+    """Send an artifact in chunks the board's UART can hold, one at a time (each acked before the next);
+    MODEL_COMMIT is answered with ACK or ERROR. `chunk` overrides the size (tests only)."""
+    size = chunk or chunk_size(boardprofile.get(board))
+
+    def ask(msg, resend: bool):
+        for _ in range(TRIES if resend else 1):
+            ref = link.send(wire.COMMAND, msg)
+            for mtype, _seq, reply in link.messages(RESEND_S if resend else timeout_s):
+                if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
+                    if mtype == wire.ERROR:
+                        raise UserError(
+                            f"the board refused the model: {wire.error_name(reply['code'])}: {reply['text']}"
+                        )
+                    return
         raise UserError(f"no answer from the board on {link.port_name} within {timeout_s:.0f} s")
 
     def command(cmd, args):
         return {"cmd": cmd, "data": wirepos.pack_command(cmd, args)}
 
-    ask(command(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data) & 0xFFFFFFFF}))
-    for off in range(0, len(data), CHUNK):
-        ask(command(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + CHUNK]}))
-    ask(command(wirepos.CMD_MODEL_COMMIT, {}))
+    ask(command(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data) & 0xFFFFFFFF}), False)
+    for off in range(0, len(data), size):
+        ask(command(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + size]}), True)
+    ask(command(wirepos.CMD_MODEL_COMMIT, {}), False)
 
 
-def position_mode(link: BoardLink, rate_hz: float, text: bool = True) -> None:
-    args = {"rate_dhz": round(rate_hz * 10), "text": text}
+def position_mode(link: BoardLink, rate_hz: float, text: bool = True, fingerprints: bool = False) -> None:
+    args = {"rate_dhz": round(rate_hz * 10), "text": text, "fingerprints": fingerprints}
     data = wirepos.pack_command(wirepos.CMD_POSITION_MODE, args)
     link.command({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, wire.ACK, 5.0)
 

@@ -61,9 +61,15 @@ class Board:
     def sleep_ms(self, ms):
         self.now += ms
 
+    def ticks_add(self, t, delta):
+        return t + delta
+
     def recv_beacon(self, timeout_ms):
         self.now += timeout_ms  # no anchor is on the air: sampling ends at its timeout
         return None
+
+    def drain_beacons(self):
+        return 0
 
 
 CFG = {"id": 100, "anchors": [1], "mag_gain": 1, "samples": 10, "anchor_timeout_ms": 1500}

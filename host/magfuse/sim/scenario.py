@@ -134,6 +134,7 @@ class Survey:
     samples_per_point: int
     beacon_rate_hz: float
     seconds_per_point: float  # survey pace; sets the clock that drift follows
+    move_s: float  # board time one move between points takes (beacons keep arriving meanwhile)
     test_delay_h: float  # time between the end of the grid survey and the test points
 
 
@@ -324,6 +325,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         samples_per_point=f.get("samples_per_point", int, 10, positive=True),
         beacon_rate_hz=f.get("beacon_rate_hz", float, 50.0, positive=True),
         seconds_per_point=f.get("seconds_per_point", float, 20.0, positive=True),
+        move_s=f.get("move_s", float, 1.0, nonneg=True),
         test_delay_h=f.get("test_delay_h", float, 0.5, nonneg=True),
     )
     f.done()

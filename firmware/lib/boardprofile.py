@@ -1,0 +1,81 @@
+"""Board profiles: the limits of a board that the simulator, export and the benches hold the firmware to.
+
+    >>> import boardprofile                      # on the host: from magfuse.fw import boardprofile
+    >>> p = boardprofile.get("esp32-generic")
+    >>> p["heap_bytes"], p["uart_rx_bytes"], p["espnow_rx_beacons"]
+    (112640, 256, 141)
+    >>> p["model_budget_bytes"]               # heap_bytes - firmware_heap_bytes - reserve_bytes
+    36864
+
+One place for every figure, each with its source in docs/board-profiles.md. The firmware proper never
+imports this module (a real board is its own profile); the simulated hardware layer, the world server,
+`magfuse export` and the tools do.
+"""
+
+# ESP-NOW receive ring (ports/esp32/modespnow.c, recv_cb): each packet takes a 7-byte header (magic,
+# length, time_ms, rssi) + the 6-byte sender MAC + the message; a packet that does not fit the free space
+# is dropped (the newest goes, the buffered ones stay). Default size: two maximum-size packets.
+ESPNOW_PACKET_OVERHEAD = 13
+ESPNOW_MAX_DATA_LEN = 1470  # ESP-NOW v2 (IDF 5.4+, MicroPython v1.29's espnow.MAX_DATA_LEN)
+BEACON_BYTES = 8  # firmware/lib/beacon.py SIZE
+
+
+def espnow_capacity(rxbuf_bytes, msg_bytes=BEACON_BYTES):
+    """How many messages of msg_bytes the ring holds: recv_cb drops when overhead + len >= free space."""
+    per = ESPNOW_PACKET_OVERHEAD + msg_bytes
+    n = 0
+    free = rxbuf_bytes
+    while per < free:
+        free -= per
+        n += 1
+    return n
+
+
+_ESPNOW_RXBUF = 2 * (ESPNOW_PACKET_OVERHEAD + ESPNOW_MAX_DATA_LEN)  # 2966, modespnow.c default
+
+PROFILES = {
+    "esp32-generic": {
+        "name": "esp32-generic",
+        "board": "ESP32_GENERIC (no PSRAM), MicroPython v1.29",
+        # The Python heap: about 110 KB usable once the split heap has grown (mpconfigport.h).
+        "heap_bytes": 110 * 1024,
+        # The filesystem partition of the 4 MiB layout (partitions-4MiB.csv: vfs 0x200000 bytes).
+        "flash_fs_bytes": 0x200000,
+        # UART0 (the REPL and host link): stdin ring of 260 bytes in mphalport.c (holds 259), taken as 256.
+        "uart_rx_bytes": 256,
+        "uart_baud": 115200,
+        "espnow_rxbuf_bytes": _ESPNOW_RXBUF,
+        "espnow_rx_beacons": espnow_capacity(_ESPNOW_RXBUF),
+        "espnow_drop": "newest",
+        # time.ticks_ms() wraps at 2**30 ms (12.4 days): MICROPY_PY_TIME_TICKS_PERIOD.
+        "ticks_period_ms": 1 << 30,
+        "small_int_bits": 31,
+        "word_bytes": 4,
+        # How many times slower the board runs MicroPython than the PC the simulator runs on (an estimate:
+        # the 240 MHz LX6 against a ~4 GHz x86 core, docs/board-profiles.md). The simulated board's clock
+        # charges the firmware's own work at this factor, so an inference takes board time.
+        "cpu_slowdown": 20,
+        # What the booted mobile firmware holds without a model (modules, buffers, state). PROVISIONAL:
+        # 62 KB until measured on the 32-bit unix port at heap_bytes.
+        "firmware_heap_bytes": 62 * 1024,
+        # Kept free beside firmware and model: inference transients (a few hundred bytes: the boxed floats
+        # of the input scaling and the output), the link's frame and upload chunk buffers (~1-2 KB), a model
+        # load's transients (file object, header reads: ~2.5 KB measured) and fragmentation slack (~8 KB:
+        # a heap that is never more than about nine tenths full keeps finding contiguous blocks).
+        "reserve_bytes": 12 * 1024,
+    },
+}
+
+for _p in PROFILES.values():
+    # The heap one model may hold: the node frees its old model before it loads a new one, so one at a time.
+    _p["model_budget_bytes"] = _p["heap_bytes"] - _p["firmware_heap_bytes"] - _p["reserve_bytes"]
+
+DEFAULT = "esp32-generic"
+
+
+def get(name=DEFAULT):
+    """The profile dict of a board name; ValueError naming the known ones."""
+    p = PROFILES.get(name)
+    if p is None:
+        raise ValueError("unknown board profile '" + str(name) + "' (known: " + ", ".join(PROFILES) + ")")
+    return p
