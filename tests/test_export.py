@@ -82,20 +82,78 @@ def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
     assert "160 passed, 0 failed" in out  # 40 vectors, two heads, plain and viper
 
 
+def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython32):
+    """The ESP32's word size: viper ints of 32 bits, small ints of 31 (tests/test_model_heap.py finds it)."""
+    proc = run_micropython32(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
+    out = proc.stdout.decode()
+    assert proc.returncode == 0, out + proc.stderr.decode()
+    assert "160 passed, 0 failed" in out
+
+
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda b: b[:-9], "CRC mismatch"),
-        (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "CRC mismatch"),
+        (lambda b: b[:-9], "corrupt or truncated"),
+        (lambda b: b[:-1], "corrupt or truncated"),
+        (lambda b: b[:20], "corrupt or truncated"),
+        (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "corrupt or truncated \\(CRC mismatch\\)"),
+        (lambda b: b[:-30] + bytes([b[-30] ^ 0x01]) + b[-29:], "CRC mismatch"),
         (lambda b: b"XXXX" + b[4:], "bad magic"),
-        (lambda b: _recrc(b[:4] + b"\x02" + b[5:]), "version 2; this firmware reads 3"),
-        (lambda b: _recrc(b[:-4] + b"\x00\x00"), "unexpected bytes"),
+        (lambda b: _recrc(b[:4] + b"\x03" + b[5:]), "version 3; this firmware reads 4"),
+        (lambda b: _recrc(b[:-4] + b"\x00\x00" + b[-4:]), "has 2 unexpected bytes"),
     ],
 )
-def test_a_damaged_artifact_is_refused(damage, message):
+def test_a_damaged_artifact_is_refused(damage, message, tmp_path):
     m, _ = _model()
+    bad = damage(int8_artifact(m))
     with pytest.raises(ValueError, match=message):
-        mlpq.Model(damage(int8_artifact(m)))
+        mlpq.Model(bad)
+    (tmp_path / "bad.mfq").write_bytes(bad)
+    with pytest.raises(ValueError, match=message):  # the same refusal reading the file in blocks
+        mlpq.load(tmp_path / "bad.mfq")
+
+
+def test_a_damaged_size_field_is_refused_before_anything_is_allocated():
+    m, _ = _model()
+    art = int8_artifact(m)
+    at = 4 + 1 + 1 + len(m.feature_set) + 1 + len(m.anchor_ids) + 4 + 1  # H, u16
+    big = art[:at] + struct.pack("<H", 60000) + art[at + 2 :]
+    with pytest.raises(ValueError, match=r"corrupt or truncated \(\d+ bytes, its header needs \d+\)"):
+        mlpq.Model(big)
+
+
+def test_loading_from_a_file_equals_parsing_bytes(tmp_path):
+    for cells in (0, 40):
+        m, x = _model(cells=cells)
+        art = int8_artifact(m)
+        (tmp_path / "m.mfq").write_bytes(art)
+        a, b = mlpq.Model(art), mlpq.load(tmp_path / "m.mfq")
+        assert [a.predict(list(r)) for r in x[:20]] == [b.predict(list(r)) for r in x[:20]]
+        assert mlpq.header(art) == {
+            "d": 8,
+            "h": 20,
+            "head": int(bool(cells)),
+            "c": cells or 2,
+            "lut_n": 769,
+            "n_anchors": 5,
+            "name_len": 11,
+        }
+
+
+def test_the_softmax_tables_are_the_formula():
+    assert list(mlpq.EXP2_HI) == [round(32768 * 2 ** (-i / 32)) for i in range(32)]
+    assert list(mlpq.EXP2_LO) == [round(32768 * 2 ** (-i / 1024)) for i in range(32)]
+
+
+def test_requant_is_the_rounded_product():
+    rng = np.random.default_rng(1)
+    for _ in range(2000):
+        s = int(rng.integers(1, 31))
+        m = int(rng.integers(1 << 13, 1 << 14))
+        u = int(rng.integers(-(2**31), 2**31))
+        lim = 1 << (s + 5)
+        uc = min(max(u, -lim), lim) if s <= 25 else u
+        assert mlpq.requant(u, m, s) == int(np.floor(uc * m / 2**s + 0.5))
 
 
 def test_an_unknown_output_head_is_refused():
@@ -142,17 +200,15 @@ def _recrc(b: bytes) -> bytes:
     return body + struct.pack("<I", crc32(body) & 0xFFFFFFFF)
 
 
-def test_an_artifact_too_large_for_the_board_is_refused_at_export(tmp_path, capsys):
-    from magfuse.cli import main
+def _cells_bundle(rng, h, c):
     from magfuse.features import MinMax
     from magfuse.models.cells import CellMLP
 
-    rng = np.random.default_rng(0)
     m = CellMLP()
-    m.W1, m.b1 = rng.normal(size=(600, 8)), np.zeros(600)  # 2 planes x 60 cells x 600 neurons: 72 kB
-    m.W2, m.b2 = rng.normal(size=(60, 600)), np.zeros(60)
-    m.centroids, m.cell_m = rng.uniform(0, 5, (60, 2)), 0.8
-    bundle = {
+    m.W1, m.b1 = rng.normal(size=(h, 8)), np.zeros(h)
+    m.W2, m.b2 = rng.normal(size=(c, h)), np.zeros(c)
+    m.centroids, m.cell_m = rng.uniform(0, 5, (c, 2)), 0.8
+    return {
         "format": "magfuse-model",
         "version": 1,
         "feature_set": "rssi+bxbybz",
@@ -163,9 +219,39 @@ def test_an_artifact_too_large_for_the_board_is_refused_at_export(tmp_path, caps
         "model": m.to_dict(),
         "report": {},
     }
+
+
+def test_an_artifact_too_large_for_the_board_is_refused_at_export(tmp_path, capsys):
+    from magfuse.cli import main
+
+    rng = np.random.default_rng(0)
+    bundle = _cells_bundle(rng, 400, 90)  # 2 planes x 90 cells x 400 neurons: 72 kB
     (tmp_path / "big.json").write_text(json.dumps(bundle))
     out = tmp_path / "big.mfq"
     assert main(["export", "--model", str(tmp_path / "big.json"), "--format", "int8", "--out", str(out)]) == 2
     assert f"a board accepts at most {mlpq.MAX_BYTES}" in capsys.readouterr().err
     assert not out.exists()
     assert main(["export", "--model", str(tmp_path / "big.json"), "--format", "onnx", "--out", str(out)]) == 0
+
+
+def test_a_model_beyond_the_boards_heap_budget_is_refused_at_export(tmp_path, capsys):
+    from magfuse.cli import main
+    from magfuse.export import board_fit
+    from magfuse.fw import boardprofile
+
+    rng = np.random.default_rng(1)
+    (tmp_path / "wide.json").write_text(json.dumps(_cells_bundle(rng, 100, 150)))  # 30 kB, 39 kB resident
+    out = tmp_path / "wide.mfq"
+    args = ["export", "--model", str(tmp_path / "wide.json"), "--format", "int8", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    budget = boardprofile.get("esp32-generic")["model_budget_bytes"]
+    assert f"bytes of heap on esp32-generic and its model budget is {budget} bytes" in err
+    assert err.count("\n") == 1 and not out.exists()
+    (tmp_path / "small.json").write_text(json.dumps(_cells_bundle(rng, 20, 60)))
+    assert main([*args[:2], str(tmp_path / "small.json"), *args[3:], "--board", "esp32-generic"]) == 0
+    shown = capsys.readouterr().out
+    resident, _ = board_fit(out.read_bytes())
+    assert f"{resident} of {budget} bytes of esp32-generic's model heap" in shown
+    with pytest.raises(SystemExit):
+        main([*args, "--board", "esp8266"])  # argparse lists the known boards

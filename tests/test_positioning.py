@@ -101,7 +101,7 @@ def test_a_damaged_artifact_never_reaches_the_board(artifacts, tmp_path, capsys)
     broken = tmp_path / "broken.mfq"
     broken.write_bytes(good.read_bytes()[:-10])
     assert main(["deploy", "--port", str(tmp_path / "nope"), "--model", str(broken)]) == 2
-    assert "CRC mismatch" in capsys.readouterr().err
+    assert "corrupt or truncated" in capsys.readouterr().err
 
 
 def test_the_board_refuses_a_model_its_magnetometer_cannot_feed(artifacts):

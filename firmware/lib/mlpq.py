@@ -1,6 +1,8 @@
 """The int8 position model: read a model artifact (docs/model-format.md) and run it, on the board and the host.
 
-    model = mlpq.load("model.mfq")                     # checks magic, version and CRC
+    model = mlpq.load("model.mfq")                     # read in blocks: the file is never held in RAM
+    model = mlpq.load("model.mfq", mlpq_fast.FastModel)  # the board's viper path, same results
+    model = mlpq.Model(data)                           # from bytes (the host's int8 reference)
     model.check(board_anchors, has_mag=True)           # ValueError naming any mismatch with the board
     x, y = model.predict(features.vector(model.feature_set, rssi, mag))
 
@@ -8,67 +10,203 @@ The output is either the position itself (head 0, the paper's two linear outputs
 (head 1, magfuse's mlp-cells) turned into a position by a softmax over the cells' centroids.
 The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
 int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
-per neuron, each plane's products summed in an int32 accumulator; tanh from a small int16 table with linear
-interpolation; int16 hidden activations. The few float products are evaluated in double precision wherever
-they run (CPython and the unix port compute bit for bit the same; the ESP32's single-precision floats can
-move a rounding step). The same file runs under CPython, which makes it the host's int8 reference.
+per neuron, each plane's products summed in an int32 accumulator; every rescaling an integer multiply and
+shift (requant); tanh from a small int16 table with linear interpolation; int16 hidden activations; for the
+cells head an integer softmax (base-2 exponent from two 32-entry tables) and integer centroid sums. Floats
+remain only where a constant few are needed: the D input scalings and the final x, y. The same file runs
+under CPython, which makes it the host's int8 reference; CPython and MicroPython compute bit for bit the same.
+
+Loading reads the header with small reads, allocates each weight array once at its exact size and fills it
+with readinto, computing the CRC-32 as it goes; refusals are ValueError with one sentence, and a
+MemoryError propagates. resident_bytes() predicts the heap a loaded model holds on a 32-bit board.
 """
 
 import struct
+import sys
 from array import array
 from binascii import crc32
-from math import exp
 
 MAGIC = b"MFQM"
-VERSION = 3
-MAX_BYTES = 65536  # the largest artifact a board accepts (it holds the upload, the new and the old model)
+VERSION = 4
+MAX_BYTES = 65536  # the largest artifact a board accepts
 HEAD_POSITION = 0  # two outputs: x, y in metres
 HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
 Q_IN = 32767  # inputs in [-1, 1] -> int16
 Q_H = 32767  # tanh table values in [-1, 1] -> int16
+LUT_MAX_N = 1025  # the longest tanh table: indices saturate below 2^18, which requant's clamp keeps
+M_LIMIT = 1 << 14  # requant multipliers are below this (their products with 16-bit halves fit an int32)
+LOGIT_BITS = 10  # cells logits are in 1/1024 of a base-2 exponent
+# 2^(-i/32) and 2^(-i/1024) in Q15 (i = 0..31): the integer softmax's exponent tables (tests check them)
+EXP2_HI = array(
+    "H",
+    (32768, 32066, 31379, 30706, 30048, 29405, 28774, 28158, 27554, 26964, 26386, 25821, 25268, 24726, 24196, 23678,
+     23170, 22674, 22188, 21713, 21247, 20792, 20347, 19911, 19484, 19066, 18658, 18258, 17867, 17484, 17109, 16743),
+)  # fmt: skip
+EXP2_LO = array(
+    "H",
+    (32768, 32746, 32724, 32702, 32679, 32657, 32635, 32613, 32591, 32569, 32547, 32525, 32503, 32481, 32459, 32437,
+     32415, 32393, 32371, 32349, 32327, 32306, 32284, 32262, 32240, 32218, 32196, 32175, 32153, 32131, 32109, 32088),
+)  # fmt: skip
+
+_MPY = sys.implementation.name == "micropython"
+_SIZE = {"b": 1, "B": 1, "h": 2, "H": 2, "i": 4, "f": 4}
 
 
-def _round(v):
-    """Round half away from zero, identically in both interpreters."""
-    return int(v + 0.5) if v >= 0 else -int(0.5 - v)
+def requant(u, m, s):
+    """floor((clamp(u, +-2^(s+5)) * m + 2^(s-1)) / 2^s): an integer times m / 2^s, rounded (half up).
+
+    The clamp keeps the board's 32-bit arithmetic exact; it only bites where the result is far beyond any
+    table index or logit that matters (|result| >= 2^18 since m >= 2^13 whenever s <= 25)."""
+    if s <= 25:
+        lim = 1 << (s + 5)
+        u = lim if u > lim else (-lim if u < -lim else u)
+    return (u * m + (1 << (s - 1))) >> s
 
 
-class Reader:
-    def __init__(self, buf):
-        self.buf = buf
-        self.o = 0
+def new_array(code, n):
+    """A zeroed array of n items allocated once at its exact size (MicroPython fills it from a range, which
+    makes no temporary; CPython from bytes)."""
+    if _MPY:
+        return array(code, range(n))
+    return array(code, bytes(_SIZE[code] * n))
+
+
+def _blocks(n):
+    """Heap bytes of an allocation of n bytes on a 32-bit board: whole GC blocks of 16 bytes."""
+    return (n + 15) // 16 * 16
+
+
+def _arr(code, n):
+    """Heap bytes of an array of n items on a 32-bit board: the object (one block) and its items."""
+    return 16 + (_blocks(_SIZE[code] * n) if n else 0)
+
+
+def file_bytes(name_len, n_anchors, d, h, head, c, lut_n):
+    """The size an artifact with these header fields has (docs/model-format.md)."""
+    n = 4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2
+    n += 8 * d + 2 * h * d + 4 * h + 2 * h + h + 2 + 2 * lut_n + 2 * c * h + 4 * c
+    n += 8 * c if head == HEAD_POSITION else 3 * c + 16 + 4 * c
+    return n + 12 + 4
+
+
+# The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
+# table and the floor_dbm float, per (head, fast). Measured on the 32-bit unix port; tests/test_model_heap.py
+# holds resident_bytes to measurement.
+_FIXED = {
+    (HEAD_POSITION, False): 192,
+    (HEAD_POSITION, True): 192,
+    (HEAD_CELLS, False): 224,
+    (HEAD_CELLS, True): 272,
+}
+
+
+def _floats(n):
+    """Heap bytes of a list of n boxed floats on a 32-bit board."""
+    return 16 + _blocks(4 * n) + 16 * n
+
+
+def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True):
+    """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
+    and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
+    fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header())."""
+    n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
+    n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
+    n += _arr("h", lut_n) + _arr("b", 2 * c * h) + _arr("i", c) + _arr("f", 3)
+    if head == HEAD_POSITION:
+        n += 2 * _floats(c)
+    else:
+        n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c)
+    if fast:
+        n += _arr("h", d) + _arr("h", h) + _arr("i", 2 * c)
+        if head == HEAD_CELLS:
+            n += _arr("i", 5) + _arr("i", c)
+    return n
+
+
+def header(data):
+    """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len), for
+    resident_bytes; ValueError as Model gives for a damaged one."""
+    m = Model(data)
+    return {
+        "d": m.d,
+        "h": m.h,
+        "head": m.head,
+        "c": m.c,
+        "lut_n": len(m.lut),
+        "n_anchors": len(m.anchor_ids),
+        "name_len": len(m.feature_set),
+    }
+
+
+def _list(seq):
+    """A list of seq's items allocated at its exact length (list(seq) may leave room to grow)."""
+    out = [0] * len(seq)
+    for i in range(len(seq)):
+        out[i] = seq[i]
+    return out
+
+
+def _check_requant(m, s):
+    for i in range(len(m)):
+        if m[i] >= M_LIMIT or s[i] < 1 or s[i] > 30:
+            raise ValueError("model artifact has a rescaling out of range")
+
+
+class _Source:
+    """An artifact read from a stream, the running CRC-32 updated with every byte."""
+
+    def __init__(self, f, size):
+        self.f = f
+        self.size = size
+        self.got = 0
+        self.crc = 0
 
     def take(self, fmt):
-        v = struct.unpack_from(fmt, self.buf, self.o)
-        self.o += struct.calcsize(fmt)
-        return v
+        n = struct.calcsize(fmt)
+        b = self.f.read(n)
+        if len(b) != n:
+            raise ValueError("model artifact is corrupt or truncated (it ends early)")
+        self.got += n
+        self.crc = crc32(b, self.crc)
+        return struct.unpack(fmt, b)
 
     def one(self, fmt):
         return self.take(fmt)[0]
 
     def array(self, code, n):
-        """n little-endian values as a compact array (one byte per int8 on the board, not a list of objects).
-
-        array(code, bytes) copies the raw bytes in both interpreters; both the ESP32 and the host are
-        little-endian."""
-        size = {"b": 1, "B": 1, "h": 2, "i": 4, "f": 4}[code]
-        end = self.o + size * n
-        v = array(code, bytes(self.buf[self.o : end]))
-        self.o = end
-        return v
+        """n little-endian values read straight into a new array (both the ESP32 and the host are
+        little-endian), the array allocated once at its exact size."""
+        a = new_array(code, n)
+        if n:
+            k = self.f.readinto(a)
+            if k != _SIZE[code] * n:
+                raise ValueError("model artifact is corrupt or truncated (it ends early)")
+            self.got += k
+            self.crc = crc32(a, self.crc)
+        return a
 
 
 class Model:
-    """A parsed artifact: see docs/model-format.md for the fields."""
+    """A parsed artifact: see docs/model-format.md for the fields.
 
-    def __init__(self, buf):
-        if len(buf) < 12 or bytes(buf[:4]) != MAGIC:
+    Model(data) parses bytes; Model(None, stream, size) reads size bytes from a file object (mlpq.load)."""
+
+    def __init__(self, buf=None, stream=None, size=None):
+        if buf is not None:
+            from io import BytesIO
+
+            stream, size = BytesIO(buf), len(buf)
+        self._read(_Source(stream, size))
+        self.prepare()
+
+    def prepare(self):
+        """Allocate what inference needs beyond the weights (FastModel's buffers); nothing here."""
+
+    def _read(self, r):
+        size = r.size
+        if size < 12 or bytes(r.f.read(4)) != MAGIC:
             raise ValueError("not a magfuse model artifact (bad magic)")
-        (stored,) = struct.unpack_from("<I", buf, len(buf) - 4)
-        if crc32(memoryview(buf)[:-4]) & 0xFFFFFFFF != stored:
-            raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
-        r = Reader(buf)
-        r.o = 4
+        r.got, r.crc = 4, crc32(MAGIC)
         self.version = r.one("<B")
         if self.version != VERSION:
             raise ValueError(
@@ -77,32 +215,61 @@ class Model:
         n = r.one("<B")
         self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
         na = r.one("<B")
-        self.anchor_ids = list(r.array("B", na))
+        self.anchor_ids = _list(r.take("<" + str(na) + "B"))
         self.floor_dbm = r.one("<f")
         d, h, head, c = r.take("<BHBH")
         if head not in (HEAD_POSITION, HEAD_CELLS) or c < 2 or (head == HEAD_POSITION and c != 2):
             raise ValueError("model artifact has an unknown output head " + str(head) + " with " + str(c))
         self.d, self.h, self.head, self.c = d, h, head, c
-        self.in_a = r.array("f", d)
-        self.in_c = r.array("f", d)
+        # Before any weight is allocated: the header must describe this many bytes (a damaged header would
+        # otherwise ask for arrays the heap cannot hold). The table's length comes later; 2 is its least.
+        if file_bytes(n, na, d, h, head, c, 2) > size:
+            raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 2)))
+        # q = round(clamp(in_a * x + in_c, -Q_IN, Q_IN)), ties to even. As lists of floats, not arrays: an
+        # array's item is boxed anew at each read (a heap allocation on the board), a list's is not.
+        self.in_a = _list(r.array("f", d))
+        self.in_c = _list(r.array("f", d))
         # Each layer's two weight planes as one array: the hi rows, then the lo rows (the fast path's layout).
         self.w1 = r.array("b", 2 * h * d)
         self.b1 = r.array("i", h)
-        self.r1 = r.array("f", h)
-        self.r1_lo = array("f", [v / 128 for v in self.r1])  # exact: a power of two
+        self.m1 = r.array("H", h)
+        self.s1 = r.array("B", h)
         lut_n = r.one("<H")
-        if lut_n < 2:
+        if lut_n < 2 or lut_n > LUT_MAX_N:
             raise ValueError("model artifact has a tanh table of " + str(lut_n) + " entries")
+        want = file_bytes(n, na, d, h, head, c, lut_n)
+        if want > size:
+            raise ValueError(self._short(size, want))
+        if want < size:
+            raise ValueError("model artifact has " + str(size - want) + " unexpected bytes")
         self.lut = r.array("h", lut_n)
         self.w2 = r.array("b", 2 * c * h)
         self.b2 = r.array("i", c)
-        self.r2 = r.array("f", c)
-        self.r2_lo = array("f", [v / 128 for v in self.r2])
-        self.c2 = r.array("f", c)
-        self.centroids = r.array("f", 2 * c if head == HEAD_CELLS else 0)
+        if head == HEAD_POSITION:
+            self.r2 = _list(r.array("f", c))
+            self.c2 = _list(r.array("f", c))
+        else:
+            self.m2 = r.array("H", c)
+            self.s2 = r.array("B", c)
+            self.grid = _list(r.array("f", 4))  # x0, y0, kx, ky: centroid o is (x0 + kx cx_o, y0 + ky cy_o)
+            self.centroids = r.array("h", 2 * c)
         self.cov = r.array("f", 3)
-        if r.o != len(buf) - 4:
-            raise ValueError("model artifact has " + str(len(buf) - 4 - r.o) + " unexpected bytes")
+        crc = r.crc & 0xFFFFFFFF
+        if r.one("<I") != crc:
+            raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
+        _check_requant(self.m1, self.s1)
+        if head == HEAD_CELLS:
+            _check_requant(self.m2, self.s2)
+
+    @staticmethod
+    def _short(size, want):
+        return (
+            "model artifact is corrupt or truncated ("
+            + str(size)
+            + " bytes, its header needs "
+            + str(want)
+            + ")"
+        )
 
     def check(self, anchor_ids, has_mag):
         """Refuse a model the board cannot feed: other anchors, or a magnetic feature set without a sensor."""
@@ -118,15 +285,15 @@ class Model:
         q = []
         for i in range(self.d):
             z = self.in_a[i] * vec[i] + self.in_c[i]
-            z = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
-            q.append(_round(z * Q_IN))
+            q.append(Q_IN if z >= Q_IN else (-Q_IN if z <= -Q_IN else round(z)))
         return q
 
     def hidden(self, q):
         """int16 inputs -> int16 tanh activations of the hidden layer.
 
-        Neuron j's table index t is in 1/256 entries; the activation interpolates linearly between the two
-        entries around it, with odd symmetry for negative t, and saturates at the table's end."""
+        Neuron j's table index t = requant(hi + lo >> 7) is in 1/256 entries; the activation interpolates
+        linearly between the two entries around it, with odd symmetry for negative t, and saturates at the
+        table's end."""
         d, w, lut = self.d, self.w1, self.lut
         lo = self.h * d  # where the lo plane starts
         top = len(lut) - 1
@@ -138,7 +305,7 @@ class Model:
             for i in range(d):
                 s_hi += w[base + i] * q[i]
                 s_lo += w[lo + base + i] * q[i]
-            t = _round(s_hi * self.r1[j] + s_lo * self.r1_lo[j])
+            t = requant(s_hi + (s_lo >> 7), self.m1[j], self.s1[j])
             neg = t < 0
             if neg:
                 t = -t
@@ -163,32 +330,56 @@ class Model:
             acc[o] += s
         return acc
 
-    def values(self, acc):
-        """The C outputs: each one's hi and lo accumulators scaled, plus its offset (x, y in metres for the
-        position head, logits for the cells head)."""
-        r, r_lo, off, c = self.r2, self.r2_lo, self.c2, self.c
-        return [acc[o] * r[o] + acc[c + o] * r_lo[o] + off[o] for o in range(c)]
+    def softmax_sums(self, acc):
+        """The cells head in integers: (sw, sx_hi, sx_lo, sy_hi, sy_lo), the softmax weights' sum and the
+        weighted centroid sums split at 2^16 (so each fits an int32 on the board)."""
+        c = self.c
+        logit = [requant(acc[o] + (acc[c + o] >> 7), self.m2[o], self.s2[o]) for o in range(c)]
+        top = max(logit)
+        cen = self.centroids
+        sw = sxh = sxl = syh = syl = 0
+        for o in range(c):
+            dd = top - logit[o]
+            n = dd >> LOGIT_BITS
+            if n > 15:
+                continue
+            p = ((EXP2_HI[(dd >> 5) & 31] * EXP2_LO[dd & 31] + 16384) >> 15) >> n
+            sw += p
+            v = p * cen[2 * o]
+            sxh += v >> 16
+            sxl += v & 0xFFFF
+            v = p * cen[2 * o + 1]
+            syh += v >> 16
+            syl += v & 0xFFFF
+        return sw, sxh, sxl, syh, syl
 
     def position(self, acc):
         """(x, y) in metres: the two outputs, or the cells' centroids weighted by the softmax of the logits."""
-        v = self.values(acc)
+        c = self.c
         if self.head == HEAD_POSITION:
-            return v[0], v[1]
-        top = max(v)
-        cen = self.centroids
-        sw = sx = sy = 0.0
-        for o in range(self.c):
-            p = exp(v[o] - top)
-            sw += p
-            sx += p * cen[2 * o]
-            sy += p * cen[2 * o + 1]
-        return sx / sw, sy / sw
+            r, off = self.r2, self.c2
+            return (acc[0] + (acc[c] >> 7)) * r[0] + off[0], (acc[1] + (acc[c + 1] >> 7)) * r[1] + off[1]
+        return self.centre(self.softmax_sums(acc))
+
+    def centre(self, s):
+        """(x, y) from softmax_sums' five integers: a constant few float operations."""
+        g = self.grid
+        return (
+            g[0] + g[2] * (s[1] * 65536.0 + s[2]) / s[0],
+            g[1] + g[3] * (s[3] * 65536.0 + s[4]) / s[0],
+        )
 
     def predict(self, vec):
         """(x, y) in metres for one raw feature vector."""
         return self.position(self.outputs(self.hidden(self.quantize(vec))))
 
 
-def load(path):
+def load(path, cls=None):
+    """The model of class cls (default Model; the node passes mlpq_fast.FastModel) read from the file at path
+    in blocks, never holding the whole artifact in RAM. ValueError for a refused artifact; MemoryError when
+    the heap cannot hold it; OSError when the file cannot be read."""
+    import os
+
+    size = os.stat(path)[6]
     with open(path, "rb") as f:
-        return Model(f.read())
+        return (cls or Model)(None, f, size)

@@ -1,19 +1,23 @@
-"""The int8 model's fast path: the dot products in viper, the rest as in mlpq (MicroPython only).
+"""The int8 model's fast path: the integer work in viper over preallocated buffers (MicroPython only).
 
-    model = mlpq_fast.FastModel(open("model.mfq", "rb").read())   # same results as mlpq.Model, faster
+    model = mlpq.load("model.mfq", mlpq_fast.FastModel)   # same results as mlpq.Model, faster
+    model = mlpq_fast.FastModel(data)                     # or from bytes
 
-Viper reads ptr8/ptr16 unsigned, so signs are restored by hand (portable across the ESP32's 32-bit and the
-unix port's 64-bit words). tools/bench_infer.py measures it against the plain path.
+Bit for bit what mlpq.Model computes. An inference allocates only the few boxed floats of the D input
+scalings and the final x, y (and the returned tuple): the dot products, the requant, the tanh table and
+the cells head's softmax and centroid sums run in viper on the arrays prepare() allocates once.
+Viper reads ptr8/ptr16/ptr32 unsigned on the 64-bit unix port, so signs are restored by hand (int32
+values as two 16-bit halves); every product stays inside an int32, as the ESP32's viper ints are 32 bits.
+tools/bench_infer.py measures it against the plain path.
 """
 
-from array import array
-
+# ruff: noqa: F821 - viper pointer types (ptr8, ptr16, ptr32) are names only the viper compiler knows
 import micropython
 import mlpq
 
 
 @micropython.viper
-def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):  # noqa: F821 - viper pointer types
+def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):
     """acc[j] += sum_i w[j * n_in + i] * q[i] for every output j: int8 x int16 into int32."""
     j = 0
     while j < n_out:
@@ -34,54 +38,165 @@ def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):  # noqa: F821 
 
 
 @micropython.viper
-def _tanh(t: ptr16, lut: ptr16, top: int, out: ptr16, n: int):  # noqa: F821 - viper pointer types
-    """out[j] = the table's tanh at index t[j] / 256, t an int32 array (as mlpq.Model.hidden, in viper)."""
+def _hidden(
+    w: ptr8, q: ptr16, d: int, h: int, b1: ptr16, m1: ptr16, s1: ptr8, lut: ptr16, n_lut: int, out: ptr16
+):
+    """mlpq.Model.hidden: both planes' dot products, the bias, requant and the tanh table, into out."""
+    top = n_lut - 1
+    lo = h * d
     j = 0
-    while j < n:
-        hi = int(t[2 * j + 1])  # the int32 as two little-endian halves: a portable sign
-        if hi > 32767:
-            hi -= 65536
-        v = hi * 65536 + int(t[2 * j])
-        neg = v < 0
+    while j < h:
+        bh = int(b1[2 * j + 1])
+        if bh > 32767:
+            bh -= 65536
+        s_hi = (bh << 16) | int(b1[2 * j])
+        s_lo = 0
+        base = j * d
+        i = 0
+        while i < d:
+            qv = int(q[i])
+            if qv > 32767:
+                qv -= 65536
+            wv = int(w[base + i])
+            if wv > 127:
+                wv -= 256
+            s_hi += wv * qv
+            wv = int(w[lo + base + i])
+            if wv > 127:
+                wv -= 256
+            s_lo += wv * qv
+            i += 1
+        u = s_hi + (s_lo >> 7)
+        m = int(m1[j])
+        s = int(s1[j])
+        if s <= 25:  # requant, inline (a viper call per neuron would cost a call each)
+            lim = 1 << (s + 5)
+            if u > lim:
+                u = lim
+            elif u < 0 - lim:
+                u = 0 - lim
+        u1 = u >> 16
+        u0 = u & 0xFFFF
+        if s >= 16:
+            t = (u1 * m + ((u0 * m + (1 << (s - 1))) >> 16)) >> (s - 16)
+        else:
+            t = ((u1 * m) << (16 - s)) + ((u0 * m + (1 << (s - 1))) >> s)
+        neg = t < 0
         if neg:
-            v = 0 - v
-        k = v >> 8
+            t = 0 - t
+        k = t >> 8
         if k >= top:
             a = int(lut[top])
         else:
             a = int(lut[k])
-            a += ((int(lut[k + 1]) - a) * (v & 255) + 128) >> 8
+            a += ((int(lut[k + 1]) - a) * (t & 255) + 128) >> 8
         out[j] = 0 - a if neg else a
         j += 1
 
 
+@micropython.viper
+def _softmax(
+    acc: ptr16, c: int, m2: ptr16, s2: ptr8, logit: ptr32, cen: ptr16, ehi: ptr16, elo: ptr16, res: ptr32
+):
+    """mlpq.Model.softmax_sums: logits by requant (kept in logit, C int32), their maximum, the base-2
+    exponent of each one's distance from it from the two tables, and the five sums into res."""
+    top = 0
+    o = 0
+    while o < c:
+        hi = int(acc[2 * o + 1])
+        if hi > 32767:
+            hi -= 65536
+        ah = (hi << 16) | int(acc[2 * o])
+        hi = int(acc[2 * (c + o) + 1])
+        if hi > 32767:
+            hi -= 65536
+        al = (hi << 16) | int(acc[2 * (c + o)])
+        u = ah + (al >> 7)
+        m = int(m2[o])
+        s = int(s2[o])
+        if s <= 25:
+            lim = 1 << (s + 5)
+            if u > lim:
+                u = lim
+            elif u < 0 - lim:
+                u = 0 - lim
+        u1 = u >> 16
+        u0 = u & 0xFFFF
+        if s >= 16:
+            v = (u1 * m + ((u0 * m + (1 << (s - 1))) >> 16)) >> (s - 16)
+        else:
+            v = ((u1 * m) << (16 - s)) + ((u0 * m + (1 << (s - 1))) >> s)
+        logit[o] = v
+        if o == 0 or v > top:
+            top = v
+        o += 1
+    lg = ptr16(logit)
+    sw = 0
+    sxh = 0
+    sxl = 0
+    syh = 0
+    syl = 0
+    o = 0
+    while o < c:
+        hi = int(lg[2 * o + 1])
+        if hi > 32767:
+            hi -= 65536
+        dd = top - ((hi << 16) | int(lg[2 * o]))
+        n = dd >> 10
+        if n <= 15:
+            p = ((int(ehi[(dd >> 5) & 31]) * int(elo[dd & 31]) + 16384) >> 15) >> n
+            sw += p
+            cx = int(cen[2 * o])
+            if cx > 32767:
+                cx -= 65536
+            v = p * cx
+            sxh += v >> 16
+            sxl += v & 0xFFFF
+            cy = int(cen[2 * o + 1])
+            if cy > 32767:
+                cy -= 65536
+            v = p * cy
+            syh += v >> 16
+            syl += v & 0xFFFF
+        o += 1
+    res[0] = sw
+    res[1] = sxh
+    res[2] = sxl
+    res[3] = syh
+    res[4] = syl
+
+
 class FastModel(mlpq.Model):
-    def __init__(self, buf):
-        super().__init__(buf)
-        self._q = array("h", [0] * self.d)
-        self._a = array("h", [0] * self.h)
-        self._acc1 = array("i", [0] * (2 * self.h))  # hi accumulators, then lo
-        self._t = array("i", [0] * self.h)  # table indices in 1/256 entries
-        self._acc2 = array("i", [0] * (2 * self.c))  # C hi accumulators, then C lo: w2's 2C rows
+    def prepare(self):
+        new = mlpq.new_array
+        self._q = new("h", self.d)
+        self._a = new("h", self.h)
+        self._acc2 = new("i", 2 * self.c)  # C hi accumulators, then C lo: w2's 2C rows; then the logits
+        if self.head == mlpq.HEAD_CELLS:
+            self._res = new("i", 5)
+            self._logit = new("i", self.c)
+
+    def quantize(self, vec):
+        q, a, c, lim = self._q, self.in_a, self.in_c, mlpq.Q_IN
+        for i in range(self.d):
+            z = a[i] * vec[i] + c[i]  # two boxed floats per input: the only ones before the output
+            q[i] = lim if z >= lim else (-lim if z <= -lim else round(z))
+        return q
 
     def hidden(self, q):
-        for i in range(self.d):
-            self._q[i] = q[i]
-        h, acc = self.h, self._acc1
-        for j in range(h):
-            acc[j] = self.b1[j]
-            acc[h + j] = 0
-        _layer(self.w1, self._q, self.d, 2 * h, acc)  # pyright: ignore[reportArgumentType]
-        t, r1, r1_lo, rnd = self._t, self.r1, self.r1_lo, mlpq._round
-        for j in range(h):
-            t[j] = rnd(acc[j] * r1[j] + acc[h + j] * r1_lo[j])
-        _tanh(t, self.lut, len(self.lut) - 1, self._a, h)  # pyright: ignore[reportArgumentType]
+        lut = self.lut
+        _hidden(self.w1, q, self.d, self.h, self.b1, self.m1, self.s1, lut, len(lut), self._a)  # pyright: ignore[reportArgumentType]
         return self._a
 
     def outputs(self, a):
-        acc, c = self._acc2, self.c
+        acc, c, b2 = self._acc2, self.c, self.b2
         for o in range(c):
-            acc[o] = self.b2[o]
+            acc[o] = b2[o]
             acc[c + o] = 0
         _layer(self.w2, a, self.h, 2 * c, acc)  # pyright: ignore[reportArgumentType]
         return acc
+
+    def softmax_sums(self, acc):
+        r = self._res
+        _softmax(acc, self.c, self.m2, self.s2, self._logit, self.centroids, mlpq.EXP2_HI, mlpq.EXP2_LO, r)  # pyright: ignore[reportArgumentType]
+        return r

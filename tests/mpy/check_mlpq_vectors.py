@@ -18,9 +18,10 @@ for head in sorted(data):
     for name, m in models:
         for v in data[head]["vectors"]:
             total += 1
-            acc = list(m.outputs(m.hidden(m.quantize(v["x"]))))
-            pos = m.position(acc)
-            if acc != v["acc"] or abs(pos[0] - v["pos"][0]) > 1e-9 or abs(pos[1] - v["pos"][1]) > 1e-9:
+            out = m.outputs(m.hidden(m.quantize(v["x"])))
+            pos = m.position(out)  # the fast path takes its own buffer
+            acc = list(out)
+            if acc != v["acc"] or list(pos) != v["pos"]:  # bit for bit
                 bad += 1
                 print("mismatch", head, name, v["x"], acc, v["acc"])
 print(f"{total - bad} passed, {bad} failed")
