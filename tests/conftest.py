@@ -56,3 +56,37 @@ def run_micropython():
         return subprocess.run(cmd, env=env, capture_output=True, timeout=timeout, cwd=cwd, input=input)
 
     return run
+
+
+MICROPYTHON32_ENV = "MAGFUSE_MICROPYTHON32"
+
+
+def micropython32_binary() -> str | None:
+    """The 32-bit unix port (the ESP32's word size): $MAGFUSE_MICROPYTHON32, else
+    ../shared/tools/micropython32/micropython beside the project; None where absent."""
+    env = os.environ.get(MICROPYTHON32_ENV)
+    path = Path(env) if env else ROOT.parent / "shared" / "tools" / "micropython32" / "micropython"
+    return str(path) if path.is_file() and os.access(path, os.X_OK) else None
+
+
+@pytest.fixture
+def run_micropython32():
+    """As run_micropython, under the 32-bit port; skips where it is absent, except under CI=true (fails:
+    CI must have it)."""
+    binary = micropython32_binary()
+    if binary is None:
+        why = (
+            f"the 32-bit MicroPython unix port is absent (set ${MICROPYTHON32_ENV} or put it at "
+            "../shared/tools/micropython32/micropython)"
+        )
+        if os.environ.get("CI") == "true":
+            pytest.fail(why)
+        pytest.skip(why)
+
+    def run(script: str | Path, *args: str, heapsize: str | None = None, timeout: float = 120):
+        env = dict(os.environ, MICROPYPATH=micropython_path())
+        cmd = [binary] + (["-X", f"heapsize={heapsize}"] if heapsize else [])
+        cmd += [str(script), *args] if isinstance(script, Path) else ["-c", script, *args]
+        return subprocess.run(cmd, env=env, capture_output=True, timeout=timeout)
+
+    return run

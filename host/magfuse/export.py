@@ -3,6 +3,9 @@
     magfuse export --model model.json --format int8 --out model.mfq
     magfuse export --model model.json --format onnx --out model.onnx
 
+The int8 export refuses a model whose loaded form would not fit the board's heap (--board, default
+esp32-generic): board_fit gives the resident heap (mlpq.resident_bytes) and the profile's model budget.
+
 Both take the raw feature vector of magfuse.fw.features.vector (RSSI in anchor order with the floor for
 anchors not heard, then the magnetic part) and include the input scaling and the output de-scaling, so
 their output is metres.
@@ -20,7 +23,7 @@ import numpy as np
 
 from magfuse.atomic import atomic_write
 from magfuse.errors import UserError
-from magfuse.fw import mlpq
+from magfuse.fw import boardprofile, mlpq
 
 LUT_Q = 7  # tanh table step 1/128 (769 int16 entries up to 6), linearly interpolated by the reader
 LUT_MAX = 6.0  # tanh(6) = 0.99998: beyond it the table saturates
@@ -106,6 +109,33 @@ def planes(w: np.ndarray):
     return s, hi.astype(np.int8), lo.astype(np.int8)
 
 
+def requant_params(r: np.ndarray):
+    """Each positive factor r as an integer multiplier and shift, r ~ m / 2^s with m in [2^13, 2^14) (14
+    significant bits) where the shift allows, s in 1..30: mlpq.requant's operands. Returns (m, s)."""
+    r = np.asarray(r, dtype=float)
+    if not (np.all(r > 0) and np.all(np.isfinite(r))):
+        raise UserError("a layer's scale is not a positive number; the model's weights are degenerate")
+    s = np.clip(np.floor(np.log2(mlpq.M_LIMIT / r)), 1, 30).astype(np.int64)
+    m = np.round(r * 2.0**s).astype(np.int64)
+    over = m >= mlpq.M_LIMIT  # rounding up to 2^14: one shift less
+    s[over] -= 1
+    m[over] = np.round(r[over] * 2.0 ** s[over]).astype(np.int64)
+    if (s < 1).any() or (m >= mlpq.M_LIMIT).any():
+        raise UserError(
+            "a layer's scale is too large for the int8 format; the model's weights are degenerate"
+        )
+    return m.astype("<u2"), s.astype("u1")
+
+
+MAX_LAYER_INPUTS = int((2**31 - 1) / (127 * 32767 * (1 + 1 / 128)))  # 511: sums of int8 x int16 in an int32
+
+
+def _accumulators_fit(b: np.ndarray, n_in: int) -> bool:
+    """Whether bias + n_in int8 x int16 products, and hi + lo / 128, stay inside an int32 on the board."""
+    worst = np.abs(b).max(initial=0) + 127 * 32767 * n_in * (1 + 1 / 128)
+    return worst < 2**31 - 1
+
+
 def int8_artifact(m: FloatMLP) -> bytes:
     """Quantise and serialise (docs/model-format.md)."""
     h, d = m.w1.shape
@@ -114,25 +144,25 @@ def int8_artifact(m: FloatMLP) -> bytes:
         raise UserError(
             f"a {d}-input, {h}-hidden, {n_out}-output model is larger than the artifact format holds"
         )
+    if max(d, h) > MAX_LAYER_INPUTS:
+        raise UserError(
+            f"a layer of {max(d, h)} inputs could overflow the board's 32-bit accumulators; "
+            f"the int8 format takes at most {MAX_LAYER_INPUTS}"
+        )
     head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
     a, c = m.input_affine()
-    in_a, in_c = _f32(a / IN_RANGE), _f32(c / IN_RANGE)
+    in_a, in_c = _f32(a / IN_RANGE * mlpq.Q_IN), _f32(c / IN_RANGE * mlpq.Q_IN)
     s1, hi1, lo1 = planes(m.w1)
     unit1 = s1 * IN_RANGE / mlpq.Q_IN  # pre-activation of one hi-plane accumulator step of neuron j
     b1q = np.round(m.b1 / unit1).astype(np.int64)
-    r1 = _f32(unit1 * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
+    m1, sh1 = requant_params(unit1 * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
     lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
         "<i2"
     )
     s2, hi2, lo2 = planes(m.w2)
     unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
     b2q = np.round(m.b2 / unit2).astype(np.int64)
-    if head == mlpq.HEAD_CELLS:
-        r2, c2 = _f32(unit2), _f32(np.zeros(n_out))  # logits: no de-scaling
-    else:
-        ya, yc = m.output_affine()
-        r2, c2 = _f32(ya * unit2), _f32(yc)
-    if np.abs(b1q).max(initial=0) >= 2**31 or np.abs(b2q).max() >= 2**31:
+    if not (_accumulators_fit(b1q, d) and _accumulators_fit(b2q, h)):
         raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
     name = m.feature_set.encode()
     out = bytearray(mlpq.MAGIC)
@@ -140,15 +170,35 @@ def int8_artifact(m: FloatMLP) -> bytes:
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
     out += struct.pack("<fBHBH", m.floor_dbm, d, h, head, n_out)
     out += in_a.tobytes() + in_c.tobytes() + hi1.tobytes() + lo1.tobytes()
-    out += b1q.astype("<i4").tobytes() + r1.tobytes()
+    out += b1q.astype("<i4").tobytes() + m1.tobytes() + sh1.tobytes()
     out += struct.pack("<H", len(lut)) + lut.tobytes()
     out += hi2.tobytes() + lo2.tobytes() + b2q.astype("<i4").tobytes()
-    out += r2.tobytes() + c2.tobytes()
     if head == mlpq.HEAD_CELLS:
-        out += _f32(m.centroids).tobytes()  # row per cell: x, y
+        # logits in 1/1024 of a base-2 exponent: the integer softmax's unit
+        m2, sh2 = requant_params(unit2 * (1 << mlpq.LOGIT_BITS) / np.log(2))
+        out += m2.tobytes() + sh2.tobytes()
+        cen = np.asarray(m.centroids, dtype=float)
+        lo_, hi_ = cen.min(axis=0), cen.max(axis=0)
+        origin = _f32((lo_ + hi_) / 2)
+        k = _f32(np.where(hi_ > lo_, (hi_ - lo_) / 2 / 32767, 1.0))
+        cq = np.clip(np.round((cen - origin.astype(float)) / k.astype(float)), -32767, 32767)
+        out += _f32([origin[0], origin[1], k[0], k[1]]).tobytes() + cq.astype("<i2").tobytes()  # row per cell
+    else:
+        ya, yc = m.output_affine()
+        out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes()
     out += _f32(m.cov).tobytes()
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
+
+
+def board_fit(artifact: bytes, profile="esp32-generic") -> tuple[int, int]:
+    """(resident heap bytes the loaded model holds on the board's fast path, the board's model budget), by
+    mlpq.resident_bytes from the artifact's header; profile is a boardprofile dict or name. ValueError for
+    an artifact the board would refuse."""
+    from magfuse.fw import boardprofile
+
+    p = boardprofile.get(profile) if isinstance(profile, str) else profile
+    return mlpq.resident_bytes(**mlpq.header(artifact), fast=True), int(p["model_budget_bytes"])
 
 
 def int8_predict(artifact: bytes, x: np.ndarray) -> np.ndarray:
@@ -231,6 +281,12 @@ def register(sub) -> None:
     p.add_argument("--model", required=True, type=Path, help="a bundle written by magfuse train")
     p.add_argument("--format", required=True, choices=("int8", "onnx"))
     p.add_argument("--out", required=True, type=Path)
+    p.add_argument(
+        "--board",
+        default=boardprofile.DEFAULT,
+        choices=sorted(boardprofile.PROFILES),
+        help=f"the board the int8 model must fit (default {boardprofile.DEFAULT})",
+    )
     p.set_defaults(func=_export)
 
 
@@ -248,13 +304,21 @@ def _export(args) -> int:
                 f"the int8 artifact would be {len(data)} bytes and a board accepts at most {mlpq.MAX_BYTES}; "
                 "train a smaller model (fewer hidden neurons, or fewer cells) or export ONNX for a host"
             )
+        resident, budget = board_fit(data, args.board)
+        if resident > budget:
+            raise UserError(
+                f"the model would hold {resident} bytes of heap on {args.board} and its model budget is "
+                f"{budget} bytes; train a smaller model (fewer hidden neurons, or fewer cells)"
+            )
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:
         f.write(data)
     h, d = fm.w1.shape
     head = "2 outputs" if fm.centroids is None else f"softmax over {len(fm.centroids)} cells"
+    fit = f", {resident} of {budget} bytes of {args.board}'s model heap" if args.format == "int8" else ""
     print(
         f"wrote {args.out}: {args.format}, {d} inputs ({fm.feature_set}), {h} hidden, {head}, {len(data)} bytes"
+        + fit
     )
     return 0

@@ -1,0 +1,97 @@
+"""The heap a loaded model holds on a 32-bit board: mlpq.resident_bytes against the 32-bit unix port.
+
+Artifacts of both heads and several sizes are loaded with mlpq.load (plain Model and FastModel) under the
+32-bit port at the board profile's heap; gc.mem_alloc() after gc.collect() before and after the load is the
+resident heap. Tolerance: the formula may over-predict by at most 64 bytes (on the node the feature-set
+string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
+(what the load allocates beyond the model, collector off, stays under 3 KB for a 30 KB artifact), and an
+inference on the fast path allocates a constant few hundred bytes whatever the hidden and cell counts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from magfuse.export import FloatMLP, board_fit, int8_artifact
+from magfuse.fw import boardprofile, mlpq
+
+TOLERANCE = 64  # bytes the formula may over-predict
+SIZES = [  # d, h, cells (0: the position head), anchors
+    (5, 8, 0, 5),
+    (8, 30, 0, 8),
+    (8, 100, 0, 5),
+    (3, 1, 0, 3),
+    (8, 20, 40, 5),
+    (8, 40, 150, 8),
+    (11, 100, 150, 8),
+    (6, 13, 7, 3),
+]
+
+
+def _artifact(seed, d, h, cells, na):
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 10, (50, d))
+    w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
+    ids = list(range(1, na + 1))
+    if cells:
+        one = np.ones(2)
+        w2, b2, cent = (
+            rng.normal(0, 1.5, (cells, h)),
+            rng.normal(0, 0.5, cells),
+            rng.uniform(0, 9, (cells, 2)),
+        )
+        m = FloatMLP(
+            "rssi+bxbybz", ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, -one, one, np.zeros(3), cent
+        )
+    else:
+        w2, b2 = rng.normal(0, 0.2, (2, h)), rng.normal(0, 0.1, 2)
+        m = FloatMLP(
+            "rssi", ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, np.zeros(2), np.ones(2), np.zeros(3)
+        )
+    return int8_artifact(m)
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("heap")
+    paths = []
+    for i, size in enumerate(SIZES):
+        p = tmp / f"m{i}.mfq"
+        p.write_bytes(_artifact(i, *size))
+        paths.append(p)
+    return paths
+
+
+def test_the_formula_holds_to_the_32_bit_port(artifacts, run_micropython32):
+    heap = boardprofile.get()["heap_bytes"]
+    proc = run_micropython32(
+        ROOT / "tests" / "mpy" / "model_heap.py", *map(str, artifacts), heapsize=str(heap)
+    )
+    assert proc.returncode == 0, proc.stdout.decode() + proc.stderr.decode()
+    rows = [line.split() for line in proc.stdout.decode().splitlines()]
+    assert len(rows) == 2 * len(artifacts)
+    per_inference = {}
+    for path, kind, resident, peak, per, *hd in rows:
+        d, h, head, c, lut_n, na, name_len = map(int, hd)
+        fast = kind == "fast"
+        want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast)
+        assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
+        assert int(peak) - int(resident) < 3072, (path, kind, peak, resident)  # no copy of the artifact
+        if fast:
+            assert int(per) <= 32 * d + 256, (path, per)
+            per_inference.setdefault((head, d), set()).add(int(per))
+            data = open(path, "rb").read()
+            assert board_fit(data)[0] == want
+    # the same inputs, any hidden or cell count: the same allocation per inference
+    assert len(per_inference[(0, 8)]) == len(per_inference[(1, 8)]) == 1, per_inference
+
+
+def test_board_fit_gives_the_profile_budget():
+    art = _artifact(0, 8, 100, 150, 8)
+    resident, budget = board_fit(art, "esp32-generic")
+    p = boardprofile.get("esp32-generic")
+    assert budget == p["heap_bytes"] - p["firmware_heap_bytes"] - p["reserve_bytes"]
+    assert resident == mlpq.resident_bytes(**mlpq.header(art))
+    assert resident > budget  # 100 hidden x 150 cells (the old demo model's size) does not fit
