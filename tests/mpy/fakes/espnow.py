@@ -1,6 +1,5 @@
 """Import-test stand-in for the ESP32 `espnow` module: one scripted beacon, peers_table as documented."""
 
-
 MAX_DATA_LEN = 1470
 
 
