@@ -58,8 +58,9 @@ class Board:
         self._us = 0  # board time since boot, microseconds, unwrapped
         self._mark = time.ticks_us()
         self.mac = unhexlify(self._ask("MAC " + str(cfg["id"])).split()[1])
-        self.i2c = FakeI2C()
-        self.chip = self.i2c.attach(HMC5883LModel(source=self._mag, clock_ms=self._ms))
+        bus = FakeI2C()
+        self.chip = bus.attach(HMC5883LModel(source=self._mag, clock_ms=self._ms))
+        self.i2c = _TimedI2C(self, bus, cfg["i2c"]["freq"])
         self.link = SimUart(self)
         self.robot_uart = _RobotUart(self)
 
@@ -88,8 +89,14 @@ class Board:
         return t
 
     def ticks_diff(self, a, b):
-        half = self._period >> 1
-        return ((a - b + half) % self._period) - half
+        p = self._period
+        if not (0 <= a < p and 0 <= b < p):
+            # A tick the board never returns (one added to with + instead of ticks_add): time.ticks_diff
+            # on the board gives garbage for it (a 32-bit port prints -67878376 for ticks_diff(2**30 + 5,
+            # 0)); so does this, a large negative value, so a deadline computed that way misbehaves here too.
+            return -(p >> 4)
+        half = p >> 1
+        return ((a - b + half) % p) - half
 
     def ticks_add(self, t, delta):
         return (t + delta) % self._period
@@ -245,12 +252,62 @@ class SimUart:
         b._leave()
 
 
+class _TimedI2C:
+    """The I2C bus: the register model's own work is not the board's; the bus time is (9 bits a byte,
+    address and register bytes included, at the configured clock)."""
+
+    def __init__(self, board, bus, freq):
+        self._b = board
+        self._bus = bus
+        self._bit_us = 1000000 / freq
+
+    def _timed(self, nbytes, fn, *args):
+        b = self._b
+        b._enter()
+        try:
+            return fn(*args)
+        finally:
+            b._us += int((nbytes + 2) * 9 * self._bit_us)
+            b._leave()
+
+    def readfrom_mem(self, addr, reg, n, *args):
+        return self._timed(n, self._bus.readfrom_mem, addr, reg, n, *args)
+
+    def readfrom_mem_into(self, addr, reg, buf, *args):
+        return self._timed(len(buf), self._bus.readfrom_mem_into, addr, reg, buf, *args)
+
+    def writeto_mem(self, addr, reg, buf, *args):
+        return self._timed(len(buf), self._bus.writeto_mem, addr, reg, buf, *args)
+
+    def readfrom(self, addr, n, *args):
+        return self._timed(n, self._bus.readfrom, addr, n, *args)
+
+    def readfrom_into(self, addr, buf, *args):
+        return self._timed(len(buf), self._bus.readfrom_into, addr, buf, *args)
+
+    def writeto(self, addr, buf, *args):
+        return self._timed(len(buf), self._bus.writeto, addr, buf, *args)
+
+    def __getattr__(self, name):  # anything else of the fake bus (attach, the chip models)
+        return getattr(self._bus, name)
+
+    def scan(self):
+        return self._timed(0, self._bus.scan)
+
+
 class _RobotUart:
-    """The robot's UART: lines go to the world server, which keeps them for the robot's side to read."""
+    """The robot's UART: lines go to the world server, which keeps them for the robot's side to read.
+    A write takes the line's time for what the 128-byte FIFO does not take at once."""
 
     def __init__(self, board):
         self._board = board
+        self._byte_us = 10 * 1000000 // board.cfg["robot_uart"]["baud"]
 
     def write(self, buf):
-        self._board._ask("RUART " + bytes(buf).decode().strip())
+        b = self._board
+        b._enter()
+        b._ask("RUART " + bytes(buf).decode().strip())
+        if len(buf) > _TX_FIFO:
+            b._us += (len(buf) - _TX_FIFO) * self._byte_us
+        b._leave()
         return len(buf)

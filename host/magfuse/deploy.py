@@ -46,13 +46,16 @@ def chunk_size(profile: dict) -> int:
 
 def upload_model(
     link: BoardLink, data: bytes, timeout_s: float = 10.0, board: str = boardprofile.DEFAULT, chunk=None
-) -> None:
+) -> dict:
     """Send an artifact in chunks the board's UART can hold, one at a time (each acked before the next);
-    MODEL_COMMIT is answered with ACK or ERROR. `chunk` overrides the size (tests only)."""
+    MODEL_COMMIT is answered with ACK or ERROR. A chunk not acked within RESEND_S is sent again (TRIES in
+    all). `chunk` overrides the size (tests only). Returns {"chunks", "resent", "chunk_bytes"}."""
     size = chunk or chunk_size(boardprofile.get(board))
+    stats = {"chunks": 0, "resent": 0, "chunk_bytes": size}
 
     def ask(msg, resend: bool):
-        for _ in range(TRIES if resend else 1):
+        for attempt in range(TRIES if resend else 1):
+            stats["resent"] += attempt > 0
             ref = link.send(wire.COMMAND, msg)
             for mtype, _seq, reply in link.messages(RESEND_S if resend else timeout_s):
                 if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
@@ -69,7 +72,9 @@ def upload_model(
     ask(command(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data) & 0xFFFFFFFF}), False)
     for off in range(0, len(data), size):
         ask(command(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + size]}), True)
+        stats["chunks"] += 1
     ask(command(wirepos.CMD_MODEL_COMMIT, {}), False)
+    return stats
 
 
 def position_mode(link: BoardLink, rate_hz: float, text: bool = True, fingerprints: bool = False) -> None:

@@ -1,0 +1,182 @@
+"""The simulated board is no kinder than an ESP32_GENERIC (docs/board-profiles.md).
+
+Each test runs the real firmware on a simulated board (the 32-bit unix port at the board's heap where that
+port is found) and checks a limit a real board has: the ESP-NOW receive ring that keeps old beacons, the
+2**30 ms ticks wrap, the 256-byte UART receive buffer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magfuse.collect import collect
+from magfuse.deploy import chunk_size, position_mode, positions, upload_model
+from magfuse.evaluate import Dataset
+from magfuse.export import FloatMLP, int8_artifact
+from magfuse.features import MinMax
+from magfuse.fw import boardprofile, wire
+from magfuse.link import BoardLink
+from magfuse.models import mlp
+from magfuse.plan import grid_plan, write_plan
+from magfuse.sim import World, load_scenario
+from magfuse.sim.boardsim import RobotClient, SimBoard
+
+PERIOD = boardprofile.get()["ticks_period_ms"]
+
+
+@pytest.fixture(scope="module")
+def lm_artifact():
+    """A small RSSI-only position model of the room (the paper's network)."""
+    d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
+    x = d.features("rssi")
+    sc = MinMax.fit(x)
+    m = mlp.LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
+    return int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2]))
+
+
+# ------------------------------------------------------------------------------------- ESP-NOW ring
+
+
+def test_the_profile_derives_the_espnow_ring_from_the_drivers_rule():
+    p = boardprofile.get("esp32-generic")
+    assert p["espnow_rxbuf_bytes"] == 2 * (13 + 1470)
+    # recv_cb drops a packet when header + MAC + message >= the free space: 21-byte beacons, 141 fit.
+    assert boardprofile.espnow_capacity(p["espnow_rxbuf_bytes"]) == 141
+    assert boardprofile.espnow_capacity(42) == 1 and boardprofile.espnow_capacity(43) == 2
+    with pytest.raises(ValueError, match="unknown board profile 'esp8266'"):
+        boardprofile.get("esp8266")
+
+
+def _survey(tmp_path, env):
+    scn = load_scenario("lab")
+    points = grid_plan(scn)[::150][:6]  # six points a metre or more apart
+    plan = tmp_path / "plan.csv"
+    write_plan(plan, points)
+    with SimBoard(scn, seed=0, env=env) as board:
+        collect(board.port, plan, tmp_path / "s.sqlite", "lab", board.robot_url, scenario=scn)
+        srv = board.server
+        return srv.stale_delivered, srv.delivered, srv.rx_dropped, srv.drained
+
+
+def test_every_surveyed_beacon_was_heard_after_its_sample_command(tmp_path):
+    stale, delivered, dropped, drained = _survey(tmp_path, {})
+    assert delivered >= 6 * 5 * 10
+    assert stale == 0
+    # The node idled between points with its ring full: the drain at each SAMPLE threw those beacons away.
+    assert drained > 0 and dropped > 0
+
+
+def test_without_the_drain_a_survey_reads_the_previous_points_beacons(tmp_path):
+    stale, delivered, _, drained = _survey(tmp_path, {"MAGFUSE_SIM_NO_DRAIN": "1"})
+    assert drained == 0
+    assert stale > 100  # most of each point's first beacons were heard where the robot stood before
+
+
+# ------------------------------------------------------------------------------------------ ticks
+
+
+def test_the_simulated_clock_starts_five_minutes_before_the_wrap_by_default(lm_artifact):
+    with SimBoard("room", seed=1) as board:
+        RobotClient(board.robot_url).move(2.0, 1.8)
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, lm_artifact)
+            position_mode(link, 5.0)
+            t = next(positions(link, 5.0))["t_ms"]
+            position_mode(link, 0)
+    assert PERIOD - 300_000 <= t < PERIOD - 290_000
+
+
+def _rate(times_ms: np.ndarray) -> float:
+    return (len(times_ms) - 1) / (times_ms[-1] - times_ms[0]) * 1000.0
+
+
+def test_an_anchor_keeps_its_beacon_rate_across_the_ticks_wrap():
+    start = PERIOD - 3000  # the wrap comes 3 s of board time after boot
+    with SimBoard("room", seed=0, role="anchor", ticks_start_ms=start) as board:
+        srv = board.server
+        import time
+
+        deadline = time.monotonic() + 60
+        while (not srv.send_ms or srv.send_ms[-1] < 7000) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sent = np.array(srv.send_ms, dtype=float)
+    wrap = PERIOD - start  # board ms since boot at which ticks_ms() wraps
+    before = sent[(sent > 500) & (sent < wrap)]
+    after = sent[(sent > wrap) & (sent < wrap + 4000)]
+    hz = boardprofile.get()  # noqa: F841 - the rate is the board config's, 50 Hz by default
+    assert len(before) > 100 and len(after) > 100
+    assert _rate(before) == pytest.approx(50.0, rel=0.01)
+    assert _rate(after) == pytest.approx(50.0, rel=0.01)
+
+
+def test_a_positioning_node_keeps_its_fix_rate_across_the_ticks_wrap(lm_artifact):
+    start = PERIOD - 20_000
+    with SimBoard("room", seed=1, ticks_start_ms=start) as board:
+        RobotClient(board.robot_url).move(2.0, 1.8)
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, lm_artifact)
+            position_mode(link, 10.0)
+            ts = []
+            for p in positions(link, 10.0):
+                ts.append(p["t_ms"])
+                if len(ts) > 1 and ts[-1] < ts[-2] and len(ts) > 100 + ts.index(ts[-1]):
+                    break
+                if len(ts) >= 600:
+                    break
+            position_mode(link, 0)
+    t = np.array(ts, dtype=np.int64)
+    wrapped = np.flatnonzero(np.diff(t) < 0)
+    assert len(wrapped) == 1, "the fixes did not run across the wrap"
+    unwrapped = t + np.where(np.arange(len(t)) > wrapped[0], PERIOD, 0)
+    k = wrapped[0] + 1
+    before, after = unwrapped[5:k], unwrapped[k : k + 100]
+    assert len(before) > 50 and len(after) > 50
+    assert _rate(before) == pytest.approx(10.0, rel=0.01)
+    assert _rate(after) == pytest.approx(10.0, rel=0.01)
+
+
+# ------------------------------------------------------------------------------------------ UART
+
+
+def test_a_model_chunk_frame_fits_the_uart_receive_buffer():
+    n = chunk_size(boardprofile.get())
+    assert 200 < n < boardprofile.get()["uart_rx_bytes"]
+    from magfuse.fw import wirepos
+
+    data = wirepos.pack_command(wirepos.CMD_MODEL_CHUNK, {"offset": 2**32 - 1, "data": b"\xff" * n})
+    frame = wire.encode(wire.COMMAND, 65535, {"cmd": wirepos.CMD_MODEL_CHUNK, "data": data})
+    assert len(frame) <= boardprofile.get()["uart_rx_bytes"]
+
+
+def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():
+    """A board reads nothing from its UART while it samples: a frame longer than the 256-byte receive buffer
+    sent meanwhile loses its end, so the node never answers it and reports one corrupt frame once the next
+    frame's delimiter arrives."""
+    with SimBoard("room", seed=1) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            link.command(
+                {"cmd": wire.CMD_SAMPLE, "n_samples": 10, "timeout_ms": 3000, "point_seq": 1},
+                wire.ACK,
+                5.0,
+            )
+            # While the node samples (1-3 s of board time), a 262-byte SET_CONFIG arrives.
+            text = '{"samples": 10' + " " * 235 + "}"
+            frame = wire.encode(wire.COMMAND, 0, {"cmd": wire.CMD_SET_CONFIG, "json": text})
+            assert len(frame) > boardprofile.get()["uart_rx_bytes"]
+            bad = link.send(wire.COMMAND, {"cmd": wire.CMD_SET_CONFIG, "json": text})
+            assert any(m[0] == wire.FINGERPRINT for m in link.messages(5.0)), "no FINGERPRINT"
+            link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
+            replies = [(t, m) for t, _s, m in link.messages(2.0) if t in (wire.ACK, wire.ERROR)]
+    assert not any(t == wire.ACK and m["ref_seq"] == bad for t, m in replies)
+    assert [m["code"] for t, m in replies if t == wire.ERROR] == [wire.BAD_FRAME], (replies, link.logs)
+
+
+def test_the_same_command_sent_while_the_node_idles_is_answered():
+    with SimBoard("room", seed=1) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            link.request({"cmd": wire.CMD_SET_CONFIG, "json": '{"samples": 10' + " " * 235 + "}"})
