@@ -73,6 +73,49 @@ def test_without_the_drain_a_survey_reads_the_previous_points_beacons(tmp_path):
     assert stale > 100  # most of each point's first beacons were heard where the robot stood before
 
 
+# ------------------------------------------------------------------------------------------- heap
+
+
+def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_says_what_it_holds(tmp_path):
+    """The simulated hardware layer's own heap fits its allowance, and the booted firmware's (plus the real
+    hardware layer's) fits the profile's firmware_heap_bytes, not far under it."""
+    import os
+    import subprocess
+
+    from conftest import ROOT
+    from magfuse.fw import boardcfg
+    from magfuse.sim import boardsim
+
+    cmd, arch, _ = boardsim.interpreter("auto")
+    if arch != "x86":
+        if os.environ.get("CI") == "true":
+            pytest.fail("the 32-bit MicroPython unix port is absent")
+        pytest.skip("the 32-bit MicroPython unix port is absent: the board's heap cannot be measured")
+    sb = SimBoard("room", seed=1)
+    srv, addr = sb.server.serve()
+    (tmp_path / "board.json").write_text(boardcfg.dumps(boardcfg.validate(sb.board_config())))
+    fw = boardsim.compiled_firmware(arch)
+    env = dict(os.environ, MICROPYPATH=f"{fw / 'lib'}:{fw}", MAGFUSE_SIM=addr)
+    got = {}
+    for mode in ("sim-only", "boot"):
+        p = subprocess.run(
+            [*cmd, str(ROOT / "tests" / "mpy" / "boot_heap.py"), mode],
+            capture_output=True,
+            env=env,
+            cwd=tmp_path,
+            stdin=subprocess.DEVNULL,
+            timeout=60,
+        )
+        assert p.returncode == 0, p.stderr.decode()
+        got[mode] = int(p.stdout.split()[-1])
+    srv.shutdown()
+    srv.server_close()
+    prof = boardprofile.get()
+    assert got["sim-only"] <= boardsim.SIM_HAL_ALLOWANCE_BYTES
+    firmware = got["boot"] - got["sim-only"] + prof["hal_heap_bytes"]
+    assert prof["firmware_heap_bytes"] - 4096 <= firmware <= prof["firmware_heap_bytes"]
+
+
 # ------------------------------------------------------------------------------------------ ticks
 
 

@@ -55,9 +55,15 @@ PROFILES = {
         # the 240 MHz LX6 against a ~4 GHz x86 core, docs/board-profiles.md). The simulated board's clock
         # charges the firmware's own work at this factor, so an inference takes board time.
         "cpu_slowdown": 20,
-        # What the booted mobile firmware holds without a model (modules, buffers, state). PROVISIONAL:
-        # 62 KB until measured on the 32-bit unix port at heap_bytes.
-        "firmware_heap_bytes": 62 * 1024,
+        # What the ESP32 hardware layer holds on the Python heap (hal/esp32.py): the ESP-NOW receive ring
+        # (modespnow.c allocates it with m_new: espnow_rxbuf_bytes), the 1470-byte recvinto buffer, and
+        # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
+        "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
+        # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 63.9 KB
+        # without a hardware layer of its own) plus hal_heap_bytes, rounded up. tests/test_board_limits.py
+        # holds it to the measurement.
+        "firmware_heap_bytes": 70 * 1024,
         # Kept free beside firmware and model: inference transients (a few hundred bytes: the boxed floats
         # of the input scaling and the output), the link's frame and upload chunk buffers (~1-2 KB), a model
         # load's transients (file object, header reads: ~2.5 KB measured) and fragmentation slack (~8 KB:

@@ -19,6 +19,15 @@ MODE_TEXT = 1  # $MFPOS lines on the robot UART
 MODE_FINGERPRINTS = 2  # before each POSITION, the FINGERPRINT of the samples it was computed from
 MAX_CHUNK = 512
 
+TICKS_PERIOD = 1 << 30  # the board's time.ticks_ms() wraps here; POSITION t_ms is such a tick
+
+
+def ticks_diff(a, b):
+    """a - b for two board ticks (POSITION t_ms), across the wrap: as time.ticks_diff on the board."""
+    half = TICKS_PERIOD >> 1
+    return ((a - b + half) % TICKS_PERIOD) - half
+
+
 _POS = "<IIiifffBB"  # seq, t_ms, x_mm, y_mm, cov xx, xy, yy (m^2), flags, anchors missing
 POSITION_SIZE = struct.calcsize(_POS)
 

@@ -421,10 +421,12 @@ class SimBoard:
 
 
 MICROPYTHON32_ENV = "MAGFUSE_MICROPYTHON32"
-# What the simulated hardware layer itself holds on the heap (hal/sim.py, the HMC5883L register model, the
-# socket to the world, boardprofile) beyond the real one: the simulated board gets this much on top of the
-# profile's heap, so the firmware has exactly the board's. tests/test_boardsim.py holds it to measurement.
-SIM_HAL_ALLOWANCE_BYTES = 16 * 1024
+# What the simulated hardware layer holds on the heap (hal/sim.py, the HMC5883L register model, the socket
+# to the world, boardprofile, its Board): the simulated board's heap is the profile's, less what the real
+# hardware layer holds there (hal_heap_bytes: the ESP-NOW ring and buffers the simulated one does not
+# allocate), plus this, so the firmware has exactly the board's. tests/test_board_limits.py holds it to
+# measurement (16.7 KB on the 32-bit port).
+SIM_HAL_ALLOWANCE_BYTES = 18 * 1024
 
 
 def micropython32() -> str | None:
@@ -464,12 +466,12 @@ def interpreter(kind: str = "auto", profile: str = boardprofile.DEFAULT) -> tupl
     if binary is None:
         return [micropython64()], "x64", "the 64-bit unix port (pip), heap not held to the board's"
     p = boardprofile.get(profile)
-    heap = (p["heap_bytes"] + SIM_HAL_ALLOWANCE_BYTES + 1023) // 1024
+    heap = (p["heap_bytes"] - p["hal_heap_bytes"] + SIM_HAL_ALLOWANCE_BYTES) // 1024
     return (
         [binary, "-X", f"heapsize={heap}K"],
         "x86",
-        f"the 32-bit unix port at the {p['name']} heap ({p['heap_bytes'] // 1024} KB for the firmware, "
-        f"+{SIM_HAL_ALLOWANCE_BYTES // 1024} KB for the simulated hardware layer)",
+        f"the 32-bit unix port at the {p['name']} heap ({p['heap_bytes'] // 1024} KB, of which the "
+        f"simulated hardware layer takes the real one's {p['hal_heap_bytes'] / 1024:.1f} KB)",
     )
 
 

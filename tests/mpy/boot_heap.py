@@ -1,0 +1,30 @@
+# The heap a booted mobile node holds without a model ("boot"), or what the simulated hardware layer's own
+# modules and Board take ("sim-only"); run on the 32-bit unix port against a world server (MAGFUSE_SIM),
+# from the compiled firmware tree, in a folder holding board.json.
+import gc
+import sys
+
+import boardcfg
+
+cfg = boardcfg.load("board.json")
+if sys.argv[-1] == "sim-only":
+    gc.collect()
+    base = gc.mem_alloc()
+    from hal import sim as hal
+
+    board = hal.Board(cfg)
+else:
+    del sys.modules["boardcfg"]  # the firmware's own: counted from here
+    del boardcfg
+    gc.collect()
+    base = gc.mem_alloc()
+    import boardcfg
+    import mobile
+
+    from hal import sim as hal
+
+    cfg = boardcfg.load("board.json")
+    board = hal.Board(cfg)
+    node = mobile.Mobile(board, cfg)
+gc.collect()
+print("alloc", gc.mem_alloc() - base)
