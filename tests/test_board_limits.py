@@ -83,6 +83,7 @@ def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_
     import subprocess
 
     from conftest import ROOT
+
     from magfuse.fw import boardcfg
     from magfuse.sim import boardsim
 

@@ -20,7 +20,6 @@ else:
     base = gc.mem_alloc()
     import boardcfg
     import mobile
-
     from hal import sim as hal
 
     cfg = boardcfg.load("board.json")
