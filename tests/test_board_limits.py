@@ -35,6 +35,11 @@ def lm_artifact():
     return int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2]))
 
 
+@pytest.fixture(scope="module")
+def demo_artifact(lm_artifact):
+    return lm_artifact
+
+
 # ------------------------------------------------------------------------------------- ESP-NOW ring
 
 
@@ -76,15 +81,10 @@ def test_without_the_drain_a_survey_reads_the_previous_points_beacons(tmp_path):
 # ------------------------------------------------------------------------------------------- heap
 
 
-def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_says_what_it_holds(tmp_path):
-    """The simulated hardware layer's own heap fits its allowance, and the booted firmware's (plus the real
-    hardware layer's) fits the profile's firmware_heap_bytes, not far under it."""
+def _board32():
+    """The 32-bit port's command, or a skip (a failure under CI, which must have it)."""
     import os
-    import subprocess
 
-    from conftest import ROOT
-
-    from magfuse.fw import boardcfg
     from magfuse.sim import boardsim
 
     cmd, arch, _ = boardsim.interpreter("auto")
@@ -92,29 +92,62 @@ def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_
         if os.environ.get("CI") == "true":
             pytest.fail("the 32-bit MicroPython unix port is absent")
         pytest.skip("the 32-bit MicroPython unix port is absent: the board's heap cannot be measured")
+    return cmd, arch
+
+
+def _harness(tmp_path, script: str, *args: str, files=None, timeout=300) -> str:
+    """Run tests/mpy/<script> on the 32-bit port at the board's heap, from the compiled firmware tree, in a
+    folder with board.json (and `files`), against a world server of the room; returns its stdout."""
+    import os
+    import subprocess
+
+    from conftest import ROOT
+    from magfuse.fw import boardcfg
+    from magfuse.sim import boardsim
+
+    cmd, arch = _board32()
     sb = SimBoard("room", seed=1)
     srv, addr = sb.server.serve()
-    (tmp_path / "board.json").write_text(boardcfg.dumps(boardcfg.validate(sb.board_config())))
-    fw = boardsim.compiled_firmware(arch)
-    env = dict(os.environ, MICROPYPATH=f"{fw / 'lib'}:{fw}", MAGFUSE_SIM=addr)
-    got = {}
-    for mode in ("sim-only", "boot"):
+    try:
+        (tmp_path / "board.json").write_text(boardcfg.dumps(boardcfg.validate(sb.board_config())))
+        for name, data in (files or {}).items():
+            (tmp_path / name).write_bytes(data)
+        fw = boardsim.compiled_firmware(arch)
+        env = dict(os.environ, MICROPYPATH=f"{fw / 'lib'}:{fw}", MAGFUSE_SIM=addr)
         p = subprocess.run(
-            [*cmd, str(ROOT / "tests" / "mpy" / "boot_heap.py"), mode],
+            [*cmd, str(ROOT / "tests" / "mpy" / script), *args],
             capture_output=True,
             env=env,
             cwd=tmp_path,
             stdin=subprocess.DEVNULL,
-            timeout=60,
+            timeout=timeout,
         )
-        assert p.returncode == 0, p.stderr.decode()
-        got[mode] = int(p.stdout.split()[-1])
-    srv.shutdown()
-    srv.server_close()
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert p.returncode == 0, (p.stdout + p.stderr).decode()[-2000:]
+    return p.stdout.decode()
+
+
+def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_says_what_it_holds(tmp_path):
+    """The simulated hardware layer's own heap fits its allowance, and the booted firmware's (plus the real
+    hardware layer's) fits the profile's firmware_heap_bytes, not far under it."""
+    from magfuse.sim import boardsim
+
+    got = {m: int(_harness(tmp_path, "boot_heap.py", m).split()[-1]) for m in ("sim-only", "boot")}
     prof = boardprofile.get()
     assert got["sim-only"] <= boardsim.SIM_HAL_ALLOWANCE_BYTES
     firmware = got["boot"] - got["sim-only"] + prof["hal_heap_bytes"]
     assert prof["firmware_heap_bytes"] - 4096 <= firmware <= prof["firmware_heap_bytes"]
+
+
+def test_ten_thousand_fixes_leave_the_heap_as_they_found_it(tmp_path, demo_artifact):
+    out = _harness(
+        tmp_path, "positioning_soak.py", "10000", "1000", "1000", files={"model.mfq": demo_artifact}
+    )
+    heaps = [int(v) for v in out.split("heap")[1].split("\n")[0].split()]
+    assert len(heaps) == 10 and "fixes 10000" in out
+    assert max(heaps) == min(heaps), heaps
 
 
 # ------------------------------------------------------------------------------------------ ticks

@@ -55,7 +55,9 @@ class Board:
         self._start = _env_int("MAGFUSE_SIM_TICKS_START", self._period - 300000) % self._period
         self._slow = _env_int("MAGFUSE_SIM_SLOWDOWN", self.profile["cpu_slowdown"])
         self._drain = os.getenv("MAGFUSE_SIM_NO_DRAIN") != "1"
-        self._us = 0  # board time since boot, microseconds, unwrapped
+        # Board time since boot in ms, unwrapped, as a float (always one heap object, so a long run's heap
+        # does not grow when a count of microseconds outgrows the 32-bit port's small ints).
+        self._t = 0.0
         self._mark = time.ticks_us()
         self.mac = unhexlify(self._ask("MAC " + str(cfg["id"])).split()[1])
         bus = FakeI2C()
@@ -70,21 +72,21 @@ class Board:
         """Charge the firmware's work since the last hardware call, at the board's speed."""
         w = time.ticks_us()
         if self._slow:
-            self._us += self._slow * min(time.ticks_diff(w, self._mark), _CHARGE_CAP_US)
+            self._t += self._slow * min(time.ticks_diff(w, self._mark), _CHARGE_CAP_US) / 1000
 
     def _leave(self):
         self._mark = time.ticks_us()  # the hardware layer's own time here is not the firmware's work
 
     def _ms(self):
-        return self._us // 1000
+        return int(self._t)
 
     def _set_ms(self, ms):
-        if ms * 1000 > self._us:
-            self._us = ms * 1000
+        if ms > self._t:
+            self._t = float(ms)
 
     def ticks_ms(self):
         self._enter()
-        t = (self._start + self._us // 1000) % self._period
+        t = (self._start + int(self._t)) % self._period
         self._leave()
         return t
 
@@ -106,7 +108,7 @@ class Board:
 
     def sleep_ms(self, ms):
         self._enter()
-        self._us += ms * 1000
+        self._t += ms
         self._leave()
 
     # ------------------------------------------------------------------------------------ the world
@@ -162,13 +164,13 @@ class SimUart:
         self._poll.register(sys.stdin, select.POLLIN)
         p = board.profile
         self._cap = p["uart_rx_bytes"]
-        self._byte_us = 10 * 1000000 // p["uart_baud"]  # start + 8 data + stop bits
+        self._byte_ms = 10 * 1000 / p["uart_baud"]  # start + 8 data + stop bits
         self._rx = bytearray(self._cap)  # what the board's receive ring holds
         self._rx_n = 0
         self._out_buf = bytearray(self._cap)
         self._wire = bytearray()  # bytes the host has sent that are still on the line
-        self._next_us = 0  # board time the next byte on the line completes
-        self._seen_us = 0  # board time the board last looked at the line (or wrote to it)
+        self._next = 0.0  # board time (ms) the next byte on the line completes
+        self._seen = 0.0  # board time the board last looked at the line (or wrote to it)
         self.dropped = 0
         self._one = bytearray(1)
 
@@ -182,25 +184,25 @@ class SimUart:
             if not self._in.readinto(one):
                 break
             if not self._wire:
-                self._next_us = max(self._next_us, self._seen_us) + self._byte_us
+                self._next = max(self._next, self._seen) + self._byte_ms
             self._wire.extend(one)
             got = True
-        self._seen_us = b._us
+        self._seen = b._t
         return got
 
     def _arrive(self):
         """Move the bytes whose arrival time has come from the line into the receive buffer."""
-        now = self._b._us
+        now = self._b._t
         wire = self._wire
         k = 0
-        while k < len(wire) and self._next_us <= now:
+        while k < len(wire) and self._next <= now:
             if self._rx_n < self._cap:
                 self._rx[self._rx_n] = wire[k]
                 self._rx_n += 1
             else:
                 self.dropped += 1  # the receive buffer is full: this byte is lost, as on the board
             k += 1
-            self._next_us += self._byte_us
+            self._next += self._byte_ms
         if k:
             self._wire = wire[k:]
 
@@ -214,11 +216,11 @@ class SimUart:
         if not self._rx_n and not self._wire:
             t0 = time.ticks_ms()
             self._poll.poll(ms)  # nothing on the line: the board idles in real time
-            b._us += 1000 * min(ms, max(0, time.ticks_diff(time.ticks_ms(), t0)))
+            b._t += min(ms, max(0, time.ticks_diff(time.ticks_ms(), t0)))
             self._pull()
             self._arrive()
-        if not self._rx_n and self._wire and self._next_us <= b._us + 1000 * ms:
-            b._us = self._next_us  # the first byte is on its way: wait for it
+        if not self._rx_n and self._wire and self._next <= b._t + ms:
+            b._t = self._next  # the first byte is on its way: wait for it
             self._arrive()
         b._leave()
         return self._rx_n > 0
@@ -246,9 +248,9 @@ class SimUart:
             self._out.flush()
         n = len(buf)
         if n > _TX_FIFO:
-            b._us += (n - _TX_FIFO) * self._byte_us  # the write blocks until the FIFO takes the rest
+            b._t += (n - _TX_FIFO) * self._byte_ms  # the write blocks until the FIFO takes the rest
         self._pull()
-        self._seen_us = b._us  # the host answers what it has just read: nothing it sends comes earlier
+        self._seen = b._t  # the host answers what it has just read: nothing it sends comes earlier
         b._leave()
 
 
@@ -259,7 +261,7 @@ class _TimedI2C:
     def __init__(self, board, bus, freq):
         self._b = board
         self._bus = bus
-        self._bit_us = 1000000 / freq
+        self._bit_ms = 1000 / freq
 
     def _timed(self, nbytes, fn, *args):
         b = self._b
@@ -267,7 +269,7 @@ class _TimedI2C:
         try:
             return fn(*args)
         finally:
-            b._us += int((nbytes + 2) * 9 * self._bit_us)
+            b._t += (nbytes + 2) * 9 * self._bit_ms
             b._leave()
 
     def readfrom_mem(self, addr, reg, n, *args):
@@ -301,13 +303,13 @@ class _RobotUart:
 
     def __init__(self, board):
         self._board = board
-        self._byte_us = 10 * 1000000 // board.cfg["robot_uart"]["baud"]
+        self._byte_ms = 10 * 1000 / board.cfg["robot_uart"]["baud"]
 
     def write(self, buf):
         b = self._board
         b._enter()
         b._ask("RUART " + bytes(buf).decode().strip())
         if len(buf) > _TX_FIFO:
-            b._us += (len(buf) - _TX_FIFO) * self._byte_us
+            b._t += (len(buf) - _TX_FIFO) * self._byte_ms
         b._leave()
         return len(buf)

@@ -1,0 +1,36 @@
+# Positioning for a long while on the simulated board (run from the compiled firmware tree, in a folder
+# holding board.json and model.mfq, against a world server): prints the heap after gc.collect() every
+# `every` fixes, then the fix count. Usage: micropython positioning_soak.py FIXES EVERY RATE_DHZ
+import gc
+import sys
+
+import boardcfg
+import mobile
+
+from hal import sim as hal
+
+
+class _Sink:
+    def write(self, buf):
+        return len(buf)
+
+
+fixes, every, rate = int(sys.argv[-3]), int(sys.argv[-2]), int(sys.argv[-1])
+cfg = boardcfg.load("board.json")
+board = hal.Board(cfg)
+node = mobile.Mobile(board, cfg)
+if node.pos.model is None:
+    print("no model:", node.pos.model_error)
+    sys.exit(1)
+node.out.stream = _Sink()  # the frames go nowhere: this harness prints its own figures
+node.pos.mode(0, rate, False)
+heaps = [0] * (fixes // every)  # allocated before: a list that grew here would be counted
+k = 0
+while node.pos.seq < fixes:
+    node.pos.tick()
+    if node.pos.seq == (k + 1) * every:
+        gc.collect()
+        heaps[k] = gc.mem_alloc()
+        k += 1
+print("heap", " ".join(str(h) for h in heaps))
+print("fixes", node.pos.seq, "free", gc.mem_free())
