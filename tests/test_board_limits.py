@@ -102,6 +102,7 @@ def _harness(tmp_path, script: str, *args: str, files=None, timeout=300) -> str:
     import subprocess
 
     from conftest import ROOT
+
     from magfuse.fw import boardcfg
     from magfuse.sim import boardsim
 

@@ -6,7 +6,6 @@ import sys
 
 import boardcfg
 import mobile
-
 from hal import sim as hal
 
 
