@@ -210,6 +210,8 @@ class Positioner:
 
     def tick(self):
         """Read what the radio and the sensor have, and send a position when one is due."""
+        if not self.active():
+            return  # positioning was switched off by the command just handled
         node, board = self.node, self.node.board
         mag = node.mag
         if mag is not None and mag.ready():

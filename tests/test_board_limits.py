@@ -151,6 +151,52 @@ def test_ten_thousand_fixes_leave_the_heap_as_they_found_it(tmp_path, demo_artif
     assert max(heaps) == min(heaps), heaps
 
 
+def _big_artifact(hidden: int) -> bytes:
+    """An RSSI model of the room's anchors with `hidden` neurons (a cells head: as many outputs, so no
+    layer has more inputs than the format takes): random weights, for its size alone."""
+    rng = np.random.default_rng(0)
+    return int8_artifact(
+        FloatMLP(
+            "rssi",
+            [1, 2, 3, 4, 5],
+            -100.0,
+            np.full(5, -100.0),
+            np.full(5, -20.0),
+            rng.normal(0, 1, (hidden, 5)),
+            rng.normal(0, 1, hidden),
+            rng.normal(0, 0.1, (hidden, hidden)),
+            np.zeros(hidden),
+            -np.ones(2),
+            np.ones(2),
+            np.zeros(3),
+            rng.uniform(0, 3, (hidden, 2)),
+        )
+    )
+
+
+def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_artifact):
+    from magfuse.errors import UserError
+    from magfuse.export import board_fit
+    from magfuse.fw import mlpq
+
+    _board32()
+    big = _big_artifact(150)
+    resident, budget = board_fit(big)
+    assert len(big) <= mlpq.MAX_BYTES and resident > budget + 20000  # export would refuse it
+    with SimBoard("room", seed=1) as board:
+        RobotClient(board.robot_url).move(2.0, 1.8)
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, lm_artifact)
+            position_mode(link, 5.0)
+            with pytest.raises(UserError, match="does not fit this board's heap; previous model kept"):
+                upload_model(link, big)
+            got = [p for _, p in zip(range(5), positions(link, 5.0), strict=False)]
+            position_mode(link, 0)
+            link.hello()  # the node is up and says so
+    assert len(got) == 5 and np.hypot(got[-1]["x_m"] - 2.0, got[-1]["y_m"] - 1.8) < 1.5
+
+
 # ------------------------------------------------------------------------------------------ ticks
 
 
