@@ -17,8 +17,11 @@ both to the same answers under CPython and MicroPython.
 
 from array import array
 
-import features
-import sampling
+try:  # the host imports this file as magfuse.fw.locate, the board as the top-level locate
+    from . import features, sampling
+except ImportError:
+    import features
+    import sampling
 
 FLAG_ANCHOR_MISSING = 1
 FLAG_NO_MAG = 2
