@@ -2,8 +2,8 @@
 
 Artifacts of both heads and several sizes are loaded with mlpq.load (plain Model and FastModel) under the
 32-bit port at the board profile's heap; gc.mem_alloc() after gc.collect() before and after the load is the
-resident heap. Tolerance: the formula may over-predict by at most 64 bytes (on the node the feature-set
-string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
+resident heap. Tolerance: the formula may over-predict by at most 96 bytes (its 32-byte margin, and on the
+node the feature-set string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
 (what the load allocates beyond the model, collector off, stays under 3 KB for a 30 KB artifact), and an
 inference on the fast path allocates a constant few hundred bytes whatever the hidden and cell counts.
 """
@@ -17,7 +17,7 @@ from conftest import ROOT
 from magfuse.export import FloatMLP, board_fit, int8_artifact
 from magfuse.fw import boardprofile, mlpq
 
-TOLERANCE = 64  # bytes the formula may over-predict
+TOLERANCE = 96  # bytes the formula may over-predict
 SIZES = [  # d, h, cells (0: the position head), anchors
     (5, 8, 0, 5),
     (8, 30, 0, 8),

@@ -8,7 +8,9 @@ in held-out tiles of 3 x the point spacing), the two candidates (mlp-cells: the 
 softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
 ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
-magnetic combinations; the fusion gain is each MLP's best RSSI + magnetic combination (by its validation
+magnetic combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
+board's model heap (mlp-cells sizes itself to it; the summary gives the chosen model's heap and the budget,
+and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its validation
 error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for magfuse's.
 
 val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
@@ -42,6 +44,9 @@ from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.protocols import make_protocol
 
 QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
+# mlp-auto's MAE (cm) before it had to fit the board (artifact version 3, mlp-cells always 5 x 20 hidden at
+# 4 x the spacing, no board check), from this bench's earlier runs: the summary prints them beside today's.
+BEFORE_CM = {"lab-200": 47.7, "ipin2016": 254.9, "rtt6/Laboratory": 160.8}
 OURS = "mlp-auto"
 MLPS = (OURS, "mlp-cells", "mlp-lm-ens")
 PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
@@ -160,7 +165,18 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         )
     ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
     ours = base[OURS].metrics["mae"]
-    summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"]}
+    folds = base[OURS].info.get("folds", [base[OURS].info])
+    fit = max(i["resident_bytes"] for i in folds), folds[0]["budget_bytes"]
+    dropped = sorted({m for i in folds for m in i.get("too_large_bytes", {})})
+    print(
+        f"{OURS} on {folds[0]['board']}: resident heap at most {fit[0]} of {fit[1]} bytes; "
+        + (
+            f"not considered in some fold (too large): {', '.join(dropped)}"
+            if dropped
+            else "every candidate fit"
+        )
+    )
+    summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"], "fit": fit}
     if ok:
         top = min(ok, key=ok.get)
         summary["best_baseline"] = (top, ok[top])
@@ -215,16 +231,20 @@ def main() -> None:
                     summaries[name] = bench(name, d, prot, sweep, baselines)
     print("\n## summary")
     print(
-        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'best baseline':>22} {'ratio':>6} "
-        f"{'fusion gain':>11} {'(mlp-lm)':>9}"
+        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'before cm':>9} {'best baseline':>22} "
+        f"{'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13}"
     )
     for name, s in summaries.items():
         bb = s.get("best_baseline")
         bbs = f"{bb[0]} {100 * bb[1]:.1f}" if bb else "-"
         ratio = f"{s['mlp'] / bb[1]:.3f}" if bb else "-"
         gain, paper = (f"{100 * s[k]:.1f} %" if k in s else "-" for k in ("gain", "paper_gain"))
+        before = BEFORE_CM.get(name)
+        before = f"{before:9.1f}" if before else f"{'-':>9}"
+        heap = f"{s['fit'][0]}/{s['fit'][1]}"
         print(
-            f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {bbs:>22} {ratio:>6} {gain:>11} {paper:>9}"
+            f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {before} {bbs:>22} {ratio:>6} {gain:>11} "
+            f"{paper:>9} {heap:>13}"
         )
     sys.stdout.flush()
 

@@ -7,10 +7,13 @@ hidden sizes --hidden x --restarts) and magfuse's mlp-cells (the cells head, its
 Rows, per model:
   int8 vs float  position difference on the 20 lab test points and on all 1408 grid points
   artifact       bytes of the .mfq file, and of the float bundle's weights for comparison
-  speed          microseconds per inference under the MicroPython unix port: plain Python and the viper path,
-                 side by side in one process, with the ratio; and the host's numpy float model per row
-                 (each the fastest of 7 rounds over the 20 test rows)
-  heap           bytes of MicroPython heap the loaded model holds (gc.mem_free before and after loading)
+  speed          microseconds per inference under each unix port: plain Python and the viper path; and the
+                 host's numpy float model per row (each the fastest of 7 rounds over the 20 test rows)
+  heap           under the 64-bit unix port and the 32-bit one (the ESP32's word size, at the board profile's
+                 heap; ../shared/tools/micropython32 or $MAGFUSE_MICROPYTHON32): resident heap of the model
+                 loaded with mlpq.load (plain and FastModel), peak heap during the load (all it allocated, the
+                 collector off), bytes allocated per inference (gc.mem_alloc deltas, collector off), and
+                 mlpq.resident_bytes against the esp32-generic model budget
   ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
                  core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
 Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3]
@@ -34,26 +37,60 @@ ROOT = Path(__file__).resolve().parents[1]
 MPY_SCRIPT = r"""
 import gc, json, sys, time
 import mlpq, mlpq_fast
-data = json.load(open(sys.argv[1]))
-art = open(sys.argv[2], "rb").read()
-gc.collect(); free0 = gc.mem_free()
-plain = mlpq.Model(art)
-gc.collect(); heap = free0 - gc.mem_free()
-fast = mlpq_fast.FastModel(art)
-rows = data["x"]
-for name, m in (("plain", plain), ("viper", fast)):
+rows = json.load(open(sys.argv[1]))["x"]
+path = sys.argv[2]
+outs = {}
+for name, cls in (("viper", mlpq_fast.FastModel), ("plain", mlpq.Model)):  # the board's first
+    gc.collect(); a0 = gc.mem_alloc()
+    gc.disable()
+    m = mlpq.load(path, cls)
+    peak = gc.mem_alloc() - a0  # everything the load allocated, the collector off: its peak
+    gc.enable(); gc.collect()
+    print(name + "_resident", gc.mem_alloc() - a0)
+    print(name + "_peak", peak)
+    m.predict(rows[0])
+    n = 10 if name == "viper" else 1  # the plain path's big ints on a 32-bit port: one at a time
+    gc.collect(); gc.disable(); b0 = gc.mem_alloc()
+    for _ in range(n):
+        m.predict(rows[0])
+    print(name + "_alloc", (gc.mem_alloc() - b0) // n)
+    gc.enable()
     best = None
     for _ in range(7):  # the fastest of 7 rounds: the least disturbed by the rest of the machine
         t = time.ticks_us()
-        for _ in range(10):
+        for _ in range(5):
             for r in rows:
                 m.predict(r)
-        us = time.ticks_diff(time.ticks_us(), t) / (10 * len(rows))
+        us = time.ticks_diff(time.ticks_us(), t) / (5 * len(rows))
         best = us if best is None or us < best else best
-    print(name, best)
-print("heap", heap)
-print("same", all(plain.predict(r) == fast.predict(r) for r in rows))
+    print(name + "_us", best)
+    outs[name] = [m.predict(r) for r in rows]
+    del m
+    gc.collect()
+print("same", outs["plain"] == outs["viper"])
 """
+
+MPY32 = ROOT.parent / "shared" / "tools" / "micropython32" / "micropython"
+
+
+def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
+    """The MPY_SCRIPT figures of one unix port for one artifact."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "x.json").write_text(json.dumps({"x": rows}))
+        (tmp / "m.mfq").write_bytes(art)
+        (tmp / "bench.py").write_text(MPY_SCRIPT)
+        cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
+        out = subprocess.run(
+            [*cmd, str(tmp / "bench.py"), str(tmp / "x.json"), str(tmp / "m.mfq")],
+            capture_output=True,
+            text=True,
+            env={"MICROPYPATH": f"{ROOT / 'firmware' / 'lib'}"},
+            timeout=900,
+        )
+        if out.returncode:
+            raise SystemExit(out.stdout + out.stderr)
+        return dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
 
 
 def host_mhz() -> float:
@@ -80,23 +117,19 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     )
     print(f"artifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
 
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        (tmp / "x.json").write_text(json.dumps({"x": x[test].tolist()}))
-        (tmp / "m.mfq").write_bytes(art)
-        (tmp / "bench.py").write_text(MPY_SCRIPT)
-        mpy = str(Path(sys.executable).with_name("micropython"))
-        env = {"MICROPYPATH": f"{ROOT / 'firmware' / 'lib'}"}
-        out = subprocess.run(
-            [mpy, str(tmp / "bench.py"), str(tmp / "x.json"), str(tmp / "m.mfq")],
-            capture_output=True,
-            text=True,
-            env=env,
-            timeout=600,
-        )
-        if out.returncode:
-            raise SystemExit(out.stderr)
-        vals = dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
+    import os
+
+    from magfuse.export import board_fit
+    from magfuse.fw import boardprofile
+
+    rows = x[test].tolist()
+    ports = {"64-bit": run_port(str(Path(sys.executable).with_name("micropython")), None, rows, art)}
+    mpy32 = os.environ.get("MAGFUSE_MICROPYTHON32") or str(MPY32)
+    prof = boardprofile.get()
+    if Path(mpy32).is_file():
+        ports["32-bit"] = run_port(mpy32, str(prof["heap_bytes"]), rows, art)
+    else:
+        print(f"(the 32-bit port is absent at {mpy32}: its column is left out)")
     rounds = []
     for _ in range(7):
         t0 = time.perf_counter()
@@ -104,17 +137,37 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
             fm.predict(r[None, :])
         rounds.append((time.perf_counter() - t0) / test.sum() * 1e6)
     numpy_us = min(rounds)
-    plain, viper = float(vals["plain"]), float(vals["viper"])
+    resident, budget = board_fit(art)
+    names = list(ports)
+    heap_note = f"32-bit at {prof['heap_bytes']} bytes of heap" if "32-bit" in ports else ""
+    print(
+        f"\n{'unix port (' + ', '.join(names) + ')':46}"
+        + "".join(f"{n:>12}" for n in names)
+        + f"   {heap_note}"
+    )
+    for key, label in (
+        ("plain_resident", "resident heap, plain Model (bytes)"),
+        ("viper_resident", "resident heap, FastModel (bytes)"),
+        ("viper_peak", "peak heap during a load, FastModel (bytes)"),
+        ("plain_alloc", "allocated per inference, plain (bytes)"),
+        ("viper_alloc", "allocated per inference, viper (bytes)"),
+        ("plain_us", "us per inference, plain"),
+        ("viper_us", "us per inference, viper"),
+    ):
+        print(f"{label:46}" + "".join(f"{float(ports[n][key]):12.0f}" for n in names))
+    print(f"{'same outputs plain and viper':46}" + "".join(f"{ports[n]['same']:>12}" for n in names))
+    print(f"host numpy float: {numpy_us:.1f} us per inference")
+    print(
+        f"mlpq.resident_bytes: {resident} bytes (FastModel, 32-bit); esp32-generic model budget {budget} bytes: "
+        + ("fits" if resident <= budget else "DOES NOT FIT")
+    )
     ghz = host_mhz() / 1000
-    print(f"\n{'variant':22} {'us/inference':>12} {'vs plain':>9}")
-    print(f"{'unix port, plain':22} {plain:12.1f} {1.0:9.2f}")
-    print(f"{'unix port, viper':22} {viper:12.1f} {viper / plain:9.2f}   (same outputs: {vals['same']})")
-    print(f"{'host numpy float':22} {numpy_us:12.1f} {numpy_us / plain:9.2f}")
-    print(f"heap held by the loaded model (unix port): {vals['heap']} bytes")
     factor = ghz / 0.24 * 2
+    viper = float(ports["64-bit"]["viper_us"])
+    plain = float(ports["64-bit"]["plain_us"])
     print(
         f"ESP32 estimate at 240 MHz: plain {plain * factor / 1000:.1f} ms, viper {viper * factor / 1000:.1f} ms per "
-        f"inference (unix-port time x {ghz:.2f} GHz / 0.24 GHz x 2; an estimate, not a measurement)"
+        f"inference (64-bit unix-port time x {ghz:.2f} GHz / 0.24 GHz x 2; an estimate, not a measurement)"
     )
 
 
@@ -155,7 +208,8 @@ def main() -> None:
     c = CellMLP(seed=0).fit(z, d.xy[grid], groups=d.location[grid])
     fc = FloatMLP.from_model(c, scaler, fset, d.anchor_ids)
     size = sum(a.size for a in (c.W1, c.b1, c.W2, c.b2, c.centroids)) * 4
-    title = f"magfuse MLP (mlp-cells), {c.members} x {c.hidden} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
+    h = c.history["member_hidden"]
+    title = f"magfuse MLP (mlp-cells), {c.members} x {h} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
     bench(title, fc, int8_artifact(fc), size, x, d.xy, grid, test)
 
 

@@ -21,6 +21,7 @@ with readinto, computing the CRC-32 as it goes; refusals are ValueError with one
 MemoryError propagates. resident_bytes() predicts the heap a loaded model holds on a 32-bit board.
 """
 
+import os
 import struct
 import sys
 from array import array
@@ -90,13 +91,16 @@ def file_bytes(name_len, n_anchors, d, h, head, c, lut_n):
 
 
 # The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
-# table and the floor_dbm float, per (head, fast). Measured on the 32-bit unix port; tests/test_model_heap.py
-# holds resident_bytes to measurement.
+# table (its size steps with the attribute count: FastModel's position head has one step more) and the
+# floor_dbm float, per (head, fast), measured on the 32-bit unix port, plus 32 bytes of margin (the first
+# FastModel load of a process allocates 32 bytes once). tests/test_model_heap.py holds resident_bytes to
+# measurement.
+_MARGIN = 32
 _FIXED = {
-    (HEAD_POSITION, False): 192,
-    (HEAD_POSITION, True): 192,
-    (HEAD_CELLS, False): 224,
-    (HEAD_CELLS, True): 272,
+    (HEAD_POSITION, False): 192 + _MARGIN,
+    (HEAD_POSITION, True): 240 + _MARGIN,
+    (HEAD_CELLS, False): 224 + _MARGIN,
+    (HEAD_CELLS, True): 272 + _MARGIN,
 }
 
 
@@ -111,7 +115,7 @@ def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True
     fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header())."""
     n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
     n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
-    n += _arr("h", lut_n) + _arr("b", 2 * c * h) + _arr("i", c) + _arr("f", 3)
+    n += _arr("h", lut_n) + 2 * _arr("b", c * h) + _arr("i", c) + _arr("f", 3)
     if head == HEAD_POSITION:
         n += 2 * _floats(c)
     else:
@@ -243,7 +247,10 @@ class Model:
         if want < size:
             raise ValueError("model artifact has " + str(size - want) + " unexpected bytes")
         self.lut = r.array("h", lut_n)
-        self.w2 = r.array("b", 2 * c * h)
+        # The output planes as two arrays: the largest block a load needs from the heap is one plane (a
+        # board's heap, fragmented by the firmware, has fewer large free runs than it has free bytes).
+        self.w2 = r.array("b", c * h)
+        self.w2_lo = r.array("b", c * h)
         self.b2 = r.array("i", c)
         if head == HEAD_POSITION:
             self.r2 = _list(r.array("f", c))
@@ -320,10 +327,11 @@ class Model:
 
     def outputs(self, a):
         """int16 activations -> the 2C output accumulators: C hi ones (b2 in them), then C lo ones."""
-        h, w = self.h, self.w2
-        acc = list(self.b2) + [0] * self.c
-        for o in range(2 * self.c):
-            base = o * h
+        h, c = self.h, self.c
+        acc = list(self.b2) + [0] * c
+        for o in range(2 * c):
+            w = self.w2 if o < c else self.w2_lo
+            base = (o % c) * h
             s = 0
             for j in range(h):
                 s += w[base + j] * a[j]
@@ -378,8 +386,6 @@ def load(path, cls=None):
     """The model of class cls (default Model; the node passes mlpq_fast.FastModel) read from the file at path
     in blocks, never holding the whole artifact in RAM. ValueError for a refused artifact; MemoryError when
     the heap cannot hold it; OSError when the file cannot be read."""
-    import os
-
     size = os.stat(path)[6]
     with open(path, "rb") as f:
         return (cls or Model)(None, f, size)

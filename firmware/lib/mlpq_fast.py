@@ -17,8 +17,9 @@ import mlpq
 
 
 @micropython.viper
-def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32):
-    """acc[j] += sum_i w[j * n_in + i] * q[i] for every output j: int8 x int16 into int32."""
+def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32, at: int):
+    """acc[at + j] += sum_i w[j * n_in + i] * q[i] for every output j: int8 x int16 into int32."""
+    acc = ptr32(uint(acc) + 4 * at)
     j = 0
     while j < n_out:
         s = 0
@@ -171,7 +172,7 @@ class FastModel(mlpq.Model):
         new = mlpq.new_array
         self._q = new("h", self.d)
         self._a = new("h", self.h)
-        self._acc2 = new("i", 2 * self.c)  # C hi accumulators, then C lo: w2's 2C rows; then the logits
+        self._acc2 = new("i", 2 * self.c)  # C hi accumulators (w2), then C lo (w2_lo)
         if self.head == mlpq.HEAD_CELLS:
             self._res = new("i", 5)
             self._logit = new("i", self.c)
@@ -193,7 +194,8 @@ class FastModel(mlpq.Model):
         for o in range(c):
             acc[o] = b2[o]
             acc[c + o] = 0
-        _layer(self.w2, a, self.h, 2 * c, acc)  # pyright: ignore[reportArgumentType]
+        _layer(self.w2, a, self.h, c, acc, 0)
+        _layer(self.w2_lo, a, self.h, c, acc, c)  # pyright: ignore[reportArgumentType]
         return acc
 
     def softmax_sums(self, acc):

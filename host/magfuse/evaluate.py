@@ -31,6 +31,7 @@ AUTO_TILE_SPACINGS = 3.0  # mlp-auto's check holds out square tiles of 3 x the p
 AUTO_CHECK_FOLDS = 5  # ...one fold in five of them
 TRAINABLE = (*sorted(MLP_METHODS), "mlp-cells", "mlp-auto")  # what `magfuse train` writes and exports
 ENSEMBLE_K = 5
+DEFAULT_BOARD = "esp32-generic"  # the board profile (magfuse.fw.boardprofile) a trained model must fit
 BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 1
 
@@ -126,45 +127,116 @@ def make_model(method: str, d: Dataset, fset: str, seed: int):
     )
 
 
+def board_budget(board: str) -> int:
+    """The heap (bytes) a loaded int8 model may hold on the named board profile."""
+    from magfuse.fw import boardprofile
+
+    try:
+        return int(boardprofile.get(board)["model_budget_bytes"])
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+
+
+def resident_bytes(model, d: Dataset | None, fset: str) -> int | None:
+    """The heap the model's int8 artifact holds once loaded on a board (mlpq.resident_bytes), or None for
+    a model that does not export (not a one-hidden-layer MLP)."""
+    from magfuse.fw import mlpq
+
+    if getattr(model, "W1", None) is None:
+        return None
+    cells = getattr(model, "centroids", None) is not None
+    h, n_in = model.W1.shape
+    n_anchors = len(d.anchor_ids) if d is not None else n_in
+    head = mlpq.HEAD_CELLS if cells else mlpq.HEAD_POSITION
+    return mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, n_anchors, len(fset))
+
+
 def fit_predict(
-    method: str, d: Dataset, fset: str, z_train, y_train, z_test, groups, seed: int, sweep: Sweep
+    method: str,
+    d: Dataset,
+    fset: str,
+    z_train,
+    y_train,
+    z_test,
+    groups,
+    seed: int,
+    sweep: Sweep,
+    board: str = DEFAULT_BOARD,
 ):
     """Fit on the training rows, predict the test rows; returns (pred, info, model). For a model that held
-    training rows out (the MLP methods), info["held_out_mae_m"] is its MAE on them (never test rows)."""
+    training rows out (the MLP methods), info["held_out_mae_m"] is its MAE on them (never test rows).
+    mlp-cells sizes itself to the board's model heap, and mlp-auto chooses only among candidates that fit it."""
     from magfuse.models.ensemble import validation_residuals
 
-    pred, info, model = _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep)
+    pred, info, model = _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep, board)
     held = validation_residuals(model, z_train, y_train)
     if held is not None:
         info["held_out_mae_m"] = float(np.hypot(*held[1].T).mean())
     return pred, info, model
 
 
-def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep):
+def _fit_predict(method, d, fset, z_train, y_train, z_test, groups, seed, sweep, board=DEFAULT_BOARD):
     if method == "mlp-auto":
+        budget = board_budget(board)
         check, size = auto_check_split(y_train, groups, seed)
-        scores = {}
+        scores, too_big = {}, {}
         g = None if groups is None else np.asarray(groups)[check.train]
+        from magfuse.models.cells import DoesNotFit
+
         for m in AUTO_CANDIDATES:
-            p, _, _ = fit_predict(
-                m, d, fset, z_train[check.train], y_train[check.train], z_train[check.test], g, seed, sweep
-            )
+            sub = (z_train[check.train], y_train[check.train], z_train[check.test], g)
+            try:
+                p, _, cand = fit_predict(m, d, fset, *sub, seed, sweep, board)
+            except DoesNotFit:
+                too_big[m] = None  # no size of it fits
+                continue
+            resident = resident_bytes(cand, d, fset)
+            if resident is not None and resident > budget:
+                too_big[m] = resident  # cannot run on the board: not considered
+                continue
             scores[m] = float(errors_m(p, y_train[check.test]).mean())
-        chosen = min(scores, key=scores.get)  # ties go to the first candidate
-        pred, info, model = fit_predict(chosen, d, fset, z_train, y_train, z_test, groups, seed, sweep)
+        order = sorted(scores, key=scores.get)  # ties go to the first candidate
+        for chosen in order:
+            try:
+                pred, info, model = fit_predict(
+                    chosen, d, fset, z_train, y_train, z_test, groups, seed, sweep, board
+                )
+            except DoesNotFit:
+                too_big[chosen] = None
+                continue
+            resident = resident_bytes(model, d, fset)
+            if resident is None or resident <= budget:
+                break
+            too_big[chosen] = resident  # refitted on all rows it outgrew the board
+        else:
+            raise UserError(
+                f"no mlp-auto candidate fits the {budget}-byte model heap of {board} "
+                f"({', '.join(f'{m} {b} bytes' if b else f'{m} no size' for m, b in too_big.items())})"
+            )
         how = (
             f"each candidate fitted on {len(check.train)} training rows and scored on the {len(check.test)} "
-            f"in held-out {size:.2f} m tiles, the better one refitted on all"
+            f"in held-out {size:.2f} m tiles, the better one of those that fit {board}'s {budget}-byte model "
+            "heap refitted on all"
         )
-        return pred, {**info, "chosen": chosen, "candidates_mae_m": scores, "choice": how}, model
+        if too_big:
+            how += "; not considered, too large for the board: " + ", ".join(
+                f"{m} ({b} bytes)" if b else f"{m} (no size fits)" for m, b in too_big.items()
+            )
+        extra = {"chosen": chosen, "candidates_mae_m": scores, "choice": how, "board": board}
+        extra.update({"too_large_bytes": too_big, "resident_bytes": resident, "budget_bytes": budget})
+        return pred, {**info, **extra}, model
     if method == "mlp-cells":
         from magfuse.models.cells import CellMLP
 
-        model = CellMLP(seed=seed, n_jobs=sweep.n_jobs).fit(z_train, y_train, groups)
+        model = CellMLP(seed=seed, n_jobs=sweep.n_jobs, max_bytes=board_budget(board)).fit(
+            z_train, y_train, groups
+        )
+        hist = model.history
         info = {
             "hidden": int(model.W1.shape[0]),
-            "sweep": f"none: {model.members} members of hidden {model.hidden} on a location-disjoint "
-            f"{model.members}-fold split, {len(model.centroids)} cells of {model.cell_m:.2f} m",
+            "sweep": f"none: {model.members} members of hidden {hist['member_hidden']} on a location-disjoint "
+            f"{model.members}-fold split, {len(model.centroids)} cells of {model.cell_m:.2f} m; "
+            f"{board}: {hist['board_fit']}",
             "params": model.params(),
         }
         return model.predict(z_test), info, model
@@ -235,7 +307,13 @@ def auto_check_split(y_train, groups, seed: int) -> tuple[Split, float]:
 
 
 def run(
-    d: Dataset, fset: str, method: str, protocol: Protocol, seed: int = 0, sweep: Sweep | None = None
+    d: Dataset,
+    fset: str,
+    method: str,
+    protocol: Protocol,
+    seed: int = 0,
+    sweep: Sweep | None = None,
+    board: str = DEFAULT_BOARD,
 ) -> Result:
     sweep = sweep or Sweep()
     x = d.features(fset)
@@ -253,6 +331,7 @@ def run(
             d.location[s.train],
             seed,
             sweep,
+            board,
         )
         preds.append(pred)
         rows.append(s.test)
@@ -422,6 +501,11 @@ def register(sub) -> None:
     _common(p)
     p.add_argument("--features", default="rssi+bxbybz", help=f"one of {', '.join(FEATURE_SETS)}")
     p.add_argument("--method", default="mlp-lm", choices=TRAINABLE)
+    p.add_argument(
+        "--board",
+        default=DEFAULT_BOARD,
+        help=f"board profile the model must fit (mlp-cells, mlp-auto; default {DEFAULT_BOARD})",
+    )
     p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
     p.set_defaults(func=_train)
 
@@ -473,6 +557,7 @@ def _train(args) -> int:
         d.location[train],
         args.seed,
         sweep,
+        args.board,
     )
     report = {
         "survey": d.name,

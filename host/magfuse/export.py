@@ -99,10 +99,10 @@ def _f32(v) -> np.ndarray:
     return np.asarray(v, dtype="<f4")
 
 
-def planes(w: np.ndarray):
+def planes(w: np.ndarray, floor=0.0):
     """Each row of w as two int8 planes with one scale: w ~ s (hi + lo / 128), 15 significant bits where one
-    int8 plane has 8. Returns (s, hi, lo)."""
-    s = np.max(np.abs(w), axis=1) / 127.0
+    int8 plane has 8; no scale below floor (per row). Returns (s, hi, lo)."""
+    s = np.maximum(np.max(np.abs(w), axis=1) / 127.0, floor)
     s = np.where(s > 0, s, 1.0)
     hi = np.clip(np.round(w / s[:, None]), -127, 127)
     lo = np.clip(np.round((w / s[:, None] - hi) * 128), -127, 127)
@@ -130,6 +130,11 @@ def requant_params(r: np.ndarray):
 MAX_LAYER_INPUTS = int((2**31 - 1) / (127 * 32767 * (1 + 1 / 128)))  # 511: sums of int8 x int16 in an int32
 
 
+def _bias_room(n_in: int) -> float:
+    """How large a bias (in hi-plane accumulator steps) an int32 accumulator of n_in products leaves room for."""
+    return 2**31 - 2 - 127 * 32767 * n_in * (1 + 1 / 128)
+
+
 def _accumulators_fit(b: np.ndarray, n_in: int) -> bool:
     """Whether bias + n_in int8 x int16 products, and hi + lo / 128, stay inside an int32 on the board."""
     worst = np.abs(b).max(initial=0) + 127 * 32767 * n_in * (1 + 1 / 128)
@@ -152,14 +157,16 @@ def int8_artifact(m: FloatMLP) -> bytes:
     head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
     a, c = m.input_affine()
     in_a, in_c = _f32(a / IN_RANGE * mlpq.Q_IN), _f32(c / IN_RANGE * mlpq.Q_IN)
-    s1, hi1, lo1 = planes(m.w1)
+    # A row whose weights are tiny beside its bias (a cell a merged member never saw) gets a scale large
+    # enough that the bias, in accumulator steps, still fits the int32 accumulator.
+    s1, hi1, lo1 = planes(m.w1, np.abs(m.b1) / _bias_room(d) * mlpq.Q_IN / IN_RANGE * 1.001)
     unit1 = s1 * IN_RANGE / mlpq.Q_IN  # pre-activation of one hi-plane accumulator step of neuron j
     b1q = np.round(m.b1 / unit1).astype(np.int64)
     m1, sh1 = requant_params(unit1 * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
     lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
         "<i2"
     )
-    s2, hi2, lo2 = planes(m.w2)
+    s2, hi2, lo2 = planes(m.w2, np.abs(m.b2) / _bias_room(h) * mlpq.Q_H * 1.001)
     unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
     b2q = np.round(m.b2 / unit2).astype(np.int64)
     if not (_accumulators_fit(b1q, d) and _accumulators_fit(b2q, h)):

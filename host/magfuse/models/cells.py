@@ -24,6 +24,14 @@ member's training part) and merged into one network by averaging their logits: t
 side, the output weights divided by k. So the board runs one network, and every training row has a
 prediction from the member that never saw its location (`out_of_fold_`, the POSITION covariance).
 
+The merged network must fit the board: its int8 model, loaded, may hold at most `max_bytes` of heap (default
+the esp32-generic profile's model_budget_bytes; magfuse.fw.mlpq.resident_bytes predicts it before training).
+Where the defaults would not fit, each member gets fewer hidden neurons (down to `min_hidden`, 12), then the
+cells grow 1.25 x at a time; history["board_fit"] says what was done. Measured on the simulated lab with 200
+test points (float MAE, cells of 4 x the spacing unless said): 5 x 20 47.0 cm, 5 x 16 47.0, 5 x 12 54.5,
+3 x 20 53.9, cells of 5 x the spacing 52.2, cells of 3 x 50.8; one network on all rows instead of five
+merged members: hidden 20 64.6, 40 50.3, 60 50.1 (so the members stay the board's network, and shrink first).
+
 Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen by looking at the test
 error on the simulated room and the lab with 200 test points, so those two are no independent check of
 them (the real datasets are). There, RSSI + Bx, By, Bz: 47.7 cm against WQS's 52.4 cm and the LM MLP's
@@ -44,9 +52,23 @@ import numpy as np
 from magfuse.errors import UserError
 from magfuse.models.mlp import hidden_layer, network_dict, network_from_dict, require_trained
 
-__all__ = ["CellMLP", "FORMAT", "FORMAT_VERSION", "cells_of", "point_spacing", "softmax_position"]
+__all__ = [
+    "CellMLP",
+    "DoesNotFit",
+    "FORMAT",
+    "FORMAT_VERSION",
+    "cells_of",
+    "point_spacing",
+    "softmax_position",
+]
 
 FORMAT = "magfuse.mlp-cells"
+
+
+class DoesNotFit(UserError):
+    """No network of the allowed sizes fits the board's model heap."""
+
+
 FORMAT_VERSION = 1
 
 
@@ -128,6 +150,8 @@ class CellMLP:
         max_iter: int = 2000,
         seed: int = 0,
         n_jobs: int = -1,
+        max_bytes: int | None = None,
+        min_hidden: int = 12,
     ):
         if isinstance(hidden, bool) or not isinstance(hidden, (int, np.integer)) or hidden < 1:
             raise UserError(f"the hidden layer needs at least 1 neuron, not {hidden!r}")
@@ -142,6 +166,9 @@ class CellMLP:
             int(seed),
             n_jobs,
         )
+        # the heap the board's loaded int8 model may hold (None: the default board profile's model budget)
+        self.max_bytes = None if max_bytes is None else int(max_bytes)
+        self.min_hidden = min(int(min_hidden), self.hidden)
         self.W1 = self.b1 = self.W2 = self.b2 = self.centroids = None
         self.cell_m: float | None = None
         self.history: dict = {}
@@ -149,7 +176,7 @@ class CellMLP:
         self.folds_: list[np.ndarray] = []  # the rows each member held out
 
     def params(self) -> dict:
-        keys = ("hidden", "members", "alpha", "cell_factor", "max_iter", "seed")
+        keys = ("hidden", "members", "alpha", "cell_factor", "max_iter", "seed", "max_bytes", "min_hidden")
         return {k: getattr(self, k) for k in keys}
 
     def fit(self, X, Y, groups=None) -> CellMLP:
@@ -164,7 +191,8 @@ class CellMLP:
         k = self.members
         if len(np.unique(groups)) < k:
             raise UserError(f"mlp-cells needs at least {k} training locations for its {k} members")
-        self.cell_m = self.cell_factor * point_spacing(Y, groups)
+        hidden, factor, fit_note = self._fitting_size(X.shape[1], Y, groups)
+        self.cell_m = factor * point_spacing(Y, groups)
         label, self.centroids = cells_of(Y, self.cell_m)
         n_cells = len(self.centroids)
         if n_cells < 2:
@@ -177,7 +205,7 @@ class CellMLP:
             splits = list(folds.split(X, label, groups))
         seeds = np.random.SeedSequence([self.seed, 77]).generate_state(k)
         out = Parallel(n_jobs=self.n_jobs)(
-            delayed(_fit_member)(X[tr], label[tr], n_cells, self.hidden, self.alpha, self.max_iter, int(s))
+            delayed(_fit_member)(X[tr], label[tr], n_cells, hidden, self.alpha, self.max_iter, int(s))
             for (tr, _), s in zip(splits, seeds, strict=True)
         )
         self.W1 = np.vstack([o[0] for o in out])
@@ -193,10 +221,49 @@ class CellMLP:
             "stop": f"{k} members on a location-disjoint {k}-fold split, logits averaged into one network",
             "cells": n_cells,
             "cell_m": self.cell_m,
+            "member_hidden": hidden,
+            "board_fit": fit_note,
             "iterations": [o[4] for o in out],
             "seconds": time.perf_counter() - t0,
         }
         return self
+
+    def budget(self) -> int:
+        """The heap the board's loaded int8 model may hold (bytes)."""
+        if self.max_bytes is not None:
+            return self.max_bytes
+        from magfuse.fw import boardprofile
+
+        return int(boardprofile.get()["model_budget_bytes"])
+
+    def _fitting_size(self, n_inputs: int, Y, groups) -> tuple[int, float, str]:
+        """(hidden per member, cell factor, what was done): the defaults where the merged network's int8
+        model fits the board's heap budget; else fewer hidden neurons per member (down to min_hidden: on the
+        lab 5 x 16 located as well as 5 x 20, 5 x 12 7 cm worse), then cells 1.25 x coarser at a time."""
+        from magfuse.fw import mlpq
+
+        budget = self.budget()
+        spacing = point_spacing(Y, groups)
+
+        def resident(h, c):  # name_len 11 and n_anchors = inputs: the largest they can be, a few bytes over
+            return mlpq.resident_bytes(n_inputs, self.members * h, mlpq.HEAD_CELLS, c, 769, n_inputs, 11)
+
+        factor = self.cell_factor
+        for _ in range(12):
+            c = len(cells_of(Y, factor * spacing)[1])
+            if c < 2:
+                break
+            for h in range(self.hidden, self.min_hidden - 1, -1):
+                if resident(h, c) <= budget:
+                    note = f"{resident(h, c)} of {budget} bytes"
+                    if (h, factor) != (self.hidden, self.cell_factor):
+                        note += f" (shrunk from {self.members} x {self.hidden} hidden, cell factor {self.cell_factor:g})"
+                    return h, factor, note
+            factor *= 1.25
+        raise DoesNotFit(
+            f"no mlp-cells network of {self.members} x {self.min_hidden} hidden or more fits {budget} bytes "
+            "of board heap at any cell size tried"
+        )
 
     def _position(self, X, W1, b1, W2, b2) -> np.ndarray:
         return softmax_position(np.tanh(X @ W1.T + b1) @ W2.T + b2, self.centroids)
