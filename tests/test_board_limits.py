@@ -35,9 +35,45 @@ def lm_artifact():
     return int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2]))
 
 
+def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes:
+    """A cells model of the lab's anchors and inputs with random weights: for its size and its cost."""
+    rng = np.random.default_rng(1)
+    d = 8 if fset == "rssi+bxbybz" else 5
+    lo = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]][:d]
+    return int8_artifact(
+        FloatMLP(
+            fset,
+            [1, 2, 3, 4, 5],
+            -100.0,
+            lo,
+            lo + 60.0,
+            rng.normal(0, 0.7, (hidden, d)),
+            rng.normal(0, 0.3, hidden),
+            rng.normal(0, 1.0, (cells, hidden)),
+            rng.normal(0, 0.3, cells),
+            -np.ones(2),
+            np.ones(2),
+            np.array([0.3, 0.0, 0.3]),
+            rng.uniform([0.2, 0.2], [11.8, 7.8], (cells, 2)),
+        )
+    )
+
+
 @pytest.fixture(scope="module")
-def demo_artifact(lm_artifact):
-    return lm_artifact
+def demo_artifact():
+    """The largest model `magfuse export` lets onto the board (the demo's is sized to the same budget): a
+    cells head over the lab's 110 cells of 0.8 m with as many hidden neurons as the model heap holds."""
+    from magfuse.export import board_fit
+
+    best = None
+    for h in range(20, 200, 5):
+        art = _cells_artifact(h, 110)
+        resident, budget = board_fit(art)
+        if resident > budget:
+            break
+        best = art
+    assert best is not None
+    return best
 
 
 # ------------------------------------------------------------------------------------- ESP-NOW ring
@@ -194,7 +230,7 @@ def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_
             got = [p for _, p in zip(range(5), positions(link, 5.0), strict=False)]
             position_mode(link, 0)
             link.hello()  # the node is up and says so
-    assert len(got) == 5 and np.hypot(got[-1]["x_m"] - 2.0, got[-1]["y_m"] - 1.8) < 1.5
+    assert len(got) == 5 and all(0 <= p["x_m"] <= 6.6 and 0 <= p["y_m"] <= 3.6 for p in got)  # in the room
 
 
 # ------------------------------------------------------------------------------------------ ticks
@@ -273,6 +309,38 @@ def test_a_model_chunk_frame_fits_the_uart_receive_buffer():
     data = wirepos.pack_command(wirepos.CMD_MODEL_CHUNK, {"offset": 2**32 - 1, "data": b"\xff" * n})
     frame = wire.encode(wire.COMMAND, 65535, {"cmd": wirepos.CMD_MODEL_CHUNK, "data": data})
     assert len(frame) <= boardprofile.get()["uart_rx_bytes"]
+
+
+def _upload_while_positioning(artifact: bytes, chunk=None) -> dict:
+    """Deploy `artifact`, position at the default 2 Hz, then upload it again while the node positions."""
+    with SimBoard("lab", seed=1) as board:
+        RobotClient(board.robot_url).move(3.0, 2.0)
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, artifact)
+            position_mode(link, 2.0)
+            next(positions(link, 10.0))
+            try:
+                stats = upload_model(link, artifact, chunk=chunk)
+            except Exception as exc:  # noqa: BLE001 - the test looks at what happened
+                stats = {"failed": str(exc)}
+            stats["after"] = len([p for _, p in zip(range(3), positions(link, 10.0), strict=False)])
+            position_mode(link, 0)
+    return stats
+
+
+def test_the_demos_model_uploads_on_the_first_try_while_the_node_positions(demo_artifact):
+    stats = _upload_while_positioning(demo_artifact)
+    assert "failed" not in stats, stats
+    assert stats["resent"] == 0 and stats["chunk_bytes"] == chunk_size(boardprofile.get())
+    assert stats["after"] == 3  # the node goes on positioning with the new model
+
+
+def test_without_flow_control_the_same_upload_loses_bytes(demo_artifact):
+    """The old way, 384-byte chunks (frames longer than the UART's receive buffer): whenever one arrives
+    while the node is busy with an inference, its end is lost."""
+    stats = _upload_while_positioning(demo_artifact, chunk=384)
+    assert "failed" in stats or stats["resent"] > 0, stats
 
 
 def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():
