@@ -172,11 +172,14 @@ class Positioner:
         had = self.model is not None
         self.model = None  # one model in the heap at a time: the new one gets the old one's room
         gc.collect()
+        m = None
+        why = ""
         try:
             m = self.checked(mlpq.load(UPLOAD_PATH, _model_class()))
-        except (ValueError, MemoryError) as e:
-            m = None
-            why = str(e) if isinstance(e, ValueError) else "the model does not fit this board's heap"
+        except ValueError as e:
+            why = str(e)
+        except MemoryError:
+            why = "the model does not fit this board's heap"
         if m is None:
             gc.collect()
             _remove(UPLOAD_PATH)

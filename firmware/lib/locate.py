@@ -115,7 +115,8 @@ def estimate(win, model, now, horizon_ms, ticks_diff, gain, cal=None, rot=None, 
             continue
         if len(w) < n:
             flags |= FLAG_WINDOW_FILLING
-        rssi.append(sampling.rssi_stats(w)[1] / 10.0)
+        mean = sampling.rssi_stats(w)[1]
+        rssi.append(None if mean is None else mean / 10.0)
     mag_ut = None
     uses_mag = model.feature_set != "rssi"
     if uses_mag and gain is not None and win.mag_count:
