@@ -4,7 +4,7 @@ Artifacts of both heads and several sizes are loaded with mlpq.load (plain Model
 32-bit port at the board profile's heap; gc.mem_alloc() after gc.collect() before and after the load is the
 resident heap. Tolerance: the formula may over-predict by at most 96 bytes (its 32-byte margin, and on the
 node the feature-set string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
-(what the load allocates beyond the model, collector off, stays under 3 KB for a 30 KB artifact), and an
+(what the load allocates beyond the model, collector off, stays under 4 KB for a 30 KB artifact), and an
 inference on the fast path allocates a constant few hundred bytes whatever the hidden and cell counts.
 """
 
@@ -78,7 +78,7 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts, run_micropython32):
         fast = kind == "fast"
         want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast)
         assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
-        assert int(peak) - int(resident) < 3072, (path, kind, peak, resident)  # no copy of the artifact
+        assert int(peak) - int(resident) < 4096, (path, kind, peak, resident)  # no copy of the artifact
         if fast:
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))

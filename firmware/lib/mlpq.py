@@ -72,6 +72,14 @@ def new_array(code, n):
     return array(code, bytes(_SIZE[code] * n))
 
 
+CHUNK_BYTES = 1024  # the output planes are read into arrays of whole rows of at most this many bytes
+
+
+def rows_per_chunk(h):
+    """How many output rows of h int8 weights one array of an output plane holds."""
+    return max(1, CHUNK_BYTES // h) if h else 1
+
+
 def _blocks(n):
     """Heap bytes of an allocation of n bytes on a 32-bit board: whole GC blocks of 16 bytes."""
     return (n + 15) // 16 * 16
@@ -115,7 +123,11 @@ def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True
     fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header())."""
     n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
     n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
-    n += _arr("h", lut_n) + 2 * _arr("b", c * h) + _arr("i", c) + _arr("f", 3)
+    per = rows_per_chunk(h)
+    full, rest = divmod(c, per)
+    plane = 16 + _blocks(4 * (full + (1 if rest else 0))) + full * _arr("b", per * h)
+    plane += _arr("b", rest * h) if rest else 0
+    n += _arr("h", lut_n) + 2 * plane + _arr("i", c) + _arr("f", 3)
     if head == HEAD_POSITION:
         n += 2 * _floats(c)
     else:
@@ -247,10 +259,11 @@ class Model:
         if want < size:
             raise ValueError("model artifact has " + str(size - want) + " unexpected bytes")
         self.lut = r.array("h", lut_n)
-        # The output planes as two arrays: the largest block a load needs from the heap is one plane (a
-        # board's heap, fragmented by the firmware, has fewer large free runs than it has free bytes).
-        self.w2 = r.array("b", c * h)
-        self.w2_lo = r.array("b", c * h)
+        # The output planes as lists of arrays of whole rows, each at most CHUNK_BYTES: a board's heap,
+        # fragmented by the firmware, has far fewer large free runs than it has free bytes (the node with
+        # 39 KB free had no 10 KB run left for a second whole plane).
+        self.w2 = self._chunks(r, c, h)
+        self.w2_lo = self._chunks(r, c, h)
         self.b2 = r.array("i", c)
         if head == HEAD_POSITION:
             self.r2 = _list(r.array("f", c))
@@ -267,6 +280,14 @@ class Model:
         _check_requant(self.m1, self.s1)
         if head == HEAD_CELLS:
             _check_requant(self.m2, self.s2)
+
+    @staticmethod
+    def _chunks(r, c, h):
+        per = rows_per_chunk(h)
+        out = [None] * ((c + per - 1) // per)
+        for k in range(len(out)):
+            out[k] = r.array("b", (min(c, (k + 1) * per) - k * per) * h)
+        return out
 
     @staticmethod
     def _short(size, want):
@@ -329,9 +350,10 @@ class Model:
         """int16 activations -> the 2C output accumulators: C hi ones (b2 in them), then C lo ones."""
         h, c = self.h, self.c
         acc = list(self.b2) + [0] * c
+        per = rows_per_chunk(h)
         for o in range(2 * c):
-            w = self.w2 if o < c else self.w2_lo
-            base = (o % c) * h
+            w = (self.w2 if o < c else self.w2_lo)[(o % c) // per]
+            base = (o % c % per) * h
             s = 0
             for j in range(h):
                 s += w[base + j] * a[j]

@@ -194,8 +194,13 @@ class FastModel(mlpq.Model):
         for o in range(c):
             acc[o] = b2[o]
             acc[c + o] = 0
-        _layer(self.w2, a, self.h, c, acc, 0)
-        _layer(self.w2_lo, a, self.h, c, acc, c)  # pyright: ignore[reportArgumentType]
+        h = self.h
+        per = mlpq.rows_per_chunk(h)
+        hi, lo = self.w2, self.w2_lo
+        for k in range(len(hi)):  # the planes' arrays of whole rows (mlpq.CHUNK_BYTES each at most)
+            n = len(hi[k]) // h
+            _layer(hi[k], a, h, n, acc, k * per)  # pyright: ignore[reportArgumentType]
+            _layer(lo[k], a, h, n, acc, c + k * per)  # pyright: ignore[reportArgumentType]
         return acc
 
     def softmax_sums(self, acc):
