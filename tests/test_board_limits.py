@@ -311,8 +311,34 @@ def test_a_model_chunk_frame_fits_the_uart_receive_buffer():
     assert len(frame) <= boardprofile.get()["uart_rx_bytes"]
 
 
-def _upload_while_positioning(artifact: bytes, chunk=None) -> dict:
-    """Deploy `artifact`, position at the default 2 Hz, then upload it again while the node positions."""
+def _stream_upload(link: BoardLink, data: bytes, chunk: int) -> list:
+    """An upload without flow control: every MODEL_CHUNK sent at once, back to back, then MODEL_COMMIT;
+    returns the ERRORs the board answered (none when every byte arrived)."""
+    from binascii import crc32
+
+    from magfuse.fw import wirepos
+
+    def cmd(c, args):
+        return {"cmd": c, "data": wirepos.pack_command(c, args)}
+
+    link.command(cmd(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data)}), wire.ACK, 5.0)
+    for off in range(0, len(data), chunk):
+        link.send(
+            wire.COMMAND, cmd(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + chunk]})
+        )
+    commit = link.send(wire.COMMAND, cmd(wirepos.CMD_MODEL_COMMIT, {}))
+    errors = []
+    for mtype, _seq, msg in link.messages(15.0):
+        if mtype == wire.ERROR:
+            errors.append(msg)
+        if mtype in (wire.ACK, wire.ERROR) and msg.get("ref_seq") == commit:
+            break
+    return errors
+
+
+def _while_positioning(artifact: bytes, upload) -> dict:
+    """Deploy `artifact`, position at the default 2 Hz, then upload it again with `upload(link)` while the
+    node positions; what upload returned, and how many fixes came after."""
     with SimBoard("lab", seed=1) as board:
         RobotClient(board.robot_url).move(3.0, 2.0)
         with BoardLink(board.port) as link:
@@ -320,27 +346,27 @@ def _upload_while_positioning(artifact: bytes, chunk=None) -> dict:
             upload_model(link, artifact)
             position_mode(link, 2.0)
             next(positions(link, 10.0))
-            try:
-                stats = upload_model(link, artifact, chunk=chunk)
-            except Exception as exc:  # noqa: BLE001 - the test looks at what happened
-                stats = {"failed": str(exc)}
-            stats["after"] = len([p for _, p in zip(range(3), positions(link, 10.0), strict=False)])
+            got = upload(link)
+            after = len([p for _, p in zip(range(3), positions(link, 10.0), strict=False)])
             position_mode(link, 0)
-    return stats
+    return {"upload": got, "after": after}
 
 
 def test_the_demos_model_uploads_on_the_first_try_while_the_node_positions(demo_artifact):
-    stats = _upload_while_positioning(demo_artifact)
-    assert "failed" not in stats, stats
+    got = _while_positioning(demo_artifact, lambda link: upload_model(link, demo_artifact))
+    stats = got["upload"]
     assert stats["resent"] == 0 and stats["chunk_bytes"] == chunk_size(boardprofile.get())
-    assert stats["after"] == 3  # the node goes on positioning with the new model
+    assert got["after"] == 3  # the node goes on positioning with the new model
 
 
-def test_without_flow_control_the_same_upload_loses_bytes(demo_artifact):
-    """The old way, 384-byte chunks (frames longer than the UART's receive buffer): whenever one arrives
-    while the node is busy with an inference, its end is lost."""
-    stats = _upload_while_positioning(demo_artifact, chunk=384)
-    assert "failed" in stats or stats["resent"] > 0, stats
+def test_flow_control_is_what_makes_the_upload_work(demo_artifact):
+    """The same upload without flow control, every chunk sent at once: the board cannot keep up with the
+    line while it handles a chunk or computes a fix, its 256-byte receive buffer overflows, and it
+    reports corrupt or out-of-order chunks (and refuses the model at commit)."""
+    got = _while_positioning(demo_artifact, lambda link: _stream_upload(link, demo_artifact, 241))
+    codes = {e["code"] for e in got["upload"]}
+    assert codes & {wire.BAD_FRAME, wire.BAD_ARGUMENT}, got
+    assert got["after"] == 3  # the refused upload left the running model in place
 
 
 def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():

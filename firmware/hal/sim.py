@@ -167,28 +167,37 @@ class SimUart:
         self._byte_ms = 10 * 1000 / p["uart_baud"]  # start + 8 data + stop bits
         self._rx = bytearray(self._cap)  # what the board's receive ring holds
         self._rx_n = 0
-        self._out_buf = bytearray(self._cap)
         self._wire = bytearray()  # bytes the host has sent that are still on the line
         self._next = 0.0  # board time (ms) the next byte on the line completes
         self._seen = 0.0  # board time the board last looked at the line (or wrote to it)
         self.dropped = 0
         self._one = bytearray(1)
+        self._backlog = False  # the host's side may hold more bytes than the line has delivered
 
-    def _pull(self):
-        """Take what the host has written since the board last looked: it started arriving then."""
-        b = self._b
-        got = False
+    def _pull(self, horizon):
+        """Take from the host's side the bytes that arrive by board time `horizon`; the rest stay there,
+        still on the line. Bytes the host wrote while the line was idle start arriving when the board last
+        looked at it (or wrote to it: the host answers what it read)."""
         one = self._one
-        while self._poll.poll(0):
+        while True:
+            if self._wire or self._backlog:
+                t = self._next + len(self._wire) * self._byte_ms  # the line is busy: the next byte follows
+            else:
+                t = max(self._next, self._seen + self._byte_ms)
+            if t > horizon:
+                break
+            if not self._poll.poll(0):
+                self._backlog = False
+                break
             # One byte at a time: a stream's readinto waits until it has filled the whole buffer.
             if not self._in.readinto(one):
+                self._backlog = False
                 break
             if not self._wire:
-                self._next = max(self._next, self._seen) + self._byte_ms
+                self._next = t
             self._wire.extend(one)
-            got = True
-        self._seen = b._t
-        return got
+            self._backlog = True
+        self._seen = self._b._t
 
     def _arrive(self):
         """Move the bytes whose arrival time has come from the line into the receive buffer."""
@@ -206,19 +215,21 @@ class SimUart:
         if k:
             self._wire = wire[k:]
 
+    def _service(self, horizon):
+        self._arrive()
+        self._pull(horizon)
+        self._arrive()
+
     def wait(self, ms):
         """Wait up to ms for input; True when bytes are ready to read."""
         b = self._b
         b._enter()
-        self._arrive()
-        self._pull()
-        self._arrive()
-        if not self._rx_n and not self._wire:
+        self._service(b._t + ms)
+        if not self._rx_n and not self._wire and not self._backlog:
             t0 = time.ticks_ms()
             self._poll.poll(ms)  # nothing on the line: the board idles in real time
             b._t += min(ms, max(0, time.ticks_diff(time.ticks_ms(), t0)))
-            self._pull()
-            self._arrive()
+            self._service(b._t + ms)
         if not self._rx_n and self._wire and self._next <= b._t + ms:
             b._t = self._next  # the first byte is on its way: wait for it
             self._arrive()
@@ -229,9 +240,7 @@ class SimUart:
         """The bytes the receive buffer holds now (at most limit), as one bytes object."""
         b = self._b
         b._enter()
-        self._arrive()
-        self._pull()
-        self._arrive()
+        self._service(b._t)
         n = min(self._rx_n, limit)
         out = bytes(self._rx[:n])
         self._rx[: self._rx_n - n] = self._rx[n : self._rx_n]
@@ -242,14 +251,14 @@ class SimUart:
     def write(self, buf):
         b = self._b
         b._enter()
-        self._arrive()
+        self._service(b._t)
         self._out.write(buf)
         if hasattr(self._out, "flush"):
             self._out.flush()
         n = len(buf)
         if n > _TX_FIFO:
             b._t += (n - _TX_FIFO) * self._byte_ms  # the write blocks until the FIFO takes the rest
-        self._pull()
+        self._pull(b._t)
         self._seen = b._t  # the host answers what it has just read: nothing it sends comes earlier
         b._leave()
 

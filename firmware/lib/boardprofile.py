@@ -64,11 +64,12 @@ PROFILES = {
         # without a hardware layer of its own) plus hal_heap_bytes, rounded up. tests/test_board_limits.py
         # holds it to the measurement.
         "firmware_heap_bytes": 70 * 1024,
-        # Kept free beside firmware and model: inference transients (a few hundred bytes: the boxed floats
-        # of the input scaling and the output), the link's frame and upload chunk buffers (~1-2 KB), a model
-        # load's transients (file object, header reads: ~2.5 KB measured) and fragmentation slack (~8 KB:
-        # a heap that is never more than about nine tenths full keeps finding contiguous blocks).
-        "reserve_bytes": 12 * 1024,
+        # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
+        # free heap is ~38 KB, but ~15 KB of that lies in holes too small for a model's arrays (rows of up
+        # to 1 KB): on the 32-bit port, after an upload, a cells model of 22.4 KB resident loads and one of
+        # 24.9 KB does not (tests/test_board_limits.py uploads one of the budget's size). The rest: a load's
+        # transients (file object, header reads: ~2.5 KB), the link's frame and chunk buffers, inference.
+        "reserve_bytes": 20 * 1024,
     },
 }
 
