@@ -120,7 +120,7 @@ def _demo(args) -> int:
         f"{scn.name}: surveying {len(points)} points through the simulated mobile node (world seed {args.seed})"
     )
     with SimBoard(scn, seed=args.seed) as board:
-        print(f"  board on {board.port}, robot at {board.robot_url}")
+        print(f"  board on {board.port}, robot at {board.robot_url}; firmware on {board.interpreter_text}")
         summary = collect(board.port, plan_path, db, scn.name, board.robot_url, scenario=scn)
         print("  " + summary.line())
         with Store.open(db, create=False) as store:
@@ -149,13 +149,18 @@ REPEATS = 5
 
 
 def _demo_on_device(args, board, t) -> None:
-    """Train on the collected grid, export int8, deploy to the node, drive through the test points."""
+    """Train on the collected grid, export int8, deploy to the node, drive through the test points.
+
+    At each test stop the node sends, before each POSITION, the FINGERPRINT of exactly the samples that fix
+    averaged (POSITION_MODE's fingerprints flag), so the host's float model is scored on the very samples the
+    node used: the two errors differ only by the board's int8 arithmetic."""
     import time
 
-    from magfuse.deploy import position_mode, positions, upload_model
+    from magfuse.deploy import position_mode, upload_model
     from magfuse.evaluate import Dataset, Sweep, fit_predict
-    from magfuse.export import FloatMLP, int8_artifact, int8_predict
+    from magfuse.export import FloatMLP, board_fit, int8_artifact, int8_predict
     from magfuse.features import MinMax, features_from_arrays
+    from magfuse.fw import boardprofile, wire, wirepos
     from magfuse.link import BoardLink
     from magfuse.sim.boardsim import RobotClient
 
@@ -179,45 +184,61 @@ def _demo_on_device(args, board, t) -> None:
     )
     fm = FloatMLP.from_model(model, scaler, fset, d.anchor_ids)
     art = int8_artifact(fm)
+    resident, budget = board_fit(art, board.profile)
     host_err = np.hypot(*(fm.predict(x[test]) - d.xy[test]).T)
     held = ", ".join(f"{k} {100 * v:.1f} cm" for k, v in info["candidates_mae_m"].items())
     print(
         f"  trained mlp-auto on the {len(grid)} grid points ({fset}): chose {info['chosen']} ({held}; "
         f"{info['choice']}); sweep {info['sweep']}; {time.monotonic() - t0:.0f} s; "
-        f"int8 artifact {len(art)} bytes"
+        f"int8 artifact {len(art)} bytes, {resident / 1024:.1f} KB resident on the board "
+        f"(the {boardprofile.get(board.profile)['name']} model budget: {budget / 1024:.1f} KB)"
     )
     robot = RobotClient(board.robot_url)
-    errs, host_here, host_int8 = [], [], []
+    node, host_f, host_q = [], [], []
     with BoardLink(board.port) as link:
         link.hello()
-        upload_model(link, art)
-        position_mode(link, 2.0)
+        sent = upload_model(link, art, board=board.profile)
+        position_mode(link, 2.0, fingerprints=True)
+        windows: dict[int, dict] = {}
+
+        def fixes():
+            """(POSITION, the FINGERPRINT of its samples), as the node sends them."""
+            while True:
+                got = False
+                for mtype, _seq, msg in link.messages(10.0):
+                    if mtype == wire.FINGERPRINT:
+                        windows[msg["point_seq"]] = msg
+                    elif mtype == wire.POSITION:
+                        p = wirepos.unpack_position(msg)
+                        got = True
+                        yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
+                        break
+                if not got:
+                    raise SystemExit("the node stopped sending positions")
+
+        stream = fixes()
         for i in test:
             robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]))
-            stream = positions(link, 10.0)
-            first = next(stream)
-            # Wait until the node's windows hold only samples taken here: one second of board time.
-            # Five positions, each from windows refilled at this stop (one second of board time apart), and
-            # five fingerprints taken here for the host's float model: errors averaged over both.
-            t_next = first["t_ms"] + 1000
+            first, _ = next(stream)
+            # Five positions from windows refilled at this stop, one second of board time apart.
+            t_next = first["t_ms"]
             for _ in range(REPEATS):
-                p = next(q for q in stream if q["t_ms"] >= t_next)
-                t_next = p["t_ms"] + 1000
-                errs.append(np.hypot(p["x_m"] - d.xy[i, 0], p["y_m"] - d.xy[i, 1]))
-            for k in range(REPEATS):
-                fp = link.sample(100000 + 10 * int(i) + k)
+                p, fp = next(q for q in stream if wirepos.ticks_diff(q[0]["t_ms"], t_next) >= 1000)
+                t_next = p["t_ms"]
+                node.append(np.hypot(p["x_m"] - d.xy[i, 0], p["y_m"] - d.xy[i, 1]))
                 rssi = np.array(
                     [[np.nan if a["mean_ddbm"] is None else a["mean_ddbm"] / 10 for a in fp["anchors"]]]
                 )
                 mag = np.array([[v / 1000 for v in fp["mag"]["mean_nt"]]])
                 xi = features_from_arrays(rssi, mag, fset)
-                host_here.append(np.hypot(*(fm.predict(xi)[0] - d.xy[i])))
-                host_int8.append(np.hypot(*(int8_predict(art, xi)[0] - d.xy[i])))
+                host_f.append(np.hypot(*(fm.predict(xi)[0] - d.xy[i])))
+                host_q.append(np.hypot(*(int8_predict(art, xi)[0] - d.xy[i])))
         position_mode(link, 0)
-    dev, here = np.array(errs), np.array(host_here)
+    dev, here = np.array(node), np.array(host_f)
     print(
-        f"  on the {len(test)} test points (the robot driven there, {REPEATS} readings each): on-device int8 MAE {100 * dev.mean():.1f} cm, "
-        f"host float model MAE {100 * here.mean():.1f} cm on fingerprints taken at the same stops "
-        f"(ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them {100 * np.mean(host_int8):.1f} cm); "
-        f"{100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
+        f"  deployed in {sent['chunks']} chunks of {sent['chunk_bytes']} bytes ({sent['resent']} sent again); "
+        f"on the {len(test)} test points (the robot driven there, {REPEATS} fixes each): on-device int8 MAE "
+        f"{100 * dev.mean():.1f} cm, host float model MAE {100 * here.mean():.1f} cm on the samples of the same "
+        f"fixes (ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them "
+        f"{100 * np.mean(host_q):.1f} cm); {100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
     )
