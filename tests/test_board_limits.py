@@ -7,6 +7,8 @@ port is found) and checks a limit a real board has: the ESP-NOW receive ring tha
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,20 @@ from magfuse.sim import World, load_scenario
 from magfuse.sim.boardsim import RobotClient, SimBoard
 
 PERIOD = boardprofile.get()["ticks_period_ms"]
+
+
+@contextlib.contextmanager
+def positioning(artifact: bytes, rate_hz: float, scenario="room", at=(2.0, 1.8), **board):
+    """A simulated node (SimBoard options in `board`) with `artifact` deployed, positioning at rate_hz with
+    the robot at `at`; yields the link, and switches positioning off after."""
+    with SimBoard(scenario, seed=1, **board) as sim:
+        RobotClient(sim.robot_url).move(*at)
+        with BoardLink(sim.port) as link:
+            link.hello()
+            upload_model(link, artifact)
+            position_mode(link, rate_hz)
+            yield link
+            position_mode(link, 0)
 
 
 @pytest.fixture(scope="module")
@@ -219,17 +235,12 @@ def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_
     big = _big_artifact(150)
     resident, budget = board_fit(big)
     assert len(big) <= mlpq.MAX_BYTES and resident > budget + 20000  # export would refuse it
-    with SimBoard("room", seed=1) as board:
-        RobotClient(board.robot_url).move(2.0, 1.8)
-        with BoardLink(board.port) as link:
-            link.hello()
-            upload_model(link, lm_artifact)
-            position_mode(link, 5.0)
-            with pytest.raises(UserError, match="does not fit this board's heap; previous model kept"):
-                upload_model(link, big)
-            got = [p for _, p in zip(range(5), positions(link, 5.0), strict=False)]
-            position_mode(link, 0)
-            link.hello()  # the node is up and says so
+    with positioning(lm_artifact, 5.0) as link:
+        with pytest.raises(UserError, match="does not fit this board's heap; previous model kept"):
+            upload_model(link, big)
+        got = [p for _, p in zip(range(5), positions(link, 5.0), strict=False)]
+        position_mode(link, 0)
+        link.hello()  # the node is up and says so
     assert len(got) == 5 and all(0 <= p["x_m"] <= 6.6 and 0 <= p["y_m"] <= 3.6 for p in got)  # in the room
 
 
@@ -237,14 +248,8 @@ def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_
 
 
 def test_the_simulated_clock_starts_five_minutes_before_the_wrap_by_default(lm_artifact):
-    with SimBoard("room", seed=1) as board:
-        RobotClient(board.robot_url).move(2.0, 1.8)
-        with BoardLink(board.port) as link:
-            link.hello()
-            upload_model(link, lm_artifact)
-            position_mode(link, 5.0)
-            t = next(positions(link, 5.0))["t_ms"]
-            position_mode(link, 0)
+    with positioning(lm_artifact, 5.0) as link:
+        t = next(positions(link, 5.0))["t_ms"]
     assert PERIOD - 300_000 <= t < PERIOD - 290_000
 
 
@@ -272,21 +277,9 @@ def test_an_anchor_keeps_its_beacon_rate_across_the_ticks_wrap():
 
 
 def test_a_positioning_node_keeps_its_fix_rate_across_the_ticks_wrap(lm_artifact):
-    start = PERIOD - 20_000
-    with SimBoard("room", seed=1, ticks_start_ms=start) as board:
-        RobotClient(board.robot_url).move(2.0, 1.8)
-        with BoardLink(board.port) as link:
-            link.hello()
-            upload_model(link, lm_artifact)
-            position_mode(link, 10.0)
-            ts = []
-            for p in positions(link, 10.0):
-                ts.append(p["t_ms"])
-                if len(ts) > 1 and ts[-1] < ts[-2] and len(ts) > 100 + ts.index(ts[-1]):
-                    break
-                if len(ts) >= 600:
-                    break
-            position_mode(link, 0)
+    start = PERIOD - 20_000  # 20 s of fixes before the wrap, 12 s after
+    with positioning(lm_artifact, 10.0, ticks_start_ms=start) as link:
+        ts = [p["t_ms"] for _, p in zip(range(320), positions(link, 10.0), strict=False)]
     t = np.array(ts, dtype=np.int64)
     wrapped = np.flatnonzero(np.diff(t) < 0)
     assert len(wrapped) == 1, "the fixes did not run across the wrap"
@@ -339,16 +332,10 @@ def _stream_upload(link: BoardLink, data: bytes, chunk: int) -> list:
 def _while_positioning(artifact: bytes, upload) -> dict:
     """Deploy `artifact`, position at the default 2 Hz, then upload it again with `upload(link)` while the
     node positions; what upload returned, and how many fixes came after."""
-    with SimBoard("lab", seed=1) as board:
-        RobotClient(board.robot_url).move(3.0, 2.0)
-        with BoardLink(board.port) as link:
-            link.hello()
-            upload_model(link, artifact)
-            position_mode(link, 2.0)
-            next(positions(link, 10.0))
-            got = upload(link)
-            after = len([p for _, p in zip(range(3), positions(link, 10.0), strict=False)])
-            position_mode(link, 0)
+    with positioning(artifact, 2.0, "lab", (3.0, 2.0)) as link:
+        next(positions(link, 10.0))
+        got = upload(link)
+        after = len([p for _, p in zip(range(3), positions(link, 10.0), strict=False)])
     return {"upload": got, "after": after}
 
 
