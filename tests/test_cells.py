@@ -128,11 +128,11 @@ def test_the_merged_network_shrinks_to_fit_the_boards_heap():
     X, Y, loc = _field()
     big = CellMLP(hidden=10, members=3, seed=0, n_jobs=1, max_bytes=10**6).fit(X, Y, groups=loc)
     assert big.history["member_hidden"] == 10 and big.history["board_fit"].endswith("bytes")
-    need = mlpq.resident_bytes(4, 30, mlpq.HEAD_CELLS, len(big.centroids), 769, 4, 11)
+    need = mlpq.resident_bytes(4, 30, mlpq.HEAD_CELLS, len(big.centroids), 769, 4, 11, out_planes=1)
     small = CellMLP(hidden=10, members=3, min_hidden=4, seed=0, n_jobs=1, max_bytes=need - 200).fit(X, Y, loc)
     h = small.history["member_hidden"]
     assert 4 <= h < 10 and small.W1.shape == (3 * h, 4) and "shrunk from 3 x 10" in small.history["board_fit"]
-    got = mlpq.resident_bytes(4, 3 * h, mlpq.HEAD_CELLS, len(small.centroids), 769, 4, 11)
+    got = mlpq.resident_bytes(4, 3 * h, mlpq.HEAD_CELLS, len(small.centroids), 769, 4, 11, out_planes=1)
     assert got <= need - 200
     from magfuse.models.cells import DoesNotFit
 
@@ -145,7 +145,7 @@ def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
     from magfuse.fw import boardprofile
 
     X, Y, loc = _field()
-    tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=4000)  # an LM network fits, cells do not
+    tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=3500)  # an LM network fits, cells do not
     monkeypatch.setitem(boardprofile.PROFILES, "tiny", tiny)
     _, info, _ = fit_predict(
         "mlp-auto", None, "rssi", X, Y, X[:5], loc, 0, Sweep((3, 6), 1, n_jobs=1), "tiny"
@@ -154,4 +154,4 @@ def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
     assert (
         "mlp-cells" in info["too_large_bytes"] and "not considered, too large for the board" in info["choice"]
     )
-    assert info["resident_bytes"] <= 4000 and info["board"] == "tiny"
+    assert info["resident_bytes"] <= 3500 and info["board"] == "tiny"

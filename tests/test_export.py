@@ -65,10 +65,11 @@ def test_int8_follows_the_float_model_closely(cells):
 
 def test_the_vectors_are_what_the_code_produces():
     data = json.loads((VECTORS / "mlpq.json").read_text())
-    assert sorted(data) == ["cells", "position"]
+    assert sorted(data) == ["cells", "cells2", "position"]
     for head, part in data.items():
         model = mlpq.Model(unhexlify(part["artifact_hex"]))
-        assert model.head == (mlpq.HEAD_CELLS if head == "cells" else mlpq.HEAD_POSITION)
+        assert model.head == (mlpq.HEAD_POSITION if head == "position" else mlpq.HEAD_CELLS)
+        assert model.out_planes == (1 if head == "cells" else 2)
         for v in part["vectors"]:
             acc = model.outputs(model.hidden(model.quantize(v["x"])))
             assert acc == v["acc"]
@@ -79,7 +80,7 @@ def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
     proc = run_micropython(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
     out = proc.stdout.decode()
     assert proc.returncode == 0, out + proc.stderr.decode()
-    assert "160 passed, 0 failed" in out  # 40 vectors, two heads, plain and viper
+    assert "240 passed, 0 failed" in out  # 40 vectors, three artifacts, plain and viper
 
 
 def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython32):
@@ -87,7 +88,7 @@ def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython3
     proc = run_micropython32(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
     out = proc.stdout.decode()
     assert proc.returncode == 0, out + proc.stderr.decode()
-    assert "160 passed, 0 failed" in out
+    assert "240 passed, 0 failed" in out
 
 
 @pytest.mark.parametrize(
@@ -99,7 +100,8 @@ def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython3
         (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "corrupt or truncated \\(CRC mismatch\\)"),
         (lambda b: b[:-30] + bytes([b[-30] ^ 0x01]) + b[-29:], "CRC mismatch"),
         (lambda b: b"XXXX" + b[4:], "bad magic"),
-        (lambda b: _recrc(b[:4] + b"\x03" + b[5:]), "version 3; this firmware reads 4"),
+        (lambda b: _recrc(b[:4] + b"\x04" + b[5:]), "version 4; this firmware reads 5"),
+        (lambda b: _recrc(b[:33] + b"\x03" + b[34:]), "an output layer of 3 weight planes"),
         (lambda b: _recrc(b[:-4] + b"\x00\x00" + b[-4:]), "has 2 unexpected bytes"),
     ],
 )
@@ -137,6 +139,7 @@ def test_loading_from_a_file_equals_parsing_bytes(tmp_path):
             "lut_n": 769,
             "n_anchors": 5,
             "name_len": 11,
+            "out_planes": 2,
         }
 
 
@@ -225,7 +228,7 @@ def test_an_artifact_too_large_for_the_board_is_refused_at_export(tmp_path, caps
     from magfuse.cli import main
 
     rng = np.random.default_rng(0)
-    bundle = _cells_bundle(rng, 400, 90)  # 2 planes x 90 cells x 400 neurons: 72 kB
+    bundle = _cells_bundle(rng, 400, 180)  # one output plane x 180 cells x 400 neurons: 72 kB
     (tmp_path / "big.json").write_text(json.dumps(bundle))
     out = tmp_path / "big.mfq"
     assert main(["export", "--model", str(tmp_path / "big.json"), "--format", "int8", "--out", str(out)]) == 2
@@ -240,7 +243,9 @@ def test_a_model_beyond_the_boards_heap_budget_is_refused_at_export(tmp_path, ca
     from magfuse.fw import boardprofile
 
     rng = np.random.default_rng(1)
-    (tmp_path / "wide.json").write_text(json.dumps(_cells_bundle(rng, 100, 150)))  # 30 kB, 39 kB resident
+    (tmp_path / "wide.json").write_text(
+        json.dumps(_cells_bundle(rng, 100, 150))
+    )  # 1 plane: 16 kB, 24 kB resident
     out = tmp_path / "wide.mfq"
     args = ["export", "--model", str(tmp_path / "wide.json"), "--format", "int8", "--out", str(out)]
     assert main(args) == 2

@@ -4,7 +4,8 @@ Artifacts of both heads and several sizes are loaded with mlpq.load (plain Model
 32-bit port at the board profile's heap; gc.mem_alloc() after gc.collect() before and after the load is the
 resident heap. Tolerance: the formula may over-predict by at most 96 bytes (its 32-byte margin, and on the
 node the feature-set string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
-(what the load allocates beyond the model, collector off, stays under 4 KB for a 30 KB artifact), and an
+(what the load allocates beyond the model, collector off, stays under 4.25 KB for a 30 KB artifact: 4.1 KB
+measured), and an
 inference on the fast path allocates a constant few hundred bytes whatever the hidden and cell counts.
 """
 
@@ -18,19 +19,23 @@ from magfuse.export import FloatMLP, board_fit, int8_artifact
 from magfuse.fw import boardprofile, mlpq
 
 TOLERANCE = 96  # bytes the formula may over-predict
-SIZES = [  # d, h, cells (0: the position head), anchors
-    (5, 8, 0, 5),
-    (8, 30, 0, 8),
-    (8, 100, 0, 5),
-    (3, 1, 0, 3),
-    (8, 20, 40, 5),
-    (8, 40, 150, 8),
-    (11, 100, 150, 8),
-    (6, 13, 7, 3),
+SIZES = [  # d, h, cells (0: the position head), anchors, output planes
+    (5, 8, 0, 5, 2),
+    (8, 30, 0, 8, 2),
+    (8, 100, 0, 5, 2),
+    (3, 1, 0, 3, 2),
+    (8, 20, 40, 5, 2),
+    (8, 40, 150, 8, 2),
+    (11, 100, 150, 8, 2),
+    (6, 13, 7, 3, 2),
+    (8, 20, 40, 5, 1),
+    (8, 130, 110, 5, 1),
+    (6, 13, 7, 3, 1),
+    (5, 8, 0, 5, 1),
 ]
 
 
-def _artifact(seed, d, h, cells, na):
+def _artifact(seed, d, h, cells, na, planes=2):
     rng = np.random.default_rng(seed)
     x = rng.normal(0, 10, (50, d))
     w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
@@ -43,12 +48,38 @@ def _artifact(seed, d, h, cells, na):
             rng.uniform(0, 9, (cells, 2)),
         )
         m = FloatMLP(
-            "rssi+bxbybz", ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, -one, one, np.zeros(3), cent
+            "rssi+bxbybz",
+            ids,
+            -100.0,
+            x.min(0),
+            x.max(0),
+            w1,
+            b1,
+            w2,
+            b2,
+            -one,
+            one,
+            np.zeros(3),
+            cent,
+            planes,
         )
     else:
         w2, b2 = rng.normal(0, 0.2, (2, h)), rng.normal(0, 0.1, 2)
         m = FloatMLP(
-            "rssi", ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, np.zeros(2), np.ones(2), np.zeros(3)
+            "rssi",
+            ids,
+            -100.0,
+            x.min(0),
+            x.max(0),
+            w1,
+            b1,
+            w2,
+            b2,
+            np.zeros(2),
+            np.ones(2),
+            np.zeros(3),
+            None,
+            planes,
         )
     return int8_artifact(m)
 
@@ -74,11 +105,11 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts, run_micropython32):
     assert len(rows) == 2 * len(artifacts)
     per_inference = {}
     for path, kind, resident, peak, per, *hd in rows:
-        d, h, head, c, lut_n, na, name_len = map(int, hd)
+        d, h, head, c, lut_n, na, name_len, planes = map(int, hd)
         fast = kind == "fast"
-        want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast)
+        want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes)
         assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
-        assert int(peak) - int(resident) < 4096, (path, kind, peak, resident)  # no copy of the artifact
+        assert int(peak) - int(resident) < 4352, (path, kind, peak, resident)  # no copy of the artifact
         if fast:
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Write tests/vectors/mlpq.json: int8 artifacts, raw feature vectors and the int8 reference's outputs.
 
-One artifact per output head (position, cells), each quantised from a seeded random network; the expected outputs come from the firmware's own
-mlpq module under CPython. Tests check the same vectors under the MicroPython unix port (plain and viper).
+Artifacts quantised from seeded random networks: the position head (two output planes), the cells head with
+one output plane (what mlp-cells exports) and with two ("cells2"); the expected outputs come from the
+firmware's own mlpq module under CPython. Tests check the same vectors under the MicroPython unix port (plain and viper).
 Usage: python tools/gen_mlpq_vectors.py [--check]
 """
 
@@ -20,7 +21,7 @@ from magfuse.fw import mlpq
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "mlpq.json"
 
 
-def _float_model(rng, x, h: int, n_cells: int) -> FloatMLP:
+def _float_model(rng, x, h: int, n_cells: int, planes: int = 2) -> FloatMLP:
     """A seeded random network on x's range: the position head, or a cells head of n_cells cells."""
     d = x.shape[1]
     w1, b1 = rng.normal(0, 0.6, (h, d)), rng.normal(0, 0.4, h)
@@ -32,7 +33,7 @@ def _float_model(rng, x, h: int, n_cells: int) -> FloatMLP:
     one = np.ones(2)
     w2, b2 = rng.normal(0, 1.5, (n_cells, h)), rng.normal(0, 0.5, n_cells)
     cent = rng.uniform([0.2, 0.2], [11.8, 7.8], (n_cells, 2))
-    return FloatMLP(*common, w2, b2, -one, one, cov, cent)
+    return FloatMLP(*common, w2, b2, -one, one, cov, cent, planes)
 
 
 def build() -> dict:
@@ -42,8 +43,8 @@ def build() -> dict:
     x[7] = x[7] * 1.8  # outside the training range: inputs clamp
     rows = [[round(float(v), 6) for v in r] for r in x]
     out = {}
-    for head, h, n_cells in (("position", 24, 0), ("cells", 16, 37)):
-        art = int8_artifact(_float_model(rng, x, h, n_cells))
+    for head, h, n_cells, planes in (("position", 24, 0, 2), ("cells", 16, 37, 1), ("cells2", 16, 37, 2)):
+        art = int8_artifact(_float_model(rng, x, h, n_cells, planes))
         model = mlpq.Model(art)
         vecs = []
         for r in rows:

@@ -10,7 +10,8 @@ The output is either the position itself (head 0, the paper's two linear outputs
 (head 1, magfuse's mlp-cells) turned into a position by a softmax over the cells' centroids.
 The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
 int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
-per neuron, each plane's products summed in an int32 accumulator; every rescaling an integer multiply and
+per neuron, each plane's products summed in an int32 accumulator (the cells head's output layer: one plane,
+the header says); every rescaling an integer multiply and
 shift (requant); tanh from a small int16 table with linear interpolation; int16 hidden activations; for the
 cells head an integer softmax (base-2 exponent from two 32-entry tables) and integer centroid sums. Floats
 remain only where a constant few are needed: the D input scalings and the final x, y. The same file runs
@@ -28,7 +29,7 @@ from array import array
 from binascii import crc32
 
 MAGIC = b"MFQM"
-VERSION = 4
+VERSION = 5
 MAX_BYTES = 65536  # the largest artifact a board accepts
 HEAD_POSITION = 0  # two outputs: x, y in metres
 HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
@@ -90,12 +91,15 @@ def _arr(code, n):
     return 16 + (_blocks(_SIZE[code] * n) if n else 0)
 
 
-def file_bytes(name_len, n_anchors, d, h, head, c, lut_n):
-    """The size an artifact with these header fields has (docs/model-format.md)."""
-    n = 4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2
-    n += 8 * d + 2 * h * d + 4 * h + 2 * h + h + 2 + 2 * lut_n + 2 * c * h + 4 * c
-    n += 8 * c if head == HEAD_POSITION else 3 * c + 16 + 4 * c
-    return n + 12 + 4
+def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2):
+    """The size an artifact with these header fields has (docs/model-format.md). One expression, no local:
+    a frame of more than 8 locals would be allocated on the heap at each call, which the load's peak feels."""
+    return (
+        4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2 + 1
+        + 8 * d + 2 * h * d + 4 * h + 2 * h + h + 2 + 2 * lut_n + out_planes * c * h + 4 * c
+        + (8 * c if head == HEAD_POSITION else 3 * c + 16 + 4 * c)
+        + 12 + 4
+    )  # fmt: skip
 
 
 # The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
@@ -117,31 +121,32 @@ def _floats(n):
     return 16 + _blocks(4 * n) + 16 * n
 
 
-def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True):
+def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2):
     """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
     and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
-    fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header())."""
+    fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
+    out_planes, the output layer's int8 planes (1 or 2)."""
     n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
     n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
     per = rows_per_chunk(h)
     full, rest = divmod(c, per)
     plane = 16 + _blocks(4 * (full + (1 if rest else 0))) + full * _arr("b", per * h)
     plane += _arr("b", rest * h) if rest else 0
-    n += _arr("h", lut_n) + 2 * plane + _arr("i", c) + _arr("f", 3)
+    n += _arr("h", lut_n) + out_planes * plane + _arr("i", c) + _arr("f", 3)
     if head == HEAD_POSITION:
         n += 2 * _floats(c)
     else:
         n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c)
     if fast:
-        n += _arr("h", d) + _arr("h", h) + _arr("i", 2 * c)
+        n += _arr("h", d) + _arr("h", h) + _arr("i", out_planes * c)
         if head == HEAD_CELLS:
             n += _arr("i", 5) + _arr("i", c)
     return n
 
 
 def header(data):
-    """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len), for
-    resident_bytes; ValueError as Model gives for a damaged one."""
+    """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len,
+    out_planes), for resident_bytes; ValueError as Model gives for a damaged one."""
     m = Model(data)
     return {
         "d": m.d,
@@ -151,6 +156,7 @@ def header(data):
         "lut_n": len(m.lut),
         "n_anchors": len(m.anchor_ids),
         "name_len": len(m.feature_set),
+        "out_planes": m.out_planes,
     }
 
 
@@ -215,6 +221,11 @@ class Model:
         self._read(_Source(stream, size))
         self.prepare()
 
+    @property
+    def out_planes(self):
+        """The output layer's int8 planes: 2 (hi and lo, 15-bit weights) or 1 (hi alone; w2_lo is None)."""
+        return 1 if self.w2_lo is None else 2
+
     def prepare(self):
         """Allocate what inference needs beyond the weights (FastModel's buffers); nothing here."""
 
@@ -233,14 +244,16 @@ class Model:
         na = r.one("<B")
         self.anchor_ids = _list(r.take("<" + str(na) + "B"))
         self.floor_dbm = r.one("<f")
-        d, h, head, c = r.take("<BHBH")
+        d, h, head, c, planes = r.take("<BHBHB")
         if head not in (HEAD_POSITION, HEAD_CELLS) or c < 2 or (head == HEAD_POSITION and c != 2):
             raise ValueError("model artifact has an unknown output head " + str(head) + " with " + str(c))
-        self.d, self.h, self.head, self.c = d, h, head, c
+        if planes < 1 or planes > 2:
+            raise ValueError("model artifact has an output layer of " + str(planes) + " weight planes")
+        self.d, self.h, self.head, self.c = d, h, head, c  # the plane count is w2_lo's: no attribute more
         # Before any weight is allocated: the header must describe this many bytes (a damaged header would
         # otherwise ask for arrays the heap cannot hold). The table's length comes later; 2 is its least.
-        if file_bytes(n, na, d, h, head, c, 2) > size:
-            raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 2)))
+        if file_bytes(n, na, d, h, head, c, 2, planes) > size:
+            raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 2, planes)))
         # q = round(clamp(in_a * x + in_c, -Q_IN, Q_IN)), ties to even. As lists of floats, not arrays: an
         # array's item is boxed anew at each read (a heap allocation on the board), a list's is not.
         self.in_a = _list(r.array("f", d))
@@ -253,7 +266,7 @@ class Model:
         lut_n = r.one("<H")
         if lut_n < 2 or lut_n > LUT_MAX_N:
             raise ValueError("model artifact has a tanh table of " + str(lut_n) + " entries")
-        want = file_bytes(n, na, d, h, head, c, lut_n)
+        want = file_bytes(n, na, d, h, head, c, lut_n, planes)
         if want > size:
             raise ValueError(self._short(size, want))
         if want < size:
@@ -261,9 +274,9 @@ class Model:
         self.lut = r.array("h", lut_n)
         # The output planes as lists of arrays of whole rows, each at most CHUNK_BYTES: a board's heap,
         # fragmented by the firmware, has far fewer large free runs than it has free bytes (the node with
-        # 39 KB free had no 10 KB run left for a second whole plane).
+        # 39 KB free had no 10 KB run left for a second whole plane). One plane: w2_lo is None.
         self.w2 = self._chunks(r, c, h)
-        self.w2_lo = self._chunks(r, c, h)
+        self.w2_lo = self._chunks(r, c, h) if planes == 2 else None
         self.b2 = r.array("i", c)
         if head == HEAD_POSITION:
             self.r2 = _list(r.array("f", c))
@@ -347,11 +360,12 @@ class Model:
         return out
 
     def outputs(self, a):
-        """int16 activations -> the 2C output accumulators: C hi ones (b2 in them), then C lo ones."""
+        """int16 activations -> the output accumulators: C hi ones (b2 in them), then with two planes C lo
+        ones."""
         h, c = self.h, self.c
-        acc = list(self.b2) + [0] * c
+        acc = list(self.b2) + [0] * (c * (self.out_planes - 1))
         per = rows_per_chunk(h)
-        for o in range(2 * c):
+        for o in range(self.out_planes * c):
             w = (self.w2 if o < c else self.w2_lo)[(o % c) // per]
             base = (o % c % per) * h
             s = 0
@@ -364,7 +378,10 @@ class Model:
         """The cells head in integers: (sw, sx_hi, sx_lo, sy_hi, sy_lo), the softmax weights' sum and the
         weighted centroid sums split at 2^16 (so each fits an int32 on the board)."""
         c = self.c
-        logit = [requant(acc[o] + (acc[c + o] >> 7), self.m2[o], self.s2[o]) for o in range(c)]
+        if self.out_planes == 2:
+            logit = [requant(acc[o] + (acc[c + o] >> 7), self.m2[o], self.s2[o]) for o in range(c)]
+        else:
+            logit = [requant(acc[o], self.m2[o], self.s2[o]) for o in range(c)]
         top = max(logit)
         cen = self.centroids
         sw = sxh = sxl = syh = syl = 0
@@ -388,6 +405,8 @@ class Model:
         c = self.c
         if self.head == HEAD_POSITION:
             r, off = self.r2, self.c2
+            if self.out_planes == 1:
+                return acc[0] * r[0] + off[0], acc[1] * r[1] + off[1]
             return (acc[0] + (acc[c] >> 7)) * r[0] + off[0], (acc[1] + (acc[c + 1] >> 7)) * r[1] + off[1]
         return self.centre(self.softmax_sums(acc))
 

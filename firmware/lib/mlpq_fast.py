@@ -97,22 +97,32 @@ def _hidden(
 
 @micropython.viper
 def _softmax(
-    acc: ptr16, c: int, m2: ptr16, s2: ptr8, logit: ptr32, cen: ptr16, ehi: ptr16, elo: ptr16, res: ptr32
+    acc: ptr16,
+    c: int,
+    two: int,
+    m2: ptr16,
+    s2: ptr8,
+    logit: ptr32,
+    cen: ptr16,
+    ehi: ptr16,
+    elo: ptr16,
+    res: ptr32,
 ):
-    """mlpq.Model.softmax_sums: logits by requant (kept in logit, C int32), their maximum, the base-2
-    exponent of each one's distance from it from the two tables, and the five sums into res."""
+    """mlpq.Model.softmax_sums: logits by requant (kept in logit, C int32; with two planes, two nonzero,
+    of hi + lo >> 7, else of hi alone), their maximum, the base-2 exponent of each one's distance from it
+    from the two tables, and the five sums into res."""
     top = 0
     o = 0
     while o < c:
         hi = int(acc[2 * o + 1])
         if hi > 32767:
             hi -= 65536
-        ah = (hi << 16) | int(acc[2 * o])
-        hi = int(acc[2 * (c + o) + 1])
-        if hi > 32767:
-            hi -= 65536
-        al = (hi << 16) | int(acc[2 * (c + o)])
-        u = ah + (al >> 7)
+        u = (hi << 16) | int(acc[2 * o])
+        if two:
+            hi = int(acc[2 * (c + o) + 1])
+            if hi > 32767:
+                hi -= 65536
+            u += ((hi << 16) | int(acc[2 * (c + o)])) >> 7
         m = int(m2[o])
         s = int(s2[o])
         if s <= 25:
@@ -172,7 +182,7 @@ class FastModel(mlpq.Model):
         new = mlpq.new_array
         self._q = new("h", self.d)
         self._a = new("h", self.h)
-        self._acc2 = new("i", 2 * self.c)  # C hi accumulators (w2), then C lo (w2_lo)
+        self._acc2 = new("i", self.out_planes * self.c)  # C hi accumulators (w2), then C lo (w2_lo, 2 planes)
         if self.head == mlpq.HEAD_CELLS:
             self._res = new("i", 5)
             self._logit = new("i", self.c)
@@ -193,17 +203,30 @@ class FastModel(mlpq.Model):
         acc, c, b2 = self._acc2, self.c, self.b2
         for o in range(c):
             acc[o] = b2[o]
-            acc[c + o] = 0
+        for o in range(c, len(acc)):
+            acc[o] = 0
         h = self.h
         per = mlpq.rows_per_chunk(h)
         hi, lo = self.w2, self.w2_lo
         for k in range(len(hi)):  # the planes' arrays of whole rows (mlpq.CHUNK_BYTES each at most)
             n = len(hi[k]) // h
             _layer(hi[k], a, h, n, acc, k * per)  # pyright: ignore[reportArgumentType]
-            _layer(lo[k], a, h, n, acc, c + k * per)  # pyright: ignore[reportArgumentType]
+            if lo is not None:
+                _layer(lo[k], a, h, n, acc, c + k * per)  # pyright: ignore[reportArgumentType]
         return acc
 
     def softmax_sums(self, acc):
         r = self._res
-        _softmax(acc, self.c, self.m2, self.s2, self._logit, self.centroids, mlpq.EXP2_HI, mlpq.EXP2_LO, r)  # pyright: ignore[reportArgumentType]
+        _softmax(
+            acc,
+            self.c,
+            self.out_planes - 1,
+            self.m2,
+            self.s2,
+            self._logit,
+            self.centroids,
+            mlpq.EXP2_HI,
+            mlpq.EXP2_LO,
+            r,
+        )  # pyright: ignore[reportArgumentType]
         return r

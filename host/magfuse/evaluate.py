@@ -148,7 +148,8 @@ def resident_bytes(model, d: Dataset | None, fset: str) -> int | None:
     h, n_in = model.W1.shape
     n_anchors = len(d.anchor_ids) if d is not None else n_in
     head = mlpq.HEAD_CELLS if cells else mlpq.HEAD_POSITION
-    return mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, n_anchors, len(fset))
+    planes = int(getattr(model, "out_planes", 2))  # as export.FloatMLP.from_model writes it
+    return mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, n_anchors, len(fset), out_planes=planes)
 
 
 def fit_predict(

@@ -48,11 +48,13 @@ class FloatMLP:
     y_hi: np.ndarray
     cov: np.ndarray  # (3,) xx, xy, yy of the position error, m^2
     centroids: np.ndarray | None = None  # (C, 2) metres: the cells head
+    out_planes: int = 2  # int8 planes of the output layer in the artifact: 2 (15-bit weights) or 1 (8-bit)
 
     @classmethod
     def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
         """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp or .cells) and its input scaler."""
         cent = getattr(model, "centroids", None)  # the cells head: logits, no target scaling
+        planes = int(getattr(model, "out_planes", 2))  # mlp-cells says how many its output layer takes
         y_lo, y_hi = (model.y_lo, model.y_hi) if cent is None else (-np.ones(2), np.ones(2))
         return cls(
             feature_set,
@@ -68,6 +70,7 @@ class FloatMLP:
             y_hi,
             np.zeros(3) if cov is None else np.asarray(cov, dtype=float),
             cent,
+            planes,
         )
 
     def input_affine(self):
@@ -155,6 +158,8 @@ def int8_artifact(m: FloatMLP) -> bytes:
             f"the int8 format takes at most {MAX_LAYER_INPUTS}"
         )
     head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
+    if m.out_planes not in (1, 2):
+        raise UserError(f"the output layer takes 1 or 2 int8 planes, not {m.out_planes!r}")
     a, c = m.input_affine()
     in_a, in_c = _f32(a / IN_RANGE * mlpq.Q_IN), _f32(c / IN_RANGE * mlpq.Q_IN)
     # A row whose weights are tiny beside its bias (a cell a merged member never saw) gets a scale large
@@ -175,11 +180,12 @@ def int8_artifact(m: FloatMLP) -> bytes:
     out = bytearray(mlpq.MAGIC)
     out += struct.pack("<BB", mlpq.VERSION, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
-    out += struct.pack("<fBHBH", m.floor_dbm, d, h, head, n_out)
+    out += struct.pack("<fBHBHB", m.floor_dbm, d, h, head, n_out, m.out_planes)
     out += in_a.tobytes() + in_c.tobytes() + hi1.tobytes() + lo1.tobytes()
     out += b1q.astype("<i4").tobytes() + m1.tobytes() + sh1.tobytes()
     out += struct.pack("<H", len(lut)) + lut.tobytes()
-    out += hi2.tobytes() + lo2.tobytes() + b2q.astype("<i4").tobytes()
+    # one plane: hi alone, each weight rounded to its row's scale (no fine part)
+    out += hi2.tobytes() + (lo2.tobytes() if m.out_planes == 2 else b"") + b2q.astype("<i4").tobytes()
     if head == mlpq.HEAD_CELLS:
         # logits in 1/1024 of a base-2 exponent: the integer softmax's unit
         m2, sh2 = requant_params(unit2 * (1 << mlpq.LOGIT_BITS) / np.log(2))

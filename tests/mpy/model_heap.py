@@ -28,7 +28,7 @@ def measure(path, cls):
         m.predict(vec)
     per = (gc.mem_alloc() - b0) // n
     gc.enable()
-    hd = (m.d, m.h, m.head, m.c, len(m.lut), len(m.anchor_ids), len(m.feature_set))
+    hd = (m.d, m.h, m.head, m.c, len(m.lut), len(m.anchor_ids), len(m.feature_set), m.out_planes)
     return resident, peak, per, hd
 
 

@@ -26,6 +26,8 @@ prediction from the member that never saw its location (`out_of_fold_`, the POSI
 
 The merged network must fit the board: its int8 model, loaded, may hold at most `max_bytes` of heap (default
 the esp32-generic profile's model_budget_bytes; magfuse.fw.mlpq.resident_bytes predicts it before training).
+Its output layer is exported as one int8 plane (`out_planes`, artifact version 5): the C x H layer dominates
+the heap, and one plane lets the defaults (5 x 20 at 4 x the spacing, 18.7 KB on the lab) fit 20 KB.
 Where the defaults would not fit, each member gets fewer hidden neurons (down to `min_hidden`, 12), then the
 cells grow 1.25 x at a time; history["board_fit"] says what was done. Measured on the simulated lab with 200
 test points (float MAE, cells of 4 x the spacing unless said): 5 x 20 47.0 cm, 5 x 16 47.0, 5 x 12 54.5,
@@ -152,6 +154,7 @@ class CellMLP:
         n_jobs: int = -1,
         max_bytes: int | None = None,
         min_hidden: int = 12,
+        out_planes: int = 1,
     ):
         if isinstance(hidden, bool) or not isinstance(hidden, (int, np.integer)) or hidden < 1:
             raise UserError(f"the hidden layer needs at least 1 neuron, not {hidden!r}")
@@ -169,6 +172,10 @@ class CellMLP:
         # the heap the board's loaded int8 model may hold (None: the default board profile's model budget)
         self.max_bytes = None if max_bytes is None else int(max_bytes)
         self.min_hidden = min(int(min_hidden), self.hidden)
+        if out_planes not in (1, 2):
+            raise UserError(f"the int8 output layer takes 1 or 2 planes, not {out_planes!r}")
+        # int8 planes of the output layer in the board's artifact (export reads it; the budget counts it)
+        self.out_planes = int(out_planes)
         self.W1 = self.b1 = self.W2 = self.b2 = self.centroids = None
         self.cell_m: float | None = None
         self.history: dict = {}
@@ -176,7 +183,17 @@ class CellMLP:
         self.folds_: list[np.ndarray] = []  # the rows each member held out
 
     def params(self) -> dict:
-        keys = ("hidden", "members", "alpha", "cell_factor", "max_iter", "seed", "max_bytes", "min_hidden")
+        keys = (
+            "hidden",
+            "members",
+            "alpha",
+            "cell_factor",
+            "max_iter",
+            "seed",
+            "max_bytes",
+            "min_hidden",
+            "out_planes",
+        )
         return {k: getattr(self, k) for k in keys}
 
     def fit(self, X, Y, groups=None) -> CellMLP:
@@ -246,7 +263,9 @@ class CellMLP:
         spacing = point_spacing(Y, groups)
 
         def resident(h, c):  # name_len 11 and n_anchors = inputs: the largest they can be, a few bytes over
-            return mlpq.resident_bytes(n_inputs, self.members * h, mlpq.HEAD_CELLS, c, 769, n_inputs, 11)
+            return mlpq.resident_bytes(
+                n_inputs, self.members * h, mlpq.HEAD_CELLS, c, 769, n_inputs, 11, out_planes=self.out_planes
+            )
 
         factor = self.cell_factor
         for _ in range(12):
