@@ -71,6 +71,7 @@ def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes
             np.ones(2),
             np.array([0.3, 0.0, 0.3]),
             rng.uniform([0.2, 0.2], [11.8, 7.8], (cells, 2)),
+            out_planes=1,  # as mlp-cells exports it
         )
     )
 
@@ -319,12 +320,15 @@ def _stream_upload(link: BoardLink, data: bytes, chunk: int) -> list:
         link.send(
             wire.COMMAND, cmd(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + chunk]})
         )
-    commit = link.send(wire.COMMAND, cmd(wirepos.CMD_MODEL_COMMIT, {}))
+    link.send(wire.COMMAND, cmd(wirepos.CMD_MODEL_COMMIT, {}))
+    # HELLO is answered once the node has worked through everything sent before it (the stream's tail
+    # may still be on the line): a sync point that does not depend on which frames survived.
+    hello = link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
     errors = []
-    for mtype, _seq, msg in link.messages(15.0):
+    for mtype, _seq, msg in link.messages(30.0):
         if mtype == wire.ERROR:
             errors.append(msg)
-        if mtype in (wire.ACK, wire.ERROR) and msg.get("ref_seq") == commit:
+        if mtype == wire.ACK and msg["ref_seq"] == hello:
             break
     return errors
 
