@@ -22,6 +22,11 @@ MAX_CHUNK = 512
 TICKS_PERIOD = 1 << 30  # the board's time.ticks_ms() wraps here; POSITION t_ms is such a tick
 
 
+def ticks_add(t, delta):
+    """A board tick delta ms after t, across the wrap: as time.ticks_add on the board."""
+    return (t + delta) % TICKS_PERIOD
+
+
 def ticks_diff(a, b):
     """a - b for two board ticks (POSITION t_ms), across the wrap: as time.ticks_diff on the board."""
     half = TICKS_PERIOD >> 1

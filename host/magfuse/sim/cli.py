@@ -220,8 +220,9 @@ def _demo_on_device(args, board, t) -> None:
         for i in test:
             robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]))
             first, _ = next(stream)
-            # Five positions from windows refilled at this stop, one second of board time apart.
-            t_next = first["t_ms"]
+            # Five positions one second of board time apart, the first two seconds on: by then no beacon in
+            # the windows (anchor_timeout_ms 1500) was heard before the robot arrived here.
+            t_next = wirepos.ticks_add(first["t_ms"], 1000)
             for _ in range(REPEATS):
                 p, fp = next(q for q in stream if wirepos.ticks_diff(q[0]["t_ms"], t_next) >= 1000)
                 t_next = p["t_ms"]
