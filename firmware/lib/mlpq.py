@@ -366,7 +366,7 @@ class Model:
         acc = list(self.b2) + [0] * (c * (self.out_planes - 1))
         per = rows_per_chunk(h)
         for o in range(self.out_planes * c):
-            w = (self.w2 if o < c else self.w2_lo)[(o % c) // per]
+            w = (self.w2 if o < c else self.w2_lo)[(o % c) // per]  # pyright: ignore[reportOptionalSubscript]
             base = (o % c % per) * h
             s = 0
             for j in range(h):

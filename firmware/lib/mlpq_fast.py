@@ -217,16 +217,17 @@ class FastModel(mlpq.Model):
 
     def softmax_sums(self, acc):
         r = self._res
+        # viper takes the arrays as pointers (the stubs cannot say so)
         _softmax(
             acc,
             self.c,
             self.out_planes - 1,
             self.m2,
             self.s2,
-            self._logit,
+            self._logit,  # pyright: ignore[reportArgumentType]
             self.centroids,
-            mlpq.EXP2_HI,
-            mlpq.EXP2_LO,
-            r,
-        )  # pyright: ignore[reportArgumentType]
+            mlpq.EXP2_HI,  # pyright: ignore[reportArgumentType]
+            mlpq.EXP2_LO,  # pyright: ignore[reportArgumentType]
+            r,  # pyright: ignore[reportArgumentType]
+        )
         return r
