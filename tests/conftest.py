@@ -58,22 +58,13 @@ def run_micropython():
     return run
 
 
-MICROPYTHON32_ENV = "MAGFUSE_MICROPYTHON32"
+def require_micropython32() -> str:
+    """The 32-bit unix port (magfuse.sim.boardsim.micropython32: $MAGFUSE_MICROPYTHON32, else
+    ../shared/tools/micropython32/micropython); skips where it is absent, except under CI=true (fails: CI
+    must have it)."""
+    from magfuse.sim.boardsim import MICROPYTHON32_ENV, micropython32
 
-
-def micropython32_binary() -> str | None:
-    """The 32-bit unix port (the ESP32's word size): $MAGFUSE_MICROPYTHON32, else
-    ../shared/tools/micropython32/micropython beside the project; None where absent."""
-    env = os.environ.get(MICROPYTHON32_ENV)
-    path = Path(env) if env else ROOT.parent / "shared" / "tools" / "micropython32" / "micropython"
-    return str(path) if path.is_file() and os.access(path, os.X_OK) else None
-
-
-@pytest.fixture
-def run_micropython32():
-    """As run_micropython, under the 32-bit port; skips where it is absent, except under CI=true (fails:
-    CI must have it)."""
-    binary = micropython32_binary()
+    binary = micropython32()
     if binary is None:
         why = (
             f"the 32-bit MicroPython unix port is absent (set ${MICROPYTHON32_ENV} or put it at "
@@ -82,6 +73,13 @@ def run_micropython32():
         if os.environ.get("CI") == "true":
             pytest.fail(why)
         pytest.skip(why)
+    return binary
+
+
+@pytest.fixture
+def run_micropython32():
+    """As run_micropython, under the 32-bit port (require_micropython32)."""
+    binary = require_micropython32()
 
     def run(script: str | Path, *args: str, heapsize: str | None = None, timeout: float = 120):
         env = dict(os.environ, MICROPYPATH=micropython_path())

@@ -135,16 +135,14 @@ def test_without_the_drain_a_survey_reads_the_previous_points_beacons(tmp_path):
 
 
 def _board32():
-    """The 32-bit port's command, or a skip (a failure under CI, which must have it)."""
-    import os
+    """The simulated board's command and native arch on the 32-bit port (a skip or, under CI, a failure
+    where it is absent)."""
+    from conftest import require_micropython32
 
     from magfuse.sim import boardsim
 
-    cmd, arch, _ = boardsim.interpreter("auto")
-    if arch != "x86":
-        if os.environ.get("CI") == "true":
-            pytest.fail("the 32-bit MicroPython unix port is absent")
-        pytest.skip("the 32-bit MicroPython unix port is absent: the board's heap cannot be measured")
+    require_micropython32()
+    cmd, arch, _ = boardsim.interpreter("32")
     return cmd, arch
 
 

@@ -70,8 +70,6 @@ for name, cls in (("viper", mlpq_fast.FastModel), ("plain", mlpq.Model)):  # the
 print("same", outs["plain"] == outs["viper"])
 """
 
-MPY32 = ROOT.parent / "shared" / "tools" / "micropython32" / "micropython"
-
 
 def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
     """The MPY_SCRIPT figures of one unix port for one artifact."""
@@ -117,19 +115,18 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     )
     print(f"artifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
 
-    import os
-
     from magfuse.export import board_fit
     from magfuse.fw import boardprofile
+    from magfuse.sim.boardsim import micropython32
 
     rows = x[test].tolist()
     ports = {"64-bit": run_port(str(Path(sys.executable).with_name("micropython")), None, rows, art)}
-    mpy32 = os.environ.get("MAGFUSE_MICROPYTHON32") or str(MPY32)
+    mpy32 = micropython32()
     prof = boardprofile.get()
-    if Path(mpy32).is_file():
+    if mpy32:
         ports["32-bit"] = run_port(mpy32, str(prof["heap_bytes"]), rows, art)
     else:
-        print(f"(the 32-bit port is absent at {mpy32}: its column is left out)")
+        print("(the 32-bit port is absent: its column is left out)")
     rounds = []
     for _ in range(7):
         t0 = time.perf_counter()

@@ -259,7 +259,7 @@ class HMC5883LModel(RegisterDevice):
         self.data = bytearray(6)
         self._read_mask = 0
         self._gain_active = self.crb >> 5
-        self._due = MEASURE_MS
+        self._next_ms = MEASURE_MS
         self.measurements = 0
         self.last_gain = None
         self.last_counts = None
@@ -292,19 +292,21 @@ class HMC5883LModel(RegisterDevice):
                 self._measure()
             return
         if md == 0:
+            # _next_ms is on the model's own clock (now_ms: a running sum of clock differences that never
+            # wraps), so plain addition is right here; ticks are only ever differenced in _now.
             period = self._period_ms()
-            if now >= self._due:
-                late = int((now - self._due) // period)
+            if now >= self._next_ms:
+                late = int((now - self._next_ms) // period)
                 if late > 1:
                     # A long gap: count the measurements nobody could see without asking the source for
                     # them (it may be costly); what the registers hold afterwards is the same.
                     self.measurements += late - 1
                     self._gain_active = self.crb >> 5
-                    self._due += (late - 1) * period
-                while now >= self._due:
+                    self._next_ms += (late - 1) * period
+                while now >= self._next_ms:
                     self._measure()
-                    self._due += period
-        elif md == 1 and now >= self._due:
+                    self._next_ms += period
+        elif md == 1 and now >= self._next_ms:
             self._single()
 
     def begin(self):
@@ -401,12 +403,12 @@ class HMC5883LModel(RegisterDevice):
     def _restart(self):
         md = self.mode & 3
         if md == 0:
-            self._due = self.now_ms + 2 * self._period_ms()
+            self._next_ms = self.now_ms + 2 * self._period_ms()
         elif md == 1:
             if self.instant:
                 self._single()
             else:
-                self._due = self.now_ms + MEASURE_MS
+                self._next_ms = self.now_ms + MEASURE_MS
 
 
 class QMC5883LModel(RegisterDevice):

@@ -168,15 +168,19 @@ class WorldServer:
         if room <= 0:
             self.rx_dropped += len(t)  # the ring is full: every arrival is lost, heard or not
             return
+        heard = self._heard(t, a_idx, seq)
+        self.ring.extend(heard[:room])
+        self.rx_dropped += max(0, len(heard) - room)
+
+    def _heard(self, t, a_idx, seq) -> list:
+        """The arrivals the radio model hears at the current pose, as ring packets (t_ms, anchor id, seq,
+        rssi, pose index), in order."""
         mean, _ = self._state()
         rssi = self.world.radio.beacons(mean[a_idx], 1, self.rng)[:, 0]
-        heard = np.flatnonzero(~np.isnan(rssi))
-        keep, lost = heard[:room], heard[room:]
-        self.rx_dropped += len(lost)
-        for i in keep:
-            self.ring.append(
-                (float(t[i]), int(self.anchor_ids[a_idx[i]]), int(seq[i]), int(rssi[i]), self.moves)
-            )
+        return [
+            (float(t[i]), int(self.anchor_ids[a_idx[i]]), int(seq[i]), int(rssi[i]), self.moves)
+            for i in np.flatnonzero(~np.isnan(rssi))
+        ]
 
     def _deliver(self, pkt, at_ms: int):
         t, aid, seq, rssi, pose = pkt
@@ -197,16 +201,10 @@ class WorldServer:
             if self.ring:
                 return self._deliver(self.ring.popleft(), now_ms)
             end = now_ms + timeout_ms
-            t, a_idx, seq = self._arrivals(self.filled_ms, end)
-            if len(t):
-                mean, _ = self._state()
-                rssi = self.world.radio.beacons(mean[a_idx], 1, self.rng)[:, 0]
-                heard = np.flatnonzero(~np.isnan(rssi))
-                if len(heard):
-                    i = heard[0]
-                    self.filled_ms = float(t[i])
-                    pkt = (float(t[i]), int(self.anchor_ids[a_idx[i]]), int(seq[i]), int(rssi[i]), self.moves)
-                    return self._deliver(pkt, now_ms)
+            heard = self._heard(*self._arrivals(self.filled_ms, end))
+            if heard:
+                self.filled_ms = heard[0][0]
+                return self._deliver(heard[0], now_ms)
             self.filled_ms = float(end)
             return None
 
