@@ -9,45 +9,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
 
+from magfuse.plots import draw_plan  # noqa: E402
 from magfuse.sim.scenario import Scenario  # noqa: E402
-
-_MATERIAL_COLOURS = {
-    "glass": "#7fc8f8",
-    "concrete": "#8d8d8d",
-    "metal_cabinet": "#5b6c8f",
-    "robotic_cell": "#e07a5f",
-    "linear_rail": "#c44536",
-    "table": "#c9a66b",
-    "machine": "#6d597a",
-}
-
-
-def draw_plan(ax, scn: Scenario, label: bool = True) -> None:
-    """Walls, obstacles (by material) and anchors (black squares, as in the paper) on an axis."""
-    ax.add_patch(Rectangle((0, 0), scn.width_m, scn.depth_m, fill=False, lw=1.5, ec="black"))
-    for ob in scn.obstacles:
-        colour = _MATERIAL_COLOURS.get(ob.material.name, "#bbbbbb")
-        if ob.is_wall:
-            ax.plot([ob.x0, ob.x1], [ob.y0, ob.y1], color=colour, lw=4, solid_capstyle="butt")
-        else:
-            ax.add_patch(
-                Rectangle((ob.x0, ob.y0), ob.x1 - ob.x0, ob.y1 - ob.y0, fc=colour, ec="black", lw=0.5)
-            )
-            if label:
-                ax.text(
-                    (ob.x0 + ob.x1) / 2, (ob.y0 + ob.y1) / 2, ob.name, ha="center", va="center", fontsize=6
-                )
-    for a in scn.anchors:
-        ax.add_patch(Rectangle((a.x - 0.1, a.y - 0.1), 0.2, 0.2, fc="black"))
-        if label:
-            ax.annotate(f"AP{a.id}", (a.x, a.y), xytext=(4, 4), textcoords="offset points", fontsize=8)
-    ax.set_xlim(-0.1, scn.width_m + 0.1)
-    ax.set_ylim(-0.1, scn.depth_m + 0.1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
 
 
 def grid_image(xy: np.ndarray, values: np.ndarray, step: float) -> tuple[np.ndarray, list[float]]:
