@@ -21,8 +21,9 @@ from magfuse.fw import boardprofile, wire
 from magfuse.link import BoardLink
 from magfuse.models import mlp
 from magfuse.plan import grid_plan, write_plan
+from magfuse.robot import RobotClient
 from magfuse.sim import World, load_scenario
-from magfuse.sim.boardsim import RobotClient, SimBoard
+from magfuse.sim.boardsim import SimBoard
 
 PERIOD = boardprofile.get()["ticks_period_ms"]
 

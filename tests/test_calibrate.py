@@ -10,9 +10,10 @@ from scipy.spatial.transform import Rotation
 from magfuse import calibrate as cal
 from magfuse.errors import UserError
 from magfuse.link import BoardLink
+from magfuse.robot import RobotClient
 from magfuse.sim import load_scenario
 from magfuse.sim import magnetic as mag
-from magfuse.sim.boardsim import RobotClient, SimBoard, WorldServer
+from magfuse.sim.boardsim import SimBoard, WorldServer
 from magfuse.store import Store
 
 LAB_A = np.array([[1.06, 0.03, -0.02], [0.03, 0.95, 0.02], [-0.02, 0.02, 1.02]])  # lab.toml robot.soft_iron

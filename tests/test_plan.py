@@ -10,6 +10,7 @@ import pytest
 from magfuse import cli
 from magfuse.errors import UserError
 from magfuse.plan import PlanError, PlanPoint, load_plan, parse_plan, plan_text, write_plan
+from magfuse.sim.scenario import load_scenario
 
 
 @pytest.fixture
@@ -19,8 +20,6 @@ def main(monkeypatch):
 
 
 def test_lab_grid_plan_has_the_papers_1408_points(tmp_path, main, capsys):
-    from magfuse.sim import World, load_scenario
-
     out = tmp_path / "plan.csv"
     assert main(["plan", "grid", "--scenario", "lab", "--step", "0.2", "--out", str(out)]) == 0
     assert "1408 points (1408 grid, 0 test)" in capsys.readouterr().out
@@ -29,21 +28,19 @@ def test_lab_grid_plan_has_the_papers_1408_points(tmp_path, main, capsys):
     plan = load_plan(out)
     assert [p.seq for p in plan.points] == list(range(1408))
     assert {p.kind for p in plan.points} == {"grid"}
-    grid = World(load_scenario("lab"), seed=0).grid_points()
+    grid = load_scenario("lab").grid_points()
     assert np.array_equal(np.array([(p.x, p.y) for p in plan.points]), grid)
     assert plan.sha256 == hashlib.sha256(out.read_bytes()).hexdigest()  # sha256sum of a written plan matches
 
 
 def test_with_test_appends_the_20_test_points(tmp_path, main):
-    from magfuse.sim import World, load_scenario
-
     out = tmp_path / "plan.csv"
     assert main(["plan", "grid", "--scenario", "lab", "--with-test", "--out", str(out)]) == 0
     plan = load_plan(out)
     assert len(plan.points) == 1428
     assert [p.kind for p in plan.points] == ["grid"] * 1408 + ["test"] * 20
     assert [p.seq for p in plan.points] == list(range(1428))
-    test = World(load_scenario("lab"), seed=0).test_points()
+    test = load_scenario("lab").test_points()
     np.testing.assert_allclose([(p.x, p.y) for p in plan.points[1408:]], test, atol=1e-6)
 
 

@@ -14,8 +14,9 @@ from magfuse.features import MinMax
 from magfuse.fw import mlpq
 from magfuse.link import BoardLink
 from magfuse.models import mlp
+from magfuse.robot import RobotClient
 from magfuse.sim import World, load_scenario
-from magfuse.sim.boardsim import RobotClient, SimBoard
+from magfuse.sim.boardsim import SimBoard
 
 
 @pytest.fixture(scope="module")

@@ -32,8 +32,9 @@ import numpy as np
 from magfuse.calibrate import calibrate
 from magfuse.fw import sampling
 from magfuse.link import BoardLink
+from magfuse.robot import RobotClient
 from magfuse.sim import load_scenario
-from magfuse.sim.boardsim import RobotClient, SimBoard
+from magfuse.sim.boardsim import SimBoard
 
 FLOOR_DBM = -100.0
 TEST_DELAY_S = 1800.0  # as magfuse collect: the test points come half an hour after the grid

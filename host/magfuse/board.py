@@ -29,6 +29,7 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 from magfuse.errors import UserError
@@ -214,11 +215,11 @@ def flash(
 
 
 def default_firmware_dir() -> Path:
-    """The firmware/ tree next to magfuse.fw (firmware/lib) in a source checkout."""
-    lib = Path(boardcfg.__file__).resolve().parent
-    if lib.name != "lib" or not (lib.parent / "main.py").exists():
-        raise UserError(f"no firmware tree with a main.py beside {lib}; pass --firmware DIR")
-    return lib.parent
+    """The firmware tree the magfuse package carries (package magfuse.firmware: firmware/ in a checkout)."""
+    tree = Path(str(resources.files("magfuse.firmware")))
+    if not (tree / "main.py").is_file():
+        raise UserError(f"no firmware tree with a main.py in {tree}; pass --firmware DIR")
+    return tree
 
 
 def board_files(firmware: Path) -> tuple[list[BoardFile], list[Path]]:
@@ -250,8 +251,10 @@ def board_files(firmware: Path) -> tuple[list[BoardFile], list[Path]]:
             )
     chosen = {f.source.resolve() for f in files}
     left = sorted(
-        p for p in firmware.rglob("*.py") if p.resolve() not in chosen and "__pycache__" not in p.parts
-    )
+        p
+        for p in firmware.rglob("*.py")
+        if p.resolve() not in chosen and "__pycache__" not in p.parts and p != firmware / "__init__.py"
+    )  # the tree's own __init__.py only makes it the host's package magfuse.firmware
     return files, left
 
 

@@ -410,11 +410,9 @@ def dance(
             "in a figure of eight, in one place away from moving steel."
         )
         return link.mag_stream(samples, interval_ms)
-    if not robot.startswith("sim://"):
-        raise UserError(f"--robot must be sim://HOST:PORT (the simulated world), not {robot!r}")
-    from magfuse.sim.boardsim import RobotClient
+    from magfuse.robot import RobotClient, parse_spec
 
-    client = RobotClient(robot)
+    client = RobotClient(parse_spec(robot, ("sim",)).target)
     try:
         _, _, heading, _ = client.where()
         got = []
@@ -447,8 +445,10 @@ def calibrate(
     if not 1 <= samples <= 65535:
         raise UserError(f"--samples must be 1..65535, not {samples}")
     _check_field(field_ut)
-    if robot is not None and not robot.startswith("sim://"):
-        raise UserError(f"--robot must be sim://HOST:PORT (the simulated world), not {robot!r}")
+    if robot is not None:
+        from magfuse.robot import parse_spec
+
+        parse_spec(robot, ("sim",))  # refused before the board is opened
     from magfuse.link import BoardLink
 
     with BoardLink(port) as link:

@@ -4,8 +4,8 @@
     magfuse sim board --scenario lab                  # prints the serial port and the robot's address
     magfuse collect --port /dev/pts/3 --plan plan.csv --db survey.sqlite --robot sim://127.0.0.1:40123
 
-The robot gets to each point in one of three ways: `manual` (the operator moves the sensor and presses
-Enter), `sim://HOST:PORT` (the simulated robot is moved through the simulator, never through the board's
+The robot gets to each point through one of three transports (magfuse.robot): `manual` (the operator
+moves the sensor and presses Enter), `sim://HOST:PORT` (the simulated robot is moved through the simulator, never through the board's
 link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,heading_deg]` lines, one per
 plan point, and the reported pose is what is stored). Where a point has a heading (the plan's or the
 robot's), the node is told it right before it samples, so a calibrated node stores the field in the plan's
@@ -22,71 +22,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from magfuse.errors import UserError
 from magfuse.fw import wire
 from magfuse.link import BoardLink, BoardRefused
-from magfuse.plan import PlanPoint, load_plan
+from magfuse.plan import load_plan
+from magfuse.robot import open_robot
 from magfuse.store import Store
-
-
-class _Manual:
-    def goto(self, p: PlanPoint, i: int, total: int) -> tuple[float, float, float | None]:
-        print(
-            f"Move the sensor to x = {p.x:.2f} m, y = {p.y:.2f} m (point {i + 1} of {total}), then press Enter"
-        )
-        if not sys.stdin.readline():
-            raise UserError("standard input closed before the survey was complete")
-        return p.x, p.y, p.heading_deg
-
-
-class _Sim:
-    def __init__(self, url: str):
-        from magfuse.sim.boardsim import RobotClient
-
-        self.robot = RobotClient(url)
-        self.last_kind = "grid"
-
-    def goto(self, p: PlanPoint, i: int, total: int):
-        if p.kind == "test" and self.last_kind == "grid":
-            self.robot.wait(self.robot_test_delay_s)
-        self.last_kind = p.kind
-        self.robot.move(p.x, p.y, p.heading_deg)
-        return p.x, p.y, p.heading_deg
-
-    robot_test_delay_s = 1800.0  # the test points come half an hour after the grid, as in the scenario files
-
-
-class _PoseStream:
-    def __init__(self, source: str):
-        self.f = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115
-        self.source = "standard input" if source == "-" else source
-        self.line = 0
-
-    def goto(self, p: PlanPoint, i: int, total: int):
-        text = self.f.readline()
-        self.line += 1
-        if not text:
-            raise UserError(f"the pose stream {self.source} ended after {self.line - 1} poses")
-        cells = text.strip().split(",")
-        try:
-            vals = [float(c) for c in cells]
-        except ValueError:
-            vals = []
-        if len(vals) not in (2, 3) or any(v != v for v in vals):
-            raise UserError(
-                f"{self.source} line {self.line}: expected 'x,y' or 'x,y,heading_deg', got {text!r}"
-            )
-        return vals[0], vals[1], vals[2] if len(vals) == 3 else None
-
-
-def robot_for(spec: str):
-    if spec == "manual":
-        return _Manual()
-    if spec.startswith("sim://"):
-        return _Sim(spec)
-    if spec.startswith("pose:"):
-        return _PoseStream(spec[len("pose:") :])
-    raise UserError(f"--robot must be manual, sim://HOST:PORT or pose:FILE (pose:- for stdin), not {spec!r}")
 
 
 @dataclass
@@ -124,7 +64,7 @@ def collect(
     progress: bool = True,
 ) -> Summary:
     plan = load_plan(plan_path)
-    mover = robot_for(robot)
+    mover = open_robot(robot)
     name = survey or Path(plan_path).stem
     with BoardLink(port) as link:
         hello = link.hello()
@@ -244,7 +184,7 @@ def register(sub) -> None:
 def _main(args) -> int:
     scenario = None
     if args.scenario:
-        from magfuse.sim import load_scenario
+        from magfuse.sim.scenario import load_scenario
 
         scenario = load_scenario(args.scenario)
     s = collect(

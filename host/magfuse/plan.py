@@ -22,9 +22,12 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from magfuse.errors import UserError
+
+if TYPE_CHECKING:
+    from magfuse.sim.scenario import Scenario
 
 KINDS = ("grid", "test")
 COLUMNS = ("seq", "kind", "x", "y")
@@ -185,23 +188,20 @@ def _fmt(v: float) -> str:
 
 
 def grid_plan(
-    scenario, step_m: float | None = None, with_test: bool = False, heading_deg: float | None = None
+    scenario: Scenario, step_m: float | None = None, with_test: bool = False, heading_deg: float | None = None
 ) -> list[PlanPoint]:
     """A scenario's reachable grid in survey order (then its random test points), seq from 0.
 
     The grid and the test points depend on the scenario only (its test_points_seed), not on a world seed.
     """
-    from magfuse.sim import World
-
     if step_m is not None and not (math.isfinite(step_m) and step_m > 0):
         raise UserError(f"the grid step must be a positive number of metres, not {step_m}")
-    world = World(scenario, seed=0)
-    grid = world.grid_points(step_m)
+    grid = scenario.grid_points(step_m)
     if len(grid) == 0:
         raise UserError(f"scenario {scenario.name} has no reachable grid point at step {step_m} m")
     rows = [("grid", x, y) for x, y in grid]
     if with_test:
-        rows += [("test", round(float(x), 6), round(float(y), 6)) for x, y in world.test_points()]
+        rows += [("test", round(float(x), 6), round(float(y), 6)) for x, y in scenario.test_points()]
     return [PlanPoint(i, kind, float(x), float(y), heading_deg) for i, (kind, x, y) in enumerate(rows)]
 
 
@@ -243,7 +243,7 @@ def register(sub) -> None:
 
 
 def _grid(args) -> int:
-    from magfuse.sim import load_scenario
+    from magfuse.sim.scenario import load_scenario
 
     if args.heading is not None and not math.isfinite(args.heading):
         raise UserError(f"--heading must be a finite number of degrees, not {args.heading}")

@@ -2,15 +2,14 @@
 
     with SimBoard("lab", seed=0) as board:        # starts `micropython firmware/main.py` with hal = "sim"
         board.port                                 # a pty path: open it with pyserial like /dev/ttyUSB0
-        RobotClient(board.robot_url).move(1.0, 2.0)   # the robot's true pose, set through the simulator
-        RobotClient(board.robot_url).attitude(10, -30, 45)   # roll, pitch, yaw: a calibration dance
+        board.robot_url                            # sim://127.0.0.1:PORT, the world server's address
 
 The world server speaks a small line protocol over loopback TCP (docs/simulator.md, "Simulated boards"):
 the firmware's simulated hardware layer (firmware/hal/sim.py) asks it for the next beacon it hears, for
-magnetometer counts and for its MAC; a robot client sets the true pose (or, for a calibration dance, the
-sensor's full attitude: `ATTITUDE roll pitch yaw` in degrees, magnetic.body_to_plan; the next POSE levels
-it again). The board's serial link carries only what a real board's would, so the pose never travels
-over it.
+magnetometer counts and for its MAC; a robot client (the app's magfuse.robot.RobotClient, tied to this
+server by the protocol alone) sets the true pose (or, for a calibration dance, the sensor's full attitude:
+`ATTITUDE roll pitch yaw` in degrees, magnetic.body_to_plan; the next POSE levels it again). The board's
+serial link carries only what a real board's would, so the pose never travels over it.
 
 Board time is virtual: the hardware layer keeps its own clock, advanced by sleeps and by waiting for
 beacons, so a survey runs as fast as the host can drive it and the same seed gives the same survey. The
@@ -25,6 +24,7 @@ import tempfile
 import threading
 import time
 from collections import deque
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,8 @@ from magfuse.sim import magnetic as mag
 from magfuse.sim.scenario import Scenario, load_scenario
 from magfuse.sim.world import World
 
-FIRMWARE = Path(__file__).resolve().parents[3] / "firmware"
+# The firmware tree the package carries (magfuse.firmware: firmware/ in a checkout, package data in a wheel).
+FIRMWARE = Path(str(resources.files("magfuse.firmware")))
 
 
 def board_mac(board_id: int) -> bytes:
@@ -296,48 +297,6 @@ class WorldServer:
         return srv, f"{host}:{port}"
 
 
-class RobotClient:
-    """Sets the simulated robot's true pose: `RobotClient("sim://127.0.0.1:40123").move(x, y)`."""
-
-    def __init__(self, url: str):
-        import socket
-
-        if not url.startswith("sim://"):
-            raise UserError(f"a simulated robot is addressed as sim://HOST:PORT, got {url!r}")
-        host, _, port = url[len("sim://") :].partition(":")
-        try:
-            self.sock = socket.create_connection((host, int(port)), timeout=5)
-        except (OSError, ValueError) as exc:
-            raise UserError(f"no simulated world answers at {url}: {exc}") from None
-        self.f = self.sock.makefile("rwb")
-
-    def _ask(self, line: str) -> str:
-        self.f.write(line.encode() + b"\n")
-        self.f.flush()
-        reply = self.f.readline().decode().strip()
-        if not reply or reply.startswith("E"):
-            raise UserError(f"the simulated world refused {line!r}: {reply or 'no answer'}")
-        return reply
-
-    def move(self, x: float, y: float, heading_deg: float | None = None) -> None:
-        self._ask(f"POSE {x} {y}" + ("" if heading_deg is None else f" {heading_deg}"))
-
-    def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
-        """Turn the sensor in place (degrees, magnetic.body_to_plan), as in a calibration dance."""
-        self._ask(f"ATTITUDE {roll_deg!r} {pitch_deg!r} {yaw_deg!r}")
-
-    def wait(self, seconds: float) -> None:
-        self._ask(f"WAIT {seconds}")
-
-    def where(self) -> tuple[float, float, float, float]:
-        _, x, y, h, t = self._ask("WHERE").split()
-        return float(x), float(y), float(h), float(t)
-
-    def close(self) -> None:
-        self.f.close()
-        self.sock.close()
-
-
 class SimBoard:
     """A simulated board: world server + the real firmware under the unix port behind a pty."""
 
@@ -483,7 +442,9 @@ def compiled_firmware(native_arch: str) -> Path:
 
     cross = Path(sys.executable).with_name("mpy-cross")
     cross_cmd = [str(cross)] if cross.exists() else [sys.executable, "-m", "mpy_cross"]
-    sources = sorted(p for p in FIRMWARE.rglob("*.py") if "__pycache__" not in p.parts)
+    sources = sorted(
+        p for p in FIRMWARE.rglob("*.py") if "__pycache__" not in p.parts and p != FIRMWARE / "__init__.py"
+    )  # the tree's own __init__.py is the host's (it makes the tree the package magfuse.firmware)
     key = hashlib.sha256(native_arch.encode())
     for p in sources:
         key.update(str(p.relative_to(FIRMWARE)).encode() + b"\0" + p.read_bytes())

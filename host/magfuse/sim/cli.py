@@ -162,7 +162,7 @@ def _demo_on_device(args, board, t) -> None:
     from magfuse.features import MinMax, features_from_arrays
     from magfuse.fw import boardprofile, wire, wirepos
     from magfuse.link import BoardLink
-    from magfuse.sim.boardsim import RobotClient
+    from magfuse.robot import RobotClient
 
     fset = "rssi+bxbybz"
     d = Dataset.from_table(t)

@@ -3,6 +3,8 @@
     >>> scn = load_scenario("lab")          # a built-in name, or a path to a .toml file
     >>> len(scn.anchors), scn.width_m
     (5, 12.0)
+    >>> len(scn.grid_points()), len(scn.test_points())   # where a survey stands; no world seed involved
+    (1408, 20)
 
 The schema is documented in docs/scenarios.md. Every error names the offending field and is raised as
 ScenarioError, a UserError, so the CLI prints one sentence and exits non-zero.
@@ -16,6 +18,8 @@ from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from magfuse.errors import UserError
 from magfuse.sim.materials import MATERIALS, Material, material_names
@@ -161,6 +165,47 @@ class Scenario:
     @property
     def anchor_ids(self) -> tuple[int, ...]:
         return tuple(a.id for a in self.anchors)
+
+    def reachable(self, xy: np.ndarray) -> np.ndarray:
+        """Points the sensor can be put on: inside the plan and clear of every blocking obstacle."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        x, y = xy[:, 0], xy[:, 1]
+        ok = (x >= 0) & (x <= self.width_m) & (y >= 0) & (y <= self.depth_m)
+        for ob in self.obstacles:
+            if ob.blocks_grid and not ob.is_wall:
+                ok &= ~ob.contains(x, y, self.survey.clearance_m)
+        return ok
+
+    def grid_points(self, step_m: float | None = None) -> np.ndarray:
+        """The survey grid: step grid_step_m (or step_m), grid_margin_m from the walls, reachable only; (N, 2)."""
+        sv = self.survey
+        step = step_m or sv.grid_step_m
+        xs = _axis(self.width_m, sv.grid_margin_m, step)
+        ys = _axis(self.depth_m, sv.grid_margin_m, step)
+        xx, yy = np.meshgrid(xs, ys, indexing="ij")
+        pts = np.column_stack([xx.ravel(), yy.ravel()])
+        return pts[self.reachable(pts)]
+
+    def test_points(self) -> np.ndarray:
+        """Random off-grid reachable points (seeded by the scenario), at least 3 cm from any grid point."""
+        sv = self.survey
+        if sv.test_points == 0:
+            return np.zeros((0, 2))
+        rng = np.random.default_rng([sv.test_points_seed, 20])
+        grid = self.grid_points()
+        out: list[np.ndarray] = []
+        m = sv.grid_margin_m
+        while len(out) < sv.test_points:
+            p = rng.uniform([m, m], [self.width_m - m, self.depth_m - m])
+            near_grid = np.min(np.hypot(*(grid - p).T)) < 0.03
+            if self.reachable(p)[0] and not near_grid:
+                out.append(p)
+        return np.array(out)
+
+
+def _axis(length: float, margin: float, step: float) -> np.ndarray:
+    n = int(np.floor((length - 2 * margin) / step + 1e-9)) + 1
+    return np.round(margin + step * np.arange(n), 6)
 
 
 # ---------------------------------------------------------------------------------------------- loading

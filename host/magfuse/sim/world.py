@@ -89,41 +89,16 @@ class World:
     # ------------------------------------------------------------------------------------- the floor
 
     def reachable(self, xy: np.ndarray) -> np.ndarray:
-        """Points the sensor can be put on: inside the room and clear of every blocking obstacle."""
-        xy = np.atleast_2d(np.asarray(xy, dtype=float))
-        x, y = xy[:, 0], xy[:, 1]
-        scn = self.scenario
-        ok = (x >= 0) & (x <= scn.width_m) & (y >= 0) & (y <= scn.depth_m)
-        for ob in scn.obstacles:
-            if ob.blocks_grid and not ob.is_wall:
-                ok &= ~ob.contains(x, y, scn.survey.clearance_m)
-        return ok
+        """Points the sensor can be put on (Scenario.reachable)."""
+        return self.scenario.reachable(xy)
 
     def grid_points(self, step_m: float | None = None) -> np.ndarray:
-        """The survey grid: step grid_step_m (or step_m), grid_margin_m from the walls, reachable only; (N, 2)."""
-        sv = self.scenario.survey
-        step = step_m or sv.grid_step_m
-        xs = _axis(self.scenario.width_m, sv.grid_margin_m, step)
-        ys = _axis(self.scenario.depth_m, sv.grid_margin_m, step)
-        xx, yy = np.meshgrid(xs, ys, indexing="ij")
-        pts = np.column_stack([xx.ravel(), yy.ravel()])
-        return pts[self.reachable(pts)]
+        """The survey grid (Scenario.grid_points); (N, 2)."""
+        return self.scenario.grid_points(step_m)
 
     def test_points(self) -> np.ndarray:
-        """Random off-grid reachable points (seeded by the scenario), at least 3 cm from any grid point."""
-        sv = self.scenario.survey
-        if sv.test_points == 0:
-            return np.zeros((0, 2))
-        rng = np.random.default_rng([sv.test_points_seed, 20])
-        grid = self.grid_points()
-        out: list[np.ndarray] = []
-        m = sv.grid_margin_m
-        while len(out) < sv.test_points:
-            p = rng.uniform([m, m], [self.scenario.width_m - m, self.scenario.depth_m - m])
-            near_grid = np.min(np.hypot(*(grid - p).T)) < 0.03
-            if self.reachable(p)[0] and not near_grid:
-                out.append(p)
-        return np.array(out)
+        """The scenario's random off-grid test points (Scenario.test_points); (N, 2)."""
+        return self.scenario.test_points()
 
     # ------------------------------------------------------------------------------------ the physics
 
@@ -201,8 +176,3 @@ class World:
         if heading is None:
             return np.radians(self.scenario.robot.heading_deg)
         return np.asarray(heading, dtype=float)
-
-
-def _axis(length: float, margin: float, step: float) -> np.ndarray:
-    n = int(np.floor((length - 2 * margin) / step + 1e-9)) + 1
-    return np.round(margin + step * np.arange(n), 6)
