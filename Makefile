@@ -7,14 +7,15 @@ BIN := $(VENV)/bin
 OUT ?= out
 
 # Real boards (docs/flashing.md): make flash PORT=/dev/ttyUSB0 ROLE=anchor ID=1 IMAGE=ESP32_GENERIC-...-v1.29.0.bin
+# (MicroPython, then our firmware); make firmware PORT=... ROLE=... ID=... installs the firmware alone.
 PORT ?= /dev/ttyUSB0
 ROLE ?= anchor
 ID ?= 1
 IMAGE ?=
 CONFIG ?=
-DEPLOY_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
+INSTALL_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
 
-.PHONY: setup test demo lint typecheck bench clean flash deploy
+.PHONY: setup test demo lint typecheck bench clean flash firmware
 
 setup: $(VENV)/.installed
 
@@ -46,10 +47,10 @@ typecheck: setup
 flash: setup
 	@test -n "$(IMAGE)" || { echo "make flash needs IMAGE=ESP32_GENERIC-<date>-v1.29.0.bin (docs/flashing.md)"; exit 2; }
 	$(BIN)/magfuse board flash --port $(PORT) --image $(IMAGE)
-	$(BIN)/magfuse board deploy $(DEPLOY_ARGS)
+	$(BIN)/magfuse board install $(INSTALL_ARGS)
 
-deploy: setup
-	$(BIN)/magfuse board deploy $(DEPLOY_ARGS)
+firmware: setup
+	$(BIN)/magfuse board install $(INSTALL_ARGS)
 
 bench: setup
 	$(BIN)/python tools/bench_sim_fidelity.py

@@ -3,8 +3,6 @@
 import beacon
 import wire
 
-FW_VERSION = "magfuse-fw 0.1.0"
-
 
 def run(board, cfg):
     board.link.write(b"\x00")
@@ -12,7 +10,7 @@ def run(board, cfg):
         wire.encode(
             wire.HELLO,
             0,
-            {"fw_version": FW_VERSION, "role": "anchor", "board_id": cfg["id"], "mac": board.mac},
+            {"fw_version": wire.FW_VERSION, "role": "anchor", "board_id": cfg["id"], "mac": board.mac},
         )
     )
     period = int(1000 / cfg["beacon_hz"])

@@ -22,7 +22,6 @@ import positioning
 import sampling
 import wire
 
-FW_VERSION = "magfuse-fw 0.1.0"
 CALIB_PATH = "calib.json"  # relative: "/" on the board, the unix port's cwd stands in for it
 HEADING_MAX_AGE_MS = 2000  # a heading older than this when it arrives or when a SAMPLE starts is not used
 _MAG_RATE = hmc5883l.RATE_75HZ  # 10 samples in 133 ms, within the 200 ms that 10 beacons at 50 Hz take
@@ -59,7 +58,12 @@ class Mobile:
     def hello(self):
         self.send(
             wire.HELLO,
-            {"fw_version": FW_VERSION, "role": "mobile", "board_id": self.cfg["id"], "mac": self.board.mac},
+            {
+                "fw_version": wire.FW_VERSION,
+                "role": "mobile",
+                "board_id": self.cfg["id"],
+                "mac": self.board.mac,
+            },
         )
         if self.mag_error:
             self.send(wire.LOG, {"level": wire.LOG_WARNING, "text": self.mag_error[:200]})
@@ -107,7 +111,9 @@ class Mobile:
         elif cmd == wire.CMD_SET_HEADING:
             self.set_heading(seq, msg["heading_cdeg"], msg["age_ms"])
         elif not self.pos.command(seq, cmd, msg.get("data", b"")):
-            self.error(seq, wire.NOT_SUPPORTED, "command " + str(cmd) + " is not supported by " + FW_VERSION)
+            self.error(
+                seq, wire.NOT_SUPPORTED, "command " + str(cmd) + " is not supported by " + wire.FW_VERSION
+            )
 
     def set_config(self, seq, text):
         try:

@@ -1,6 +1,6 @@
-"""`magfuse board flash` and `magfuse board deploy`, without a board.
+"""`magfuse board flash` and `magfuse board install`, without a board.
 
-Deploy runs for real: mpremote copies into the MicroPython unix port behind a TcpBridge, whose working
+Install runs for real: mpremote copies into the MicroPython unix port behind a TcpBridge, whose working
 directory is the "board's" filesystem. Flash runs esptool against a missing port and a silent pty, and
 on a hand-made image (the ESP32 image format from esptool's docs, "Firmware Image Format").
 """
@@ -89,7 +89,7 @@ def device_env() -> dict:
     return dict(os.environ, MICROPYPATH=":.frozen:lib")
 
 
-# ---------------------------------------------------------------------------------------------- deploy
+# ---------------------------------------------------------------------------------------------- install
 
 
 def test_only_board_code_is_chosen(firmware):
@@ -119,7 +119,16 @@ def test_a_module_named_like_a_board_builtin_is_refused(firmware):
 def test_a_tree_without_main_is_refused(firmware, magfuse):
     (firmware / "main.py").unlink()
     code, _, err = magfuse(
-        "board", "deploy", "--port", "/dev/null", "--role", "anchor", "--id", "1", "--firmware", str(firmware)
+        "board",
+        "install",
+        "--port",
+        "/dev/null",
+        "--role",
+        "anchor",
+        "--id",
+        "1",
+        "--firmware",
+        str(firmware),
     )
     assert code == 2 and "main.py does not exist" in err
 
@@ -128,7 +137,7 @@ def test_a_module_micropython_cannot_compile_is_named(firmware, tmp_path, magfus
     (firmware / "lib" / "bad.py").write_text("x = 1\nmatch x:\n    case 1:\n        pass\n")
     code, _, err = magfuse(
         "board",
-        "deploy",
+        "install",
         "--build-only",
         "--build",
         str(tmp_path / "b"),
@@ -142,7 +151,7 @@ def test_a_module_micropython_cannot_compile_is_named(firmware, tmp_path, magfus
     assert code == 2 and "bad.py line 2 does not compile for the ESP32: SyntaxError: invalid syntax" in err
 
 
-def test_deploy_to_a_simulated_board(firmware, tmp_path, magfuse):
+def test_install_to_a_simulated_board(firmware, tmp_path, magfuse):
     device = tmp_path / "device"
     (device / "lib").mkdir(parents=True)
     (device / "lib" / "wire.py").write_text("def version():\n    return 0\n")  # a stale source twin
@@ -151,7 +160,7 @@ def test_deploy_to_a_simulated_board(firmware, tmp_path, magfuse):
     with TcpBridge([micropython_binary()], env=device_env(), cwd=device) as b:
         code, out, err = magfuse(
             "board",
-            "deploy",
+            "install",
             "--port",
             b.url,
             "--role",
@@ -208,7 +217,7 @@ def test_deploy_to_a_simulated_board(firmware, tmp_path, magfuse):
         assert b.connections == 2
 
 
-def test_deploy_commands_for_a_real_board(firmware, monkeypatch, magfuse):
+def test_install_commands_for_a_real_board(firmware, monkeypatch, magfuse):
     calls = []
     real_run = board._run
 
@@ -221,7 +230,7 @@ def test_deploy_commands_for_a_real_board(firmware, monkeypatch, magfuse):
     monkeypatch.setattr(board, "_run", fake_run)
     code, _, err = magfuse(
         "board",
-        "deploy",
+        "install",
         "--port",
         "/dev/ttyUSB0",
         "--role",
@@ -243,7 +252,7 @@ def test_build_only_merges_config_file_under_the_command_line(firmware, tmp_path
     extra.write_text(json.dumps({"i2c": {"freq": 100000}, "id": 9, "hal": "sim"}))
     code, _, err = magfuse(
         "board",
-        "deploy",
+        "install",
         "--build-only",
         "--build",
         str(tmp_path / "b"),
@@ -274,7 +283,7 @@ def test_bad_config_file(firmware, tmp_path, magfuse, text, message):
     (tmp_path / "extra.json").write_text(text)
     code, _, err = magfuse(
         "board",
-        "deploy",
+        "install",
         "--port",
         "/dev/null",
         "--role",
@@ -289,11 +298,11 @@ def test_bad_config_file(firmware, tmp_path, magfuse, text, message):
     assert code == 2 and message in err
 
 
-def test_deploy_without_a_board_fails_fast(firmware, tmp_path, magfuse):
+def test_install_without_a_board_fails_fast(firmware, tmp_path, magfuse):
     port = str(tmp_path / "ttyUSB0")
     start = time.monotonic()
     code, _, err = magfuse(
-        "board", "deploy", "--port", port, "--role", "anchor", "--id", "1", "--firmware", str(firmware)
+        "board", "install", "--port", port, "--role", "anchor", "--id", "1", "--firmware", str(firmware)
     )
     assert code == 2 and f"no board answers on {port}: mpremote could not open it" in err
     assert time.monotonic() - start < 5

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from magfuse.collect import collect
-from magfuse.deploy import chunk_size, position_mode, positions, upload_model
 from magfuse.evaluate import Dataset
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.features import MinMax
@@ -21,6 +20,7 @@ from magfuse.fw import boardprofile, wire
 from magfuse.link import BoardLink
 from magfuse.models import mlp
 from magfuse.plan import grid_plan, write_plan
+from magfuse.positioning import chunk_size, position_mode, positions, upload_model
 from magfuse.robot import RobotClient
 from magfuse.sim import World, load_scenario
 from magfuse.sim.boardsim import SimBoard
@@ -30,7 +30,7 @@ PERIOD = boardprofile.get()["ticks_period_ms"]
 
 @contextlib.contextmanager
 def positioning(artifact: bytes, rate_hz: float, scenario="room", at=(2.0, 1.8), **board):
-    """A simulated node (SimBoard options in `board`) with `artifact` deployed, positioning at rate_hz with
+    """A simulated node (SimBoard options in `board`) with `artifact` uploaded, positioning at rate_hz with
     the robot at `at`; yields the link, and switches positioning off after."""
     with SimBoard(scenario, seed=1, **board) as sim:
         RobotClient(sim.robot_url).move(*at)

@@ -16,7 +16,7 @@ from conftest import FIRMWARE, ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magfuse.fw import sampling
+from magfuse.fw import hmc5883l, sampling
 from magfuse.sim import magnetic as mag
 
 SCRIPT = ROOT / "tests" / "mpy" / "mobile_calib_check.py"
@@ -32,7 +32,7 @@ def f32(v) -> np.ndarray:
 
 def numpy_stats(counts, gain, m, b, heading_deg=None):
     """The calibrated (world-frame) mean and sample std in nT, in float64 from the float32 M and b."""
-    lsb = sampling.GAIN_LSB_PER_GAUSS[gain]
+    lsb = hmc5883l.GAIN_LSB_PER_GAUSS[gain]
     c = np.asarray(counts, dtype=float)
     c = c[~(c == -4096).any(axis=1)]
     corr = (c * 1e5 / lsb - f32(b) * 1000) @ f32(m).reshape(3, 3).T

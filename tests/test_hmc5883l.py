@@ -62,9 +62,11 @@ def test_micropython_reports_failure(run_micropython, tmp_path):
 
 
 def test_tables_match_simulator():
-    assert hmc5883l.GAIN_LSB_PER_GAUSS == magnetic.GAIN_LSB_PER_GAUSS
-    assert model.GAIN_LSB_PER_GAUSS == magnetic.GAIN_LSB_PER_GAUSS
+    """The driver's units are the datasheet's, and the register model and the simulator take them from it."""
+    assert hmc5883l.GAIN_LSB_PER_GAUSS == checks.GOLDEN_LSB
+    assert model.GAIN_LSB_PER_GAUSS == magnetic.GAIN_LSB_PER_GAUSS == hmc5883l.GAIN_LSB_PER_GAUSS
     assert magnetic.OVERFLOW == -4096 == hmc5883l.OVERFLOW == model.OVERFLOW
+    assert magnetic.UT_PER_GAUSS == 100.0 == hmc5883l.UT_PER_GAUSS == model.UT_PER_GAUSS
     assert (magnetic.ADC_MIN, magnetic.ADC_MAX) == (model.ADC_MIN, model.ADC_MAX)
 
 

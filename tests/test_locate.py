@@ -11,7 +11,7 @@ import pytest
 from conftest import ROOT, VECTORS
 
 from magfuse import locate as twin
-from magfuse.fw import locate, mlpq
+from magfuse.fw import mlpq, wirepos
 
 sys.path.insert(0, str(ROOT / "tools"))
 import gen_locate_vectors  # noqa: E402
@@ -26,9 +26,9 @@ def test_the_vectors_are_current():
 
 def test_the_vectors_cover_the_wrap_missing_anchors_a_filling_window_the_heading_and_no_field():
     flags = [c["expected"][3] for c in DATA["cases"] if c["expected"]]
-    assert any(f & locate.FLAG_ANCHOR_MISSING for f in flags)
-    assert any(f & locate.FLAG_WINDOW_FILLING for f in flags)
-    assert any(f & locate.FLAG_HEADING_STALE for f in flags)
+    assert any(f & wirepos.FLAG_ANCHOR_MISSING for f in flags)
+    assert any(f & wirepos.FLAG_WINDOW_FILLING for f in flags)
+    assert any(f & wirepos.FLAG_HEADING_STALE for f in flags)
     assert any(c["expected"] is None for c in DATA["cases"])
     spans_wrap = [c for c in DATA["cases"] if any(b[2] > c["now"] for b in c["beacons"])]
     assert spans_wrap, "no window spans the 2**30 ticks wrap"

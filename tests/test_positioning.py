@@ -1,4 +1,4 @@
-"""The robot computes its own position: deploy over the link, POSITION frames, $MFPOS lines, refusals."""
+"""The robot computes its own position: model upload, POSITION frames, $MFPOS lines, refusals."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from magfuse.cli import main
-from magfuse.deploy import position_mode, positions, upload_model
 from magfuse.errors import UserError
 from magfuse.evaluate import Dataset
 from magfuse.export import FloatMLP, int8_artifact
@@ -14,6 +13,7 @@ from magfuse.features import MinMax
 from magfuse.fw import mlpq
 from magfuse.link import BoardLink
 from magfuse.models import mlp
+from magfuse.positioning import position_mode, positions, upload_model
 from magfuse.robot import RobotClient
 from magfuse.sim import World, load_scenario
 from magfuse.sim.boardsim import SimBoard
@@ -38,13 +38,13 @@ def artifacts(tmp_path_factory):
     return good, bad, fm
 
 
-def test_a_deployed_model_reports_positions_to_host_and_robot(artifacts, capsys):
+def test_an_uploaded_model_reports_positions_to_host_and_robot(artifacts, capsys):
     good, bad, fm = artifacts
     with SimBoard("room", seed=1) as board:
         robot = RobotClient(board.robot_url)
         robot.move(2.0, 1.8)
-        assert main(["deploy", "--port", board.port, "--model", str(good), "--rate", "5"]) == 0
-        assert "deployed" in capsys.readouterr().out
+        assert main(["upload-model", "--port", board.port, "--model", str(good), "--rate", "5"]) == 0
+        assert "uploaded" in capsys.readouterr().out
         png = good.parent / "track.png"
         assert (
             main(["monitor", "--port", board.port, "--count", "3", "--plot", str(png), "--scenario", "room"])
@@ -75,7 +75,7 @@ def test_a_deployed_model_reports_positions_to_host_and_robot(artifacts, capsys)
 
 
 def test_a_cells_model_runs_on_the_board():
-    """magfuse's mlp-cells (artifact head 1: a softmax over floor cells) deployed and running on the node."""
+    """magfuse's mlp-cells (artifact head 1: a softmax over floor cells) uploaded and running on the node."""
     from magfuse.models.cells import CellMLP
 
     d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
@@ -101,7 +101,7 @@ def test_a_damaged_artifact_never_reaches_the_board(artifacts, tmp_path, capsys)
     good, _, _ = artifacts
     broken = tmp_path / "broken.mfq"
     broken.write_bytes(good.read_bytes()[:-10])
-    assert main(["deploy", "--port", str(tmp_path / "nope"), "--model", str(broken)]) == 2
+    assert main(["upload-model", "--port", str(tmp_path / "nope"), "--model", str(broken)]) == 2
     assert "corrupt or truncated" in capsys.readouterr().err
 
 

@@ -23,12 +23,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magfuse.fw import sampling, wire
+from magfuse.fw import hmc5883l, sampling, wire
 
 ROOT = Path(__file__).resolve().parent.parent
 VECTORS_PATH = ROOT / "tests" / "vectors" / "wire.json"
 CHECK_SCRIPT = ROOT / "tests" / "mpy" / "check_wire_vectors.py"
-FW_FILES = ("wire.py", "sampling.py")
+FW_FILES = ("wire.py", "sampling.py", "hmc5883l.py")  # sampling imports the HMC5883L units
 DOC = json.loads(VECTORS_PATH.read_text(encoding="utf-8"))
 
 
@@ -291,8 +291,9 @@ print("ok", d.frames_ok, d.frames_bad, out.stream.n, out.bytes_sent, out.stream.
 
 def test_board_workload_fits_a_small_heap(run_micropython, xtensawin_dir):
     # The board's loop: stream the largest FINGERPRINT out with a Writer, deframe a command, average.
-    # 64 KiB of heap on the 64-bit unix port (objects are twice their ESP32 size), modules as bytecode.
-    proc = run_micropython(BOARD_LOOP, extra_path=(xtensawin_dir,), heapsize="64K")
+    # 72 KiB of heap on the 64-bit unix port (objects are twice their ESP32 size), modules as bytecode: the
+    # loop's 64 KiB plus the HMC5883L driver's 8 (sampling takes the chip's units from it; the node has it).
+    proc = run_micropython(BOARD_LOOP, extra_path=(xtensawin_dir,), heapsize="72K")
     assert proc.returncode == 0, proc.stderr.decode()
     anchors = [
         sampling.anchor_record(i + 1, [-60 - (i + j) % 30 for j in range(wire.MAX_SAMPLES)])
@@ -358,7 +359,7 @@ def test_constants_are_the_documented_numbers():
     ) == (1, 2, 3, 4, 5, 6)
     assert wire.MAX_FRAME == wire.HEADER_LEN + wire.MAX_PAYLOAD + wire.CRC_LEN
     assert wire.MAX_ENCODED == wire.MAX_FRAME + wire.MAX_FRAME // 254 + 1
-    assert sampling.GAIN_LSB_PER_GAUSS == (1370, 1090, 820, 660, 440, 390, 330, 230)
+    assert hmc5883l.GAIN_LSB_PER_GAUSS == (1370, 1090, 820, 660, 440, 390, 330, 230)
     assert [wire.error_name(c) for c in (0, 7, 99)] == ["OK", "NOT_SUPPORTED", "code 99"]
     assert [wire.type_name(t) for t in (2, 99)] == ["FINGERPRINT", "type 99"]
 
@@ -529,7 +530,7 @@ def test_mag_stats_matches_exact_reference(raw, gain):
     n, mean, spread, overflow = sampling.mag_stats(raw, gain)
     valid = [s for s in raw if -4096 not in s]
     assert (n, overflow) == (len(valid), len(valid) != len(raw))
-    scale = Fraction(100000, sampling.GAIN_LSB_PER_GAUSS[gain])
+    scale = Fraction(100000, hmc5883l.GAIN_LSB_PER_GAUSS[gain])
     if not valid:
         assert (mean, spread) == (None, (0, 0, 0))
         return

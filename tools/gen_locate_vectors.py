@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from magfuse.export import FloatMLP, int8_artifact
-from magfuse.fw import locate, mlpq, sampling, wirepos
+from magfuse.fw import hmc5883l, locate, mlpq, sampling, wirepos
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "locate.json"
 ANCHORS = [1, 2, 3, 4, 5]
@@ -63,7 +63,7 @@ def _case(rng, model_name: str, now: int, **kw) -> dict:
     field = np.array([180.0, -120.0, -470.0])
     mag = [[int(v) for v in np.round(field + rng.normal(0, 3, 3))] for _ in range(n_mag)]
     if kw.get("overflow"):
-        mag[0][2] = sampling.OVERFLOW
+        mag[0][2] = hmc5883l.OVERFLOW
     case = {
         "model": model_name,
         "now": now,

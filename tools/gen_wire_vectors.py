@@ -32,6 +32,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from magfuse.fw import sampling, wire
+from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "vectors" / "wire.json"
 
@@ -84,8 +85,8 @@ def ref_rssi(samples: list[int]) -> tuple[int, int | None, int]:
 
 
 def ref_mag(raw: list[tuple[int, int, int]], gain: int):
-    lsb = sampling.GAIN_LSB_PER_GAUSS[gain]
-    valid = [s for s in raw if -4096 not in s]
+    lsb = GAIN_LSB_PER_GAUSS[gain]
+    valid = [s for s in raw if OVERFLOW not in s]
     overflow = len(valid) != len(raw)
     n = len(valid)
     if n == 0:
@@ -140,13 +141,13 @@ def averaging_vectors() -> tuple[list[dict], list[dict]]:
         (
             "all_overflow",
             1,
-            [(-4096, 10, 10), (10, -4096, 10), (10, 10, -4096)],
+            [(OVERFLOW, 10, 10), (10, OVERFLOW, 10), (10, 10, OVERFLOW)],
             "any axis at -4096 drops the sample",
         ),
         (
             "one_valid",
             1,
-            [(100, -200, 50), (-4096, 0, 0)],
+            [(100, -200, 50), (OVERFLOW, 0, 0)],
             "n 1: spread 0; 100 counts at 1090 LSB/G = 9174.3 nT",
         ),
         ("mean_tie", 0, [(137, -137, 0)] + [(0, 0, 0)] * 31, "x mean 312.5 nT -> 313, y -312.5 -> -313"),
@@ -161,7 +162,12 @@ def averaging_vectors() -> tuple[list[dict], list[dict]]:
             ],
             "a 43 uT field at the default gain",
         ),
-        ("with_overflow", 5, [(300, 120, -4096)] + [(310 + i, 118 - i, -380 + 2 * i) for i in range(9)], ""),
+        (
+            "with_overflow",
+            5,
+            [(300, 120, OVERFLOW)] + [(310 + i, 118 - i, -380 + 2 * i) for i in range(9)],
+            "",
+        ),
         ("extremes_gain7", 7, [(2047, -2048, 2047), (-2048, 2047, -2048)], "full-scale at 230 LSB/G"),
         ("int16_extremes", 0, [(32767, -32768, 0), (-32768, 32767, 0)], "int16 limits (not HMC5883L output)"),
         (
@@ -313,7 +319,13 @@ def message_cases():
                 "t_ms": 1400,
                 "anchors": typical_anchors[:2],
                 "mag": _mag(
-                    [(300, 120, -4096), (310, 118, -380), (-4096, -4096, -4096), (305, 119, -381)], 5
+                    [
+                        (300, 120, OVERFLOW),
+                        (310, 118, -380),
+                        (OVERFLOW, OVERFLOW, OVERFLOW),
+                        (305, 119, -381),
+                    ],
+                    5,
                 ),
             },
             "two samples overflowed: n 2 of 4 raw, overflow set",
@@ -326,7 +338,7 @@ def message_cases():
                 "point_seq": 6,
                 "t_ms": 1400,
                 "anchors": typical_anchors[:1],
-                "mag": _mag([(-4096, 5, 5), (5, -4096, 5)], 1),
+                "mag": _mag([(OVERFLOW, 5, 5), (5, OVERFLOW, 5)], 1),
             },
             "no valid sample: mean sentinel, overflow set",
         ),
@@ -511,7 +523,7 @@ def message_cases():
             "magraw_overflow",
             wire.MAGRAW,
             17,
-            {"index": 65535, "gain": 7, "raw": (-4096, 2047, -2048), "overflow": True},
+            {"index": 65535, "gain": 7, "raw": (OVERFLOW, 2047, -2048), "overflow": True},
             "",
         ),
     ]
@@ -825,10 +837,10 @@ def _dec_cos_sin(cdeg: int) -> tuple[int, int]:
 
 def ref_mag_cal(raw, gain, m, b_ut, heading_cdeg):
     """The calibrated (and world-frame) averaging rule of docs/protocol.md section 5, in Fractions."""
-    lsb = sampling.GAIN_LSB_PER_GAUSS[gain]
+    lsb = GAIN_LSB_PER_GAUSS[gain]
     mq = [_round_half_away(_f32_fraction(v) * 2**20) for v in m]
     bq = [_round_half_away(_f32_fraction(v) * 1000) for v in b_ut]
-    valid = [s for s in raw if -4096 not in s]
+    valid = [s for s in raw if OVERFLOW not in s]
     overflow = len(valid) != len(raw)
     n = len(valid)
     if n == 0:
@@ -872,8 +884,16 @@ def calibrated_vectors() -> tuple[list[dict], list[dict]]:
         ("lab_iron_heading_90", 1, field, lab_m, lab_b, 9000, "world frame: (x, y) -> (-y, x)"),
         ("lab_iron_heading_12345", 1, field, lab_m, lab_b, 12345, "123.45 deg"),
         ("lab_iron_heading_35999", 5, field, lab_m, lab_b, 35999, "359.99 deg, gain 5"),
-        ("with_overflow", 1, [(-4096, 0, 0)] + field[:4], lab_m, lab_b, 4500, "overflowed sample left out"),
-        ("all_overflow", 1, [(-4096, 0, 0)], lab_m, lab_b, 4500, "no valid sample: mean None"),
+        (
+            "with_overflow",
+            1,
+            [(OVERFLOW, 0, 0)] + field[:4],
+            lab_m,
+            lab_b,
+            4500,
+            "overflowed sample left out",
+        ),
+        ("all_overflow", 1, [(OVERFLOW, 0, 0)], lab_m, lab_b, 4500, "no valid sample: mean None"),
         ("one_sample", 7, [(2047, -2048, 100)], lab_m, lab_b, 27000, "n 1: spread 0, full scale"),
         (
             "mean_tie",

@@ -19,7 +19,7 @@ What the HMC5883L model does (datasheet rev. E, "Registers", "Modes of Operation
 * One address pointer, set by the register byte of a write; it moves on by one per byte, from 0x08 back to
   0x03 (so repeated 6-byte reads return X, Z, Y again) and from 0x0C or above to 0x00.
 * A measurement reads the field source once (the chip's 1..8-sample averaging is the source's business),
-  turns counts outside -2048..2047 into -4096 and latches them with RDY set, unless LOCK is set, in which case
+  turns counts outside -2048..2047 into OVERFLOW and latches them with RDY set, unless LOCK is set, in which case
   the new data are lost (the chip does that too). LOCK is set by reading some but not all six data bytes, or by
   reading the mode register; reading all six clears LOCK and RDY; writing CRA or the mode register clears LOCK.
 * Gain: each measurement uses the gain in effect when the previous one was made, so the first measurement
@@ -34,7 +34,7 @@ Field source (checked at each measurement, so it may be changed at any time):
 
 * ``source``: a callable ``source(gain_code) -> (x, y, z)`` in counts, X, Y, Z order, already quantised
   (the world simulator's magfuse.sim.magnetic.hmc_counts gives exactly that); values outside the 12-bit range,
-  or -4096, read as -4096.
+  or OVERFLOW, read as OVERFLOW.
 * otherwise ``field_ut``: (x, y, z) microtesla, converted at the measurement's gain as
   round(ut / 100 * LSB_per_gauss) (round half to even, as numpy's round in the simulator).
 
@@ -64,20 +64,23 @@ except ImportError:  # CPython
         return a - b
 
 
+# The chip's units have one home, the driver (datasheet Table 9 gains, the overflow code, gauss in uT):
+# top-level on the board and the simulated board, magfuse.fw.hmc5883l where CPython loads this file alone.
+try:
+    from hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW, UT_PER_GAUSS
+except ImportError:
+    from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW, UT_PER_GAUSS
+
 HMC5883L_ADDRESS = 0x1E
 QMC5883L_ADDRESS = 0x0D
 QMC5883P_ADDRESS = 0x2C
 
-# Datasheet Table 9: gain code -> LSB per gauss; the same table as the driver and magfuse.sim.magnetic.
-GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
 ADC_MIN = -2048
 ADC_MAX = 2047
-OVERFLOW = -4096
 # Self-test strap field, gauss (datasheet "Self Test Operation": +452 LSb on X/Y, +421 on Z at gain 5).
 SELF_TEST_BIAS_GAUSS = (1.16, 1.16, 1.08)
 RATE_HZ = (0.75, 1.5, 3.0, 7.5, 15.0, 30.0, 75.0, 75.0)  # DO code 7 is reserved; run it as the fastest
 MEASURE_MS = 6  # single measurement time ("wait 6 ms")
-UT_PER_GAUSS = 100.0
 
 _STATUS_RDY = 0x01
 _STATUS_LOCK = 0x02

@@ -6,13 +6,16 @@ Runs unchanged on MicroPython and CPython (the host imports it as ``magfuse.fw.h
     import hmc5883l
 
     mag = hmc5883l.HMC5883L(I2C(0, scl=18, sda=19, freq=400_000), gain=1)
-    counts = mag.read_raw()            # (x, y, z) counts; an axis reads -4096 on overflow
+    counts = mag.read_raw()            # (x, y, z) counts; an axis reads OVERFLOW (-4096) on overflow
     if not hmc5883l.overflowed(counts):
         print(mag.to_ut(counts))       # microtesla at the current gain
     ok, st = mag.self_test()           # datasheet "Self Test Operation"; configuration is restored
 
 The driver only talks to the bus object (readfrom_mem_into / readfrom_mem / writeto_mem / scan), so
 firmware/hal/hmc5883l_model.py drives it in tests. Waits go through ``sleep_ms`` (injectable).
+
+This file is the one home of the chip's units: GAIN_LSB_PER_GAUSS, OVERFLOW, UT_PER_GAUSS and NT_PER_GAUSS
+(and counts_to_ut) are imported from here by sampling, the register model, the simulator and the host.
 """
 
 import struct
@@ -55,10 +58,13 @@ MODE_CONTINUOUS = const(0)
 MODE_SINGLE = const(1)
 MODE_IDLE = const(2)
 
-# Configuration register B, GN2..GN0 -> LSB per gauss (datasheet Table 9). 1 gauss = 100 uT.
+# Configuration register B, GN2..GN0 -> LSB per gauss (datasheet Table 9).
 GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
 AVERAGING = (1, 2, 4, 8)  # MA1..MA0 = 00, 01, 10, 11
-OVERFLOW = const(-4096)  # a data register's value on ADC over/underflow or bias math overflow
+# A data register's value on ADC over/underflow or bias math overflow (datasheet, "Data Output X Registers").
+OVERFLOW = const(-4096)
+UT_PER_GAUSS = 100.0  # 1 gauss = 100 uT
+NT_PER_GAUSS = const(100000)  # = 100000 nT (an int: sampling's arithmetic is integer only)
 
 # Self test (datasheet "Self Test Operation"): gain 5, limits for that gain only.
 SELF_TEST_GAIN = const(5)
@@ -78,8 +84,6 @@ _CRA_SELF_TEST_POS = const(0x71)  # 8-average, 15 Hz, positive bias (datasheet s
 _CRA_SELF_TEST_NEG = const(0x72)
 _MEASURE_MS = const(6)  # "wait 6 ms" after a mode write before data is ready
 _NAN = float("nan")
-_UT_PER_GAUSS = 100.0
-_NT_PER_GAUSS = 100_000.0
 # Output period per rate code, ms, rounded up.
 _PERIOD_MS = (1334, 667, 334, 134, 67, 34, 14)
 
@@ -92,15 +96,15 @@ _sleep_ms = getattr(time, "sleep_ms", _cpython_sleep_ms)
 
 
 def overflowed(counts):
-    """True if any axis of a raw reading is the overflow marker -4096."""
+    """True if any axis of a raw reading is the overflow marker OVERFLOW."""
     return counts[0] == OVERFLOW or counts[1] == OVERFLOW or counts[2] == OVERFLOW
 
 
 def counts_to_ut(count, gain):
-    """One axis' count to microtesla at gain code 0..7; -4096 (overflow) gives NaN."""
+    """One axis' count to microtesla at gain code 0..7; OVERFLOW gives NaN."""
     if count == OVERFLOW:
         return _NAN
-    return count * _UT_PER_GAUSS / GAIN_LSB_PER_GAUSS[gain]
+    return count / GAIN_LSB_PER_GAUSS[gain] * UT_PER_GAUSS
 
 
 class HMC5883L:
@@ -269,7 +273,7 @@ class HMC5883L:
             waited += self._poll_ms
 
     def read_raw(self):
-        """One measurement as (x, y, z) counts in X, Y, Z order; an overflowed axis reads -4096."""
+        """One measurement as (x, y, z) counts in X, Y, Z order; an overflowed axis reads OVERFLOW."""
         if self._mode == MODE_IDLE:
             raise RuntimeError("HMC5883L is idle: set_mode(MODE_CONTINUOUS) or set_mode(MODE_SINGLE) first")
         buf = self._data
@@ -294,7 +298,7 @@ class HMC5883L:
     def to_nt(self, counts):
         """Counts (x, y, z) to nanotesla at the current gain; overflowed axes give NaN."""
         lsb = self.lsb_per_gauss
-        return tuple(_NAN if c == OVERFLOW else c * _NT_PER_GAUSS / lsb for c in counts)
+        return tuple(_NAN if c == OVERFLOW else c * NT_PER_GAUSS / lsb for c in counts)
 
     def read_ut(self):
         """One measurement in microtesla (NaN on an overflowed axis)."""

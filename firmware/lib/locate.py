@@ -19,14 +19,11 @@ from array import array
 
 try:  # the host imports this file as magfuse.fw.locate, the board as the top-level locate
     from . import features, sampling
+    from .wirepos import FLAG_ANCHOR_MISSING, FLAG_HEADING_STALE, FLAG_WINDOW_FILLING
 except ImportError:
     import features
     import sampling
-
-FLAG_ANCHOR_MISSING = 1
-FLAG_NO_MAG = 2
-FLAG_HEADING_STALE = 4
-FLAG_WINDOW_FILLING = 8
+    from wirepos import FLAG_ANCHOR_MISSING, FLAG_HEADING_STALE, FLAG_WINDOW_FILLING
 
 
 class Windows:

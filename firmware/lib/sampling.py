@@ -1,8 +1,8 @@
 """The averaging rule: one survey point's raw samples in, the integers the FINGERPRINT message carries out.
 
-    import sampling
+    import hmc5883l, sampling
     sampling.rssi_stats([-70, -71, -71, -71])        # (4, -708, 5): mean -70.75 dBm, std 0.5 dB
-    sampling.mag_stats([(100, -200, 50), (-4096, 0, 0)], 1)
+    sampling.mag_stats([(100, -200, 50), (hmc5883l.OVERFLOW, 0, 0)], 1)
     # (1, (9174, -18349, 4587), (0, 0, 0), True): gain 1 = 1090 LSB/gauss, the overflowed sample is skipped
 
 Integer arithmetic only (no float anywhere), so MicroPython on the ESP32 (single-precision floats) and
@@ -21,17 +21,17 @@ sample is corrected exactly in integers, and the mean and spread are rounded onc
     cal = sampling.calibration([1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [14.0, -9.5, 6.0])  # M = A^-1, b in uT
     sampling.mag_stats(raw, 1, cal, sampling.cos_sin_cdeg(9000))   # heading 90 deg: world frame
 
-This module imports only struct (a built-in of both interpreters), so on the board it is the top-level
+This module imports only struct (a built-in of both interpreters) and the HMC5883L's units from the
+driver (hmc5883l: GAIN_LSB_PER_GAUSS, NT_PER_GAUSS, OVERFLOW), so on the board it is the top-level
 `sampling` and on the host `magfuse.fw.sampling`; wire.py does not depend on it.
 """
 
 import struct
 
-# HMC5883L CRB gain code GN2..GN0 -> LSB per gauss (datasheet Table 9).
-GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
-NT_PER_GAUSS = 100000  # 1 gauss = 100 uT = 100000 nT
-# A data register reads -4096 on ADC overflow or underflow (datasheet, "Data Output X Registers").
-OVERFLOW = -4096
+try:  # the host imports this file as magfuse.fw.sampling, the board as the top-level sampling
+    from .hmc5883l import GAIN_LSB_PER_GAUSS, NT_PER_GAUSS, OVERFLOW
+except ImportError:
+    from hmc5883l import GAIN_LSB_PER_GAUSS, NT_PER_GAUSS, OVERFLOW
 
 
 def div_round(num, den):
@@ -98,7 +98,7 @@ def counts_to_nt(counts, gain):
 def mag_stats(raw, gain, cal=None, rot=None):
     """Raw (x, y, z) counts at gain code 0..7 -> (n_valid, mean_nt, spread_nt, overflow).
 
-    A sample with any axis at -4096 is left out of the mean and spread (it is not valid) and sets overflow.
+    A sample with any axis at OVERFLOW is left out of the mean and spread (it is not valid) and sets overflow.
     mean_nt is an (x, y, z) tuple of ints in nT, None when no sample is valid; spread_nt is (x, y, z) in nT,
     the sample std (0 when fewer than two samples are valid). Both are rounded once, from the exact rational
     value: mean = round(sum * 100000 / (n * lsb)), spread = round(sqrt(var_counts) * 100000 / lsb).

@@ -64,6 +64,9 @@ LOG_INFO = const(1)
 LOG_WARNING = const(2)
 LOG_ERROR = const(3)
 
+# The firmware's version, which every board (anchor.py, mobile.py) reports in HELLO's fw_version.
+FW_VERSION = "magfuse-fw 0.1.0"
+
 # HELLO role byte.
 ROLE_ANCHOR = const(1)
 ROLE_MOBILE = const(2)

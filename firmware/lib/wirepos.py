@@ -1,5 +1,5 @@
-"""Wire protocol v1, positioning part (docs/protocol.md, "Positions"): the POSITION payload and the
-commands that deploy a model and start positioning. Same conventions as wire.py: plain dicts, struct,
+"""Wire protocol v1, positioning part (docs/protocol.md, "Positions"): the POSITION payload, its flags and the
+commands that upload a model and start positioning. Same conventions as wire.py: plain dicts, struct,
 range checks before packing, one file for board and host.
 
     payload = pack_position({"seq": 7, "t_ms": 1200, "x_m": 3.2, "y_m": 1.5, "cov": (0.4, 0.0, 0.3),
@@ -32,6 +32,12 @@ def ticks_diff(a, b):
     half = TICKS_PERIOD >> 1
     return ((a - b + half) % TICKS_PERIOD) - half
 
+
+# POSITION flags (the estimate sets them, locate.estimate; docs/protocol.md, "Positions").
+FLAG_ANCHOR_MISSING = 1  # an anchor the model uses was not heard within the window's horizon
+FLAG_NO_MAG = 2  # no valid magnetometer reading (no position is sent when the model needs one)
+FLAG_HEADING_STALE = 4  # the heading is stale (world-frame models)
+FLAG_WINDOW_FILLING = 8  # a window is not yet full
 
 _POS = "<IIiifffBB"  # seq, t_ms, x_mm, y_mm, cov xx, xy, yy (m^2), flags, anchors missing
 POSITION_SIZE = struct.calcsize(_POS)

@@ -1,11 +1,11 @@
-"""`magfuse board flash` puts MicroPython on an ESP32; `magfuse board deploy` puts our firmware on it.
+"""`magfuse board flash` puts MicroPython on an ESP32; `magfuse board install` puts our firmware on it.
 
     magfuse board flash --port /dev/ttyUSB0 --image ESP32_GENERIC-20260101-v1.29.0.bin
-    magfuse board deploy --port /dev/ttyUSB0 --role anchor --id 1
+    magfuse board install --port /dev/ttyUSB0 --role anchor --id 1
 
 Flashing follows MicroPython's ports/esp32 deploy instructions in esptool v5 spelling: `erase-flash`,
 then `write-flash 0x1000 IMAGE` (0x0 on the ESP32-S3), after `image-info` has confirmed the file is a
-firmware image for that chip. Deploying compiles every firmware module except main.py and boot.py with
+firmware image for that chip. Installing compiles every firmware module except main.py and boot.py with
 `mpy-cross -march=xtensawin` into a build directory, writes board.json (checked by firmware/lib/boardcfg.py,
 the same file the board reads), and copies it all in one `mpremote` session, main.py last, then resets
 the board so main.py starts. Only board code goes: main.py, boot.py, anchor.py, mobile.py, lib/*.py and
@@ -141,7 +141,7 @@ def mpremote_failure(port: str, output: str) -> str:
         )
     if "disconnected" in output or "Input/output error" in output:
         return (
-            f"the board on {port} went away during deploy ({_last_line(output)}); for a simulated board "
+            f"the board on {port} went away during install ({_last_line(output)}); for a simulated board "
             "use --no-reset"
         )
     return f"mpremote failed on {port}: {_last_line(output)}"
@@ -203,15 +203,15 @@ def flash(
     if chip not in FLASH_OFFSETS:
         raise UserError(f"unknown chip {chip}: choose one of {', '.join(FLASH_OFFSETS)}")
     check_image(image, chip)
-    if erase:  # also wipes the filesystem, so a following deploy starts from a clean board
+    if erase:  # also wipes the filesystem, so a following install starts from a clean board
         _esptool(port, chip, ["erase-flash"], None, connect_attempts)
     _esptool(port, chip, ["write-flash", f"{FLASH_OFFSETS[chip]:#x}", str(image)], baud, connect_attempts)
     # esptool hard-resets the chip after writing. On this first boot MicroPython's _boot.py finds no
-    # filesystem and formats one; a deploy's Ctrl-C arriving meanwhile would interrupt that.
+    # filesystem and formats one; an install's Ctrl-C arriving meanwhile would interrupt that.
     time.sleep(FIRST_BOOT_S)
 
 
-# ---------------------------------------------------------------------------------------------- deploy
+# ---------------------------------------------------------------------------------------------- install
 
 
 def default_firmware_dir() -> Path:
@@ -363,11 +363,11 @@ def copy_to_board(port: str, files: list[BoardFile], reset: bool = True) -> None
         raise UserError(mpremote_failure(port, out))
 
 
-def deploy(
+def install(
     port: str | None, cfg: dict, firmware: Path, build_dir: Path | None = None, reset: bool = True
 ) -> list[BoardFile]:
     """Build for `cfg` and copy to `port` (None: build only, into `build_dir`). Returns the built files."""
-    with tempfile.TemporaryDirectory(prefix="magfuse-deploy-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="magfuse-install-") as tmp:
         out = Path(build_dir) if build_dir else Path(tmp)
         files = build(firmware, out, cfg)
         if port is not None:
@@ -387,11 +387,11 @@ def _cmd_flash(args: argparse.Namespace) -> int:
         connect_attempts=args.connect_attempts,
         erase=not args.no_erase,
     )
-    print(f"magfuse: MicroPython written to the {args.chip} on {args.port}; next: magfuse board deploy")
+    print(f"magfuse: MicroPython written to the {args.chip} on {args.port}; next: magfuse board install")
     return 0
 
 
-def _cmd_deploy(args: argparse.Namespace) -> int:
+def _cmd_install(args: argparse.Namespace) -> int:
     if args.port is None and not args.build_only:
         raise UserError("give the board's serial port with --port (or --build-only to only compile)")
     if args.build_only and args.build is None:
@@ -402,7 +402,7 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
     if left:
         print("magfuse: not for the board: " + ", ".join(str(p.relative_to(firmware)) for p in left))
     port = None if args.build_only else args.port
-    files = deploy(port, cfg, firmware, Path(args.build) if args.build else None, reset=not args.no_reset)
+    files = install(port, cfg, firmware, Path(args.build) if args.build else None, reset=not args.no_reset)
     done = f"copied to {port}" if port else f"built in {args.build}"
     print(f"magfuse: {cfg['role']} {cfg['id']}: {len(files)} files {done}")
     return 0
@@ -411,10 +411,10 @@ def _cmd_deploy(args: argparse.Namespace) -> int:
 def register(subparsers) -> None:
     board = subparsers.add_parser(
         "board",
-        help="flash MicroPython onto an ESP32 and deploy the firmware",
-        description="Put MicroPython on an ESP32 (flash), then the magfuse firmware and board.json (deploy).",
+        help="flash MicroPython onto an ESP32 and install the firmware",
+        description="Put MicroPython on an ESP32 (flash), then the magfuse firmware and board.json (install).",
         epilog="Example: magfuse board flash --port /dev/ttyUSB0 --image ESP32_GENERIC-20260101-v1.29.0.bin "
-        "&& magfuse board deploy --port /dev/ttyUSB0 --role anchor --id 1",
+        "&& magfuse board install --port /dev/ttyUSB0 --role anchor --id 1",
     )
     actions = board.add_subparsers(dest="board_action", metavar="ACTION")
     actions.required = True
@@ -446,11 +446,11 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_flash)
 
     p = actions.add_parser(
-        "deploy",
+        "install",
         help="compile the firmware and copy it with board.json to a board",
         description="Compile firmware/lib, hal/esp32.py, anchor.py and mobile.py with mpy-cross for the "
         "ESP32, write board.json, copy everything with mpremote and reset the board.",
-        epilog="Example: magfuse board deploy --port /dev/ttyUSB0 --role mobile --id 10 --config board.json",
+        epilog="Example: magfuse board install --port /dev/ttyUSB0 --role mobile --id 10 --config board.json",
     )
     p.add_argument("--port", help="serial port of the board, e.g. /dev/ttyUSB0, or a pyserial URL")
     p.add_argument("--role", required=True, choices=boardcfg.ROLES)
@@ -477,4 +477,4 @@ def register(subparsers) -> None:
         help="simulated board: connect with mpremote resume and do not reset afterwards (the "
         "MicroPython unix port exits on a soft reset)",
     )
-    p.set_defaults(func=_cmd_deploy)
+    p.set_defaults(func=_cmd_install)

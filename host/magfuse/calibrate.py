@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from magfuse.errors import UserError
+from magfuse.fw import hmc5883l
 
 MIN_SAMPLES = 50  # valid samples a fit needs at the least (10 unknowns; coverage needs far more)
 DEFAULT_SAMPLES = 300
@@ -39,9 +40,6 @@ MAX_SPREAD_AFTER = 0.02  # |m| may vary by at most 2 % (relative std) after the 
 MAX_OVERFLOW = 0.05  # at most 5 % of the samples may overflow (they are left out)
 MAX_AXIS_RATIO = 3.0  # semi-axes of a plausible soft-iron ellipsoid differ by at most this factor
 MIN_FLATNESS = 0.08  # smallest / largest principal spread of the samples: below it they lie in a plane
-UT_PER_GAUSS = 100.0
-GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
-OVERFLOW = -4096
 
 # The 26 directions of the sensor frame (x forward, y left, z up): the faces, edges and corners of a cube.
 DIRECTIONS = np.array([d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)], dtype=float)
@@ -84,13 +82,16 @@ class Result:
 # --------------------------------------------------------------------------------------------- the fit
 
 
+# The board's own conversion (magfuse.fw.hmc5883l.counts_to_ut: OVERFLOW gives NaN), over arrays.
+_counts_to_ut = np.vectorize(hmc5883l.counts_to_ut, otypes=[float])
+
+
 def counts_to_ut(raw, gains) -> tuple[np.ndarray, int]:
     """Raw counts (N, 3) at gain codes (N,) or one code -> (valid samples in uT, number overflowed)."""
     c = np.asarray(raw, dtype=float).reshape(-1, 3)
     g = np.broadcast_to(np.asarray(gains, dtype=int), (len(c),))
-    over = (c == OVERFLOW).any(axis=1)
-    lsb = np.array(GAIN_LSB_PER_GAUSS, dtype=float)[g]
-    ut = c / lsb[:, None] * UT_PER_GAUSS
+    over = (c == hmc5883l.OVERFLOW).any(axis=1)
+    ut = _counts_to_ut(c, g[:, None])
     return ut[~over], int(over.sum())
 
 

@@ -21,7 +21,7 @@ _VERB_MODULES = (
     "magfuse.datasets",
     "magfuse.evaluate",
     "magfuse.export",
-    "magfuse.deploy",
+    "magfuse.positioning",
     "magfuse.board",
     "magfuse.sim.cli",
 )

@@ -25,11 +25,17 @@ BAUD = 115200
 
 
 class BoardRefused(UserError):
-    """The board answered a command with ERROR (or an ACK that is not OK); code is the wire error code."""
+    """The board answered a command with ERROR (or an ACK that is not OK); code is the wire error code.
 
-    def __init__(self, code: int, text: str):
-        super().__init__(f"the board refused the command: {wire.error_name(code)}: {text}")
+    `what` names the refused thing in the sentence ("the command", "the model", ...)."""
+
+    def __init__(self, code: int, text: str, what: str = "the command"):
+        super().__init__(f"the board refused {what}: {wire.error_name(code)}: {text}")
         self.code = code
+
+
+class NoAnswer(UserError):
+    """The board did not answer a command in time (a caller may send it again)."""
 
 
 class BoardLink:
@@ -78,25 +84,33 @@ class BoardLink:
             if self.deframer.peer_version is not None:
                 raise UserError(f"{self.port_name}: {wire.mismatch_text(self.deframer.peer_version)}")
 
+    def _await(self, ref: int, timeout_s: float, accept=None, what: str = "the command") -> dict:
+        """The answer to the COMMAND sent with seq `ref`: the first message for which accept(type, msg)
+        holds (by default: the OK ACK of ref), every message read meanwhile offered to accept in turn.
+
+        An ERROR quoting ref, or an ACK of ref that is not OK, raises BoardRefused (naming `what`); no
+        answer within timeout_s raises NoAnswer."""
+        for mtype, _seq, reply in self.messages(timeout_s):
+            if accept is not None and accept(mtype, reply):
+                return reply
+            if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
+                if mtype == wire.ERROR or reply["code"] != wire.OK:
+                    raise BoardRefused(reply["code"], reply.get("text", ""), what)
+                if accept is None:
+                    return reply
+        raise NoAnswer(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
+
     def command(self, msg: dict, expect: int, timeout_s: float, match=None) -> dict:
         """Send a COMMAND and wait for the answer of type `expect` (for which match(msg) holds)."""
         ref = self.send(wire.COMMAND, msg)
-        for mtype, _seq, reply in self.messages(timeout_s):
-            if mtype == expect and (match is None or match(reply)):
-                return reply
-            if mtype == wire.ERROR and reply["ref_seq"] == ref:
-                raise BoardRefused(reply["code"], reply["text"])
-        raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
+        return self._await(ref, timeout_s, lambda t, m: t == expect and (match is None or match(m)))
 
-    def request(self, msg: dict, timeout_s: float = 5.0) -> int:
-        """Send a COMMAND that is answered by an ACK alone; returns its seq. An ERROR is a UserError."""
+    def request(self, msg: dict, timeout_s: float = 5.0, what: str = "the command") -> int:
+        """Send a COMMAND that is answered by an ACK alone; returns its seq. An ERROR is BoardRefused,
+        silence NoAnswer (both UserErrors)."""
         ref = self.send(wire.COMMAND, msg)
-        for mtype, _seq, reply in self.messages(timeout_s):
-            if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
-                if mtype == wire.ERROR or reply["code"] != wire.OK:
-                    raise BoardRefused(reply["code"], reply.get("text", ""))
-                return ref
-        raise UserError(f"no answer from the board on {self.port_name} within {timeout_s:.0f} s")
+        self._await(ref, timeout_s, what=what)
+        return ref
 
     # ------------------------------------------------------------------------------------ commands
 
@@ -137,12 +151,9 @@ class BoardLink:
             timeout_s = 5.0 + n * (interval_ms + 20) / 1000  # 75 Hz output: a sample every 14 ms at best
         got: list[dict] = []
         acked = False
-        for mtype, _seq, reply in self.messages(timeout_s):
-            if mtype == wire.ERROR and reply["ref_seq"] == ref:
-                raise UserError(
-                    "the board refused the magnetometer stream: "
-                    f"{wire.error_name(reply['code'])}: {reply['text']}"
-                )
+
+        def take(mtype: int, reply: dict) -> bool:  # the samples that follow the stream's ACK, in order
+            nonlocal acked
             if mtype == wire.ACK and reply["ref_seq"] == ref:
                 acked = True
             elif mtype == wire.MAGRAW and acked:
@@ -151,12 +162,16 @@ class BoardLink:
                         f"the magnetometer stream lost samples: got index {reply['index']} after {len(got)}"
                     )
                 got.append(reply)
-                if len(got) == n:
-                    return got
-        raise UserError(
-            f"the magnetometer stream on {self.port_name} stopped after {len(got)} of {n} samples "
-            f"({timeout_s:.0f} s)"
-        )
+            return len(got) == n
+
+        try:
+            self._await(ref, timeout_s, take, what="the magnetometer stream")
+        except NoAnswer:
+            raise UserError(
+                f"the magnetometer stream on {self.port_name} stopped after {len(got)} of {n} samples "
+                f"({timeout_s:.0f} s)"
+            ) from None
+        return got
 
     def set_calibration(self, a_inv, b_ut) -> None:
         """Store M = A^-1 (3 x 3) and b (3, uT) on the board; it corrects m = M (B - b) from then on.

@@ -5,7 +5,7 @@
 
 Written from the averaging rule (docs/protocol.md) rather than from the firmware's integer code: per anchor
 the beacons heard at most horizon_ms before now (board ticks, wrapping at 2**30), their mean rounded to
-0.1 dB halves away from zero; the valid magnetometer samples (no axis at -4096) in nT, corrected
+0.1 dB halves away from zero; the valid magnetometer samples (no axis at OVERFLOW) in nT, corrected
 m = M (B - b), turned by the heading, averaged and rounded to whole nT; then magfuse.features and the
 model. tests/test_locate.py holds it to the firmware's answers on tests/vectors/locate.json (within 1 mm:
 the firmware's exact integer calibration and this float one may round a mean 1 nT apart).
@@ -16,9 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from magfuse.features import features_from_arrays
-from magfuse.fw import locate as fw
 from magfuse.fw import wirepos
-from magfuse.fw.sampling import GAIN_LSB_PER_GAUSS, OVERFLOW
+from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, NT_PER_GAUSS, OVERFLOW
 
 
 def _round_half_away(v: np.ndarray) -> np.ndarray:
@@ -47,22 +46,22 @@ def estimate(
         keep = np.array([wirepos.ticks_diff(now_ms, int(v)) <= horizon_ms for v in t], dtype=bool)
         r = r[keep] if len(r) else r
         if not len(r):
-            flags |= fw.FLAG_ANCHOR_MISSING
+            flags |= wirepos.FLAG_ANCHOR_MISSING
             missing += 1
             means.append(np.nan)
             continue
         if len(r) < n:
-            flags |= fw.FLAG_WINDOW_FILLING
+            flags |= wirepos.FLAG_WINDOW_FILLING
         means.append(_round_half_away(10 * r.mean()) / 10)
     mag_ut = None
     uses_mag = model.feature_set != "rssi"
     c = np.asarray(mag_counts, dtype=float).reshape(-1, 3)
     if uses_mag and gain is not None and len(c):
         if heading_stale and model.feature_set.endswith("bxbybz"):
-            flags |= fw.FLAG_HEADING_STALE
+            flags |= wirepos.FLAG_HEADING_STALE
         valid = c[~(c == OVERFLOW).any(axis=1)]
         if len(valid):
-            nt = valid * 100000.0 / GAIN_LSB_PER_GAUSS[gain]
+            nt = valid * NT_PER_GAUSS / GAIN_LSB_PER_GAUSS[gain]
             if cal is not None:
                 m, b = np.asarray(cal[0], dtype=float).reshape(3, 3), np.asarray(cal[1], dtype=float)
                 nt = (nt - b * 1000.0) @ m.T
@@ -72,7 +71,7 @@ def estimate(
                     nt = nt @ rz.T
             mag_ut = _round_half_away(nt.mean(axis=0)) / 1000.0
         if len(c) < n:
-            flags |= fw.FLAG_WINDOW_FILLING
+            flags |= wirepos.FLAG_WINDOW_FILLING
     if uses_mag and mag_ut is None:
         return None
     x = features_from_arrays(

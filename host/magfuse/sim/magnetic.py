@@ -8,22 +8,19 @@ field) plus remanent (a fixed random direction):
 
 The sensor reads the field in the robot's body frame (x forward, y left, z up), distorted by the robot's own
 hard and soft iron, eq. 1 of the paper: B = A m + b. The HMC5883L then adds noise, scales by its gain
-(LSB per gauss, datasheet Table 9) and clips to 12 bits, reporting -4096 on overflow.
+(LSB per gauss, datasheet Table 9) and clips to 12 bits, reporting OVERFLOW on overflow.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+# The HMC5883L's gains (datasheet Table 9), overflow code and units: one home, the board's driver.
+from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW, UT_PER_GAUSS
 from magfuse.sim.scenario import Scenario
 
 MU0_OVER_4PI = 1e-7  # T m / A
-UT_PER_GAUSS = 100.0
-
-# HMC5883L configuration register B, gain field GN2..GN0 -> LSB per gauss (datasheet Table 9).
-GAIN_LSB_PER_GAUSS = (1370, 1090, 820, 660, 440, 390, 330, 230)
 ADC_MIN, ADC_MAX = -2048, 2047  # 12-bit output range 0xF800..0x07FF
-OVERFLOW = -4096  # the data register's value on ADC over- or underflow
 
 
 def earth_field_plan(
@@ -107,7 +104,7 @@ def apply_iron(m_body: np.ndarray, soft_iron: np.ndarray, hard_iron_ut: np.ndarr
 
 
 def hmc_counts(b_ut: np.ndarray, gain_code: int, noise_ut: float, rng) -> np.ndarray:
-    """What the HMC5883L's data registers hold for fields b_ut (..., 3): int16 counts, -4096 on overflow."""
+    """What the HMC5883L's data registers hold for fields b_ut (..., 3): int16 counts, OVERFLOW on overflow."""
     lsb = GAIN_LSB_PER_GAUSS[gain_code]
     noisy = b_ut + (rng.normal(0.0, noise_ut, np.shape(b_ut)) if noise_ut > 0 else 0.0)
     counts = np.round(noisy / UT_PER_GAUSS * lsb)

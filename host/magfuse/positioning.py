@@ -1,13 +1,14 @@
-"""`magfuse deploy` and `magfuse monitor`: put a model on a running mobile node, and watch its positions.
+"""`magfuse upload-model` and `magfuse monitor`: put a model on a running mobile node, watch its positions.
 
     magfuse export --model model.json --format int8 --out model.mfq
-    magfuse deploy --port /dev/ttyUSB0 --model model.mfq --rate 2
+    magfuse upload-model --port /dev/ttyUSB0 --model model.mfq --rate 2
     magfuse monitor --port /dev/ttyUSB0 [--plot positions.png --scenario lab]
 
 The artifact travels over the board's own link (COMMAND MODEL_BEGIN / MODEL_CHUNK / MODEL_COMMIT,
 docs/protocol.md), so a running node takes a new model without a reflash or a REPL. The board checks the
 artifact (CRC, version, its anchors, its magnetometer) before it replaces the model it runs; a refused one
-leaves the previous model running, and the board's reason is printed.
+leaves the previous model running, and the board's reason is printed. (Putting the firmware itself on a
+board is `magfuse board install`, magfuse.board.)
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from magfuse.errors import UserError
 from magfuse.fw import boardprofile, mlpq, wire, wirepos
-from magfuse.link import BoardLink
+from magfuse.link import BoardLink, NoAnswer
 
 RESEND_S = 2.0  # a chunk whose ACK has not come by then is sent again (the board acks a repeat too)
 TRIES = 3
@@ -56,14 +57,11 @@ def upload_model(
     def ask(msg, resend: bool):
         for attempt in range(TRIES if resend else 1):
             stats["resent"] += attempt > 0
-            ref = link.send(wire.COMMAND, msg)
-            for mtype, _seq, reply in link.messages(RESEND_S if resend else timeout_s):
-                if mtype in (wire.ACK, wire.ERROR) and reply["ref_seq"] == ref:
-                    if mtype == wire.ERROR:
-                        raise UserError(
-                            f"the board refused the model: {wire.error_name(reply['code'])}: {reply['text']}"
-                        )
-                    return
+            try:
+                link.request(msg, RESEND_S if resend else timeout_s, what="the model")
+                return
+            except NoAnswer:
+                pass
         raise UserError(f"no answer from the board on {link.port_name} within {timeout_s:.0f} s")
 
     def command(cmd, args):
@@ -98,10 +96,10 @@ def positions(link: BoardLink, timeout_s: float):
 
 def register(sub) -> None:
     p = sub.add_parser(
-        "deploy",
+        "upload-model",
         help="send an int8 model to a running mobile node and start positioning",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Example:\n  magfuse deploy --port /dev/ttyUSB0 --model model.mfq --rate 2",
+        epilog="Example:\n  magfuse upload-model --port /dev/ttyUSB0 --model model.mfq --rate 2",
     )
     p.add_argument("--port", required=True)
     p.add_argument(
@@ -109,7 +107,7 @@ def register(sub) -> None:
     )
     p.add_argument("--rate", type=float, default=2.0, help="POSITION frames per second (default 2; 0 stops)")
     p.add_argument("--no-text", action="store_true", help="no $MFPOS line on the robot UART")
-    p.set_defaults(func=_deploy)
+    p.set_defaults(func=_upload)
 
     p = sub.add_parser(
         "monitor",
@@ -127,7 +125,7 @@ def register(sub) -> None:
     p.set_defaults(func=_monitor)
 
 
-def _deploy(args) -> int:
+def _upload(args) -> int:
     try:
         data = args.model.read_bytes()
     except OSError as exc:
@@ -142,10 +140,19 @@ def _deploy(args) -> int:
         upload_model(link, data)
         position_mode(link, args.rate, not args.no_text)
     print(
-        f"deployed {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden, {model.c} outputs) to board "
+        f"uploaded {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden, {model.c} outputs) to board "
         f"{hello['board_id']} in {time.monotonic() - t0:.1f} s; positions at {args.rate:g} Hz"
     )
     return 0
+
+
+# How monitor prints a POSITION's flags (the bits are named in magfuse.fw.wirepos, docs/protocol.md).
+_FLAG_NAMES = (
+    (wirepos.FLAG_ANCHOR_MISSING, "anchors-missing"),
+    (wirepos.FLAG_NO_MAG, "no-mag"),
+    (wirepos.FLAG_HEADING_STALE, "heading-stale"),
+    (wirepos.FLAG_WINDOW_FILLING, "window-filling"),
+)
 
 
 def _monitor(args) -> int:
@@ -155,19 +162,7 @@ def _monitor(args) -> int:
         try:
             for p in positions(link, args.timeout):
                 track.append(p)
-                flags = (
-                    ",".join(
-                        n
-                        for bit, n in (
-                            (1, "anchors-missing"),
-                            (2, "no-mag"),
-                            (4, "heading-stale"),
-                            (8, "window-filling"),
-                        )
-                        if p["flags"] & bit
-                    )
-                    or "ok"
-                )
+                flags = ",".join(name for bit, name in _FLAG_NAMES if p["flags"] & bit) or "ok"
                 print(
                     f"#{p['seq']:5d} t={p['t_ms'] / 1000:8.2f} s  x={p['x_m']:7.3f} m  y={p['y_m']:7.3f} m  "
                     f"sd={p['cov'][0] ** 0.5:5.2f}/{p['cov'][2] ** 0.5:5.2f} m  {flags}",
@@ -178,7 +173,7 @@ def _monitor(args) -> int:
         except KeyboardInterrupt:
             pass
     if not track:
-        raise UserError(f"no POSITION from {args.port} within {args.timeout:g} s: is a model deployed?")
+        raise UserError(f"no POSITION from {args.port} within {args.timeout:g} s: is a model uploaded?")
     if args.plot:
         _plot(track, args.plot, args.scenario)
         print(f"wrote {args.plot}")
@@ -193,8 +188,8 @@ def _plot(track, path: Path, scenario) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 5))
     if scenario:
+        from magfuse.plots import draw_plan
         from magfuse.sim import load_scenario
-        from magfuse.sim.render import draw_plan
 
         draw_plan(ax, load_scenario(scenario), label=False)
     ax.plot([p["x_m"] for p in track], [p["y_m"] for p in track], ".-", ms=3, lw=0.6)
