@@ -1,4 +1,5 @@
-"""Deterministic FINGERPRINT dicts for store tests (also imported by the child process of the kill test).
+"""Deterministic FINGERPRINT dicts and their point records for store tests (also imported by the child
+process of the kill test).
 
 >>> fp = make_fingerprint(7, (1, 2, 3), unheard=(2,))
 >>> fp["anchors"][1]["n"], fp["anchors"][1]["mean_ddbm"]
@@ -9,7 +10,8 @@ from __future__ import annotations
 
 import random
 
-MAG_OVERFLOW = -4096
+from magfuse.fw.hmc5883l import OVERFLOW
+from magfuse.records import PointRecord, from_fingerprint
 
 
 def make_fingerprint(
@@ -53,7 +55,7 @@ def make_fingerprint(
             (rnd.randint(-2048, 2047), rnd.randint(-2048, 2047), rnd.randint(-2048, 2047)) for _ in range(n)
         ]
         for i in range(overflow_samples):
-            raw[i] = (raw[i][0], MAG_OVERFLOW, raw[i][2])
+            raw[i] = (raw[i][0], OVERFLOW, raw[i][2])
         valid = n - overflow_samples
         mag = {
             "n": valid,
@@ -66,6 +68,15 @@ def make_fingerprint(
             "world_frame": False,
         }
     return {"point_seq": seq, "t_ms": 1000 + seq, "anchors": anchors, "mag": mag}
+
+
+def make_record(seq: int, anchor_ids=(1, 2, 3, 4), fp: dict | None = None, **kw) -> PointRecord:
+    """The record of fingerprint fp (default make_fingerprint(seq, anchor_ids, **kw)) at plan_xy(seq); kind
+    test from seq 1000 on. location and split in kw go to the record."""
+    labels = {k: kw.pop(k) for k in ("location", "split") if k in kw}
+    x, y, h = plan_xy(seq)
+    fp = fp if fp is not None else make_fingerprint(seq, anchor_ids, **kw)
+    return from_fingerprint(fp, seq, "test" if seq >= 1000 else "grid", x, y, h, **labels)
 
 
 def plan_xy(seq: int) -> tuple[float, float, float | None]:

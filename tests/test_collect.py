@@ -19,7 +19,8 @@ from magfuse.sim import load_scenario
 from magfuse.sim import magnetic as mag
 from magfuse.sim.boardsim import SimBoard
 from magfuse.sim.serialbridge import PtyBridge
-from magfuse.store import Store, StoreError
+from magfuse.store import Store
+from magfuse.storefile import StoreError
 
 
 @pytest.fixture(scope="module")

@@ -5,28 +5,30 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import shutil
 import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
-from store_helpers import make_fingerprint, plan_xy
+from conftest import ROOT as REPO
+from store_helpers import make_fingerprint, make_record
 
 from magfuse import cli, datasets
-from magfuse.store import (
-    CalibrationError,
-    DuplicatePointError,
-    FingerprintError,
-    ImportedPoint,
-    Store,
-    StoreError,
-)
+from magfuse.datasets import generic, ipin2016, rtt6
+from magfuse.datasets.reading import DatasetError
+from magfuse.errors import CalibrationError
+from magfuse.records import MagReading, PointRecord, RssiReading, from_fingerprint
+from magfuse.store import DuplicatePointError, FingerprintError, Store
+from magfuse.storefile import StoreError
 
 SHA = "ab" * 32
-ROOT = datasets.default_root()
-IPIN = ROOT / datasets.IPIN_DIR
-RTT = ROOT / datasets.RTT_DIR
+# The real datasets: $MAGFUSE_DATASETS, else ../shared/datasets beside this checkout (the package guesses
+# no path; the tests that need them are skipped where they are absent).
+ROOT = Path(os.environ.get(datasets.DATASETS_ENV) or REPO.parent / "shared" / "datasets")
+IPIN = ROOT / ipin2016.FOLDER
+RTT = ROOT / rtt6.FOLDER
 needs_ipin = pytest.mark.skipif(not IPIN.is_dir(), reason=f"the ipin2016 dataset is not at {IPIN}")
 needs_rtt = pytest.mark.skipif(not (RTT / "Laboratory").is_dir(), reason=f"the rtt6 dataset is not at {RTT}")
 
@@ -34,7 +36,7 @@ needs_rtt = pytest.mark.skipif(not (RTT / "Laboratory").is_dir(), reason=f"the r
 @pytest.fixture
 def main(monkeypatch):
     """magfuse.cli.main with the store and import verbs wired in (and only them)."""
-    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.store", "magfuse.datasets"))
+    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.datasets"))
     return cli.main
 
 
@@ -70,9 +72,7 @@ def survey_db(tmp_path) -> Path:
             (4, {}),
             (1000, {}),
         ]:
-            x, y, h = plan_xy(seq)
-            kind = "test" if seq >= 1000 else "grid"
-            st.add_point(sid, seq, kind, x, y, h, make_fingerprint(seq, (1, 2, 3, 4), **kw))
+            st.add_point(sid, make_record(seq, (1, 2, 3, 4), **kw))
     return db
 
 
@@ -110,19 +110,16 @@ def test_generic_round_trips_location_and_split_labels(tmp_path, main):
     with Store.open(db) as st:
         sid = st.create_or_resume_survey("s", SHA, [1, 2])
         for seq in range(5):
-            x, y, h = plan_xy(seq)
             st.add_point(
                 sid,
-                seq,
-                "grid",
-                x,
-                y,
-                h,
-                make_fingerprint(seq, (1, 2)),
-                location="spot A" if seq in (0, 3) else None,
-                split="train" if seq < 3 else None,
+                make_record(
+                    seq,
+                    (1, 2),
+                    location="spot A" if seq in (0, 3) else None,
+                    split="train" if seq < 3 else None,
+                ),
             )
-        st.export_csv("s", tmp_path / "a.csv")
+        generic.write(st.load_survey("s"), tmp_path / "a.csv")
     header = (tmp_path / "a.csv").read_text().splitlines()[0]
     assert header.endswith(",bx,by,bz,location,split")
     assert (
@@ -134,7 +131,7 @@ def test_generic_round_trips_location_and_split_labels(tmp_path, main):
     with Store.open(db2, create=False) as st:
         b = st.load_survey("s")
         assert b.location.tolist() == ["spot A", "p1", "p2", "spot A", "p4"]
-        st.export_csv("s", tmp_path / "b.csv")
+        generic.write(st.load_survey("s"), tmp_path / "b.csv")
     assert_same_values(a, b)
     assert b.split.tolist() == ["train", "train", "train", "", ""]
     assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes()
@@ -248,8 +245,13 @@ def test_a_failed_store_write_removes_the_store_it_created(tmp_path, main, capsy
 
 
 def test_import_options_and_missing_sources_are_user_errors(tmp_path, main, capsys, monkeypatch):
+    monkeypatch.delenv(datasets.DATASETS_ENV, raising=False)
     db = tmp_path / "x.sqlite"
     cases = [
+        (
+            ["--format", "ipin2016"],
+            "Give its folder as SOURCE, or the folder holding the datasets with --root",
+        ),
         (["--format", "generic", str(tmp_path / "none.csv")], "there is no CSV file"),
         (["--format", "generic"], "needs the CSV file"),
         (["--format", "generic", "--scenario", "Laboratory", "a.csv"], "--scenario applies to --format rtt6"),
@@ -276,11 +278,10 @@ def test_location_and_split_are_stored_and_loaded(tmp_path):
     with Store.open(tmp_path / "s.sqlite") as st:
         sid = st.create_or_resume_survey("s", SHA, [1])
         for seq, loc, split in [(0, None, None), (1, "p3", "m1"), (2, "p3", "m2"), (3, None, "m1")]:
-            st.add_point(
-                sid, seq, "grid", 0.0, seq, None, make_fingerprint(seq, (1,)), location=loc, split=split
-            )
+            fp = make_fingerprint(seq, (1,))
+            st.add_point(sid, from_fingerprint(fp, seq, "grid", 0.0, seq, location=loc, split=split))
         with pytest.raises(ValueError, match="location"):
-            st.add_point(sid, 9, "grid", 0.0, 0.0, None, make_fingerprint(9, (1,)), location="")
+            from_fingerprint(make_fingerprint(9, (1,)), 9, "grid", 0.0, 0.0, location="")
         t = st.load_survey("s")
     # the made-up label of seq 3 would be "p3", which is a stored label: every made-up one is prefixed
     assert t.location.tolist() == ["_p0", "p3", "p3", "_p3"]
@@ -291,22 +292,24 @@ def test_location_and_split_are_stored_and_loaded(tmp_path):
 
 def test_import_survey_is_one_transaction(tmp_path):
     pts = [
-        ImportedPoint(i, "grid", float(i), 0.0, rssi_dbm={1: -60.0}, location=f"L{i // 2}") for i in range(5)
+        PointRecord(i, "grid", float(i), 0.0, rssi=(RssiReading(1, 1, -60.0),), location=f"L{i // 2}")
+        for i in range(5)
     ]
     with Store.open(tmp_path / "s.sqlite") as st:
         with pytest.raises(DuplicatePointError):
             st.import_survey("dup", SHA, [1, 2], [*pts, pts[0]])
-        with pytest.raises(FingerprintError, match="imported point 7: anchor 9"):
-            st.import_survey("bad", SHA, [1, 2], [*pts, ImportedPoint(7, "grid", 0, 0, rssi_dbm={9: -50.0})])
-        with pytest.raises(FingerprintError, match="finite"):
-            st.import_survey("nan", SHA, [1], [ImportedPoint(0, "grid", 0, math.nan)])
+        bad = PointRecord(7, "grid", 0, 0, rssi=(RssiReading(9, 1, -50.0),))
+        with pytest.raises(FingerprintError, match="point 7: anchor 9 is not one of the survey's anchors"):
+            st.import_survey("bad", SHA, [1, 2], [*pts, bad])
+        with pytest.raises(ValueError, match="finite"):  # a record is checked when it is made
+            st.import_survey("nan", SHA, [1], [PointRecord(0, "grid", 0, math.nan)])
         assert st.surveys() == []  # no half survey, not even the survey row
         sid = st.import_survey("ok", SHA, [1, 2], pts, source="test")
         with pytest.raises(StoreError, match="already holds a survey named 'ok'"):
             st.import_survey("ok", SHA, [1, 2], pts)
         with pytest.raises(DuplicatePointError):
-            st.add_points(sid, [ImportedPoint(10, "grid", 0, 0), pts[1]])
-        assert st.add_points(sid, [ImportedPoint(10, "test", 1.5, 2.5, mag_ut=(1, 2, 3), mag_n=4)]) == 1
+            st.add_points(sid, [PointRecord(10, "grid", 0, 0), pts[1]])
+        assert st.add_points(sid, [PointRecord(10, "test", 1.5, 2.5, mag=MagReading(4, (1, 2, 3)))]) == 1
         t = st.load_survey("ok")
     assert t.seq.tolist() == [0, 1, 2, 3, 4, 10] and t.meta.source == "test"
     assert t.location.tolist() == ["L0", "L0", "L1", "L1", "L2", "p10"]
@@ -368,7 +371,10 @@ def raw_ipin(campaign: int):
 @needs_ipin
 def test_ipin2016_import_counts_locations_and_anchors(tmp_path, main):
     db = tmp_path / "ipin.sqlite"
-    assert main(["import", "--format", "ipin2016", "--db", str(db), "--survey", "ipin2016"]) == 0
+    assert (
+        main(["import", "--format", "ipin2016", "--db", str(db), "--survey", "ipin2016", "--root", str(ROOT)])
+        == 0
+    )
     with Store.open(db, create=False) as st:
         t = st.load_survey("ipin2016")
     m1, m2 = t.split == "m1", t.split == "m2"
@@ -380,7 +386,7 @@ def test_ipin2016_import_counts_locations_and_anchors(tmp_path, main):
     assert t.has_location.all()
     places = {int(s) for s in t.seq[m1]}
     gap = {7, 8, 10, 11, 13, 14, 17, 18, 21, 22}
-    assert {int(s) - datasets.IPIN_M2_SEQ for s in t.seq[m2]} == places - gap
+    assert {int(s) - ipin2016.M2_SEQ for s in t.seq[m2]} == places - gap
     assert all(f"m2 place {p}," in t.meta.notes + "," for p in gap)
     assert not places & {0, 1, 23, 33, 74, 103, 183, 264, 273, 320}
     # place_id == PointsMapping.ID: place 2 is ID 2 at (1.2, 0.6)
@@ -442,6 +448,7 @@ def lab_rows(path: Path) -> list[list[str]]:
 def test_rtt6_laboratory_import(tmp_path, main):
     db = tmp_path / "rtt.sqlite"
     args = ["import", "--format", "rtt6", "--db", str(db), "--survey", "lab", "--scenario", "laboratory"]
+    args += ["--root", str(ROOT)]
     assert main([*args, "--every", "10"]) == 0
     with Store.open(db, create=False) as st:
         t = st.load_survey("lab")
@@ -487,7 +494,7 @@ def test_rtt6_laboratory_import(tmp_path, main):
 def test_rtt6_reads_no_true_distance_column(tmp_path):
     src = RTT / "Laboratory"
     header = lab_rows(src / "1" / "113.csv")[0]
-    cols = datasets.rtt6_columns(header, [1, 2, 3, 4, 5, 6, 7, 8], "113.csv")
+    cols = rtt6.columns(header, [1, 2, 3, 4, 5, 6, 7, 8], "113.csv")
     picked = [header[i] for i in cols.indexes()]
     assert not [c for c in picked if "True Distance" in c or "RTT" in c]
     assert set(picked) == {f"AP{k} RSS (dBm)" for k in range(1, 9)} | {
@@ -516,22 +523,22 @@ def test_rtt6_reads_no_true_distance_column(tmp_path):
                 r[j] = "not a number"
         with open(scrambled / "1" / name, "w", newline="") as f:
             csv.writer(f).writerows(rows)
-    a = datasets.read_rtt6(tmp_path / "rtt", "Laboratory", every=3)
-    b = datasets.read_rtt6(tmp_path / "scrambled", "Laboratory", every=3)
+    a = rtt6.read(tmp_path / "rtt", "Laboratory", every=3)
+    b = rtt6.read(tmp_path / "scrambled", "Laboratory", every=3)
     assert len(a.points) == 200 and a.points == b.points and a.anchors == b.anchors
 
 
 @needs_rtt
 def test_rtt6_subsampling_and_the_string_ground_truth(tmp_path):
-    lab = datasets.read_rtt6(RTT, "Laboratory", max_rows=7, every=2)
+    lab = rtt6.read(RTT, "Laboratory", max_rows=7, every=2)
     assert len(lab.points) == 10 * 7
     assert [p.seq for p in lab.points[:3]] == [1_100_000, 1_100_002, 1_100_004]
     if (RTT / "Conference Room").is_dir():
-        conf = datasets.read_rtt6(RTT, "conference-room", max_rows=3)  # "[x, y]" strings, 8 used APs
+        conf = rtt6.read(RTT, "conference-room", max_rows=3)  # "[x, y]" strings, 8 used APs
         assert [a["id"] for a in conf.anchors] == list(range(1, 9))
         raw = lab_rows(RTT / "Conference Room" / "1" / "113.csv")[1]
         assert (conf.points[0].x, conf.points[0].y) == (21.9101, 13.464457) and raw[
             -1
         ] == "[21.9101, 13.464457]"
-    with pytest.raises(datasets.DatasetError, match="no rtt6 scenario 'Office'"):
-        datasets.read_rtt6(RTT, "Office")
+    with pytest.raises(DatasetError, match="no rtt6 scenario 'Office'"):
+        rtt6.read(RTT, "Office")

@@ -15,7 +15,7 @@ from magfuse.sim.scenario import load_scenario
 
 @pytest.fixture
 def main(monkeypatch):
-    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.store"))
+    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.datasets"))
     return cli.main
 
 

@@ -18,18 +18,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from store_helpers import make_fingerprint, plan_xy
+from store_helpers import make_fingerprint, make_record, plan_xy
 
 from magfuse import cli
-from magfuse.store import (
-    SCHEMA_VERSION,
-    DuplicatePointError,
-    FingerprintError,
-    SchemaVersionError,
-    Store,
-    StoreError,
-    SurveyMismatchError,
-)
+from magfuse.datasets import generic
+from magfuse.records import PointRecord, RssiReading, from_fingerprint
+from magfuse.store import DuplicatePointError, FingerprintError, Store, SurveyMismatchError
+from magfuse.storefile import SCHEMA_VERSION, SchemaVersionError, StoreError
 
 SHA = "ab" * 32
 OTHER_SHA = "cd" * 32
@@ -40,16 +35,12 @@ TESTS = Path(__file__).resolve().parent
 @pytest.fixture
 def main(monkeypatch):
     """magfuse.cli.main with this task's verbs wired in (and only them, so other verbs cannot interfere)."""
-    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.store"))
+    monkeypatch.setattr(cli, "_VERB_MODULES", ("magfuse.plan", "magfuse.datasets"))
     return cli.main
 
 
 def add(st: Store, sid: int, seq: int, fp=None, anchors=ANCHORS, **kw):
-    x, y, h = plan_xy(seq)
-    kind = "test" if seq >= 1000 else "grid"
-    return st.add_point(
-        sid, seq, kind, x, y, h, fp if fp is not None else make_fingerprint(seq, anchors, **kw)
-    )
+    return st.add_point(sid, make_record(seq, anchors, fp, **kw))
 
 
 def check_point(t, i: int, fp: dict, anchors=ANCHORS) -> None:
@@ -186,9 +177,8 @@ def test_a_simulated_survey_round_trips(store):
             "calibrated": False,
             "world_frame": False,
         }
-        store.add_point(
-            sid, i, "grid", x, y, None, {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": mag}
-        )
+        fp = {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": mag}
+        store.add_point(sid, from_fingerprint(fp, i, "grid", x, y))
     t = store.load_survey("sim", samples=True)
     assert t.anchor_ids == w.scenario.anchor_ids
     assert t.anchor_xyz.tolist() == [[a.x, a.y, a.z] for a in w.scenario.anchors]
@@ -245,42 +235,31 @@ def test_duplicate_seq_is_refused_and_the_first_point_kept(store):
         assert n == {"points": 1, "rssi": 4, "mag": 1}.get(table, n)
 
 
-@pytest.mark.parametrize(
-    "change, message",
-    [
-        (lambda fp: fp["anchors"][0].update(n=fp["anchors"][0]["n"] + 1), "samples"),
-        (lambda fp: fp["anchors"][0].update(mean_ddbm=None), "a mean exists exactly when n > 0"),
-        (lambda fp: fp["anchors"][0].update(id=9), "anchor 9 is not one of the survey's anchors"),
-        (lambda fp: fp["anchors"].append(dict(fp["anchors"][0])), "appears twice"),
-        (lambda fp: fp["anchors"][0]["samples"].__setitem__(0, -60.5), "must be an integer"),
-        (lambda fp: fp["mag"].update(gain=9), "gain code 9"),
-        (lambda fp: fp["mag"].update(mean_nt=None), "a mean exists exactly when n > 0"),
-        (lambda fp: fp["mag"].update(raw=fp["mag"]["raw"][:3]), "raw samples"),
-        (lambda fp: fp["mag"].update(mean_nt=(1, 2)), "3 components"),
-        (lambda fp: fp.pop("t_ms"), "'t_ms' is missing"),
-    ],
-)
-def test_inconsistent_fingerprint_is_refused_and_nothing_stored(store, change, message):
+def test_a_point_naming_an_anchor_the_survey_lacks_is_refused_and_nothing_stored(store):
+    # the wire guarantees the rest of a FINGERPRINT (test_wire.py); only the survey knows its anchors
     sid = store.create_or_resume_survey("s", SHA, ANCHORS)
     fp = make_fingerprint(0, ANCHORS)
-    change(fp)
-    with pytest.raises(FingerprintError, match=message):
+    fp["anchors"][0].update(id=9)
+    with pytest.raises(FingerprintError, match="anchor 9 is not one of the survey's anchors"):
         add(store, sid, 0, fp)
+    twice = PointRecord(0, "grid", 0, 0, rssi=(RssiReading(1, 1, -60.0), RssiReading(1, 1, -61.0)))
+    with pytest.raises(FingerprintError, match="anchor 1 appears twice"):
+        store.add_point(sid, twice)
     assert store.done_seqs(sid) == set()
     assert store._conn.execute("SELECT count(*) FROM rssi").fetchone()[0] == 0
 
 
 def test_point_arguments_are_checked(store):
-    sid = store.create_or_resume_survey("s", SHA, ANCHORS)
+    store.create_or_resume_survey("s", SHA, ANCHORS)
     fp = make_fingerprint(0)
     with pytest.raises(ValueError, match="kind"):
-        store.add_point(sid, 0, "walk", 0, 0, None, fp)
+        from_fingerprint(fp, 0, "walk", 0, 0)
     with pytest.raises(ValueError, match="finite"):
-        store.add_point(sid, 0, "grid", float("nan"), 0, None, fp)
+        from_fingerprint(fp, 0, "grid", float("nan"), 0)
     with pytest.raises(ValueError, match=">= 0"):
-        store.add_point(sid, -1, "grid", 0, 0, None, fp)
+        from_fingerprint(fp, -1, "grid", 0, 0)
     with pytest.raises(StoreError, match="no survey with id 99"):
-        store.add_point(99, 0, "grid", 0, 0, None, fp)
+        store.add_point(99, from_fingerprint(fp, 0, "grid", 0, 0))
 
 
 def test_same_name_and_plan_resumes_the_survey(tmp_path):
@@ -380,6 +359,7 @@ CHILD = textwrap.dedent("""
     import sys, time
     sys.path.insert(0, sys.argv[3])
     from store_helpers import make_fingerprint, plan_xy
+    from magfuse.records import from_fingerprint
     from magfuse.store import Store
 
     path, mode, stop = sys.argv[1], sys.argv[2], int(sys.argv[4])
@@ -406,7 +386,8 @@ CHILD = textwrap.dedent("""
         if mode == "hang" and len(done) + 5 == seq:
             st._conn = HangInsidePoint(st._conn)
         x, y, h = plan_xy(seq)
-        st.add_point(sid, seq, "grid", x, y, h, make_fingerprint(seq, unheard=(seq % 5,), with_mag=seq % 7 != 3))
+        fp = make_fingerprint(seq, unheard=(seq % 5,), with_mag=seq % 7 != 3)
+        st.add_point(sid, from_fingerprint(fp, seq, "grid", x, y, h))
         print(seq, flush=True)
 """)
 
@@ -592,10 +573,8 @@ def test_export_csv_samples_match_the_store(db, tmp_path, main):
 
 
 def test_export_csv_error_leaves_no_file(db, tmp_path, main, monkeypatch):
-    import magfuse.store as store_mod
-
     out = tmp_path / "survey.csv"
-    real = store_mod._point_rows
+    real = generic._point_rows
 
     def failing(t):
         for k, r in enumerate(real(t)):
@@ -603,7 +582,7 @@ def test_export_csv_error_leaves_no_file(db, tmp_path, main, monkeypatch):
                 raise OSError(28, "No space left on device")
             yield r
 
-    monkeypatch.setattr(store_mod, "_point_rows", failing)
+    monkeypatch.setattr(generic, "_point_rows", failing)
     with pytest.raises(OSError):
         main(["export-csv", "--db", str(db), "--out", str(out)])
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
@@ -645,6 +624,6 @@ def test_export_is_readable_while_a_writer_holds_the_store(db, tmp_path):
     with Store.open(db) as writer:
         writer._conn.execute("BEGIN IMMEDIATE")  # a collector in the middle of a point
         with Store.open(db, create=False) as reader:
-            assert reader.export_csv("lab-1", tmp_path / "x.csv") == 5
+            assert generic.write(reader.load_survey("lab-1"), tmp_path / "x.csv") == 5
         writer._conn.execute("ROLLBACK")
     assert os.path.getsize(tmp_path / "x.csv") > 0

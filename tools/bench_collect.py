@@ -21,6 +21,7 @@ from magfuse.collect import collect
 from magfuse.fw import wire
 from magfuse.link import BoardLink
 from magfuse.plan import grid_plan, write_plan
+from magfuse.records import from_fingerprint
 from magfuse.sim import load_scenario
 from magfuse.sim.boardsim import SimBoard
 from magfuse.store import Store
@@ -65,7 +66,7 @@ def main() -> None:
             t0 = time.perf_counter()
             for i in range(n):
                 p = points[i % len(points)]
-                st.add_point(sid, i, "grid", p.x, p.y, None, fps[i % len(fps)])
+                st.add_point(sid, from_fingerprint(fps[i % len(fps)], i, "grid", p.x, p.y))
             store_s = (time.perf_counter() - t0) / n
 
     print(f"Collect cost per point (lab, world seed 0, {summary.collected} points end to end)\n")

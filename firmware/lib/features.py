@@ -11,11 +11,46 @@ An anchor not heard takes FLOOR_DBM (-100 dBm, below the ESP32's -97 dBm sensiti
 reads as "weaker than anything heard"); no made-up value ever stands for a heard one. Scaling is min-max
 to [-1, 1] with the constants fitted on training data (mapminmax); a constant input maps to 0.
 The host computes the same in numpy (magfuse.features) and a test holds the two equal.
+
+A FINGERPRINT carries integers: RSSI in 0.1 dB (mean_ddbm, spread_ddb), the field in nT (mean_nt,
+spread_nt). decibels() and microtesla() turn them into the dBm/dB and uT the features and the store use,
+and from_fingerprint() gives a message's inputs for vector():
+
+    >>> from_fingerprint({"anchors": [{"id": 1, "mean_ddbm": -607}, {"id": 2, "mean_ddbm": None}],
+    ...                   "mag": {"mean_nt": (21034, -3301, -43020)}})
+    ([-60.7, None], (21.034, -3.301, -43.02))
 """
 
 FLOOR_DBM = -100.0
 SETS = ("rssi", "bxbybz", "bxy_bz", "bxyz", "rssi+bxbybz", "rssi+bxy_bz", "rssi+bxyz")
 MAG_WIDTH = {"": 0, "bxbybz": 3, "bxy_bz": 2, "bxyz": 1}
+
+
+def decibels(tenths):
+    """A FINGERPRINT's 0.1 dB integer (mean_ddbm, spread_ddb) in dB or dBm; None (not heard) stays None."""
+    return None if tenths is None else tenths / 10.0
+
+
+def microtesla(nt):
+    """An (x, y, z) field or spread in nT as a tuple in uT; None (no valid sample) stays None."""
+    if nt is None:
+        return None
+    return (nt[0] / 1000.0, nt[1] / 1000.0, nt[2] / 1000.0)
+
+
+def from_fingerprint(fp, anchors=None):
+    """(rssi_dbm, mag_ut) of a decoded FINGERPRINT, the inputs of vector(): the mean RSSI of each anchor in
+    the message's order, or in the order of the ids `anchors` (None where not heard or not reported), and
+    the mean field in uT, None without a magnetometer or a valid sample."""
+    if anchors is None:
+        rssi = [decibels(a["mean_ddbm"]) for a in fp["anchors"]]
+    else:
+        by_id = {}
+        for a in fp["anchors"]:
+            by_id[a["id"]] = a["mean_ddbm"]
+        rssi = [decibels(by_id.get(i)) for i in anchors]
+    m = fp["mag"]
+    return rssi, None if m is None else microtesla(m["mean_nt"])
 
 
 def parse(name):

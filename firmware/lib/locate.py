@@ -112,16 +112,13 @@ def estimate(win, model, now, horizon_ms, ticks_diff, gain, cal=None, rot=None, 
             continue
         if len(w) < n:
             flags |= FLAG_WINDOW_FILLING
-        mean = sampling.rssi_stats(w)[1]
-        rssi.append(None if mean is None else mean / 10.0)
+        rssi.append(features.decibels(sampling.rssi_stats(w)[1]))
     mag_ut = None
     uses_mag = model.feature_set != "rssi"
     if uses_mag and gain is not None and win.mag_count:
         if heading_stale and model.feature_set.endswith("bxbybz"):
             flags |= FLAG_HEADING_STALE
-        k, mean, _, _ = sampling.mag_stats(win.mag_samples(), gain, cal, rot)
-        if k and mean is not None:
-            mag_ut = (mean[0] / 1000.0, mean[1] / 1000.0, mean[2] / 1000.0)
+        mag_ut = features.microtesla(sampling.mag_stats(win.mag_samples(), gain, cal, rot)[1])
         if win.mag_count < n:
             flags |= FLAG_WINDOW_FILLING
     if uses_mag and mag_ut is None:

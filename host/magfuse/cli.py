@@ -17,7 +17,6 @@ _VERB_MODULES = (
     "magfuse.plan",
     "magfuse.collect",
     "magfuse.calibrate",
-    "magfuse.store",
     "magfuse.datasets",
     "magfuse.evaluate",
     "magfuse.export",

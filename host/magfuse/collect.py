@@ -25,6 +25,7 @@ from pathlib import Path
 from magfuse.fw import wire
 from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
+from magfuse.records import from_fingerprint
 from magfuse.robot import open_robot
 from magfuse.store import Store
 
@@ -103,7 +104,7 @@ def collect(
                         plan_name=str(plan_path),
                         site=scenario.name if scenario is not None else None,
                     )
-                store.add_point(sid, p.seq, p.kind, x, y, heading, fp)
+                store.add_point(sid, from_fingerprint(fp, p.seq, p.kind, x, y, heading))
                 summary.collected += 1
                 summary.board_ms.append(fp["t_ms"])
                 summary.anchor_slots += len(fp["anchors"])

@@ -1,0 +1,226 @@
+"""The fingerprint store's file: one SQLite file, its schema, its version, how it is opened and written.
+
+    conn = connect(path, create=True)            # a checked, prepared connection (StoreError otherwise)
+    with transaction(conn, path, "point 12"):    # BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any error
+        conn.execute("INSERT ...")
+
+The schema (docs/store.md, "Tables") is created in a fresh file; its version is the database's PRAGMA
+user_version and its application_id marks the file as a magfuse store, so a foreign file or another
+version is refused with one sentence. Every connection has foreign keys on, the WAL journal (a reader never
+blocks the collector) and synchronous=FULL (a committed point survives a power cut). magfuse.store builds
+the surveys, points and calibrations on it.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from datetime import UTC, datetime
+from pathlib import Path
+
+from magfuse.errors import UserError
+
+SCHEMA_VERSION = 1
+APPLICATION_ID = 0x4D474653  # "MGFS" in the SQLite header: this file is a magfuse fingerprint store
+
+_SCHEMA = (
+    """CREATE TABLE meta (
+        key TEXT PRIMARY KEY,
+        value TEXT NOT NULL
+    ) WITHOUT ROWID""",
+    """CREATE TABLE surveys (
+        id INTEGER PRIMARY KEY,
+        name TEXT NOT NULL UNIQUE,
+        created_utc TEXT NOT NULL,
+        plan_sha256 TEXT NOT NULL,
+        plan_name TEXT,
+        source TEXT,
+        site TEXT,
+        board_id TEXT,
+        fw_version TEXT,
+        protocol_version INTEGER,
+        notes TEXT
+    )""",
+    """CREATE TABLE anchors (
+        survey_id INTEGER NOT NULL REFERENCES surveys(id) ON DELETE CASCADE,
+        anchor_id INTEGER NOT NULL,
+        ordinal INTEGER NOT NULL,
+        x REAL,
+        y REAL,
+        z REAL,
+        PRIMARY KEY (survey_id, anchor_id),
+        UNIQUE (survey_id, ordinal)
+    ) WITHOUT ROWID""",
+    """CREATE TABLE points (
+        id INTEGER PRIMARY KEY,
+        survey_id INTEGER NOT NULL REFERENCES surveys(id) ON DELETE CASCADE,
+        seq INTEGER NOT NULL CHECK (seq >= 0),
+        kind TEXT NOT NULL CHECK (kind IN ('grid', 'test')),
+        x REAL NOT NULL,
+        y REAL NOT NULL,
+        heading_deg REAL,
+        collected_utc TEXT NOT NULL,
+        t_ms INTEGER NOT NULL,
+        node_seq INTEGER NOT NULL,
+        location TEXT CHECK (location IS NULL OR length(location) > 0),
+        split TEXT CHECK (split IS NULL OR length(split) > 0),
+        UNIQUE (survey_id, seq)
+    )""",
+    """CREATE TABLE rssi (
+        point_id INTEGER NOT NULL REFERENCES points(id) ON DELETE CASCADE,
+        anchor_id INTEGER NOT NULL,
+        n_heard INTEGER NOT NULL CHECK (n_heard >= 0),
+        mean_dbm REAL,
+        spread_db REAL,
+        PRIMARY KEY (point_id, anchor_id),
+        CHECK ((n_heard = 0) = (mean_dbm IS NULL)),
+        CHECK (n_heard > 0 OR spread_db IS NULL)
+    ) WITHOUT ROWID""",
+    """CREATE TABLE rssi_samples (
+        point_id INTEGER NOT NULL,
+        anchor_id INTEGER NOT NULL,
+        idx INTEGER NOT NULL CHECK (idx >= 0),
+        dbm INTEGER NOT NULL,
+        PRIMARY KEY (point_id, anchor_id, idx),
+        FOREIGN KEY (point_id, anchor_id) REFERENCES rssi(point_id, anchor_id) ON DELETE CASCADE
+    ) WITHOUT ROWID""",
+    """CREATE TABLE mag (
+        point_id INTEGER PRIMARY KEY REFERENCES points(id) ON DELETE CASCADE,
+        n_valid INTEGER NOT NULL CHECK (n_valid >= 0),
+        gain_code INTEGER CHECK (gain_code BETWEEN 0 AND 7),
+        bx_ut REAL,
+        by_ut REAL,
+        bz_ut REAL,
+        sx_ut REAL,
+        sy_ut REAL,
+        sz_ut REAL,
+        overflow INTEGER NOT NULL CHECK (overflow IN (0, 1)),
+        calibrated INTEGER NOT NULL CHECK (calibrated IN (0, 1)),
+        world_frame INTEGER NOT NULL CHECK (world_frame IN (0, 1)),
+        CHECK ((n_valid = 0) = (bx_ut IS NULL)),
+        CHECK ((bx_ut IS NULL) = (by_ut IS NULL) AND (bx_ut IS NULL) = (bz_ut IS NULL)),
+        CHECK (bx_ut IS NOT NULL OR sx_ut IS NULL),
+        CHECK ((sx_ut IS NULL) = (sy_ut IS NULL) AND (sx_ut IS NULL) = (sz_ut IS NULL))
+    )""",
+    """CREATE TABLE mag_samples (
+        point_id INTEGER NOT NULL REFERENCES mag(point_id) ON DELETE CASCADE,
+        idx INTEGER NOT NULL CHECK (idx >= 0),
+        x INTEGER NOT NULL,
+        y INTEGER NOT NULL,
+        z INTEGER NOT NULL,
+        PRIMARY KEY (point_id, idx)
+    ) WITHOUT ROWID""",
+    """CREATE TABLE calibrations (
+        id INTEGER PRIMARY KEY,
+        board_id TEXT NOT NULL CHECK (length(board_id) > 0),
+        created_utc TEXT NOT NULL,
+        soft_iron TEXT NOT NULL,
+        hard_iron_ut TEXT NOT NULL,
+        soft_iron_inv TEXT NOT NULL,
+        quality TEXT NOT NULL
+    )""",
+    "CREATE INDEX calibrations_board ON calibrations (board_id, created_utc)",
+)
+
+
+class StoreError(UserError):
+    """A store that cannot be opened or written as asked; one sentence naming the file."""
+
+
+class SchemaVersionError(StoreError):
+    """The database was written by another version of the store schema."""
+
+
+def utc_now() -> str:
+    """Now as the store writes times: ISO 8601 UTC with milliseconds, e.g. 2025-01-31T12:00:00.123Z."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class transaction:
+    """BEGIN IMMEDIATE ... COMMIT, or ROLLBACK on any exception; SQLite write errors become StoreError."""
+
+    def __init__(self, conn: sqlite3.Connection, path: Path, what: str = "the survey"):
+        self.conn, self.path, self.what = conn, path, what
+
+    def __enter__(self):
+        try:
+            self.conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise StoreError(f"cannot write {self.what} to {self.path}: {exc}") from exc
+        return self.conn
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            try:
+                self.conn.execute("COMMIT")
+                return False
+            except sqlite3.Error as err:
+                if self.conn.in_transaction:
+                    self.conn.execute("ROLLBACK")
+                raise StoreError(f"cannot write {self.what} to {self.path}: {err}") from err
+        if self.conn.in_transaction:
+            self.conn.execute("ROLLBACK")
+        if isinstance(exc, sqlite3.OperationalError):
+            raise StoreError(f"cannot write {self.what} to {self.path}: {exc}") from exc
+        return False
+
+
+def connect(path: Path, create: bool) -> sqlite3.Connection:
+    """A connection to the store at path, checked (a magfuse store of SCHEMA_VERSION) and prepared; with
+    create, a missing or empty file gets the schema. StoreError naming the file otherwise."""
+    if not create and not path.exists():
+        raise StoreError(f"there is no store {path}")
+    if path.is_dir():
+        raise StoreError(f"store {path} is a folder, not a file")
+    if create and not path.parent.is_dir():
+        raise StoreError(f"cannot create store {path}: the folder {path.parent} does not exist")
+    try:
+        # isolation_level=None: the store issues BEGIN/COMMIT itself, one transaction per point.
+        conn = sqlite3.connect(path, isolation_level=None, timeout=10.0)
+    except sqlite3.Error as exc:
+        raise StoreError(f"cannot open store {path}: {exc}") from exc
+    try:
+        _prepare(conn, path, create)
+    except BaseException:
+        conn.close()
+        raise
+    return conn
+
+
+def _prepare(conn: sqlite3.Connection, path: Path, create: bool) -> None:
+    try:
+        app_id = conn.execute("PRAGMA application_id").fetchone()[0]
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        n_tables = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
+    except sqlite3.DatabaseError as exc:
+        raise StoreError(f"{path} is not a magfuse store (not an SQLite database: {exc})") from exc
+    fresh = app_id == 0 and version == 0 and n_tables == 0
+    if not fresh:
+        if app_id != APPLICATION_ID:
+            raise StoreError(f"{path} is an SQLite database but not a magfuse store")
+        if version != SCHEMA_VERSION:
+            raise SchemaVersionError(
+                f"{path} was written by store schema {version}; this magfuse reads {SCHEMA_VERSION}"
+            )
+    elif not create:
+        raise StoreError(f"{path} is an empty file, not a magfuse store")
+    conn.execute("PRAGMA foreign_keys = ON")
+    # WAL: a reader (export, training) never blocks the collector, and a commit is one append to the log.
+    mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+    if mode.lower() != "wal" and str(path) != ":memory:":
+        raise StoreError(f"cannot put store {path} in WAL mode (the file system gave '{mode}')")
+    # FULL: a committed point survives a power cut too, not only a killed process; one fsync per point.
+    conn.execute("PRAGMA synchronous = FULL")
+    if fresh:
+        with transaction(conn, path, "the schema"):
+            # re-check under the write lock: another process may have created the schema meanwhile
+            if conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0:
+                for stmt in _SCHEMA:
+                    conn.execute(stmt)
+                from magfuse import __version__
+
+                conn.executemany(
+                    "INSERT INTO meta (key, value) VALUES (?, ?)",
+                    [("created_by", f"magfuse {__version__}"), ("created_utc", utc_now())],
+                )
+                conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
