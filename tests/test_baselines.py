@@ -1,4 +1,4 @@
-"""Baselines (magfuse.models.baselines) on a synthetic layout: accuracy floor, paper equations, determinism."""
+"""Baselines (magfuse.learn.baselines) on a synthetic layout: accuracy floor, paper equations, determinism."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from magfuse.errors import UserError
-from magfuse.models.baselines import (
+from magfuse.learn.baselines import (
     BASELINES,
     CONTEXT_KEYS,
     ELM,
@@ -19,10 +19,10 @@ from magfuse.models.baselines import (
     KernelELM,
     MissingContextError,
     PathLossKNN,
-    PositionModel,
     fit_log_distance,
     make_baseline,
 )
+from magfuse.learn.registry import PositionModel
 
 ANCHORS = np.array([[0.5, 0.5], [9.5, 0.5], [9.5, 5.5], [0.5, 5.5], [5.0, 3.0]])
 RSSI_COLS = [0, 1, 2, 3, 4]

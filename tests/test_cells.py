@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.models.cells import CellMLP, cells_of, point_spacing
-from magfuse.models.ensemble import validation_residuals
+from magfuse.learn.cells import CellMLP, cells_of, point_spacing
+from magfuse.learn.ensemble import validation_residuals
 
 
 def _field(n_side=12, repeats=2, seed=0):
@@ -38,6 +38,7 @@ def test_cells_and_centroids_by_hand():
     assert point_spacing(track, groups=np.floor(track[:, 0])) == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_it_locates_a_smooth_field_within_a_cell():
     X, Y, loc = _field()
     m = CellMLP(hidden=10, members=3, seed=0, n_jobs=1).fit(X, Y, groups=loc)
@@ -48,6 +49,7 @@ def test_it_locates_a_smooth_field_within_a_cell():
     assert err.mean() < 0.3
 
 
+@pytest.mark.slow
 def test_out_of_fold_rows_never_shared_a_location_with_their_member():
     X, Y, loc = _field()
     m = CellMLP(hidden=6, members=4, seed=1, n_jobs=1).fit(X, Y, groups=loc)
@@ -63,6 +65,7 @@ def test_out_of_fold_rows_never_shared_a_location_with_their_member():
     assert np.hypot(*res.T).mean() > np.hypot(*(m.predict(X) - Y).T).mean()
 
 
+@pytest.mark.slow
 def test_one_seed_gives_one_model_and_the_dict_round_trips():
     X, Y, loc = _field(n_side=8)
     a = CellMLP(hidden=5, members=2, seed=3, n_jobs=1).fit(X, Y, groups=loc)
@@ -93,8 +96,9 @@ def test_a_tampered_dict_is_refused():
         CellMLP.from_dict(d)
 
 
+@pytest.mark.slow
 def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
-    from magfuse.evaluate import Sweep, auto_check_split, fit_predict
+    from magfuse.learn.registry import Context, Sweep, auto_check_split, fit
 
     X, Y, loc = _field()
     check, size = auto_check_split(Y, loc, seed=0)
@@ -105,23 +109,23 @@ def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
     assert held and not held & {tile[i] for i in check.train}  # whole tiles held out
     assert not set(loc[check.test]) & set(loc[check.train])
 
-    sweep = Sweep((3, 6), 1, n_jobs=1)
-    pred, info, model = fit_predict("mlp-auto", None, "rssi", X, Y, X[:5], loc, 0, sweep)
+    ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), groups=loc)
+    model, info = fit("mlp-auto", ctx, X, Y)
     expect = {}
     for m in ("mlp-lm-ens", "mlp-cells"):
-        p, _, _ = fit_predict(
-            m, None, "rssi", X[check.train], Y[check.train], X[check.test], loc[check.train], 0, sweep
-        )
-        expect[m] = np.hypot(*(p - Y[check.test]).T).mean()
+        sub = Context(None, "rssi", 0, ctx.sweep, groups=loc[check.train])
+        cand, _ = fit(m, sub, X[check.train], Y[check.train])
+        expect[m] = np.hypot(*(cand.predict(X[check.test]) - Y[check.test]).T).mean()
     assert info["candidates_mae_m"] == pytest.approx(expect)
     assert info["chosen"] == min(expect, key=expect.get)
     # the chosen candidate, refitted on every training row, is the model returned
-    again, _, _ = fit_predict(info["chosen"], None, "rssi", X, Y, X[:5], loc, 0, sweep)
-    np.testing.assert_allclose(pred, again)
+    again, _ = fit(info["chosen"], ctx, X, Y)
+    np.testing.assert_allclose(model.predict(X[:5]), again.predict(X[:5]))
     with pytest.raises(UserError, match="mlp-auto cannot hold out"):
         auto_check_split(Y[:4], loc[:4], seed=0)
 
 
+@pytest.mark.slow
 def test_the_merged_network_shrinks_to_fit_the_boards_heap():
     from magfuse.fw import mlpq
 
@@ -134,22 +138,21 @@ def test_the_merged_network_shrinks_to_fit_the_boards_heap():
     assert 4 <= h < 10 and small.W1.shape == (3 * h, 4) and "shrunk from 3 x 10" in small.history["board_fit"]
     got = mlpq.resident_bytes(4, 3 * h, mlpq.HEAD_CELLS, len(small.centroids), 769, 4, 11, out_planes=1)
     assert got <= need - 200
-    from magfuse.models.cells import DoesNotFit
+    from magfuse.learn.cells import DoesNotFit
 
     with pytest.raises(DoesNotFit, match="fits 3000 bytes of board heap"):
         CellMLP(hidden=10, members=3, seed=0, n_jobs=1, max_bytes=3000).fit(X, Y, groups=loc)
 
 
 def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
-    from magfuse.evaluate import Sweep, fit_predict
     from magfuse.fw import boardprofile
+    from magfuse.learn.registry import Context, Sweep, fit
 
     X, Y, loc = _field()
     tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=3500)  # an LM network fits, cells do not
     monkeypatch.setitem(boardprofile.PROFILES, "tiny", tiny)
-    _, info, _ = fit_predict(
-        "mlp-auto", None, "rssi", X, Y, X[:5], loc, 0, Sweep((3, 6), 1, n_jobs=1), "tiny"
-    )
+    ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), "tiny", groups=loc)
+    _, info = fit("mlp-auto", ctx, X, Y)
     assert info["chosen"] == "mlp-lm-ens" and list(info["candidates_mae_m"]) == ["mlp-lm-ens"]
     assert (
         "mlp-cells" in info["too_large_bytes"] and "not considered, too large for the board" in info["choice"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magfuse.models import mlp
-from magfuse.models.ensemble import best_k, merge, validation_residuals
+from magfuse.learn import mlp
+from magfuse.learn.ensemble import best_k, merge, validation_residuals
 
 
 def data(n=150, seed=0):

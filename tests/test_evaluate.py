@@ -46,7 +46,7 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
             str(db),
             "--survey",
             "room",
-            "--protocol",
+            "--split",
             "every-second",
             "--features",
             "rssi,rssi+bxbybz",
@@ -62,14 +62,14 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "protocol every-second" in text and "MAE ± STD [cm]" in text
+    assert "split every-second" in text and "MAE ± STD [cm]" in text
     assert text.count("mlp-lm") == 2 and text.count("wknn") == 2
     results = json.loads((out / "results.json").read_text())
     assert all(r["mae"] < 2.0 for r in results)  # metres: far better than guessing in a 6.6 x 3.6 m room
     assert (out / "cdf.png").stat().st_size > 5000 and (out / "error_map.png").stat().st_size > 5000
     assert main(["report", "--eval", str(out), "--out", str(tmp / "report.md")]) == 0
     report = (tmp / "report.md").read_text()
-    assert "protocol every-second" in report and "cdf.png" in report
+    assert "split every-second" in report and "cdf.png" in report
 
 
 @pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells", "mlp-auto"])
@@ -88,7 +88,7 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
                 "room",
                 "--features",
                 "rssi+bxy_bz",
-                "--protocol",
+                "--split",
                 "every-second",
                 "--hidden",
                 "5",
@@ -125,8 +125,8 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
     [
         (["--features", "rssi+bq"], "unknown feature set 'rssi+bq'"),
         (["--survey", "nomag", "--features", "rssi+bxyz"], "needs magnetometer data"),
-        (["--protocol", "grid-test"], "too small"),  # the imported room has no test points
-        (["--protocol", "thirds"], "unknown protocol"),
+        (["--split", "grid-test"], "too small"),  # the imported room has no test points
+        (["--split", "thirds"], "unknown split"),
         (["--hidden", "ten"], "--hidden takes N or LO-HI"),
     ],
 )
@@ -138,7 +138,7 @@ def test_bad_requests_are_one_sentence_and_exit_2(store, capsys, args, message):
         str(db),
         "--survey",
         "room",
-        "--protocol",
+        "--split",
         "every-second",
         "--methods",
         "wknn",

@@ -168,9 +168,10 @@ def test_an_unknown_output_head_is_refused():
         mlpq.Model(_recrc(art[:at] + b"\x07" + art[at + 1 :]))
 
 
+@pytest.mark.slow
 def test_a_trained_cell_mlp_exports_to_what_it_predicts():
     from magfuse.features import MinMax
-    from magfuse.models.cells import CellMLP
+    from magfuse.learn.cells import CellMLP
 
     rng = np.random.default_rng(3)
     xy = rng.uniform(0, 6, (300, 2))
@@ -205,7 +206,7 @@ def _recrc(b: bytes) -> bytes:
 
 def _cells_bundle(rng, h, c):
     from magfuse.features import MinMax
-    from magfuse.models.cells import CellMLP
+    from magfuse.learn.cells import CellMLP
 
     m = CellMLP()
     m.W1, m.b1 = rng.normal(size=(h, 8)), np.zeros(h)

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.models import mlp
-from magfuse.models.mlp import LMMLP, SklearnMLP, model_from_dict, split_rows, sweep
+from magfuse.learn import mlp
+from magfuse.learn.bundle import model_from_dict
+from magfuse.learn.mlp import LMMLP, SklearnMLP, split_rows, sweep
 
 
 def teacher(X, seed=3, hidden=3):

@@ -5,7 +5,7 @@ For each dataset: the seven input combinations of Sarcevic et al. 2023 with the 
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
 chooses it) magfuse's MLP (mlp-auto: of its two candidates, the one with the lower error on training rows
 in held-out tiles of 3 x the point spacing), the two candidates (mlp-cells: the same tanh network with a
-softmax over floor cells, five members merged into one, magfuse.models.cells; mlp-lm-ens: the paper's
+softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
 ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
 magnetic combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
@@ -39,9 +39,11 @@ import sys
 import time
 from pathlib import Path
 
-from magfuse.evaluate import Dataset, Sweep, run
+from magfuse.evaluate import run
 from magfuse.features import FEATURE_SETS, LABELS
-from magfuse.protocols import make_protocol
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.registry import Sweep
+from magfuse.learn.splits import make_splits
 
 QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
 # mlp-auto's MAE (cm) before it had to fit the board (artifact version 3, mlp-cells always 5 x 20 hidden at
@@ -115,7 +117,7 @@ def held_out(r) -> float:
 
 
 def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: list[str]) -> dict:
-    p = make_protocol(protocol_spec, d.kind, d.xy, d.location, d.split, seed=0)
+    p = make_splits(protocol_spec, d.kind, d.xy, d.location, d.split, seed=0)
     sets = [f for f in FEATURE_SETS if d.mag is not None or f == "rssi"]
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
@@ -207,7 +209,7 @@ def main() -> None:
         "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
     )
     args = ap.parse_args()
-    from magfuse.models.baselines import BASELINES
+    from magfuse.learn.baselines import BASELINES
 
     baselines = list(BASELINES) if args.baselines == "all" else args.baselines.split(",")
     sweep = Sweep(tuple(range(1, 101)), 10) if args.full else Sweep(QUICK_HIDDEN, 3)

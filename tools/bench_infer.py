@@ -174,11 +174,11 @@ def main() -> None:
     ap.add_argument("--restarts", type=int, default=3)
     args = ap.parse_args()
 
-    from magfuse.evaluate import Dataset
     from magfuse.export import FloatMLP, int8_artifact
     from magfuse.features import MinMax
-    from magfuse.models import mlp
-    from magfuse.models.cells import CellMLP
+    from magfuse.learn import mlp
+    from magfuse.learn.cells import CellMLP
+    from magfuse.learn.dataset import Dataset
     from magfuse.sim import World, load_scenario
 
     d = Dataset.from_sim(World(load_scenario("lab"), seed=0).paper_survey())

@@ -52,7 +52,7 @@ class FloatMLP:
 
     @classmethod
     def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
-        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.models.mlp or .cells) and its input scaler."""
+        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.learn.mlp or .cells) and its input scaler."""
         cent = getattr(model, "centroids", None)  # the cells head: logits, no target scaling
         planes = int(getattr(model, "out_planes", 2))  # mlp-cells says how many its output layer takes
         y_lo, y_hi = (model.y_lo, model.y_hi) if cent is None else (-np.ones(2), np.ones(2))
@@ -85,7 +85,7 @@ class FloatMLP:
         a, c = self.input_affine()
         h = np.tanh((x * a + c) @ self.w1.T + self.b1)
         if self.centroids is not None:
-            from magfuse.models.cells import softmax_position
+            from magfuse.learn.cells import softmax_position
 
             return softmax_position(h @ self.w2.T + self.b2, self.centroids)
         ya, yc = self.output_affine()
@@ -304,7 +304,7 @@ def register(sub) -> None:
 
 
 def _export(args) -> int:
-    from magfuse.evaluate import load_bundle
+    from magfuse.learn.bundle import load_bundle
 
     b, model, scaler = load_bundle(args.model)
     if not hasattr(model, "W1"):

@@ -1,6 +1,6 @@
 """The paper's position MLP (Sarcevic et al. 2023, Sec. 2.3.2 and Table 1), trained as MATLAB's trainlm does.
 
-    >>> from magfuse.models.mlp import LMMLP, SklearnMLP, sweep
+    >>> from magfuse.learn.mlp import LMMLP, SklearnMLP, sweep
     >>> model = LMMLP(hidden=20, seed=0).fit(X, Y)             # X scaled to [-1, 1], Y in metres
     >>> model.predict(X[:3]), model.history["stop"]            # (3, 2) metres, e.g. "max_fail"
     >>> res = sweep(X, Y, hidden=range(1, 101), restarts=10)   # the paper's 1..100 x 10, chosen by validation
@@ -24,8 +24,7 @@ Why LMMLP trains ~1000 networks in minutes, not the paper's hours:
   * float64 numpy throughout, no Python loop over samples; the only loops are epochs and mu trials.
   * sweep() runs fits on every core with joblib (one BLAS thread per worker), largest networks first so
     the workers finish together.
-tools/bench_train.py (simulated lab grid, 1408 rows x 8 inputs, hidden 1..100 x 10 restarts, 2 cores): LM
-311.5 s wall (576 CPU-s); sklearn's lbfgs 455.1 s (1.46x), adam 1923.6 s (6.18x) for the same sweep.
+tools/bench_train.py measures the sweep's time against scikit-learn's lbfgs and adam solvers.
 """
 
 from __future__ import annotations
@@ -43,6 +42,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.blas import dsyrk
 
 from magfuse.errors import UserError
+from magfuse.learn.network import hidden_layer, network_dict, network_from_dict, require_trained
 
 __all__ = [
     "FORMAT",
@@ -50,7 +50,6 @@ __all__ = [
     "LMMLP",
     "SklearnMLP",
     "SweepResult",
-    "model_from_dict",
     "split_rows",
     "sweep",
 ]
@@ -212,57 +211,6 @@ def _lm_buffers(N: int, F1: int, H: int) -> dict:
 
 
 # -------------------------------------------------------------------------------------- the estimators
-
-
-def require_trained(model, then: str) -> None:
-    """One sentence for a one-hidden-layer model (this module's or magfuse.models.cells') not trained yet."""
-    if model.W1 is None:
-        raise UserError(f"the {model.name} model is not trained; {then}")
-
-
-def hidden_layer(model, X) -> np.ndarray:
-    """tanh(W1 x + b1) of a trained one-hidden-layer model for inputs X (N, F) scaled as in training; one
-    sentence for an untrained model or the wrong width."""
-    require_trained(model, "fit it or load a bundle first")
-    X = np.asarray(X, dtype=float)
-    if X.ndim != 2 or X.shape[1] != model.W1.shape[1]:
-        raise UserError(
-            f"the model takes {model.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
-        )
-    return np.tanh(X @ model.W1.T + model.b1)
-
-
-def network_dict(model, fmt: str, version: int, **own) -> dict:
-    """A trained one-hidden-layer model as plain JSON data: the header and tanh layer every MLP format
-    shares, its output layer's W2 and b2, then the format's own fields."""
-    return {
-        "format": fmt,
-        "version": version,
-        "class": type(model).__name__,
-        "name": model.name,
-        "params": model.params(),
-        "n_inputs": int(model.W1.shape[1]),
-        "activation": "tanh",
-        **{k: getattr(model, k).tolist() for k in ("W1", "b1", "W2", "b2")},
-        **own,
-    }
-
-
-def network_from_dict(cls, d, fmt: str, version: int, what: str, arrays: tuple = ()):
-    """cls(**params) with W1, b1, W2, b2 and the named extra arrays of a dict network_dict wrote, after
-    checking its format and version; the caller checks the shapes. what names the format in the errors."""
-    if not isinstance(d, dict) or d.get("format") != fmt:
-        raise UserError(f"this is not a magfuse {what} (format {fmt!r})")
-    if d.get("version") != version:
-        raise UserError(f"{what} format version {d.get('version')} is not the version {version} read here")
-    try:
-        m = cls(**d["params"])
-        for k in ("W1", "b1", "W2", "b2", *arrays):
-            setattr(m, k, np.asarray(d[k], dtype=float))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise UserError(f"the {what} data is incomplete or malformed ({exc})") from None
-    m.history = dict(d.get("training") or {})
-    return m
 
 
 class _MLP(ABC):
@@ -570,17 +518,6 @@ class SklearnMLP(_MLP):
         self.split_ = (tr, va)
         self.estimator_ = est
         return self
-
-
-def model_from_dict(d: dict):
-    """An LMMLP, SklearnMLP or CellMLP (magfuse.models.cells) from the dict its to_dict() wrote."""
-    from magfuse.models.cells import CellMLP
-
-    classes = {"LMMLP": LMMLP, "SklearnMLP": SklearnMLP, "CellMLP": CellMLP}
-    cls = classes.get(d.get("class")) if isinstance(d, dict) else None
-    if cls is None:
-        raise UserError("this is not a magfuse MLP (class LMMLP, SklearnMLP or CellMLP)")
-    return cls.from_dict(d)
 
 
 # ------------------------------------------------------------------------------------------------ sweep

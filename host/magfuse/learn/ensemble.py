@@ -5,8 +5,7 @@ others are thrown away, and the 30% of the training points held out for early st
 them. magfuse's MLP (method mlp-lm-ens) runs the same sweep with a fresh 70/30 split per fit, as MATLAB's
 dividerand does, and averages the k networks with the lowest validation error (never test data): averaging
 cuts the variance LM's restarts leave, and the members' different held-out parts mean the ensemble learns
-from every training point. On the simulated lab (RSSI + Bx, By, Bz, 8 sizes x 3 restarts, seed 0) that took
-the test MAE from 132.6 cm (the single best network) and 118.0 cm (five best on one shared split) to 92.9 cm.
+from every training point (docs/accuracy.md has its current figures beside the single best network's).
 It costs nothing at export: k one-hidden-layer networks trained on the
 same targets average into one network whose hidden layer is theirs side by side and whose output weights
 are theirs divided by k (the target de-scaling is affine and shared), so the board runs one MLP.
@@ -16,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from magfuse.models import mlp
+from magfuse.learn import mlp
 
 
 def merge(models: list) -> mlp.LMMLP:

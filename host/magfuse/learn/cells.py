@@ -1,6 +1,6 @@
 """magfuse's MLP (method mlp-cells): the paper's tanh network with a softmax over floor cells as its output.
 
-    >>> from magfuse.models.cells import CellMLP
+    >>> from magfuse.learn.cells import CellMLP
     >>> model = CellMLP(seed=0).fit(X, Y, groups=locations)   # X scaled to [-1, 1], Y in metres
     >>> model.predict(X[:3])                                  # (3, 2) metres: softmax-weighted cell centroids
     >>> model.out_of_fold_                                    # each training row predicted by the member
@@ -8,40 +8,37 @@
 
 Why not two linear outputs: where fingerprints repeat across the floor (the magnetic field does; a few
 RSSI values do), a network trained on squared position error predicts the mean of the candidate places,
-which is none of them. On the simulated lab with 200 test points every smooth regressor lands at 80-83 cm
-(the paper's LM MLP ensembled, KELM, SVR, random forest) while the methods that pick neighbours reach
-52-64 cm (docs/baselines.md). A classifier over cells keeps the candidates apart: it gives each cell a
-probability, and the position is the probability-weighted mean of the cells' centroids.
+which is none of them; the methods that pick neighbours do better there (docs/baselines.md, and
+docs/accuracy.md for the current figures). A classifier over cells keeps the candidates apart: it gives
+each cell a probability, and the position is the probability-weighted mean of the cells' centroids.
 
 The network: x (F) -> tanh(W1 x + b1) (H) -> logits W2 h + b2 (C) -> softmax p -> p @ centroids (2). Cells
 are squares of `cell_factor` x the survey's point spacing (the median distance from a training location to
 its nearest other location; a location is a group's mean position, so a continuous track cut into 1 m
 tiles has a spacing near 1 m, not the centimetres between its samples), placed on the floor's grid; a
-cell's centroid is the mean of the training positions in it, so no cell points where nothing was surveyed. Each member is one scikit-learn
-MLPClassifier (tanh, L-BFGS on the cross-entropy, L2 penalty `alpha`). `members` of them are trained on
-the folds of a location-disjoint k-fold split (stratified by cell, so nearly every cell is in every
-member's training part) and merged into one network by averaging their logits: the hidden layers side by
-side, the output weights divided by k. So the board runs one network, and every training row has a
-prediction from the member that never saw its location (`out_of_fold_`, the POSITION covariance).
+cell's centroid is the mean of the training positions in it, so no cell points where nothing was surveyed.
+Each member is one scikit-learn MLPClassifier (tanh, L-BFGS on the cross-entropy, L2 penalty `alpha`).
+`members` of them are trained on the folds of a location-disjoint k-fold split (stratified by cell, so
+nearly every cell is in every member's training part) and merged into one network by averaging their
+logits: the hidden layers side by side, the output weights divided by k. So the board runs one network,
+and every training row has a prediction from the member that never saw its location (`out_of_fold_`, the
+POSITION covariance).
 
 The merged network must fit the board: its int8 model, loaded, may hold at most `max_bytes` of heap (default
 the esp32-generic profile's model_budget_bytes; magfuse.fw.mlpq.resident_bytes predicts it before training).
 Its output layer is exported as one int8 plane (`out_planes`, artifact version 5): the C x H layer dominates
-the heap, and one plane lets the defaults (5 x 20 at 4 x the spacing, 18.7 KB on the lab) fit 20 KB.
+the heap, and one plane lets the defaults (5 members x 20 hidden at 4 x the spacing) fit the 20 KB budget.
 Where the defaults would not fit, each member gets fewer hidden neurons (down to `min_hidden`, 12), then the
-cells grow 1.25 x at a time; history["board_fit"] says what was done. Measured on the simulated lab with 200
-test points (float MAE, cells of 4 x the spacing unless said): 5 x 20 47.0 cm, 5 x 16 47.0, 5 x 12 54.5,
-3 x 20 53.9, cells of 5 x the spacing 52.2, cells of 3 x 50.8; one network on all rows instead of five
-merged members: hidden 20 64.6, 40 50.3, 60 50.1 (so the members stay the board's network, and shrink first).
+cells grow 1.25 x at a time; history["board_fit"] says what was done. Shrinking the members comes first
+because five merged members located better than one network of the same total size.
 
 Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen by looking at the test
 error on the simulated room and the lab with 200 test points, so those two are no independent check of
-them (the real datasets are). There, RSSI + Bx, By, Bz: 47.7 cm against WQS's 52.4 cm and the LM MLP's
-82.0 cm (tools/bench_accuracy.py prints the current numbers). Tried and dropped: more, larger members (no
-better, 2-10 times the bytes), soft targets spread over neighbouring cells (lab 54-65 cm), about 100 cells
-whatever the survey (worse on the real datasets). Where test places lie in unsurveyed patches (the real
-datasets' held-out 3 m tiles) the softmax cannot reach them and the paper's regression does better:
-mlp-auto (magfuse.evaluate) chooses between the two.
+them (the real datasets are; tools/bench_accuracy.py prints the current numbers). Tried and dropped: more,
+larger members (no better, 2-10 times the bytes), soft targets spread over neighbouring cells, about 100
+cells whatever the survey (worse on the real datasets). Where test places lie in unsurveyed patches (the
+real datasets' held-out 3 m tiles) the softmax cannot reach them and the paper's regression does better:
+mlp-auto (magfuse.learn.registry) chooses between the two.
 """
 
 from __future__ import annotations
@@ -52,7 +49,7 @@ import warnings
 import numpy as np
 
 from magfuse.errors import UserError
-from magfuse.models.mlp import hidden_layer, network_dict, network_from_dict, require_trained
+from magfuse.learn.network import hidden_layer, network_dict, network_from_dict, require_trained
 
 __all__ = [
     "CellMLP",
@@ -255,8 +252,7 @@ class CellMLP:
 
     def _fitting_size(self, n_inputs: int, Y, groups) -> tuple[int, float, str]:
         """(hidden per member, cell factor, what was done): the defaults where the merged network's int8
-        model fits the board's heap budget; else fewer hidden neurons per member (down to min_hidden: on the
-        lab 5 x 16 located as well as 5 x 20, 5 x 12 7 cm worse), then cells 1.25 x coarser at a time."""
+        model fits the board's heap budget; else fewer hidden neurons per member (down to min_hidden), then cells 1.25 x coarser at a time."""
         from magfuse.fw import mlpq
 
         budget = self.budget()

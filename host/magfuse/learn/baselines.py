@@ -1,6 +1,6 @@
 """The baselines magfuse must beat, all behind the one small interface the MLP shares (docs/baselines.md).
 
-    from magfuse.models.baselines import BASELINES, make_baseline
+    from magfuse.learn.baselines import BASELINES, make_baseline
     model = make_baseline("wknn", seed=0, rssi_cols=[0, 1, 2, 3, 4], mag_cols=[5, 6, 7], anchor_xy=None)
     model.fit(X_train, Y_train).predict(X_test)          # (N, 2) positions in metres
     model.name, model.params()                           # "wknn", a JSON-serialisable dict
@@ -8,7 +8,8 @@
 Every model takes X of shape (N, F), already min-max scaled to [-1, 1] by the caller, and Y of shape (N, 2),
 positions in metres. Context a baseline needs beyond X and Y (which columns are RSSI or magnetic, where the
 anchors stand) is given at construction; `make_baseline(name, **context)` passes each factory the whole
-context and each takes what it needs, so an evaluation script can build every baseline the same way.
+context and each takes what it needs, so an evaluation script can build every baseline the same way
+(magfuse.learn.registry registers each of them as a method, beside the MLPs).
 
 Every hyperparameter picked by internal cross-validation is picked on the training data passed to `fit`
 only, with folds drawn from `seed`; every random draw (folds, trees, hidden layers, GP restarts) comes from
@@ -21,7 +22,7 @@ import math
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, eigh
@@ -52,7 +53,6 @@ __all__ = [
     "MissingContextError",
     "OSELM",
     "PathLossKNN",
-    "PositionModel",
     "RandomForest",
     "SVRPerAxis",
     "WKNN",
@@ -67,19 +67,6 @@ CONTEXT_KEYS = ("seed", "rssi_cols", "mag_cols", "anchor_xy", "height_diff")
 
 class MissingContextError(UserError, ValueError):
     """A baseline needs context (e.g. anchor positions) that was not given. Both a UserError and a ValueError."""
-
-
-@runtime_checkable
-class PositionModel(Protocol):
-    """The interface every position model (baselines and the MLP) offers."""
-
-    name: str
-
-    def fit(self, X: np.ndarray, Y: np.ndarray) -> PositionModel: ...
-
-    def predict(self, X: np.ndarray) -> np.ndarray: ...
-
-    def params(self) -> dict: ...
 
 
 # ---------------------------------------------------------------------------------------------- helpers

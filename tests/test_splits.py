@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.protocols import errors_m, make_protocol, metrics
+from magfuse.learn.metrics import errors_m, metrics
+from magfuse.learn.splits import make_splits
 
 
 def test_metrics_equal_hand_computed_values():
@@ -35,7 +36,7 @@ def _repeated_scans(n_loc=60, scans=4, seed=0):
 
 def test_blocks_keep_every_location_on_one_side():
     kind, xy, location, _ = _repeated_scans()
-    p = make_protocol("blocks:2:5", kind, xy, location)
+    p = make_splits("blocks:2:5", kind, xy, location)
     assert len(p.splits) == 5
     tested = np.concatenate([s.test for s in p.splits])
     assert sorted(tested) == list(range(len(xy)))  # every row tested exactly once
@@ -46,7 +47,7 @@ def test_blocks_keep_every_location_on_one_side():
 def test_a_dataset_split_drops_shared_locations_from_training():
     kind, xy, location, split = _repeated_scans()
     split[: 30 * 4] = "m1"  # locations L0..L29 were only surveyed in campaign 1, L30..L59 in both
-    p = make_protocol("split:m1:m2", kind, xy, location, split)
+    p = make_splits("split:m1:m2", kind, xy, location, split)
     s = p.splits[0]
     assert len(s.test) == 60 and set(location[s.train]) == {f"L{i}" for i in range(30)}
     assert not set(location[s.train]) & set(location[s.test])
@@ -56,9 +57,9 @@ def test_every_second_and_grid_test_are_the_papers():
     kind = np.array(["grid"] * 10 + ["test"] * 3)
     xy = np.column_stack([np.arange(13.0), np.zeros(13)])
     loc = np.array([f"p{i}" for i in range(13)])
-    s = make_protocol("every-second", kind, xy, loc).splits[0]
+    s = make_splits("every-second", kind, xy, loc).splits[0]
     assert s.train.tolist() == [0, 2, 4, 6, 8] and s.test.tolist() == [1, 3, 5, 7, 9]
-    s = make_protocol("grid-test", kind, xy, loc).splits[0]
+    s = make_splits("grid-test", kind, xy, loc).splits[0]
     assert s.train.tolist() == list(range(10)) and s.test.tolist() == [10, 11, 12]
 
 
@@ -67,8 +68,8 @@ def test_a_split_sharing_a_location_or_too_small_is_refused():
     xy = np.zeros((8, 2))
     loc = np.array(["a", "b", "c", "d", "e", "f", "a", "g"])  # test row 6 repeats grid location "a"
     with pytest.raises(UserError, match="location a in both train and test"):
-        make_protocol("grid-test", kind, xy, loc)
+        make_splits("grid-test", kind, xy, loc)
     with pytest.raises(UserError, match="too small"):
-        make_protocol("grid-test", np.array(["grid", "grid", "test"]), xy[:3], np.array(["a", "b", "c"]))
-    with pytest.raises(UserError, match="unknown protocol"):
-        make_protocol("half", kind, xy, loc)
+        make_splits("grid-test", np.array(["grid", "grid", "test"]), xy[:3], np.array(["a", "b", "c"]))
+    with pytest.raises(UserError, match="unknown split"):
+        make_splits("half", kind, xy, loc)

@@ -1,0 +1,85 @@
+"""A survey as learning sees it: positions, kinds, locations and the RSSI and magnetic readings per row.
+
+d = Dataset.from_store("survey.sqlite")         # or Dataset.from_table(table), Dataset.from_sim(survey)
+x = d.features("rssi+bxbybz")                    # the raw feature matrix (magfuse.features)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from magfuse.errors import UserError
+from magfuse.features import features_from_arrays
+
+
+@dataclass
+class Dataset:
+    """What evaluation needs of a survey, whatever it came from (the store, the simulator, a real dataset)."""
+
+    name: str
+    xy: np.ndarray
+    kind: np.ndarray
+    location: np.ndarray
+    rssi: np.ndarray | None  # (N, A) dBm, NaN = not heard
+    mag: np.ndarray | None  # (N, 3) uT, None when the survey has no magnetometer
+    anchor_ids: tuple
+    anchor_xy: np.ndarray | None = None  # (A, 2), None when unknown
+    split: np.ndarray | None = None
+
+    @classmethod
+    def from_table(cls, t) -> Dataset:
+        mag = t.mag_ut if np.asarray(t.has_mag).any() else None
+        axy = np.asarray(t.anchor_xyz)[:, :2]
+        split = getattr(t, "split", None)
+        location = getattr(t, "location", None)
+        return cls(
+            t.name,
+            t.xy,
+            np.asarray(t.kind),
+            np.asarray(location) if location is not None else np.array([f"p{s}" for s in t.seq]),
+            t.rssi_mean,
+            mag,
+            tuple(t.anchor_ids),
+            None if np.isnan(axy).any() else axy,
+            np.asarray(split) if split is not None else None,
+        )
+
+    @classmethod
+    def from_sim(cls, survey, calibrated: bool = True) -> Dataset:
+        """A simulated survey (magfuse.sim.SurveyData); calibrated uses the robot's true iron (the paper
+        calibrates before each survey)."""
+        scn = survey.scenario
+        mag = survey.mag_calibrated_ut() if calibrated else survey.mag_ut()
+        return cls(
+            scn.name,
+            survey.xy,
+            np.asarray(survey.kind),
+            np.array([f"p{i}" for i in range(len(survey.xy))]),
+            survey.mean_rssi(),
+            mag,
+            scn.anchor_ids,
+            np.array([[a.x, a.y] for a in scn.anchors]),
+        )
+
+    @classmethod
+    def from_store(cls, db, survey: str | None = None) -> Dataset:
+        """The named survey of a fingerprint store, or its only one; one sentence when the store holds
+        none, or several and none is named."""
+        from magfuse.store import Store
+
+        with Store.open(db, create=False) as st:
+            surveys = st.surveys()
+            if not surveys:
+                raise UserError(f"{db} holds no survey")
+            name = survey or (surveys[0].name if len(surveys) == 1 else None)
+            if name is None:
+                raise UserError(
+                    f"{db} holds {len(surveys)} surveys; name one with --survey "
+                    f"({', '.join(s.name for s in surveys)})"
+                )
+            return cls.from_table(st.load_survey(name))
+
+    def features(self, fset: str) -> np.ndarray:
+        return features_from_arrays(self.rssi, self.mag, fset)

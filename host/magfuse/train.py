@@ -1,0 +1,129 @@
+"""`magfuse train`: fit one method on a survey's training rows and write its bundle (model.json).
+
+    magfuse train --db survey.sqlite --features rssi+bxbybz --split grid-test --out model.json
+
+The scaling is fitted on the training rows only; MLP model selection (hidden size x restarts) uses the
+model's own 70/30 validation split of the training rows, never the test rows. The bundle's report says the
+split, the seed, what the fit did, the covariance of the position error on held-out training rows (what the
+board reports with each POSITION) and, where the split has test rows, the test metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magfuse.features import FEATURE_SETS, MinMax, parse_feature_set
+from magfuse.learn.budget import DEFAULT_BOARD
+from magfuse.learn.bundle import bundle, save_bundle
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.ensemble import validation_residuals
+from magfuse.learn.metrics import errors_m, metrics
+from magfuse.learn.registry import TRAINABLE, Context, Sweep, fit
+from magfuse.learn.splits import SplitPlan, make_splits
+
+
+@dataclass
+class Trained:
+    """A method fitted on a survey's training rows, and the bundle that holds it."""
+
+    bundle: dict  # what model.json holds (magfuse.learn.bundle)
+    model: Any  # the trained network
+    scaler: MinMax  # fitted on the training rows
+    info: dict  # what the fit did (also in bundle["report"])
+    train_rows: np.ndarray
+
+
+def train(
+    d: Dataset,
+    fset: str,
+    method: str,
+    plan: SplitPlan,
+    seed: int = 0,
+    sweep: Sweep | None = None,
+    board: str = DEFAULT_BOARD,
+) -> Trained:
+    """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle."""
+    sweep = sweep or Sweep()
+    x = d.features(fset)
+    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(x))
+    scaler = MinMax.fit(x[rows])
+    z = scaler.transform(x[rows])
+    ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
+    model, info = fit(method, ctx, z, d.xy[rows])
+    report = {
+        "survey": d.name,
+        "protocol": plan.name,  # the split (the key keeps the bundle format's name)
+        "protocol_description": plan.description,
+        "train_points": int(len(rows)),
+        "seed": seed,
+        **info,
+    }
+    # The POSITION covariance: the error on training rows the model did not learn from (never test rows);
+    # a baseline without a held-out part gives its training error.
+    held = validation_residuals(model, z, d.xy[rows])
+    res = held[1] if held is not None else model.predict(z) - d.xy[rows]
+    c = np.cov(res.T) if len(res) > 2 else np.eye(2)
+    report["error_cov_m2"] = [float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
+    if len(plan.splits) == 1 and not plan.training_error:
+        s = plan.splits[0]
+        err = errors_m(model.predict(scaler.transform(x[s.test])), d.xy[s.test])
+        report["test"] = metrics(err)
+    return Trained(bundle(d, fset, method, model, scaler, report), model, scaler, info, rows)
+
+
+# ----------------------------------------------------------------------------------------------- CLI
+
+
+def add_survey_arguments(p) -> None:
+    """The arguments `train` and `evaluate` share: the survey, its split, the MLP sweep and the seed."""
+    p.add_argument("--db", required=True, help="fingerprint store (SQLite)")
+    p.add_argument("--survey", help="survey name (needed when the store holds several)")
+    p.add_argument(
+        "--split",
+        default="grid-test",
+        help="all-grid, every-second, grid-test (default), blocks[:SIZE[:FOLDS]], split:A:B",
+    )
+    p.add_argument("--hidden", default="1-100", help="MLP hidden sizes to sweep, N or LO-HI (default 1-100)")
+    p.add_argument("--restarts", type=int, default=10, help="restarts per hidden size (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a model on a survey and write its bundle (weights, scaling, report)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Example:\n  magfuse train --db survey.sqlite --features rssi+bxbybz --out model.json",
+    )
+    add_survey_arguments(p)
+    p.add_argument("--features", default="rssi+bxbybz", help=f"one of {', '.join(FEATURE_SETS)}")
+    p.add_argument("--method", default="mlp-lm", choices=TRAINABLE)
+    p.add_argument(
+        "--board",
+        default=DEFAULT_BOARD,
+        help=f"board profile the model must fit (mlp-cells, mlp-auto; default {DEFAULT_BOARD})",
+    )
+    p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
+    p.set_defaults(func=_train)
+
+
+def _train(args) -> int:
+    parse_feature_set(args.features)
+    d = Dataset.from_store(args.db, args.survey)
+    sweep = Sweep.parse(args.hidden, args.restarts)
+    plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
+    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board)
+    save_bundle(args.out, t.bundle)
+    test, info = t.bundle["report"].get("test"), t.info
+    what = f"{args.method} (chose {info['chosen']})" if "chosen" in info else args.method
+    print(
+        f"trained {what} on {len(t.train_rows)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
+        + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
+        + f"wrote {args.out}"
+    )
+    return 0
