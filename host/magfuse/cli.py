@@ -18,11 +18,13 @@ _VERB_MODULES = (
     "magfuse.collect",
     "magfuse.calibrate",
     "magfuse.datasets",
+    "magfuse.train",
     "magfuse.evaluate",
     "magfuse.export",
     "magfuse.positioning",
     "magfuse.board",
     "magfuse.sim.cli",
+    "magfuse.demo",
 )
 
 
