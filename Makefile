@@ -15,7 +15,7 @@ IMAGE ?=
 CONFIG ?=
 INSTALL_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
 
-.PHONY: setup test demo lint typecheck bench clean flash firmware
+.PHONY: setup test test-all demo lint typecheck bench clean flash firmware
 
 setup: $(VENV)/.installed
 
@@ -26,6 +26,9 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 test: setup
+	$(BIN)/python -m pytest -q -m "not slow and not hardware"
+
+test-all: setup
 	$(BIN)/python -m pytest -q
 
 demo: setup

@@ -1,4 +1,5 @@
-"""Shared test fixtures: the real MicroPython unix port runs firmware code next to CPython."""
+"""Shared test fixtures: the real MicroPython unix port runs firmware code next to CPython; the `--port`
+option and the `node_port` fixture of the node tier (tests/hardware/, docs/testing.md)."""
 
 from __future__ import annotations
 
@@ -88,3 +89,52 @@ def run_micropython32():
         return subprocess.run(cmd, env=env, capture_output=True, timeout=timeout)
 
     return run
+
+
+# ------------------------------------------------------------------------------------- the node tier
+
+
+# `--port` is pytest-embedded's own option (its serial port; the firmware tests drive no serial service, so
+# it means only this here): a real mobile node's port, e.g. /dev/ttyUSB0. With it the node tier
+# (tests/hardware/) runs against that board and tests marked `hardware` run; without it the node tier runs
+# against a simulated board and `hardware` tests skip.
+
+
+def real_port(config: pytest.Config) -> str | None:
+    """The board given with --port, if any."""
+    return config.getoption("port", None)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if real_port(config):
+        return
+    skip = pytest.mark.skip(reason="needs a real board: pytest tests/hardware --port /dev/ttyUSB0")
+    for item in items:
+        if item.get_closest_marker("hardware"):
+            item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def node_port(request: pytest.FixtureRequest):
+    """The serial port of a mobile node running magfuse firmware: the board on --port, checked once to
+    answer HELLO as a mobile node (else every test using it errors with the link's one sentence), or
+    without --port a simulated board of the room (magfuse.sim.boardsim.SimBoard) for the session."""
+    port = real_port(request.config)
+    if port:
+        from magfuse.errors import UserError
+        from magfuse.link import BoardLink
+
+        why = None
+        try:
+            with BoardLink(port) as link:
+                link.hello()
+        except UserError as exc:
+            why = str(exc)
+        if why:
+            pytest.fail(f"--port {port}: {why}", pytrace=False)
+        yield port
+        return
+    from magfuse.sim.boardsim import SimBoard
+
+    with SimBoard("room", seed=1) as board:
+        yield board.port

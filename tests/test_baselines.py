@@ -178,6 +178,7 @@ def test_kernel_elm_with_tiny_regularisation_interpolates(layout):
     assert any(chosen["gamma"] == pytest.approx(f / Xtr.shape[1]) for f in KernelELM.GAMMA_FACTORS)
 
 
+@pytest.mark.slow
 def test_same_seed_same_model(layout, fitted):
     Xtr, Ytr, Xte, _ = layout
     for name in BASELINES:

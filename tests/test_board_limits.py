@@ -194,6 +194,7 @@ def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_
     assert prof["firmware_heap_bytes"] - 4096 <= firmware <= prof["firmware_heap_bytes"]
 
 
+@pytest.mark.slow
 def test_ten_thousand_fixes_leave_the_heap_as_they_found_it(tmp_path, demo_artifact):
     out = _harness(
         tmp_path, "positioning_soak.py", "10000", "1000", "1000", files={"model.mfq": demo_artifact}
@@ -276,6 +277,7 @@ def test_an_anchor_keeps_its_beacon_rate_across_the_ticks_wrap():
     assert _rate(after) == pytest.approx(50.0, rel=0.01)
 
 
+@pytest.mark.slow
 def test_a_positioning_node_keeps_its_fix_rate_across_the_ticks_wrap(lm_artifact):
     start = PERIOD - 20_000  # 20 s of fixes before the wrap, 12 s after
     with positioning(lm_artifact, 10.0, ticks_start_ms=start) as link:

@@ -85,6 +85,7 @@ def test_corrected_field_is_the_true_body_field():
     assert np.abs(r.fit.correct(measured) - body).max() < FIELD_TOL
 
 
+@pytest.mark.slow
 def test_refinement_by_differential_evolution_is_no_worse():
     counts = dance_counts(LAB_A, LAB_B, n=200, seed=7)
     x, _ = cal.counts_to_ut(counts, 1)

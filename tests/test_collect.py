@@ -86,6 +86,7 @@ def test_an_anchor_that_is_not_there_is_reported_missing(tmp_path):
     assert np.isfinite(np.delete(t.rssi_mean, j, axis=1)).all()
 
 
+@pytest.mark.slow
 def test_a_killed_collector_resumes_without_losing_or_repeating_a_point(tmp_path):
     scn = load_scenario("lab")
     points = grid_plan(scn)[:40]
@@ -149,7 +150,12 @@ def test_a_port_that_does_not_exist_is_one_sentence_and_the_store_untouched(tmp_
     assert not (tmp_path / "s.sqlite").exists()
 
 
-def test_a_board_that_never_says_hello(tmp_path, capsys):
+def test_a_board_that_never_says_hello(tmp_path, capsys, monkeypatch):
+    from functools import partialmethod
+
+    from magfuse.link import BoardLink
+
+    monkeypatch.setattr(BoardLink, "hello", partialmethod(BoardLink.hello, 1.0))  # not the user's 5 s
     write_plan(tmp_path / "plan.csv", grid_plan(load_scenario("room"))[:3])
     silent = [sys.executable, "-c", "import sys; sys.stdin.buffer.read()"]
     with PtyBridge(silent) as b:

@@ -139,6 +139,7 @@ def test_round_trip_through_json_gives_identical_predictions():
         assert d["training"]["stop"] == model.history["stop"]
 
 
+@pytest.mark.slow
 def test_sklearn_solvers_share_the_interface_and_the_sweep():
     rng = np.random.default_rng(0)
     X = rng.uniform(-1, 1, (200, 2))

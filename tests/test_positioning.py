@@ -74,6 +74,7 @@ def test_an_uploaded_model_reports_positions_to_host_and_robot(artifacts, capsys
     assert f"{x:02X}" == cs.strip()
 
 
+@pytest.mark.slow
 def test_a_cells_model_runs_on_the_board():
     """magfuse's mlp-cells (artifact head 1: a softmax over floor cells) uploaded and running on the node."""
     from magfuse.models.cells import CellMLP

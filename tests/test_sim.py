@@ -238,6 +238,7 @@ def test_cli_refuses_unknown_and_malformed_scenarios_with_one_sentence(tmp_path,
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_render_writes_the_papers_figures(tmp_path):
     assert main(["sim", "render", "--scenario", "room", "--out", str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}

@@ -17,10 +17,13 @@ import json
 import random
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from magfuse.fw import wire
+
+pytestmark = pytest.mark.slow  # 100k streams: a minute of CPU; test_wire.py's frame tests stay quick
 
 DOC = json.loads((Path(__file__).resolve().parent / "vectors" / "wire.json").read_text(encoding="utf-8"))
 POOL = [bytes.fromhex(v["frame"])[:-1] for v in DOC["messages"]]  # 10 to 1551 bytes, mean 114
