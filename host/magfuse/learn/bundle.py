@@ -48,7 +48,7 @@ def save_bundle(path: str | Path, b: dict) -> None:
 
 def model_from_dict(d: dict):
     """An LMMLP, SklearnMLP or CellMLP from the dict its to_dict() wrote."""
-    cls = MODEL_CLASSES.get(d.get("class")) if isinstance(d, dict) else None
+    cls = MODEL_CLASSES.get(str(d.get("class"))) if isinstance(d, dict) else None
     if cls is None:
         raise UserError("this is not a magfuse MLP (class LMMLP, SklearnMLP or CellMLP)")
     return cls.from_dict(d)

@@ -229,6 +229,9 @@ class _MLP(ABC):
         self.W1 = self.b1 = self.W2 = self.b2 = self.y_lo = self.y_hi = None
         self.history: dict = {}
         self.split_: tuple[np.ndarray, np.ndarray] | None = None
+        self.members_: list | None = (
+            None  # an ensemble's networks (magfuse.learn.ensemble.merge), in memory only
+        )
 
     def predict(self, X) -> np.ndarray:
         """Positions (N, 2) in metres for inputs X (N, F) scaled as in training."""

@@ -197,6 +197,7 @@ class CellMLPMethod(TrainedMethod):
             X, Y, ctx.groups
         )
         hist = model.history
+        assert model.W1 is not None and model.centroids is not None  # fitted
         self.network_ = model
         self.info_ = {
             "hidden": int(model.W1.shape[0]),
@@ -235,7 +236,7 @@ class AutoMLP(TrainedMethod):
                 too_big[m] = resident  # cannot run on the board: not considered
                 continue
             scores[m] = float(errors_m(cand.predict(X[check.test]), Y[check.test]).mean())
-        order = sorted(scores, key=scores.get)  # ties go to the first candidate
+        order = sorted(scores, key=lambda m: scores[m])  # ties go to the first candidate
         for chosen in order:
             try:
                 model, info = fit(chosen, ctx, X, Y)
@@ -331,6 +332,7 @@ def fit(name: str, ctx: Context, X, Y) -> tuple[Any, dict]:
     MAE on them (never test rows). mlp-cells sizes itself to ctx.board's model heap, and mlp-auto chooses
     only among candidates that fit it."""
     est = make(name, ctx).fit(X, Y)
+    info: dict[str, Any]
     if isinstance(est, TrainedMethod):
         model, info = est.network_, est.info_
     else:
