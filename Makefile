@@ -34,7 +34,7 @@ test-all: setup
 demo: setup
 	$(BIN)/magfuse sim render --scenario room --out $(OUT)/room
 	$(BIN)/magfuse sim render --scenario lab --out $(OUT)/lab
-	$(BIN)/magfuse sim demo --scenario lab --out $(OUT)/demo
+	$(BIN)/magfuse demo --scenario lab --out $(OUT)/demo
 
 lint: setup
 	$(BIN)/ruff check host tests tools firmware

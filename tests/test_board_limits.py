@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from magfuse.collect import collect
-from magfuse.evaluate import Dataset
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.features import MinMax
 from magfuse.fw import boardprofile, wire
+from magfuse.learn import mlp
+from magfuse.learn.dataset import Dataset
 from magfuse.link import BoardLink
-from magfuse.models import mlp
 from magfuse.plan import grid_plan, write_plan
 from magfuse.positioning import chunk_size, position_mode, positions, upload_model
 from magfuse.robot import RobotClient

@@ -7,12 +7,12 @@ import pytest
 
 from magfuse.cli import main
 from magfuse.errors import UserError
-from magfuse.evaluate import Dataset
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.features import MinMax
 from magfuse.fw import mlpq
+from magfuse.learn import mlp
+from magfuse.learn.dataset import Dataset
 from magfuse.link import BoardLink
-from magfuse.models import mlp
 from magfuse.positioning import position_mode, positions, upload_model
 from magfuse.robot import RobotClient
 from magfuse.sim import World, load_scenario
@@ -77,7 +77,7 @@ def test_an_uploaded_model_reports_positions_to_host_and_robot(artifacts, capsys
 @pytest.mark.slow
 def test_a_cells_model_runs_on_the_board():
     """magfuse's mlp-cells (artifact head 1: a softmax over floor cells) uploaded and running on the node."""
-    from magfuse.models.cells import CellMLP
+    from magfuse.learn.cells import CellMLP
 
     d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
     x = d.features("rssi")
