@@ -189,7 +189,7 @@ def _plot(track, path: Path, scenario) -> None:
     fig, ax = plt.subplots(figsize=(7, 5))
     if scenario:
         from magfuse.plots import draw_plan
-        from magfuse.sim import load_scenario
+        from magfuse.sim.scenario import load_scenario
 
         draw_plan(ax, load_scenario(scenario), label=False)
     ax.plot([p["x_m"] for p in track], [p["y_m"] for p in track], ".-", ms=3, lw=0.6)
