@@ -14,10 +14,10 @@ and the MAE before the board check); the fusion gain is each MLP's best RSSI + m
 error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for magfuse's.
 
 val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
-rows), in cm, averaged over folds. Datasets and protocols (each table repeats its own):
+rows), in cm, averaged over folds. Datasets and splits (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
   lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3)
-  lab-200    the same lab with 200 random test points instead of 20 (not the paper's protocol: with per-point
+  lab-200    the same lab with 200 random test points instead of 20 (not the paper's split: with per-point
              errors of about 1 m STD, a 20-point MAE has a standard error near 20 cm, a 200-point one 7 cm)
   ipin2016   real (Barsocchi et al.), 8 most-detected APs of campaign 1, both campaigns, location-disjoint
              5-fold cross-validation over 3 m tiles (a place's two visits are one location)
@@ -29,16 +29,26 @@ MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (th
 (5 members of hidden 20, alpha 0.1, cells of 4 x the point spacing). Seeds: world 0, splits, folds and
 initial weights 0.
 
+With --report PATH the bench also writes what it prints as a markdown report (docs/accuracy.md is one):
+the same tables, with this description, the command line, the commit and the date.
+
 Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
+       [--report PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import itertools
+import shlex
+import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+from magfuse.atomic import atomic_write
 from magfuse.evaluate import run
 from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.learn.dataset import Dataset
@@ -78,9 +88,9 @@ def sim_datasets():
 
     from magfuse.sim import World, load_scenario
 
-    for name, protocol in (("room", "every-second"), ("lab", "grid-test")):
+    for name, split in (("room", "every-second"), ("lab", "grid-test")):
         d = Dataset.from_sim(World(load_scenario(name), seed=0).paper_survey())
-        yield name, d, protocol
+        yield name, d, split
     lab = load_scenario("lab")
     dense = replace(lab, survey=replace(lab.survey, test_points=200))
     yield "lab-200", Dataset.from_sim(World(dense, seed=0).paper_survey()), "grid-test"
@@ -111,13 +121,20 @@ def real_datasets(root: Path, rtt_scenarios: list[str] | None = None):
 
 
 def held_out(r) -> float:
-    """A result's MAE on the training rows its models held out, averaged over the protocol's folds."""
+    """A result's MAE on the training rows its models held out, averaged over the split's folds."""
     folds = r.info.get("folds", [r.info])
     return sum(i["held_out_mae_m"] for i in folds) / len(folds)
 
 
-def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: list[str]) -> dict:
-    p = make_splits(protocol_spec, d.kind, d.xy, d.location, d.split, seed=0)
+def bench(
+    name: str,
+    d: Dataset,
+    split_spec: str,
+    sweep: Sweep,
+    baselines: list[str],
+    out: Callable[[str], None] = print,
+) -> dict:
+    p = make_splits(split_spec, d.kind, d.xy, d.location, d.split, seed=0)
     sets = [f for f in FEATURE_SETS if d.mag is not None or f == "rssi"]
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
@@ -134,12 +151,12 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         except Exception as exc:  # a baseline that cannot run here (e.g. no anchor positions) says why
             base[b] = exc
     n_train = sum(len(s.train) for s in p.splits) // len(p.splits)
-    print(
+    out(
         f"\n## {name}: {p.description}; {n_train} train / {len(p.test_rows)} test points, "
         f"{len(d.anchor_ids)} anchors; {time.perf_counter() - t0:.0f} s"
     )
     paper = PAPER_TEST_MAE_CM.get(name, {})
-    print(
+    out(
         f"{'used data':18} {'method':12} {'MAE ± STD [cm]':>17} {'RMSE':>7} {'median':>7} {'p90':>7}"
         f" {'val MAE':>8}" + (f" {'paper MAE':>9}" if paper else "")
     )
@@ -147,21 +164,21 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     for f, method, r in rows:
         m = r.metrics
         extra = f" {paper[f]:9.2f}" if paper and method == "mlp-lm" else ""
-        print(
+        out(
             f"{LABELS[f]:18} {method:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f} {100 * held_out(r):8.1f}{extra}"
         )
-    print(f"-- every method on the best combination by the paper's MLP's validation error ({LABELS[best]}):")
+    out(f"-- every method on the best combination by the paper's MLP's validation error ({LABELS[best]}):")
     for b, r in base.items():
         if isinstance(r, Exception):
-            print(f"{LABELS[best]:18} {b:12} not run: {r}")
+            out(f"{LABELS[best]:18} {b:12} not run: {r}")
             continue
         m = r.metrics
         folds = r.info.get("folds", [r.info])
         chose = [i["chosen"] for i in folds if "chosen" in i]
         note = ", ".join(f"{c} {chose.count(c)}/{len(chose)}" for c in sorted(set(chose)))
         note = f"  chose {note}" if chose else ""
-        print(
+        out(
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{note}"
         )
@@ -170,7 +187,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     folds = base[OURS].info.get("folds", [base[OURS].info])
     fit = max(i["resident_bytes"] for i in folds), folds[0]["budget_bytes"]
     dropped = sorted({m for i in folds for m in i.get("too_large_bytes", {})})
-    print(
+    out(
         f"{OURS} on {folds[0]['board']}: resident heap at most {fit[0]} of {fit[1]} bytes; "
         + (
             f"not considered in some fold (too large): {', '.join(dropped)}"
@@ -182,7 +199,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
     if ok:
         top = min(ok, key=ok.get)
         summary["best_baseline"] = (top, ok[top])
-        print(f"ratio magfuse MLP ({OURS}) / best baseline ({top}): {ours / ok[top]:.3f}")
+        out(f"ratio magfuse MLP ({OURS}) / best baseline ({top}): {ours / ok[top]:.3f}")
     for label, res, key in (
         ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
         (f"magfuse MLP ({OURS})", cells, "gain"),
@@ -192,7 +209,7 @@ def bench(name: str, d: Dataset, protocol_spec: str, sweep: Sweep, baselines: li
         if fused:
             gain = 1 - res[fused].metrics["mae"] / res["rssi"].metrics["mae"]
             summary[key] = gain
-            print(
+            out(
                 f"fusion vs RSSI only, {label}: {100 * res['rssi'].metrics['mae']:.1f} -> "
                 f"{100 * res[fused].metrics['mae']:.1f} cm ({LABELS[fused]}), {100 * gain:.1f} % lower MAE"
             )
@@ -208,31 +225,39 @@ def main() -> None:
     ap.add_argument(
         "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
     )
+    ap.add_argument("--report", type=Path, help="also write what the bench prints as a markdown report")
     args = ap.parse_args()
+    lines: list[str] = []
+
+    def out(text: str = "") -> None:
+        """Print a line of the bench's output and keep it for the report."""
+        print(text, flush=True)
+        lines.extend(text.split("\n"))
+
     from magfuse.learn.baselines import BASELINES
 
     baselines = list(BASELINES) if args.baselines == "all" else args.baselines.split(",")
     sweep = Sweep(tuple(range(1, 101)), 10) if args.full else Sweep(QUICK_HIDDEN, 3)
     only = args.only.split(",")
-    print(
+    out(
         f"magfuse accuracy bench; MLP sweep hidden {sweep.hidden[0]}..{sweep.hidden[-1]} "
         f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts; seeds 0"
     )
     sources = list(sim_datasets()) if {"room", "lab", "lab-200"} & set(only) else []
     summaries = {}
-    for name, d, prot in sources:
+    for name, d, split in sources:
         if name in only:
-            summaries[name] = bench(name, d, prot, sweep, baselines)
+            summaries[name] = bench(name, d, split, sweep, baselines, out)
     if {"ipin2016", "rtt6"} & set(only):
         if not args.datasets.is_dir():
-            print(f"\nreal datasets skipped: {args.datasets} is absent")
+            out(f"\nreal datasets skipped: {args.datasets} is absent")
         else:
             chosen = [x for x in args.rtt_scenarios.split(",") if x] or None
-            for name, d, prot in real_datasets(args.datasets, chosen):
+            for name, d, split in real_datasets(args.datasets, chosen):
                 if name.split("/")[0] in only:
-                    summaries[name] = bench(name, d, prot, sweep, baselines)
-    print("\n## summary")
-    print(
+                    summaries[name] = bench(name, d, split, sweep, baselines, out)
+    out("\n## summary")
+    out(
         f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'before cm':>9} {'best baseline':>22} "
         f"{'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13}"
     )
@@ -244,11 +269,81 @@ def main() -> None:
         before = BEFORE_CM.get(name)
         before = f"{before:9.1f}" if before else f"{'-':>9}"
         heap = f"{s['fit'][0]}/{s['fit'][1]}"
-        print(
+        out(
             f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {before} {bbs:>22} {ratio:>6} {gain:>11} "
             f"{paper:>9} {heap:>13}"
         )
-    sys.stdout.flush()
+    if args.report:
+        with atomic_write(args.report) as f:
+            f.write(report(lines, list(summaries)))
+
+
+# ----------------------------------------------------------------------------------------- the report
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL = ("ipin2016", "rtt6")
+CODE = ("host", "firmware", "tools/bench_accuracy.py")  # the code the figures depend on
+
+
+def commit() -> str:
+    """The checkout's commit, with "+modified" when the code the bench runs (CODE) differs from it."""
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *CODE], cwd=ROOT).returncode != 0
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    return head + ("+modified" if dirty else "")
+
+
+def command_line() -> str:
+    """How the bench was started, with the script's path relative to the checkout."""
+    script = Path(sys.argv[0]).resolve()
+    name = script.relative_to(ROOT) if script.is_relative_to(ROOT) else script
+    return shlex.join(["python", str(name), *sys.argv[1:]])
+
+
+def report(lines: list[str], covered: list[str]) -> str:
+    """The markdown report of a run: how it was made, what the bench measures (this module's docstring),
+    then the printed lines, "## " lines as headings and the rest as fixed-width blocks."""
+    what = (__doc__ or "").split("\nWith --report")[0].strip()
+    real_run = [n for n in covered if n.split("/")[0] in REAL]
+    head = [
+        "# Accuracy",
+        "",
+        "Generated by `tools/bench_accuracy.py --report`; do not edit: rerun the command below to update it.",
+        "Every figure is one the bench printed in this run (its standard output holds the same tables).",
+        "",
+        f"- command: `{command_line()}`",
+        f"- commit: {commit()}; date: {datetime.datetime.now(datetime.UTC):%Y-%m-%d} (UTC)",
+        f"- datasets in this run: {', '.join(covered) or 'none'}",
+    ]
+    if not real_run:
+        head.append(
+            "- not in this run: the real datasets (ipin2016, rtt6), read from ../shared/datasets; the full run "
+            "is `python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
+        )
+    head += ["", "## What the bench measures", ""]
+    for para in what.split("\n\n"):  # prose as paragraphs, the indented lists as fixed-width blocks
+        for indented, group in itertools.groupby(para.splitlines(), key=lambda line: line.startswith("  ")):
+            text = list(group)
+            head += ["```text", *text, "```"] if indented else [" ".join(" ".join(text).split())]
+        head.append("")
+    body: list[str] = []
+    block: list[str] = []
+    for line in [*lines, "## end"]:
+        if line.startswith("## "):
+            while block and not block[-1].strip():
+                block.pop()
+            if block:
+                body += ["```text", *block, "```", ""]
+            block = []
+            if line != "## end":
+                body += [line, ""]
+        elif line or block:
+            block.append(line)
+    return "\n".join(head + body).rstrip() + "\n"
 
 
 if __name__ == "__main__":
