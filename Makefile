@@ -46,6 +46,7 @@ lint: setup
 typecheck: setup
 	$(BIN)/python -m pip install --quiet -U micropython-esp32-stubs --target typings --no-user
 	$(BIN)/pyright
+	$(BIN)/pyright -p pyrightconfig.host.json
 
 flash: setup
 	@test -n "$(IMAGE)" || { echo "make flash needs IMAGE=ESP32_GENERIC-<date>-v1.29.0.bin (docs/flashing.md)"; exit 2; }

@@ -28,7 +28,8 @@ def test_every_host_package_is_in_the_wheel():
 def test_the_firmware_tree_and_the_scenarios_travel_as_package_data():
     cfg = _setuptools()
     assert cfg["package-dir"]["magfuse.firmware"] == "firmware"
-    assert cfg["package-dir"]["magfuse.fw"] == "firmware/lib"
+    fw = ROOT / "host" / "magfuse" / "fw"  # magfuse.fw: the very files of firmware/lib, through a symlink
+    assert fw.is_symlink() and fw.resolve() == (ROOT / "firmware" / "lib").resolve()
     assert {"magfuse.fw", "magfuse.firmware", "magfuse.firmware.hal", "magfuse.firmware.lib"} <= set(
         cfg["packages"]
     )

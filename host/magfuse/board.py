@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import io
 import json
 import re
 import subprocess
@@ -77,9 +78,10 @@ def _run(argv: list[str], echo: bool = True) -> tuple[int, str]:
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     except OSError as exc:
         raise UserError(f"cannot run {argv[0]}: {exc}") from exc
-    assert proc.stdout is not None
+    stdout = proc.stdout
+    assert isinstance(stdout, io.BufferedIOBase)  # stdout=PIPE in binary mode
     chunks = []
-    for chunk in iter(lambda: proc.stdout.read1(4096), b""):
+    for chunk in iter(lambda: stdout.read1(4096), b""):
         chunks.append(chunk)
         if echo:
             sys.stdout.write(chunk.decode(errors="replace"))

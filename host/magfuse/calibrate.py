@@ -214,7 +214,9 @@ def refine(fit: Fit, b_ut: np.ndarray, field_ut: float | None = None, seed: int 
         cost,
         bounds,
         x0=p0,
-        seed=seed,
+        # scipy >= 1.15 calls this argument rng and still takes seed= (which scipy 1.11, also supported,
+        # needs) through a decorator that hides it from pyright.
+        seed=seed,  # pyright: ignore[reportCallIssue]
         popsize=20,
         maxiter=400,
         tol=1e-10,

@@ -104,6 +104,7 @@ def collect(
                         plan_name=str(plan_path),
                         site=scenario.name if scenario is not None else None,
                     )
+                assert sid is not None  # created or resumed at the first point
                 store.add_point(sid, from_fingerprint(fp, p.seq, p.kind, x, y, heading))
                 summary.collected += 1
                 summary.board_ms.append(fp["t_ms"])

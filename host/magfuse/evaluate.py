@@ -145,7 +145,7 @@ def plot_error_map(r: Result, d: Dataset, path: Path, scenario=None) -> None:
 
 
 def _feature_list(spec: str) -> list[str]:
-    sets = list(FEATURE_SETS) if spec == "all" else spec.split(",")
+    sets: list[str] = list(FEATURE_SETS) if spec == "all" else spec.split(",")
     for f in sets:
         parse_feature_set(f)
     return sets

@@ -102,7 +102,7 @@ def _f32(v) -> np.ndarray:
     return np.asarray(v, dtype="<f4")
 
 
-def planes(w: np.ndarray, floor=0.0):
+def planes(w: np.ndarray, floor: float | np.ndarray = 0.0):
     """Each row of w as two int8 planes with one scale: w ~ s (hi + lo / 128), 15 significant bits where one
     int8 plane has 8; no scale below floor (per row). Returns (s, hi, lo)."""
     s = np.maximum(np.max(np.abs(w), axis=1) / 127.0, floor)

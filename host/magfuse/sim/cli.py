@@ -80,10 +80,12 @@ def _board(args) -> int:
         print(f"serial port: {board.port}")
         print(f"robot:       {board.robot_url}")
         print("running; Ctrl-C stops the board", flush=True)
+        bridge = board.bridge
+        assert bridge is not None  # started by SimBoard.__enter__
         try:
             while not stop.wait(0.5):
-                if board.bridge.returncode is not None:
-                    print(f"the firmware exited with status {board.bridge.returncode}")
+                if bridge.returncode is not None:
+                    print(f"the firmware exited with status {bridge.returncode}")
                     return 1
         except KeyboardInterrupt:
             pass

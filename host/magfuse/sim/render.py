@@ -14,14 +14,16 @@ from magfuse.plots import draw_plan  # noqa: E402
 from magfuse.sim.scenario import Scenario  # noqa: E402
 
 
-def grid_image(xy: np.ndarray, values: np.ndarray, step: float) -> tuple[np.ndarray, list[float]]:
+def grid_image(
+    xy: np.ndarray, values: np.ndarray, step: float
+) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """Lay point values on the survey grid as an image; cells without a point are NaN (white)."""
     ix = np.round((xy[:, 0] - xy[:, 0].min()) / step).astype(int)
     iy = np.round((xy[:, 1] - xy[:, 1].min()) / step).astype(int)
     img = np.full((iy.max() + 1, ix.max() + 1), np.nan)
     img[iy, ix] = values
     h = step / 2
-    extent = [xy[:, 0].min() - h, xy[:, 0].max() + h, xy[:, 1].min() - h, xy[:, 1].max() + h]
+    extent = (xy[:, 0].min() - h, xy[:, 0].max() + h, xy[:, 1].min() - h, xy[:, 1].max() + h)
     return img, extent
 
 

@@ -17,7 +17,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, overload
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from magfuse.sim.materials import MATERIALS, Material, material_names
 
 SCHEMA_VERSION = 1
 BUILTIN = ("room", "lab")
+
+T = TypeVar("T")
+D = TypeVar("D")
 
 
 class ScenarioError(UserError):
@@ -246,9 +249,19 @@ class _Fields:
     def err(self, key: str, msg: str) -> ScenarioError:
         return ScenarioError(f"scenario {self.source}: {self.where}.{key} {msg}")
 
+    @overload
+    def get(self, key: str, kind: type[T], *, positive=False, nonneg=False, lo=None, hi=None) -> T: ...
+
+    @overload
+    def get(
+        self, key: str, kind: type[T], default: D, *, positive=False, nonneg=False, lo=None, hi=None
+    ) -> T | D: ...
+
     def get(
         self, key: str, kind: type, default: Any = ..., *, positive=False, nonneg=False, lo=None, hi=None
-    ):
+    ) -> Any:
+        """The field `key` as a `kind` (an int taken for a float), checked against the bounds; `default`
+        when the field is absent, a missing field when there is no default."""
         self.used.add(key)
         if key not in self.table:
             if default is ...:
@@ -344,8 +357,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         raise f.err("soft_iron", "is singular")
     robot = Robot(
         sensor_height_m=f.get("sensor_height_m", float, positive=True),
-        hard_iron_ut=tuple(float(v) for v in hard),  # type: ignore[arg-type]
-        soft_iron=tuple(tuple(float(v) for v in r) for r in soft),
+        hard_iron_ut=(float(hard[0]), float(hard[1]), float(hard[2])),
+        soft_iron=tuple((float(r[0]), float(r[1]), float(r[2])) for r in soft),
         heading_deg=f.get("heading_deg", float, 0.0, lo=-360.0, hi=360.0),
         heading_sigma_deg=f.get("heading_sigma_deg", float, 0.0, lo=0.0, hi=90.0),
         placement_sigma_m=f.get("placement_sigma_m", float, 0.0, lo=0.0, hi=1.0),

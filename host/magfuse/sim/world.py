@@ -102,7 +102,7 @@ class World:
 
     # ------------------------------------------------------------------------------------ the physics
 
-    def mean_rssi(self, xy, heading=None, t_s=0.0) -> np.ndarray:
+    def mean_rssi(self, xy, heading=None, t_s: float | np.ndarray = 0.0) -> np.ndarray:
         """Noise-free RSSI (dBm, float) of every anchor at points, (N, A)."""
         heading = self._heading(heading)
         return self.radio.mean_rssi(xy, heading, t_s, self.scenario.robot.sensor_height_m)
