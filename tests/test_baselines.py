@@ -1,28 +1,23 @@
-"""Baselines (magfuse.learn.baselines) on a synthetic layout: accuracy floor, paper equations, determinism."""
+"""The baselines (magfuse.learn.baseline and its families), made through the one method registry, on a
+synthetic layout: accuracy floor, paper equations, determinism."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
 from magfuse.errors import UserError
-from magfuse.learn.baselines import (
-    BASELINES,
-    CONTEXT_KEYS,
-    ELM,
-    OSELM,
-    WQS,
-    GPRadioMapKNN,
-    KernelELM,
-    MissingContextError,
-    PathLossKNN,
-    fit_log_distance,
-    make_baseline,
-)
-from magfuse.learn.registry import PositionModel
+from magfuse.learn.baseline import CONTEXT_KEYS, Baseline, MissingContextError
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.elm import ELM, OSELM
+from magfuse.learn.kernels import KernelELM
+from magfuse.learn.radiomap import GPRadioMapKNN, PathLossKNN, fit_log_distance
+from magfuse.learn.registry import METHODS, Context, PositionModel, make, names
+from magfuse.learn.wqs import WQS
 
 ANCHORS = np.array([[0.5, 0.5], [9.5, 0.5], [9.5, 5.5], [0.5, 5.5], [5.0, 3.0]])
 RSSI_COLS = [0, 1, 2, 3, 4]
@@ -64,7 +59,19 @@ def synthetic_layout(seed: int = 0):
     return Xs[train], P[train], Xs[~train], P[~train]
 
 
-CONTEXT = dict(seed=0, rssi_cols=RSSI_COLS, mag_cols=MAG_COLS, anchor_xy=ANCHORS)
+# The survey as the registry's baseline factory reads it: 5 anchors (RSSI columns 0-4) and Bx, By, Bz (5-7).
+SURVEY = Dataset(
+    "synthetic",
+    np.zeros((1, 2)),
+    np.array(["grid"]),
+    np.array(["p0"]),
+    np.full((1, 5), -60.0),
+    np.zeros((1, 3)),
+    ("a1", "a2", "a3", "a4", "a5"),
+    ANCHORS,
+)
+CTX = Context(SURVEY, "rssi+bxbybz", seed=0)
+BASELINES = names("baseline")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -82,7 +89,7 @@ def layout():
 @pytest.fixture(scope="module")
 def fitted(layout):
     Xtr, Ytr, _, _ = layout
-    return {name: make_baseline(name, **CONTEXT).fit(Xtr, Ytr) for name in BASELINES}
+    return {name: make(name, CTX).fit(Xtr, Ytr) for name in BASELINES}
 
 
 def mean_error(P, Y) -> float:
@@ -90,6 +97,7 @@ def mean_error(P, Y) -> float:
 
 
 def test_registry_names_and_interface(fitted):
+    assert BASELINES == tuple(n for n, m in METHODS.items() if m.kind == "baseline")
     assert set(BASELINES) == {
         "centroid",
         "knn",
@@ -111,7 +119,8 @@ def test_registry_names_and_interface(fitted):
         p = model.params()
         assert p["name"] == name and "seed" in p
         json.dumps(p)  # JSON-serialisable, fitted
-        json.dumps(make_baseline(name, **CONTEXT).params())  # and unfitted
+        json.dumps(make(name, CTX).params())  # and unfitted
+        assert set(type(model).context) <= set(CONTEXT_KEYS)
 
 
 @pytest.mark.parametrize("name", [n for n in BASELINES if n != "centroid"])
@@ -140,11 +149,27 @@ def test_path_loss_fit_recovers_p0_and_n_from_noiseless_rssi():
     assert mean_error(model.predict(X), P) < 0.15
 
 
+def test_the_registry_gives_each_baseline_its_columns_and_anchors():
+    knn, wqs, pathloss = (make(n, CTX) for n in ("knn", "wqs", "pathloss_knn"))
+    assert isinstance(knn, Baseline) and knn.params()["seed"] == 0
+    assert isinstance(wqs, WQS) and (wqs.rssi_cols, wqs.mag_cols) == (RSSI_COLS, MAG_COLS)
+    assert isinstance(pathloss, PathLossKNN) and pathloss.rssi_cols == RSSI_COLS
+    np.testing.assert_array_equal(pathloss.anchor_xy, ANCHORS)
+    rssi_only = make("wqs", replace(CTX, fset="rssi", seed=3))
+    assert isinstance(rssi_only, WQS) and (rssi_only.rssi_cols, rssi_only.mag_cols, rssi_only.seed) == (
+        RSSI_COLS,
+        [],
+        3,
+    )
+    with pytest.raises(UserError, match="needs the survey"):
+        make("knn", replace(CTX, dataset=None))
+
+
 def test_path_loss_without_anchor_positions_says_so():
     with pytest.raises(MissingContextError, match="anchor positions"):
-        make_baseline("pathloss_knn", seed=0, rssi_cols=RSSI_COLS, mag_cols=MAG_COLS)
+        make("pathloss_knn", replace(CTX, dataset=replace(SURVEY, anchor_xy=None)))
     with pytest.raises(ValueError):
-        make_baseline("pathloss_knn", seed=0, anchor_xy=None)
+        make("pathloss_knn", replace(CTX, dataset=replace(SURVEY, anchor_xy=None)))
     with pytest.raises(UserError):
         PathLossKNN(anchor_xy=None)
     nan_anchor = ANCHORS.copy()
@@ -172,7 +197,7 @@ def test_kernel_elm_with_tiny_regularisation_interpolates(layout):
     model = KernelELM(C=1e8, gamma=1.0).fit(Xtr, Ytr)
     assert np.abs(model.predict(Xtr) - Ytr).max() < 1e-3
     # with CV the chosen C and gamma come from the grids and are reported
-    cv = make_baseline("kelm", seed=0)
+    cv = make("kelm", CTX)
     chosen = cv.fit(Xtr, Ytr).params()["chosen"]
     assert chosen["C"] in KernelELM.C_GRID
     assert any(chosen["gamma"] == pytest.approx(f / Xtr.shape[1]) for f in KernelELM.GAMMA_FACTORS)
@@ -184,13 +209,13 @@ def test_same_seed_same_model(layout, fitted):
     for name in BASELINES:
         if name == "gp_knn":
             continue  # the slowest; checked below on two columns
-        again = make_baseline(name, **CONTEXT).fit(Xtr, Ytr)
+        again = make(name, CTX).fit(Xtr, Ytr)
         np.testing.assert_array_equal(again.predict(Xte), fitted[name].predict(Xte), err_msg=name)
         assert again.params() == fitted[name].params()
     a = GPRadioMapKNN(cols=[0, 5], nu=1.5, seed=4).fit(Xtr, Ytr).predict(Xte)
     b = GPRadioMapKNN(cols=[0, 5], nu=1.5, seed=4).fit(Xtr, Ytr).predict(Xte)
     np.testing.assert_array_equal(a, b)
-    other = make_baseline("rf", **{**CONTEXT, "seed": 1}).fit(Xtr, Ytr)
+    other = make("rf", replace(CTX, seed=1)).fit(Xtr, Ytr)
     assert not np.array_equal(other.predict(Xte), fitted["rf"].predict(Xte))
 
 
@@ -209,12 +234,9 @@ def test_wqs_combines_the_three_best_points_as_paper_002_prints_it():
 
 def test_registry_and_input_errors(layout):
     Xtr, Ytr, _, _ = layout
-    assert set(CONTEXT_KEYS) >= set(CONTEXT)
-    with pytest.raises(ValueError, match="unknown baseline"):
-        make_baseline("nope")
-    with pytest.raises(ValueError, match="unknown context"):
-        make_baseline("knn", seed=0, anchors=ANCHORS)
-    model = make_baseline("knn", seed=0)
+    with pytest.raises(UserError, match="unknown method 'nope'; known: mlp-lm, .*, centroid, knn"):
+        make("nope", CTX)
+    model = make("knn", CTX)
     with pytest.raises(RuntimeError, match="fit"):
         model.predict(Xtr)
     bad = Xtr.copy()

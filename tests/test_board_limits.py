@@ -16,8 +16,8 @@ from magfuse.collect import collect
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.features import MinMax
 from magfuse.fw import boardprofile, wire
-from magfuse.learn import mlp
 from magfuse.learn.dataset import Dataset
+from magfuse.learn.lm import LMMLP
 from magfuse.link import BoardLink
 from magfuse.plan import grid_plan, write_plan
 from magfuse.positioning import chunk_size, position_mode, positions, upload_model
@@ -48,7 +48,7 @@ def lm_artifact():
     d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
     x = d.features("rssi")
     sc = MinMax.fit(x)
-    m = mlp.LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
+    m = LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
     return int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2]))
 
 

@@ -98,7 +98,8 @@ def test_a_tampered_dict_is_refused():
 
 @pytest.mark.slow
 def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
-    from magfuse.learn.registry import Context, Sweep, auto_check_split, fit
+    from magfuse.learn.mlp_methods import auto_check_split
+    from magfuse.learn.registry import Context, Sweep, fit
 
     X, Y, loc = _field()
     check, size = auto_check_split(Y, loc, seed=0)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from magfuse.learn import mlp
 from magfuse.learn.ensemble import best_k, merge, validation_residuals
+from magfuse.learn.lm import LMMLP
+from magfuse.learn.sweep import sweep
 
 
 def data(n=150, seed=0):
@@ -19,9 +20,7 @@ def data(n=150, seed=0):
 @pytest.fixture(scope="module")
 def own_split_sweep():
     X, Y = data()
-    res = mlp.sweep(
-        X, Y, hidden=(2, 4, 6), restarts=3, seed=0, n_jobs=1, keep_models=True, shared_split=False
-    )
+    res = sweep(X, Y, hidden=(2, 4, 6), restarts=3, seed=0, n_jobs=1, keep_models=True, shared_split=False)
     return X, Y, res
 
 
@@ -37,7 +36,7 @@ def test_the_merged_network_predicts_the_mean_of_its_members(own_split_sweep):
 
 def test_networks_trained_on_other_targets_are_not_merged(own_split_sweep):
     X, Y, res = own_split_sweep
-    other = mlp.LMMLP(2, seed=0).fit(X, Y * 2)
+    other = LMMLP(2, seed=0).fit(X, Y * 2)
     with pytest.raises(ValueError, match="different targets"):
         merge([res.models[0], other])
 

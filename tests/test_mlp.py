@@ -1,4 +1,5 @@
-"""The paper's MLP: Levenberg-Marquardt as MATLAB's trainlm, the hidden x restarts sweep, sklearn solvers."""
+"""The paper's MLP: Levenberg-Marquardt as MATLAB's trainlm, the hidden x restarts sweep, sklearn solvers
+(magfuse.learn.mlp, .lm, .sweep, .sklearn_mlp)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.learn import mlp
+from magfuse.learn import lm
 from magfuse.learn.bundle import model_from_dict
-from magfuse.learn.mlp import LMMLP, SklearnMLP, split_rows, sweep
+from magfuse.learn.lm import LMMLP
+from magfuse.learn.mlp import scale_targets, split_rows, unscale_targets
+from magfuse.learn.sklearn_mlp import SklearnMLP
+from magfuse.learn.sweep import sweep
 
 
 def teacher(X, seed=3, hidden=3):
@@ -42,7 +46,7 @@ def test_jacobian_products_equal_a_finite_difference_jacobian():
 
     step = np.eye(len(w)) * 1e-6
     J = np.column_stack([(residuals(w + d) - residuals(w - d)) / 2e-6 for d in step])
-    G, g, E = mlp._jacobian_products(w, X1, T, H)
+    G, g, E = lm._jacobian_products(w, X1, T, H)
     np.testing.assert_allclose(np.triu(G), np.triu(J.T @ J), atol=1e-7)  # the triangle LAPACK reads
     np.testing.assert_allclose(g, J.T @ residuals(w), atol=1e-7)
     np.testing.assert_allclose(E.ravel(order="F"), residuals(w), atol=1e-12)
@@ -90,7 +94,7 @@ def test_early_stopping_stops_on_validation_failures_and_keeps_the_best_epoch():
     assert h["train_mse"][-1] < h["train_mse"][best]  # training kept improving while validation did not
     _, va = model.split_
     lo, hi = model.y_lo, model.y_hi
-    val_mse_now = np.mean((mlp._scale(model.predict(X[va]), lo, hi) - mlp._scale(Y[va], lo, hi)) ** 2)
+    val_mse_now = np.mean((scale_targets(model.predict(X[va]), lo, hi) - scale_targets(Y[va], lo, hi)) ** 2)
     assert val_mse_now == pytest.approx(h["best_val_mse"], rel=1e-9)  # the kept weights are the best epoch's
 
 
@@ -150,7 +154,7 @@ def test_sklearn_solvers_share_the_interface_and_the_sweep():
         assert m.name == f"mlp-{solver}" and json.dumps(m.params())
         assert np.mean(np.hypot(*(m.predict(X) - Y).T)) < within * const
         lo, hi = m.y_lo, m.y_hi  # our numpy forward is sklearn's own
-        np.testing.assert_allclose(m.predict(X), mlp._unscale(m.estimator_.predict(X), lo, hi), atol=1e-12)
+        np.testing.assert_allclose(m.predict(X), unscale_targets(m.estimator_.predict(X), lo, hi), atol=1e-12)
     adam = SklearnMLP(20, solver="adam", seed=0, max_fail=5, learning_rate_init=0.05).fit(*noisy_data(60))
     assert adam.history["stop"] == "max_fail" and adam.history["epochs"] == adam.history["best_epoch"] + 6
     res = sweep(X, Y, hidden=[2, 4], restarts=2, n_jobs=1, make=functools.partial(SklearnMLP, max_iter=100))

@@ -10,8 +10,8 @@ from magfuse.errors import UserError
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.features import MinMax
 from magfuse.fw import mlpq
-from magfuse.learn import mlp
 from magfuse.learn.dataset import Dataset
+from magfuse.learn.lm import LMMLP
 from magfuse.link import BoardLink
 from magfuse.positioning import position_mode, positions, upload_model
 from magfuse.robot import RobotClient
@@ -26,7 +26,7 @@ def artifacts(tmp_path_factory):
     d = Dataset.from_sim(World(load_scenario("room"), seed=0).paper_survey())
     x = d.features("rssi")
     sc = MinMax.fit(x)
-    m = mlp.LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
+    m = LMMLP(8, seed=0).fit(sc.transform(x), d.xy)
     fm = FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2])
     good = tmp / "room.mfq"
     good.write_bytes(int8_artifact(fm))

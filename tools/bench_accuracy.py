@@ -234,9 +234,9 @@ def main() -> None:
         print(text, flush=True)
         lines.extend(text.split("\n"))
 
-    from magfuse.learn.baselines import BASELINES
+    from magfuse.learn.registry import names
 
-    baselines = list(BASELINES) if args.baselines == "all" else args.baselines.split(",")
+    baselines = list(names("baseline")) if args.baselines == "all" else args.baselines.split(",")
     sweep = Sweep(tuple(range(1, 101)), 10) if args.full else Sweep(QUICK_HIDDEN, 3)
     only = args.only.split(",")
     out(

@@ -15,7 +15,7 @@ Protocol, per world seed (docs/calibration.md, "Bench"):
      not heard -> -100 dBm. Protocol grid-test: train on the grid, test on the 20 off-grid points (the
      paper's lab protocol); also every-second: train on every second grid point, test on the other 704
      (a steadier figure). MAE = mean Euclidean error, m (the paper's eq. 4-5).
-  5. If magfuse.learn.mlp exists, its Levenberg-Marquardt MLP (10 hidden neurons, one fit per seed, its
+  5. If magfuse.learn.lm exists, its Levenberg-Marquardt MLP (10 hidden neurons, one fit per seed, its
      own 70/30 validation split) is trained on the same scaled features, protocol grid-test.
 Rows are input combinations; ratio = MAE / MAE of RSSI only (below 1: the magnetometer helps).
 
@@ -149,9 +149,9 @@ MLP_HIDDEN = 10
 
 
 def mlp_model():
-    """fit_predict(x_train, y_train, x_test, seed) with magfuse.learn.mlp's LM-trained MLP, or None."""
+    """fit_predict(x_train, y_train, x_test, seed) with magfuse.learn.lm's LM-trained MLP, or None."""
     try:
-        from magfuse.learn.mlp import LMMLP  # written by another part of the project
+        from magfuse.learn.lm import LMMLP  # written by another part of the project
     except ImportError:
         return None
 
@@ -232,7 +232,7 @@ def main() -> None:
                 print(f"{label:<48} {np.mean(v):7.3f} {np.mean(v) / base:6.2f}   [{per}]")
     if not make_mlp:
         print()
-        print("(magfuse.learn.mlp is not there: MLP rows skipped)")
+        print("(magfuse.learn.lm is not there: MLP rows skipped)")
 
 
 if __name__ == "__main__":

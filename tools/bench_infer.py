@@ -176,9 +176,9 @@ def main() -> None:
 
     from magfuse.export import FloatMLP, int8_artifact
     from magfuse.features import MinMax
-    from magfuse.learn import mlp
     from magfuse.learn.cells import CellMLP
     from magfuse.learn.dataset import Dataset
+    from magfuse.learn.sweep import sweep
     from magfuse.sim import World, load_scenario
 
     d = Dataset.from_sim(World(load_scenario("lab"), seed=0).paper_survey())
@@ -189,7 +189,7 @@ def main() -> None:
     z = scaler.transform(x[grid])
     print("int8 inference bench: lab (world seed 0), RSSI + Bx, By, Bz, trained on the grid (seed 0)")
     hidden = [int(h) for h in args.hidden.split(",")]
-    m = mlp.sweep(z, d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0).best
+    m = sweep(z, d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0).best
     fm = FloatMLP.from_model(m, scaler, fset, d.anchor_ids)
     size = sum(a.size for a in (m.W1, m.b1, m.W2, m.b2)) * 4
     bench(

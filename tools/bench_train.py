@@ -6,7 +6,7 @@ Protocol (printed again in the header):
             training, the 20 random test points for testing only
   features  "rssi+bxbybz": mean RSSI of the 5 anchors (not heard -> -100 dBm) and calibrated Bx, By, Bz (uT),
             min-max scaled to [-1, 1] with constants fitted on the grid rows only
-  sweep     magfuse.learn.mlp.sweep(seed=0, n_jobs=--jobs) for each solver, side by side in this process:
+  sweep     magfuse.learn.sweep.sweep(seed=0, n_jobs=--jobs) for each solver, side by side in this process:
             every hidden size x restart, one shared seeded 70/30 train/validation split of the grid, restart
             seeds SeedSequence([0, h, r]); the best model is the lowest validation MSE. The test points are
             only predicted afterwards, by that one model; they never take part in the choice.
@@ -30,7 +30,9 @@ import time
 import numpy as np
 
 from magfuse.features import MinMax, features_from_arrays
-from magfuse.learn.mlp import LMMLP, SklearnMLP, sweep
+from magfuse.learn.lm import LMMLP
+from magfuse.learn.sklearn_mlp import SklearnMLP
+from magfuse.learn.sweep import sweep
 from magfuse.sim import World, load_scenario
 
 SOLVERS = {

@@ -23,7 +23,8 @@ from magfuse.learn.bundle import bundle, save_bundle
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.ensemble import validation_residuals
 from magfuse.learn.metrics import errors_m, metrics
-from magfuse.learn.registry import TRAINABLE, Context, Sweep, fit
+from magfuse.learn.mlp_methods import TRAINABLE
+from magfuse.learn.registry import Context, Sweep, fit
 from magfuse.learn.splits import SplitPlan, make_splits
 
 

@@ -1,7 +1,7 @@
 """What a trained model costs on the board: the heap its int8 artifact holds, against the board's budget.
 
 mlp-cells sizes itself to the budget, and mlp-auto considers only candidates that fit it
-(magfuse.learn.registry); export refuses an artifact that would not fit (magfuse.export).
+(magfuse.learn.mlp_methods); export refuses an artifact that would not fit (magfuse.export).
 """
 
 from __future__ import annotations

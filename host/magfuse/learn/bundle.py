@@ -19,7 +19,8 @@ from magfuse.errors import UserError
 from magfuse.features import FLOOR_DBM, MinMax
 from magfuse.learn.cells import CellMLP
 from magfuse.learn.dataset import Dataset
-from magfuse.learn.mlp import LMMLP, SklearnMLP
+from magfuse.learn.lm import LMMLP
+from magfuse.learn.sklearn_mlp import SklearnMLP
 
 BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 1

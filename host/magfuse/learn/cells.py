@@ -38,18 +38,19 @@ them (the real datasets are; tools/bench_accuracy.py prints the current numbers)
 larger members (no better, 2-10 times the bytes), soft targets spread over neighbouring cells, about 100
 cells whatever the survey (worse on the real datasets). Where test places lie in unsurveyed patches (the
 real datasets' held-out 3 m tiles) the softmax cannot reach them and the paper's regression does better:
-mlp-auto (magfuse.learn.registry) chooses between the two.
+mlp-auto (magfuse.learn.mlp_methods) chooses between the two.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from typing import cast
 
 import numpy as np
 
 from magfuse.errors import UserError
-from magfuse.learn.network import hidden_layer, network_dict, network_from_dict, require_trained
+from magfuse.learn.network import hidden_layer, network_dict, network_from_dict, trained_weights
 
 __all__ = [
     "CellMLP",
@@ -74,7 +75,7 @@ FORMAT_VERSION = 1
 def point_spacing(Y: np.ndarray, groups=None) -> float:
     """Median distance from each location to its nearest other one (metres). A location is a group's mean
     position (scans of one place, or one tile of a continuous track), or without groups each distinct Y."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # pyright: ignore[reportAttributeAccessIssue]
 
     Y = np.asarray(Y, dtype=float)
     if groups is not None:
@@ -173,7 +174,11 @@ class CellMLP:
             raise UserError(f"the int8 output layer takes 1 or 2 planes, not {out_planes!r}")
         # int8 planes of the output layer in the board's artifact (export reads it; the budget counts it)
         self.out_planes = int(out_planes)
-        self.W1 = self.b1 = self.W2 = self.b2 = self.centroids = None
+        self.W1: np.ndarray | None = None
+        self.b1: np.ndarray | None = None
+        self.W2: np.ndarray | None = None
+        self.b2: np.ndarray | None = None
+        self.centroids: np.ndarray | None = None  # (C, 2) metres, the mean training position of each cell
         self.cell_m: float | None = None
         self.history: dict = {}
         self.out_of_fold_: np.ndarray | None = None
@@ -207,8 +212,9 @@ class CellMLP:
             raise UserError(f"mlp-cells needs at least {k} training locations for its {k} members")
         hidden, factor, fit_note = self._fitting_size(X.shape[1], Y, groups)
         self.cell_m = factor * point_spacing(Y, groups)
-        label, self.centroids = cells_of(Y, self.cell_m)
-        n_cells = len(self.centroids)
+        label, centroids = cells_of(Y, self.cell_m)
+        self.centroids = centroids
+        n_cells = len(centroids)
         if n_cells < 2:
             raise UserError(
                 f"the training locations fit in one {self.cell_m:.2f} m cell; nothing to tell apart"
@@ -218,9 +224,12 @@ class CellMLP:
             warnings.simplefilter("ignore", UserWarning)
             splits = list(folds.split(X, label, groups))
         seeds = np.random.SeedSequence([self.seed, 77]).generate_state(k)
-        out = Parallel(n_jobs=self.n_jobs)(
-            delayed(_fit_member)(X[tr], label[tr], n_cells, hidden, self.alpha, self.max_iter, int(s))
-            for (tr, _), s in zip(splits, seeds, strict=True)
+        out = cast(  # joblib's default return_as="list": one (W1, b1, W2, b2, iterations) per member
+            list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]],
+            Parallel(n_jobs=self.n_jobs)(
+                delayed(_fit_member)(X[tr], label[tr], n_cells, hidden, self.alpha, self.max_iter, int(s))
+                for (tr, _), s in zip(splits, seeds, strict=True)
+            ),
         )
         self.W1 = np.vstack([o[0] for o in out])
         self.b1 = np.concatenate([o[1] for o in out])
@@ -228,7 +237,7 @@ class CellMLP:
         self.b2 = np.mean([o[3] for o in out], axis=0)
         oof = np.zeros_like(Y)
         for (_, te), (W1, b1, W2, b2, _) in zip(splits, out, strict=True):
-            oof[te] = self._position(X[te], W1, b1, W2, b2)
+            oof[te] = softmax_position(np.tanh(X[te] @ W1.T + b1) @ W2.T + b2, centroids)
         self.out_of_fold_ = oof
         self.folds_ = [te for _, te in splits]
         self.history = {
@@ -280,33 +289,39 @@ class CellMLP:
             "of board heap at any cell size tried"
         )
 
-    def _position(self, X, W1, b1, W2, b2) -> np.ndarray:
-        return softmax_position(np.tanh(X @ W1.T + b1) @ W2.T + b2, self.centroids)
+    def _centroids(self, then: str) -> np.ndarray:
+        if self.centroids is None:
+            raise UserError(f"the {self.name} model is not trained; {then}")
+        return self.centroids
 
     def predict(self, X) -> np.ndarray:
-        return softmax_position(hidden_layer(self, X) @ self.W2.T + self.b2, self.centroids)
+        h = hidden_layer(self, X)
+        _, _, W2, b2 = trained_weights(self, "fit it or load a bundle first")
+        return softmax_position(h @ W2.T + b2, self._centroids("fit it or load a bundle first"))
 
     def to_dict(self) -> dict:
-        require_trained(self, "nothing to save")
+        W1, _, _, _ = trained_weights(self, "nothing to save")
         return network_dict(
             self,
             FORMAT,
             FORMAT_VERSION,
-            hidden_total=int(self.W1.shape[0]),
+            hidden_total=int(W1.shape[0]),
             output="softmax over cells, position = probabilities @ centroids",
             cell_m=self.cell_m,
-            centroids=self.centroids.tolist(),
+            centroids=self._centroids("nothing to save").tolist(),
             training=self.history,
         )
 
     @classmethod
     def from_dict(cls, d: dict) -> CellMLP:
         m = network_from_dict(cls, d, FORMAT, FORMAT_VERSION, "cell MLP", ("centroids", "cell_m"))
-        m.cell_m = float(m.cell_m)
-        H = len(m.b1)
-        F = m.W1.shape[-1] if m.W1.ndim == 2 else -1
-        C = len(m.b2)
-        shapes = [(m.W1, (H, F)), (m.W2, (C, H)), (m.centroids, (C, 2))]
+        m.cell_m = float(np.asarray(m.cell_m))
+        W1, b1, W2, b2 = trained_weights(m, "its data is incomplete")
+        centroids = m._centroids("its data is incomplete")
+        H = len(b1)
+        F = W1.shape[-1] if W1.ndim == 2 else -1
+        C = len(b2)
+        shapes = [(W1, (H, F)), (W2, (C, H)), (centroids, (C, 2))]
         if C < 2 or any(a.shape != s for a, s in shapes):
             raise UserError(f"the cell MLP weights do not match a {F}-{H}-{C} network")
         return m

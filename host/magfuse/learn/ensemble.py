@@ -15,17 +15,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from magfuse.learn import mlp
+from magfuse.learn.lm import LMMLP
+from magfuse.learn.sweep import SweepResult
 
 
-def merge(models: list) -> mlp.LMMLP:
+def merge(models: list) -> LMMLP:
     """One network equal to the mean of `models` (same inputs, same training targets)."""
     first = models[0]
     for m in models[1:]:
         if not (np.array_equal(m.y_lo, first.y_lo) and np.array_equal(m.y_hi, first.y_hi)):
             raise ValueError("networks trained on different targets cannot be merged")
     k = len(models)
-    out = mlp.LMMLP(sum(m.hidden for m in models), seed=first.seed)
+    out = LMMLP(sum(m.hidden for m in models), seed=first.seed)
     out._set_weights(
         np.vstack([m.W1 for m in models]),
         np.concatenate([m.b1 for m in models]),
@@ -42,8 +43,10 @@ def merge(models: list) -> mlp.LMMLP:
     return out
 
 
-def best_k(result, k: int = 5) -> mlp.LMMLP:
+def best_k(result: SweepResult, k: int = 5) -> LMMLP:
     """Merge the k networks of a sweep (run with keep_models=True) that have the lowest validation MSE."""
+    if result.models is None:
+        raise ValueError("best_k needs the sweep's models: run it with keep_models=True")
     order = sorted(range(len(result.rows)), key=lambda i: result.rows[i]["val_mse"])
     return merge([result.models[i] for i in order[:k]])
 

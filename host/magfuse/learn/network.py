@@ -1,8 +1,8 @@
 """The tanh network every MLP of magfuse shares: x (F) -> tanh(W1 x + b1) (H) -> W2 h + b2.
 
 magfuse.learn.mlp (two linear outputs) and magfuse.learn.cells (a softmax over floor cells) differ only in
-their output head; the hidden layer, the untrained-model check and the JSON layout of the weights are here,
-once, so neither model module imports the other.
+their output head; the hidden layer, the untrained-model check (trained_weights) and the JSON layout of the
+weights are here, once, so neither model module imports the other.
 """
 
 from __future__ import annotations
@@ -11,25 +11,26 @@ import numpy as np
 
 from magfuse.errors import UserError
 
-__all__ = ["hidden_layer", "network_dict", "network_from_dict", "require_trained"]
+__all__ = ["hidden_layer", "network_dict", "network_from_dict", "trained_weights"]
 
 
-def require_trained(model, then: str) -> None:
-    """One sentence for a one-hidden-layer model (magfuse.learn.mlp's or magfuse.learn.cells') not trained yet."""
-    if model.W1 is None:
+def trained_weights(model, then: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(W1, b1, W2, b2) of a trained one-hidden-layer model (magfuse.learn.mlp's or magfuse.learn.cells');
+    one sentence, ending in `then`, for a model not trained yet."""
+    W1, b1, W2, b2 = model.W1, model.b1, model.W2, model.b2
+    if W1 is None or b1 is None or W2 is None or b2 is None:
         raise UserError(f"the {model.name} model is not trained; {then}")
+    return W1, b1, W2, b2
 
 
 def hidden_layer(model, X) -> np.ndarray:
     """tanh(W1 x + b1) of a trained one-hidden-layer model for inputs X (N, F) scaled as in training; one
     sentence for an untrained model or the wrong width."""
-    require_trained(model, "fit it or load a bundle first")
+    W1, b1, _, _ = trained_weights(model, "fit it or load a bundle first")
     X = np.asarray(X, dtype=float)
-    if X.ndim != 2 or X.shape[1] != model.W1.shape[1]:
-        raise UserError(
-            f"the model takes {model.W1.shape[1]} inputs per row, got an array of shape {X.shape}"
-        )
-    return np.tanh(X @ model.W1.T + model.b1)
+    if X.ndim != 2 or X.shape[1] != W1.shape[1]:
+        raise UserError(f"the model takes {W1.shape[1]} inputs per row, got an array of shape {X.shape}")
+    return np.tanh(X @ W1.T + b1)
 
 
 def network_dict(model, fmt: str, version: int, **own) -> dict:
