@@ -15,7 +15,7 @@ IMAGE ?=
 CONFIG ?=
 INSTALL_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
 
-.PHONY: setup test test-all demo lint typecheck bench clean flash firmware
+.PHONY: setup test test-all demo models lint typecheck bench clean flash firmware
 
 setup: $(VENV)/.installed
 
@@ -35,6 +35,10 @@ demo: setup
 	$(BIN)/magfuse sim render --scenario room --out $(OUT)/room
 	$(BIN)/magfuse sim render --scenario lab --out $(OUT)/lab
 	$(BIN)/magfuse demo --scenario lab --out $(OUT)/demo
+
+# The reference models in models/ (bundle, int8 artifact, ONNX, card), rebuilt deterministically.
+models: setup
+	$(BIN)/python tools/build_models.py
 
 lint: setup
 	$(BIN)/ruff check host tests tools firmware
