@@ -34,7 +34,7 @@ because five merged members located better than one network of the same total si
 
 Defaults (hidden 20, 5 members, alpha 0.1, cells of 4 x the spacing) were chosen by looking at the test
 error on the simulated room and the lab with 200 test points, so those two are no independent check of
-them (the real datasets are; tools/bench_accuracy.py prints the current numbers). Tried and dropped: more,
+them (the real datasets are; docs/accuracy.md has the current figures). Tried and dropped: more,
 larger members (no better, 2-10 times the bytes), soft targets spread over neighbouring cells, about 100
 cells whatever the survey (worse on the real datasets). Where test places lie in unsurveyed patches (the
 real datasets' held-out 3 m tiles) the softmax cannot reach them and the paper's regression does better:
