@@ -15,8 +15,9 @@ from magfuse.learn.baseline import CONTEXT_KEYS, Baseline, MissingContextError
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.elm import ELM, OSELM
 from magfuse.learn.kernels import KernelELM
+from magfuse.learn.methods import METHODS, make, names
 from magfuse.learn.radiomap import GPRadioMapKNN, PathLossKNN, fit_log_distance
-from magfuse.learn.registry import METHODS, Context, PositionModel, make, names
+from magfuse.learn.registry import Context, PositionModel
 from magfuse.learn.wqs import WQS
 
 ANCHORS = np.array([[0.5, 0.5], [9.5, 0.5], [9.5, 5.5], [0.5, 5.5], [5.0, 3.0]])
@@ -234,7 +235,7 @@ def test_wqs_combines_the_three_best_points_as_paper_002_prints_it():
 
 def test_registry_and_input_errors(layout):
     Xtr, Ytr, _, _ = layout
-    with pytest.raises(UserError, match="unknown method 'nope'; known: mlp-lm, .*, centroid, knn"):
+    with pytest.raises(UserError, match="unknown method 'nope'; known: mlp-lm, .*, mlp-auto, .*knn"):
         make("nope", CTX)
     model = make("knn", CTX)
     with pytest.raises(RuntimeError, match="fit"):

@@ -98,8 +98,9 @@ def test_a_tampered_dict_is_refused():
 
 @pytest.mark.slow
 def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
+    from magfuse.learn.methods import fit
     from magfuse.learn.mlp_methods import auto_check_split
-    from magfuse.learn.registry import Context, Sweep, fit
+    from magfuse.learn.registry import Context, Sweep
 
     X, Y, loc = _field()
     check, size = auto_check_split(Y, loc, seed=0)
@@ -147,7 +148,8 @@ def test_the_merged_network_shrinks_to_fit_the_boards_heap():
 
 def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
     from magfuse.fw import boardprofile
-    from magfuse.learn.registry import Context, Sweep, fit
+    from magfuse.learn.methods import fit
+    from magfuse.learn.registry import Context, Sweep
 
     X, Y, loc = _field()
     tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=3500)  # an LM network fits, cells do not

@@ -234,7 +234,7 @@ def main() -> None:
         print(text, flush=True)
         lines.extend(text.split("\n"))
 
-    from magfuse.learn.registry import names
+    from magfuse.learn.methods import names
 
     baselines = list(names("baseline")) if args.baselines == "all" else args.baselines.split(",")
     sweep = Sweep(tuple(range(1, 101)), 10) if args.full else Sweep(QUICK_HIDDEN, 3)

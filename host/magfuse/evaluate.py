@@ -29,7 +29,7 @@ from magfuse.learn.budget import DEFAULT_BOARD
 from magfuse.learn.bundle import load_bundle
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m, metrics
-from magfuse.learn.registry import Context, Sweep, fit
+from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan, make_splits
 from magfuse.train import add_survey_arguments
 
@@ -58,6 +58,8 @@ def run(
 ) -> Result:
     """Fit the method on the training rows of each split of the plan and score it on that split's test rows
     (the scaling fitted on the training rows only); every fold's predictions pooled into one Result."""
+    from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
+
     sweep = sweep or Sweep()
     x = d.features(fset)
     t0 = time.perf_counter()
@@ -65,7 +67,7 @@ def run(
     for s in plan.splits:
         scaler = MinMax.fit(x[s.train])  # training rows only
         ctx = Context(d, fset, seed, sweep, board, groups=d.location[s.train])
-        model, info = fit(method, ctx, scaler.transform(x[s.train]), d.xy[s.train])
+        model, info = methods.fit(method, ctx, scaler.transform(x[s.train]), d.xy[s.train])
         pred = model.predict(scaler.transform(x[s.test]))
         preds.append(pred)
         rows.append(s.test)

@@ -24,7 +24,7 @@ from magfuse.learn.dataset import Dataset
 from magfuse.learn.ensemble import validation_residuals
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.mlp_methods import TRAINABLE
-from magfuse.learn.registry import Context, Sweep, fit
+from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan, make_splits
 
 
@@ -49,13 +49,15 @@ def train(
     board: str = DEFAULT_BOARD,
 ) -> Trained:
     """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle."""
+    from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
+
     sweep = sweep or Sweep()
     x = d.features(fset)
     rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(x))
     scaler = MinMax.fit(x[rows])
     z = scaler.transform(x[rows])
     ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
-    model, info = fit(method, ctx, z, d.xy[rows])
+    model, info = methods.fit(method, ctx, z, d.xy[rows])
     report = {
         "survey": d.name,
         "protocol": plan.name,  # the split (the key keeps the bundle format's name)

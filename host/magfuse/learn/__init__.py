@@ -1,6 +1,6 @@
 """Learning: position models behind one interface, their one registry, the evaluation splits and the bundle.
 
-    from magfuse.learn.registry import Context, make, fit, names  # every method by name (MLPs and baselines)
+    from magfuse.learn.methods import make, fit, names     # every method by name (MLPs and baselines)
     from magfuse.learn.lm import LMMLP                       # the paper's MLP (Levenberg-Marquardt)
     from magfuse.learn.sweep import sweep                    # its hidden sizes x restarts, chosen by validation
     from magfuse.learn.cells import CellMLP                  # magfuse's MLP with a softmax over floor cells
@@ -14,7 +14,8 @@ The interface (magfuse.learn.registry.PositionModel): `fit(X, Y) -> self`, `pred
 metres.
 
 The modules, one job each:
-  registry                the interface, Context, register/make/fit: the one catalogue of methods
+  registry                the interface, Context, register/make/fit: the one registry of methods
+  methods                 the complete catalogue: imports every module that registers methods
   mlp_methods             the MLP methods (mlp-lm, -lm-ens, -lbfgs, -adam, -cells, -auto) as registry entries
   network                 the tanh hidden layer and weight layout every MLP shares
   mlp, lm, sklearn_mlp    the paper's two-output MLP: network and format; its LM trainer; its sklearn trainers
@@ -24,9 +25,7 @@ The modules, one job each:
   neighbours, trees, kernels, elm, radiomap, wqs   the baselines, one module per family (docs/baselines.md)
   dataset, splits, metrics, budget, bundle         the survey, the splits, the errors, the board's heap, model.json
 
-Importing this package imports every module that registers methods (below), so the registry is complete
-whichever module of magfuse.learn is imported first; they import the registry, the registry none of them
-(no import cycle). The order of these imports is the registry's order: the MLPs, then the baselines.
+Importing this package imports nothing (so `magfuse --help` and the survey verbs do not load scikit-learn);
+importing magfuse.learn.methods imports every module that registers methods, so its make/fit/names see them
+all. Those modules import the registry, the registry none of them (no import cycle).
 """
-
-from magfuse.learn import mlp_methods, neighbours, trees, kernels, elm, radiomap, wqs  # noqa: F401, I001

@@ -11,9 +11,9 @@ The interface (PositionModel): `fit(X, Y) -> self`, `predict(X) -> (N, 2)` metre
 of each training row) is the Context its factory gets; every method is made the same way, `make(name, ctx)`.
 
 How a method gets here: the module that defines it calls `register(name, factory, kind)` when it is
-imported (the baselines through magfuse.learn.baseline.register_baseline). magfuse/learn/__init__.py
-imports every such module, so the registry is complete whichever module of magfuse.learn is imported
-first. This module imports none of them (they import it), so there is no import cycle.
+imported (the baselines through magfuse.learn.baseline.register_baseline). magfuse.learn.methods imports
+every such module and hands out these lookups, so the catalogue is complete for whoever looks a method up
+there. This module imports none of them (they import it), so there is no import cycle.
 
 Methods (METHODS; docs/baselines.md describes each):
   kind "mlp"       mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells, mlp-auto (magfuse.learn.mlp_methods)
@@ -147,15 +147,17 @@ def register(name: str, factory: Callable[[Context], PositionModel], kind: str) 
 
 
 def names(kind: str | None = None) -> tuple[str, ...]:
-    """The registered methods (of that kind), in the order they registered."""
-    return tuple(n for n, m in METHODS.items() if kind is None or m.kind == kind)
+    """The registered methods (of that kind): kind by kind in the order of KINDS, each kind in the order its
+    methods registered (magfuse.learn.methods imports them in a fixed order)."""
+    kinds = KINDS if kind is None else (kind,)
+    return tuple(n for k in kinds for n, m in METHODS.items() if m.kind == k)
 
 
 def make(name: str, ctx: Context) -> PositionModel:
     """A fresh, unfitted model of the named method; one sentence for an unknown name."""
     method = METHODS.get(name)
     if method is None:
-        raise UserError(f"unknown method {name!r}; known: {', '.join(METHODS)}")
+        raise UserError(f"unknown method {name!r}; known: {', '.join(names())}")
     return method.factory(ctx)
 
 
