@@ -49,7 +49,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from magfuse.atomic import atomic_write
-from magfuse.evaluate import run
+from magfuse.evaluate import Result, run
 from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.registry import Sweep
@@ -142,7 +142,7 @@ def bench(
     # magfuse's MLP on RSSI alone, every RSSI + magnetic combination, and the best one
     ours_sets = [f for f in sets if f == "rssi" or f.startswith("rssi+") or f == best]
     cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in ours_sets}
-    base = {OURS: cells[best]}
+    base: dict[str, Result | Exception] = {OURS: cells[best]}
     for m in MLPS[1:]:
         base[m] = run(d, best, m, p, seed=0, sweep=sweep)
     for b in baselines:
@@ -183,8 +183,8 @@ def bench(
             f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{note}"
         )
     ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
-    ours = base[OURS].metrics["mae"]
-    folds = base[OURS].info.get("folds", [base[OURS].info])
+    ours = cells[best].metrics["mae"]  # base[OURS]
+    folds = cells[best].info.get("folds", [cells[best].info])
     fit = max(i["resident_bytes"] for i in folds), folds[0]["budget_bytes"]
     dropped = sorted({m for i in folds for m in i.get("too_large_bytes", {})})
     out(
@@ -197,7 +197,7 @@ def bench(
     )
     summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"], "fit": fit}
     if ok:
-        top = min(ok, key=ok.get)
+        top = min(ok, key=lambda b: ok[b])
         summary["best_baseline"] = (top, ok[top])
         out(f"ratio magfuse MLP ({OURS}) / best baseline ({top}): {ours / ok[top]:.3f}")
     for label, res, key in (

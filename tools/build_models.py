@@ -133,11 +133,11 @@ def accuracy(folder: Path, ref: Reference) -> dict[str, dict]:
     opts = ort.SessionOptions()
     opts.log_severity_level = 3  # the cells graph keeps the position head's unused de-scaling: no warning
     sess = ort.InferenceSession(str(folder / "model.onnx"), opts, providers=["CPUExecutionProvider"])
-    onnx_pred = sess.run(None, {"features": x.astype(np.float32)})[0]
+    onnx_pred = np.asarray(sess.run(None, {"features": x.astype(np.float32)})[0], dtype=float)
     return {
         "float (model.json)": metrics(errors_m(model.predict(scaler.transform(x)), truth)),
         "int8 (model.mfq)": metrics(errors_m(int8_predict(art, x), truth)),
-        "ONNX (model.onnx, float32)": metrics(errors_m(onnx_pred.astype(float), truth)),
+        "ONNX (model.onnx, float32)": metrics(errors_m(onnx_pred, truth)),
     }
 
 
