@@ -164,7 +164,7 @@ class Mobile:
         tmp = CALIB_PATH + ".new"
         try:
             with open(tmp, "w") as f:
-                f.write(json.dumps(doc))
+                self.board.flash_write(f, json.dumps(doc))
             try:
                 os.rename(tmp, CALIB_PATH)
             except OSError:  # a filesystem that will not rename over an existing file

@@ -150,7 +150,7 @@ class Positioner:
                 seq, wire.BAD_ARGUMENT, "MODEL_CHUNK out of order or outside the announced model"
             )
         try:
-            up[3].write(data)
+            self.node.board.flash_write(up[3], data)
         except OSError as e:
             self._abort_upload()
             return self.node.error(seq, wire.SENSOR_FAILURE, "cannot write " + UPLOAD_PATH + ": " + str(e))

@@ -317,11 +317,16 @@ def _stream_upload(link: BoardLink, data: bytes, chunk: int) -> list:
         return {"cmd": c, "data": wirepos.pack_command(c, args)}
 
     link.command(cmd(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data)}), wire.ACK, 5.0)
-    for off in range(0, len(data), chunk):
-        link.send(
-            wire.COMMAND, cmd(wirepos.CMD_MODEL_CHUNK, {"offset": off, "data": data[off : off + chunk]})
-        )
-    link.send(wire.COMMAND, cmd(wirepos.CMD_MODEL_COMMIT, {}))
+    msgs = [
+        cmd(wirepos.CMD_MODEL_CHUNK, {"offset": o, "data": data[o : o + chunk]})
+        for o in range(0, len(data), chunk)
+    ]
+    msgs.append(cmd(wirepos.CMD_MODEL_COMMIT, {}))
+    # One write of the whole stream: the line is never idle between chunks, however slowly this host runs
+    # (chunks sent one by one from a busy host would reach the board spaced out, and it would keep up).
+    frames = [wire.encode(wire.COMMAND, (link.seq + i) & 0xFFFF, m) for i, m in enumerate(msgs)]
+    link.seq = (link.seq + len(msgs)) & 0xFFFF
+    link.port.write(b"".join(frames))
     # HELLO is answered once the node has worked through everything sent before it (the stream's tail
     # may still be on the line): a sync point that does not depend on which frames survived.
     hello = link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})

@@ -46,6 +46,10 @@ class Board:
     def sleep_ms(self, ms):
         time.sleep_ms(ms)
 
+    def flash_write(self, f, buf):
+        """f.write(buf): the filesystem on the SPI flash (the simulated board charges its time here)."""
+        return f.write(buf)
+
     def send_beacon(self, msg):
         self.now.send(BROADCAST, msg, False)
 

@@ -19,6 +19,10 @@ The board is held to its profile (boardprofile, docs/board-profiles.md), no kind
   counted in board time from when the board last looked at the line or last wrote (the host answers what
   it read); what finds the buffer full is lost, as on the board. A write blocks for the bytes beyond the
   UART's 128-byte transmit FIFO.
+* **Flash.** flash_write() charges what a file write costs the board's SPI flash: a page program for every
+  256 bytes (or part) written, and a sector erase each time the file's data crosses into a new 4096-byte
+  filesystem block (LittleFS erases a block before it programs it), at the profile's typical times. The
+  CPU runs no Python code meanwhile, but the line goes on delivering: a 45 ms erase lets ~520 bytes arrive.
 """
 
 import os
@@ -55,6 +59,11 @@ class Board:
         self._start = _env_int("MAGFUSE_SIM_TICKS_START", self._period - 300000) % self._period
         self._slow = _env_int("MAGFUSE_SIM_SLOWDOWN", self.profile["cpu_slowdown"])
         self._drain = os.getenv("MAGFUSE_SIM_NO_DRAIN") != "1"
+        p = self.profile
+        self._fs_block = p["fs_block_bytes"]
+        self._page = p["flash_page_bytes"]
+        self._erase_ms = p["flash_sector_erase_ms"]
+        self._program_ms = p["flash_page_program_ms"]
         # Board time since boot in ms, unwrapped, as a float (always one heap object, so a long run's heap
         # does not grow when a count of microseconds outgrows the 32-bit port's small ints).
         self._t = 0.0
@@ -110,6 +119,23 @@ class Board:
         self._enter()
         self._t += ms
         self._leave()
+
+    # ------------------------------------------------------------------------------------ the flash
+
+    def flash_write(self, f, buf):
+        """f.write(buf) on the board's flash: the board's clock moves on by a page program per 256 bytes
+        (or part) written and a sector erase per filesystem block the file's data enters (by f.tell()
+        before and after, so a file's first write erases its first block)."""
+        self._enter()
+        start = f.tell()
+        n = f.write(buf)
+        end = f.tell()
+        blk = self._fs_block
+        erases = (end + blk - 1) // blk - (start + blk - 1) // blk
+        pages = (end - start + self._page - 1) // self._page
+        self._t += erases * self._erase_ms + pages * self._program_ms
+        self._leave()
+        return n
 
     # ------------------------------------------------------------------------------------ the world
 
@@ -177,8 +203,11 @@ class SimUart:
     def _pull(self, horizon):
         """Take from the host's side the bytes that arrive by board time `horizon`; the rest stay there,
         still on the line. Bytes the host wrote while the line was idle start arriving when the board last
-        looked at it (or wrote to it: the host answers what it read)."""
+        looked at it (or wrote to it: the host answers what it read). A byte whose time has already come
+        goes straight to the receive buffer (or is lost), so `_wire` holds only bytes still to arrive: a
+        long stretch of board time (a flash erase) does not pile the line's bytes up on the heap."""
         one = self._one
+        now = self._b._t
         while True:
             if self._wire or self._backlog:
                 t = self._next + len(self._wire) * self._byte_ms  # the line is busy: the next byte follows
@@ -193,11 +222,22 @@ class SimUart:
             if not self._in.readinto(one):
                 self._backlog = False
                 break
+            self._backlog = True
+            if not self._wire and t <= now:
+                self._put(one[0])
+                self._next = t + self._byte_ms
+                continue
             if not self._wire:
                 self._next = t
             self._wire.extend(one)
-            self._backlog = True
-        self._seen = self._b._t
+        self._seen = now
+
+    def _put(self, byte):
+        if self._rx_n < self._cap:
+            self._rx[self._rx_n] = byte
+            self._rx_n += 1
+        else:
+            self.dropped += 1  # the receive buffer is full: this byte is lost, as on the board
 
     def _arrive(self):
         """Move the bytes whose arrival time has come from the line into the receive buffer."""
@@ -205,11 +245,7 @@ class SimUart:
         wire = self._wire
         k = 0
         while k < len(wire) and self._next <= now:
-            if self._rx_n < self._cap:
-                self._rx[self._rx_n] = wire[k]
-                self._rx_n += 1
-            else:
-                self.dropped += 1  # the receive buffer is full: this byte is lost, as on the board
+            self._put(wire[k])
             k += 1
             self._next += self._byte_ms
         if k:

@@ -55,6 +55,15 @@ PROFILES = {
         # the 240 MHz LX6 against a ~4 GHz x86 core, docs/board-profiles.md). The simulated board's clock
         # charges the firmware's own work at this factor, so an inference takes board time.
         "cpu_slowdown": 20,
+        # The filesystem's flash (docs/board-profiles.md): LittleFS v2 on the vfs partition, whose block
+        # device (ports/esp32/esp32_partition.c) works in 4096-byte blocks, each erased before it is
+        # programmed. Typical times of the module's 32 Mbit SPI NOR flash (a W25Q32JV taken for it): a 4 KB
+        # sector erase, a 256-byte page program. The CPU runs no Python code meanwhile (the cache is off
+        # while the flash is busy); the UART's interrupt handler still fills its receive buffer.
+        "fs_block_bytes": 4096,
+        "flash_page_bytes": 256,
+        "flash_sector_erase_ms": 45,
+        "flash_page_program_ms": 0.7,
         # What the ESP32 hardware layer holds on the Python heap (hal/esp32.py): the ESP-NOW receive ring
         # (modespnow.c allocates it with m_new: espnow_rxbuf_bytes), the 1470-byte recvinto buffer, and
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.

@@ -71,6 +71,9 @@ class Board:
     def drain_beacons(self):
         return 0
 
+    def flash_write(self, f, buf):
+        return f.write(buf)
+
 
 CFG = {"id": 100, "anchors": [1], "mag_gain": 1, "samples": 10, "anchor_timeout_ms": 1500}
 
