@@ -33,7 +33,6 @@ import time
 from binascii import unhexlify
 
 import boardprofile
-
 from hal.hmc5883l_model import FakeI2C, HMC5883LModel
 
 _TX_FIFO = 128  # bytes the ESP32 UART takes without blocking (its hardware FIFO)
