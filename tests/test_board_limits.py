@@ -366,10 +366,9 @@ def test_flow_control_is_what_makes_the_upload_work(demo_artifact):
     assert got["after"] == 3  # the refused upload left the running model in place
 
 
-def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():
-    """A board reads nothing from its UART while it samples: a frame longer than the 256-byte receive buffer
-    sent meanwhile loses its end, so the node never answers it and reports one corrupt frame once the next
-    frame's delimiter arrives."""
+def _long_command_during_a_sample() -> tuple[int, list]:
+    """Send a 262-byte SET_CONFIG right after the node acknowledges a SAMPLE; its seq, and the ACKs and
+    ERRORs the node sent until it answered the HELLO request that follows."""
     with SimBoard("room", seed=1) as board:
         with BoardLink(board.port) as link:
             link.hello()
@@ -385,9 +384,24 @@ def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buf
             bad = link.send(wire.COMMAND, {"cmd": wire.CMD_SET_CONFIG, "json": text})
             assert any(m[0] == wire.FINGERPRINT for m in link.messages(5.0)), "no FINGERPRINT"
             link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
-            replies = [(t, m) for t, _s, m in link.messages(2.0) if t in (wire.ACK, wire.ERROR)]
-    assert not any(t == wire.ACK and m["ref_seq"] == bad for t, m in replies)
-    assert [m["code"] for t, m in replies if t == wire.ERROR] == [wire.BAD_FRAME], (replies, link.logs)
+            return bad, [(t, m) for t, _s, m in link.messages(2.0) if t in (wire.ACK, wire.ERROR)]
+
+
+def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():
+    """A board reads nothing from its UART while it samples: a frame longer than the 256-byte receive buffer
+    sent meanwhile loses its end, so the node never answers it and reports one corrupt frame once the next
+    frame's delimiter arrives.
+
+    The simulated board's sampling takes 1-3 s of board time but only milliseconds of this host's time, so
+    on a busy host the frame can reach the node after it has sampled: then it was not sent while the node
+    sampled (the node answers it whole, as the next test shows) and the attempt is made again, three at most."""
+    for _ in range(3):
+        bad, replies = _long_command_during_a_sample()
+        if not any(t == wire.ACK and m["ref_seq"] == bad for t, m in replies):
+            break
+    else:
+        pytest.fail("in three attempts the long frame never reached the node while it sampled")
+    assert [m["code"] for t, m in replies if t == wire.ERROR] == [wire.BAD_FRAME], replies
 
 
 def test_the_same_command_sent_while_the_node_idles_is_answered():
