@@ -110,6 +110,20 @@ def test_only_board_code_is_chosen(firmware):
     ]
 
 
+def test_the_real_tree_leaves_out_only_the_simulators_hardware_layer():
+    """Every module the firmware runs goes on the board (positioning.py was once left behind, and the
+    mobile node would not have booted); only the simulated hardware layer and the host's package marker stay."""
+    tree = board.default_firmware_dir()
+    files, left = board.board_files(tree)
+    assert sorted(str(p.relative_to(tree)) for p in left) == [
+        "hal/hmc5883l_model.py",
+        "hal/sim.py",
+        "lib/__init__.py",
+    ]
+    remote = {f.remote for f in files}
+    assert {"main.py", "anchor.mpy", "mobile.mpy", "positioning.mpy", "lib/locate.mpy"} <= remote
+
+
 def test_a_module_named_like_a_board_builtin_is_refused(firmware):
     (firmware / "lib" / "machine.py").write_text("")
     with pytest.raises(UserError, match="machine.py has the name of the board's own machine module"):

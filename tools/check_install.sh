@@ -23,7 +23,11 @@ fail() {
 }
 
 echo "check_install: building the wheel"
-"$PYTHON" -m pip wheel --quiet --no-deps --wheel-dir "$TMP/dist" "$ROOT"
+# From a copy of the tree without build/, .venv/ and out/: pip builds in the source tree, and setuptools
+# would pack whatever an earlier build left in build/lib (modules since renamed or removed) into the wheel.
+mkdir "$TMP/src"
+tar -C "$ROOT" --exclude=./build --exclude=./.venv --exclude=./out --exclude=./.git -cf - . | tar -C "$TMP/src" -xf -
+"$PYTHON" -m pip wheel --quiet --no-deps --wheel-dir "$TMP/dist" "$TMP/src"
 WHEEL="$(ls "$TMP"/dist/magfuse-*.whl)"
 
 echo "check_install: installing $(basename "$WHEEL") into a fresh venv in $TMP"

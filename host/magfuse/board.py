@@ -56,7 +56,6 @@ _BOARD_MODULES = frozenset(
     "deflate btree cryptolib bluetooth neopixel onewire ds18x20 dht webrepl ntptime upysh mip requests "
     "inisetup flashbdev _boot".split()
 )
-_TOP_COMPILED = ("anchor.py", "mobile.py")  # compiled, at the board's root next to main.py
 _TOP_SOURCE = ("boot.py", "main.py")  # MicroPython runs only these two as source, boot.py first
 
 
@@ -240,10 +239,10 @@ def board_files(firmware: Path) -> tuple[list[BoardFile], list[Path]]:
         if (firmware / "hal" / n).is_file()
     ]
     files += [
-        BoardFile(firmware / n, n.replace(".py", ".mpy"), True)
-        for n in _TOP_COMPILED
-        if (firmware / n).is_file()
-    ]
+        BoardFile(p, f"{p.stem}.mpy", True)
+        for p in sorted(firmware.glob("*.py"))
+        if p.name not in (*_TOP_SOURCE, "__init__.py")
+    ]  # every other module at the root (anchor, mobile, positioning, ...), compiled, next to main.py
     files += [BoardFile(firmware / n, n, False) for n in _TOP_SOURCE if (firmware / n).is_file()]
     for f in files:
         if not f.remote.startswith("hal/") and Path(f.remote).stem in _BOARD_MODULES:
