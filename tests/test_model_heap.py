@@ -41,46 +41,18 @@ def _artifact(seed, d, h, cells, na, planes=2):
     w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
     ids = list(range(1, na + 1))
     if cells:
-        one = np.ones(2)
         w2, b2, cent = (
             rng.normal(0, 1.5, (cells, h)),
             rng.normal(0, 0.5, cells),
             rng.uniform(0, 9, (cells, 2)),
         )
-        m = FloatMLP(
-            "rssi+bxbybz",
-            ids,
-            -100.0,
-            x.min(0),
-            x.max(0),
-            w1,
-            b1,
-            w2,
-            b2,
-            -one,
-            one,
-            np.zeros(3),
-            cent,
-            planes,
-        )
+        fset, y_lo = "rssi+bxbybz", -np.ones(2)
     else:
         w2, b2 = rng.normal(0, 0.2, (2, h)), rng.normal(0, 0.1, 2)
-        m = FloatMLP(
-            "rssi",
-            ids,
-            -100.0,
-            x.min(0),
-            x.max(0),
-            w1,
-            b1,
-            w2,
-            b2,
-            np.zeros(2),
-            np.ones(2),
-            np.zeros(3),
-            None,
-            planes,
-        )
+        fset, y_lo, cent = "rssi", np.zeros(2), None
+    m = FloatMLP(
+        fset, ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, y_lo, np.ones(2), np.zeros(3), cent, planes
+    )
     return int8_artifact(m)
 
 

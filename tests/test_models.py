@@ -10,7 +10,7 @@ import re
 import sys
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, require_micropython32
 
 from magfuse.learn.bundle import load_bundle
 
@@ -75,8 +75,5 @@ def test_the_bundle_holds_no_time():
 
 @pytest.mark.slow
 def test_a_rebuild_gives_the_committed_files_byte_for_byte():
-    from magfuse.sim.boardsim import micropython32
-
-    if micropython32() is None:  # the card's measured heap needs it
-        pytest.skip("the 32-bit MicroPython unix port is absent: the cards' measured heap cannot be rebuilt")
+    require_micropython32()  # the cards' measured heap needs it (skips outside CI, fails in CI)
     assert build_models.main(["--check"]) == 0, "run make models"
