@@ -181,7 +181,7 @@ def test_a_board_of_another_protocol_version_is_refused(tmp_path, capsys):
     hello = wire.pack(
         wire.HELLO, {"fw_version": "future", "role": "mobile", "board_id": 7, "mac": b"\x02" * 6}
     )
-    frame = wire.frame_bytes(wire.HELLO, 0, hello, version=2)
+    frame = wire.frame_bytes(wire.HELLO, 0, hello, version=wire.VERSION + 1)
     # The fake board answers once the host has written (opening the port flushes what came before, as on
     # a real line), then stays silent.
     script = (
@@ -203,7 +203,7 @@ def test_a_board_of_another_protocol_version_is_refused(tmp_path, capsys):
         )
     assert rc == 2
     err = capsys.readouterr().err
-    assert "version" in err and "2" in err
+    assert "version" in err and str(wire.VERSION + 1) in err
     assert not (tmp_path / "s.sqlite").exists()
 
 

@@ -172,8 +172,8 @@ def test_worked_example_in_the_spec_is_the_ack_vector():
     spec = (ROOT / "docs" / "protocol.md").read_text(encoding="utf-8")
     ack = next(v for v in DOC["messages"] if v["name"] == "ack_ok")
     assert f"`{ack['frame']}`" in spec
-    assert re.search(r"crc32\(`01 04 07 00 03 00 00`\) = 0x10ECF495", spec)
-    assert binascii.crc32(bytes.fromhex("01040700030000")) == 0x10ECF495
+    assert re.search(r"crc32\(`02 04 07 00 03 00 00`\) = 0x2104EE08", spec)
+    assert binascii.crc32(bytes.fromhex("02040700030000")) == 0x2104EE08
 
 
 # ------------------------------------------------------------------------- the MicroPython unix port
@@ -372,16 +372,16 @@ def test_the_largest_message_fits_the_limits():
 
 def test_version_mismatch_is_reported_in_one_sentence():
     d = wire.Deframer()
-    frame = wire.frame_bytes(wire.HELLO, 0, b"\x02\x01" + bytes(6) + b"\x00", version=2)
+    frame = wire.frame_bytes(wire.HELLO, 0, b"\x02\x01" + bytes(6) + b"\x00", version=1)
     assert d.feed(b"\x00" + frame + wire.encode(wire.ACK, 1, {"ref_seq": 0, "code": 0})) == [
         (wire.ACK, 1, {"ref_seq": 0, "code": 0})
     ]
-    assert (d.version_mismatches, d.peer_version, d.frames_bad) == (1, 2, 1)
-    assert wire.mismatch_text(d.peer_version).startswith("protocol version mismatch: board speaks 2, host 1")
-    assert d.last_error == wire.mismatch_text(2)
+    assert (d.version_mismatches, d.peer_version, d.frames_bad) == (1, 1, 1)
+    assert wire.mismatch_text(d.peer_version).startswith("protocol version mismatch: board speaks 1, host 2")
+    assert d.last_error == wire.mismatch_text(1)
     with pytest.raises(wire.FrameError) as e:
         wire.decode(frame[:-1])
-    assert e.value.args[0] == wire.REJECT_VERSION and e.value.args[2] == 2
+    assert e.value.args[0] == wire.REJECT_VERSION and e.value.args[2] == 1
 
 
 GOOD_POINT = {"point_seq": 1, "t_ms": 2, "anchors": [sampling.anchor_record(1, [-70])], "mag": None}
@@ -455,7 +455,9 @@ BAD_MESSAGES = [
     ("calibration_beyond_float32", wire.COMMAND, {"cmd": 6, "m": [1e39] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("calibration_text", wire.COMMAND, {"cmd": 6, "m": ["1"] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("position_too_long", wire.POSITION, bytes(wire.MAX_PAYLOAD + 1)),
-    ("unknown_type", 9, {}),
+    ("unknown_type", 10, {}),
+    ("status_counter_name", wire.STATUS, {"counters": {"Bad Name": 1}, "note": ""}),
+    ("status_counter_negative", wire.STATUS, {"counters": {"boots": -1}, "note": ""}),
 ]
 
 

@@ -415,6 +415,8 @@ def message_cases():
         ),
         ("command_mag_stream", cmd, 103, {"cmd": wire.CMD_MAG_STREAM, "n": 600, "interval_ms": 70}, ""),
         ("command_hello_request", cmd, 104, {"cmd": wire.CMD_HELLO_REQUEST}, "no arguments"),
+        ("command_status", cmd, 106, {"cmd": wire.CMD_STATUS}, "no arguments; ACK, then STATUS"),
+        ("command_repl", cmd, 107, {"cmd": wire.CMD_REPL}, "no arguments; ACK, then the REPL"),
         (
             "command_set_heading",
             cmd,
@@ -526,6 +528,14 @@ def message_cases():
             {"index": 65535, "gain": 7, "raw": (OVERFLOW, 2047, -2048), "overflow": True},
             "",
         ),
+        (
+            "status_counters",
+            wire.STATUS,
+            18,
+            {"counters": {"boots": 3, "exc_oserror": 2, "i2c_errors": 4294967295}, "note": "model refused"},
+            "names sorted on the wire, u32 values",
+        ),
+        ("status_empty", wire.STATUS, 19, {"counters": {}, "note": ""}, "no counters, no note"),
     ]
 
 
@@ -625,11 +635,18 @@ def reject_vectors():
             "empty runs between delimiters are not frames",
         ),
         (
-            "version_2",
-            fb(wire.ACK, 7, bytes.fromhex("030000"), version=2),
+            "version_1",
+            fb(wire.ACK, 7, bytes.fromhex("030000"), version=1),
             {"version": 1},
-            2,
-            "an intact frame of protocol 2: counted apart, version kept",
+            1,
+            "an intact frame of protocol 1: counted apart, version kept",
+        ),
+        (
+            "version_3",
+            fb(wire.ACK, 7, bytes.fromhex("030000"), version=3),
+            {"version": 1},
+            3,
+            "an intact frame of a later protocol: counted apart, version kept",
         ),
         ("version_0", fb(wire.HELLO, 0, b"", version=0), {"version": 1}, 0, ""),
         (
@@ -640,7 +657,7 @@ def reject_vectors():
             "version byte 255 but CRC wrong: a CRC failure, not a version mismatch",
         ),
         ("type_0", fb(0, 1, b""), {"type": 1}, None, ""),
-        ("type_9", fb(9, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
+        ("type_10", fb(10, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
         ("ack_trailing_byte", fb(wire.ACK, 1, b"\x03\x00\x00\x00"), {"payload": 1}, None, "strict lengths"),
         ("ack_short", fb(wire.ACK, 1, b"\x03\x00"), {"payload": 1}, None, ""),
         ("hello_role_0", fb(wire.HELLO, 1, b"\x00\x01" + bytes(6) + b"\x00"), {"payload": 1}, None, ""),
@@ -680,6 +697,16 @@ def reject_vectors():
             "more than MAX_SAMPLES",
         ),
         ("hello_request_with_args", fb(wire.COMMAND, 1, b"\x04\x00"), {"payload": 1}, None, ""),
+        ("status_request_with_args", fb(wire.COMMAND, 1, b"\x0b\x00"), {"payload": 1}, None, ""),
+        (
+            "status_names_unsorted",
+            fb(wire.STATUS, 1, b"\x02\x01b\x00\x00\x00\x00\x01a\x00\x00\x00\x00"),
+            {"payload": 1},
+            None,
+            "one encoding per set of counters",
+        ),
+        ("status_truncated", fb(wire.STATUS, 1, b"\x01\x05boots\x01\x00"), {"payload": 1}, None, ""),
+        ("status_name_upper", fb(wire.STATUS, 1, b"\x01\x01A\x00\x00\x00\x00"), {"payload": 1}, None, ""),
         ("set_heading_short", fb(wire.COMMAND, 1, b"\x05\x28\x23\x00"), {"payload": 1}, None, "3 bytes"),
         ("set_heading_long", fb(wire.COMMAND, 1, b"\x05" + bytes(5)), {"payload": 1}, None, ""),
         (

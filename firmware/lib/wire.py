@@ -1,4 +1,4 @@
-"""The magfuse wire protocol, version 1 (docs/protocol.md): framing, messages, and a stream deframer.
+"""The magfuse wire protocol, version 2 (docs/protocol.md): framing, messages, and a stream deframer.
 
     import wire
     frame = wire.encode(wire.ACK, 7, {"ref_seq": 3, "code": wire.OK})   # bytes, ends with the 0x00 delimiter
@@ -28,7 +28,7 @@ except ImportError:
         return x
 
 
-VERSION = const(1)
+VERSION = const(2)
 
 # Message types (header byte 1).
 HELLO = const(1)
@@ -39,6 +39,7 @@ ERROR = const(5)
 LOG = const(6)
 POSITION = const(7)  # reserved for on-device inference: payload defined in a later version, passed as bytes
 MAGRAW = const(8)
+STATUS = const(9)  # the node's counters, after the ACK of CMD_STATUS
 
 # COMMAND numbers (payload byte 0).
 CMD_SAMPLE = const(1)
@@ -47,6 +48,9 @@ CMD_MAG_STREAM = const(3)
 CMD_HELLO_REQUEST = const(4)
 CMD_SET_HEADING = const(5)  # heading_cdeg u16, age_ms u16
 CMD_SET_CALIBRATION = const(6)  # M = A^-1 (9 x f32, row-major) and b (3 x f32, uT), or nothing to clear
+# 7..10 are the positioning commands of wirepos.py.
+CMD_STATUS = const(11)  # no arguments: ACK, then a STATUS frame
+CMD_REPL = const(12)  # no arguments: ACK, then the node leaves its main loop for the MicroPython REPL
 
 # ACK / ERROR codes.
 OK = const(0)
@@ -81,6 +85,8 @@ MAX_ANCHORS = const(16)
 MAX_SAMPLES = const(64)  # per anchor, and raw magnetometer samples per point
 MAX_TEXT = const(255)  # bytes of UTF-8 in LOG, ERROR and SET_CONFIG
 MAX_FW_VERSION = const(32)  # bytes of UTF-8 in HELLO
+MAX_COUNTERS = const(48)  # STATUS entries
+MAX_COUNTER_NAME = const(24)  # bytes of a STATUS counter name: a..z, 0..9, _
 CALIBRATION_LEN = const(48)  # SET_CALIBRATION arguments: 12 float32
 HEADING_NONE = const(0xFFFF)  # SET_HEADING heading_cdeg: "no heading", the node forgets the one it has
 _FLT_MAX = 3.4028234663852886e38
@@ -114,6 +120,7 @@ TYPE_NAMES = {
     LOG: "LOG",
     POSITION: "POSITION",
     MAGRAW: "MAGRAW",
+    STATUS: "STATUS",
 }
 ERROR_NAMES = (
     "OK",
@@ -587,7 +594,7 @@ def pack_command(msg):
         return head + struct.pack(
             "<HH", _int(msg["n"], 0, 65535, "n"), _int(msg["interval_ms"], 0, 65535, "interval_ms")
         )
-    if cmd == CMD_HELLO_REQUEST:
+    if cmd == CMD_HELLO_REQUEST or cmd == CMD_STATUS or cmd == CMD_REPL:
         return head
     if cmd == CMD_SET_HEADING:
         return head + struct.pack(
@@ -626,8 +633,8 @@ def unpack_command(p):
         _need(p, 5, "MAG_STREAM")
         n, interval_ms = struct.unpack_from("<HH", p, 1)
         return {"cmd": cmd, "n": n, "interval_ms": interval_ms}
-    if cmd == CMD_HELLO_REQUEST:
-        _need(p, 1, "HELLO_REQUEST")
+    if cmd == CMD_HELLO_REQUEST or cmd == CMD_STATUS or cmd == CMD_REPL:
+        _need(p, 1, "command " + str(cmd))
         return {"cmd": cmd}
     if cmd == CMD_SET_HEADING:
         # Any u16 decodes: the board itself refuses a heading out of range, with an ERROR quoting the seq.
@@ -687,7 +694,7 @@ def unpack_log(p):
 
 
 def pack_position(msg):
-    """Reserved in version 1: the payload is the given bytes, unchanged."""
+    """The payload is the given bytes, unchanged: wirepos.pack_position lays them out."""
     return bytes(msg)
 
 
@@ -717,6 +724,54 @@ def unpack_magraw(p):
     return {"index": index, "gain": gain, "raw": (x, y, z), "overflow": flags == 1}
 
 
+# --------------------------------------------------------------------------------------------- STATUS
+# n u8, then n x (name_len u8, name, value u32) with the names in strictly increasing order, then the
+# node's note (UTF-8, at most MAX_TEXT bytes, may be empty).
+
+
+def _counter_name_ok(b):
+    if len(b) < 1 or len(b) > MAX_COUNTER_NAME:
+        return False
+    for c in b:
+        if not (0x61 <= c <= 0x7A or 0x30 <= c <= 0x39 or c == 0x5F):
+            return False
+    return True
+
+
+def pack_status(msg):
+    """{"counters": {name: u32}, "note": str} -> payload; names a..z 0..9 _, 1..24 bytes, sorted on the wire."""
+    counters = msg["counters"]
+    names = sorted(counters)
+    if len(names) > MAX_COUNTERS:
+        raise ValueError("more than " + str(MAX_COUNTERS) + " STATUS counters")
+    out = bytearray((len(names),))
+    for k in names:
+        b = k.encode("utf-8")
+        if not _counter_name_ok(b):
+            raise ValueError("STATUS counter name " + repr(k) + " is not 1..24 of a-z 0-9 _")
+        out += bytes((len(b),)) + b + struct.pack("<I", _int(counters[k], 0, 4294967295, "counter " + k))
+    return bytes(out) + _text_out(msg["note"], MAX_TEXT, "STATUS note", True)
+
+
+def unpack_status(p):
+    if len(p) < 1 or p[0] > MAX_COUNTERS:
+        raise _bad("STATUS counter count missing or above " + str(MAX_COUNTERS))
+    counters = {}
+    o = 1
+    last = b""
+    for _ in range(p[0]):
+        if o >= len(p) or o + 1 + p[o] + 4 > len(p):
+            raise _bad("STATUS truncated")
+        k = bytes(p[o + 1 : o + 1 + p[o]])
+        if not _counter_name_ok(k) or k <= last:
+            raise _bad("STATUS counter names must be a-z 0-9 _ in increasing order")
+        last = k
+        o += 1 + len(k)
+        counters[k.decode("utf-8")] = struct.unpack_from("<I", p, o)[0]
+        o += 4
+    return {"counters": counters, "note": _text_in(p[o:], MAX_TEXT, "STATUS note")}
+
+
 _PACK = {
     HELLO: pack_hello,
     FINGERPRINT: pack_fingerprint,
@@ -726,6 +781,7 @@ _PACK = {
     LOG: pack_log,
     POSITION: pack_position,
     MAGRAW: pack_magraw,
+    STATUS: pack_status,
 }
 _UNPACK = {
     HELLO: unpack_hello,
@@ -736,6 +792,7 @@ _UNPACK = {
     LOG: unpack_log,
     POSITION: unpack_position,
     MAGRAW: unpack_magraw,
+    STATUS: unpack_status,
 }
 
 

@@ -1,4 +1,4 @@
-"""Wire protocol v1, positioning part (docs/protocol.md, "Positions"): the POSITION payload, its flags and the
+"""Wire protocol v2, positioning part (docs/protocol.md, "Positions"): the POSITION payload, its flags and the
 commands that upload a model and start positioning. Same conventions as wire.py: plain dicts, struct,
 range checks before packing, one file for board and host.
 

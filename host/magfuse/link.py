@@ -221,5 +221,13 @@ class BoardLink:
         """Tell the board there is no heading (the robot is turning): its next SAMPLEs are in the sensor frame."""
         self.request({"cmd": wire.CMD_SET_HEADING, "heading_cdeg": wire.HEADING_NONE, "age_ms": 0})
 
+    def status(self, timeout_s: float = 5.0) -> dict:
+        """The node's STATUS: {"counters": {name: int}, "note": str} (docs/protocol.md, STATUS)."""
+        return self.command({"cmd": wire.CMD_STATUS}, wire.STATUS, timeout_s)
+
+    def repl(self, timeout_s: float = 5.0) -> None:
+        """Ask the node to leave its main loop for the MicroPython REPL (so that mpremote can reach it)."""
+        self.request({"cmd": wire.CMD_REPL}, timeout_s, what="the REPL command")
+
 
 HEADING_MAX_AGE_MS = 2000  # firmware/mobile.py HEADING_MAX_AGE_MS
