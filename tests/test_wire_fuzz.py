@@ -1,10 +1,8 @@
 """Property tests of the host Deframer: over 100k random and mutated byte streams, nothing escapes.
 
-Each stream is checked against an oracle that knows nothing of the Deframer. The oracle splits the stream at
-0x00. Each non-empty run is either the COBS encoding of one of the valid frames put in, or it is not. A valid
-frame must come out, in order. Anything else must be counted in frames_bad, with its bytes in bytes_dropped.
-A run that a mutation left decoding to the very same frame (a COBS variant) counts as intact. Any other
-accepted run would be a CRC-32 collision, with probability 2**-32 per run.
+Each stream is checked against an oracle that knows nothing of the Deframer (tests/fuzzing.py, shared with
+tools/bench_robustness.py): a valid frame put in must come out, in order; anything else must be counted in
+frames_bad, with its bytes in bytes_dropped.
 
 Each Hypothesis example feeds STREAMS_PER_EXAMPLE streams. The first is built from what Hypothesis drew, so
 it shrinks. The others are built in the same way by a random.Random seeded from the draw, so they are
@@ -13,11 +11,17 @@ reproducible. The runs are derandomized: a run that passes once passes again.
 
 from __future__ import annotations
 
-import json
 import random
-from pathlib import Path
 
 import pytest
+from fuzzing import (
+    BY_ENCODING,
+    garbage_stream,
+    interleaved_stream,
+    mutated_stream,
+    oracle,
+    random_bytes,
+)
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,52 +29,10 @@ from magfuse.fw import wire
 
 pytestmark = pytest.mark.slow  # 100k streams: a minute of CPU; test_wire.py's frame tests stay quick
 
-DOC = json.loads((Path(__file__).resolve().parent / "vectors" / "wire.json").read_text(encoding="utf-8"))
-POOL = [bytes.fromhex(v["frame"])[:-1] for v in DOC["messages"]]  # 10 to 1551 bytes, mean 114
 STREAMS_PER_EXAMPLE = 4
 EXAMPLES = {"garbage": 9000, "mutated": 10000, "interleaved": 7000}  # x 4 streams: 104k streams in all
 STREAMS = {k: 0 for k in EXAMPLES}
 REJECTED = {k: 0 for k in EXAMPLES}  # bad frames seen: a vacuous run (nothing ever rejected) fails
-
-
-def ref_cobs_decode(seg: bytes) -> bytes | None:
-    """A second COBS decoder, written from the definition: None if the block structure is broken."""
-    out = bytearray()
-    i = 0
-    while i < len(seg):
-        code = seg[i]
-        if code == 0 or i + code > len(seg):
-            return None
-        out += seg[i + 1 : i + code]
-        i += code
-        if code < 0xFF and i < len(seg):
-            out.append(0)
-    return bytes(out)
-
-
-# The decoded bytes of each valid frame -> the (type, seq, message) the Deframer must return for it. The
-# messages come from wire.decode, which test_wire.py checks field by field against the vectors.
-EXPECTED = {ref_cobs_decode(enc): wire.decode(enc) for enc in POOL}
-BY_ENCODING = {enc: EXPECTED[ref_cobs_decode(enc)] for enc in POOL}
-
-
-def oracle(stream: bytes, max_encoded: int):
-    """(messages that must come out, bad frames, bytes dropped, over-long runs), by the definition alone."""
-    good, bad, dropped, overlong = [], 0, 0, 0
-    for run in stream.split(b"\x00")[:-1]:  # what follows the last delimiter is still pending
-        if not run:
-            continue
-        msg = None
-        if len(run) > max_encoded:
-            overlong += 1
-        else:
-            msg = BY_ENCODING.get(run) or EXPECTED.get(ref_cobs_decode(run))
-        if msg is None:
-            bad += 1
-            dropped += len(run)
-        else:
-            good.append(msg)
-    return good, bad, dropped, overlong
 
 
 def check(stream: bytes, chunk: int, max_encoded: int = wire.MAX_ENCODED):
@@ -106,78 +68,9 @@ BUFFER_SIZES = (16, 100, wire.MAX_ENCODED)
 SEEDS = st.integers(0, 2**32 - 1)
 
 
-# ---------------------------------------------------------------------------------------- stream makers
-# Each maker turns a byte string (Hypothesis's draw, or random bytes) into a stream: the bytes are a small
-# program, so a draw that shrinks towards zeros shrinks the stream towards something simple.
-
-
-def garbage_stream(prog: bytes) -> bytes:
-    """Random bytes, with zeros made common so that they cut the stream into many short runs."""
-    out = bytearray(prog)
-    for i in range(0, len(out), 7):
-        if out[i] < 40:
-            out[i] = 0
-    return bytes(out)
-
-
-KINDS = ("flip", "truncate", "insert", "delete", "replace", "duplicate")
-
-
-def mutate(frame: bytes, prog: bytes) -> bytes:
-    """Apply the mutations that prog encodes, 4 bytes each: kind, position (u16), value."""
-    b = bytearray(frame)
-    for j in range(0, len(prog) - 3, 4):
-        if not b:
-            break
-        kind = KINDS[prog[j] % len(KINDS)]
-        p = (prog[j + 1] | prog[j + 2] << 8) % len(b)
-        val = prog[j + 3]
-        if kind == "flip":
-            b[p] ^= 1 << (val % 8)
-        elif kind == "truncate":
-            del b[p:]
-        elif kind == "insert":
-            b.insert(p, val)
-        elif kind == "delete":
-            del b[p]
-        elif kind == "replace":
-            b[p] = val
-        else:
-            b[p:p] = b[p : p + 1 + val % 8]
-    return bytes(b)
-
-
-def mutated_stream(prog: bytes) -> tuple[bytes, list[bytes]]:
-    """Up to 6 valid frames, each with 0 to 3 mutations; returns the stream and the untouched frames."""
-    pieces, untouched = [], []
-    i = 0
-    while i + 2 <= len(prog) and len(pieces) < 6:
-        frame = POOL[prog[i] % len(POOL)]
-        n_mut = prog[i + 1] % 4
-        piece = mutate(frame, prog[i + 2 : i + 2 + 4 * n_mut])
-        i += 2 + 4 * n_mut
-        pieces.append(piece)
-        if n_mut == 0:
-            untouched.append(frame)
-    return b"".join(p + b"\x00" for p in pieces), untouched
-
-
-def interleaved_stream(prog: bytes, noise: list[bytes], tail: bytes) -> tuple[bytes, list[bytes]]:
-    """Valid frames with garbage between them that ends in a delimiter (what a sender's leading 0x00 gives)."""
-    frames = [POOL[b % len(POOL)] for b in prog[:6]] or [POOL[0]]
-    parts = []
-    for k, frame in enumerate(frames):
-        parts.append(noise[k % len(noise)] + b"\x00" + frame + b"\x00" if noise else frame + b"\x00")
-    return b"".join(parts) + tail, frames
-
-
 def _subsequence(want: list, got: list) -> bool:
     it = iter(got)
     return all(any(w == g for g in it) for w in want)
-
-
-def _random_bytes(rng: random.Random, n: int) -> bytes:
-    return rng.randbytes(rng.randrange(n + 1))
 
 
 # ---------------------------------------------------------------------------------------------- tests
@@ -188,7 +81,7 @@ def _random_bytes(rng: random.Random, n: int) -> bytes:
 def _garbage(prog, chunk, max_encoded, seed):
     rng = random.Random(seed)
     for k in range(STREAMS_PER_EXAMPLE):
-        stream = garbage_stream(prog if k == 0 else _random_bytes(rng, 600))
+        stream = garbage_stream(prog if k == 0 else random_bytes(rng, 600))
         if k:
             chunk = rng.choice(CHUNK_SIZES)
             max_encoded = rng.choice(BUFFER_SIZES)
@@ -214,7 +107,7 @@ def test_random_streams_never_escape():
 def _mutated(prog, chunk, seed):
     rng = random.Random(seed)
     for k in range(STREAMS_PER_EXAMPLE):
-        stream, untouched = mutated_stream(prog if k == 0 else _random_bytes(rng, 80))
+        stream, untouched = mutated_stream(prog if k == 0 else random_bytes(rng, 80))
         good, bad = check(stream, chunk if k == 0 else rng.choice(CHUNK_SIZES))
         STREAMS["mutated"] += 1
         REJECTED["mutated"] += bad
@@ -240,9 +133,9 @@ def _interleaved(prog, noise, tail, chunk, seed):
     rng = random.Random(seed)
     for k in range(STREAMS_PER_EXAMPLE):
         if k:
-            prog = _random_bytes(rng, 6)
-            noise = [_random_bytes(rng, 120) for _ in range(rng.randrange(5))]
-            tail = _random_bytes(rng, 40)
+            prog = random_bytes(rng, 6)
+            noise = [random_bytes(rng, 120) for _ in range(rng.randrange(5))]
+            tail = random_bytes(rng, 40)
             chunk = rng.choice(CHUNK_SIZES)
         stream, frames = interleaved_stream(prog, noise, tail)
         good, bad = check(stream, chunk)

@@ -1,0 +1,275 @@
+#!/usr/bin/env python3
+"""Robustness: hostile input to every parser of the link and the node, and what escapes it.
+
+Each section is one function `section(args) -> list[Row]` listed in SECTIONS; a Row is one measure of the
+hostile run next to the same measure of a control run (clean input of the same size, in the same process),
+and the table prints their ratio where both are numbers. Sections:
+
+  frames (host)       random, mutated and interleaved byte streams (tests/fuzzing.py, the stream makers and
+                      the oracle of tests/test_wire_fuzz.py) through the host's Deframer (CPython): streams,
+                      crashes (feed() raised), false accepts (a message the oracle did not expect), frames
+                      miscounted; the control is the same number of streams of intact frames
+  frames (firmware)   the same kind of streams through the firmware's Deframer under each MicroPython unix
+                      port here (tests/mpy/fuzz_deframer.py): the 64-bit one, and the 32-bit one at the board
+                      profile's heap where present; each stream's outcome held to the same oracle
+  bad inputs          the host's bad-input table (tests/bad_inputs.py): cases, clear errors (exit 2, one
+                      line, no traceback), tracebacks, silent accepts
+
+Seeds are fixed (--seed, default 0): a run prints the same table on any machine, only the times differ.
+Usage: python tools/bench_robustness.py [--streams 100000] [--mpy-streams 10000] [--only frames-host,...]
+The defaults take about a minute on one core; more streams for a longer run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = ROOT / "tests"
+MPY = TESTS / "mpy"
+sys.path.insert(0, str(TESTS))  # the shared fuzzing helpers and the bad-input table live with the tests
+sys.path.append(str(MPY))  # fuzz_deframer.digest: how the firmware side names each message it accepted
+
+import fuzzing  # noqa: E402  (after the path above)
+from fuzz_deframer import digest as _digest  # noqa: E402
+
+from magfuse.fw import boardprofile, wire  # noqa: E402
+from magfuse.sim import boardsim  # noqa: E402
+
+CHUNKS = (1, 2, 5, 17, 64, 255, 1 << 20)
+BUFFERS = (16, 100, wire.MAX_ENCODED)
+
+
+@dataclass
+class Row:
+    section: str
+    measure: str
+    value: float | int | str
+    control: float | int | str | None = None  # the same measure on clean input, or None
+
+
+# ------------------------------------------------------------------------------------------ frames
+
+
+def _streams(seed: int, n: int):
+    """n (stream, chunk, max_encoded) from the shared makers; empty streams left out (nothing to feed)."""
+    rng = random.Random(seed)
+    out = []
+    while len(out) < n:
+        for _, s in fuzzing.random_streams(rng, n - len(out)):
+            if s:
+                out.append((s, rng.choice(CHUNKS), rng.choice(BUFFERS)))
+    return out
+
+
+def _clean_streams(seed: int, n: int):
+    """n streams of up to six intact frames back to back: the control."""
+    rng = random.Random(seed + 1)
+    out = []
+    for _ in range(n):
+        frames = [fuzzing.POOL[rng.randrange(len(fuzzing.POOL))] for _ in range(rng.randrange(1, 7))]
+        out.append((b"".join(f + b"\x00" for f in frames), rng.choice(CHUNKS), wire.MAX_ENCODED))
+    return out
+
+
+@dataclass
+class FrameTally:
+    streams: int = 0
+    runs: int = 0  # non-empty runs between delimiters: the frames offered
+    accepted: int = 0
+    expected: int = 0  # valid frames the oracle says must come out
+    rejected: int = 0
+    crashes: int = 0
+    false_accepts: int = 0  # accepted messages the oracle did not expect
+    missed: int = 0  # expected messages that did not come out
+    miscounted: int = 0  # streams whose frames_bad or bytes_dropped differ from the oracle's
+    seconds: float = 0.0
+
+    def rows(self, section: str, control: FrameTally) -> list[Row]:
+        pairs = (
+            ("streams", "streams"),
+            ("frames offered", "runs"),
+            ("frames accepted", "accepted"),
+            ("frames rejected and counted", "rejected"),
+            ("crashes", "crashes"),
+            ("false accepts", "false_accepts"),
+            ("valid frames lost", "missed"),
+            ("streams miscounted", "miscounted"),
+        )
+        rows = [Row(section, m, getattr(self, k), getattr(control, k)) for m, k in pairs]
+        rows.append(Row(section, "seconds", round(self.seconds, 1), round(control.seconds, 1)))
+        return rows
+
+
+def _hold(t: FrameTally, stream: bytes, max_encoded: int, got: list, bad: int, dropped: int) -> None:
+    """Hold one stream's outcome (messages or their digests, frames_bad, bytes_dropped) to the oracle."""
+    good, o_bad, o_dropped, _ = fuzzing.oracle(stream, max_encoded)
+    if got and isinstance(got[0], str):
+        good = [_digest(*m) for m in good]
+    t.streams += 1
+    t.runs += sum(1 for r in stream.split(b"\x00")[:-1] if r)
+    t.accepted += len(got)
+    t.expected += len(good)
+    t.rejected += bad
+    want = list(good)
+    for m in got:
+        if m in want:
+            want.remove(m)
+        else:
+            t.false_accepts += 1
+    t.missed += len(want)
+    if (bad, dropped) != (o_bad, o_dropped):
+        t.miscounted += 1
+
+
+def _host_run(streams) -> FrameTally:
+    t = FrameTally()
+    t0 = time.perf_counter()
+    for stream, chunk, max_encoded in streams:
+        d = wire.Deframer(max_encoded)
+        got = []
+        try:
+            for i in range(0, len(stream), chunk):
+                got += d.feed(stream[i : i + chunk])
+        except Exception:  # noqa: BLE001  (what the bench counts)
+            t.crashes += 1
+            t.streams += 1
+            continue
+        _hold(t, stream, max_encoded, got, d.frames_bad, d.bytes_dropped)
+    t.seconds = time.perf_counter() - t0
+    return t
+
+
+def frames_host(args) -> list[Row]:
+    fuzzed = _host_run(_streams(args.seed, args.streams))
+    control = _host_run(_clean_streams(args.seed, args.streams))
+    return fuzzed.rows("frames (host, CPython)", control)
+
+
+def ports() -> list[tuple[str, list[str]]]:
+    """(name, command) of each unix port here: the 64-bit one, and the 32-bit one at the board's heap."""
+    out = [("MicroPython 64-bit", [boardsim.micropython64()])]
+    m32 = boardsim.micropython32()
+    if m32:
+        heap = boardprofile.get()["heap_bytes"] // 1024
+        out.append((f"MicroPython 32-bit, {heap} KB heap", [m32, "-X", f"heapsize={heap}K"]))
+    return out
+
+
+def _mpy_run(command: list[str], streams) -> FrameTally:
+    """The streams through tests/mpy/fuzz_deframer.py; each line of its output held to the oracle."""
+    t = FrameTally()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "streams.txt"
+        path.write_text("".join(f"{c} {m} {s.hex()}\n" for s, c, m in streams))
+        env = dict(os.environ, MICROPYPATH=f"{MPY}:{ROOT / 'firmware' / 'lib'}")
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [*command, str(MPY / "fuzz_deframer.py"), str(path)], env=env, capture_output=True, text=True
+        )
+        t.seconds = time.perf_counter() - t0
+    lines = proc.stdout.splitlines()
+    if proc.returncode != 0 or not lines or lines[-1] != f"done {len(streams)}":
+        raise SystemExit(f"fuzz_deframer.py under {command[0]} failed: {proc.stderr.strip()[-300:]}")
+    for (stream, _, max_encoded), line in zip(streams, lines[:-1], strict=True):
+        if line.startswith("crash"):
+            t.crashes += 1
+            t.streams += 1
+            continue
+        _, bad, dropped, digests = line.split()
+        got = [] if digests == "-" else digests.split(",")
+        _hold(t, stream, max_encoded, got, int(bad), int(dropped))
+    return t
+
+
+def frames_firmware(args) -> list[Row]:
+    rows = []
+    for name, command in ports():
+        fuzzed = _mpy_run(command, _streams(args.seed + 100, args.mpy_streams))
+        control = _mpy_run(command, _clean_streams(args.seed + 100, args.mpy_streams))
+        rows += fuzzed.rows(f"frames (firmware, {name})", control)
+    return rows
+
+
+# -------------------------------------------------------------------------------------- bad inputs
+
+
+def bad_inputs(args) -> list[Row]:
+    """The host's bad-input table (tests/bad_inputs.py, its CASES and its run_case), case by case."""
+    try:
+        import bad_inputs as table  # type: ignore[import-not-found]
+    except ImportError:
+        return [Row("bad inputs", "not run", "tests/bad_inputs.py (the host's bad-input table) is absent")]
+    return table.bench_rows(Row)
+
+
+# -------------------------------------------------------------------------------------------- table
+
+# One entry per section: (name for --only, function). Add a section with one line here and its function
+# above it; the function returns Rows (measure on hostile input, and on clean input as the control).
+SECTIONS = [
+    ("frames-host", frames_host),
+    ("frames-firmware", frames_firmware),
+    # faults injected / node restarts / fixes lost (the node's fault handling): one entry here
+    # beacons forged / accepted (signed beacons): one entry here
+    ("bad-inputs", bad_inputs),
+]
+
+
+def _ratio(value, control) -> str:
+    if isinstance(value, (int, float)) and isinstance(control, (int, float)) and control:
+        return f"{value / control:.2f}"
+    return ""
+
+
+def print_table(rows: list[Row]) -> None:
+    cols = ("section", "measure", "hostile", "control", "ratio")
+    cells = [
+        (
+            r.section,
+            r.measure,
+            str(r.value),
+            "" if r.control is None else str(r.control),
+            _ratio(r.value, r.control),
+        )
+        for r in rows
+    ]
+    width = [max(len(c[i]) for c in [cols, *cells]) for i in range(len(cols))]
+    for k, c in enumerate([cols, *cells]):
+        print("| " + " | ".join(x.ljust(w) for x, w in zip(c, width, strict=True)) + " |")
+        if k == 0:
+            print("|" + "|".join("-" * (w + 2) for w in width) + "|")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--streams", type=int, default=100000, help="fuzzed streams through the host's Deframer")
+    ap.add_argument("--mpy-streams", type=int, default=10000, help="fuzzed streams under MicroPython")
+    ap.add_argument(
+        "--only", default="", help="comma-separated sections: " + ",".join(n for n, _ in SECTIONS)
+    )
+    args = ap.parse_args(argv)
+    only = {s for s in args.only.split(",") if s}
+    unknown = only - {n for n, _ in SECTIONS}
+    if unknown:
+        ap.error(f"unknown section(s): {', '.join(sorted(unknown))}")
+    rows: list[Row] = []
+    for name, fn in SECTIONS:
+        if not only or name in only:
+            rows += fn(args)
+    print(f"seed {args.seed}; hostile = fuzzed or malformed input, control = clean input of the same size")
+    print_table(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
