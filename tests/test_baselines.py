@@ -113,6 +113,7 @@ def test_registry_names_and_interface(fitted):
         "gp_knn",
         "pathloss_knn",
         "wqs",
+        "bayes",
     }
     for name, model in fitted.items():
         assert model.name == name

@@ -22,7 +22,7 @@ The modules, one job each:
   sweep, ensemble         the paper's model selection; the best networks merged into one
   cells                   magfuse's MLP with a softmax over floor cells
   baseline                what every baseline shares, and register_baseline
-  neighbours, trees, kernels, elm, radiomap, wqs   the baselines, one module per family (docs/baselines.md)
+  neighbours, trees, kernels, elm, radiomap, wqs, bayes   the baselines, one module per family (docs/baselines.md)
   dataset, splits, metrics, budget, bundle         the survey, the splits, the errors, the board's heap, model.json
 
 Importing this package imports nothing (so `magfuse --help` and the survey verbs do not load scikit-learn);

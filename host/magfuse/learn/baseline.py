@@ -18,7 +18,8 @@ only, with folds drawn from `seed`; every random draw (folds, trees, hidden laye
 `seed`, so one seed gives one model.
 
 The baselines, one module per family: magfuse.learn.neighbours (centroid, knn, wknn), .trees (rf, adaboost,
-gb), .kernels (svr, kelm), .elm (elm, oselm), .radiomap (gp_knn, pathloss_knn), .wqs (wqs).
+gb), .kernels (svr, kelm), .elm (elm, oselm), .radiomap (gp_knn, pathloss_knn), .wqs (wqs), .bayes
+(bayes).
 """
 
 from __future__ import annotations

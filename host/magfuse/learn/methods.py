@@ -8,7 +8,7 @@ registry's own, imported from here so that whoever calls them has every method r
 loads scikit-learn, so the verbs import it when they run, not when the command starts.
 """
 
-from magfuse.learn import mlp_methods, neighbours, trees, kernels, elm, radiomap, wqs  # noqa: F401, I001
+from magfuse.learn import mlp_methods, neighbours, trees, kernels, elm, radiomap, wqs, bayes  # noqa: F401, I001
 from magfuse.learn.registry import METHODS, fit, make, names
 
 __all__ = ["METHODS", "fit", "make", "names"]

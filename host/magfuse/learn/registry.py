@@ -18,7 +18,7 @@ there. This module imports none of them (they import it), so there is no import 
 Methods (METHODS; docs/baselines.md describes each):
   kind "mlp"       mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells, mlp-auto (magfuse.learn.mlp_methods)
   kind "baseline"  centroid, knn, wknn (magfuse.learn.neighbours); rf, adaboost, gb (.trees); svr, kelm
-                   (.kernels); elm, oselm (.elm); gp_knn, pathloss_knn (.radiomap); wqs (.wqs)
+                   (.kernels); elm, oselm (.elm); gp_knn, pathloss_knn (.radiomap); wqs (.wqs); bayes (.bayes)
 
 A method that trains a network (TrainedMethod) keeps it as `network_`, the model a bundle stores and export
 converts, and says what its fit did in `info_`; `fit` returns (that network, or the fitted baseline; the info).
