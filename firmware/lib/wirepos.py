@@ -38,6 +38,11 @@ FLAG_ANCHOR_MISSING = 1  # an anchor the model uses was not heard within the win
 FLAG_NO_MAG = 2  # no valid magnetometer reading (no position is sent when the model needs one)
 FLAG_HEADING_STALE = 4  # the heading is stale (world-frame models)
 FLAG_WINDOW_FILLING = 8  # a window is not yet full
+# ... and the tracking filter's (track.py): the fix went through it, it restarted from this fix, or this
+# fix was an outlier and not applied (the position is the filter's prediction).
+FLAG_FILTERED = 16
+FLAG_REINIT = 32
+FLAG_OUTLIER = 64
 
 _POS = "<IIiifffBB"  # seq, t_ms, x_mm, y_mm, cov xx, xy, yy (m^2), flags, anchors missing
 POSITION_SIZE = struct.calcsize(_POS)

@@ -1,0 +1,368 @@
+"""The node's tracking filters in numpy: the twin of firmware/lib/track.py (magfuse.fw.track).
+
+    from magfuse import track
+    params = track.TrackParams.from_dict(bundle.get("track"))    # defaults for what is absent
+    spec = track.GridSpec.from_cells(centroids_m, cell_m)          # an mlp-cells model's cells
+    f = track.GridFilter(spec, params)
+    x, y, (cxx, cxy, cyy), flags = f.step(logits, dt_s, odo=None)   # one fix of the cells head
+    k = track.KalmanFilter(params)
+    x, y, cov, flags = k.step((x_m, y_m), (cxx, cxy, cyy), dt_s, odo=None)   # one fix of the position head
+    f.reset()                                                      # a new track: the next step restarts
+
+    logits = track.logits_from_probs(p)          # a float model's softmax probabilities -> integer logits
+    logits = track.logits_from_logits(z)         # ... or its float logits (natural log units)
+    f = track.filter_for(mlpq_model)             # the filter an int8 artifact's tracking section asks for
+
+Arguments as on the node: `logits` the C integer cell logits of the int8 model (1/1024 of a base-2 exponent,
+`mlpq.Model.cell_logits()`), or those of a float model through logits_from_probs / logits_from_logits;
+`dt_s` the seconds since the previous fix; `odo` = (dx_m, dy_m), the robot's displacement since the
+previous fix in the plan (world) frame, or None. flags are wirepos.FLAG_FILTERED, FLAG_REINIT (the filter
+started from this fix: the first one, or after `reinit_after` outliers in a row) and FLAG_OUTLIER (the fix
+was gated out; the output is the prediction).
+
+The parameters (TrackParams, the bundle's "track" dict, the artifact's tracking section,
+docs/model-format.md): `temperature` (the cells' probabilities are raised to it), `v_max_mps` (the random
+walk without odometry, and the Kalman filter's speed bound), `q` (process noise: m^2/s of random walk on
+the grid, m^2/s^3 of white acceleration for the Kalman filter), `gate` (a Mahalanobis distance^2), and
+`odo_sigma_frac` (odometry's displacement error per metre travelled), `reinit_after` (outliers in a row
+before a restart).
+
+Written from the filters' description (firmware/lib/track.py's docstring, docs/model-format.md "Tracking"):
+the grid filter's integer arithmetic vectorised, so it gives the node's numbers exactly; the Kalman filter
+with matrices (within 1e-9 of the node's). tests/test_track.py holds both to tests/vectors/track.json.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from magfuse.errors import UserError
+from magfuse.fw import mlpq, wirepos
+from magfuse.fw.track import DEFAULTS, KMAX, LATTICE_MAX
+
+__all__ = [
+    "GridFilter",
+    "GridSpec",
+    "KalmanFilter",
+    "TrackParams",
+    "filter_for",
+    "logits_from_logits",
+    "logits_from_probs",
+]
+
+_Q = 1 << 14
+_EXP_HI = np.asarray(mlpq.EXP2_HI, dtype=np.int64)
+_EXP_LO = np.asarray(mlpq.EXP2_LO, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    temperature: float = DEFAULTS[0]
+    v_max_mps: float = DEFAULTS[1]
+    q: float = DEFAULTS[2]
+    gate: float = DEFAULTS[3]
+    odo_sigma_frac: float = DEFAULTS[4]
+    reinit_after: int = DEFAULTS[5]
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> TrackParams:
+        """The parameters of a bundle's "track" dict; a key absent takes its default. UserError for a key
+        not known or a value out of range."""
+        d = dict(d or {})
+        d.pop("enabled", None)
+        known = {f.name for f in fields(cls)}
+        extra = sorted(set(d) - known)
+        if extra:
+            raise UserError(f"the model's track section has unknown keys: {', '.join(extra)}")
+        p = cls(**{k: (int(v) if k == "reinit_after" else float(v)) for k, v in d.items()})
+        p.check()
+        return p
+
+    def check(self) -> None:
+        ok = (
+            0 < self.temperature <= 4
+            and 0 < self.v_max_mps <= 20
+            and 0 <= self.q <= 100
+            and 0 < self.gate <= 1000
+            and 0 <= self.odo_sigma_frac <= 1
+            and 1 <= self.reinit_after <= 255
+        )
+        if not ok:
+            raise UserError(
+                "the model's track parameters are out of range (temperature in (0, 4], v_max_mps in (0, 20], "
+                "q in [0, 100], gate in (0, 1000], odo_sigma_frac in [0, 1], reinit_after in 1..255)"
+            )
+
+    def as_tuple(self) -> tuple:
+        return (self.temperature, self.v_max_mps, self.q, self.gate, self.odo_sigma_frac, self.reinit_after)
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """The cells on their lattice: cell o is lattice square `lattice[o]` (ix + nx iy) of cell_m metres,
+    its centre at centres_cm[o] (whole centimetres)."""
+
+    cell_m: float
+    nx: int
+    ny: int
+    lattice: np.ndarray  # (C,) int
+    centres_cm: np.ndarray  # (C, 2) int
+
+    @classmethod
+    def from_cells(cls, centroids, cell_m: float) -> GridSpec:
+        """The spec of an mlp-cells model's cells (squares of cell_m on the floor's grid, each centroid
+        inside its square: magfuse.learn.cells.cells_of). UserError when the lattice is too large for the
+        node's filter or two centroids share a square."""
+        cen = np.asarray(centroids, dtype=float).reshape(-1, 2)
+        ij = np.floor(cen / float(cell_m)).astype(np.int64)
+        ij -= ij.min(axis=0)
+        nx, ny = (int(v) + 1 for v in ij.max(axis=0))
+        if nx * ny > LATTICE_MAX:
+            raise UserError(
+                f"the cells span a {nx} x {ny} grid of {cell_m:.2f} m; the node's tracking filter takes at most "
+                f"{LATTICE_MAX} squares"
+            )
+        lattice = ij[:, 0] + nx * ij[:, 1]
+        if len(np.unique(lattice)) != len(lattice):
+            raise UserError(
+                "two of the model's cells lie in one grid square; its cell size is not its grid's"
+            )
+        return cls(float(cell_m), nx, ny, lattice, np.round(cen * 100).astype(np.int64))
+
+    @classmethod
+    def from_model(cls, model) -> GridSpec:
+        """The spec of a cells-head mlpq.Model from its tracking section, the centres as the node has them."""
+        t, g = model.track, model.grid
+        cen = np.asarray(model.centroids, dtype=float).reshape(-1, 2)
+        cm = np.column_stack(
+            [np.round(100 * (g[0] + g[2] * cen[:, 0])), np.round(100 * (g[1] + g[3] * cen[:, 1]))]
+        )
+        return cls(
+            float(t[7]), int(t[8]), int(t[9]), np.asarray(model.lattice, dtype=np.int64), cm.astype(np.int64)
+        )
+
+
+def _exp2q(e: np.ndarray) -> np.ndarray:
+    """2^(-e/1024) in Q15 (mlpq's softmax tables), 0 beyond 2^-15."""
+    e = np.asarray(e, dtype=np.int64)
+    n = e >> 10
+    v = ((_EXP_HI[(e >> 5) & 31] * _EXP_LO[e & 31] + 16384) >> 15) >> np.minimum(n, 16)
+    return np.where(n > 15, 0, v)
+
+
+def logits_from_probs(p) -> np.ndarray:
+    """Integer cell logits (1/1024 of a base-2 exponent) of probabilities p (C,): what the node's model
+    gives, for a float model."""
+    p = np.maximum(np.asarray(p, dtype=float), 1e-300)
+    return np.round(1024 * np.log2(p / p.max())).astype(np.int64)
+
+
+def logits_from_logits(z) -> np.ndarray:
+    """Integer cell logits of a float model's logits z (C,) in natural-log units."""
+    z = np.asarray(z, dtype=float)
+    return np.round((z - z.max()) * (1024 / math.log(2))).astype(np.int64)
+
+
+def _motion_var(p: tuple, dt: float, odo) -> float:
+    if odo is None:
+        s = p[1] * dt / 2
+        return s * s + p[2] * dt
+    return p[4] * p[4] * (odo[0] * odo[0] + odo[1] * odo[1]) + p[2] * dt
+
+
+def _axis_kernel(shift: float, var: float) -> tuple[int, np.ndarray]:
+    """(first offset, weights summing to about 2^14): the spread of variance var cells^2, shifted."""
+    if var <= 0.5:
+        a = round(8192 * var)
+        g = np.array([a, _Q - 2 * a, a], dtype=np.int64)
+    else:
+        bc = round(738.6598 / var)
+        u = np.arange(1, KMAX + 1)
+        r = int(min(KMAX, 1 + np.count_nonzero((u[1:] ** 2) * bc < (16 << 10))))
+        u = np.arange(-r, r + 1)
+        g = _exp2q(u * u * bc) >> 1
+    r = (len(g) - 1) // 2
+    s0 = math.floor(shift)
+    f = round((shift - s0) * 256)
+    if f >= 256:
+        s0, f = s0 + 1, 0
+    k = ((256 - f) * np.r_[g, 0] + f * np.r_[0, g]) >> 8
+    return s0 - r, (k << 14) // k.sum()
+
+
+def _convolve(a: np.ndarray, k0: int, k: np.ndarray, axis: int) -> np.ndarray:
+    """a (ny, nx) convolved with k (first offset k0) along axis, each sum >> 14."""
+    out = np.zeros_like(a)
+    n = a.shape[axis]
+    for j, w in enumerate(k):
+        t = k0 + j
+        if abs(t) >= n:
+            continue
+        src = [slice(None)] * 2
+        dst = [slice(None)] * 2
+        src[axis] = slice(max(0, -t), n - max(0, t))
+        dst[axis] = slice(max(0, t), n - max(0, -t))
+        out[tuple(dst)] += a[tuple(src)] * w
+    return out >> 14
+
+
+class GridFilter:
+    """The cells head's grid (HMM forward) filter: see firmware/lib/track.py."""
+
+    def __init__(self, spec: GridSpec, params: TrackParams | tuple = TrackParams()):
+        self.spec = spec
+        self.p = params.as_tuple() if isinstance(params, TrackParams) else tuple(params)
+        self.tq = round(self.p[0] * 256)
+        self.rho = round(2.718281828459045 ** (-self.p[3] / 2) * 32768)
+        self.iy, self.ix = np.divmod(np.asarray(spec.lattice, dtype=np.int64), spec.nx)
+        self.a = np.zeros((spec.ny, spec.nx), dtype=np.int64)
+        self.reset()
+
+    def reset(self) -> None:
+        self.started = False
+        self.outliers = 0
+
+    def _restart(self, lik: np.ndarray) -> None:
+        self.a[:] = 0
+        self.a[self.iy, self.ix] = lik >> 1
+        self.started, self.outliers = True, 0
+
+    def step(self, logits, dt_s: float, odo=None):
+        lg = np.asarray(logits, dtype=np.int64)
+        d = np.minimum(lg.max() - lg, 524288)
+        lik = _exp2q((d * self.tq) >> 8)
+        if not self.started:
+            self._restart(lik)
+            return self._moments(wirepos.FLAG_FILTERED | wirepos.FLAG_REINIT)
+        flags = wirepos.FLAG_FILTERED
+        cm = self.spec.cell_m
+        var = _motion_var(self.p, dt_s, odo) / (cm * cm)
+        for axis, m in ((1, 0.0 if odo is None else odo[0] / cm), (0, 0.0 if odo is None else odo[1] / cm)):
+            k0, k = _axis_kernel(m, var)
+            self.a = _convolve(self.a, k0, k, axis)
+        prior = self.a[self.iy, self.ix]
+        u = prior * lik
+        sp, su = int(prior.sum()), int((u >> 15).sum())
+        while sp >= 32768 or su >= 32768:
+            sp, su = sp >> 1, su >> 1
+        if sp == 0 or u.max() == 0 or (su << 15) // sp < self.rho:
+            self.outliers += 1
+            if sp == 0 or self.outliers >= self.p[5]:
+                self._restart(lik)
+                return self._moments(flags | wirepos.FLAG_REINIT)
+            flags |= wirepos.FLAG_OUTLIER
+            u = prior
+        else:
+            self.outliers = 0
+        top = int(u.max())
+        sh = max(0, top.bit_length() - 15)
+        self.a[:] = 0
+        self.a[self.iy, self.ix] = ((u >> sh) << 14) // (top >> sh)
+        return self._moments(flags)
+
+    def _moments(self, flags: int):
+        p = self.a[self.iy, self.ix]
+        cen = self.spec.centres_cm
+        sp = int(p.sum())
+        vx, vy = p * cen[:, 0], p * cen[:, 1]
+        x = (int((vx >> 14).sum()) * 16384.0 + int((vx & 0x3FFF).sum())) / sp
+        y = (int((vy >> 14).sum()) * 16384.0 + int((vy & 0x3FFF).sum())) / sp
+        p8 = p >> 6
+        dx = np.clip((cen[:, 0] - round(x) + 5) // 10, -2047, 2047)
+        dy = np.clip((cen[:, 1] - round(y) + 5) // 10, -2047, 2047)
+        s8 = int(p8.sum())
+
+        def moment(v: np.ndarray) -> float:
+            return (int((v >> 16).sum()) * 65536.0 + int((v & 0xFFFF).sum())) / s8 / 100
+
+        cm = self.spec.cell_m
+        cell = cm * cm / 12
+        cov = (moment(p8 * dx * dx) + cell, moment(p8 * dx * dy), moment(p8 * dy * dy) + cell)
+        return x / 100, y / 100, cov, flags
+
+
+class KalmanFilter:
+    """The position head's constant-velocity Kalman filter: see firmware/lib/track.py."""
+
+    def __init__(self, params: TrackParams | tuple = TrackParams()):
+        self.p = params.as_tuple() if isinstance(params, TrackParams) else tuple(params)
+        self.s = np.zeros(4)
+        self.P = np.zeros((4, 4))
+        self.reset()
+
+    def reset(self) -> None:
+        self.started = False
+        self.outliers = 0
+
+    def _start(self, z, r) -> None:
+        self.s = np.array([z[0], z[1], 0.0, 0.0])
+        self.P = np.zeros((4, 4))
+        self.P[:2, :2] = [[r[0], r[1]], [r[1], r[2]]]
+        self.P[2, 2] = self.P[3, 3] = (self.p[1] / 2) ** 2
+        self.started, self.outliers = True, 0
+
+    def _out(self, flags: int):
+        return (
+            float(self.s[0]),
+            float(self.s[1]),
+            (float(self.P[0, 0]), float(self.P[0, 1]), float(self.P[1, 1])),
+            flags,
+        )
+
+    def _predict(self, dt: float, odo) -> None:
+        if odo is None:
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = dt
+            q = self.p[2]
+            qq = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q
+            self.s = f @ self.s
+            self.P = f @ self.P @ f.T + np.kron(qq, np.eye(2))
+            return
+        var = _motion_var(self.p, dt, odo)
+        self.s[:2] += odo
+        pos = self.P[:2, :2] + var * np.eye(2)
+        vel = np.diag(np.diag(self.P[2:, 2:]))
+        if dt > 0:
+            self.s[2:] = np.asarray(odo, dtype=float) / dt
+            vel = np.eye(2) * var / (dt * dt)
+        self.P = np.zeros((4, 4))
+        self.P[:2, :2], self.P[2:, 2:] = pos, vel
+
+    def step(self, z, r, dt_s: float, odo=None):
+        flags = wirepos.FLAG_FILTERED
+        if not self.started:
+            self._start(z, r)
+            return self._out(flags | wirepos.FLAG_REINIT)
+        self._predict(dt_s, odo)
+        rr = np.array([[r[0], r[1]], [r[1], r[2]]])
+        s = self.P[:2, :2] + rr
+        e = np.asarray(z, dtype=float) - self.s[:2]
+        det = float(np.linalg.det(s))
+        d2 = float(e @ np.linalg.solve(s, e)) if det > 0 else 0.0
+        if det <= 0 or d2 > self.p[3]:
+            self.outliers += 1
+            if self.outliers >= self.p[5]:
+                self._start(z, r)
+                return self._out(flags | wirepos.FLAG_REINIT)
+            return self._out(flags | wirepos.FLAG_OUTLIER)
+        self.outliers = 0
+        k = self.P[:, :2] @ np.linalg.inv(s)
+        self.s = self.s + k @ e
+        self.P = self.P - k @ self.P[:2, :]
+        v = math.hypot(self.s[2], self.s[3])
+        if v > self.p[1]:
+            self.s[2:] *= self.p[1] / v
+        return self._out(flags)
+
+
+def filter_for(model):
+    """The filter an int8 artifact's tracking section (an mlpq.Model) asks for, or None when it is off."""
+    if not model.track[0] & 1:
+        return None
+    params = tuple(model.track[1:7])
+    if model.head == mlpq.HEAD_CELLS:
+        return GridFilter(GridSpec.from_model(model), params)
+    return KalmanFilter(params)
