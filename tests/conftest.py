@@ -138,3 +138,16 @@ def node_port(request: pytest.FixtureRequest):
 
     with SimBoard("room", seed=1) as board:
         yield board.port
+
+
+# ------------------------------------------------------------------------------ system parts of serve
+
+
+def require_system(what: str, found: bool, install: str) -> None:
+    """A system part a test needs (mosquitto, chromium): skips where it is absent, except under CI=true
+    (fails: CI installs it, `make setup-system`)."""
+    if not found:
+        why = f"{what} is not installed ({install})"
+        if os.environ.get("CI") == "true":
+            pytest.fail(why)
+        pytest.skip(why)

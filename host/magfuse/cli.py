@@ -25,6 +25,7 @@ _VERB_MODULES = (
     "magfuse.board",
     "magfuse.sim.cli",
     "magfuse.demo",
+    "magfuse.serve.cli",
 )
 
 

@@ -1,0 +1,82 @@
+"""What a positioning worker runs: a trained model and the step from one FINGERPRINT to a position.
+
+    p = Positioner.from_bundle("model.json")                       # `magfuse train`'s output (an MLP)
+    p = Positioner.fit(dataset, "rssi+bxbybz", "kelm", seed=0)     # or any method of the registry, fitted now
+    (x, y), cov = p.locate(fp)                                     # a decoded FINGERPRINT; cov (cxx, cxy, cyy)
+
+The inputs are the firmware's own (magfuse.fw.features: from_fingerprint, vector, in the model's anchor
+order, FLOOR_DBM for an anchor not heard), scaled with the model's training constants. The covariance is
+the model's error covariance on training rows it did not learn from (a bundle's error_cov_m2, what the
+board reports with each POSITION), or, for a method fitted here, its error on the training rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magfuse.features import FLOOR_DBM, MinMax
+from magfuse.fw import features as fw
+from magfuse.learn.bundle import load_bundle
+from magfuse.learn.dataset import Dataset
+from magfuse.serve.topics import Refused
+
+
+@dataclass
+class Positioner:
+    model: Any  # predict(Z (N, F)) -> (N, 2) metres
+    scaler: MinMax
+    fset: str
+    anchor_ids: tuple
+    cov: tuple[float, float, float]
+    method: str
+    floor_dbm: float = FLOOR_DBM
+
+    @classmethod
+    def from_bundle(cls, path: str | Path) -> Positioner:
+        b, model, scaler = load_bundle(path)
+        cxx, cxy, cyy = b["report"].get("error_cov_m2", (1.0, 0.0, 1.0))
+        return cls(
+            model,
+            scaler,
+            b["feature_set"],
+            tuple(b["anchor_ids"]),
+            (cxx, cxy, cyy),
+            b["method"],
+            float(b.get("floor_dbm", FLOOR_DBM)),
+        )
+
+    @classmethod
+    def fit(cls, d: Dataset, fset: str, method: str, seed: int = 0) -> Positioner:
+        """Fit a registry method on the survey's grid points (every point when it has no test kind)."""
+        from magfuse.learn import methods  # scikit-learn: loaded only when a model is fitted here
+        from magfuse.learn.registry import Context
+
+        x = d.features(fset)
+        rows = np.flatnonzero(d.kind == "grid") if (d.kind == "grid").any() else np.arange(len(x))
+        scaler = MinMax.fit(x[rows])
+        z = scaler.transform(x[rows])
+        model, _info = methods.fit(method, Context(d, fset, seed, groups=d.location[rows]), z, d.xy[rows])
+        c = np.cov((model.predict(z) - d.xy[rows]).T)
+        return cls(model, scaler, fset, tuple(d.anchor_ids), (c[0, 0], c[0, 1], c[1, 1]), method)
+
+    def inputs(self, fp: dict) -> list[float]:
+        """The raw inputs of a FINGERPRINT; Refused when it cannot give them (no anchor of the model's, or
+        no magnetometer reading for a magnetic feature set)."""
+        reported = {a["id"] for a in fp["anchors"]}
+        uses_rssi, _part = fw.parse(self.fset)
+        if uses_rssi and not reported.intersection(self.anchor_ids):
+            raise Refused(f"reports none of the model's anchors {list(self.anchor_ids)}")
+        rssi, mag = fw.from_fingerprint(fp, self.anchor_ids)
+        try:
+            return fw.vector(self.fset, rssi, mag, self.floor_dbm)
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+
+    def locate(self, fp: dict) -> tuple[tuple[float, float], tuple[float, float, float]]:
+        z = self.scaler.transform(np.asarray([self.inputs(fp)], dtype=float))
+        p = np.asarray(self.model.predict(z), dtype=float).reshape(-1)
+        return (float(p[0]), float(p[1])), self.cov

@@ -1,0 +1,184 @@
+"""`magfuse serve` through a real Mosquitto: answers per node, authentication and the ACL, garbage from a
+node, two workers on one shared subscription, a broker restarted mid-run (docs/serve.md)."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+from mqtt_helpers import NODES, SITE, positioner, site_broker, wait_for  # noqa: F401
+
+from magfuse.errors import UserError
+from magfuse.fw import sampling, wire
+from magfuse.serve import topics
+from magfuse.serve.broker import MAP_USER, SERVICE_USER
+from magfuse.serve.client import Client
+from magfuse.serve.node import NodeClient
+from magfuse.serve.service import Service
+from magfuse.sim import load_scenario
+from magfuse.sim.fleet import Fleet
+
+
+def fleet_fps(n_nodes: int, ticks: int, seed: int = 0) -> list[list[dict]]:
+    """fps[tick][node]: the simulated room fleet's fingerprints, 0.2 s apart."""
+    f = Fleet(load_scenario("room"), n_nodes, seed)
+    return [f.fingerprints(0.2 * k) for k in range(ticks)]
+
+
+class Answers:
+    """Every answer a node got, by point_seq, and its refusals."""
+
+    def __init__(self):
+        self.pos: dict[str, list[dict]] = {}
+        self.refused: dict[str, list[bytes]] = {}
+        self.lock = threading.Lock()
+
+    def node(self, b, name: str) -> NodeClient:
+        def got(p, name=name):
+            with self.lock:
+                self.pos.setdefault(name, []).append(p)
+
+        def ref(raw, name=name):
+            with self.lock:
+                self.refused.setdefault(name, []).append(raw)
+
+        return NodeClient(b.host, b.port, name, b.users[name], SITE, on_position=got, on_refused=ref).start()
+
+    def count(self, name: str) -> int:
+        with self.lock:
+            return len(self.pos.get(name, []))
+
+
+# ------------------------------------------------------------------------------------- no broker needed
+
+
+def test_a_fingerprint_payload_is_the_wire_frame_and_garbage_is_refused_with_its_reason():
+    fp = {"point_seq": 7, "t_ms": 100, "anchors": [sampling.anchor_record(1, [-60, -62])], "mag": None}
+    payload = topics.fingerprint_payload(fp, 300)
+    assert payload == wire.encode(wire.FINGERPRINT, 300, fp)
+    assert topics.read_fingerprint(payload) == (300, wire.decode(payload[:-1])[2])
+    assert topics.read_fingerprint(payload[:-1])[0] == 300  # the delimiter may be left off
+    bad = {
+        b"": "empty payload",
+        b"hello world": "bad frame",
+        payload[:-3] + b"\x01\x00": "bad frame",
+        payload + payload: "more than one frame",
+        wire.encode(wire.LOG, 1, {"level": 1, "text": "hi"}): "a LOG frame",
+    }
+    for raw, why in bad.items():
+        with pytest.raises(topics.Refused, match=why):
+            topics.read_fingerprint(raw)
+    assert topics.node_of("magfuse/t/n1/fingerprint", "t", "fingerprint") == "n1"
+    assert topics.node_of("magfuse/t/n1/position", "t", "fingerprint") is None
+    assert topics.node_of("magfuse/other/n1/fingerprint", "t", "fingerprint") is None
+    assert topics.shared("g", "magfuse/t/+/fingerprint") == "$share/g/magfuse/t/+/fingerprint"
+    with pytest.raises(UserError, match="node id"):
+        topics.fingerprint_topic("t", "a/b")
+
+
+# ------------------------------------------------------------------------------------ through Mosquitto
+
+
+def test_an_unauthenticated_client_or_a_wrong_password_is_refused(site_broker):  # noqa: F811
+    b = site_broker
+    with pytest.raises(UserError, match="did not accept the client: Not authorized"):
+        Client(b.host, b.port, None, None, "anon").start(timeout_s=3)
+    with pytest.raises(UserError, match="did not accept the client: Not authorized"):
+        Client(b.host, b.port, "n1", "not-the-password", "wrong").start(timeout_s=3)
+    ok = Client(b.host, b.port, "n1", b.users["n1"], "right").start(timeout_s=3)
+    ok.stop()
+
+
+def test_every_node_gets_its_own_answers_and_a_node_sending_garbage_is_refused_alone(site_broker):  # noqa: F811
+    b, ans = site_broker, Answers()
+    with Service(b.host, b.port, SERVICE_USER, b.users[SERVICE_USER], SITE, positioner()) as svc:
+        nodes = {n: ans.node(b, n) for n in NODES}
+        try:
+            fps = fleet_fps(2, 10)
+            garbage = [b"\x00", b"not a frame", wire.encode(wire.LOG, 1, {"level": 1, "text": "x"})]
+            for k, tick in enumerate(fps):
+                nodes["n1"].send(tick[0])
+                nodes["n2"].send(tick[1])
+                if k < len(garbage):
+                    nodes["n3"].send_raw(garbage[k])
+            # n1 also writes on n2's topic: the broker's ACL drops it, so n2 is never answered for it
+            nodes["n1"].client.publish(
+                topics.fingerprint_topic(SITE, "n2"), topics.fingerprint_payload(fps[0][0], 9)
+            )
+            wait_for(lambda: ans.count("n1") == 10 and ans.count("n2") == 10, what="20 answers")
+            wait_for(lambda: len(ans.refused.get("n3", [])) == 3, what="3 refusals")
+        finally:
+            for n in nodes.values():
+                n.stop()
+        st = svc.stats()
+    for i, name in enumerate(("n1", "n2")):
+        got = ans.pos[name]
+        assert [p["point_seq"] for p in got] == [fps[k][i]["point_seq"] for k in range(10)]
+        assert all(p["node"] == name and p["model"] == "wknn" for p in got)
+        assert all(0 <= p["x"] <= 6.6 and 0 <= p["y"] <= 3.6 and len(p["cov"]) == 3 for p in got)
+    assert st["answered"] == {"n1": 10, "n2": 10}
+    assert st["refused"] == {"n3": 3} and "n3" not in st["answered"]
+    assert st["reasons"]["n3"] == {"empty payload": 1, "bad frame": 1, "a LOG frame, not a FINGERPRINT": 1}
+    assert "refused" in ans.refused["n3"][-1].decode() and '"refused":3' in ans.refused["n3"][-1].decode()
+
+
+def test_two_workers_on_one_shared_subscription_split_the_fingerprints_none_twice_none_lost(site_broker):  # noqa: F811
+    b, ans = site_broker, Answers()
+    pw = b.users[SERVICE_USER]
+    w1 = Service(b.host, b.port, SERVICE_USER, pw, SITE, positioner(), group="workers", worker="w1").start()
+    w2 = Service(b.host, b.port, SERVICE_USER, pw, SITE, positioner(), group="workers", worker="w2").start()
+    nodes = [ans.node(b, n) for n in NODES]
+    try:
+        for tick in fleet_fps(3, 20):
+            for node, fp in zip(nodes, tick, strict=True):
+                node.send(fp)
+        wait_for(lambda: all(ans.count(n) >= 20 for n in NODES), what="60 answers")
+    finally:
+        for n in nodes:
+            n.stop()
+        w1.stop()
+        w2.stop()
+    s1, s2 = w1.stats(), w2.stats()
+    for n in NODES:
+        seqs = [p["point_seq"] for p in ans.pos[n]]
+        assert sorted(seqs) == list(range(20)), f"{n}: answered {seqs}"  # each once, none lost
+        assert s1["answered"].get(n, 0) + s2["answered"].get(n, 0) == 20
+    assert sum(s1["answered"].values()) > 10 and sum(s2["answered"].values()) > 10  # both took a share
+    assert {p["worker"] for n in NODES for p in ans.pos[n]} == {"w1", "w2"}
+
+
+def test_after_a_broker_restart_nodes_and_service_reconnect_and_no_answer_goes_to_another_node(site_broker):  # noqa: F811
+    b, ans = site_broker, Answers()
+    sent: dict[str, set[int]] = {n: set() for n in NODES}
+    fps = fleet_fps(3, 20)
+    with Service(b.host, b.port, SERVICE_USER, b.users[SERVICE_USER], SITE, positioner()) as svc:
+        nodes = [ans.node(b, n) for n in NODES]
+        tracks = Client(b.host, b.port, MAP_USER, b.users[MAP_USER], "map-t").start()
+        try:
+
+            def send(ticks):
+                for tick in ticks:
+                    for name, node, fp in zip(NODES, nodes, tick, strict=True):
+                        node.send(fp)
+                        sent[name].add(fp["point_seq"])
+
+            send(fps[:5])
+            wait_for(lambda: all(ans.count(n) >= 5 for n in NODES), what="answers before the restart")
+            b.restart()
+            wait_for(
+                lambda: all(c.connected.is_set() for c in [svc.client, tracks] + [n.client for n in nodes]),
+                timeout_s=15,
+                what="every client to reconnect",
+            )
+            assert svc.client.connects == 2 and all(n.client.connects == 2 for n in nodes)
+            send(fps[5:])
+            wait_for(lambda: all(ans.count(n) >= 15 for n in NODES), what="answers after the restart")
+        finally:
+            tracks.stop()
+            for n in nodes:
+                n.stop()
+    for i, n in enumerate(NODES):
+        got = {p["point_seq"] for p in ans.pos[n]}
+        assert all(p["node"] == n for p in ans.pos[n])
+        assert got <= sent[n]  # only what this node sent
+        assert {fps[k][i]["point_seq"] for k in range(5, 20)} <= got  # everything after the restart
