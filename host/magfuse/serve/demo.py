@@ -23,6 +23,10 @@ from magfuse.serve.broker import MAP_USER, SERVICE_USER, Broker, site_users
 SITE = "demo"
 
 
+def node_names(n: int) -> list[str]:
+    return [f"robot-{i + 1}" for i in range(n)]
+
+
 def register(verbs) -> None:
     p = verbs.add_parser(
         "fleet",
@@ -43,9 +47,9 @@ def register(verbs) -> None:
 class FleetRun:
     """A fleet of simulated nodes publishing through a broker; truth kept per (node, point_seq)."""
 
-    def __init__(self, fleet, broker: Broker, site: str, rate_hz: float):
+    def __init__(self, fleet, broker: Broker, site: str, rate_hz: float, names=None):
         self.fleet, self.rate = fleet, rate_hz
-        self.names = [f"robot-{i + 1}" for i in range(fleet.n)]
+        self.names = list(names or node_names(fleet.n))
         self.truth: dict[tuple[str, int], tuple[float, float]] = {}
         self.answers: dict[tuple[str, int], dict] = {}
         self._lock = threading.Lock()
@@ -112,7 +116,7 @@ def _fleet(args) -> int:
     positioner = Positioner.fit(d, "rssi+bxbybz", args.method, args.seed)
     print(f"{scn.name}: {args.method} fitted on {int((d.kind == 'grid').sum())} simulated survey points")
     fleet = Fleet(scn, args.nodes, args.seed)
-    users = site_users(SITE, [f"robot-{i + 1}" for i in range(args.nodes)])
+    users = site_users(SITE, node_names(args.nodes))
     with Broker(args.out / "broker", SITE, users) as broker:
         print(f"  mosquitto on {broker.host}:{broker.port}, {len(users)} users")
         svc = Service(broker.host, broker.port, SERVICE_USER, users[SERVICE_USER], SITE, positioner).start()

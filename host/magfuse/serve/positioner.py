@@ -6,8 +6,9 @@
 
 The inputs are the firmware's own (magfuse.fw.features: from_fingerprint, vector, in the model's anchor
 order, FLOOR_DBM for an anchor not heard), scaled with the model's training constants. The covariance is
-the model's error covariance on training rows it did not learn from (a bundle's error_cov_m2, what the
-board reports with each POSITION), or, for a method fitted here, its error on the training rows.
+the model's error covariance on training rows it did not learn from: a bundle's error_cov_m2 (what the
+board reports with each POSITION), or, for a method fitted here, its error on one location in five of the
+training rows when fitted on the others (then it is fitted on them all).
 """
 
 from __future__ import annotations
@@ -51,17 +52,25 @@ class Positioner:
 
     @classmethod
     def fit(cls, d: Dataset, fset: str, method: str, seed: int = 0) -> Positioner:
-        """Fit a registry method on the survey's grid points (every point when it has no test kind)."""
+        """Fit a registry method on the survey's grid points (every point when it has no grid kind)."""
         from magfuse.learn import methods  # scikit-learn: loaded only when a model is fitted here
         from magfuse.learn.registry import Context
 
         x = d.features(fset)
         rows = np.flatnonzero(d.kind == "grid") if (d.kind == "grid").any() else np.arange(len(x))
         scaler = MinMax.fit(x[rows])
-        z = scaler.transform(x[rows])
-        model, _info = methods.fit(method, Context(d, fset, seed, groups=d.location[rows]), z, d.xy[rows])
-        c = np.cov((model.predict(z) - d.xy[rows]).T)
-        return cls(model, scaler, fset, tuple(d.anchor_ids), (c[0, 0], c[0, 1], c[1, 1]), method)
+        z, xy, loc = scaler.transform(x[rows]), d.xy[rows], d.location[rows]
+        # The covariance: fitted on the locations of four folds in five, its error on the fifth.
+        places = np.unique(loc)
+        held = np.isin(
+            loc, np.random.default_rng(seed).choice(places, max(1, len(places) // 5), replace=False)
+        )
+        part, _ = methods.fit(method, Context(d, fset, seed, groups=loc[~held]), z[~held], xy[~held])
+        c = np.cov((part.predict(z[held]) - xy[held]).T)
+        model, _info = methods.fit(method, Context(d, fset, seed, groups=loc), z, xy)
+        return cls(
+            model, scaler, fset, tuple(d.anchor_ids), (float(c[0, 0]), float(c[0, 1]), float(c[1, 1])), method
+        )
 
     def inputs(self, fp: dict) -> list[float]:
         """The raw inputs of a FINGERPRINT; Refused when it cannot give them (no anchor of the model's, or

@@ -11,7 +11,11 @@ GET /state.json  the layers (floor plan, anchors, survey coverage, per-anchor RS
 GET /events      text/event-stream: one `position` event per answer, its data the position payload
 
 Tracks subscribes to every node's position topic as the map user, so it sees the answers of all the
-workers that share the load; a node's track is the answers on its own topic, in the order they arrive.
+workers that share the load (a worker sees only its share of a node's fingerprints, so the track is kept
+here, not by the workers). A node's track is the answers on its own topic through the tracking filter of
+the position head (magfuse.track.KalmanFilter, the node's own constant-velocity filter): each answer gets a
+"track" entry, the filtered position, its covariance and the filter's flags, dt the time between the
+answers; an answer older than the node's last (point_seq) is kept but not filtered.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import numpy as np
 
 from magfuse.serve.client import Client
 from magfuse.serve.topics import node_of, read_position, topic
+from magfuse.track import KalmanFilter, TrackParams
 
 TRACK_LEN = 300  # answers kept per node
 PAGE = resources.files("magfuse.serve") / "web" / "index.html"
@@ -35,9 +40,14 @@ PAGE = resources.files("magfuse.serve") / "web" / "index.html"
 class Tracks:
     """Every node's recent positions, from the broker; listeners get each new one (the SSE streams)."""
 
-    def __init__(self, host: str, port: int, user: str, password: str, site: str):
+    def __init__(
+        self, host: str, port: int, user: str, password: str, site: str, params: TrackParams | None = None
+    ):
         self.site = site
+        self.params = params or TrackParams()
         self.tracks: dict[str, deque] = {}
+        self._filters: dict[str, KalmanFilter] = {}
+        self._last: dict[str, tuple[int, float]] = {}  # node -> (point_seq, t) of its last filtered answer
         self.received = 0
         self._lock = threading.Lock()
         self._listeners: list[queue.Queue] = []
@@ -60,6 +70,7 @@ class Tracks:
         if node is None or pos.get("node") != node:
             return  # an answer is the node's whose topic it came on, and says so
         with self._lock:
+            self._filter(node, pos)
             self.tracks.setdefault(node, deque(maxlen=TRACK_LEN)).append(pos)
             self.received += 1
             listeners = list(self._listeners)
@@ -68,6 +79,16 @@ class Tracks:
                 q.put_nowait(pos)
             except queue.Full:
                 pass  # a stalled page misses updates, the others do not wait for it
+
+    def _filter(self, node: str, pos: dict) -> None:
+        last = self._last.get(node)
+        if last is not None and pos["point_seq"] <= last[0]:
+            return
+        kf = self._filters.setdefault(node, KalmanFilter(self.params))
+        dt = 0.0 if last is None else max(0.0, float(pos["t"]) - last[1])
+        x, y, cov, flags = kf.step((pos["x"], pos["y"]), tuple(pos["cov"]), dt)
+        pos["track"] = {"x": round(x, 4), "y": round(y, 4), "cov": [round(c, 6) for c in cov], "flags": flags}
+        self._last[node] = (pos["point_seq"], float(pos["t"]))
 
     def listen(self) -> queue.Queue:
         q: queue.Queue = queue.Queue(maxsize=1000)
