@@ -3,10 +3,11 @@
     data = generic.read("fingerprints.csv", missing=-100)    # Imported: anchors, PointRecords, meta
     generic.write(store.load_survey("lab-1"), "lab-1.csv")  # one row per point
     generic.write(store.load_survey("lab-1", samples=True), "samples.csv", samples=True)  # per raw sample
+    data, tracks = generic.read_tracks("walks.csv")          # and {seq: (track, t)} of the t, track columns
 
 One row per point (one scan of a location): seq, kind, x, y, heading_deg, rssi_<anchor id>..., bx, by, bz
-and optionally location, split (docs/datasets.md, "The generic fingerprint CSV"; docs/store.md, "CSV
-export"). An empty rssi_<id> cell means the anchor was not heard, empty bx, by, bz no magnetometer
+and optionally location, split, t and track (docs/datasets.md, "The generic fingerprint CSV"; docs/store.md,
+"CSV export"). An empty rssi_<id> cell means the anchor was not heard, empty bx, by, bz no magnetometer
 reading. Numbers are written as Python's shortest round-trip text, so exporting an imported export gives
 the same file byte for byte. The per-sample form (write(..., samples=True)) is for audits, not for import.
 """
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from magfuse.atomic import atomic_write
+from magfuse.checks import ANCHOR_ID_MAX, SQLITE_INT_MAX
 from magfuse.datasets.reading import NUMBER, DatasetError, Imported, csv_rows, number
 from magfuse.plan import KINDS
 from magfuse.records import MagReading, PointRecord, RssiReading
@@ -30,7 +32,7 @@ from magfuse.store import SurveyTable
 
 # ------------------------------------------------------------------------------------------- reading
 
-COLUMNS = ("seq", "kind", "x", "y", "heading_deg", "split", "location", "bx", "by", "bz")
+COLUMNS = ("seq", "kind", "x", "y", "heading_deg", "split", "location", "bx", "by", "bz", "t", "track")
 _RSSI_COLUMN = re.compile(r"rssi_(\d+)")
 
 
@@ -63,6 +65,8 @@ def read(path: str | os.PathLike, missing: float | None = None) -> Imported:
         raise DatasetError(f"{path} is empty; a generic fingerprint CSV starts with a header line")
     if not parsed:
         raise DatasetError(f"{path} has a header but no data rows")
+    if "t" in cols or "track" in cols:
+        _track_cells(path)  # checked here too, so an import refuses what read_tracks() would
     if "seq" not in cols:
         parsed = [(i, *r[1:]) for i, r in enumerate(parsed)]
     # Without a location column, rows at the same x, y are repeated scans of one location.
@@ -90,6 +94,49 @@ def read(path: str | os.PathLike, missing: float | None = None) -> Imported:
     )
 
 
+def read_tracks(path: str | os.PathLike, missing: float | None = None) -> tuple[Imported, dict]:
+    """read() and the file's tracks: {seq: (track label, t seconds)} for every row with a track label.
+
+    The store does not keep t and track (docs/datasets.md): track evaluation reads them from the CSV."""
+    data = read(path, missing)
+    cells = _track_cells(Path(path))
+    return data, {p.seq: c for p, c in zip(data.points, cells, strict=True) if c is not None}
+
+
+def _track_cells(path: Path) -> list[tuple[str, float] | None]:
+    """(track, t) of each data row (None without a track label), checked: t a finite number, a track
+    label needs a t, and the rows of one track come in increasing t."""
+    header: list[str] | None = None
+    out: list[tuple[str, float] | None] = []
+    last: dict[str, tuple[float, int]] = {}  # track -> (t, line) of its latest row
+    for line, cells in csv_rows(path):
+        if cells[0].lstrip().startswith("#"):
+            continue
+        if header is None:
+            header = [c.strip().lower() for c in cells]
+            if "track" in header and "t" not in header:
+                raise DatasetError(f"{path}, line {line}: a track column needs a t column (seconds)")
+            continue
+        jt = header.index("t") if "t" in header else None
+        jk = header.index("track") if "track" in header else None
+        text = cells[jt].strip() if jt is not None else ""
+        t = number(text, f"{path}, line {line}, column {jt + 1} 't'") if text and jt is not None else None
+        label = cells[jk].strip() if jk is not None else ""
+        if not label:
+            out.append(None)
+            continue
+        if t is None:
+            raise DatasetError(f"{path}, line {line}: the row is on track '{label}' but its t cell is empty")
+        if label in last and t <= last[label][0]:
+            raise DatasetError(
+                f"{path}, line {line}, column {(jt or 0) + 1} 't': {text} is not after t = {last[label][0]!r} "
+                f"on line {last[label][1]}; the rows of track '{label}' must come in time order"
+            )
+        last[label] = (t, line)
+        out.append((label, t))
+    return out
+
+
 def _header(cells: list[str], path: Path, line: int):
     names = [c.strip().lower() for c in cells]
     cols: dict[str, int] = {}
@@ -99,6 +146,8 @@ def _header(cells: list[str], path: Path, line: int):
         m = _RSSI_COLUMN.fullmatch(name)
         if m:
             aid = int(m.group(1))
+            if aid > ANCHOR_ID_MAX:
+                raise DatasetError(f"{where}: anchor id {aid} is not one of 0..{ANCHOR_ID_MAX}")
             if any(a == aid for a, _ in anchors):
                 raise DatasetError(f"{where}: anchor {aid} has two rssi columns")
             anchors.append((aid, j))
@@ -141,6 +190,8 @@ def _row(cells, header, cols, anchors, missing, path, line, seq_line):
         t = cell("seq")
         if not (t and t.isascii() and t.isdigit()):
             raise DatasetError(f"{where(cols['seq'])}: seq '{t}' is not a whole number >= 0")
+        if int(t) > SQLITE_INT_MAX:
+            raise DatasetError(f"{where(cols['seq'])}: seq {t} is above {SQLITE_INT_MAX}, the store's largest")
         seq = int(t)
         if seq in seq_line:
             raise DatasetError(f"{where(cols['seq'])}: seq {seq} was already used on line {seq_line[seq]}")
@@ -185,12 +236,13 @@ def _fmt(v: float) -> str:
 # ------------------------------------------------------------------------------------------- writing
 
 
-def write(t: SurveyTable, out: str | os.PathLike, samples: bool = False) -> int:
+def write(t: SurveyTable, out: str | os.PathLike, samples: bool = False, tracks: dict | None = None) -> int:
     """Write survey t as CSV, atomically; returns the data rows written. samples: one row per raw sample
-    (t must then be loaded with samples=True) instead of one per point."""
+    (t must then be loaded with samples=True) instead of one per point. tracks ({seq: (track, t)}, as
+    read_tracks() gives) adds the t and track columns to a per-point file."""
     with atomic_write(out, newline="") as f:
         w = csv.writer(f, lineterminator="\n")
-        out_rows = _sample_rows(t) if samples else _point_rows(t)
+        out_rows = _sample_rows(t) if samples else _point_rows(t, tracks)
         w.writerow(next(out_rows))  # the header
         count = 0
         for r in out_rows:
@@ -231,16 +283,18 @@ def _plan_cells(t: SurveyTable, i: int) -> list[str]:
     ]
 
 
-def _point_rows(t: SurveyTable):
+def _point_rows(t: SurveyTable, tracks: dict | None = None):
     wl, ws = _label_columns(t)
-    labels = ["location"] * wl + ["split"] * ws
+    labels = ["location"] * wl + ["split"] * ws + ["t", "track"] * bool(tracks)
     yield [*_PLAN_COLUMNS, *(f"rssi_{a}" for a in t.anchor_ids), "bx", "by", "bz", *labels]
     for i in range(len(t)):
+        on = tracks.get(int(t.seq[i])) if tracks else None
         yield [
             *_plan_cells(t, i),
             *(_cell(v) for v in t.rssi_mean[i]),
             *(_cell(v) for v in t.mag_ut[i]),
             *_label_cells(t, i, wl, ws),
+            *([] if not tracks else ["", ""] if on is None else [_cell(float(on[1])), on[0]]),
         ]
 
 

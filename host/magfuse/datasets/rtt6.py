@@ -128,12 +128,14 @@ def read(
     max_rows: int | None = None,
     tile: float = 1.0,
     test_split: tuple[str, ...] = (),
+    walks: dict | None = None,
 ) -> Imported:
     """One scenario of the rtt6 dataset: one point per sample (a single scan), docs/datasets.md.
 
     Anchors are the scenario's APs that measured anything (AP_idx positions); RSS 0 = not heard. Every
     `every`-th sample of each file is kept, at most max_rows per file. split = "c<circle>-u<user>";
-    location = the tile of the ground truth on a `tile`-metre grid.
+    location = the tile of the ground truth on a `tile`-metre grid. walks, a dict, is filled with
+    {seq: (walk, t seconds)} (read_walks()).
     """
     folder = Path(folder)
     if every < 1:
@@ -165,7 +167,11 @@ def read(
             raise DatasetError(f"{f} is empty") from None
         cols = columns(header, sorted(ap_xy), f"{f}, line 1")
         names = [h.strip() for h in header]
+        stamp = next((j for j, n in enumerate(names) if re.fullmatch(r"M[12] Time Stamp \(ms\)", n)), None)
+        if walks is not None and stamp is None:
+            raise DatasetError(f"{f}, line 1: the header has no time stamp column (M1 Time Stamp (ms))")
         kept = 0
+        last_t = -math.inf
         for i, (line, cells) in enumerate(rows):
 
             def where(j: int, line=line, f=f, names=names) -> str:
@@ -195,6 +201,15 @@ def read(
                 user = int(u)
             seq = circle * 1_000_000 + file_user * ROWS_PER_FILE + i
             samples.append((seq, f"c{circle}-u{user}", x, y, rss, mag))
+            if walks is not None and stamp is not None:
+                t = number(cells[stamp], where(stamp)) / 1000.0
+                if t <= last_t:
+                    raise DatasetError(
+                        f"{where(stamp)}: the time stamp {cells[stamp].strip()} ms is not after the "
+                        "previous row's (a walk's rows come in time order)"
+                    )
+                last_t = t
+                walks[seq] = (f"c{circle}-u{user}", t)
     used = [k for k in sorted(ap_xy) if heard[k]]
     if not used:
         raise DatasetError(f"{sdir}: no AP measured anything (every RSS is 0)")
@@ -236,6 +251,14 @@ def read(
     return Imported(
         anchors, points, {"source": f"dataset {folder.name}/{name} (rtt6)", "site": name, "notes": notes}
     )
+
+
+def read_walks(folder: str | os.PathLike, scenario: str, **kw) -> tuple[Imported, dict]:
+    """read() and its walks: {seq: (walk, t)} of every kept sample, walk = "c<circle>-u<user>" (one
+    file: one phone walking the loop), t its time stamp in seconds since the walk began. A walk's seqs
+    increase with t."""
+    walks: dict = {}
+    return read(folder, scenario, walks=walks, **kw), walks
 
 
 def tile_label(x: float, y: float, size: float = 1.0) -> str:

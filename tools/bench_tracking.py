@@ -1,0 +1,270 @@
+#!/usr/bin/env python3
+"""Tracking: the node's filter (its numpy twin, magfuse.track) against the single-shot fixes, on robot
+trajectories through the simulated lab and room, a kidnapped robot, and the real rtt6 walks.
+
+Simulated (world seed 0, magfuse.sim.trajectory): the model the demo deploys, mlp-auto, as the reference
+models in models/ hold it (trained on the paper survey of world seed 0; lab: rssi+bxbybz, its cells head and
+the grid filter; room: rssi+bxy_bz, its position head and the Kalman filter). Test: TEST_TRACKS random walks
+around the obstacles (trajectory seeds 100..), 60 s each at a 0.5 m/s cruise (braking to 0.2 m/s for
+turns), driven 9 h after the survey began (after the grid and the test points, so on the radio's drift as a
+deployment sees it), the node positioning at 2 Hz, each window's samples taken along the path
+(trajectory.render_fixes); the field rotated into the plan frame with the robot's heading plus 1 degree rms
+of error (the scenario's heading scatter), as the node does with SET_HEADING. Training tracks for the
+filter's parameters: TRAIN_TRACKS other walks (seeds 1000..) during the survey (hours 1..7), never a test
+track; magfuse.learn.tracks.fit_params says how each parameter is set. Odometry: wheel encoders with a 2 %
+scale error, 2 deg/min heading drift and 1 % / 0.2 deg noise (trajectory.Odometry), dead-reckoned from the
+track's true start pose into plan-frame displacements between fixes, as the robot would send them
+(SET_ODOMETRY). Kidnapped robot: each test walk, the robot lifted at 30 s and put down 5 m away without
+odometry; fixes to recover = fixes after the put-down until the filtered error is below 1 m (lab) / 0.8 m
+(room) for three fixes in a row.
+
+Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
+once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every
+test sample within 1 m of any training sample is dropped, keeping the test tracks' remaining stretches as
+tracks (the loop is walked the same way every circle, so this is how far the location labels can be kept
+apart: what remains are the stretches where the walks went elsewhere). mlp-auto (hidden 10, 20, 30 x 2
+restarts) on rssi+bxbybz, every 5th sample; the filter's parameters from the training walks. No odometry
+(the phones' IMU is not used).
+
+Usage: python tools/bench_tracking.py [--quick] [--only lab,room,kidnap,rtt6]
+--quick: 3 test and 2 training tracks per scenario, rtt6 only Laboratory (well under a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from magfuse.features import features_from_arrays
+from magfuse.learn import tracks as tk
+from magfuse.learn.bundle import load_bundle
+from magfuse.learn.ensemble import validation_residuals
+from magfuse.sim import World, load_scenario
+from magfuse.sim import magnetic as mag
+from magfuse.sim import trajectory as tj
+
+ROOT = Path(__file__).resolve().parents[1]
+WORLD_SEED = 0
+TEST_TRACKS, TRAIN_TRACKS = 10, 6
+DURATION_S, SPEED, RATE_HZ = 60.0, 0.5, 2.0
+TEST_T0_H = 9.0  # test drives start 9 h after the survey began
+ODOMETRY = tj.Odometry(scale_error=0.02, drift_deg_per_min=2.0, noise_frac=0.01, noise_deg=0.2)
+RECOVERED_M = {"lab": 1.0, "room": 0.8}
+TILE_M, APART_M, MIN_STRETCH, EVERY = 5.0, 1.0, 10, 2  # rtt6
+
+
+@dataclass
+class Drives:
+    """Fixes of several drives, stacked: scaled inputs, truth, tracks, odometry, the kidnap index."""
+
+    z: np.ndarray
+    xy: np.ndarray
+    tracks: tk.Tracks
+    odo: np.ndarray
+
+
+def drive_fixes(world, bundle, scaler, paths, t0_s, seed0: int) -> Drives:
+    zs, xys, labels, ts, odos = [], [], [], [], []
+    for k, path in enumerate(paths):
+        f = tj.render_fixes(world, path, RATE_HZ, seed=seed0 + k, survey_t0_s=t0_s[k])
+        rng = np.random.default_rng([seed0 + k, 90])
+        heading = f.heading + np.radians(world.scenario.robot.heading_sigma_deg) * rng.normal(size=len(f.t_s))
+        x = features_from_arrays(f.rssi, mag.to_world(f.mag_calibrated_ut, heading), bundle["feature_set"])
+        zs.append(scaler.transform(x))
+        xys.append(f.xy)
+        labels += [path.name] * len(f.t_s)
+        ts.append(f.t_s)
+        inc = ODOMETRY.increments(path, f.t_s, seed=seed0 + k)
+        dr, _ = tj.dead_reckon(inc, f.xy[0], float(f.heading[0]))
+        odos.append(np.vstack([[0.0, 0.0], np.diff(dr, axis=0)]))
+    return Drives(
+        np.vstack(zs), np.vstack(xys), tk.Tracks.from_labels(labels, np.concatenate(ts)), np.vstack(odos)
+    )
+
+
+def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
+    out = []
+    t0 = time.perf_counter()
+    b, model, scaler = load_bundle(ROOT / "models" / name / "model.json")
+    scn = load_scenario(name)
+    world = World(scn, WORLD_SEED)
+    head = tk.Head.of(model, b["report"]["error_cov_m2"])
+    # The training rows as the reference model was trained on them: the paper survey's grid.
+    from magfuse.learn.dataset import Dataset
+
+    d = Dataset.from_sim(world.paper_survey())
+    grid = np.flatnonzero(d.kind == "grid")
+    z_train = scaler.transform(d.features(b["feature_set"])[grid])
+    held = validation_residuals(model, z_train, d.xy[grid])  # None: a loaded bundle keeps no held-out part
+    train_paths = [tj.random_walk(scn, 1000 + k, DURATION_S, SPEED) for k in range(n_train)]
+    tr = drive_fixes(world, b, scaler, train_paths, [3600.0 * (1 + k) for k in range(n_train)], 500)
+    params = tk.fit_params(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks)
+    p = tk.params_of(params)
+    test_paths = [tj.random_walk(scn, 100 + k, DURATION_S, SPEED) for k in range(n_test)]
+    te = drive_fixes(world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
+    no_odo = tk.evaluate(head, p, te.z, te.xy, te.tracks, name=f"{name}: no odometry")
+    with_odo = tk.evaluate(head, p, te.z, te.xy, te.tracks, odo=te.odo, name=f"{name}: odometry, 2 % scale")
+    kind = "grid filter (cells head)" if head.spec is not None else "Kalman filter (position head)"
+    out.append(
+        tk.table(
+            [no_odo, with_odo],
+            f"{name}: {b['method']} ({type(model).__name__}, {b['feature_set']}), {kind}; {n_test} test walks "
+            f"of {DURATION_S:.0f} s at {SPEED} m/s (seeds 100..{99 + n_test}), fixes at {RATE_HZ:g} Hz; "
+            f"per-fix / filtered [cm], ratio filtered/per-fix",
+        )
+    )
+    shown = {k: v for k, v in params.items() if k != "fitted"}
+    out.append(f"  parameters: {shown} ({params['fitted']}; {n_train} training walks)")
+    out.append(f"  no odometry: {tk.flags_summary(no_odo)}; with odometry: {tk.flags_summary(with_odo)}")
+    for ev, what in ((no_odo, "without odometry"), (with_odo, "with odometry")):
+        med = ev.filtered["median"] / ev.per_fix["median"]
+        p90 = ev.filtered["p90"] / ev.per_fix["p90"]
+        target = 0.7 if ev is no_odo else 0.5
+        out.append(
+            f"  {what}: filtered median {100 * (1 - med):+.0f} % below per-fix (target >= {100 * (1 - target):.0f} %), "
+            f"p90 ratio {p90:.2f} (target <= 1.00)"
+        )
+    if kidnap:
+        out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
+    out.append(f"  ({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+def kidnapped(name, scn, world, b, scaler, head, p, n_test) -> list[str]:
+    fixes = []
+    for k in range(n_test):
+        path, jump = tj.kidnapped(scn, tj.random_walk(scn, 100 + k, DURATION_S, SPEED), 30.0, 5.0, seed=k)
+        d = drive_fixes(world, b, scaler, [path], [3600.0 * TEST_T0_H + 120.0 * k], 0)
+        after = int(np.searchsorted(d.tracks.t_s, path.t_s[jump]))
+        ev = tk.evaluate(head, p, d.z, d.xy, d.tracks)
+        fixes.append(tk.recovery_fixes(ev.err_filt[0], ev.runs[0].flags, after, RECOVERED_M[name]))
+    got = [f for f in fixes if f is not None]
+    return [
+        f"  kidnapped robot ({name}, lifted 5 m at 30 s, no odometry): fixes to recover (error < "
+        f"{RECOVERED_M[name]} m for 3 fixes) per walk: {fixes}; median {np.median(got) if got else 'n/a'}, "
+        f"max {max(got) if got else 'n/a'}, never: {len(fixes) - len(got)}"
+    ]
+
+
+def rtt6(quick: bool) -> list[str]:
+    from magfuse.datasets import rtt6 as r6
+    from magfuse.learn.registry import Sweep
+    from magfuse.learn.splits import Split, SplitPlan
+    from magfuse.records import PointRecord
+    from magfuse.train import train
+
+    root = Path(os.environ.get("MAGFUSE_DATASETS") or ROOT.parent / "shared" / "datasets") / r6.FOLDER
+    if not root.is_dir():
+        return [f"rtt6: the dataset is not at {root}: skipped"]
+    out = [
+        f"rtt6: {TILE_M:g} m tiles in a checkerboard; the even-indexed circles' walks in the white tiles train, "
+        f"the other walks in the black tiles test, less every test sample within {APART_M:g} m of a training "
+        f"one; test tracks: those walks' stretches of {MIN_STRETCH}+ samples; mlp-auto (hidden 10, 20, 30 x 2) "
+        f"on rssi+bxbybz, every {EVERY}nd sample; no odometry"
+    ]
+    for scenario in ["Laboratory"] if quick else r6.scenarios(root):
+        t0 = time.perf_counter()
+        imp, walks = r6.read_walks(root, scenario, every=EVERY)
+        pts: list[PointRecord] = imp.points
+        circles = sorted({int(w.split("-")[0][1:]) for w, _ in walks.values()})
+        train_c = set(circles[::2])
+        d = _dataset(imp)
+        tr_all = tk.Tracks.from_map([q.seq for q in pts], walks)
+        walk_train = np.array([int(w.split("-")[0][1:]) in train_c for w in tr_all.label])
+        colour = (np.floor(d.xy[:, 0] / TILE_M) + np.floor(d.xy[:, 1] / TILE_M)).astype(int) % 2
+        train_rows = np.flatnonzero(walk_train & (colour == 0))
+        cand = np.flatnonzero(~walk_train & (colour == 1))
+        from scipy.spatial import cKDTree  # pyright: ignore[reportAttributeAccessIssue]
+
+        far = cKDTree(d.xy[train_rows]).query(d.xy[cand])[0] >= APART_M
+        te_tracks = _stretches(tr_all, cand[far])
+        test = np.flatnonzero(te_tracks.label != "")
+        if len(test) < 20:
+            out.append(f"  {scenario}: {len(test)} test samples on stretches of {MIN_STRETCH}+: skipped")
+            continue
+        plan = SplitPlan("walks", "train on even circles' walks", [Split(train_rows, test)])
+        trained = train(d, "rssi+bxbybz", "mlp-auto", plan, 0, Sweep((10, 20, 30), 2))
+        x = d.features("rssi+bxbybz")
+        z = trained.scaler.transform(x)
+        head = tk.Head.of(trained.model, trained.bundle["report"]["error_cov_m2"])
+        held = validation_residuals(trained.model, z[train_rows], d.xy[train_rows])
+        params = tk.fit_params(
+            head, z[train_rows], d.xy[train_rows], held, z, d.xy, _only(tr_all, train_rows)
+        )
+        ev = tk.evaluate(head, tk.params_of(params), z, d.xy, te_tracks, name=f"rtt6 {scenario}")
+        out.append(
+            tk.table(
+                [ev],
+                f"  {scenario}: {len(train_rows)} train / {len(test)} test samples, "
+                f"{len(ev.tracks)} test stretches; {trained.info.get('chosen')}",
+            )
+        )
+        shown = {k: v for k, v in params.items() if k != "fitted"}
+        out.append(f"    parameters {shown}; {tk.flags_summary(ev)} ({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+def _dataset(imp):
+    """A Dataset of an rtt6 Imported, rows in its point order."""
+    from magfuse.learn.dataset import Dataset
+
+    ids = [a["id"] for a in imp.anchors]
+    rssi = np.full((len(imp.points), len(ids)), np.nan)
+    col = {a: j for j, a in enumerate(ids)}
+    for i, q in enumerate(imp.points):
+        for r in q.rssi:
+            if r.mean_dbm is not None:
+                rssi[i, col[r.anchor_id]] = r.mean_dbm
+    magv = np.array([q.mag.mean_ut for q in imp.points], dtype=float)
+    return Dataset(
+        imp.meta.get("site", "rtt6"),
+        np.array([(q.x, q.y) for q in imp.points]),
+        np.array([q.kind for q in imp.points]),
+        np.array([q.location for q in imp.points]),
+        rssi,
+        magv,
+        tuple(ids),
+    )
+
+
+def _only(t: tk.Tracks, rows) -> tk.Tracks:
+    lab = np.full(len(t.label), "", dtype=object)
+    lab[rows] = t.label[rows]
+    return tk.Tracks.from_labels(lab, t.t_s)
+
+
+def _stretches(t: tk.Tracks, rows, gap_s: float = 2.0) -> tk.Tracks:
+    """Each walk's rows among `rows` cut where more than gap_s passes between two: stretches of at least
+    MIN_STRETCH rows, each a track; the other rows on none."""
+    lab = np.full(len(t.label), "", dtype=object)
+    for name, r in t.groups(rows):
+        part = np.cumsum(np.r_[0, np.diff(t.t_s[r]) > gap_s])
+        for k in np.unique(part):
+            if np.count_nonzero(part == k) >= MIN_STRETCH:
+                lab[r[part == k]] = f"{name}/{k}"
+    return tk.Tracks.from_labels(lab, t.t_s)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="3 test and 2 training tracks; rtt6 Laboratory only")
+    ap.add_argument("--only", default="lab,room,kidnap,rtt6", help="comma list of lab, room, kidnap, rtt6")
+    a = ap.parse_args()
+    only = set(a.only.split(","))
+    n_test, n_train = (3, 2) if a.quick else (TEST_TRACKS, TRAIN_TRACKS)
+    print(f"bench_tracking{' --quick' if a.quick else ''}: world seed {WORLD_SEED}; {sys.version.split()[0]}")
+    for name in ("lab", "room"):
+        if name in only:
+            print("\n".join(simulated(name, n_test, n_train, "kidnap" in only)), flush=True)
+    if "rtt6" in only:
+        print("\n".join(rtt6(a.quick)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
