@@ -13,4 +13,11 @@
                                    or None after timeout_ms
     board.drain_beacons()          mobile: drop what the receive ring holds; returns how many
     board.link                     the serial link to the host: read() -> bytes-like, write(buf), wait(ms)
+    board.feed()                   feed the watchdog (the main loop, once a turn): a board not fed for
+                                   WATCHDOG_MS resets
+    board.release()                leaving for the REPL: Ctrl-C works again, the watchdog is not the
+                                   firmware's to feed any more
+    board.reset_cause()            why this boot: "power", "watchdog", "reset" (and "soft", "deepsleep")
 """
+
+WATCHDOG_MS = 10000  # machine.WDT timeout: the longest the main loop may go without a turn

@@ -1,14 +1,27 @@
-"""The ESP32 hardware layer (MicroPython v1.29 ESP32 port: machine, network, espnow)."""
+"""The ESP32 hardware layer (MicroPython v1.29 ESP32 port: machine, network, espnow).
+
+The watchdog (machine.WDT, WATCHDOG_MS) starts with the board and cannot be stopped; the main loop feeds
+it (feed()). When the firmware leaves for the REPL (release(), the REPL command) a timer feeds it instead,
+so that mpremote has the board for as long as it needs.
+"""
 
 import time
 
 import espnow
 import machine
 import network
+from hal import WATCHDOG_MS
 from stdiolink import StdioLink
 
 BROADCAST = b"\xff" * 6
 _TICKS_MASK = 0x3FFFFFFF  # time.ticks_ms() is mp_hal_ticks_ms() modulo 2**30 (the received stamp is not)
+_CAUSES = {
+    machine.PWRON_RESET: "power",
+    machine.HARD_RESET: "reset",
+    machine.WDT_RESET: "watchdog",
+    machine.DEEPSLEEP_RESET: "deepsleep",
+    machine.SOFT_RESET: "soft",
+}
 
 
 class Board:
@@ -33,6 +46,24 @@ class Board:
         self.link = StdioLink()
         r = cfg["robot_uart"]  # positions for the robot's controller ($MFPOS lines)
         self.robot_uart = machine.UART(r["id"], baudrate=r["baud"], tx=r["tx"], rx=r["rx"])
+        self._cause = _CAUSES.get(machine.reset_cause(), "reset")
+        self._timer = None
+        self.wdt = machine.WDT(timeout=WATCHDOG_MS)  # last: a board that fails to start is not fed
+
+    def feed(self):
+        """Feed the watchdog: the main loop's, once a turn."""
+        self.wdt.feed()
+
+    def release(self):
+        """The firmware leaves for the REPL: Ctrl-C interrupts again, and a timer feeds the watchdog."""
+        self.link.release()
+        wdt = self.wdt
+        self._timer = machine.Timer(0)
+        self._timer.init(period=WATCHDOG_MS // 4, mode=machine.Timer.PERIODIC, callback=lambda t: wdt.feed())
+
+    def reset_cause(self):
+        """Why this boot: "power", "reset", "watchdog", "deepsleep" or "soft" (machine.reset_cause())."""
+        return self._cause
 
     def ticks_ms(self):
         return time.ticks_ms()

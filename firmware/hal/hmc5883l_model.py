@@ -229,6 +229,8 @@ class HMC5883LModel(RegisterDevice):
 
     source: callable gain_code -> (x, y, z) counts; field_ut: (x, y, z) microtesla, used when source is None.
     bias_gauss: self-test strap field per axis; clock_ms: external millisecond clock; instant: no timing.
+    rdy_sticky: RDY is not cleared by reading the data (the datasheet leaves open whether a read clears it in
+    continuous mode): a driver that trusts RDY alone then reads one measurement again and again.
     Counters for tests and the simulator: ``measurements`` (how many made), ``last_gain`` (gain code of the
     last one), ``last_counts`` ((x, y, z) of the last one, after clipping); with ``history=True`` the list
     ``history`` gets (gain_code, (x, y, z), latched) for every measurement.
@@ -245,9 +247,11 @@ class HMC5883LModel(RegisterDevice):
         clock_ms=None,
         instant=False,
         history=False,
+        rdy_sticky=False,
     ):
         super().__init__(0)  # registers kept as named attributes below
         self.history = [] if history else None
+        self.rdy_sticky = rdy_sticky
         self.source = source
         self.field_ut = field_ut
         self.bias_gauss = bias_gauss
@@ -377,7 +381,7 @@ class HMC5883LModel(RegisterDevice):
             value = self.data[reg - 3]
             if self._read_mask == 0x3F:
                 self._read_mask = 0
-                self.status &= ~(_STATUS_RDY | _STATUS_LOCK) & 0xFF
+                self.status &= ~(_STATUS_LOCK if self.rdy_sticky else _STATUS_RDY | _STATUS_LOCK) & 0xFF
             else:
                 self.status |= _STATUS_LOCK
             return value

@@ -95,6 +95,13 @@ def _cpython_sleep_ms(ms):
 _sleep_ms = getattr(time, "sleep_ms", _cpython_sleep_ms)
 
 
+def _plain_diff(a, b):
+    return a - b
+
+
+_ticks_diff = getattr(time, "ticks_diff", _plain_diff)
+
+
 def overflowed(counts):
     """True if any axis of a raw reading is the overflow marker OVERFLOW."""
     return counts[0] == OVERFLOW or counts[1] == OVERFLOW or counts[2] == OVERFLOW
@@ -113,6 +120,11 @@ class HMC5883L:
     gain: code 0..7 (GAIN_LSB_PER_GAUSS); averaging: 1/2/4/8; rate: RATE_* code; mode: MODE_*.
     sleep_ms: the wait function (default time.sleep_ms); poll_ms: status poll interval; timeout_ms: how long
     read_raw() waits for data (default: three output periods at the current rate).
+
+    In continuous mode a reading counts as new only when RDY is set *and* one data-output period has passed
+    since the last read: whether RDY clears on a data read is not settled by the datasheet, and a chip whose
+    RDY stays set would otherwise give the same measurement again. The period is timed on clock_ms (with
+    ticks_diff; the board's ticks on a node); without one, on the driver's own waits, the only time it knows.
     """
 
     def __init__(
@@ -127,10 +139,18 @@ class HMC5883L:
         sleep_ms=None,
         poll_ms=5,
         timeout_ms=None,
+        clock_ms=None,
+        ticks_diff=None,
     ):
         self._i2c = i2c
+        self._clock = clock_ms
+        if ticks_diff is None:
+            ticks_diff = _ticks_diff if clock_ms is not None else _plain_diff
+        self._diff = ticks_diff
+        self._slept = 0  # ms the driver itself has waited: the clock when none is given
+        self._last_read = None  # clock at the last data read (continuous mode), or None
         self._addr = address
-        self._sleep = sleep_ms if sleep_ms is not None else _sleep_ms
+        self._sleep_fn = sleep_ms if sleep_ms is not None else _sleep_ms
         self._poll_ms = poll_ms
         self._timeout_ms = timeout_ms
         # Scratch buffers, allocated once: the read path then allocates nothing but its result tuple.
@@ -146,6 +166,13 @@ class HMC5883L:
         self.configure(averaging=averaging, rate=rate, bias=BIAS_NONE)
         self.set_gain(gain)
         self.set_mode(mode)
+
+    def _sleep(self, ms):
+        self._slept += ms
+        self._sleep_fn(ms)
+
+    def _now(self):
+        return self._clock() if self._clock is not None else self._slept
 
     # --- identification -------------------------------------------------------------------------------------
 
@@ -257,8 +284,17 @@ class HMC5883L:
         return self._status[0]
 
     def ready(self):
-        """True when a new measurement is in the data registers (RDY)."""
+        """True when a new measurement is in the data registers: RDY, and in continuous mode one output
+        period since the last read (a chip whose RDY never clears still gives distinct readings)."""
+        if not self._period_passed():
+            return False
         return bool(self.status() & _STATUS_RDY)
+
+    def _period_passed(self):
+        last = self._last_read
+        if last is None or self._mode != MODE_CONTINUOUS:
+            return True
+        return self._diff(self._now(), last) >= _PERIOD_MS[self.rate]
 
     def wait_ready(self):
         """Poll RDY until set; OSError(ETIMEDOUT) after timeout_ms."""
@@ -266,7 +302,7 @@ class HMC5883L:
         if limit is None:
             limit = 3 * _PERIOD_MS[self.rate] + 2 * _MEASURE_MS
         waited = 0
-        while not self.status() & _STATUS_RDY:
+        while not (self._period_passed() and self.status() & _STATUS_RDY):
             if waited >= limit:
                 raise OSError(_ETIMEDOUT, f"HMC5883L at 0x{self._addr:02X}: no data ready after {waited} ms")
             self._sleep(self._poll_ms)
@@ -284,6 +320,7 @@ class HMC5883L:
             self.wait_ready()
             # All six bytes in one transfer: a partial read sets LOCK and blocks new data.
             self._i2c.readfrom_mem_into(self._addr, _REG_DATA, buf)
+            self._last_read = self._now()
             if self._discard:
                 self._discard -= 1
                 continue

@@ -2,7 +2,8 @@
 
 On the ESP32 and on the unix port alike, stdin/stdout are the serial line: `sys.stdin.buffer` is polled
 so the main loop never blocks, and Ctrl-C is disabled (micropython.kbd_intr(-1)) so a 0x03 byte inside a
-binary frame does not interrupt the firmware.
+binary frame does not interrupt the firmware. release() enables it again (the REPL command: mpremote then
+reaches the raw REPL with its Ctrl-C, Ctrl-A).
 """
 
 import select
@@ -13,7 +14,9 @@ try:
 
     micropython.kbd_intr(-1)
 except (ImportError, AttributeError):
-    pass
+    micropython = None
+
+_CTRL_C = 3
 
 
 class StdioLink:
@@ -50,6 +53,11 @@ class StdioLink:
             buf[n] = one[0]
             n += 1
         return self._view[:n]
+
+    def release(self):
+        """Ctrl-C interrupts again: the line goes back to the REPL."""
+        if micropython is not None:
+            micropython.kbd_intr(_CTRL_C)
 
     def write(self, buf):
         self._out.write(buf)

@@ -61,6 +61,7 @@ BUSY = const(4)
 SENSOR_FAILURE = const(5)
 MODEL_MISMATCH = const(6)
 NOT_SUPPORTED = const(7)
+INTERNAL = const(8)  # the node hit an unexpected exception (the text names it) and kept running
 
 # LOG levels.
 LOG_DEBUG = const(0)
@@ -131,6 +132,7 @@ ERROR_NAMES = (
     "SENSOR_FAILURE",
     "MODEL_MISMATCH",
     "NOT_SUPPORTED",
+    "INTERNAL",
 )
 ROLES = ("anchor", "mobile")  # ROLES[ROLE_ANCHOR - 1] == "anchor"
 
