@@ -91,6 +91,7 @@ def write_config(folder: Path, site: str, users: dict[str, str], port: int, host
                 "log_type error",
                 "log_type warning",
                 "max_queued_messages 10000",
+                "set_tcp_nodelay true",  # answers go out at once, not after the delayed ACK (~40 ms)
                 f"listener {port} {host}",
                 "",
             ]

@@ -153,6 +153,8 @@ def _run(args) -> int:
         deadline = None if args.duration is None else time.monotonic() + args.duration
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass  # Ctrl-C (SIGINT) is how a service is stopped
     finally:
         svc.stop()
         if web is not None and tracks is not None:

@@ -8,6 +8,7 @@ subscribing again after each connect (a restarted broker keeps no session).
 
 from __future__ import annotations
 
+import socket
 import threading
 from collections.abc import Callable
 
@@ -55,6 +56,9 @@ class Client:
             return
         self.refused = None
         self.connects += 1
+        sock = client.socket()
+        if sock is not None:  # small messages go out at once, not after the peer's delayed ACK (~40 ms)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         for sub, qos in self.subscriptions:
             client.subscribe(sub, qos)
         self.connected.set()
