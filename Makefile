@@ -15,7 +15,7 @@ IMAGE ?=
 CONFIG ?=
 INSTALL_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
 
-.PHONY: setup test test-all demo models lint typecheck bench clean flash firmware
+.PHONY: setup setup-system test test-all demo demo-fleet models lint typecheck bench clean flash firmware
 
 setup: $(VENV)/.installed
 
@@ -24,6 +24,12 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $@
+
+# The system parts the serve tests and the fleet demo need (Debian's packages; as root, as CI runs):
+# a Mosquitto broker (the tests start their own on a free loopback port) and Chromium (the live map's test).
+setup-system:
+	@if ! { command -v mosquitto || test -x /usr/sbin/mosquitto; } >/dev/null || ! command -v chromium >/dev/null; then \
+		apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y mosquitto chromium; fi
 
 test: setup
 	$(BIN)/python -m pytest -q -m "not slow and not hardware"
@@ -35,6 +41,10 @@ demo: setup
 	$(BIN)/magfuse sim render --scenario room --out $(OUT)/room
 	$(BIN)/magfuse sim render --scenario lab --out $(OUT)/lab
 	$(BIN)/magfuse demo --scenario lab --out $(OUT)/demo
+
+# A simulated fleet through Mosquitto, the positioning service and the live map; a screenshot in $(OUT)/fleet.
+demo-fleet: setup setup-system
+	$(BIN)/magfuse serve fleet --scenario room --nodes 5 --out $(OUT)/fleet
 
 # The reference models in models/ (bundle, int8 artifact, ONNX, card), rebuilt deterministically.
 models: setup
