@@ -15,7 +15,7 @@ track; magfuse.learn.tracks.fit_params says how each parameter is set. Odometry:
 scale error, 2 deg/min heading drift and 1 % / 0.2 deg noise (trajectory.Odometry), dead-reckoned from the
 track's true start pose into plan-frame displacements between fixes, as the robot would send them
 (SET_ODOMETRY). Kidnapped robot: each test walk, the robot lifted at 30 s and put down 5 m away without
-odometry; fixes to recover = fixes after the put-down until the filtered error is below 1 m (lab) / 0.8 m
+odometry (3 m in the room: few of its places have a drivable point 5 m away); fixes to recover = fixes after the put-down until the filtered error is below 1 m (lab) / 0.8 m
 (room) for three fixes in a row.
 
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
@@ -56,6 +56,7 @@ DURATION_S, SPEED, RATE_HZ = 60.0, 0.5, 2.0
 TEST_T0_H = 9.0  # test drives start 9 h after the survey began
 ODOMETRY = tj.Odometry(scale_error=0.02, drift_deg_per_min=2.0, noise_frac=0.01, noise_deg=0.2)
 RECOVERED_M = {"lab": 1.0, "room": 0.8}
+KIDNAP_M = {"lab": 5.0, "room": 3.0}  # the room (6.6 x 3.6 m) has few places 5 m from where a walk is
 TILE_M, APART_M, MIN_STRETCH, EVERY = 5.0, 1.0, 10, 2  # rtt6
 
 
@@ -104,8 +105,7 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
     held = validation_residuals(model, z_train, d.xy[grid])  # None: a loaded bundle keeps no held-out part
     train_paths = [tj.random_walk(scn, 1000 + k, DURATION_S, SPEED) for k in range(n_train)]
     tr = drive_fixes(world, b, scaler, train_paths, [3600.0 * (1 + k) for k in range(n_train)], 500)
-    params = tk.fit_params(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks)
-    p = tk.params_of(params)
+    p, how = tk.fit_params(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks)
     test_paths = [tj.random_walk(scn, 100 + k, DURATION_S, SPEED) for k in range(n_test)]
     te = drive_fixes(world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
     no_odo = tk.evaluate(head, p, te.z, te.xy, te.tracks, name=f"{name}: no odometry")
@@ -119,8 +119,7 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
             f"per-fix / filtered [cm], ratio filtered/per-fix",
         )
     )
-    shown = {k: v for k, v in params.items() if k != "fitted"}
-    out.append(f"  parameters: {shown} ({params['fitted']}; {n_train} training walks)")
+    out.append(f"  parameters: {p} ({how}; {n_train} training walks)")
     out.append(f"  no odometry: {tk.flags_summary(no_odo)}; with odometry: {tk.flags_summary(with_odo)}")
     for ev, what in ((no_odo, "without odometry"), (with_odo, "with odometry")):
         med = ev.filtered["median"] / ev.per_fix["median"]
@@ -139,14 +138,15 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
 def kidnapped(name, scn, world, b, scaler, head, p, n_test) -> list[str]:
     fixes = []
     for k in range(n_test):
-        path, jump = tj.kidnapped(scn, tj.random_walk(scn, 100 + k, DURATION_S, SPEED), 30.0, 5.0, seed=k)
+        walk = tj.random_walk(scn, 100 + k, DURATION_S, SPEED)
+        path, jump = tj.kidnapped(scn, walk, 30.0, KIDNAP_M[name], seed=k)
         d = drive_fixes(world, b, scaler, [path], [3600.0 * TEST_T0_H + 120.0 * k], 0)
         after = int(np.searchsorted(d.tracks.t_s, path.t_s[jump]))
         ev = tk.evaluate(head, p, d.z, d.xy, d.tracks)
         fixes.append(tk.recovery_fixes(ev.err_filt[0], ev.runs[0].flags, after, RECOVERED_M[name]))
     got = [f for f in fixes if f is not None]
     return [
-        f"  kidnapped robot ({name}, lifted 5 m at 30 s, no odometry): fixes to recover (error < "
+        f"  kidnapped robot ({name}, lifted {KIDNAP_M[name]:g} m at 30 s, no odometry): fixes to recover (error < "
         f"{RECOVERED_M[name]} m for 3 fixes) per walk: {fixes}; median {np.median(got) if got else 'n/a'}, "
         f"max {max(got) if got else 'n/a'}, never: {len(fixes) - len(got)}"
     ]
@@ -197,7 +197,7 @@ def rtt6(quick: bool) -> list[str]:
         params = tk.fit_params(
             head, z[train_rows], d.xy[train_rows], held, z, d.xy, _only(tr_all, train_rows)
         )
-        ev = tk.evaluate(head, tk.params_of(params), z, d.xy, te_tracks, name=f"rtt6 {scenario}")
+        ev = tk.evaluate(head, params, z, d.xy, te_tracks, name=f"rtt6 {scenario}")
         out.append(
             tk.table(
                 [ev],
@@ -205,8 +205,7 @@ def rtt6(quick: bool) -> list[str]:
                 f"{len(ev.tracks)} test stretches; {trained.info.get('chosen')}",
             )
         )
-        shown = {k: v for k, v in params.items() if k != "fitted"}
-        out.append(f"    parameters {shown}; {tk.flags_summary(ev)} ({time.perf_counter() - t0:.0f} s)")
+        out.append(f"    parameters {params}; {tk.flags_summary(ev)} ({time.perf_counter() - t0:.0f} s)")
     return out
 
 

@@ -3,6 +3,7 @@ honest splits.
 
     magfuse evaluate --db survey.sqlite --split grid-test --features all --methods mlp-lm,wknn --out out/eval
     magfuse evaluate --db survey.sqlite --model model.json
+    magfuse evaluate --model model.json --tracks walks.csv --out out/tracks   # the trajectory protocol
     magfuse report --eval out/eval --out report.md
 
 Every table states its split, split sizes and seeds; each method is fitted (magfuse.learn.registry.fit) on
@@ -161,7 +162,7 @@ def register(sub) -> None:
         epilog="Example:\n  magfuse evaluate --db survey.sqlite --features all --methods mlp-lm,wknn "
         "--out out/eval\n  magfuse evaluate --db survey.sqlite --model model.json",
     )
-    add_survey_arguments(p)
+    add_survey_arguments(p, db_required=False)
     p.add_argument("--features", default="all", help="'all' or a comma list of feature sets")
     p.add_argument(
         "--methods",
@@ -170,6 +171,11 @@ def register(sub) -> None:
     )
     p.add_argument(
         "--model", type=Path, help="evaluate this trained bundle on the survey's test rows instead"
+    )
+    p.add_argument(
+        "--tracks",
+        type=Path,
+        help="with --model: its test tracks (a CSV with t and track columns), per fix and filtered (magfuse.tracking)",
     )
     p.add_argument("--out", type=Path, help="folder for the table, the CDF plot and the error map")
     p.set_defaults(func=_evaluate)
@@ -185,6 +191,12 @@ def register(sub) -> None:
 
 
 def _evaluate(args) -> int:
+    if args.tracks:
+        from magfuse.tracking import evaluate_cli
+
+        return evaluate_cli(args)
+    if not args.db:
+        raise UserError("evaluate needs the survey's store (--db), or --model with --tracks")
     d = Dataset.from_store(args.db, args.survey)
     if args.model:
         b, model, scaler = load_bundle(args.model)

@@ -47,8 +47,11 @@ def train(
     seed: int = 0,
     sweep: Sweep | None = None,
     board: str = DEFAULT_BOARD,
+    tracks: Path | None = None,
 ) -> Trained:
-    """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle."""
+    """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle;
+    the tracking filter's parameters from the training rows and the training tracks of `tracks` (a generic
+    CSV with t and track columns, magfuse.tracking), if given."""
     from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
 
     sweep = sweep or Sweep()
@@ -76,15 +79,26 @@ def train(
         s = plan.splits[0]
         err = errors_m(model.predict(scaler.transform(x[s.test])), d.xy[s.test])
         report["test"] = metrics(err)
-    return Trained(bundle(d, fset, method, model, scaler, report), model, scaler, info, rows)
+    # The node's tracking filter: its parameters from training data alone (magfuse.learn.tracks).
+    from magfuse.learn.tracks import Head, fit_params
+
+    b = bundle(d, fset, method, model, scaler, report)
+    tz = txy = walks = None
+    if tracks is not None:
+        from magfuse.tracking import training_tracks
+
+        tz, txy, walks = training_tracks(tracks, b, scaler)
+    head = Head.of(model, report["error_cov_m2"])
+    b["track"], report["track_fitted"] = fit_params(head, z, d.xy[rows], held, tz, txy, walks)
+    return Trained(b, model, scaler, info, rows)
 
 
 # ----------------------------------------------------------------------------------------------- CLI
 
 
-def add_survey_arguments(p) -> None:
+def add_survey_arguments(p, db_required: bool = True) -> None:
     """The arguments `train` and `evaluate` share: the survey, its split, the MLP sweep and the seed."""
-    p.add_argument("--db", required=True, help="fingerprint store (SQLite)")
+    p.add_argument("--db", required=db_required, help="fingerprint store (SQLite)")
     p.add_argument("--survey", help="survey name (needed when the store holds several)")
     p.add_argument(
         "--split",
@@ -111,6 +125,11 @@ def register(sub) -> None:
         default=DEFAULT_BOARD,
         help=f"board profile the model must fit (mlp-cells, mlp-auto; default {DEFAULT_BOARD})",
     )
+    p.add_argument(
+        "--tracks",
+        type=Path,
+        help="a CSV with t and track columns whose grid tracks tune the tracking filter",
+    )
     p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
     p.set_defaults(func=_train)
 
@@ -120,7 +139,7 @@ def _train(args) -> int:
     d = Dataset.from_store(args.db, args.survey)
     sweep = Sweep.parse(args.hidden, args.restarts)
     plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
-    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board)
+    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks)
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info
     what = f"{args.method} (chose {info['chosen']})" if "chosen" in info else args.method

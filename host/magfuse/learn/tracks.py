@@ -2,7 +2,7 @@
 
     tr = Tracks.from_labels(labels, t_s)                     # rows grouped into tracks, in time order
     head = Head.of(model, scaler, cov)                        # what the model gives per fix
-    params = fit_params(head, z_train, y_train, held)         # bundle["track"], from training data only
+    params, how = fit_params(head, z_train, y_train, held)    # bundle["track"], from training data only
     ev = evaluate(head, params, X, truth, tr, odo=None)       # per-fix vs filtered, per track and pooled
     print(table([ev], "lab: 10 test tracks"))
 
@@ -22,8 +22,8 @@ the training rows, and from training tracks where there are some:
   tracks (fixes the model never saw), else the training rows themselves;
 - v_max: 1.25 x the 99th percentile of the speeds along the training tracks (the default, 1 m/s, the
   simulated robot's top speed, without them);
-- q and the temperature's final value: where training tracks are given, the pair among q x {1/4, 1, 4} and
-  T x {1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
+- q and the temperature's final value: where training tracks are given, the pair among q x {1/4, 1, 4, 16} and
+  T x {1/4, 1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from magfuse import track
 from magfuse.fw import wirepos
 from magfuse.learn.metrics import errors_m, metrics
 
-TEMPERATURES = (0.5, 1.0, 2.0)  # x the calibrated temperature, tried on training tracks
-Q_FACTORS = (0.25, 1.0, 4.0)  # x the default process noise, tried on training tracks
+TEMPERATURES = (0.25, 0.5, 1.0, 2.0)  # x the calibrated temperature, tried on training tracks
+Q_FACTORS = (0.25, 1.0, 4.0, 16.0)  # x the default process noise, tried on training tracks
 
 
 @dataclass
@@ -235,9 +235,10 @@ def fit_params(
     train_z: np.ndarray | None = None,
     train_xy: np.ndarray | None = None,
     train_tracks: Tracks | None = None,
-) -> dict:
-    """bundle["track"] from training data only (module docstring): z, y the model's training rows (scaled),
-    held its held-out residuals (rows, residuals) or None; train_* the training tracks, if any."""
+) -> tuple[dict, str]:
+    """(bundle["track"], how it was fitted) from training data only (module docstring): z, y the model's
+    training rows (scaled), held its held-out residuals (rows, residuals) or None; train_* the training
+    tracks, if any. The keys absent take the filter's defaults (magfuse.track.TrackParams)."""
     d = dict(zip(track.TrackParams.__dataclass_fields__, track.DEFAULTS, strict=True))
     tracked = train_tracks is not None and train_z is not None and train_xy is not None
     if held is not None:
@@ -249,8 +250,11 @@ def fit_params(
         temp, source = calibrated_temperature(head, train_z, res), "the training tracks"
     else:
         temp, source = calibrated_temperature(head, z, head.predict(z) - y), "the training rows"
-    out = {"temperature": round(temp, 4)}
-    source = "temperature calibrated on " + source
+    if head.spec is not None:
+        out = {"temperature": round(temp, 4)}
+        source = "temperature calibrated on " + source
+    else:
+        out, source = {}, "the position head: the fix's noise is the model's error covariance"
     if tracked:
         assert train_tracks is not None and train_z is not None and train_xy is not None
         v = train_tracks.speeds(train_xy)
@@ -259,21 +263,19 @@ def fit_params(
         best = None
         for tf in TEMPERATURES if head.spec is not None else (1.0,):
             for qf in Q_FACTORS:
-                p = {**out, "temperature": round(min(4.0, out["temperature"] * tf), 4), "q": d["q"] * qf}
+                p = {**out, "q": d["q"] * qf}
+                if "temperature" in out:
+                    p["temperature"] = round(min(4.0, out["temperature"] * tf), 4)
                 ev = evaluate(head, p, train_z, train_xy, train_tracks)
                 if best is None or ev.filtered["mae"] < best[0]:
                     best = (ev.filtered["mae"], p)
         assert best is not None
         out = best[1]
-        source += "; v_max from the training tracks' speeds, q and temperature chosen on the training tracks"
-    return {**out, "fitted": source}
-
-
-def params_of(bundle_track: dict | None) -> dict | None:
-    """A bundle's "track" dict as the filter takes it (its notes left out)."""
-    if bundle_track is None:
-        return None
-    return {k: v for k, v in bundle_track.items() if k != "fitted"}
+        source += "; v_max from the training tracks' speeds, q"
+        source += " and the temperature" * (head.spec is not None) + " chosen on the training tracks"
+    else:
+        source += "; v_max, q and the gate the defaults (no training tracks)"
+    return out, source
 
 
 # ------------------------------------------------------------------------------------------- reports
