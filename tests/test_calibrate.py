@@ -299,8 +299,7 @@ def test_a_failed_dance_writes_nothing_to_the_board_or_the_store(lab_board, tmp_
         and err.startswith("magfuse: error: only 20 valid magnetometer samples")
         and err.count("\n") == 1
     )
-    with Store.open(db, create=False) as st:
-        assert st.calibrations() == []
+    assert not db.exists()  # not even an empty store: it is made only for a calibration to keep
     with BoardLink(board.port) as link:
         link.hello()
         assert not link.sample(1)["mag"]["calibrated"]

@@ -22,6 +22,7 @@ field on average).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import math
 import time
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from magfuse import checks
 from magfuse.errors import UserError
 from magfuse.fw import hmc5883l
 
@@ -445,44 +447,50 @@ def calibrate(
 
     Nothing is written to the board or the store unless every check passes (CalibrationError otherwise).
     """
-    if not 1 <= samples <= 65535:
-        raise UserError(f"--samples must be 1..65535, not {samples}")
+    checks.whole("--samples", samples, 1, 65535)
+    checks.whole("--interval-ms", interval_ms, 0, 65535)
+    checks.seed(seed)
     _check_field(field_ut)
+    if plot_path:
+        checks.output_file(plot_path, "--plot")
     if robot is not None:
         from magfuse.robot import parse_spec
 
         parse_spec(robot, ("sim",))  # refused before the board is opened
     from magfuse.link import BoardLink
+    from magfuse.store import Store
+    from magfuse.storefile import check_new_store
 
-    with BoardLink(port) as link:
-        hello = link.hello()
+    with contextlib.ExitStack() as stack:
         store = None
-        if db is not None:  # opened before the dance: a store that cannot be used is refused first
-            from magfuse.store import Store
-
-            store = Store.open(db)
-        try:
-            t0 = time.monotonic()
-            raw = dance(link, samples, robot, interval_ms, seed, out)
-            result = calibrate_samples(
-                [s["raw"] for s in raw], [s["gain"] for s in raw], field_ut, do_refine, seed
-            )
-            if plot_path:
-                plot(result, plot_path)
-            fit = result.fit
-            q = result.quality
-            q["board_id"] = hello["board_id"]
-            q["fw_version"] = hello["fw_version"]
-            q["dance"] = "simulated " + robot if robot else f"by hand, {interval_ms} ms between samples"
-            q["dance_s"] = round(time.monotonic() - t0, 2)
-            link.set_calibration(fit.A_inv, fit.b)
-            cal_id = None
-            if store is not None:
-                cal_id = store.add_calibration(str(hello["board_id"]), fit.A, fit.b, q)
-            return result, cal_id
-        finally:
-            if store is not None:
-                store.close()
+        if db is not None:  # checked before the board and the dance; a new store is made only at the end
+            db = Path(db)
+            if db.exists():
+                store = stack.enter_context(Store.open(db))
+            else:
+                check_new_store(db)
+        link = stack.enter_context(BoardLink(port))
+        hello = link.hello()
+        t0 = time.monotonic()
+        raw = dance(link, samples, robot, interval_ms, seed, out)
+        result = calibrate_samples(
+            [s["raw"] for s in raw], [s["gain"] for s in raw], field_ut, do_refine, seed
+        )
+        if plot_path:
+            plot(result, plot_path)
+        fit = result.fit
+        q = result.quality
+        q["board_id"] = hello["board_id"]
+        q["fw_version"] = hello["fw_version"]
+        q["dance"] = "simulated " + robot if robot else f"by hand, {interval_ms} ms between samples"
+        q["dance_s"] = round(time.monotonic() - t0, 2)
+        link.set_calibration(fit.A_inv, fit.b)
+        cal_id = None
+        if db is not None:
+            if store is None:
+                store = stack.enter_context(Store.open(db))
+            cal_id = store.add_calibration(str(hello["board_id"]), fit.A, fit.b, q)
+        return result, cal_id
 
 
 def summary(result: Result, board_id, cal_id: int | None) -> str:

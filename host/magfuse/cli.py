@@ -29,8 +29,15 @@ _VERB_MODULES = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error as one line (the verb's --help has the usage) and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="magfuse",
         description="Indoor positioning from ESP32 RSSI and HMC5883L magnetometer fingerprints.",
         epilog="Example: magfuse sim render --scenario lab --out out/lab",

@@ -10,24 +10,33 @@ link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,head
 plan point, and the reported pose is what is stored). Where a point has a heading (the plan's or the
 robot's), the node is told it right before it samples, so a calibrated node stores the field in the plan's
 frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. Re-running the same
-command resumes: points already stored are skipped. Bad input (no such port, no HELLO, another protocol
-version, a bad plan) is refused before the store is opened.
+command resumes: points already stored are skipped. Bad input (arguments out of the SAMPLE command's
+ranges, a bad plan or store, no such port, no HELLO, another protocol version) is refused before anything
+is written: an existing store is checked before the board is opened, and a new one is created only when
+the first point is there to go into it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from magfuse.checks import whole
+from magfuse.errors import UserError
 from magfuse.fw import wire
 from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
 from magfuse.records import from_fingerprint
 from magfuse.robot import open_robot
 from magfuse.store import Store
+from magfuse.storefile import check_new_store
+
+SAMPLES_MAX = 64  # SAMPLE's n_samples (docs/protocol.md)
+TIMEOUT_MAX_MS = 65535  # SAMPLE's timeout_ms, a u16
 
 
 @dataclass
@@ -64,56 +73,65 @@ def collect(
     scenario=None,
     progress: bool = True,
 ) -> Summary:
+    whole("--samples", n, 1, SAMPLES_MAX)
+    whole("--timeout-ms", timeout_ms, 1, TIMEOUT_MAX_MS)
+    if survey is not None and not survey.strip():
+        raise UserError("a survey needs a non-empty name (--survey)")
     plan = load_plan(plan_path)
     mover = open_robot(robot)
     name = survey or Path(plan_path).stem
-    with BoardLink(port) as link:
+    db = Path(db)
+    with contextlib.ExitStack() as stack:
+        # An existing store is opened (and checked) before the board; a new one is made with the first point.
+        store = stack.enter_context(Store.open(db)) if db.exists() else None
+        if store is None:
+            check_new_store(db)
+        link = stack.enter_context(BoardLink(port))
         hello = link.hello()
         summary = Summary()
         t0 = time.monotonic()
-        with Store.open(db) as store:
-            sid = None
-            existing = {s.name: s for s in store.surveys()}
-            if name in existing:
-                sid = existing[name].id
-            done = store.done_seqs(sid) if sid is not None else set()
-            todo = [p for p in plan.points if p.seq not in done]
-            summary.skipped = len(plan.points) - len(todo)
-            bar = _progress(len(todo), name) if progress and todo else None
-            forward, told = True, False  # send headings until the node says it cannot use one
-            for i, p in enumerate(todo):
-                x, y, heading = mover.goto(p, i, len(todo))
-                if heading is not None and forward:
-                    forward = told = _tell_heading(link, heading)
-                elif heading is None and told:  # no heading here: the last one must not turn this field
-                    link.clear_heading()
-                    told = False
-                fp = link.sample(p.seq, n, timeout_ms)
-                if i == 0:  # creates the survey, or checks that a resumed one has the same plan and anchors
-                    anchors = (
-                        list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
-                    )
-                    sid = store.create_or_resume_survey(
-                        name,
-                        plan.sha256,
-                        anchors,
-                        source=f"serial {port}",
-                        board_id=hello["board_id"],
-                        fw_version=hello["fw_version"],
-                        protocol_version=wire.VERSION,
-                        plan_name=str(plan_path),
-                        site=scenario.name if scenario is not None else None,
-                    )
-                assert sid is not None  # created or resumed at the first point
-                store.add_point(sid, from_fingerprint(fp, p.seq, p.kind, x, y, heading))
-                summary.collected += 1
-                summary.board_ms.append(fp["t_ms"])
-                summary.anchor_slots += len(fp["anchors"])
-                summary.heard += sum(1 for a in fp["anchors"] if a["n"] > 0)
-                if bar is not None:
-                    bar[0].advance(bar[1])
+        sid = None
+        existing = {s.name: s for s in store.surveys()} if store is not None else {}
+        if name in existing:
+            sid = existing[name].id
+        done = store.done_seqs(sid) if store is not None and sid is not None else set()
+        todo = [p for p in plan.points if p.seq not in done]
+        summary.skipped = len(plan.points) - len(todo)
+        bar = _progress(len(todo), name) if progress and todo else None
+        forward, told = True, False  # send headings until the node says it cannot use one
+        for i, p in enumerate(todo):
+            x, y, heading = mover.goto(p, i, len(todo))
+            if heading is not None and forward:
+                forward = told = _tell_heading(link, heading)
+            elif heading is None and told:  # no heading here: the last one must not turn this field
+                link.clear_heading()
+                told = False
+            fp = link.sample(p.seq, n, timeout_ms)
+            if store is None:  # a new store: made now that there is a point to put in it
+                store = stack.enter_context(Store.open(db))
+            if i == 0:  # creates the survey, or checks that a resumed one has the same plan and anchors
+                anchors = list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
+                sid = store.create_or_resume_survey(
+                    name,
+                    plan.sha256,
+                    anchors,
+                    source=f"serial {port}",
+                    board_id=hello["board_id"],
+                    fw_version=hello["fw_version"],
+                    protocol_version=wire.VERSION,
+                    plan_name=str(plan_path),
+                    site=scenario.name if scenario is not None else None,
+                )
+            assert sid is not None  # created or resumed at the first point
+            store.add_point(sid, from_fingerprint(fp, p.seq, p.kind, x, y, heading))
+            summary.collected += 1
+            summary.board_ms.append(fp["t_ms"])
+            summary.anchor_slots += len(fp["anchors"])
+            summary.heard += sum(1 for a in fp["anchors"] if a["n"] > 0)
             if bar is not None:
-                bar[0].stop()
+                bar[0].advance(bar[1])
+        if bar is not None:
+            bar[0].stop()
         summary.wall_s = time.monotonic() - t0
         summary.frames_bad = link.deframer.frames_bad
     return summary

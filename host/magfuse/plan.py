@@ -24,12 +24,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
+from magfuse.checks import finite, output_file
 from magfuse.errors import UserError
 
 if TYPE_CHECKING:
     from magfuse.sim.scenario import Scenario
 
 KINDS = ("grid", "test")
+SEQ_MAX = 2**32 - 1  # a point's seq travels as the wire's u32 point_seq
+HEADING_LIMIT_DEG = 360.0  # headings in -360..360, as the link sends them (BoardLink.set_heading)
+MAX_POINTS = 100_000  # a plan grid larger than this is refused (a 0.2 s point each: 5.6 hours)
 COLUMNS = ("seq", "kind", "x", "y")
 HEADING_COLUMN = "heading_deg"
 _HEADER_HINT = "seq,kind,x,y[,heading_deg]"
@@ -127,6 +131,8 @@ def _parse_row(cells: list[str], header: list[str], source: str, line: int) -> P
     seq = int(seq_text)
     if seq < 0:
         raise PlanError(f"{where}: seq {seq} is negative")
+    if seq > SEQ_MAX:
+        raise PlanError(f"{where}: seq {seq} is above {SEQ_MAX}, the largest the wire's point_seq holds")
     if kind not in KINDS:
         raise PlanError(f"{where}: kind '{kind}' is neither grid nor test")
     x = _number(x_text, "x", where)
@@ -134,6 +140,8 @@ def _parse_row(cells: list[str], header: list[str], source: str, line: int) -> P
     heading = None
     if len(cells) == 5 and cells[4] != "":
         heading = _number(cells[4], "heading_deg", where)
+        if abs(heading) > HEADING_LIMIT_DEG:
+            raise PlanError(f"{where}: heading_deg {cells[4]} is outside -360..360 degrees")
     return PlanPoint(seq, kind, x, y, heading)
 
 
@@ -196,6 +204,13 @@ def grid_plan(
     """
     if step_m is not None and not (math.isfinite(step_m) and step_m > 0):
         raise UserError(f"the grid step must be a positive number of metres, not {step_m}")
+    step = step_m or scenario.survey.grid_step_m
+    bound = (scenario.width_m / step + 1) * (scenario.depth_m / step + 1)
+    if bound > MAX_POINTS:
+        raise UserError(
+            f"a {step:g} m step gives scenario {scenario.name} up to {bound:.3g} grid points; a plan holds at "
+            f"most {MAX_POINTS} (take a larger --step)"
+        )
     grid = scenario.grid_points(step_m)
     if len(grid) == 0:
         raise UserError(f"scenario {scenario.name} has no reachable grid point at step {step_m} m")
@@ -245,8 +260,9 @@ def register(sub) -> None:
 def _grid(args) -> int:
     from magfuse.sim.scenario import load_scenario
 
-    if args.heading is not None and not math.isfinite(args.heading):
-        raise UserError(f"--heading must be a finite number of degrees, not {args.heading}")
+    if args.heading is not None:
+        finite("--heading", args.heading, -HEADING_LIMIT_DEG, HEADING_LIMIT_DEG, " degrees")
+    output_file(args.out)
     scn = load_scenario(args.scenario)
     points = grid_plan(scn, args.step, args.with_test, args.heading)
     sha = write_plan(args.out, points)

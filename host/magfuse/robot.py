@@ -15,6 +15,7 @@ but that protocol ties the two.
 
 from __future__ import annotations
 
+import math
 import socket
 import sys
 from dataclasses import dataclass
@@ -101,12 +102,18 @@ class PoseStream:
     """A robot that drives itself and reports where it stands, one `x,y[,heading_deg]` line per point."""
 
     def __init__(self, source: str):
-        self.f = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115
+        try:
+            self.f = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            raise UserError(f"cannot read the pose stream {source}: {exc.strerror or exc}") from None
         self.source = "standard input" if source == "-" else source
         self.line = 0
 
     def goto(self, p: PlanPoint, i: int, total: int) -> tuple[float, float, float | None]:
-        text = self.f.readline()
+        try:
+            text = self.f.readline()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UserError(f"cannot read the pose stream {self.source}: {exc}") from None
         self.line += 1
         if not text:
             raise UserError(f"the pose stream {self.source} ended after {self.line - 1} poses")
@@ -115,10 +122,12 @@ class PoseStream:
             vals = [float(c) for c in cells]
         except ValueError:
             vals = []
-        if len(vals) not in (2, 3) or any(v != v for v in vals):
+        if len(vals) not in (2, 3):
             raise UserError(
                 f"{self.source} line {self.line}: expected 'x,y' or 'x,y,heading_deg', got {text!r}"
             )
+        if not all(math.isfinite(v) for v in vals):
+            raise UserError(f"{self.source} line {self.line}: a pose is finite numbers, got {text.strip()!r}")
         return vals[0], vals[1], vals[2] if len(vals) == 3 else None
 
 

@@ -30,9 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from magfuse.checks import ANCHOR_ID_MAX, SQLITE_INT_MAX
 from magfuse.errors import CalibrationError
 from magfuse.records import PointRecord
-from magfuse.storefile import StoreError, connect, transaction, utc_now
+from magfuse.storefile import StoreError, connect, damaged, transaction, utc_now
 
 META_FIELDS = ("source", "board_id", "fw_version", "protocol_version", "plan_name", "site", "notes")
 
@@ -164,8 +165,14 @@ class Store:
     def __enter__(self) -> Store:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
         self.close()
+        if isinstance(
+            exc, sqlite3.DatabaseError
+        ):  # a page found corrupt, or a file found read-only, meanwhile
+            known = damaged(self.path, exc)
+            if known is not None:
+                raise known from exc
 
     def journal_mode(self) -> str:
         return self._conn.execute("PRAGMA journal_mode").fetchone()[0]
@@ -539,6 +546,11 @@ def _point_rows(points: Iterable[PointRecord], anchor_ids: list[int]) -> list[_R
     for p in points:
         if not isinstance(p, PointRecord):
             raise TypeError(f"the store takes PointRecord records, not {type(p).__name__}")
+        for what, v in (("seq", p.seq), ("node_seq", p.node_seq), ("t_ms", p.t_ms)):
+            if v is not None and v > SQLITE_INT_MAX:
+                raise FingerprintError(
+                    f"point {p.seq}: {what} {v} is above {SQLITE_INT_MAX}, SQLite's largest integer"
+                )
         by_id = {}
         for r in p.rssi:
             if r.anchor_id not in known:
@@ -617,6 +629,9 @@ def _survey_rows(name, plan_sha256, anchors: Iterable, meta: Mapping) -> list[tu
         raise StoreError(f"survey '{name}' needs at least one anchor")
     if len(set(ids)) != len(ids):
         raise StoreError(f"survey '{name}' lists an anchor twice: {ids}")
+    for aid in ids:
+        if not 0 <= aid <= ANCHOR_ID_MAX:
+            raise StoreError(f"survey '{name}': anchor id {aid} is not one of 0..{ANCHOR_ID_MAX}")
     return rows
 
 

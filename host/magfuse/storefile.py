@@ -16,7 +16,9 @@ from __future__ import annotations
 import sqlite3
 from datetime import UTC, datetime
 from pathlib import Path
+from urllib.parse import quote
 
+from magfuse.checks import read_only_fs, writable_folder
 from magfuse.errors import UserError
 
 SCHEMA_VERSION = 1
@@ -164,34 +166,64 @@ class transaction:
         return False
 
 
+def check_new_store(path: Path) -> None:
+    """StoreError unless a new store can be created at path (its folder exists and can be written)."""
+    if path.is_dir():
+        raise StoreError(f"store {path} is a folder, not a file")
+    try:
+        writable_folder(path.parent, f"store {path}")
+    except UserError as exc:
+        raise StoreError(str(exc)) from None
+
+
+def damaged(path: Path, exc: sqlite3.DatabaseError) -> StoreError | None:
+    """The one sentence for an SQLite error that says the file is corrupt or read-only; None for others."""
+    name = getattr(exc, "sqlite_errorname", "")
+    if name == "SQLITE_CORRUPT" or "malformed" in str(exc):
+        return StoreError(f"store {path} is corrupt ({exc}); restore it from a copy or collect it again")
+    if name == "SQLITE_READONLY" or "readonly" in str(exc):
+        return StoreError(f"store {path} cannot be written: it is read-only ({exc})")
+    return None
+
+
 def connect(path: Path, create: bool) -> sqlite3.Connection:
-    """A connection to the store at path, checked (a magfuse store of SCHEMA_VERSION) and prepared; with
-    create, a missing or empty file gets the schema. StoreError naming the file otherwise."""
+    """A connection to the store at path, checked (a magfuse store of SCHEMA_VERSION, no corrupt page) and
+    prepared; with create, a missing or empty file gets the schema. A store on a read-only file system is
+    opened read-only (immutable) when create is False, refused when it is True. StoreError naming the file
+    otherwise."""
     if not create and not path.exists():
         raise StoreError(f"there is no store {path}")
     if path.is_dir():
         raise StoreError(f"store {path} is a folder, not a file")
-    if create and not path.parent.is_dir():
-        raise StoreError(f"cannot create store {path}: the folder {path.parent} does not exist")
+    if create and not path.exists():
+        check_new_store(path)
+    read_only = read_only_fs(path.parent)
+    if read_only and create:
+        raise StoreError(f"store {path} cannot be written: its folder is on a read-only file system")
     try:
-        # isolation_level=None: the store issues BEGIN/COMMIT itself, one transaction per point.
-        conn = sqlite3.connect(path, isolation_level=None, timeout=10.0)
+        # isolation_level=None: the store issues BEGIN/COMMIT itself, one transaction per point. On a
+        # read-only file system the WAL's shared-memory file cannot be made: immutable reads without it.
+        target = f"file:{quote(str(path.resolve()))}?immutable=1" if read_only else path
+        conn = sqlite3.connect(target, isolation_level=None, timeout=10.0, uri=read_only)
     except sqlite3.Error as exc:
         raise StoreError(f"cannot open store {path}: {exc}") from exc
     try:
-        _prepare(conn, path, create)
+        _prepare(conn, path, create, read_only)
     except BaseException:
         conn.close()
         raise
     return conn
 
 
-def _prepare(conn: sqlite3.Connection, path: Path, create: bool) -> None:
+def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool = False) -> None:
     try:
         app_id = conn.execute("PRAGMA application_id").fetchone()[0]
         version = conn.execute("PRAGMA user_version").fetchone()[0]
         n_tables = conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
     except sqlite3.DatabaseError as exc:
+        known = damaged(path, exc)
+        if known is not None:
+            raise known from exc
         raise StoreError(f"{path} is not a magfuse store (not an SQLite database: {exc})") from exc
     fresh = app_id == 0 and version == 0 and n_tables == 0
     if not fresh:
@@ -203,6 +235,19 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool) -> None:
             )
     elif not create:
         raise StoreError(f"{path} is an empty file, not a magfuse store")
+    if not fresh:
+        # every page read once (quick_check: O(size), a few ms for a survey): a corrupt page is named here,
+        # not met as sqlite3.DatabaseError in the middle of a verb
+        try:
+            problems = [r[0] for r in conn.execute("PRAGMA quick_check(1)")]
+        except sqlite3.DatabaseError as exc:
+            problems = [str(exc)]
+        if problems != ["ok"]:
+            first = " ".join(" ".join(problems[:1]).split())  # SQLite's report may span lines
+            raise StoreError(f"store {path} is corrupt ({first}); restore it from a copy or collect it again")
+    if read_only:
+        conn.execute("PRAGMA query_only = ON")
+        return
     conn.execute("PRAGMA foreign_keys = ON")
     # WAL: a reader (export, training) never blocks the collector, and a commit is one append to the log.
     mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]

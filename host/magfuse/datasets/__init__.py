@@ -22,15 +22,17 @@ nothing is guessed from where the package lies.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from magfuse import checks
 from magfuse.datasets import generic, ipin2016, rtt6
 from magfuse.datasets.reading import DatasetError, Imported
 from magfuse.store import Store
-from magfuse.storefile import StoreError
+from magfuse.storefile import StoreError, check_new_store
 
 FORMATS = ("generic", "ipin2016", "rtt6")
 DATASETS_ENV = "MAGFUSE_DATASETS"
@@ -91,9 +93,11 @@ def store_imported(db: str | os.PathLike, survey: str, data: Imported) -> int:
         with Store.open(db, create=True) as st:
             return st.import_survey(survey, data.plan_sha256(), data.anchors, data.points, **data.meta)
     except BaseException:
-        if not existed:
+        if not existed:  # what this call made, if anything; a failure to remove it must not hide why
             for p in (db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")):
-                p.unlink(missing_ok=True)
+                with contextlib.suppress(OSError):
+                    if p.exists():
+                        p.unlink()
         raise
 
 
@@ -101,16 +105,16 @@ def _check_free(db: Path, survey: str) -> None:
     """Fail early, before reading a big dataset, when the store already holds that survey name."""
     if not survey or not survey.strip():
         raise DatasetError("a survey needs a non-empty name (--survey)")
-    if db.is_file() and db.stat().st_size > 0:
-        with Store.open(db, create=False) as st:
+    if db.is_dir():
+        raise DatasetError(f"store {db} is a folder, not a file")
+    if not db.exists():
+        check_new_store(db)
+    elif db.stat().st_size > 0:
+        with Store.open(db, create=True) as st:  # create: a store that cannot be written is refused now
             if survey in {s.name for s in st.surveys()}:
                 raise DatasetError(
                     f"{db} already holds a survey named '{survey}'; import under another --survey name"
                 )
-    elif db.exists() and db.is_dir():
-        raise DatasetError(f"store {db} is a folder, not a file")
-    elif not db.parent.is_dir():
-        raise DatasetError(f"cannot create store {db}: the folder {db.parent} does not exist")
 
 
 def _import(db, survey: str, read) -> ImportResult:
@@ -227,6 +231,7 @@ def _run(args) -> int:
         if getattr(args, opt) is not None and args.format not in fmts:
             flag = "--" + opt.replace("_", "-")
             raise DatasetError(f"{flag} applies to --format {' and '.join(fmts)}, not {args.format}")
+    _check_numbers(args)
     test_split = None
     if args.test_split is not None:
         test_split = tuple(s.strip() for s in args.test_split.split(",") if s.strip())
@@ -269,6 +274,26 @@ def _run(args) -> int:
         )
     print(f"imported survey {r.survey} into {args.db}: {r.summary} ({r.seconds:.1f} s)")
     return 0
+
+
+def _check_numbers(args) -> None:
+    """The numeric options, checked before any file is read."""
+    if args.missing is not None:
+        checks.finite("--missing", args.missing, unit=" dBm")
+    for flag, v in (("--aps", args.aps), ("--every", args.every), ("--max-rows", args.max_rows)):
+        if v is not None:
+            checks.whole(flag, v, 1)
+    if args.tile is not None:
+        checks.positive("--tile", args.tile, " metres")
+    if args.ap_ids is not None:
+        try:
+            ids = [int(a) for a in args.ap_ids.split(",")]
+        except ValueError:
+            raise DatasetError(
+                f"--ap-ids takes AP column numbers like 107,106,104, not {args.ap_ids!r}"
+            ) from None
+        for a in ids:
+            checks.whole("--ap-ids", a, 1, ipin2016.APS)
 
 
 def _register_export(sub) -> None:

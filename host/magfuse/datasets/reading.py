@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -81,8 +82,10 @@ def csv_rows(path: Path, delimiter: str = ","):
 def number(text: str, where: str, what: str = "") -> float:
     """A finite decimal number from a cell, else a DatasetError naming where (file, line, column)."""
     t = text.strip()
-    if NUMBER.fullmatch(t):
+    if NUMBER.fullmatch(t) and math.isfinite(float(t)):
         return float(t)
+    if NUMBER.fullmatch(t):
+        raise DatasetError(f"{where}: '{t}' is too large, a value must be a finite number{what}")
     if _NONFINITE.fullmatch(t):
         raise DatasetError(f"{where}: '{t}' is not allowed, a value must be a finite number{what}")
     if not t:

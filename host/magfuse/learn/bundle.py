@@ -12,11 +12,16 @@ A change of its layout bumps BUNDLE_VERSION; a bundle of another version is refu
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
+
 from magfuse.atomic import atomic_write
+from magfuse.checks import anchor_id
 from magfuse.errors import UserError
 from magfuse.features import FLOOR_DBM, MinMax
+from magfuse.fw import features as fw_features
 from magfuse.learn.cells import CellMLP
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.lm import LMMLP
@@ -67,4 +72,64 @@ def load_bundle(path: str | Path):
         raise UserError(
             f"{path} is model bundle version {b.get('version')}; this magfuse reads {BUNDLE_VERSION}"
         )
-    return b, model_from_dict(b["model"]), MinMax.from_dict(b["scaler"])
+    return _checked(path, b)
+
+
+def _checked(path, b: dict):
+    """(b, model, scaler) once every part of the bundle is what train writes; one sentence otherwise."""
+    for key, kind in (
+        ("feature_set", str),
+        ("anchor_ids", list),
+        ("scaler", dict),
+        ("model", dict),
+        ("report", dict),
+        ("method", str),
+    ):
+        if not isinstance(b.get(key), kind):
+            raise UserError(f"{path}: the bundle's {key!r} is missing or not a {kind.__name__}")
+    try:
+        fw_features.parse(b["feature_set"])
+    except ValueError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    ids = b["anchor_ids"]
+    for a in ids:
+        anchor_id(a, f"{path}: anchor_ids")
+    if len(set(ids)) != len(ids):
+        raise UserError(f"{path}: anchor_ids lists an anchor twice: {ids}")
+    if not _finite_numbers([b.get("floor_dbm")], 1):
+        raise UserError(f"{path}: floor_dbm must be a finite number of dBm, not {b.get('floor_dbm')!r}")
+    cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
+    if not _finite_numbers(cov, 3):
+        raise UserError(
+            f"{path}: the report's error_cov_m2 must be 3 finite numbers (xx, xy, yy), not {cov!r}"
+        )
+    width = fw_features.width(b["feature_set"], len(ids))
+    sc = b["scaler"]
+    if not (_finite_numbers(sc.get("lo"), width) and _finite_numbers(sc.get("hi"), width)):
+        raise UserError(
+            f"{path}: the scaler needs lo and hi of {width} finite numbers each ({b['feature_set']} of "
+            f"{len(ids)} anchors)"
+        )
+    try:
+        model = model_from_dict(b["model"])
+    except UserError as exc:
+        raise UserError(f"{path}: {exc}") from None
+    weights = [getattr(model, k, None) for k in ("W1", "b1", "W2", "b2")]
+    if any(w is not None and not np.all(np.isfinite(w)) for w in weights):
+        raise UserError(f"{path}: the model's weights must all be finite numbers")
+    w1 = weights[0]
+    if w1 is not None and np.shape(w1)[-1] != width:
+        raise UserError(
+            f"{path}: the model takes {np.shape(w1)[-1]} inputs, but {b['feature_set']} of {len(ids)} anchors "
+            f"gives {width}"
+        )
+    return b, model, MinMax.from_dict(sc)
+
+
+def _finite_numbers(v, n: int) -> bool:
+    """Whether v is a list of n finite numbers (no bool, no text)."""
+    return (
+        isinstance(v, list)
+        and len(v) == n
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    )

@@ -1,0 +1,427 @@
+"""The host's bad-input table: for every `magfuse` verb, bad arguments and bad files, as data.
+
+    from bad_inputs import CASES
+    from bad_input_runner import Fixtures, run_case
+    outcome = run_case(CASES[0], folder, Fixtures())   # exit status, stderr, traceback, files changed
+
+Each case is a command line run in a folder of its own, the files that folder holds first (literal text,
+or a fixture of bad_input_runner.Fixtures changed for the case) and a fragment of the one sentence it must
+end with (exit status 2, nothing created or changed: bad_input_runner.Outcome.clear). Serial ports that do
+not exist (/dev/nonexistent) show that arguments are checked before a port is opened; `{port}` is a
+scripted pseudo-terminal peer (needs "peer"), `ro/` a read-only mount (needs "rofs").
+"""
+
+from __future__ import annotations
+
+from bad_input_runner import (
+    Case,
+    bundle_with,
+    corrupt_page,
+    csv_rows,
+    fixture,
+    position_frame,
+)
+
+NO_PORT = "--port /dev/nonexistent"
+STORE = (("survey.sqlite", fixture("survey.sqlite")),)
+TWO = (("two.sqlite", fixture("two.sqlite")),)
+CORRUPT = (("survey.sqlite", corrupt_page("survey.sqlite")),)
+NOT_STORE = (("survey.sqlite", "this is a text file\n"),)
+BUNDLE = (("model.json", fixture("model.json")),)
+MFQ = (("model.mfq", fixture("model.mfq")),)
+PLAN = (("plan.csv", fixture("plan.csv")),)
+CSV = (("survey.csv", fixture("survey.csv")),)
+RO_STORE = (("ro/survey.sqlite", fixture("survey.sqlite")),)
+SUB = ("sub/keep", "x")  # a folder where a file is expected
+HEAD = "seq,kind,x,y,heading_deg"
+
+
+def _plan(*rows: str, header: str = "seq,kind,x,y") -> tuple:
+    return (("plan.csv", "\n".join((header, *rows)) + "\n"),)
+
+
+def _csv(*rows: str, header: str = "seq,kind,x,y,rssi_1,bx,by,bz") -> tuple:
+    return (("in.csv", csv_rows(*rows, header=header)),)
+
+
+def _bundle(edit) -> tuple:
+    return (("model.json", bundle_with(edit)),)
+
+
+def _set(path: str, value):
+    """An edit of the bundle dict: the key path a.b.c set to value (or deleted when value is _DELETE)."""
+
+    def edit(b: dict) -> None:
+        *parents, last = path.split(".")
+        for k in parents:
+            b = b[k]
+        if value is _DELETE:
+            del b[last]
+        else:
+            b[last] = value
+
+    return edit
+
+
+def _weight(value: float):
+    """An edit of the bundle dict: the first input weight of the first hidden neuron set to value."""
+    return lambda b: b["model"]["W1"][0].__setitem__(0, value)
+
+
+def _position(payload: bytes):
+    """What the peer sends after HELLO: one CRC-valid POSITION frame carrying payload."""
+    return lambda: position_frame(payload)
+
+
+_DELETE = object()
+GOOD_ROW = "0,grid,0,0,-50,20,1,40"
+
+
+def _cases() -> list[Case]:
+    c: list[Case] = []
+
+    def add(id_: str, argv: str, expect: str, files=(), **kw) -> None:
+        c.append(Case(id_, argv, expect, tuple(files), **kw))
+
+    # --------------------------------------------------------------------------------- the command
+    add("no-verb", "", "required")
+    add("unknown-verb", "fly", "invalid choice")
+    add("unknown-option", "plan check p.csv --bogus", "unrecognized")
+
+    # ----------------------------------------------------------------------------------- plan grid
+    grid = "plan grid --scenario room --out p.csv"
+    add("grid-step-fine", grid + " --step 1e-3", "grid points")
+    add("grid-step-zero", grid + " --step 0", "positive")
+    add("grid-step-negative", grid + " --step -1", "positive")
+    add("grid-step-nan", grid + " --step nan", "positive")
+    add("grid-step-inf", grid + " --step inf", "positive")
+    add("grid-step-text", grid + " --step x", "invalid float")
+    add("grid-heading-nan", grid + " --heading nan", "finite")
+    add("grid-heading-inf", grid + " --heading 1e400", "finite")
+    add("grid-heading-720", grid + " --heading 720", "-360..360")
+    add("grid-scenario-unknown", "plan grid --scenario nope --out p.csv", "nope")
+    add("grid-scenario-missing-toml", "plan grid --scenario gone.toml --out p.csv", "gone.toml")
+    add("grid-scenario-bad-toml", "plan grid --scenario b.toml --out p.csv", "b.toml", [("b.toml", "[[[\n")])
+    add("grid-out-no-folder", "plan grid --scenario room --out nodir/p.csv", "does not exist")
+    add("grid-out-folder", "plan grid --scenario room --out sub", "folder", [("sub/keep", "x")])
+    add("grid-no-out", "plan grid --scenario room", "required")
+
+    # ---------------------------------------------------------------------------------- plan check
+    chk = "plan check plan.csv"
+    add("check-missing", "plan check gone.csv", "does not exist")
+    add("check-folder", "plan check sub", "sub", [("sub/keep", "x")])
+    add("check-empty", chk, "empty", [("plan.csv", "")])
+    add("check-header-only", chk, "no points", _plan())
+    add("check-bad-header", chk, "header", _plan("0,grid,1,1", header="a,b,c,d"))
+    add("check-no-header", chk, "header is missing", [("plan.csv", "0,grid,1,1\n")])
+    add("check-seq-2e32", chk, "4294967295", _plan("4294967296,grid,1,1"))
+    add("check-seq-1e23", chk, "4294967295", _plan(f"{10**23},grid,1,1"))
+    add("check-seq-negative", chk, "negative", _plan("-1,grid,1,1"))
+    add("check-seq-fraction", chk, "whole number", _plan("1.5,grid,1,1"))
+    add("check-seq-twice", chk, "already used", _plan("0,grid,1,1", "0,grid,2,2"))
+    add("check-kind", chk, "neither grid nor test", _plan("0,wall,1,1"))
+    add("check-x-nan", chk, "finite", _plan("0,grid,nan,1"))
+    add("check-x-inf", chk, "finite", _plan("0,grid,1e400,1"))
+    add("check-y-text", chk, "not a number", _plan("0,grid,1,y"))
+    add("check-columns", chk, "columns", _plan("0,grid,1"))
+    add("check-heading-inf", chk, "finite", _plan("0,grid,1,1,inf", header=HEAD))
+    add("check-heading-720", chk, "-360..360", _plan("0,grid,1,1,720", header=HEAD))
+    add("check-not-utf8", chk, "UTF-8", [("plan.csv", b"seq,kind,x,y\n0,grid,\xff,1\n")])
+    add("check-nul", chk, "CSV", [("plan.csv", "seq,kind,x,y\n0,grid,1\x00,1\n")])
+
+    # ------------------------------------------------------------------------------------- collect
+    cdb = f"collect {NO_PORT} --plan plan.csv --db "
+    col = cdb + "new.sqlite"
+    add("collect-samples-0", col + " --samples 0", "--samples", PLAN)
+    add("collect-samples-negative", col + " --samples -1", "--samples", PLAN)
+    add("collect-samples-65", col + " --samples 65", "1..64", PLAN)
+    add("collect-samples-text", col + " --samples x", "invalid int", PLAN)
+    add("collect-timeout-70000", col + " --timeout-ms 70000", "65535", PLAN)
+    add("collect-timeout-0", col + " --timeout-ms 0", "--timeout-ms", PLAN)
+    add("collect-timeout-negative", col + " --timeout-ms -5", "--timeout-ms", PLAN)
+    add("collect-plan-missing", col, "does not exist")
+    add("collect-plan-seq-2e32", col, "4294967295", _plan("4294967296,grid,1,1"))
+    add("collect-robot-unknown", col + " --robot bogus", "--robot", PLAN)
+    add("collect-robot-no-world", col + " --robot sim://127.0.0.1:9", "no simulated world", PLAN)
+    add("collect-robot-pose-missing", col + " --robot pose:gone.txt", "gone.txt", PLAN)
+    add("collect-db-no-folder", cdb + "nodir/s.sqlite", "does not exist", PLAN)
+    add("collect-db-folder", cdb + "sub", "folder", [*PLAN, SUB])
+    add("collect-db-not-store", cdb + "survey.sqlite", "not a magfuse store", [*PLAN, *NOT_STORE])
+    add("collect-db-corrupt", cdb + "survey.sqlite", "corrupt", [*PLAN, *CORRUPT])
+    add("collect-survey-empty", col + " --survey ''", "survey", PLAN)
+    add("collect-scenario-unknown", col + " --scenario nope", "nope", PLAN)
+    add("collect-no-port", col, "cannot open serial port", PLAN)
+    peer = "collect --port {port} --plan plan.csv --db new.sqlite --no-progress --robot pose:-"
+    add("collect-pose-inf", peer, "finite", PLAN, stdin="inf,2\n", needs="peer")
+    add("collect-pose-nan", peer, "finite", PLAN, stdin="nan,2\n", needs="peer")
+    add("collect-pose-huge", peer, "finite", PLAN, stdin="1e400,2\n", needs="peer")
+    add("collect-pose-heading-inf", peer, "finite", PLAN, stdin="1,2,inf\n", needs="peer")
+    add("collect-pose-text", peer, "expected", PLAN, stdin="here\n", needs="peer")
+    add("collect-pose-four", peer, "expected", PLAN, stdin="1,2,3,4\n", needs="peer")
+    add("collect-pose-ended", peer, "ended after 0 poses", PLAN, stdin="", needs="peer")
+    add("collect-pose-heading-720", peer, "-360..360", PLAN, stdin="1,2,720\n", needs="peer")
+    add(
+        "collect-manual-closed",
+        peer.replace(" --robot pose:-", ""),
+        "standard input closed",
+        PLAN,
+        needs="peer",
+    )
+    add("collect-rofs", cdb + "ro/new.sqlite", "read-only", PLAN, needs="rofs")
+    add("collect-rofs-store", cdb + "ro/survey.sqlite", "read-only", [*PLAN, *RO_STORE], needs="rofs")
+
+    # ----------------------------------------------------------------------------------- calibrate
+    cal = f"calibrate {NO_PORT}"
+    add("calibrate-samples-0", cal + " --samples 0", "--samples")
+    add("calibrate-samples-negative", cal + " --samples -3", "--samples")
+    add("calibrate-samples-70000", cal + " --samples 70000", "65535")
+    add("calibrate-interval-negative", cal + " --interval-ms -1", "--interval-ms")
+    add("calibrate-interval-70000", cal + " --interval-ms 70000", "65535")
+    add("calibrate-field-nan", cal + " --field-ut nan", "field")
+    add("calibrate-field-negative", cal + " --field-ut -5", "field")
+    add("calibrate-field-inf", cal + " --field-ut inf", "field")
+    add("calibrate-robot-pose", cal + " --robot pose:-", "--robot")
+    add("calibrate-seed-negative", cal + " --seed -1", "--seed")
+    add("calibrate-db-no-folder", cal + " --db nodir/s.sqlite", "does not exist")
+    add("calibrate-db-not-store", cal + " --db survey.sqlite", "not a magfuse store", NOT_STORE)
+    add("calibrate-db-corrupt", cal + " --db survey.sqlite", "corrupt", CORRUPT)
+    add("calibrate-plot-no-folder", cal + " --plot nodir/c.png", "does not exist")
+    add("calibrate-no-port", cal, "cannot open serial port")
+
+    # -------------------------------------------------------------------------------------- import
+    gen = "import --format generic --db "
+    imp = gen + "new.sqlite --survey s"
+    add("import-no-source", imp, "SOURCE")
+    add("import-source-missing", imp + " gone.csv", "gone.csv")
+    add("import-source-folder", imp + " sub", "folder", [("sub/keep", "x")])
+    add("import-anchor-huge", imp + " in.csv", "anchor", _csv(header=f"seq,kind,x,y,rssi_{10**20},bx"))
+    add(
+        "import-anchor-300", imp + " in.csv", "0..255", _csv("0,grid,0,0,-50", header="seq,kind,x,y,rssi_300")
+    )
+    add("import-seq-1e23", imp + " in.csv", "seq", _csv(f"{10**23},grid,0,0,-50,20,1,40"))
+    add("import-seq-2e63", imp + " in.csv", "seq", _csv(f"{2**63},grid,0,0,-50,20,1,40"))
+    add("import-seq-negative", imp + " in.csv", "seq", _csv("-1,grid,0,0,-50,20,1,40"))
+    add("import-seq-twice", imp + " in.csv", "already used", _csv(GOOD_ROW, GOOD_ROW))
+    add("import-kind", imp + " in.csv", "neither grid nor test", _csv("0,wall,0,0,-50,20,1,40"))
+    add("import-x-nan", imp + " in.csv", "finite", _csv("0,grid,nan,0,-50,20,1,40"))
+    add("import-x-huge", imp + " in.csv", "finite", _csv("0,grid,1e400,0,-50,20,1,40"))
+    add("import-rssi-huge", imp + " in.csv", "finite", _csv("0,grid,0,0,-1e999,20,1,40"))
+    add("import-rssi-text", imp + " in.csv", "not a number", _csv("0,grid,0,0,loud,20,1,40"))
+    add("import-bx-huge", imp + " in.csv", "finite", _csv("0,grid,0,0,-50,1e999,1,40"))
+    add("import-heading-inf", imp + " in.csv", "finite", _csv("0,grid,0,0,inf,-50", header=HEAD + ",rssi_1"))
+    add("import-empty", imp + " in.csv", "empty", [("in.csv", "")])
+    add("import-header-only", imp + " in.csv", "no data rows", _csv())
+    add("import-no-rssi", imp + " in.csv", "rssi_", _csv("0,grid,0,0", header="seq,kind,x,y"))
+    add("import-no-x", imp + " in.csv", "'x'", _csv("0,grid,0,-50", header="seq,kind,y,rssi_1"))
+    add(
+        "import-column-twice",
+        imp + " in.csv",
+        "twice",
+        _csv("0,grid,0,0,0,-50", header="seq,kind,x,y,y,rssi_1"),
+    )
+    add("import-row-short", imp + " in.csv", "cells", _csv("0,grid,0,0"))
+    add(
+        "import-partial-mag",
+        imp + " in.csv",
+        "bx, by, bz",
+        _csv("0,grid,0,0,-50,1", header="seq,kind,x,y,rssi_1,bx"),
+    )
+    add("import-not-utf8", imp + " in.csv", "UTF-8", [("in.csv", b"seq,kind,x,y,rssi_1\n0,grid,0,0,\xff\n")])
+    add("import-survey-empty", "import --format generic --db new.sqlite --survey '' survey.csv", "name", CSV)
+    add("import-survey-taken", gen + "survey.sqlite --survey s survey.csv", "already holds", [*CSV, *STORE])
+    add("import-db-folder", gen + "sub --survey s survey.csv", "folder", [*CSV, SUB])
+    add("import-db-no-folder", gen + "nodir/s.sqlite --survey s survey.csv", "does not exist", CSV)
+    add(
+        "import-db-not-store",
+        gen + "survey.sqlite --survey t survey.csv",
+        "not a magfuse store",
+        [*CSV, *NOT_STORE],
+    )
+    add("import-db-corrupt", gen + "survey.sqlite --survey t survey.csv", "corrupt", [*CSV, *CORRUPT])
+    add("import-missing-nan", imp + " --missing nan survey.csv", "--missing", CSV)
+    add("import-missing-inf", imp + " --missing inf survey.csv", "--missing", CSV)
+    add("import-option-other-format", imp + " --every 2 survey.csv", "applies to", CSV)
+    add(
+        "import-format-unknown",
+        "import --format xls --db s.sqlite --survey s survey.csv",
+        "invalid choice",
+        CSV,
+    )
+    ipin = "import --format ipin2016 --db new.sqlite --survey s --root nowhere"
+    add("import-ipin-root-missing", ipin, "does not exist")
+    add("import-ipin-missing-value", ipin + " --missing -100", "applies to")
+    add("import-ipin-aps-0", ipin + " --aps 0", "--aps")
+    add("import-ipin-aps-negative", ipin + " --aps -2", "--aps")
+    add("import-ipin-ap-ids-text", ipin + " --ap-ids a,b", "--ap-ids")
+    add("import-ipin-ap-ids-huge", ipin + " --ap-ids 99999999999999999999", "--ap-ids")
+    rtt = "import --format rtt6 --db new.sqlite --survey s --root nowhere"
+    add("import-rtt6-no-scenario", rtt, "--scenario")
+    add("import-rtt6-every-0", rtt + " --scenario Laboratory --every 0", "--every")
+    add("import-rtt6-every-negative", rtt + " --scenario Laboratory --every -1", "--every")
+    add("import-rtt6-max-rows-0", rtt + " --scenario Laboratory --max-rows 0", "--max-rows")
+    add("import-rtt6-tile-0", rtt + " --scenario Laboratory --tile 0", "--tile")
+    add("import-rtt6-tile-nan", rtt + " --scenario Laboratory --tile nan", "--tile")
+    add("import-rtt6-root-missing", rtt + " --scenario Laboratory", "does not exist")
+    add("import-rofs", gen + "ro/new.sqlite --survey s survey.csv", "read-only", CSV, needs="rofs")
+    add(
+        "import-rofs-store",
+        gen + "ro/survey.sqlite --survey t survey.csv",
+        "read-only",
+        [*CSV, *RO_STORE],
+        needs="rofs",
+    )
+
+    # ---------------------------------------------------------------------------------- export-csv
+    ecsv_to = "export-csv --db survey.sqlite --out "
+    ecsv = ecsv_to + "out.csv"
+    add("export-csv-db-missing", ecsv, "no store")
+    add("export-csv-db-not-store", ecsv, "not a magfuse store", NOT_STORE)
+    add("export-csv-db-empty-file", ecsv, "empty file", [("survey.sqlite", "")])
+    add("export-csv-db-corrupt", ecsv, "corrupt", CORRUPT)
+    add("export-csv-two-surveys", "export-csv --db two.sqlite --out out.csv", "choose one", TWO)
+    add("export-csv-survey-unknown", ecsv + " --survey nope", "nope", STORE)
+    add("export-csv-out-no-folder", ecsv_to + "nodir/o.csv", "does not exist", STORE)
+    add("export-csv-out-folder", ecsv_to + "sub", "folder", [*STORE, SUB])
+    add("export-csv-rofs-out", ecsv_to + "ro/o.csv", "read-only", STORE, needs="rofs")
+
+    # --------------------------------------------------------------------------------------- train
+    tr_to = "train --db survey.sqlite --hidden 2 --restarts 1 --out "
+    tr = tr_to + "m.json"
+    add("train-db-missing", tr, "no store")
+    add("train-db-not-store", tr, "not a magfuse store", NOT_STORE)
+    add("train-db-corrupt", tr, "corrupt", CORRUPT)
+    add("train-two-surveys", "train --db two.sqlite --out m.json", "name one", TWO)
+    add("train-survey-unknown", tr + " --survey nope", "nope", STORE)
+    add("train-features", tr + " --features bogus", "bogus", STORE)
+    add("train-method", tr + " --method bogus", "invalid choice", STORE)
+    add("train-hidden-0", "train --db survey.sqlite --out m.json --hidden 0", "--hidden", STORE)
+    add("train-hidden-reversed", "train --db survey.sqlite --out m.json --hidden 5-2", "--hidden", STORE)
+    add("train-hidden-text", "train --db survey.sqlite --out m.json --hidden x", "--hidden", STORE)
+    add("train-hidden-huge", "train --db survey.sqlite --out m.json --hidden 100000", "--hidden", STORE)
+    add("train-restarts-0", "train --db survey.sqlite --out m.json --restarts 0", "--restarts", STORE)
+    add("train-restarts-negative", "train --db survey.sqlite --out m.json --restarts -1", "--restarts", STORE)
+    add("train-seed-negative", tr + " --seed -1", "seed", STORE)
+    add("train-split", tr + " --split bogus", "bogus", STORE)
+    add("train-split-blocks-0", tr + " --split blocks:0", "blocks", STORE)
+    add("train-split-labels", tr + " --split split:A:B", "split", STORE)
+    add("train-board", tr + " --board bogus", "bogus", STORE)
+    add("train-out-no-folder", tr_to + "nodir/m.json", "does not exist", STORE)
+    add("train-out-folder", tr_to + "sub", "folder", [*STORE, SUB])
+    add(
+        "train-rofs-out",
+        tr_to.replace("survey", "ro/survey") + "ro/m.json",
+        "read-only",
+        RO_STORE,
+        needs="rofs",
+    )
+
+    # ------------------------------------------------------------------------------------ evaluate
+    ev = "evaluate --db survey.sqlite --hidden 2 --restarts 1"
+    evm = ev + " --model model.json"
+    add("evaluate-methods-nope", ev + " --methods nope", "nope", STORE)
+    add("evaluate-methods-one-bad", ev + " --methods wknn,nope", "nope", STORE)
+    add("evaluate-methods-empty", ev + " --methods ''", "unknown method", STORE)
+    add("evaluate-features", ev + " --features bogus", "bogus", STORE)
+    add("evaluate-features-empty", ev + " --features ''", "feature", STORE)
+    add("evaluate-split", ev + " --split bogus", "bogus", STORE)
+    add("evaluate-seed-negative", ev + " --seed -1", "seed", STORE)
+    add("evaluate-restarts-0", "evaluate --db survey.sqlite --restarts 0", "--restarts", STORE)
+    add("evaluate-db-corrupt", ev, "corrupt", CORRUPT)
+    add("evaluate-db-missing", ev, "no store")
+    add("evaluate-model-missing", ev + " --model gone.json", "gone.json", STORE)
+    add("evaluate-model-not-json", evm, "model.json", [*STORE, ("model.json", "{not json")])
+    add("evaluate-model-no-model", evm, "model", [*STORE, *_bundle(_set("model", _DELETE))])
+    add("evaluate-model-anchors", evm, "anchors", [*STORE, *_bundle(_set("anchor_ids", [7, 8]))])
+    add("evaluate-out-file", ev + " --methods wknn --out taken", "taken", [*STORE, ("taken", "x")])
+
+    # -------------------------------------------------------------------------------------- report
+    add("report-eval-missing", "report --eval gone --out r.md", "gone")
+    add("report-eval-not-evaluation", "report --eval sub --out r.md", "table.txt", [("sub/keep", "x")])
+    add(
+        "report-out-no-folder", "report --eval ev --out nodir/r.md", "does not exist", [("ev/table.txt", "t")]
+    )
+
+    # -------------------------------------------------------------------------------------- export
+    ex_to = "export --model model.json --format int8 --out "
+    ex = ex_to + "m.mfq"
+    add("export-model-missing", ex, "model.json")
+    add("export-model-not-json", ex, "model.json", [("model.json", "{not json")])
+    add("export-model-list", ex, "not a magfuse model bundle", [("model.json", "[1, 2]")])
+    add("export-model-not-utf8", ex, "model.json", [("model.json", b"\xff\xfe{}")])
+    add("export-version", ex, "version", _bundle(_set("version", 99)))
+    add("export-no-model", ex, "model", _bundle(_set("model", _DELETE)))
+    add("export-model-class", ex, "class", _bundle(_set("model.class", "Forest")))
+    add("export-no-scaler", ex, "scaler", _bundle(_set("scaler", _DELETE)))
+    add("export-scaler-shape", ex, "scaler", _bundle(_set("scaler.lo", [0.0])))
+    add("export-scaler-text", ex, "scaler", _bundle(_set("scaler.hi", "wide")))
+    add("export-cov-text", ex, "error_cov_m2", _bundle(_set("report.error_cov_m2", ["a", "b", "c"])))
+    add("export-cov-short", ex, "error_cov_m2", _bundle(_set("report.error_cov_m2", [0.1])))
+    add("export-no-report", ex, "report", _bundle(_set("report", _DELETE)))
+    add("export-anchor-300", ex, "0..255", _bundle(_set("anchor_ids", [1, 300])))
+    add("export-anchor-text", ex, "anchor", _bundle(_set("anchor_ids", "12")))
+    add("export-anchor-count", ex, "anchor", _bundle(_set("anchor_ids", [1, 2, 3])))
+    add("export-feature-set", ex, "feature", _bundle(_set("feature_set", "bogus")))
+    add("export-floor-text", ex, "floor_dbm", _bundle(_set("floor_dbm", "x")))
+    add("export-floor-nan", ex, "floor_dbm", _bundle(_set("floor_dbm", float("nan"))))
+    add("export-w1-shape", ex, "weights", _bundle(lambda b: b["model"].update(W1=[[1.0]])))
+    add("export-w1-nan", ex, "finite", _bundle(_weight(float("nan"))))
+    add("export-onnx-w1-inf", ex.replace("int8", "onnx"), "finite", _bundle(_weight(float("inf"))))
+    add("export-format", "export --model model.json --format tflite --out m.x", "invalid choice", BUNDLE)
+    add("export-board", ex + " --board bogus", "invalid choice", BUNDLE)
+    add("export-out-no-folder", ex_to + "nodir/m.mfq", "does not exist", BUNDLE)
+    add("export-out-folder", ex_to + "sub", "folder", [*BUNDLE, SUB])
+    add("export-rofs-out", ex_to + "ro/m.mfq", "read-only", BUNDLE, needs="rofs")
+
+    # -------------------------------------------------------------------------------- upload-model
+    up = f"upload-model {NO_PORT} --model model.mfq"
+    add("upload-rate-1e6", up + " --rate 1e6", "--rate", MFQ)
+    add("upload-rate-negative", up + " --rate -1", "--rate", MFQ)
+    add("upload-rate-nan", up + " --rate nan", "--rate", MFQ)
+    add("upload-rate-inf", up + " --rate inf", "--rate", MFQ)
+    add("upload-rate-tiny", up + " --rate 0.01", "--rate", MFQ)
+    add("upload-rate-text", up + " --rate fast", "invalid float", MFQ)
+    add("upload-model-missing", up, "model.mfq")
+    add("upload-model-garbage", up, "model.mfq", [("model.mfq", b"\x00garbage" * 10)])
+    add("upload-model-bundle", f"upload-model {NO_PORT} --model model.json", "model.json", BUNDLE)
+    add("upload-model-truncated", up, "model.mfq", [("model.mfq", lambda fx: fx.bytes("model.mfq")[:-9])])
+    add("upload-no-port", up, "cannot open serial port", MFQ)
+
+    # ------------------------------------------------------------------------------------- monitor
+    mon = "monitor --port {port} --timeout 0.5"
+    add("monitor-position-short", mon, "no position", needs="peer", frames=_position(b"\x01" * 10))
+    add("monitor-position-empty", mon, "no position", needs="peer", frames=_position(b""))
+    add("monitor-position-long", mon, "no position", needs="peer", frames=_position(b"\x02" * 80))
+    add("monitor-silent", mon, "no position", needs="peer")
+    add("monitor-count-negative", f"monitor {NO_PORT} --count -1", "--count")
+    add("monitor-timeout-0", f"monitor {NO_PORT} --timeout 0", "--timeout")
+    add("monitor-timeout-nan", f"monitor {NO_PORT} --timeout nan", "--timeout")
+    add("monitor-timeout-inf", f"monitor {NO_PORT} --timeout inf", "--timeout")
+    add("monitor-plot-no-folder", f"monitor {NO_PORT} --plot nodir/t.png", "does not exist")
+    add("monitor-scenario-unknown", f"monitor {NO_PORT} --plot t.png --scenario nope", "nope")
+    add("monitor-no-port", f"monitor {NO_PORT}", "cannot open serial port")
+
+    # --------------------------------------------------------------------------------- board, sim
+    add("board-no-action", "board", "required")
+    inst = "board install --port /dev/nonexistent --role anchor --id 1 --config "
+    add("board-flash-chip", "board flash --port /dev/nonexistent --image x.bin --chip z80", "invalid choice")
+    add("board-flash-image-missing", "board flash --port /dev/nonexistent --image gone.bin", "gone.bin")
+    add("board-install-role", "board install --role hub --id 1", "invalid choice")
+    add("board-install-id-text", "board install --role anchor --id one", "invalid int")
+    add("board-install-config-missing", inst + "gone.json", "gone.json")
+    add("board-install-config-bad", inst + "c.json", "c.json", [("c.json", "{")])
+    add("serve-no-verb", "serve", "required")
+    add("serve-unknown-verb", "serve fly", "invalid choice")
+    add("sim-no-verb", "sim", "required")
+    add("sim-render-scenario", "sim render --scenario nope --out o", "nope")
+    add("sim-board-scenario", "sim board --scenario nope", "nope")
+    add("sim-board-role", "sim board --scenario room --role hub", "invalid choice")
+
+    # ---------------------------------------------------------------------------------------- demo
+    add("demo-scenario", "demo --scenario nope --out o", "nope")
+    add("demo-limit-text", "demo --out o --limit many", "invalid int")
+    return c
+
+
+CASES: list[Case] = _cases()
+
+__all__ = ["CASES"]
