@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 
+import numpy as np
 import pytest
 from mqtt_helpers import NODES, SITE, positioner, site_broker, wait_for  # noqa: F401
 
@@ -74,6 +75,41 @@ def test_a_fingerprint_payload_is_the_wire_frame_and_garbage_is_refused_with_its
     assert topics.shared("g", "magfuse/t/+/fingerprint") == "$share/g/magfuse/t/+/fingerprint"
     with pytest.raises(UserError, match="node id"):
         topics.fingerprint_topic("t", "a/b")
+
+
+def test_the_simulated_fleet_sends_what_a_calibrated_node_sends_from_where_each_robot_is():
+    scn = load_scenario("room")
+    f = Fleet(scn, 4, seed=1)
+    a, b = f.positions(0.0), f.positions(2.0)
+    assert a.shape == (4, 2) and len({tuple(p) for p in a}) == 4  # four robots, four places
+    assert np.all((a > 0) & (a < [scn.width_m, scn.depth_m]))
+    assert np.allclose(np.linalg.norm(b - a, axis=1), 0.4 * 2.0)  # 0.4 m/s along a side (none turns here)
+    for k in range(3):
+        fps = f.fingerprints(0.2 * k)
+        for fp in fps:
+            seq, back = topics.read_fingerprint(topics.fingerprint_payload(fp, k))
+            assert back == wire.decode(wire.encode(wire.FINGERPRINT, k, fp)[:-1])[2] and seq == k
+            assert back["point_seq"] == k and [x["id"] for x in back["anchors"]] == list(scn.anchor_ids)
+            assert back["mag"]["calibrated"] and not back["mag"]["world_frame"] and back["mag"]["n"] == 10
+    # the same seed, the same fleet: the fingerprints are the simulator's, seeded
+    assert Fleet(scn, 4, seed=1).fingerprints(0.0) == Fleet(scn, 4, seed=1).fingerprints(0.0)
+
+
+def test_a_bayesian_model_gives_each_fix_its_own_covariance_and_bad_fingerprints_are_refused():
+    from magfuse.learn.dataset import Dataset
+    from magfuse.serve.positioner import Positioner
+    from magfuse.sim import World
+
+    scn = load_scenario("room")
+    p = Positioner.fit(Dataset.from_sim(World(scn, 0).paper_survey()), "rssi+bxbybz", "bayes")
+    fps = Fleet(scn, 3, seed=0).fingerprints(1.0)
+    covs = [p.locate(fp)[1] for fp in fps]
+    assert len(set(covs)) == 3  # the posterior's spread differs from fix to fix
+    assert all(c[0] >= p.cov[0] and c[2] >= p.cov[2] for c in covs)  # never below the model's own error
+    with pytest.raises(topics.Refused, match="none of the model's anchors"):
+        p.locate({**fps[0], "anchors": [sampling.anchor_record(99, [-60])]})
+    with pytest.raises(topics.Refused, match="needs a magnetometer reading"):
+        p.locate({**fps[0], "mag": None})
 
 
 # ------------------------------------------------------------------------------------ through Mosquitto

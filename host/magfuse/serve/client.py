@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import socket
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion
@@ -30,7 +30,7 @@ class Client:
         user: str | None,
         password: str | None,
         client_id: str = "",
-        subscriptions: list[tuple[str, int]] = (),  # type: ignore[assignment]
+        subscriptions: Sequence[tuple[str, int]] = (),
         on_message: Callable[[str, bytes], None] | None = None,
     ):
         self.host, self.port = host, port

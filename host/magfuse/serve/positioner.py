@@ -86,6 +86,14 @@ class Positioner:
             raise Refused(str(exc)) from None
 
     def locate(self, fp: dict) -> tuple[tuple[float, float], tuple[float, float, float]]:
+        """The position of a FINGERPRINT and its covariance: the model's own for this fix where it has one
+        (the Bayesian baseline's posterior, plus the model's error covariance), else the model's."""
         z = self.scaler.transform(np.asarray([self.inputs(fp)], dtype=float))
+        posterior = getattr(self.model, "posterior", None)  # magfuse.learn.bayes.Bayes.posterior
+        if posterior is not None:
+            P, C = posterior(z)
+            c = C[0]
+            cov = (self.cov[0] + c[0, 0], self.cov[1] + c[0, 1], self.cov[2] + c[1, 1])
+            return (float(P[0, 0]), float(P[0, 1])), (float(cov[0]), float(cov[1]), float(cov[2]))
         p = np.asarray(self.model.predict(z), dtype=float).reshape(-1)
         return (float(p[0]), float(p[1])), self.cov
