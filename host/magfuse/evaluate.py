@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from magfuse import checks
 from magfuse.atomic import atomic_write
 from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, LABELS, MinMax, parse_feature_set
@@ -32,7 +33,7 @@ from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan, make_splits
-from magfuse.train import add_survey_arguments
+from magfuse.train import add_survey_arguments, sweep_of
 
 
 @dataclass
@@ -191,6 +192,9 @@ def register(sub) -> None:
 
 
 def _evaluate(args) -> int:
+    sweep = sweep_of(args)
+    if args.out:
+        checks.output_folder(args.out)
     if args.tracks:
         from magfuse.tracking import evaluate_cli
 
@@ -222,7 +226,6 @@ def _evaluate(args) -> int:
         return 0
     sets = _feature_list(args.features)
     methods = args.methods.split(",")
-    sweep = Sweep.parse(args.hidden, args.restarts)
     plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
     results = [run(d, f, m, plan, args.seed, sweep) for f in sets for m in methods]
     s = plan.splits
@@ -261,6 +264,7 @@ def _evaluate(args) -> int:
 
 
 def _report(args) -> int:
+    checks.output_file(args.out)
     parts = ["# magfuse evaluation report", ""]
     for folder in args.eval:
         tab = folder / "table.txt"

@@ -17,7 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from magfuse import checks
+from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, MinMax, parse_feature_set
+from magfuse.fw.boardprofile import PROFILES
 from magfuse.learn.budget import DEFAULT_BOARD
 from magfuse.learn.bundle import bundle, save_bundle
 from magfuse.learn.dataset import Dataset
@@ -110,6 +113,22 @@ def add_survey_arguments(p, db_required: bool = True) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
 
 
+MAX_HIDDEN = 511  # the int8 format's widest layer (magfuse.export.MAX_LAYER_INPUTS)
+MAX_RESTARTS = 1000
+
+
+def sweep_of(args) -> Sweep:
+    """The MLP sweep of the shared arguments, each checked with one sentence before any data is read."""
+    checks.seed(args.seed)
+    checks.whole("--restarts", args.restarts, 1, MAX_RESTARTS)
+    sizes = [part.strip() for part in args.hidden.partition("-")[::2] if part.strip()]
+    if any(part.isdigit() and int(part) > MAX_HIDDEN for part in sizes):
+        raise UserError(
+            f"--hidden sizes must be at most {MAX_HIDDEN} (the int8 format's widest layer), not {args.hidden!r}"
+        )
+    return Sweep.parse(args.hidden, args.restarts)
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "train",
@@ -123,6 +142,7 @@ def register(sub) -> None:
     p.add_argument(
         "--board",
         default=DEFAULT_BOARD,
+        choices=sorted(PROFILES),
         help=f"board profile the model must fit (mlp-cells, mlp-auto; default {DEFAULT_BOARD})",
     )
     p.add_argument(
@@ -136,8 +156,9 @@ def register(sub) -> None:
 
 def _train(args) -> int:
     parse_feature_set(args.features)
+    sweep = sweep_of(args)
+    checks.output_file(args.out)
     d = Dataset.from_store(args.db, args.survey)
-    sweep = Sweep.parse(args.hidden, args.restarts)
     plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
     t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks)
     save_bundle(args.out, t.bundle)
