@@ -304,8 +304,10 @@ def register(sub) -> None:
 
 
 def _export(args) -> int:
+    from magfuse.checks import output_file
     from magfuse.learn.bundle import load_bundle
 
+    output_file(args.out)
     b, model, scaler = load_bundle(args.model)
     if not hasattr(model, "W1"):
         raise UserError(f"{args.model} holds a {b['method']} model; only MLPs export")

@@ -14,14 +14,18 @@ board is `magfuse board install`, magfuse.board.)
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from binascii import crc32
 from pathlib import Path
 
+from magfuse import checks
 from magfuse.errors import UserError
 from magfuse.fw import boardprofile, mlpq, wire, wirepos
 from magfuse.link import BoardLink, NoAnswer
 
+MIN_RATE_HZ = 0.1  # POSITION_MODE's rate is a u16 in 0.1 Hz (docs/protocol.md)
+MAX_RATE_HZ = 1000.0  # the node's fix period, 10000 // rate_dhz ms, stays at least 1 ms
 RESEND_S = 2.0  # a chunk whose ACK has not come by then is sent again (the board acks a repeat too)
 TRIES = 3
 
@@ -81,14 +85,21 @@ def position_mode(link: BoardLink, rate_hz: float, text: bool = True, fingerprin
     link.command({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, wire.ACK, 5.0)
 
 
-def positions(link: BoardLink, timeout_s: float):
-    """Yield POSITION messages as they arrive, until timeout_s passes without one."""
+def positions(link: BoardLink, timeout_s: float, skipped: list | None = None):
+    """Yield POSITION messages as they arrive, until timeout_s passes without one. A CRC-valid POSITION
+    whose payload is not one (another length) is skipped, as a corrupt frame is, and appended to skipped."""
     while True:
         got = False
         for mtype, _seq, msg in link.messages(timeout_s):
             if mtype == wire.POSITION:
+                try:
+                    p = wirepos.unpack_position(msg)
+                except ValueError as exc:
+                    if skipped is not None:
+                        skipped.append(str(exc))
+                    continue
                 got = True
-                yield wirepos.unpack_position(msg)
+                yield p
                 break
         if not got:
             return
@@ -126,6 +137,8 @@ def register(sub) -> None:
 
 
 def _upload(args) -> int:
+    if args.rate != 0:
+        checks.finite("--rate", args.rate, MIN_RATE_HZ, MAX_RATE_HZ, " Hz (or 0 to stop)")
     try:
         data = args.model.read_bytes()
     except OSError as exc:
@@ -156,11 +169,19 @@ _FLAG_NAMES = (
 
 
 def _monitor(args) -> int:
-    track = []
+    checks.whole("--count", args.count, 0)
+    checks.positive("--timeout", args.timeout, " seconds")
+    if args.plot:
+        checks.output_file(args.plot, "--plot")
+        if args.scenario:
+            from magfuse.sim.scenario import load_scenario
+
+            load_scenario(args.scenario)  # refused now, not after the positions
+    track, skipped = [], []
     with BoardLink(args.port) as link:
         link.hello()
         try:
-            for p in positions(link, args.timeout):
+            for p in positions(link, args.timeout, skipped):
                 track.append(p)
                 flags = ",".join(name for bit, name in _FLAG_NAMES if p["flags"] & bit) or "ok"
                 print(
@@ -172,8 +193,11 @@ def _monitor(args) -> int:
                     break
         except KeyboardInterrupt:
             pass
+    bad = f" ({len(skipped)} malformed POSITION frames skipped: {skipped[0]})" if skipped else ""
     if not track:
-        raise UserError(f"no POSITION from {args.port} within {args.timeout:g} s: is a model uploaded?")
+        raise UserError(f"no POSITION from {args.port} within {args.timeout:g} s{bad}: is a model uploaded?")
+    if skipped:
+        print(f"note: {len(skipped)} malformed POSITION frames skipped ({skipped[0]})", file=sys.stderr)
     if args.plot:
         _plot(track, args.plot, args.scenario)
         print(f"wrote {args.plot}")
