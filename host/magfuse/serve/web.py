@@ -1,5 +1,5 @@
-"""The live map: one small page (web/index.html, no libraries) that `magfuse serve` serves over HTTP, fed
-by server-sent events (docs/serve.md, "The live map").
+"""The live map: one small page (map.html beside this module, no libraries) that `magfuse serve` serves
+over HTTP, fed by server-sent events (docs/serve.md, "The live map").
 
     tracks = Tracks(host, port, "map", password, "lab").start()   # every node's answers from the broker
     with MapServer(tracks, layers, port=8080) as web:              # http://127.0.0.1:8080/
@@ -34,7 +34,7 @@ from magfuse.serve.topics import node_of, read_position, topic
 from magfuse.track import KalmanFilter, TrackParams
 
 TRACK_LEN = 300  # answers kept per node
-PAGE = resources.files("magfuse.serve") / "web" / "index.html"
+PAGE = resources.files("magfuse.serve") / "map.html"
 
 
 class Tracks:
