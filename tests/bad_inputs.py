@@ -335,6 +335,7 @@ def _cases() -> list[Case]:
     add("evaluate-out-file", ev + " --methods wknn --out taken", "taken", [*STORE, ("taken", "x")])
 
     # -------------------------------------------------------------------------------------- report
+    add("report-eval-empty", "report --eval --out r.md", "expected at least one")
     add("report-eval-missing", "report --eval gone --out r.md", "gone")
     add("report-eval-not-evaluation", "report --eval sub --out r.md", "table.txt", [("sub/keep", "x")])
     add(
@@ -387,7 +388,7 @@ def _cases() -> list[Case]:
     add("upload-no-port", up, "cannot open serial port", MFQ)
 
     # ------------------------------------------------------------------------------------- monitor
-    mon = "monitor --port {port} --timeout 0.5"
+    mon = "monitor --port {port} --timeout 0.2"
     add("monitor-position-short", mon, "no position", needs="peer", frames=_position(b"\x01" * 10))
     add("monitor-position-empty", mon, "no position", needs="peer", frames=_position(b""))
     add("monitor-position-long", mon, "no position", needs="peer", frames=_position(b"\x02" * 80))
@@ -411,12 +412,17 @@ def _cases() -> list[Case]:
     add("board-install-config-bad", inst + "c.json", "c.json", [("c.json", "{")])
     add("serve-no-verb", "serve", "required")
     add("serve-unknown-verb", "serve fly", "invalid choice")
+    add("board-install-id-300", "board install --port /dev/nonexistent --role anchor --id 300", "1..254")
+    add("board-install-id-0", "board install --port /dev/nonexistent --role mobile --id 0", "1..254")
     add("sim-no-verb", "sim", "required")
+    add("sim-render-seed-negative", "sim render --scenario room --out o --seed -1", "--seed")
+    add("sim-board-seed-huge", f"sim board --scenario room --seed {2**40}", "--seed")
     add("sim-render-scenario", "sim render --scenario nope --out o", "nope")
     add("sim-board-scenario", "sim board --scenario nope", "nope")
     add("sim-board-role", "sim board --scenario room --role hub", "invalid choice")
 
     # ---------------------------------------------------------------------------------------- demo
+    add("demo-seed-negative", "demo --out o --seed -1", "--seed")
     add("demo-scenario", "demo --scenario nope --out o", "nope")
     add("demo-limit-text", "demo --out o --limit many", "invalid int")
     return c

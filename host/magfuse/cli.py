@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from magfuse import __version__
+from magfuse import __version__, checks
 from magfuse.errors import UserError
 
 # Modules that contribute verbs, in the order `magfuse --help` lists them.
@@ -52,10 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_common(args: argparse.Namespace) -> None:
+    """What an option means in every verb that has it, checked once here before the verb runs: a --seed
+    is a whole number 0..2^32-1 (numpy's and the simulator's seeds)."""
+    if getattr(args, "seed", None) is not None:
+        checks.seed(args.seed)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        _check_common(args)
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"magfuse: error: {exc}", file=sys.stderr)
