@@ -4,6 +4,7 @@ node, two workers on one shared subscription, a broker restarted mid-run (docs/s
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from mqtt_helpers import NODES, SITE, positioner, site_broker, wait_for  # noqa:
 from magfuse.errors import UserError
 from magfuse.fw import sampling, wire
 from magfuse.serve import topics
-from magfuse.serve.broker import MAP_USER, SERVICE_USER
+from magfuse.serve.broker import SERVICE_USER
 from magfuse.serve.client import Client
 from magfuse.serve.node import NodeClient
 from magfuse.serve.service import Service
@@ -129,6 +130,16 @@ def test_every_node_gets_its_own_answers_and_a_node_sending_garbage_is_refused_a
     b, ans = site_broker, Answers()
     with Service(b.host, b.port, SERVICE_USER, b.users[SERVICE_USER], SITE, positioner()) as svc:
         nodes = {n: ans.node(b, n) for n in NODES}
+        overheard: list[str] = []  # n3 listening to every node's answers: the ACL lets it read only its own
+        spy = Client(
+            b.host,
+            b.port,
+            "n3",
+            b.users["n3"],
+            "spy",
+            [(topics.topic(SITE, "+", "position"), 1)],
+            lambda t, _p: overheard.append(t),
+        ).start()
         try:
             fps = fleet_fps(2, 10)
             garbage = [b"\x00", b"not a frame", wire.encode(wire.LOG, 1, {"level": 1, "text": "x"})]
@@ -144,6 +155,7 @@ def test_every_node_gets_its_own_answers_and_a_node_sending_garbage_is_refused_a
             wait_for(lambda: ans.count("n1") == 10 and ans.count("n2") == 10, what="20 answers")
             wait_for(lambda: len(ans.refused.get("n3", [])) == 3, what="3 refusals")
         finally:
+            spy.stop()
             for n in nodes.values():
                 n.stop()
         st = svc.stats()
@@ -152,6 +164,7 @@ def test_every_node_gets_its_own_answers_and_a_node_sending_garbage_is_refused_a
         assert [p["point_seq"] for p in got] == [fps[k][i]["point_seq"] for k in range(10)]
         assert all(p["node"] == name and p["model"] == "wknn" for p in got)
         assert all(0 <= p["x"] <= 6.6 and 0 <= p["y"] <= 3.6 and len(p["cov"]) == 3 for p in got)
+    assert overheard == []
     assert st["answered"] == {"n1": 10, "n2": 10}
     assert st["refused"] == {"n3": 3} and "n3" not in st["answered"]
     assert st["reasons"]["n3"] == {"empty payload": 1, "bad frame": 1, "a LOG frame, not a FINGERPRINT": 1}
@@ -183,38 +196,51 @@ def test_two_workers_on_one_shared_subscription_split_the_fingerprints_none_twic
     assert {p["worker"] for n in NODES for p in ans.pos[n]} == {"w1", "w2"}
 
 
-def test_after_a_broker_restart_nodes_and_service_reconnect_and_no_answer_goes_to_another_node(site_broker):  # noqa: F811
+def test_broker_restarted_mid_run_all_reconnect_no_answer_to_another_node(site_broker):  # noqa: F811
+    """The nodes publish at 10 Hz all along; the broker goes down and comes back (empty: no persistence).
+    Every client reconnects and subscribes again; what was in flight may be lost, but every answer a node
+    gets is for a fingerprint it sent, and everything sent once all are back is answered."""
     b, ans = site_broker, Answers()
+    fps = fleet_fps(3, 60)
     sent: dict[str, set[int]] = {n: set() for n in NODES}
-    fps = fleet_fps(3, 20)
+    after: dict[str, set[int]] = {n: set() for n in NODES}  # sent once every client was back
+    back, stop = threading.Event(), threading.Event()
     with Service(b.host, b.port, SERVICE_USER, b.users[SERVICE_USER], SITE, positioner()) as svc:
         nodes = [ans.node(b, n) for n in NODES]
-        tracks = Client(b.host, b.port, MAP_USER, b.users[MAP_USER], "map-t").start()
+        clients = [svc.client] + [n.client for n in nodes]
+
+        def publish():
+            for tick in fps:
+                if stop.is_set():
+                    return
+                ready = back.is_set()
+                for name, node, fp in zip(NODES, nodes, tick, strict=True):
+                    node.send(fp)
+                    sent[name].add(fp["point_seq"])
+                    if ready:
+                        after[name].add(fp["point_seq"])
+                time.sleep(0.1)
+
+        sender = threading.Thread(target=publish)
+        sender.start()
         try:
-
-            def send(ticks):
-                for tick in ticks:
-                    for name, node, fp in zip(NODES, nodes, tick, strict=True):
-                        node.send(fp)
-                        sent[name].add(fp["point_seq"])
-
-            send(fps[:5])
             wait_for(lambda: all(ans.count(n) >= 5 for n in NODES), what="answers before the restart")
             b.restart()
             wait_for(
-                lambda: all(c.connected.is_set() for c in [svc.client, tracks] + [n.client for n in nodes]),
-                timeout_s=15,
-                what="every client to reconnect",
+                lambda: all(c.connected.is_set() for c in clients), timeout_s=15, what="every client back"
             )
+            back.set()
             assert svc.client.connects == 2 and all(n.client.connects == 2 for n in nodes)
-            send(fps[5:])
-            wait_for(lambda: all(ans.count(n) >= 15 for n in NODES), what="answers after the restart")
+            sender.join()
+            wait_for(
+                lambda: all(after[n] <= {p["point_seq"] for p in ans.pos[n]} for n in NODES), what="answers"
+            )
         finally:
-            tracks.stop()
+            stop.set()
+            sender.join()
             for n in nodes:
                 n.stop()
-    for i, n in enumerate(NODES):
-        got = {p["point_seq"] for p in ans.pos[n]}
+    assert all(len(after[n]) >= 10 for n in NODES)  # the run went on well past the restart
+    for n in NODES:
         assert all(p["node"] == n for p in ans.pos[n])
-        assert got <= sent[n]  # only what this node sent
-        assert {fps[k][i]["point_seq"] for k in range(5, 20)} <= got  # everything after the restart
+        assert {p["point_seq"] for p in ans.pos[n]} <= sent[n]  # only what this node sent

@@ -21,7 +21,8 @@ QOS = 1  # at least once: a fingerprint or an answer in flight when the broker g
 
 
 class Client:
-    """A paho client on its own network thread; `connected` is set while the broker has accepted it."""
+    """A paho client on its own network thread; `connected` is set while the broker has accepted it and
+    acknowledged its subscriptions (so nothing published to it after that is missed)."""
 
     def __init__(
         self,
@@ -39,6 +40,7 @@ class Client:
         self._answered = threading.Event()  # the broker accepted or refused the first connection
         self.refused: str | None = None  # the broker's reason when it refused the connection
         self.connects = 0
+        self._sub_mid: int | None = None
         self._on_message = on_message
         self.mqtt = mqtt.Client(CallbackAPIVersion.VERSION2, client_id=client_id, protocol=mqtt.MQTTv5)
         if user is not None:
@@ -47,6 +49,7 @@ class Client:
         self.mqtt.max_queued_messages_set(0)
         self.mqtt.on_connect = self._connected
         self.mqtt.on_disconnect = self._disconnected
+        self.mqtt.on_subscribe = self._subscribed
         self.mqtt.on_message = self._message
 
     def _connected(self, client, userdata, flags, reason, properties) -> None:
@@ -59,9 +62,20 @@ class Client:
         sock = client.socket()
         if sock is not None:  # small messages go out at once, not after the peer's delayed ACK (~40 ms)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        for sub, qos in self.subscriptions:
-            client.subscribe(sub, qos)
-        self.connected.set()
+        if self.subscriptions:  # ready once the broker has acknowledged them (SUBACK): _subscribed
+            self._sub_mid = client.subscribe(self.subscriptions)[1]
+        else:
+            self.connected.set()
+            self._answered.set()
+
+    def _subscribed(self, client, userdata, mid, reasons, properties) -> None:
+        if mid != self._sub_mid:
+            return
+        bad = [str(r) for r in reasons if r.is_failure]
+        if bad:
+            self.refused = f"subscription refused: {', '.join(bad)}"
+        else:
+            self.connected.set()
         self._answered.set()
 
     def _disconnected(self, client, userdata, flags, reason, properties) -> None:
@@ -72,7 +86,8 @@ class Client:
             self._on_message(msg.topic, msg.payload)
 
     def start(self, timeout_s: float = 10.0) -> Client:
-        """Connect and wait until the broker accepts; UserError with its reason when it refuses."""
+        """Connect and wait until the broker accepts it and its subscriptions; UserError with the broker's
+        reason when it refuses either."""
         self.mqtt.connect_async(self.host, self.port, keepalive=10)
         self.mqtt.loop_start()
         self._answered.wait(timeout_s)
