@@ -10,8 +10,10 @@ error message must contain. A clear error is exit status 2, exactly one line on 
 traceback, and no file of the folder created, removed or changed (the folder is snapshot before and
 after). Cases run in-process through magfuse.cli.main (fast), except:
 
+- needs "board": a simulated mobile node of the room (magfuse.sim.boardsim.SimBoard: the real firmware
+  under the unix port behind a pty), started once for all such cases; `{port}` in argv is its pty.
 - needs "peer": a pseudo-terminal whose far end (ScriptedPeer) answers HELLO as a mobile node and then
-  sends the case's frames, hostile but CRC-valid ones included; `{port}` in argv is its device.
+  sends the case's frames: hostile but CRC-valid ones no firmware sends; `{port}` in argv is its device.
 - needs "rofs": the case's `ro/` folder is a read-only mount (a bind mount remounted read-only in a
   private mount namespace, `unshare -m -r`), so the command runs in a child process; `rofs_available()`
   says whether this machine allows it.
@@ -37,6 +39,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -54,7 +57,7 @@ class Case:
     expect: str  # a fragment of the error message (compared case-insensitively)
     files: tuple[tuple[str, Source], ...] = ()
     stdin: str = ""
-    needs: str = ""  # "", "peer" or "rofs"
+    needs: str = ""  # "", "board", "peer" or "rofs"
     frames: Callable[[], bytes] | None = None  # what the peer sends after its HELLO (needs "peer")
 
     @property
@@ -115,6 +118,17 @@ class Fixtures:
         self._tmp = tempfile.TemporaryDirectory(prefix="magfuse-bad-inputs-")
         self.dir = Path(self._tmp.name)
         self._built = False
+        self._board = None
+
+    def board_port(self) -> str:
+        """The pty of the simulated mobile node, started on first use (needs "board")."""
+        if self._board is None:
+            from magfuse.sim.boardsim import SimBoard
+
+            board = SimBoard("room", seed=1)
+            board.__enter__()
+            self._board = board
+        return self._board.port
 
     def build(self) -> None:
         if self._built:
@@ -143,6 +157,9 @@ class Fixtures:
         return self.bytes(name).decode()
 
     def close(self) -> None:
+        if self._board is not None:
+            self._board.__exit__(None, None, None)
+            self._board = None
         self._tmp.cleanup()
 
 
@@ -221,7 +238,11 @@ class ScriptedPeer:
                 return
             for mtype, _seq, msg in deframer.feed(data):
                 if mtype == wire.COMMAND and msg.get("cmd") == wire.CMD_HELLO_REQUEST:
-                    os.write(self.master, wire.encode(wire.HELLO, 0, hello) + self.frames)
+                    os.write(self.master, wire.encode(wire.HELLO, 0, hello))
+                    # apart from HELLO: BoardLink.hello() stops reading at HELLO, and what came in the
+                    # same read after it would never be looked at
+                    time.sleep(0.05)
+                    os.write(self.master, self.frames)
 
 
 def position_frame(payload: bytes, seq: int = 1) -> bytes:
@@ -329,6 +350,8 @@ def run_case(case: Case, folder: Path, fixtures: Fixtures) -> Outcome:
     before = _snapshot(folder)
     if case.needs == "rofs":
         outcome = _read_only_mount(case.argv, folder, case.stdin)
+    elif case.needs == "board":
+        outcome = _in_process(case.argv.replace("{port}", fixtures.board_port()), folder, case.stdin)
     elif case.needs == "peer":
         with ScriptedPeer(case.frames() if case.frames else b"") as peer:
             outcome = _in_process(case.argv.replace("{port}", peer.port), folder, case.stdin)

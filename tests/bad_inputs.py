@@ -8,7 +8,8 @@ Each case is a command line run in a folder of its own, the files that folder ho
 or a fixture of bad_input_runner.Fixtures changed for the case) and a fragment of the one sentence it must
 end with (exit status 2, nothing created or changed: bad_input_runner.Outcome.clear). Serial ports that do
 not exist (/dev/nonexistent) show that arguments are checked before a port is opened; `{port}` is a
-scripted pseudo-terminal peer (needs "peer"), `ro/` a read-only mount (needs "rofs").
+simulated mobile node running the firmware (needs "board") or a scripted pseudo-terminal peer that sends
+what no firmware would (needs "peer"), and `ro/` is a read-only mount (needs "rofs").
 """
 
 from __future__ import annotations
@@ -151,22 +152,24 @@ def _cases() -> list[Case]:
     add("collect-survey-empty", col + " --survey ''", "survey", PLAN)
     add("collect-scenario-unknown", col + " --scenario nope", "nope", PLAN)
     add("collect-no-port", col, "cannot open serial port", PLAN)
-    peer = "collect --port {port} --plan plan.csv --db new.sqlite --no-progress --robot pose:-"
-    add("collect-pose-inf", peer, "finite", PLAN, stdin="inf,2\n", needs="peer")
-    add("collect-pose-nan", peer, "finite", PLAN, stdin="nan,2\n", needs="peer")
-    add("collect-pose-huge", peer, "finite", PLAN, stdin="1e400,2\n", needs="peer")
-    add("collect-pose-heading-inf", peer, "finite", PLAN, stdin="1,2,inf\n", needs="peer")
-    add("collect-pose-text", peer, "expected", PLAN, stdin="here\n", needs="peer")
-    add("collect-pose-four", peer, "expected", PLAN, stdin="1,2,3,4\n", needs="peer")
-    add("collect-pose-ended", peer, "ended after 0 poses", PLAN, stdin="", needs="peer")
-    add("collect-pose-heading-720", peer, "-360..360", PLAN, stdin="1,2,720\n", needs="peer")
+    node = "collect --port {port} --plan plan.csv --db new.sqlite --no-progress --robot pose:-"
+    add("collect-pose-inf", node, "finite", PLAN, stdin="inf,2\n", needs="board")
+    add("collect-pose-nan", node, "finite", PLAN, stdin="nan,2\n", needs="board")
+    add("collect-pose-huge", node, "finite", PLAN, stdin="1e400,2\n", needs="board")
+    add("collect-pose-heading-inf", node, "finite", PLAN, stdin="1,2,inf\n", needs="board")
+    add("collect-pose-text", node, "expected", PLAN, stdin="here\n", needs="board")
+    add("collect-pose-four", node, "expected", PLAN, stdin="1,2,3,4\n", needs="board")
+    add("collect-pose-ended", node, "ended after 0 poses", PLAN, stdin="", needs="board")
+    add("collect-pose-heading-720", node, "-360..360", PLAN, stdin="1,2,720\n", needs="board")
     add(
         "collect-manual-closed",
-        peer.replace(" --robot pose:-", ""),
+        node.replace(" --robot pose:-", ""),
         "standard input closed",
         PLAN,
-        needs="peer",
+        needs="board",
     )
+    resume = node.replace("new.sqlite", "survey.sqlite --survey s")  # s was begun with another plan
+    add("collect-resume-other-plan", resume, "plan", [*PLAN, *STORE], stdin="0.3,0.3\n", needs="board")
     add("collect-rofs", cdb + "ro/new.sqlite", "read-only", PLAN, needs="rofs")
     add("collect-rofs-store", cdb + "ro/survey.sqlite", "read-only", [*PLAN, *RO_STORE], needs="rofs")
 
@@ -389,10 +392,10 @@ def _cases() -> list[Case]:
 
     # ------------------------------------------------------------------------------------- monitor
     mon = "monitor --port {port} --timeout 0.2"
-    add("monitor-position-short", mon, "no position", needs="peer", frames=_position(b"\x01" * 10))
-    add("monitor-position-empty", mon, "no position", needs="peer", frames=_position(b""))
-    add("monitor-position-long", mon, "no position", needs="peer", frames=_position(b"\x02" * 80))
-    add("monitor-silent", mon, "no position", needs="peer")
+    add("monitor-position-short", mon, "malformed POSITION", needs="peer", frames=_position(b"\x01" * 10))
+    add("monitor-position-empty", mon, "malformed POSITION", needs="peer", frames=_position(b""))
+    add("monitor-position-long", mon, "malformed POSITION", needs="peer", frames=_position(b"\x02" * 80))
+    add("monitor-no-model", mon, "is a model uploaded", needs="board")
     add("monitor-count-negative", f"monitor {NO_PORT} --count -1", "--count")
     add("monitor-timeout-0", f"monitor {NO_PORT} --timeout 0", "--timeout")
     add("monitor-timeout-nan", f"monitor {NO_PORT} --timeout nan", "--timeout")
