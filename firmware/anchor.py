@@ -1,7 +1,39 @@
-"""An anchor: broadcasts a small ESP-NOW beacon (anchor id, sequence) at beacon_hz on the shared channel."""
+"""An anchor: broadcasts a small ESP-NOW beacon (anchor id, counter, tag) at beacon_hz on the shared channel.
+
+Each beacon carries the counter (boot, seq) and, at a site with a key (board.json "site_key"), an HMAC tag
+(beacon.py, docs/protocol.md "Beacons"). boot is one more than the last stored in BOOT_PATH, written to
+flash before the first beacon of a start, so the counter grows across resets and a node refuses a
+recorded beacon replayed later. Keep BOOT_PATH when reinstalling an anchor: one that starts again at boot
+1 is taken for a replayer by the nodes until they restart themselves.
+"""
+
+import os
 
 import beacon
+import boardcfg
+import hmac256
 import wire
+
+BOOT_PATH = "boot.count"  # relative: "/" on the board, the unix port's cwd stands in for it
+
+
+def next_boot(board):
+    """This start's boot number, stored before it is used (write then rename: a cut never loses it)."""
+    try:
+        with open(BOOT_PATH) as f:
+            last = int(f.read())
+    except (OSError, ValueError):
+        last = 0
+    boot = min(last + 1, beacon.COUNTER_LIMIT - 1)  # 2**30 starts: a node then takes none as new
+    tmp = BOOT_PATH + ".new"
+    with open(tmp, "w") as f:
+        board.flash_write(f, str(boot))
+    try:
+        os.rename(tmp, BOOT_PATH)
+    except OSError:  # a filesystem that will not rename over an existing file
+        os.remove(BOOT_PATH)
+        os.rename(tmp, BOOT_PATH)
+    return boot
 
 
 def run(board, cfg):
@@ -13,12 +45,20 @@ def run(board, cfg):
             {"fw_version": wire.FW_VERSION, "role": "anchor", "board_id": cfg["id"], "mac": board.mac},
         )
     )
+    raw_key = boardcfg.site_key(cfg)
+    key = hmac256.Key(raw_key) if raw_key else None
+    if key is None:
+        board.link.write(wire.encode(wire.LOG, 0, {"level": wire.LOG_WARNING, "text": beacon.UNSIGNED_SITE}))
+    boot = next_boot(board)
     period = int(1000 / cfg["beacon_hz"])
     seq = 0
     due = board.ticks_ms()
     while True:
-        board.send_beacon(beacon.pack(cfg["id"], seq))
-        seq = (seq + 1) & 0xFFFFFFFF
+        board.send_beacon(beacon.pack(cfg["id"], boot, seq, key))
+        seq += 1
+        if seq == beacon.COUNTER_LIMIT:  # 248 days at 50 Hz: the counter goes on in a new boot
+            boot = next_boot(board)
+            seq = 0
         # ticks wrap at 2**30 ms on the board: a deadline is ticks_add()ed, never added to.
         due = board.ticks_add(due, period)
         wait = board.ticks_diff(due, board.ticks_ms())

@@ -17,6 +17,8 @@ import struct
 from binascii import hexlify, unhexlify
 
 import beacon
+import beaconauth
+import boardcfg
 import hmc5883l
 import positioning
 import sampling
@@ -45,6 +47,8 @@ class Mobile:
         self.cal_error = None
         self.heading = None  # (heading_cdeg, (cos, sin), ticks when received, age_ms when received)
         self.load_calibration()
+        # Which beacons may be used: signed, fresh and right at a site with a key (beaconauth; counts()).
+        self.gate = beaconauth.Gate(boardcfg.site_key(cfg), board.ticks_diff)
         self.pos = positioning.Positioner(self)
 
     # ---------------------------------------------------------------------------------------- link
@@ -71,6 +75,8 @@ class Mobile:
             self.send(wire.LOG, {"level": wire.LOG_WARNING, "text": self.cal_error[:200]})
         if self.pos.model_error:
             self.send(wire.LOG, {"level": wire.LOG_WARNING, "text": self.pos.model_error[:200]})
+        if not self.gate.authenticated:
+            self.send(wire.LOG, {"level": wire.LOG_WARNING, "text": beacon.UNSIGNED_SITE})
 
     def error(self, ref_seq, code, text):
         self.send(wire.ERROR, {"ref_seq": ref_seq, "code": code, "text": text[:200]})
@@ -255,10 +261,10 @@ class Mobile:
             got = board.recv_beacon(min(5, timeout_ms - elapsed))
             if got is None:
                 continue
-            b = beacon.unpack(got[0])
-            if b is None or b[0] not in samples:
+            aid = self.gate.accept(got[0], got[2])
+            if aid is None or aid not in samples:
                 continue
-            s = samples[b[0]]
+            s = samples[aid]
             if len(s) < n:
                 s.append(got[1])
                 if len(s) == n:

@@ -25,7 +25,6 @@ import locate
 import mlpq
 import wire
 import wirepos
-from beacon import unpack
 
 MODEL_PATH = "model.mfq"
 UPLOAD_PATH = "model.mfq.tmp"
@@ -221,9 +220,9 @@ class Positioner:
             self.win.add_mag(mag.read_raw())
         got = board.recv_beacon(5)
         if got is not None:
-            b = unpack(got[0])
-            if b is not None:
-                self.win.add_beacon(b[0], got[1], got[2])
+            aid = node.gate.accept(got[0], got[2])  # signed, fresh and right (beaconauth), or dropped
+            if aid is not None:
+                self.win.add_beacon(aid, got[1], got[2])
         if board.ticks_diff(board.ticks_ms(), self.due) >= 0:
             # ticks wrap at 2**30 ms: the next deadline is ticks_add()ed to this one, so the rate holds
             self.due = board.ticks_add(self.due, 10000 // self.rate_dhz)

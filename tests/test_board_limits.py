@@ -100,9 +100,10 @@ def demo_artifact():
 def test_the_profile_derives_the_espnow_ring_from_the_drivers_rule():
     p = boardprofile.get("esp32-generic")
     assert p["espnow_rxbuf_bytes"] == 2 * (13 + 1470)
-    # recv_cb drops a packet when header + MAC + message >= the free space: 21-byte beacons, 141 fit.
-    assert boardprofile.espnow_capacity(p["espnow_rxbuf_bytes"]) == 141
-    assert boardprofile.espnow_capacity(42) == 1 and boardprofile.espnow_capacity(43) == 2
+    # recv_cb drops a packet when header + MAC + message >= the free space: 37 bytes for a signed beacon
+    # (13 + 24), 80 fit.
+    assert boardprofile.espnow_capacity(p["espnow_rxbuf_bytes"]) == 80
+    assert boardprofile.espnow_capacity(74) == 1 and boardprofile.espnow_capacity(75) == 2
     with pytest.raises(ValueError, match="unknown board profile 'esp8266'"):
         boardprofile.get("esp8266")
 
@@ -238,7 +239,7 @@ def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_
     assert len(big) <= mlpq.MAX_BYTES and resident > budget + 20000  # export would refuse it
     with positioning(lm_artifact, 5.0) as link:
         with pytest.raises(UserError, match="does not fit this board's heap; previous model kept"):
-            upload_model(link, big)
+            upload_model(link, big, validate=False)  # the host would refuse it: the board's own refusal
         got = [p for _, p in zip(range(5), positions(link, 5.0), strict=False)]
         position_mode(link, 0)
         link.hello()  # the node is up and says so

@@ -27,6 +27,7 @@ EXPECTED_DEFAULTS = {
     "mag_gain": 1,
     "uart": {"id": 0, "baud": 115200},
     "robot_uart": {"id": 2, "tx": 17, "rx": 16, "baud": 115200},
+    "site_key": None,
 }
 
 # (override, the key the error must name)

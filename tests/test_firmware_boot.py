@@ -50,7 +50,8 @@ def test_mobile_boots_says_hello_and_answers_a_sample(msg_queue, dut, tmp_path, 
             )
         )
         proc.stdin.flush()
-        dut.expect_exact(wire.encode(wire.ACK, 1, {"ref_seq": 5, "code": wire.OK}), timeout=10)
+        # Frame 0 is HELLO, frame 1 the LOG line of a site without a key (beacons unauthenticated).
+        dut.expect_exact(wire.encode(wire.ACK, 2, {"ref_seq": 5, "code": wire.OK}), timeout=10)
         m = dut.expect(re.compile(rb"([^\x00]+)\x00"), timeout=10)  # the next frame
         mtype, _seq, fp = wire.decode(m.group(1))
         assert mtype == wire.FINGERPRINT and fp["point_seq"] == 42

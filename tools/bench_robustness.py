@@ -12,6 +12,11 @@ and the table prints their ratio where both are numbers. Sections:
   frames (firmware)   the same kind of streams through the firmware's Deframer under each MicroPython unix
                       port here (tests/mpy/fuzz_deframer.py): the 64-bit one, and the 32-bit one at the board
                       profile's heap where present; each stream's outcome held to the same oracle
+  beacon cost         signing and checking a beacon (us each) under CPython and each port, the unsigned
+                      beacon and the keyless site as controls; an ESP32 estimate (the 32-bit port's times
+                      the profile's cpu_slowdown: an estimate, not a board measurement)
+  beacons forged      a rogue's replayed, forged and unsigned beacons through the node's beacon check under
+                      each port (tests/mpy/beacon_attack.py): accepted with the site key, and without one
   bad inputs          the host's bad-input table (tests/bad_inputs.py): cases, clear errors (exit 2, one
                       line, no traceback), tracebacks, silent accepts
 
@@ -211,6 +216,77 @@ def bad_inputs(args) -> list[Row]:
     return table.bench_rows(Row)
 
 
+# ----------------------------------------------------------------------------------------- beacons
+
+BEACON_KEY = "5a" * 32
+BEACON_COST_N = 250  # beacons per timed run: 1000 signed ones do not fit the 32-bit port's 110 KB with room
+
+
+def _mpy(command: list[str], script: str, *args: str) -> dict[str, str]:
+    """Run tests/mpy/<script> under a port on the firmware's lib; its `name value...` lines as a dict."""
+    lib = str(ROOT / "firmware" / "lib")  # MICROPYPATH for the ports, PYTHONPATH for CPython
+    env = dict(os.environ, MICROPYPATH=lib, PYTHONPATH=lib)
+    proc = subprocess.run([*command, str(MPY / script), *args], env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"{script} under {command[0]} failed: {proc.stderr.strip()[-300:]}")
+    return {ln.split(" ", 1)[0]: ln.split(" ", 1)[1] for ln in proc.stdout.splitlines() if " " in ln}
+
+
+_COST_PAIRS = (  # (measure, operation, its control) of tests/mpy/beacon_cost.py
+    ("sign (anchor) vs unsigned", "pack_signed", "pack"),
+    ("check a signed beacon vs no key", "accept_signed", "accept_open"),
+    ("refuse a replay vs no key", "accept_replay", "accept_open"),
+    ("refuse a forgery vs no key", "accept_forged", "accept_open"),
+)
+
+
+def beacon_cost(args) -> list[Row]:
+    """Signing (anchor) and checking (node) a beacon, in us per beacon, under CPython and each unix port
+    (tests/mpy/beacon_cost.py), against the unsigned beacon and the site without a key as controls; the
+    ESP32 figure is an estimate: the 32-bit port's times the profile's cpu_slowdown."""
+    rows = []
+    slow = boardprofile.get()["cpu_slowdown"]
+    runs = [("CPython", [sys.executable])] + ports()
+    for name, command in runs:
+        got = _mpy(command, "beacon_cost.py", str(BEACON_COST_N))
+        if got.get("counts") != "ok":
+            raise SystemExit(f"beacon_cost.py under {name}: the gate miscounted ({got.get('counts')})")
+        t = {k: float(v) for k, v in got.items() if k != "counts"}
+        scales = [(name, 1.0)]
+        if "32-bit" in name:
+            scales.append((f"ESP32 estimate: {name} x {slow}", float(slow)))
+        for label, k in scales:
+            sec = f"beacon cost, us ({label})"
+            rows += [Row(sec, m, round(k * t[a], 1), round(k * t[b], 1)) for m, a, b in _COST_PAIRS]
+    return rows
+
+
+def beacons_forged(args) -> list[Row]:
+    """A rogue's replayed, forged and unsigned beacons among five anchors' (tests/mpy/beacon_attack.py,
+    args.beacon_seconds of beacons at full speed) through the node's gate under each port: accepted with the
+    site key, and with none (the control); anchor 1's mean RSSI against the clean run's."""
+    import re
+
+    rows = []
+    for name, command in ports():
+        signed = _mpy(command, "beacon_attack.py", BEACON_KEY, str(args.beacon_seconds))
+        open_ = _mpy(command, "beacon_attack.py", "none", str(args.beacon_seconds))
+        sent, acc = map(int, re.findall(r"\d+", signed["rogue"]))
+        _, acc_open = map(int, re.findall(r"\d+", open_["rogue"]))
+        mean = re.compile(r"attacked (\S+) clean (\S+)")
+        att, clean = mean.search(signed["anchor"]).groups()
+        att_open, _ = mean.search(open_["anchor"]).groups()
+        sec = f"beacons forged ({name})"
+        rows += [
+            Row(sec, "rogue beacons sent", sent),
+            Row(sec, "accepted: site key vs no key", acc, acc_open),
+            Row(sec, "anchor 1 mean dBm, site key vs clean", float(att), float(clean)),
+            Row(sec, "anchor 1 mean dBm, no key vs clean", float(att_open), float(clean)),
+            Row(sec, "anchors' beacons as the clean run's", signed["genuine"].split()[-1]),
+        ]
+    return rows
+
+
 # -------------------------------------------------------------------------------------------- table
 
 # One entry per section: (name for --only, function). Add a section with one line here and its function
@@ -219,7 +295,8 @@ SECTIONS = [
     ("frames-host", frames_host),
     ("frames-firmware", frames_firmware),
     # faults injected / node restarts / fixes lost (the node's fault handling): one entry here
-    # beacons forged / accepted (signed beacons): one entry here
+    ("beacon-cost", beacon_cost),
+    ("beacons-forged", beacons_forged),
     ("bad-inputs", bad_inputs),
 ]
 
@@ -250,10 +327,13 @@ def print_table(rows: list[Row]) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--streams", type=int, default=100000, help="fuzzed streams through the host's Deframer")
     ap.add_argument("--mpy-streams", type=int, default=10000, help="fuzzed streams under MicroPython")
+    ap.add_argument(
+        "--beacon-seconds", type=int, default=20, help="seconds of beacons (800 rogue ones a second) per port"
+    )
     ap.add_argument(
         "--only", default="", help="comma-separated sections: " + ",".join(n for n, _ in SECTIONS)
     )

@@ -13,6 +13,7 @@ Runs on MicroPython and CPython alike: no typing, no dataclasses, plain dicts.
 """
 
 import json
+from binascii import unhexlify
 
 try:
     from micropython import const  # pyright: ignore[reportAssignmentType]
@@ -43,8 +44,12 @@ KEYS = (
     "mag_gain",
     "uart",
     "robot_uart",
+    "site_key",
 )
 REQUIRED = ("schema", "role", "id")
+# The beacons' HMAC-SHA256 key (beacon.py): at least 128 bits, at most SHA-256's 64-byte block.
+KEY_MIN_BYTES = const(16)
+KEY_MAX_BYTES = const(64)
 _TABLE_KEYS = {
     "i2c": ("id", "scl", "sda", "freq"),
     "uart": ("id", "baud"),
@@ -73,6 +78,7 @@ def defaults():
         "mag_gain": 1,
         "uart": {"id": 0, "baud": 115200},
         "robot_uart": {"id": 2, "tx": 17, "rx": 16, "baud": 115200},
+        "site_key": None,
     }
 
 
@@ -178,7 +184,29 @@ def validate(raw):
         if pin in used:
             _bad(key, "a GPIO not already used by " + used[pin], pin)
         used[pin] = key
+    key = cfg["site_key"]
+    if key is not None and not _is_hex_key(key):  # the value is not echoed: it may be most of a secret
+        what = "a string of " + str(len(key)) + " characters" if isinstance(key, str) else type(key).__name__
+        raise ValueError("'site_key' must be " + _KEY_WHAT + ", got " + what)
     return cfg
+
+
+_KEY_WHAT = f"null or a key of {KEY_MIN_BYTES}..{KEY_MAX_BYTES} bytes as hex digits (an even count)"
+
+
+def _is_hex_key(v):
+    if not isinstance(v, str) or len(v) % 2 or not 2 * KEY_MIN_BYTES <= len(v) <= 2 * KEY_MAX_BYTES:
+        return False
+    for ch in v:
+        if ch not in "0123456789abcdefABCDEF":
+            return False
+    return True
+
+
+def site_key(cfg):
+    """The site key of a validated configuration as bytes, or None at a site without one (unsigned beacons)."""
+    key = cfg.get("site_key")
+    return None if key is None else unhexlify(key)
 
 
 def loads(text):

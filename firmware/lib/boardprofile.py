@@ -3,9 +3,9 @@
     >>> import boardprofile                      # on the host: from magfuse.fw import boardprofile
     >>> p = boardprofile.get("esp32-generic")
     >>> p["heap_bytes"], p["uart_rx_bytes"], p["espnow_rx_beacons"]
-    (112640, 256, 141)
+    (112640, 256, 80)
     >>> p["model_budget_bytes"]               # heap_bytes - firmware_heap_bytes - reserve_bytes
-    36864
+    17408
 
 One place for every figure, each with its source in docs/board-profiles.md. The firmware proper never
 imports this module (a real board is its own profile); the simulated hardware layer, the world server,
@@ -17,7 +17,7 @@ imports this module (a real board is its own profile); the simulated hardware la
 # is dropped (the newest goes, the buffered ones stay). Default size: two maximum-size packets.
 ESPNOW_PACKET_OVERHEAD = 13
 ESPNOW_MAX_DATA_LEN = 1470  # ESP-NOW v2 (IDF 5.4+, MicroPython v1.29's espnow.MAX_DATA_LEN)
-BEACON_BYTES = 8  # firmware/lib/beacon.py SIZE
+BEACON_BYTES = 24  # firmware/lib/beacon.py SIGNED_SIZE (an unsigned beacon is 12)
 
 
 def espnow_capacity(rxbuf_bytes, msg_bytes=BEACON_BYTES):
@@ -69,10 +69,10 @@ PROFILES = {
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
         "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
         # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
-        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 63.9 KB
-        # without a hardware layer of its own) plus hal_heap_bytes, rounded up. tests/test_board_limits.py
-        # holds it to the measurement.
-        "firmware_heap_bytes": 70 * 1024,
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 67.8 KB
+        # without a hardware layer of its own, 3.5 KB of it the beacon check: beaconauth, hmac256) plus
+        # hal_heap_bytes, rounded up. tests/test_board_limits.py holds it to the measurement.
+        "firmware_heap_bytes": 73 * 1024,
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
         # free heap is ~38 KB, but ~15 KB of that lies in holes too small for a model's arrays (rows of up
         # to 1 KB): on the 32-bit port, after an upload, a cells model of 22.4 KB resident loads and one of

@@ -34,7 +34,7 @@ from importlib import resources
 from pathlib import Path
 
 from magfuse.errors import UserError
-from magfuse.fw import boardcfg
+from magfuse.fw import beacon, boardcfg
 
 # Flash offset of MicroPython's combined image (bootloader + partition table + app), per chip, from
 # micropython ports/esp32/boards/deploy.md (ESP32_GENERIC/board.json) and deploy_s3.md.
@@ -406,7 +406,16 @@ def _cmd_install(args: argparse.Namespace) -> int:
     files = install(port, cfg, firmware, Path(args.build) if args.build else None, reset=not args.no_reset)
     done = f"copied to {port}" if port else f"built in {args.build}"
     print(f"magfuse: {cfg['role']} {cfg['id']}: {len(files)} files {done}")
+    print(f"magfuse: {site_key_line(cfg)}")
     return 0
+
+
+def site_key_line(cfg: dict) -> str:
+    """What the board does with its beacons: signs or checks them with the site key, or neither."""
+    if cfg.get("site_key") is None:
+        return beacon.UNSIGNED_SITE + " (docs/board-config.md, site_key)"
+    what = "signed" if cfg["role"] == "anchor" else "checked"
+    return f"beacons {what} with the site key (HMAC-SHA256, {len(cfg['site_key']) // 2} bytes)"
 
 
 def register(subparsers) -> None:

@@ -8,10 +8,10 @@ cfg = boardcfg.validate({"schema": 1, "role": "anchor", "id": 3, "hal": "esp32"}
 b = esp32.Board(cfg)
 assert b.sta.cfg["channel"] == 1 and b.sta.cfg["txpower"] == 19.5, b.sta.cfg
 assert b.now.peers == [b"\xff" * 6]
-b.send_beacon(beacon.pack(3, 7))
-assert b.now.sent[0][1] == beacon.pack(3, 7)
+b.send_beacon(beacon.pack(3, 1, 7))
+assert b.now.sent[0][1] == beacon.pack(3, 1, 7)
 msg, rssi, t = b.recv_beacon(10)
-assert beacon.unpack(msg) == (3, 7) and rssi == -61 and t == 1234
+assert beacon.unpack(msg) == (3, 1, 7, False) and rssi == -61 and t == 1234
 assert b.drain_beacons() == 0
 assert ("I2C", 0, 400000) in machine.calls
 assert ("UART", 2, 115200, 17, 16) in machine.calls  # the robot's UART for $MFPOS lines

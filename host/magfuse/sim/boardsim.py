@@ -30,13 +30,19 @@ from pathlib import Path
 import numpy as np
 
 from magfuse.errors import UserError
-from magfuse.fw import beacon, boardprofile
+from magfuse.fw import beacon, boardprofile, hmac256
 from magfuse.sim import magnetic as mag
+from magfuse.sim.rogue import Rogue
 from magfuse.sim.scenario import Scenario, load_scenario
 from magfuse.sim.world import World
 
 # The firmware tree the package carries (magfuse.firmware: firmware/ in a checkout, package data in a wheel).
 FIRMWARE = Path(str(resources.files("magfuse.firmware")))
+
+
+# The simulated anchors' counter (beacon.py): they have been up an hour (at 50 Hz) in their third start.
+ANCHOR_BOOT = 3
+ANCHOR_SEQ0 = 180000
 
 
 def board_mac(board_id: int) -> bytes:
@@ -47,8 +53,21 @@ def board_mac(board_id: int) -> bytes:
 class WorldServer:
     """The world as the simulated boards and the robot client see it; thread-safe."""
 
-    def __init__(self, scenario: Scenario | str, seed: int = 0, profile: str = boardprofile.DEFAULT):
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        seed: int = 0,
+        profile: str = boardprofile.DEFAULT,
+        site_key: bytes | None = None,
+        rogues: tuple[Rogue, ...] | list[Rogue] = (),
+    ):
         self.scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
+        # The anchors sign their beacons with the site key, if any; rogues (rogue.py) do what they do.
+        self.key = hmac256.Key(site_key) if site_key else None
+        self.rogues = tuple(rogues)
+        self.rogue_rng = np.random.default_rng([seed, 60])  # their own stream: the anchors' draws stay
+        self.rogue_delivered = 0  # rogue beacons the board read (rogue_sent: the ones transmitted)
+        self._rogue_at: tuple | None = None
         self.world = World(self.scn, seed)
         self.rng = np.random.default_rng([seed, 50])
         self.lock = threading.Lock()
@@ -141,13 +160,19 @@ class WorldServer:
             return now_ms
 
     def _arrivals(self, t0: float, t1: float):
-        """Every anchor's beacons with arrival time in (t0, t1] ms, in order: (times, anchor index, seq)."""
-        k0 = np.floor((t0 - self.phase_ms) / self.period_ms).astype(int) + 1
-        k1 = np.floor((t1 - self.phase_ms) / self.period_ms).astype(int)
+        """Every anchor's beacons with arrival time in (t0, t1] ms, in order: (times, anchor index, seq);
+        a rogue's are there too, with index len(anchors) + its place in self.rogues and its own count."""
+        n_a = len(self.anchor_ids)
+        phase = np.r_[self.phase_ms, np.zeros(len(self.rogues))]
+        period = np.r_[np.full(n_a, self.period_ms), [1000.0 / r.rate_hz for r in self.rogues]]
+        # A bound that is itself an arrival time (the last beacon handed out) must not hand it out again:
+        # phase + k * period divided back may fall a rounding error short of k, hence the 1e-6 period.
+        k0 = np.floor((t0 - phase) / period + 1e-6).astype(int) + 1
+        k1 = np.floor((t1 - phase) / period + 1e-6).astype(int)
         times, idx, seqs = [], [], []
-        for a in range(len(self.anchor_ids)):
+        for a in range(len(phase)):
             ks = np.arange(max(k0[a], 0), k1[a] + 1)
-            times.append(self.phase_ms[a] + ks * self.period_ms)
+            times.append(phase[a] + ks * period[a])
             idx.append(np.full(len(ks), a))
             seqs.append(ks)
         t = np.concatenate(times)
@@ -177,23 +202,65 @@ class WorldServer:
         """The arrivals the radio model hears at the current pose, as ring packets (t_ms, anchor id, seq,
         rssi, pose index), in order."""
         mean, _ = self._state()
-        rssi = self.world.radio.beacons(mean[a_idx], 1, self.rng)[:, 0]
-        return [
-            (float(t[i]), int(self.anchor_ids[a_idx[i]]), int(seq[i]), int(rssi[i]), self.moves)
-            for i in np.flatnonzero(~np.isnan(rssi))
-        ]
+        n_a = len(self.anchor_ids)
+        own = a_idx < n_a
+        rssi = np.full(len(t), np.nan)
+        rssi[own] = self.world.radio.beacons(mean[a_idx[own]], 1, self.rng)[:, 0]
+        if not own.all():
+            rogue_mean = self._rogue_mean()[a_idx[~own] - n_a]
+            rssi[~own] = self.world.radio.beacons(rogue_mean, 1, self.rogue_rng)[:, 0]
+        out = []
+        for i in np.flatnonzero(~np.isnan(rssi)):
+            a = int(a_idx[i])
+            if a < n_a:
+                aid = int(self.anchor_ids[a])
+                msg = beacon.pack(aid, ANCHOR_BOOT, ANCHOR_SEQ0 + int(seq[i]), self.key)
+            else:
+                r = self.rogues[a - n_a]
+                slot = np.flatnonzero(self.anchor_ids == r.anchor_id)
+                now = then = (ANCHOR_BOOT, ANCHOR_SEQ0)
+                if len(slot):
+                    now = self._counter(int(slot[0]), t[i])
+                    then = self._counter(int(slot[0]), t[i] - 1000.0 * r.lag_s)
+                aid, msg = r.anchor_id, r.message(int(seq[i]), now, then, self.key, self.rogue_rng)
+            out.append((float(t[i]), aid, int(seq[i]), int(rssi[i]), self.moves, msg, a >= n_a))
+        return out
+
+    @property
+    def rogue_sent(self) -> int:
+        """How many beacons the rogues have transmitted so far (heard or not), in board time."""
+        t = self.filled_ms
+        return sum(int(np.floor(t * r.rate_hz / 1000.0)) + 1 for r in self.rogues) if t >= 0 else 0
+
+    def _counter(self, a: int, t_ms: float) -> tuple[int, int]:
+        """Anchor index a's counter (boot, seq) on its last beacon at or before t_ms."""
+        k = int(np.floor((t_ms - self.phase_ms[a]) / self.period_ms + 1e-6))  # t_ms may be an arrival
+        return ANCHOR_BOOT, max(0, ANCHOR_SEQ0 + k)
+
+    def _rogue_mean(self) -> np.ndarray:
+        """Noise-free RSSI of each rogue where the robot really stands, (len(rogues),)."""
+        x, y, _ = self.pose
+        dx, dy, _ = self.scatter
+        at = (x + dx, y + dy)
+        if self._rogue_at is None or self._rogue_at[0] != at:
+            src = np.array([[r.x, r.y, r.z] for r in self.rogues])
+            power = np.array([r.power_dbm for r in self.rogues])
+            z = self.scn.robot.sensor_height_m
+            self._rogue_at = (at, self.world.radio.source_rssi(np.array([at]), z, src, power)[0])
+        return self._rogue_at[1]
 
     def _deliver(self, pkt, at_ms: int):
-        t, aid, seq, rssi, pose = pkt
+        t, aid, seq, rssi, pose, msg, rogue = pkt
         self.delivered += 1
+        self.rogue_delivered += rogue
         if pose != self.moves:
             self.stale_delivered += 1  # heard before the robot's last move: the wrong place's RSSI
         # Board clocks tick in whole milliseconds; a beacon lands on the tick after it arrives.
-        return int(np.ceil(t)), max(at_ms, int(np.ceil(t))), aid, seq, rssi
+        return int(np.ceil(t)), max(at_ms, int(np.ceil(t))), aid, seq, rssi, msg
 
     def next_beacon(self, now_ms: int, timeout_ms: int):
         """The next beacon the board reads at now_ms, waiting up to timeout_ms for one: (t_arrival_ms,
-        t_read_ms, anchor_id, seq, rssi), or None when the wait ran out (the clock then reads now + timeout).
+        t_read_ms, anchor_id, seq, rssi, message bytes), or None when the wait ran out (the clock then reads now + timeout).
 
         What the ring holds is read first, at once; an empty ring waits for the next beacon heard."""
         now_ms = self._clock(now_ms)
@@ -240,8 +307,8 @@ class WorldServer:
                 b = self.next_beacon(now, timeout)
                 if b is None:
                     return f"T {max(now, self.clock_floor_ms) + timeout}"
-                t, at, aid, seq, rssi = b
-                return f"B {t} {at} {aid} {seq} {rssi} {beacon.pack(aid, seq).hex()}"
+                t, at, aid, seq, rssi, msg = b
+                return f"B {t} {at} {aid} {seq} {rssi} {msg.hex()}"
             if cmd == "DRAIN":
                 n, now = self.drain(int(args[0]))
                 return f"D {n} {now}"
@@ -312,8 +379,11 @@ class SimBoard:
         ticks_start_ms: int | None = None,
         env: dict | None = None,
         profile: str = boardprofile.DEFAULT,
+        rogues: tuple[Rogue, ...] | list[Rogue] = (),
     ):
-        self.server = WorldServer(scenario, seed, profile)
+        # The world's anchors sign with the board's site key (config "site_key"), if it has one.
+        key = (config or {}).get("site_key")
+        self.server = WorldServer(scenario, seed, profile, bytes.fromhex(key) if key else None, rogues)
         self.interpreter = interpreter
         self.profile = profile
         self.ticks_start_ms = ticks_start_ms

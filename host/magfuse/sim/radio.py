@@ -85,6 +85,16 @@ def segments_cross(px, py, qx, qy, ax, ay, bx, by) -> np.ndarray:
     return (o1 != o2) & (o3 != o4) & (o1 != 0) & (o2 != 0)
 
 
+def distance(xy: np.ndarray, z: float, pos: np.ndarray) -> np.ndarray:
+    """3D distance (m) from points at height z to transmitters at pos (K, 3), (N, K); at least 0.1 m."""
+    d = np.sqrt(
+        (xy[:, None, 0] - pos[None, :, 0]) ** 2
+        + (xy[:, None, 1] - pos[None, :, 1]) ** 2
+        + (z - pos[None, :, 2]) ** 2
+    )
+    return np.maximum(d, 0.1)
+
+
 class RadioModel:
     """Deterministic radio channel of one scenario for one seed."""
 
@@ -128,22 +138,19 @@ class RadioModel:
 
     def path_loss(self, xy: np.ndarray, z: float) -> np.ndarray:
         """Log-distance part, (N, A): P_tx - L_1m + o_a - 10 n log10(d)."""
-        d = np.sqrt(
-            (xy[:, None, 0] - self.pos[None, :, 0]) ** 2
-            + (xy[:, None, 1] - self.pos[None, :, 1]) ** 2
-            + (z - self.pos[None, :, 2]) ** 2
-        )
-        d = np.maximum(d, 0.1)
+        d = distance(xy, z, self.pos)
         r = self.scn.radio
         return r.rssi_at_1m_dbm + self.tx_offset[None, :] - 10 * r.path_loss_exponent * np.log10(d)
 
-    def wall_loss(self, xy: np.ndarray) -> np.ndarray:
-        """Sum of the losses of the obstacles the direct path crosses, (N, A)."""
-        loss = np.zeros((len(xy), len(self.pos)))
+    def wall_loss(self, xy: np.ndarray, pos: np.ndarray | None = None) -> np.ndarray:
+        """Sum of the losses of the obstacles the direct path crosses, (N, A); pos: other transmitters'
+        positions (K, 3) instead of the anchors', giving (N, K)."""
+        pos = self.pos if pos is None else pos
+        loss = np.zeros((len(xy), len(pos)))
         for ob in self.scn.obstacles:
             if ob.material.loss_db == 0:
                 continue
-            for j, (ax, ay, _) in enumerate(self.pos):
+            for j, (ax, ay, _) in enumerate(pos):
                 if ob.is_wall:
                     hit = segments_cross(xy[:, 0], xy[:, 1], ax, ay, ob.x0, ob.y0, ob.x1, ob.y1)
                 else:
@@ -181,6 +188,18 @@ class RadioModel:
         per = np.array(_DRIFT_PERIODS_S)[None, None, :]
         waves = np.sin(2 * np.pi * t / per + self.drift_phase[None, :, :]).sum(axis=2)
         return self.scn.radio.drift_sigma_db * np.sqrt(2.0 / len(_DRIFT_PERIODS_S)) * waves
+
+    def source_rssi(
+        self, xy: np.ndarray, z: float, src: np.ndarray, rssi_at_1m_dbm: np.ndarray
+    ) -> np.ndarray:
+        """Noise-free RSSI (dBm) at points of transmitters that are not the scenario's anchors (a rogue,
+        simulator.md), (N, K): the same log-distance law and wall losses, at each one's own power at 1 m;
+        no shadowing, fading or drift fields (those belong to the anchors' positions)."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        src = np.atleast_2d(np.asarray(src, dtype=float))
+        d = distance(xy, z, src)
+        n = self.scn.radio.path_loss_exponent
+        return np.asarray(rssi_at_1m_dbm)[None, :] - 10 * n * np.log10(d) - self.wall_loss(xy, src)
 
     # --------------------------------------------------------------------------------------- outputs
 

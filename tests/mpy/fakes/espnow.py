@@ -22,11 +22,11 @@ class ESPNow:
     def irecv(self, timeout_ms=None):
         mac = b"\x24\x0a\xc4\x00\x00\x09"
         self.peers_table[mac] = [-61, 0]
-        return [mac, bytearray(b"MB\x01\x03\x07\x00\x00\x00")]
+        return [mac, bytearray(b"MB\x02\x03\x01\x00\x00\x00\x07\x00\x00\x00")]
 
     def recvinto(self, data, timeout_ms=None):
         # As modespnow.c: the peer, the message (the bytearray shrunk to it), rssi and the arrival stamp.
-        msg = b"MB\x01\x03\x07\x00\x00\x00"
+        msg = b"MB\x02\x03\x01\x00\x00\x00\x07\x00\x00\x00"
         buf = data[1]
         buf.extend(bytes(MAX_DATA_LEN - len(buf)))  # its whole allocation is usable again (len += free)
         if len(buf) != MAX_DATA_LEN:
