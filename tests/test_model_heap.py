@@ -11,21 +11,24 @@ inference on the fast path allocates a constant few hundred bytes whatever the h
 
 from __future__ import annotations
 
+import os
+import subprocess
+
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, require_micropython32
 
 from magfuse.export import FloatMLP, board_fit, int8_artifact
 from magfuse.fw import boardprofile, mlpq
 
 TOLERANCE = 96  # bytes the formula may over-predict
-SIZES = [  # d, h, cells (0: the position head), anchors, output planes
+SIZES = [  # d, h, cells (0: the position head), anchors, output planes (d: the feature set's width)
     (5, 8, 0, 5, 2),
     (8, 30, 0, 8, 2),
-    (8, 100, 0, 5, 2),
+    (8, 100, 0, 8, 2),
     (3, 1, 0, 3, 2),
     (8, 20, 40, 5, 2),
-    (8, 40, 150, 8, 2),
+    (8, 40, 150, 5, 2),
     (11, 100, 150, 8, 2),
     (6, 13, 7, 3, 2),
     (8, 20, 40, 5, 1),
@@ -67,21 +70,29 @@ def artifacts(tmp_path_factory):
     return paths
 
 
-def test_the_formula_holds_to_the_32_bit_port(artifacts, run_micropython32):
+def test_the_formula_holds_to_the_32_bit_port(artifacts):
+    from magfuse.sim.boardsim import compiled_firmware
+
     heap = boardprofile.get()["heap_bytes"]
-    proc = run_micropython32(
-        ROOT / "tests" / "mpy" / "model_heap.py", *map(str, artifacts), heapsize=str(heap)
+    lib = compiled_firmware("x86") / "lib"  # the modules as the board gets them (mpy-cross)
+    proc = subprocess.run(
+        [require_micropython32(), "-X", f"heapsize={heap}", str(ROOT / "tests" / "mpy" / "model_heap.py")]
+        + [str(p) for p in artifacts],
+        env=dict(os.environ, MICROPYPATH=str(lib)),
+        capture_output=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stdout.decode() + proc.stderr.decode()
     rows = [line.split() for line in proc.stdout.decode().splitlines()]
     assert len(rows) == 2 * len(artifacts)
     per_inference = {}
-    for path, kind, resident, peak, per, *hd in rows:
+    for path, kind, resident, peak, per, check, *hd in rows:
         d, h, head, c, lut_n, na, name_len, planes = map(int, hd)
         fast = kind == "fast"
         want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes)
         assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
         assert int(peak) - int(resident) < 4352, (path, kind, peak, resident)  # no copy of the artifact
+        assert int(check) < 4096, (path, kind, check)  # the checks' module, let go after (3.4 KB measured)
         if fast:
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))
@@ -92,7 +103,7 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts, run_micropython32):
 
 
 def test_board_fit_gives_the_profile_budget():
-    art = _artifact(0, 8, 100, 150, 8)
+    art = _artifact(0, 11, 100, 150, 8)
     resident, budget = board_fit(art, "esp32-generic")
     p = boardprofile.get("esp32-generic")
     assert budget == p["heap_bytes"] - p["firmware_heap_bytes"] - p["reserve_bytes"]

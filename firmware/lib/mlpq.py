@@ -22,6 +22,7 @@ with readinto, computing the CRC-32 as it goes; refusals are ValueError with one
 MemoryError propagates. resident_bytes() predicts the heap a loaded model holds on a 32-bit board.
 """
 
+import gc
 import os
 import struct
 import sys
@@ -211,7 +212,8 @@ class _Source:
 class Model:
     """A parsed artifact: see docs/model-format.md for the fields.
 
-    Model(data) parses bytes; Model(None, stream, size) reads size bytes from a file object (mlpq.load)."""
+    Model(data) parses and validates bytes; Model(None, stream, size) reads size bytes from a file object
+    and leaves validate() and prepare() to its caller (mlpq.load, once the file is closed)."""
 
     def __init__(self, buf=None, stream=None, size=None):
         if buf is not None:
@@ -219,7 +221,9 @@ class Model:
 
             stream, size = BytesIO(buf), len(buf)
         self._read(_Source(stream, size))
-        self.prepare()
+        if buf is not None:  # from a stream (load), the checks and prepare() come once the file is closed
+            validate(self)
+            self.prepare()
 
     @property
     def out_planes(self):
@@ -240,7 +244,10 @@ class Model:
                 "model artifact version " + str(self.version) + "; this firmware reads " + str(VERSION)
             )
         n = r.one("<B")
-        self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
+        try:
+            self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
+        except UnicodeError:
+            raise ValueError("model artifact has a feature set name that is not text") from None
         na = r.one("<B")
         self.anchor_ids = _list(r.take("<" + str(na) + "B"))
         self.floor_dbm = r.one("<f")
@@ -423,10 +430,33 @@ class Model:
         return self.position(self.outputs(self.hidden(self.quantize(vec))))
 
 
+def validate(m, profile=None):
+    """ValueError with one sentence for a parsed artifact the board cannot run as it is (mlpqcheck.validate:
+    its feature set, anchors, width, floats, accumulators and outputs; with a board profile, its heap).
+    Model() calls it on every parse: the node checks at MODEL_COMMIT and at boot, the host wherever it reads
+    an artifact.
+
+    On the board the checks' module is imported for the check and let go after it: its code (3.4 KB on the
+    32-bit port) would otherwise stay on a heap that has no room to spare, for a check made once per load."""
+    try:  # the host imports this file as magfuse.fw.mlpq, the board as the top-level mlpq
+        from . import mlpqcheck
+    except ImportError:
+        import mlpqcheck
+    try:
+        mlpqcheck.validate(m, profile)
+    finally:
+        if _MPY:
+            del sys.modules["mlpqcheck"]
+
+
 def load(path, cls=None):
     """The model of class cls (default Model; the node passes mlpq_fast.FastModel) read from the file at path
     in blocks, never holding the whole artifact in RAM. ValueError for a refused artifact; MemoryError when
     the heap cannot hold it; OSError when the file cannot be read."""
     size = os.stat(path)[6]
     with open(path, "rb") as f:
-        return (cls or Model)(None, f, size)
+        m = (cls or Model)(None, f, size)
+    gc.collect()  # the file object and the header reads go before the checks' module comes in
+    validate(m)
+    m.prepare()
+    return m

@@ -3,7 +3,9 @@
     magfuse export --model model.json --format int8 --out model.mfq
     magfuse export --model model.json --format onnx --out model.onnx
 
-The int8 export refuses a model whose loaded form would not fit the board's heap (--board, default
+The int8 export refuses, writing nothing, an artifact the board would refuse or could not run: the
+firmware's own validation (mlpq.validate, firmware/lib/mlpqcheck.py: feature set, anchors, input width,
+finite floats, accumulator ranges) and a loaded form that would not fit the board's heap (--board, default
 esp32-generic): board_fit gives the resident heap (mlpq.resident_bytes) and the profile's model budget.
 
 Both take the raw feature vector of magfuse.fw.features.vector (RSSI in anchor order with the floor for
@@ -158,6 +160,10 @@ def int8_artifact(m: FloatMLP) -> bytes:
             f"the int8 format takes at most {MAX_LAYER_INPUTS}"
         )
     head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
+    for what, v in (("input range", (m.in_lo, m.in_hi)), ("weights", (m.w1, m.b1, m.w2, m.b2))):
+        if not all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in v):
+            # NaN would be cast to an arbitrary int8: an artifact that passes every check and computes nonsense
+            raise UserError(f"the model's {what} hold a value that is not a finite number")
     if m.out_planes not in (1, 2):
         raise UserError(f"the output layer takes 1 or 2 int8 planes, not {m.out_planes!r}")
     a, c = m.input_affine()
@@ -319,12 +325,11 @@ def _export(args) -> int:
                 f"the int8 artifact would be {len(data)} bytes and a board accepts at most {mlpq.MAX_BYTES}; "
                 "train a smaller model (fewer hidden neurons, or fewer cells) or export ONNX for a host"
             )
+        try:  # the firmware's own checks (mlpqcheck) and the board's model budget: nothing written if not
+            mlpq.validate(mlpq.Model(data), boardprofile.get(args.board))
+        except ValueError as exc:
+            raise UserError(f"{args.out} not written: {exc}") from None
         resident, budget = board_fit(data, args.board)
-        if resident > budget:
-            raise UserError(
-                f"the model would hold {resident} bytes of heap on {args.board} and its model budget is "
-                f"{budget} bytes; train a smaller model (fewer hidden neurons, or fewer cells)"
-            )
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:

@@ -5,9 +5,11 @@
     magfuse monitor --port /dev/ttyUSB0 [--plot positions.png --scenario lab]
 
 The artifact travels over the board's own link (COMMAND MODEL_BEGIN / MODEL_CHUNK / MODEL_COMMIT,
-docs/protocol.md), so a running node takes a new model without a reflash or a REPL. The board checks the
-artifact (CRC, version, its anchors, its magnetometer) before it replaces the model it runs; a refused one
-leaves the previous model running, and the board's reason is printed. (Putting the firmware itself on a
+docs/protocol.md), so a running node takes a new model without a reflash or a REPL. upload-model first
+refuses, sending nothing, an artifact the board would refuse (mlpq.validate: the firmware's own checks, and
+the board profile's model budget). The board checks the artifact again (CRC, version, the same validation,
+its anchors, its magnetometer) before it replaces the model it runs; a refused one leaves the previous
+model running, and the board's reason is printed. (Putting the firmware itself on a
 board is `magfuse board install`, magfuse.board.)
 """
 
@@ -49,12 +51,32 @@ def chunk_size(profile: dict) -> int:
     return n
 
 
+def runnable(data: bytes, name: str = "the model", board: str = boardprofile.DEFAULT) -> mlpq.Model:
+    """The artifact's model, if the board would take it and could run it (mlpq.validate: the firmware's own
+    checks, and the board profile's model budget); UserError with its one sentence otherwise."""
+    try:
+        model = mlpq.Model(data)
+        mlpq.validate(model, boardprofile.get(board))
+    except ValueError as exc:
+        raise UserError(f"{name} not sent: {exc}") from None
+    return model
+
+
 def upload_model(
-    link: BoardLink, data: bytes, timeout_s: float = 10.0, board: str = boardprofile.DEFAULT, chunk=None
+    link: BoardLink,
+    data: bytes,
+    timeout_s: float = 10.0,
+    board: str = boardprofile.DEFAULT,
+    chunk=None,
+    validate: bool = True,
 ) -> dict:
     """Send an artifact in chunks the board's UART can hold, one at a time (each acked before the next);
     MODEL_COMMIT is answered with ACK or ERROR. A chunk not acked within RESEND_S is sent again (TRIES in
-    all). `chunk` overrides the size (tests only). Returns {"chunks", "resent", "chunk_bytes"}."""
+    all). Nothing is sent of an artifact the board would refuse (runnable: UserError). `chunk` overrides
+    the size, validate=False sends any bytes (tests of the board's own refusals only). Returns {"chunks",
+    "resent", "chunk_bytes"}."""
+    if validate:
+        runnable(data, board=board)
     size = chunk or chunk_size(boardprofile.get(board))
     stats = {"chunks": 0, "resent": 0, "chunk_bytes": size}
 
@@ -82,7 +104,8 @@ def upload_model(
 def position_mode(link: BoardLink, rate_hz: float, text: bool = True, fingerprints: bool = False) -> None:
     args = {"rate_dhz": round(rate_hz * 10), "text": text, "fingerprints": fingerprints}
     data = wirepos.pack_command(wirepos.CMD_POSITION_MODE, args)
-    link.command({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, wire.ACK, 5.0)
+    # request: the ACK of this command (command(..., wire.ACK) would take any ACK, one of an earlier one too)
+    link.request({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, 5.0, what="positioning")
 
 
 def positions(link: BoardLink, timeout_s: float, skipped: list | None = None):
@@ -143,10 +166,7 @@ def _upload(args) -> int:
         data = args.model.read_bytes()
     except OSError as exc:
         raise UserError(f"cannot read {args.model}: {exc.strerror or exc}") from None
-    try:
-        model = mlpq.Model(data)  # refuse locally what the board would refuse, before touching it
-    except ValueError as exc:
-        raise UserError(f"{args.model}: {exc}") from None
+    model = runnable(data, str(args.model))  # before the port is opened
     with BoardLink(args.port) as link:
         hello = link.hello()
         t0 = time.monotonic()

@@ -1,8 +1,10 @@
 # Measures, for each artifact path given, the heap a loaded model holds: gc.mem_alloc() after gc.collect()
-# before and after mlpq.load (plain Model and FastModel), the bytes allocated while loading with the
-# collector off (the load's peak, transients included), and bytes allocated per inference. One line each:
-# path class resident peak per_inference
+# before and after a load (plain Model and FastModel, mlpq.load's steps one by one), the bytes allocated
+# while reading with the collector off (the read's peak, transients included), the bytes the validation
+# allocates (mlpqcheck, imported and let go, once the file is closed), and bytes allocated per inference.
+# One line each: path class resident peak per_inference check
 import gc
+import os
 import sys
 
 import mlpq
@@ -13,9 +15,17 @@ def measure(path, cls):
     gc.collect()
     a0 = gc.mem_alloc()
     gc.disable()
-    m = mlpq.load(path, cls)
+    with open(path, "rb") as f:  # mlpq.load: the read, then the checks and prepare() once the file is closed
+        m = cls(None, f, os.stat(path)[6])
     peak = gc.mem_alloc() - a0
     gc.enable()
+    gc.collect()
+    c0 = gc.mem_alloc()
+    gc.disable()
+    mlpq.validate(m)
+    check = gc.mem_alloc() - c0
+    gc.enable()
+    m.prepare()
     gc.collect()
     resident = gc.mem_alloc() - a0
     vec = [-60.0] * m.d
@@ -29,11 +39,18 @@ def measure(path, cls):
     per = (gc.mem_alloc() - b0) // n
     gc.enable()
     hd = (m.d, m.h, m.head, m.c, len(m.lut), len(m.anchor_ids), len(m.feature_set), m.out_planes)
-    return resident, peak, per, hd
+    return resident, peak, per, check, hd
 
+
+# What the node already holds by its first load: features (locate imports it), and the names the checks'
+# module (mlpqcheck, imported for each load's validation and let go after it) interns once per process.
+import features  # noqa: E402, F401
+
+mlpq.load(sys.argv[1])
+gc.collect()
 
 for path in sys.argv[1:]:
     for name, cls in (("plain", mlpq.Model), ("fast", mlpq_fast.FastModel)):
-        resident, peak, per, hd = measure(path, cls)
-        print(path, name, resident, peak, per, " ".join(str(v) for v in hd))
+        resident, peak, per, check, hd = measure(path, cls)
+        print(path, name, resident, peak, per, check, " ".join(str(v) for v in hd))
         gc.collect()
