@@ -231,7 +231,7 @@ def _run(args) -> int:
         if getattr(args, opt) is not None and args.format not in fmts:
             flag = "--" + opt.replace("_", "-")
             raise DatasetError(f"{flag} applies to --format {' and '.join(fmts)}, not {args.format}")
-    _check_numbers(args)
+    ap_ids = _check_numbers(args)
     test_split = None
     if args.test_split is not None:
         test_split = tuple(s.strip() for s in args.test_split.split(",") if s.strip())
@@ -240,14 +240,6 @@ def _run(args) -> int:
             raise DatasetError("--format generic needs the CSV file to import as SOURCE")
         r = import_generic(args.source, args.db, args.survey, missing=args.missing)
     elif args.format == "ipin2016":
-        ap_ids = None
-        if args.ap_ids is not None:
-            try:
-                ap_ids = [int(a) for a in args.ap_ids.split(",")]
-            except ValueError:
-                raise DatasetError(
-                    f"--ap-ids takes AP column numbers like 107,106,104, not {args.ap_ids!r}"
-                ) from None
         folder = dataset_dir("ipin2016", args.source, args.root)
         r = import_ipin2016(
             folder,
@@ -276,8 +268,8 @@ def _run(args) -> int:
     return 0
 
 
-def _check_numbers(args) -> None:
-    """The numeric options, checked before any file is read."""
+def _check_numbers(args) -> list[int] | None:
+    """The numeric options, checked before any file is read; returns the --ap-ids (None without)."""
     if args.missing is not None:
         checks.finite("--missing", args.missing, unit=" dBm")
     for flag, v in (("--aps", args.aps), ("--every", args.every), ("--max-rows", args.max_rows)):
@@ -294,6 +286,8 @@ def _check_numbers(args) -> None:
             ) from None
         for a in ids:
             checks.whole("--ap-ids", a, 1, ipin2016.APS)
+        return ids
+    return None
 
 
 def _register_export(sub) -> None:
