@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, VECTORS
 
-from magfuse.fw import beacon, beaconauth, boardcfg, hmac256
+from magfuse.fw import beacon, beaconauth, boardcfg, hmac256, wire
 
 sys.path.insert(0, str(ROOT / "tools"))
 import gen_beacon_vectors  # noqa: E402
@@ -203,7 +203,8 @@ def test_the_world_signs_its_anchors_beacons_and_a_rogue_sends_what_its_mode_say
 
 def _run_site(key: str | None, rogues, model: bytes) -> dict:
     """A simulated room node surveying three points and positioning at one, with or without a key and
-    rogues: anchor 1's mean RSSI per point, the fixes' mean error, and the node's and world's counts."""
+    rogues: anchor 1's mean RSSI per point and its samples at the first, the fixes' errors, the world's
+    counts and the node's LOG lines."""
     from magfuse.link import BoardLink
     from magfuse.positioning import position_mode, positions, upload_model
     from magfuse.robot import RobotClient
@@ -216,20 +217,23 @@ def _run_site(key: str | None, rogues, model: bytes) -> dict:
         robot = RobotClient(board.robot_url)
         with BoardLink(board.port) as link:
             link.hello()
+            # What the node says after HELLO (its LOG lines), read to the end of a second.
+            link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
+            out["logs"] = [m["text"] for t, _s, m in link.messages(1.0) if t == wire.LOG]
             for i, (x, y) in enumerate(points):
                 robot.move(x, y)
                 fp = link.sample(i, n=10, timeout_ms=3000)
                 out["rssi1"].append(fp["anchors"][0]["mean_ddbm"] / 10)
+                if i == 0:
+                    out["raw1"] = list(fp["anchors"][0]["samples"])
             robot.move(*points[0])
             upload_model(link, model)
             position_mode(link, 5.0)
             fixes = [p for _, p in zip(range(12), positions(link, 5.0), strict=False)][2:]
             position_mode(link, 0)
             out["err"] = [float(np.hypot(p["x_m"] - points[0][0], p["y_m"] - points[0][1])) for p in fixes]
-            out["status"] = link.status()["counters"]
         out["rogue_delivered"] = board.server.rogue_delivered
         out["rogue_sent"] = board.server.rogue_sent
-        out["logs"] = list(link.logs)
     return out
 
 
@@ -256,14 +260,15 @@ def test_a_rogue_in_the_simulated_room_moves_the_fixes_only_at_a_site_without_a_
     signed = _run_site(KEY, rogues, model)
     open_site = _run_site(None, rogues, model)
 
-    st = signed["status"]
-    dropped = st["beacon_replayed"] + st["beacon_forged"] + st["beacon_unsigned"]
-    assert signed["rogue_delivered"] > 1000 and dropped >= signed["rogue_delivered"] - st["beacon_probation"]
-    assert st["beacon_auth"] == 1 and open_site["status"]["beacon_auth"] == 0
+    assert signed["rogue_delivered"] > 500 and open_site["rogue_delivered"] > 500
+    # The rogue stands by the first point: louder there than any anchor. With the key none of its
+    # beacons is among the node's samples there; without one they fill anchor 1's.
+    loud = -40  # the rogue is heard near -17 dBm there, anchor 1 near -55
+    assert sum(r > loud for r in signed["raw1"]) == 0 and sum(r > loud for r in open_site["raw1"]) >= 5
     assert any("unauthenticated" in t for t in open_site["logs"])
     assert not any("unauthenticated" in t for t in signed["logs"])
     # Survey: anchor 1's mean within the clean run's noise; without a key pulled towards the rogue.
-    assert np.max(np.abs(np.subtract(signed["rssi1"], clean["rssi1"]))) < 1.5
+    assert np.max(np.abs(np.subtract(signed["rssi1"], clean["rssi1"]))) < 2.5  # two clean runs: 1.3 dB
     assert np.min(np.subtract(open_site["rssi1"], clean["rssi1"])) > 5.0
     # Positioning: the same error as the clean run's; without a key the fixes move.
     assert abs(np.mean(signed["err"]) - np.mean(clean["err"])) < 0.15

@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import json
 import struct
 import sys
 from pathlib import Path
 
 import numpy as np
+import vectorfile
 
 from magfuse.fw import beacon, beaconauth
 
@@ -104,17 +104,5 @@ def build() -> dict:
     return {"seed": SEED, "site_key": key.hex(), "hmac": hmacs, "beacons": beacons, "gates": gates}
 
 
-def main(argv: list[str]) -> int:
-    text = json.dumps(build(), indent=1) + "\n"
-    if "--check" in argv:
-        if not OUT.exists() or OUT.read_text() != text:
-            print(f"{OUT} is stale: run python tools/gen_beacon_vectors.py", file=sys.stderr)
-            return 1
-        return 0
-    OUT.write_text(text)
-    print(f"wrote {OUT}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(vectorfile.main(OUT, build, sys.argv[1:]))
