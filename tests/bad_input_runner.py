@@ -111,6 +111,16 @@ def _fixture_csv(n_grid: int = 24, n_test: int = 6) -> str:
     return "\n".join(rows) + "\n"
 
 
+FIXTURE_STEPS = (  # valid command lines: what the fixtures are made with, and the table's control
+    "import --format generic --db survey.sqlite --survey s survey.csv",
+    "import --format generic --db two.sqlite --survey a survey.csv",
+    "import --format generic --db two.sqlite --survey b survey.csv",
+    "train --db survey.sqlite --hidden 2 --restarts 1 --out model.json",
+    "export --model model.json --format int8 --out model.mfq",
+    "plan grid --scenario room --out plan.csv",
+)
+
+
 class Fixtures:
     """The valid inputs the cases start from, built once by the verbs themselves (see the module's doc)."""
 
@@ -119,6 +129,7 @@ class Fixtures:
         self.dir = Path(self._tmp.name)
         self._built = False
         self._board = None
+        self.steps: list[tuple[str, Outcome]] = []  # each FIXTURE_STEPS line and how it ended
 
     def board_port(self) -> str:
         """The pty of the simulated mobile node, started on first use (needs "board")."""
@@ -135,16 +146,9 @@ class Fixtures:
             return
         d = self.dir
         (d / "survey.csv").write_text(_fixture_csv())
-        steps = [
-            "import --format generic --db survey.sqlite --survey s survey.csv",
-            "import --format generic --db two.sqlite --survey a survey.csv",
-            "import --format generic --db two.sqlite --survey b survey.csv",
-            "train --db survey.sqlite --hidden 2 --restarts 1 --out model.json",
-            "export --model model.json --format int8 --out model.mfq",
-            "plan grid --scenario room --out plan.csv",
-        ]
-        for argv in steps:
+        for argv in FIXTURE_STEPS:
             out = _in_process(argv, d, "")
+            self.steps.append((argv, out))
             if out.status != 0:
                 raise RuntimeError(f"fixture step `magfuse {argv}` failed: {out.stderr.strip()}")
         self._built = True
@@ -362,11 +366,32 @@ def run_case(case: Case, folder: Path, fixtures: Fixtures) -> Outcome:
     return outcome
 
 
-def run_table(cases) -> list[tuple[Case, Outcome]]:
-    """Every case in its own folder of a temporary directory; rofs cases are left out where no read-only
-    mount can be made."""
+def tally(results: list[tuple[Case, Outcome]]) -> dict[str, int]:
+    """How the cases ended: clear (exit 2, one line naming what the case expects, no traceback, nothing
+    written), tracebacks, silent accepts (exit 0), other exit statuses, more than one line, files written,
+    and clear errors whose sentence lacks the case's fragment."""
+    t = dict.fromkeys(
+        ("cases", "clear", "tracebacks", "accepted", "other status", "lines", "written", "message"), 0
+    )
+    for case, o in results:
+        t["cases"] += 1
+        named = case.expect.lower() in o.stderr.lower()
+        t["clear"] += o.clear and named
+        t["tracebacks"] += o.traceback
+        t["accepted"] += o.status == 0
+        t["other status"] += o.status not in (0, 2)
+        t["lines"] += len(o.lines) != 1
+        t["written"] += bool(o.changed)
+        t["message"] += o.clear and not named
+    return t
+
+
+def run_table(cases, fx: Fixtures | None = None) -> list[tuple[Case, Outcome]]:
+    """Every case in its own folder of a temporary directory, with fx's fixtures (else new ones, removed
+    after); rofs cases are left out where no read-only mount can be made."""
     rofs = rofs_available() is None
-    fx = Fixtures()
+    own = fx is None
+    fx = fx or Fixtures()
     results = []
     try:
         with tempfile.TemporaryDirectory(prefix="magfuse-bad-") as tmp:
@@ -375,5 +400,6 @@ def run_table(cases) -> list[tuple[Case, Outcome]]:
                     continue
                 results.append((case, run_case(case, Path(tmp) / f"{i:03d}", fx)))
     finally:
-        fx.close()
+        if own:
+            fx.close()
     return results

@@ -16,11 +16,15 @@ from __future__ import annotations
 
 from bad_input_runner import (
     Case,
+    Fixtures,
     bundle_with,
     corrupt_page,
     csv_rows,
     fixture,
     position_frame,
+    rofs_available,
+    run_table,
+    tally,
 )
 
 NO_PORT = "--port /dev/nonexistent"
@@ -433,4 +437,34 @@ def _cases() -> list[Case]:
 
 CASES: list[Case] = _cases()
 
-__all__ = ["CASES"]
+
+def bench_rows(row) -> list:
+    """The table run once, as tools/bench_robustness.py prints it: row(section, measure, value, control).
+
+    The control is the same measure over the valid command lines the fixtures are made with
+    (bad_input_runner.FIXTURE_STEPS, run in the same process just before): a valid input is accepted."""
+    import time
+
+    fx = Fixtures()
+    try:
+        fx.build()
+        control = tally([(Case(argv, argv, ""), out) for argv, out in fx.steps])
+        t0 = time.perf_counter()
+        t = tally(run_table(CASES, fx))
+        seconds = time.perf_counter() - t0
+    finally:
+        fx.close()
+    skipped = len(CASES) - t["cases"]
+    rows = [
+        row("bad inputs", "command lines run", t["cases"], control["cases"]),
+        row("bad inputs", "clear errors (exit 2, one line, nothing written)", t["clear"], control["clear"]),
+        row("bad inputs", "tracebacks", t["tracebacks"], control["tracebacks"]),
+        row("bad inputs", "accepted (exit 0)", t["accepted"], control["accepted"]),
+        row("bad inputs", "other exit statuses", t["other status"], control["other status"]),
+        row("bad inputs", "cases that created or changed a file", t["written"], None),
+        row("bad inputs", "clear errors not naming the problem", t["message"], None),
+        row("bad inputs", "seconds for the table", round(seconds, 1), None),
+    ]
+    if skipped:
+        rows.append(row("bad inputs", f"not run ({rofs_available()})", skipped, None))
+    return rows
