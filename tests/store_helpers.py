@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import random
 
+from magfuse.fw import sampling
 from magfuse.fw.hmc5883l import OVERFLOW
 from magfuse.records import PointRecord, from_fingerprint
 
@@ -23,7 +24,8 @@ def make_fingerprint(
     n: int = 10,
     overflow_samples: int = 0,
 ) -> dict:
-    """A self-consistent fingerprint whose values depend only on seq (the same seq, the same values).
+    """A self-consistent fingerprint whose values depend only on seq (the same seq, the same values): its
+    statistics are the firmware's own of its samples (sampling.anchor_record, mag_record).
 
     unheard: anchors reported with n = 0; omitted: anchors left out of the message altogether;
     overflow_samples: how many of the n magnetometer samples read -4096 on one axis.
@@ -37,18 +39,7 @@ def make_fingerprint(
             anchors.append({"id": aid, "n": 0, "samples": [], "mean_ddbm": None, "spread_ddb": 0})
             continue
         k = rnd.randint(1, n)
-        samples = [rnd.randint(-95, -40) for _ in range(k)]
-        mean = sum(samples) / k
-        spread = (sum((s - mean) ** 2 for s in samples) / k) ** 0.5
-        anchors.append(
-            {
-                "id": aid,
-                "n": k,
-                "samples": samples,
-                "mean_ddbm": round(mean * 10),
-                "spread_ddb": round(spread * 10),
-            }
-        )
+        anchors.append(sampling.anchor_record(aid, [rnd.randint(-95, -40) for _ in range(k)]))
     mag = None
     if with_mag:
         raw = [
@@ -57,16 +48,13 @@ def make_fingerprint(
         for i in range(overflow_samples):
             raw[i] = (raw[i][0], OVERFLOW, raw[i][2])
         valid = n - overflow_samples
-        mag = {
-            "n": valid,
-            "gain": 1,
-            "raw": raw,
-            "mean_nt": None if valid == 0 else tuple(rnd.randint(-60000, 60000) for _ in range(3)),
-            "spread_nt": (rnd.randint(0, 900), rnd.randint(0, 900), rnd.randint(0, 900)),
-            "overflow": overflow_samples > 0,
-            "calibrated": bool(seq % 2),
-            "world_frame": False,
-        }
+        mag = sampling.mag_record(raw, 1)  # the firmware's own statistics of its raw samples
+        if seq % 2:  # "calibrated" on odd seqs: a mean and spread the raw counts alone do not give
+            mag.update(
+                calibrated=True,
+                mean_nt=None if valid == 0 else tuple(rnd.randint(-60000, 60000) for _ in range(3)),
+                spread_nt=(rnd.randint(0, 900), rnd.randint(0, 900), rnd.randint(0, 900)),
+            )
     return {"point_seq": seq, "t_ms": 1000 + seq, "anchors": anchors, "mag": mag}
 
 

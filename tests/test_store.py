@@ -22,6 +22,7 @@ from store_helpers import make_fingerprint, make_record, plan_xy
 
 from magfuse import cli
 from magfuse.datasets import generic
+from magfuse.fw import sampling
 from magfuse.records import PointRecord, RssiReading, from_fingerprint
 from magfuse.store import DuplicatePointError, FingerprintError, Store, SurveyMismatchError
 from magfuse.storefile import SCHEMA_VERSION, SchemaVersionError, StoreError
@@ -160,30 +161,23 @@ def test_a_simulated_survey_round_trips(store):
     xy = w.grid_points()[::200]
     s = w.survey(xy)
     sid = store.create_or_resume_survey("sim", SHA, w.scenario.anchors, source="sim:lab seed 0")
+    means = np.full((len(xy), len(s.anchor_ids)), np.nan)
     for i, (x, y) in enumerate(xy):
-        anchors = []
+        anchors = []  # the statistics a node would send: the firmware's averaging rule (sampling)
         for j, aid in enumerate(s.anchor_ids):
             heard = s.rssi[i, j][~np.isnan(s.rssi[i, j])].astype(int).tolist()
-            mean = round(10 * np.mean(heard)) if heard else None
-            anchors.append({"id": aid, "n": len(heard), "samples": heard, "mean_ddbm": mean, "spread_ddb": 0})
+            anchors.append(sampling.anchor_record(aid, heard))
+            if heard:
+                means[i, j] = anchors[-1]["mean_ddbm"] / 10
         raw = [tuple(int(v) for v in r) for r in s.mag_counts[i]]
-        mag = {
-            "n": len(raw),
-            "gain": s.gain_code,
-            "raw": raw,
-            "mean_nt": (1, 2, 3),
-            "spread_nt": (0, 0, 0),
-            "overflow": False,
-            "calibrated": False,
-            "world_frame": False,
-        }
-        fp = {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": mag}
+        fp = {"point_seq": i, "t_ms": 0, "anchors": anchors, "mag": sampling.mag_record(raw, s.gain_code)}
         store.add_point(sid, from_fingerprint(fp, i, "grid", x, y))
     t = store.load_survey("sim", samples=True)
     assert t.anchor_ids == w.scenario.anchor_ids
     assert t.anchor_xyz.tolist() == [[a.x, a.y, a.z] for a in w.scenario.anchors]
     assert np.array_equal(t.xy, xy)
-    np.testing.assert_allclose(t.rssi_mean, np.round(s.mean_rssi() * 10) / 10, atol=1e-9)  # NaN where unheard
+    np.testing.assert_allclose(t.rssi_mean, means, atol=1e-9)  # NaN where unheard
+    np.testing.assert_allclose(means, np.round(s.mean_rssi() * 10) / 10, atol=0.1 + 1e-9)  # the sim's mean
     assert np.array_equal(t.mag_counts, s.mag_counts)
 
 

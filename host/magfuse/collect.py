@@ -9,8 +9,10 @@ moves the sensor and presses Enter), `sim://HOST:PORT` (the simulated robot is m
 link), or `pose:FILE` / `pose:-` (the robot drives itself and reports `x,y[,heading_deg]` lines, one per
 plan point, and the reported pose is what is stored). Where a point has a heading (the plan's or the
 robot's), the node is told it right before it samples, so a calibrated node stores the field in the plan's
-frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. Re-running the same
-command resumes: points already stored are skipped. Bad input (arguments out of the SAMPLE command's
+frame (docs/calibration.md, section 6); an uncalibrated one keeps the sensor frame. A FINGERPRINT whose
+statistics contradict its own raw samples (magfuse.records.contradiction) is counted and skipped, as a
+corrupt frame is, and the summary names each one. Re-running the same command resumes: points already
+stored are skipped, and the skipped ones are taken again. Bad input (arguments out of the SAMPLE command's
 ranges, a bad plan or store, no such port, no HELLO, another protocol version) is refused before anything
 is written: an existing store is checked before the board is opened, and a new one is created only when
 the first point is there to go into it.
@@ -30,7 +32,7 @@ from magfuse.errors import UserError
 from magfuse.fw import wire
 from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
-from magfuse.records import from_fingerprint
+from magfuse.records import Contradiction, from_fingerprint
 from magfuse.robot import open_robot
 from magfuse.store import Store
 from magfuse.storefile import check_new_store
@@ -48,9 +50,10 @@ class Summary:
     board_ms: list[int] = field(default_factory=list)
     wall_s: float = 0.0
     frames_bad: int = 0
+    contradictions: list[str] = field(default_factory=list)  # FINGERPRINTs skipped: why, one each
 
     def line(self) -> str:
-        if not self.collected:
+        if not self.collected and not self.contradictions:
             return f"nothing to collect: all {self.skipped} points of the plan are already stored"
         heard = self.heard / self.anchor_slots if self.anchor_slots else float("nan")
         per = sum(self.board_ms) / len(self.board_ms) / 1000 if self.board_ms else float("nan")
@@ -58,7 +61,17 @@ class Summary:
         return (
             f"{self.collected} points collected, {self.skipped} already stored; anchors heard {heard:.1%}; "
             f"{per:.2f} s of sampling per point on the board, {wall * 1000:.0f} ms per point on the host; "
-            f"{self.frames_bad} corrupt frames skipped"
+            f"{self.frames_bad} corrupt frames skipped" + self._contradicted()
+        )
+
+    def _contradicted(self) -> str:
+        if not self.contradictions:
+            return ""
+        n = len(self.contradictions)
+        return (
+            f"; {n} FINGERPRINT{'s' if n > 1 else ''} contradicting {'their' if n > 1 else 'its'} own samples "
+            f"skipped, not stored (run the same command again to take those points anew): "
+            + "; ".join(self.contradictions)
         )
 
 
@@ -99,6 +112,7 @@ def collect(
         summary.skipped = len(plan.points) - len(todo)
         bar = _progress(len(todo), name) if progress and todo else None
         forward, told = True, False  # send headings until the node says it cannot use one
+        opened = False  # the survey created or its resumption checked (at the first point stored)
         for i, p in enumerate(todo):
             x, y, heading = mover.goto(p, i, len(todo))
             if heading is not None and forward:
@@ -107,9 +121,14 @@ def collect(
                 link.clear_heading()
                 told = False
             fp = link.sample(p.seq, n, timeout_ms)
+            try:
+                rec = from_fingerprint(fp, p.seq, p.kind, x, y, heading)
+            except Contradiction as exc:  # counted and skipped, as a corrupt frame is; a re-run takes it
+                summary.contradictions.append(str(exc))
+                continue
             if store is None:  # a new store: made now that there is a point to put in it
                 store = stack.enter_context(Store.open(db))
-            if i == 0:  # creates the survey, or checks that a resumed one has the same plan and anchors
+            if not opened:  # creates the survey, or checks that a resumed one has the same plan and anchors
                 anchors = list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
                 sid = store.create_or_resume_survey(
                     name,
@@ -122,8 +141,9 @@ def collect(
                     plan_name=str(plan_path),
                     site=scenario.name if scenario is not None else None,
                 )
-            assert sid is not None  # created or resumed at the first point
-            store.add_point(sid, from_fingerprint(fp, p.seq, p.kind, x, y, heading))
+            assert sid is not None  # created or resumed at the first point stored
+            opened = True
+            store.add_point(sid, rec)
             summary.collected += 1
             summary.board_ms.append(fp["t_ms"])
             summary.anchor_slots += len(fp["anchors"])

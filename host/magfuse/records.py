@@ -9,9 +9,14 @@ each decoded FINGERPRINT into a record (from_fingerprint), the dataset readers (
 records from their files, and the store persists records (docs/store.md, "What the store takes").
 
 from_fingerprint trusts what wire.unpack_fingerprint guarantees (integer fields in range, n equal to the
-samples listed, a mean exactly when n > 0, no anchor listed twice); the store checks what the wire cannot
-know, that every anchor is one of the survey's. PointRecord checks its own point fields (seq, kind, finite
-coordinates, labels) when it is made: a bad one is a bug in the code that built it, a ValueError.
+samples listed, a mean exactly when n > 0, no anchor listed twice), and checks what a CRC cannot: that the
+statistics are those of the raw samples the message carries, recomputed with the firmware's own averaging
+rule (magfuse.fw.sampling: every anchor's n, mean and spread; the field's valid count and overflow flag,
+and where it is not calibrated its mean and spread). One that contradicts them is a Contradiction (a
+ValueError with one sentence), which the collector counts and skips as it does a corrupt frame. The store
+checks what the message cannot know, that every anchor is one of the survey's. PointRecord checks its own
+point fields (seq, kind, finite coordinates, labels) when it is made: a bad one is a bug in the code that
+built it, a ValueError.
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from magfuse.fw import features
+from magfuse.fw import features, sampling
+from magfuse.fw.hmc5883l import OVERFLOW
 from magfuse.plan import KINDS
 
 Vec3 = tuple[float, ...]  # (x, y, z)
@@ -103,6 +109,43 @@ class PointRecord:
                 raise ValueError(f"point {seq}: {what} must be a non-empty string or None, not {v!r}")
 
 
+class Contradiction(ValueError):
+    """A FINGERPRINT whose statistics are not those of the raw samples it carries."""
+
+
+def contradiction(fp: Mapping) -> str | None:
+    """How a decoded FINGERPRINT contradicts its own raw samples, as one sentence; None when every statistic
+    it carries is the firmware's own of its samples (sampling.rssi_stats, sampling.mag_stats). A calibrated
+    or world-frame field is checked for its count and overflow flag only: its mean and spread come from the
+    node's calibration, which the message does not carry."""
+    for a in fp["anchors"]:
+        got = (a["n"], a["mean_ddbm"], a["spread_ddb"])
+        want = sampling.rssi_stats(a["samples"])
+        if got != want:
+            return (
+                f"anchor {a['id']} reports n, mean and spread {got} (0.1 dB) but its {len(a['samples'])} "
+                f"samples give {want}"
+            )
+    m = fp["mag"]
+    if m is None:
+        return None
+    if m["world_frame"] and not m["calibrated"]:
+        return "the field is flagged as in the plan's frame but not as calibrated"
+    valid = sum(1 for s in m["raw"] if OVERFLOW not in s)
+    overflow = valid < len(m["raw"])
+    if (m["n"], bool(m["overflow"])) != (valid, overflow):
+        return (
+            f"the field reports {m['n']} valid samples (overflow {bool(m['overflow'])}) but its "
+            f"{len(m['raw'])} raw samples hold {valid} (overflow {overflow})"
+        )
+    if not m["calibrated"]:
+        _, mean, spread, _ = sampling.mag_stats(m["raw"], m["gain"])
+        got = (None if m["mean_nt"] is None else tuple(m["mean_nt"]), tuple(m["spread_nt"]))
+        if got != (mean, spread):
+            return f"the field reports mean and spread {got} nT but its raw samples give {(mean, spread)}"
+    return None
+
+
 def from_fingerprint(
     fp: Mapping,
     seq: int,
@@ -117,8 +160,12 @@ def from_fingerprint(
     """The record of a decoded FINGERPRINT (wire.unpack_fingerprint) taken at plan point seq, at x, y.
 
     Wire units become store units (features.decibels: 0.1 dB -> dB(m); features.microtesla: nT -> uT);
-    an anchor reported with n = 0 is not heard, with neither mean nor spread.
+    an anchor reported with n = 0 is not heard, with neither mean nor spread. Contradiction when its
+    statistics contradict its raw samples (contradiction()).
     """
+    why = contradiction(fp)
+    if why is not None:
+        raise Contradiction(f"FINGERPRINT of point {fp['point_seq']}: {why}")
     dbm, mag_ut = features.from_fingerprint(fp)
     rssi = tuple(
         RssiReading(a["id"], a["n"], mean, features.decibels(a["spread_ddb"]), tuple(a["samples"]))
