@@ -7,12 +7,14 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import os
 import re
+import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, VECTORS
+from conftest import ROOT, VECTORS, micropython_binary, micropython_path, require_micropython32
 
 from magfuse.fw import beacon, beaconauth, boardcfg, hmac256, wire
 
@@ -126,6 +128,39 @@ def test_a_rogue_gets_no_beacon_past_a_node_with_a_key_and_moves_one_without(por
     assert sent_u == sent and accepted_u == sent
     att_u, clean_u = map(float, re.search(r"attacked (\S+) clean (\S+)", u).groups())
     assert clean_u == clean and att_u - clean_u > 20  # the rogue at -30 dBm pulls anchor 1 up by 27 dB
+
+
+ANCHOR = ROOT / "tests" / "mpy" / "anchor_beacons.py"
+
+
+@pytest.mark.parametrize("port", ["64", "32"])
+def test_an_anchor_signs_its_beacons_and_counts_its_starts_in_flash(port, tmp_path):
+    """anchor.py's own loop, on a stand-in board: each start takes the next boot from boot.count (kept in
+    its flash), seq counts from 0, the tag is CPython's HMAC; without a key it says so and sends no tag."""
+    binary = require_micropython32() if port == "32" else micropython_binary()
+
+    def start(key: str, n: int) -> list[str]:
+        env = dict(os.environ, MICROPYPATH=micropython_path())
+        proc = subprocess.run(
+            [binary, str(ANCHOR), key, str(n)], env=env, cwd=tmp_path, capture_output=True, timeout=60
+        )
+        assert proc.returncode == 0, proc.stdout.decode() + proc.stderr.decode()
+        return proc.stdout.decode().splitlines()
+
+    for boot in (1, 2):
+        lines = start(KEY, 3)
+        assert not [ln for ln in lines if ln.startswith("log ")]
+        msgs = [bytes.fromhex(ln.split()[1]) for ln in lines if ln.startswith("beacon ")]
+        assert [beacon.unpack(m) for m in msgs] == [(4, boot, s, True) for s in range(3)]
+        for m in msgs:
+            assert m[12:] == hmac.new(bytes.fromhex(KEY), m[:12], hashlib.sha256).digest()[:12]
+        assert (tmp_path / "boot.count").read_text() == str(boot)
+    lines = start("none", 2)
+    assert lines[0] == "log " + beacon.UNSIGNED_SITE
+    assert [beacon.unpack(bytes.fromhex(ln.split()[1])) for ln in lines[1:]] == [
+        (4, 3, 0, False),
+        (4, 3, 1, False),
+    ]
 
 
 # ------------------------------------------------------------------------------------------ board.json
