@@ -17,7 +17,7 @@ from magfuse.serve.broker import SERVICE_USER
 from magfuse.serve.client import Client
 from magfuse.serve.node import NodeClient
 from magfuse.serve.service import Service
-from magfuse.sim import load_scenario
+from magfuse.sim import load_scenario, trajectory
 from magfuse.sim.fleet import Fleet
 
 
@@ -83,8 +83,9 @@ def test_the_simulated_fleet_sends_what_a_calibrated_node_sends_from_where_each_
     f = Fleet(scn, 4, seed=1)
     a, b = f.positions(0.0), f.positions(2.0)
     assert a.shape == (4, 2) and len({tuple(p) for p in a}) == 4  # four robots, four places
-    assert np.all((a > 0) & (a < [scn.width_m, scn.depth_m]))
-    assert np.allclose(np.linalg.norm(b - a, axis=1), 0.4 * 2.0)  # 0.4 m/s along a side (none turns here)
+    assert trajectory.drivable(scn, np.concatenate([a, b])).all()  # on the floor, clear of the furniture
+    step = np.linalg.norm(b - a, axis=1)
+    assert np.all((step > 0.2) & (step <= 0.4 * 2.0 + 1e-9))  # moving, at 0.4 m/s at most
     for k in range(3):
         fps = f.fingerprints(0.2 * k)
         for fp in fps:

@@ -31,7 +31,7 @@ def test_the_live_map_shows_the_fleet_moving_in_headless_chromium(site_broker, t
     layers = {**scenario_layer(scn), **survey_layer(d)}
     svc = Service(b.host, b.port, SERVICE_USER, b.users[SERVICE_USER], SITE, positioner()).start()
     tracks = Tracks(b.host, b.port, MAP_USER, b.users[MAP_USER], SITE).start()
-    run = FleetRun(Fleet(scn, len(NODES), seed=3, speed_m_s=0.8), b, SITE, 5.0, names=NODES)
+    run = FleetRun(Fleet(scn, len(NODES), seed=3, speed_m_s=0.8, duration_s=20.0), b, SITE, 5.0, names=NODES)
     stop = threading.Event()
     driver = threading.Thread(target=run.drive, args=(20.0, stop))
     try:

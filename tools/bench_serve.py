@@ -2,8 +2,8 @@
 """`magfuse serve` under load: simulated nodes at 5 Hz each through a real Mosquitto on loopback.
 
 Rows (one run each, in this process, the same model and broker settings):
-  N nodes      N simulated robots of the room (magfuse.sim.fleet, world seed 0) publishing their nodes'
-               FINGERPRINT frames at --rate Hz each for --seconds, answered by one worker (`magfuse serve
+  N nodes      N simulated robots of the room (magfuse.sim.fleet, world seed 0, random walks round the
+               furniture at 0.4 m/s) publishing their nodes' FINGERPRINT frames at --rate Hz each for --seconds, answered by one worker (`magfuse serve
                run` in a process of its own, an mlp-lm bundle trained here on the simulated room's grid)
   2 workers    50 nodes split between two workers on one shared subscription ($share/bench/...)
 Columns: positions/s answered; lost (published, never answered) and answered twice; latency from publishing
@@ -74,7 +74,7 @@ def run(broker: Broker, model: Path, pwfile: Path, n: int, rate: float, seconds:
     ws = [
         Worker(broker, model, pwfile, f"w{i + 1}", "bench" if workers > 1 else None) for i in range(workers)
     ]
-    fleet = Fleet(load_scenario("room"), n, seed=0)
+    fleet = Fleet(load_scenario("room"), n, seed=0, duration_s=seconds + 1.0)
     names = [f"node-{i + 1}" for i in range(n)]
     sent_at: dict[tuple[str, int], float] = {}
     got: dict[tuple[str, int], list[float]] = {}

@@ -5,7 +5,8 @@
     a survey of the scenario (the world simulator) -> a model fitted on its grid (K-ELM, like paper 004)
     -> a Mosquitto of its own on a free loopback port, one user per node (magfuse.serve.broker)
     -> the service (magfuse.serve.service) and the live map (magfuse.serve.web)
-    -> N simulated robots (magfuse.sim.fleet) publishing their nodes' fingerprints at the rate given
+    -> N simulated robots (magfuse.sim.fleet: random walks round the furniture) publishing their nodes'
+       fingerprints at the rate given
     -> a screenshot of the live map in headless Chromium (out/.../live-map.png) and the error per node
 
 This module composes the simulated world with the app (like magfuse.demo), so it lives outside both.
@@ -115,7 +116,7 @@ def _fleet(args) -> int:
     d = Dataset.from_sim(World(scn, args.seed).paper_survey())
     positioner = Positioner.fit(d, "rssi+bxbybz", args.method, args.seed)
     print(f"{scn.name}: {args.method} fitted on {int((d.kind == 'grid').sum())} simulated survey points")
-    fleet = Fleet(scn, args.nodes, args.seed)
+    fleet = Fleet(scn, args.nodes, args.seed, duration_s=args.duration + 1.0)
     users = site_users(SITE, node_names(args.nodes))
     with Broker(args.out / "broker", SITE, users) as broker:
         print(f"  mosquitto on {broker.host}:{broker.port}, {len(users)} users")

@@ -1,15 +1,16 @@
-"""A simulated fleet: N robots moving round simple loops, each fix the FINGERPRINT its mobile node would send.
+"""A simulated fleet: N robots driving around the floor, each fix the FINGERPRINT its mobile node would send.
 
     fleet = Fleet(load_scenario("lab"), n=10, seed=0)
     xy = fleet.positions(t_s)            # (N, 2) where every robot is at time t_s
     fps = fleet.fingerprints(t_s)        # N FINGERPRINT dicts, as firmware/lib/sampling builds them
 
-Robot i drives a rectangle inset from the walls (a different inset per robot, so the loops nest), at
-speed_m_s, starting a fraction i/N of the way round, keeping the survey's heading (the paper's setting; the
-model is trained at that heading). Its node measures at its position at t_s through the world (World.survey:
-beacons per anchor, HMC5883L counts, the slow drift at t_s) and builds the message with the firmware's own
+Robot i drives a random walk around the obstacles (magfuse.sim.trajectory.random_walk, seed [seed, i]: legs
+to random drivable goals, routed round the obstacles, braking for turns) for duration_s, then stands at its
+last point; it keeps the survey's heading all along (a holonomic robot, Trajectory.holding: the model is
+trained at that heading). Its node measures where it is at t_s through the world (World.survey: beacons
+per anchor, HMC5883L counts, the slow drift at t_s) and builds the message with the firmware's own
 sampling.anchor_record and mag_record, calibrated with the robot's true iron as after `magfuse calibrate`.
-The loops are rectangles, not planned paths: where an obstacle stands across one the robot drives through it.
+The fixes are taken standing at t_s (a moving node's samples spread along its path: trajectory.render_fixes).
 """
 
 from __future__ import annotations
@@ -17,21 +18,31 @@ from __future__ import annotations
 import numpy as np
 
 from magfuse.fw import sampling
+from magfuse.sim import trajectory
 from magfuse.sim.scenario import Scenario
 from magfuse.sim.world import World
 
 
 class Fleet:
-    def __init__(self, scn: Scenario, n: int, seed: int = 0, speed_m_s: float = 0.4, samples: int = 10):
+    def __init__(
+        self,
+        scn: Scenario,
+        n: int,
+        seed: int = 0,
+        speed_m_s: float = 0.4,
+        samples: int = 10,
+        duration_s: float = 60.0,
+    ):
         if n < 1:
             raise ValueError("a fleet has at least one robot")
-        self.scenario, self.n, self.speed, self.samples = scn, n, float(speed_m_s), int(samples)
+        self.scenario, self.n, self.samples = scn, n, int(samples)
         self.world = World(scn, seed)
         self.rng = np.random.default_rng([seed, 70])
-        margin = scn.survey.grid_margin_m
-        room = min(scn.width_m, scn.depth_m) / 2 - margin
-        self.insets = margin + room * (0.15 + 0.7 * (np.arange(n) % 4) / 4)
-        self.phase = np.arange(n) / n
+        heading = scn.robot.heading_deg
+        self.paths = [
+            trajectory.random_walk(scn, seed * 1000 + i, duration_s, speed_m_s).holding(heading)
+            for i in range(n)
+        ]
         self.point_seq = np.zeros(n, dtype=np.int64)
         r = scn.robot
         m_inv = np.linalg.inv(np.array(r.soft_iron, dtype=float))
@@ -39,21 +50,7 @@ class Fleet:
 
     def positions(self, t_s: float) -> np.ndarray:
         """Where each robot is at t_s: (N, 2) metres."""
-        scn = self.scenario
-        out = np.empty((self.n, 2))
-        for i, inset in enumerate(self.insets):
-            w, d = scn.width_m - 2 * inset, scn.depth_m - 2 * inset
-            perimeter = 2 * (w + d)
-            s = (self.phase[i] * perimeter + self.speed * t_s) % perimeter
-            if s < w:
-                out[i] = (inset + s, inset)
-            elif s < w + d:
-                out[i] = (inset + w, inset + s - w)
-            elif s < 2 * w + d:
-                out[i] = (inset + w - (s - w - d), inset + d)
-            else:
-                out[i] = (inset, inset + d - (s - 2 * w - d))
-        return out
+        return np.array([p.pose_at([t_s])[0][0] for p in self.paths])
 
     def fingerprints(self, t_s: float, which=None) -> list[dict]:
         """The FINGERPRINT of every robot (or of the indices `which`) measured at t_s; point_seq counts each
