@@ -19,8 +19,9 @@ after). Cases run in-process through magfuse.cli.main (fast), except:
   says whether this machine allows it.
 
 Plain Python (no pytest), so that tools/bench_robustness.py can run the table as tests/test_bad_inputs.py does.
-Fixtures are built once per process (`Fixtures`), by the verbs themselves: a generic CSV of 30 points,
-the store `magfuse import` makes of it, a bundle `magfuse train` fits on it (mlp-lm, 2 hidden, 1 restart,
+Fixtures are built once per process (`Fixtures`), by the verbs themselves (FIXTURE_STEPS): a generic CSV
+of 30 points, the store `magfuse import` makes of it (and one of two surveys, one too small to split, one
+without a magnetometer), a bundle `magfuse train` fits on it (mlp-lm, 2 hidden, 1 restart,
 seed 0), its int8 artifact (`magfuse export`), and a plan of the room (`magfuse plan grid`).
 """
 
@@ -118,6 +119,14 @@ FIXTURE_STEPS = (  # valid command lines: what the fixtures are made with, and t
     "train --db survey.sqlite --hidden 2 --restarts 1 --out model.json",
     "export --model model.json --format int8 --out model.mfq",
     "plan grid --scenario room --out plan.csv",
+    "import --format generic --db tiny.sqlite --survey t tiny.csv",
+    "import --format generic --db nomag.sqlite --survey n nomag.csv",
+)
+TINY_CSV = (
+    "seq,kind,x,y,rssi_1,bx,by,bz\n0,grid,0,0,-50,20,1,40\n1,grid,1,0,-60,21,1,40\n"  # too small to split
+)
+NOMAG_CSV = (
+    "seq,kind,x,y,rssi_1\n0,grid,0,0,-50\n1,grid,1,0,\n2,grid,2,0,-70\n3,test,1,1,-65\n"  # no magnetometer
 )
 
 
@@ -146,6 +155,8 @@ class Fixtures:
             return
         d = self.dir
         (d / "survey.csv").write_text(_fixture_csv())
+        (d / "tiny.csv").write_text(TINY_CSV)
+        (d / "nomag.csv").write_text(NOMAG_CSV)
         for argv in FIXTURE_STEPS:
             out = _in_process(argv, d, "")
             self.steps.append((argv, out))

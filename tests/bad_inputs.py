@@ -298,6 +298,18 @@ def _cases() -> list[Case]:
     add("train-db-not-store", tr, "not a magfuse store", NOT_STORE)
     add("train-db-corrupt", tr, "corrupt", CORRUPT)
     add("train-two-surveys", "train --db two.sqlite --out m.json", "name one", TWO)
+    add(
+        "train-survey-too-small",
+        tr.replace("survey.sqlite", "tiny.sqlite"),
+        "too small",
+        [("tiny.sqlite", fixture("tiny.sqlite"))],
+    )
+    add(
+        "train-needs-mag",
+        tr.replace("survey.sqlite", "nomag.sqlite"),
+        "magnetometer",
+        [("nomag.sqlite", fixture("nomag.sqlite"))],
+    )
     add("train-survey-unknown", tr + " --survey nope", "nope", STORE)
     add("train-features", tr + " --features bogus", "bogus", STORE)
     add("train-method", tr + " --method bogus", "invalid choice", STORE)
@@ -333,6 +345,12 @@ def _cases() -> list[Case]:
     add("evaluate-split", ev + " --split bogus", "bogus", STORE)
     add("evaluate-seed-negative", ev + " --seed -1", "seed", STORE)
     add("evaluate-restarts-0", "evaluate --db survey.sqlite --restarts 0", "--restarts", STORE)
+    add(
+        "evaluate-survey-too-small",
+        "evaluate --db tiny.sqlite --methods wknn --split every-second",
+        "too small",
+        [("tiny.sqlite", fixture("tiny.sqlite"))],
+    )
     add("evaluate-db-corrupt", ev, "corrupt", CORRUPT)
     add("evaluate-db-missing", ev, "no store")
     add("evaluate-model-missing", ev + " --model gone.json", "gone.json", STORE)
@@ -393,6 +411,8 @@ def _cases() -> list[Case]:
     add("upload-model-bundle", f"upload-model {NO_PORT} --model model.json", "model.json", BUNDLE)
     add("upload-model-truncated", up, "model.mfq", [("model.mfq", lambda fx: fx.bytes("model.mfq")[:-9])])
     add("upload-no-port", up, "cannot open serial port", MFQ)
+    # the room's node hears anchors 1..5; this model is for anchors 1 and 2: the board refuses it, keeps none
+    add("upload-other-anchors", "upload-model --port {port} --model model.mfq", "refused", MFQ, needs="board")
 
     # ------------------------------------------------------------------------------------- monitor
     mon = "monitor --port {port} --timeout 0.2"
