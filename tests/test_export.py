@@ -100,7 +100,7 @@ def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython3
         (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "corrupt or truncated \\(CRC mismatch\\)"),
         (lambda b: b[:-30] + bytes([b[-30] ^ 0x01]) + b[-29:], "CRC mismatch"),
         (lambda b: b"XXXX" + b[4:], "bad magic"),
-        (lambda b: _recrc(b[:4] + b"\x04" + b[5:]), "version 4; this firmware reads 5"),
+        (lambda b: _recrc(b[:4] + b"\x04" + b[5:]), "version 4; this firmware reads 6"),
         (lambda b: _recrc(b[:33] + b"\x03" + b[34:]), "an output layer of 3 weight planes"),
         (lambda b: _recrc(b[:-4] + b"\x00\x00" + b[-4:]), "has 2 unexpected bytes"),
     ],

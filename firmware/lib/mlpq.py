@@ -30,7 +30,7 @@ from array import array
 from binascii import crc32
 
 MAGIC = b"MFQM"
-VERSION = 5
+VERSION = 6
 MAX_BYTES = 65536  # the largest artifact a board accepts
 HEAD_POSITION = 0  # two outputs: x, y in metres
 HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
@@ -92,6 +92,10 @@ def _arr(code, n):
     return 16 + (_blocks(_SIZE[code] * n) if n else 0)
 
 
+TRACK_BYTES = 21  # the tracking section's fixed part (its cells head part: 8 + 2 C more)
+TRACK_LATTICE_MAX = 1024  # the largest cell lattice the node's grid filter takes (track.py)
+
+
 def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2):
     """The size an artifact with these header fields has (docs/model-format.md). One expression, no local:
     a frame of more than 8 locals would be allocated on the heap at each call, which the load's peak feels."""
@@ -99,7 +103,7 @@ def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2):
         4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2 + 1
         + 8 * d + 2 * h * d + 4 * h + 2 * h + h + 2 + 2 * lut_n + out_planes * c * h + 4 * c
         + (8 * c if head == HEAD_POSITION else 3 * c + 16 + 4 * c)
-        + 12 + 4
+        + 12 + TRACK_BYTES + (0 if head == HEAD_POSITION else 8 + 2 * c) + 4
     )  # fmt: skip
 
 
@@ -112,8 +116,8 @@ _MARGIN = 32
 _FIXED = {
     (HEAD_POSITION, False): 192 + _MARGIN,
     (HEAD_POSITION, True): 240 + _MARGIN,
-    (HEAD_CELLS, False): 224 + _MARGIN,
-    (HEAD_CELLS, True): 272 + _MARGIN,
+    (HEAD_CELLS, False): 272 + _MARGIN,  # version 6's track and lattice (and _logit) step the table
+    (HEAD_CELLS, True): 336 + _MARGIN,
 }
 
 
@@ -134,14 +138,15 @@ def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True
     plane = 16 + _blocks(4 * (full + (1 if rest else 0))) + full * _arr("b", per * h)
     plane += _arr("b", rest * h) if rest else 0
     n += _arr("h", lut_n) + out_planes * plane + _arr("i", c) + _arr("f", 3)
+    n += 16 + _blocks(4 * (9 if head == HEAD_POSITION else 10)) + 16 * (5 if head == HEAD_POSITION else 6)
     if head == HEAD_POSITION:
         n += 2 * _floats(c)
     else:
-        n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c)
+        n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c) + _arr("H", c) + _arr("i", c)
     if fast:
         n += _arr("h", d) + _arr("h", h) + _arr("i", out_planes * c)
         if head == HEAD_CELLS:
-            n += _arr("i", 5) + _arr("i", c)
+            n += _arr("i", 5)
     return n
 
 
@@ -231,7 +236,9 @@ class Model:
         return 1 if self.w2_lo is None else 2
 
     def prepare(self):
-        """Allocate what inference needs beyond the weights (FastModel's buffers); nothing here."""
+        """Allocate what inference needs beyond the weights: the cells head's logits (FastModel: more)."""
+        if self.head == HEAD_CELLS:
+            self._logit = new_array("i", self.c)
 
     def _read(self, r):
         size = r.size
@@ -294,12 +301,41 @@ class Model:
             self.grid = _list(r.array("f", 4))  # x0, y0, kx, ky: centroid o is (x0 + kx cx_o, y0 + ky cy_o)
             self.centroids = r.array("h", 2 * c)
         self.cov = r.array("f", 3)
+        self._read_track(r, head, c)
         crc = r.crc & 0xFFFFFFFF
         if r.one("<I") != crc:
             raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
         _check_requant(self.m1, self.s1)
         if head == HEAD_CELLS:
             _check_requant(self.m2, self.s2)
+
+    def _read_track(self, r, head, c):
+        """The tracking section: track = [temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after,
+        cell_m, nx, ny] (the last three 0 for the position head), and for the cells head a tenth item, each
+        cell's square on the nx x ny lattice (an array of C u16)."""
+        t = r.take("<fffffB" if head == HEAD_POSITION else "<fffffBfHH")  # one read: the load's peak is tight
+        if not (
+            0 < t[0] <= 4 and 0 < t[1] <= 20 and 0 <= t[2] <= 100 and 0 < t[3] <= 1000 and 0 <= t[4] <= 1
+        ):
+            raise ValueError("model artifact has tracking parameters out of range")
+        if t[5] < 1:
+            raise ValueError("model artifact has tracking parameters out of range")
+        if head == HEAD_POSITION:
+            self.track = [t[0], t[1], t[2], t[3], t[4], t[5], 0, 0, 0]
+            return
+        n = t[7] * t[8]
+        if not (0 < t[6] <= 1000) or n > TRACK_LATTICE_MAX:  # nx = ny = 0: no grid filter
+            raise ValueError("model artifact has a cell grid the tracking filter cannot take")
+        lat = r.array("H", c)  # in track, not an attribute of its own: the attribute table would step
+        self.track = [t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], lat]  # fmt: skip
+        for o in range(c):
+            if n and lat[o] >= n:
+                raise ValueError("model artifact has a cell outside its grid")
+
+    def cell_logits(self):
+        """The cells head's C integer logits of the last inference (1/1024 of a base-2 exponent): what the
+        grid filter (track.py) takes, without a second pass."""
+        return self._logit
 
     @staticmethod
     def _chunks(r, c, h):
@@ -385,10 +421,10 @@ class Model:
         """The cells head in integers: (sw, sx_hi, sx_lo, sy_hi, sy_lo), the softmax weights' sum and the
         weighted centroid sums split at 2^16 (so each fits an int32 on the board)."""
         c = self.c
-        if self.out_planes == 2:
-            logit = [requant(acc[o] + (acc[c + o] >> 7), self.m2[o], self.s2[o]) for o in range(c)]
-        else:
-            logit = [requant(acc[o], self.m2[o], self.s2[o]) for o in range(c)]
+        logit = self._logit
+        for o in range(c):
+            u = acc[o] + (acc[c + o] >> 7) if self.out_planes == 2 else acc[o]
+            logit[o] = requant(u, self.m2[o], self.s2[o])
         top = max(logit)
         cen = self.centroids
         sw = sxh = sxl = syh = syl = 0

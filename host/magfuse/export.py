@@ -51,10 +51,15 @@ class FloatMLP:
     cov: np.ndarray  # (3,) xx, xy, yy of the position error, m^2
     centroids: np.ndarray | None = None  # (C, 2) metres: the cells head
     out_planes: int = 2  # int8 planes of the output layer in the artifact: 2 (15-bit weights) or 1 (8-bit)
+    cell_m: float | None = None  # the cells head's square size (mlp-cells' cell_m), for the grid filter
+    track: dict | None = None  # the tracking filter's parameters (the bundle's "track"; defaults if absent)
 
     @classmethod
-    def from_model(cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None):
-        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.learn.mlp or .cells) and its input scaler."""
+    def from_model(
+        cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None, track=None
+    ):
+        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.learn.mlp or .cells) and its input scaler;
+        track, the tracking filter's parameters (a bundle's "track" dict)."""
         cent = getattr(model, "centroids", None)  # the cells head: logits, no target scaling
         planes = int(getattr(model, "out_planes", 2))  # mlp-cells says how many its output layer takes
         y_lo, y_hi = (model.y_lo, model.y_hi) if cent is None else (-np.ones(2), np.ones(2))
@@ -73,6 +78,8 @@ class FloatMLP:
             np.zeros(3) if cov is None else np.asarray(cov, dtype=float),
             cent,
             planes,
+            getattr(model, "cell_m", None),
+            track,
         )
 
     def input_affine(self):
@@ -97,7 +104,9 @@ class FloatMLP:
 def from_bundle(b: dict, model, scaler) -> FloatMLP:
     """The FloatMLP of a bundle written by `magfuse train` (its model must be a one-hidden-layer MLP)."""
     cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
-    return FloatMLP.from_model(model, scaler, b["feature_set"], b["anchor_ids"], b["floor_dbm"], cov)
+    return FloatMLP.from_model(
+        model, scaler, b["feature_set"], b["anchor_ids"], b["floor_dbm"], cov, b.get("track")
+    )
 
 
 def _f32(v) -> np.ndarray:
@@ -206,8 +215,33 @@ def int8_artifact(m: FloatMLP) -> bytes:
         ya, yc = m.output_affine()
         out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes()
     out += _f32(m.cov).tobytes()
+    out += track_section(m)
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
+
+
+def track_section(m: FloatMLP) -> bytes:
+    """The artifact's tracking section (docs/model-format.md, "Tracking"): the filter's parameters (the
+    bundle's "track", magfuse.track.TrackParams' defaults for what it lacks) and, for the cells head, the
+    cells' squares on their lattice (magfuse.track.GridSpec). Cells that no lattice of at most
+    mlpq.TRACK_LATTICE_MAX squares separates, one to a square, get nx = ny = 0: no grid filter (export
+    says so)."""
+    from magfuse.track import GridSpec, TrackParams
+
+    p = TrackParams.from_dict(m.track)
+    out = struct.pack("<fffffB", *p.as_tuple())
+    if m.centroids is None:
+        return out
+    cen = np.asarray(m.centroids, dtype=float)
+    cell = m.cell_m
+    if cell is None:  # no cell size: the largest that puts every centroid in a square of its own
+        d = np.abs(cen[:, None, :] - cen[None, :, :]).max(axis=2)
+        cell = float(d[np.triu_indices(len(cen), 1)].min())
+    try:
+        spec = GridSpec.from_cells(cen, cell)
+    except UserError:
+        return out + struct.pack("<fHH", 1.0, 0, 0) + bytes(2 * len(cen))
+    return out + struct.pack("<fHH", spec.cell_m, spec.nx, spec.ny) + spec.lattice.astype("<u2").tobytes()
 
 
 def board_fit(artifact: bytes, profile="esp32-generic") -> tuple[int, int]:
@@ -337,6 +371,9 @@ def _export(args) -> int:
     h, d = fm.w1.shape
     head = "2 outputs" if fm.centroids is None else f"softmax over {len(fm.centroids)} cells"
     fit = f", {resident} of {budget} bytes of {args.board}'s model heap" if args.format == "int8" else ""
+    if args.format == "int8" and fm.centroids is not None:
+        t = mlpq.Model(data).track
+        fit += f", grid filter on {t[7]} x {t[8]} squares of {t[6]:.2f} m" if t[7] else ", no grid filter"
     print(
         f"wrote {args.out}: {args.format}, {d} inputs ({fm.feature_set}), {h} hidden, {head}, {len(data)} bytes"
         + fit

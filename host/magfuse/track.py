@@ -11,7 +11,7 @@
 
     logits = track.logits_from_probs(p)          # a float model's softmax probabilities -> integer logits
     logits = track.logits_from_logits(z)         # ... or its float logits (natural log units)
-    f = track.filter_for(mlpq_model)             # the filter an int8 artifact's tracking section asks for
+    f = track.filter_for(mlpq_model)             # an int8 artifact's filter, its tracking section's parameters
 
 Arguments as on the node: `logits` the C integer cell logits of the int8 model (1/1024 of a base-2 exponent,
 `mlpq.Model.cell_logits()`), or those of a float model through logits_from_probs / logits_from_logits;
@@ -41,7 +41,8 @@ import numpy as np
 
 from magfuse.errors import UserError
 from magfuse.fw import mlpq, wirepos
-from magfuse.fw.track import DEFAULTS, KMAX, LATTICE_MAX
+from magfuse.fw.track import DEFAULTS, LATTICE_MAX
+from magfuse.fw.trackgrid import KMAX
 
 __all__ = [
     "GridFilter",
@@ -69,10 +70,10 @@ class TrackParams:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TrackParams:
-        """The parameters of a bundle's "track" dict; a key absent takes its default. UserError for a key
-        not known or a value out of range."""
+        """The parameters of a bundle's "track" dict; a key absent takes its default, "fitted" (a note of
+        how they were fitted) is ignored. UserError for a key not known or a value out of range."""
         d = dict(d or {})
-        d.pop("enabled", None)
+        d.pop("fitted", None)  # how they were fitted: a note, no parameter
         known = {f.name for f in fields(cls)}
         extra = sorted(set(d) - known)
         if extra:
@@ -141,7 +142,7 @@ class GridSpec:
             [np.round(100 * (g[0] + g[2] * cen[:, 0])), np.round(100 * (g[1] + g[3] * cen[:, 1]))]
         )
         return cls(
-            float(t[7]), int(t[8]), int(t[9]), np.asarray(model.lattice, dtype=np.int64), cm.astype(np.int64)
+            float(t[6]), int(t[7]), int(t[8]), np.asarray(model.track[9], dtype=np.int64), cm.astype(np.int64)
         )
 
 
@@ -359,10 +360,11 @@ class KalmanFilter:
 
 
 def filter_for(model):
-    """The filter an int8 artifact's tracking section (an mlpq.Model) asks for, or None when it is off."""
-    if not model.track[0] & 1:
-        return None
-    params = tuple(model.track[1:7])
+    """The filter of an int8 artifact's head (an mlpq.Model), with its tracking section's parameters; None
+    for a cells model whose cells have no grid (nx = ny = 0)."""
+    params = tuple(model.track[:6])
     if model.head == mlpq.HEAD_CELLS:
+        if not model.track[7]:
+            return None
         return GridFilter(GridSpec.from_model(model), params)
     return KalmanFilter(params)

@@ -1,0 +1,59 @@
+# Checks tests/vectors/track.json under MicroPython: the node's tracking filters (track.py), fed by the plain
+# and the viper inference, give the firmware's answers under CPython: the grid filter's bit for bit, the
+# Kalman filter's within 1e-9 (its floats may take another rounding of a square root).
+import json
+import sys
+from binascii import unhexlify
+
+import mlpq
+import track
+
+data = json.load(open(sys.argv[1]))
+classes = [("plain", mlpq.Model)]
+if sys.implementation.name == "micropython":
+    import mlpq_fast
+
+    classes.append(("viper", mlpq_fast.FastModel))
+
+
+def close(a, b):
+    return abs(a - b) <= 1e-9 * (1 + abs(b))
+
+
+def same(got, want, exact):
+    if got[3] != want[3]:
+        return False
+    vals = [(got[0], want[0]), (got[1], want[1])] + [(got[2][i], want[2][i]) for i in range(3)]
+    for a, b in vals:
+        if (a != b) if exact else not close(a, b):
+            return False
+    return True
+
+
+bad = total = 0
+for name, cls in classes:
+    for c in data["cases"]:
+        total += 1
+        cells = cls(unhexlify(data["models"]["cells"]))
+        if c["kind"] == "kalman":
+            f = track.for_model(cls(unhexlify(data["models"]["position"])))
+        else:
+            f = track.for_model(cells)
+        for i in range(len(c["steps"])):
+            s = c["steps"][i]
+            odo = None if s["odo"] is None else (s["odo"][0], s["odo"][1])
+            if c["kind"] == "kalman":
+                got = f.step((s["z"][0], s["z"][1]), (s["r"][0], s["r"][1], s["r"][2]), s["dt"], odo)
+            else:
+                if c["kind"] == "model":
+                    cells.predict(s["vec"])
+                    logits = cells.cell_logits()
+                else:
+                    logits = s["logits"]
+                got = f.step(logits, s["dt"], odo)
+            if not same(got, c["expected"][i], c["kind"] != "kalman"):
+                bad += 1
+                print("mismatch", name, c["kind"], i, got, c["expected"][i])
+                break
+print(str(total - bad) + " passed, " + str(bad) + " failed")
+sys.exit(1 if bad else 0)

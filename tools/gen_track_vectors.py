@@ -1,0 +1,191 @@
+#!/usr/bin/env python3
+"""Write tests/vectors/track.json: tracks of fixes and what the node's tracking filters make of them.
+
+Two int8 models (seeded random networks over the room's input range, as tools/gen_locate_vectors.py makes
+them): a cells head whose 14 cells lie on a 1.5 m grid of a 9 x 6 m floor, and a position head. Each case
+is a track, one step per fix:
+  grid:    the cells' integer logits (a likelihood peaked near a simulated robot, seeded noise), dt, odometry;
+  kalman:  the fix, its covariance, dt, odometry;
+  model:   raw feature vectors through the cells model (its cell_logits) and its grid filter;
+with a kidnap (the robot moved 5 m without odometry), outliers, steps with and without odometry. The
+expected outputs come from the firmware's own track module under CPython. tests/test_track.py checks them
+against the numpy twin (magfuse.track) and, through tests/mpy/check_track_vectors.py, under both MicroPython
+unix ports (plain and viper inference).
+Usage: python tools/gen_track_vectors.py [--check]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from magfuse.export import FloatMLP, int8_artifact
+from magfuse.fw import mlpq, track
+from magfuse.track import logits_from_logits
+
+OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "track.json"
+ANCHORS = [1, 2, 3, 4, 5]
+CELL_M = 1.5
+PARAMS = {
+    "temperature": 0.8,
+    "v_max_mps": 1.2,
+    "q": 0.04,
+    "gate": 13.8,
+    "odo_sigma_frac": 0.03,
+    "reinit_after": 3,
+}
+
+
+def _models(rng) -> tuple[bytes, bytes]:
+    lo, hi = np.r_[np.full(5, -100.0), [0.0, -60.0]], np.r_[np.full(5, -25.0), [60.0, 0.0]]
+    d, h = len(lo), 12
+    cov = np.array([0.3, 0.02, 0.25])
+    cells = [(ix, iy) for ix in range(6) for iy in range(4) if rng.random() < 0.6]
+    cent = np.array(
+        [((ix + rng.uniform(0.2, 0.8)) * CELL_M, (iy + rng.uniform(0.2, 0.8)) * CELL_M) for ix, iy in cells]
+    )
+    w1, b1 = rng.normal(0, 0.7, (h, d)), rng.normal(0, 0.3, h)
+    w2, b2 = rng.normal(0, 1.5, (len(cent), h)), rng.normal(0, 0.5, len(cent))
+    fm = FloatMLP("rssi+bxy_bz", ANCHORS, -100.0, lo, hi, w1, b1, w2, b2, -np.ones(2), np.ones(2), cov, cent)
+    fm.out_planes, fm.cell_m, fm.track = 1, CELL_M, PARAMS
+    cells_art = int8_artifact(fm)
+    w1, b1 = rng.normal(0, 0.7, (h, d)), rng.normal(0, 0.3, h)
+    w2, b2 = rng.normal(0, 0.4, (2, h)), rng.normal(0, 0.1, 2)
+    fm = FloatMLP(
+        "rssi+bxy_bz",
+        ANCHORS,
+        -100.0,
+        lo,
+        hi,
+        w1,
+        b1,
+        w2,
+        b2,
+        np.array([0.2, 0.2]),
+        np.array([8.8, 5.8]),
+        cov,
+    )
+    fm.track = PARAMS
+    return cells_art, int8_artifact(fm)
+
+
+def _walk(rng, n: int, kidnap: int | None):
+    """A robot's positions on the 9 x 6 m floor (0.5 m/s at 2 Hz, turning), moved 5 m at step kidnap."""
+    p, heading, out = np.array([1.5, 1.5]), 0.3, []
+    for i in range(n):
+        heading += rng.normal(0, 0.3)
+        step = 0.25 * np.array([np.cos(heading), np.sin(heading)])
+        if not (0.3 < p[0] + step[0] < 8.7 and 0.3 < p[1] + step[1] < 5.7):
+            heading += np.pi
+            step = -step
+        p = p + step
+        if i == kidnap:
+            p = np.array([p[0] + 5.0 if p[0] < 4.0 else p[0] - 5.0, p[1]])
+        out.append(p.copy())
+    return np.array(out)
+
+
+def _odo(rng, walk: np.ndarray, i: int, every: int):
+    """The odometry of step i (2 % scale error, seeded), on every every-th step; None otherwise (and at 0)."""
+    if not every or i == 0 or i % every:
+        return None
+    d = (walk[i] - walk[i - 1]) * 1.02 + rng.normal(0, 0.005, 2)
+    return [float(d[0]), float(d[1])]
+
+
+def _grid_case(rng, cent: np.ndarray, n: int, odo_every: int, kidnap=None, dt=0.5) -> dict:
+    walk = _walk(rng, n, kidnap)
+    steps = []
+    for i, p in enumerate(walk):
+        dist2 = ((cent - p) ** 2).sum(axis=1)
+        z = -dist2 / 0.8 + rng.normal(0, 1.0, len(cent))
+        if rng.random() < 0.15:  # a fingerprint that repeats elsewhere: the likelihood peaks at a random cell
+            z[rng.integers(len(cent))] = z.max() + 3
+        odo = None if kidnap == i else _odo(rng, walk, i, odo_every)
+        steps.append({"logits": logits_from_logits(z).tolist(), "dt": dt, "odo": odo})
+    return {"kind": "grid", "truth": walk.round(4).tolist(), "steps": steps}
+
+
+def _kalman_case(rng, n: int, odo_every: int, kidnap=None) -> dict:
+    walk = _walk(rng, n, kidnap)
+    steps = []
+    for i, p in enumerate(walk):
+        r = [0.16, 0.02, 0.12]
+        z = p + rng.multivariate_normal([0, 0], [[r[0], r[1]], [r[1], r[2]]])
+        if rng.random() < 0.1:
+            z = z + rng.normal(0, 3.0, 2)  # an outlier
+        dt = float(rng.choice([0.4, 0.5, 0.6]))
+        odo = None if kidnap == i else _odo(rng, walk, i, odo_every)
+        steps.append({"z": [float(z[0]), float(z[1])], "r": r, "dt": dt, "odo": odo})
+    return {"kind": "kalman", "truth": walk.round(4).tolist(), "steps": steps}
+
+
+def _model_case(rng, n: int) -> dict:
+    """Raw feature vectors (RSSI, Bxy, Bz) through the cells model's inference, then its filter."""
+    vecs = np.column_stack([rng.uniform(-95, -30, (n, 5)), rng.uniform(5, 55, n), rng.uniform(-55, -5, n)])
+    steps = [{"vec": [round(float(v), 1) for v in row], "dt": 0.5, "odo": None} for row in vecs]
+    return {"kind": "model", "steps": steps}
+
+
+def run_case(case: dict, models: dict, cls=None) -> list:
+    """The firmware's outputs for one case (a list of [x, y, [cxx, cxy, cyy], flags] per step)."""
+    cells = (cls or mlpq.Model)(bytes.fromhex(models["cells"]))
+    if case["kind"] == "kalman":
+        f = track.for_model((cls or mlpq.Model)(bytes.fromhex(models["position"])))
+    else:
+        f = track.for_model(cells)
+    out = []
+    for s in case["steps"]:
+        odo = None if s["odo"] is None else (s["odo"][0], s["odo"][1])
+        if case["kind"] == "kalman":
+            got = f.step((s["z"][0], s["z"][1]), (s["r"][0], s["r"][1], s["r"][2]), s["dt"], odo)
+        else:
+            if case["kind"] == "model":
+                cells.predict(s["vec"])
+                logits = cells.cell_logits()
+            else:
+                logits = s["logits"]
+            got = f.step(logits, s["dt"], odo)
+        out.append([got[0], got[1], list(got[2]), got[3]])
+    return out
+
+
+def build() -> dict:
+    rng = np.random.default_rng(20261218)
+    cells_art, pos_art = _models(rng)
+    models = {"cells": cells_art.hex(), "position": pos_art.hex()}
+    m = mlpq.Model(cells_art)
+    g = m.grid
+    cen = np.array(
+        [(g[0] + g[2] * m.centroids[2 * o], g[1] + g[3] * m.centroids[2 * o + 1]) for o in range(m.c)]
+    )
+    cases = [
+        _grid_case(rng, cen, 40, 0, kidnap=25),  # no odometry; kidnapped
+        _grid_case(rng, cen, 30, 1),  # odometry every step
+        _grid_case(rng, cen, 30, 3, dt=1.5),  # odometry now and then, a slow rate (the Gaussian spread)
+        _kalman_case(rng, 40, 0, kidnap=20),
+        _kalman_case(rng, 30, 1),
+        _model_case(rng, 12),
+    ]
+    for c in cases:
+        c["expected"] = run_case(c, models)
+    return {"params": PARAMS, "models": models, "cases": cases}
+
+
+def main(argv: list[str]) -> int:
+    text = json.dumps(build(), indent=1) + "\n"
+    if "--check" in argv:
+        if not OUT.exists() or OUT.read_text() != text:
+            print(f"{OUT} is stale: run python tools/gen_track_vectors.py", file=sys.stderr)
+            return 1
+        return 0
+    OUT.write_text(text)
+    print(f"wrote {OUT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
