@@ -459,7 +459,7 @@ def calibrate(
         parse_spec(robot, ("sim",))  # refused before the board is opened
     from magfuse.link import BoardLink
     from magfuse.store import Store
-    from magfuse.storefile import check_new_store
+    from magfuse.storefile import check_writable
 
     with contextlib.ExitStack() as stack:
         store = None
@@ -468,7 +468,7 @@ def calibrate(
             if db.exists():
                 store = stack.enter_context(Store.open(db))
             else:
-                check_new_store(db)
+                check_writable(db)
         link = stack.enter_context(BoardLink(port))
         hello = link.hello()
         t0 = time.monotonic()

@@ -37,7 +37,7 @@ def finite(
 ) -> float:
     """value if it is a finite number in [lo, hi] (either bound None: open), else a UserError naming name."""
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (lo is None or value >= lo) and (hi is not None and value <= hi or hi is None)
+    ok = ok and (lo is None or value >= lo) and (hi is None or value <= hi)
     if not ok:
         if lo is not None and hi is not None:
             span = f" in {lo:g}..{hi:g}"
@@ -80,6 +80,11 @@ def read_only_fs(folder: Path) -> bool:
         return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
     except OSError:
         return False
+
+
+def folder_writable(folder: Path) -> bool:
+    """Whether new files can be made in folder (not a read-only mount, write permission)."""
+    return folder.is_dir() and not read_only_fs(folder) and os.access(folder, os.W_OK | os.X_OK)
 
 
 def writable_folder(folder: Path, what: str) -> None:

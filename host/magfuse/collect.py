@@ -35,7 +35,7 @@ from magfuse.plan import load_plan
 from magfuse.records import Contradiction, from_fingerprint
 from magfuse.robot import open_robot
 from magfuse.store import Store
-from magfuse.storefile import check_new_store
+from magfuse.storefile import check_writable
 
 SAMPLES_MAX = 64  # SAMPLE's n_samples (docs/protocol.md)
 TIMEOUT_MAX_MS = 65535  # SAMPLE's timeout_ms, a u16
@@ -98,7 +98,7 @@ def collect(
         # An existing store is opened (and checked) before the board; a new one is made with the first point.
         store = stack.enter_context(Store.open(db)) if db.exists() else None
         if store is None:
-            check_new_store(db)
+            check_writable(db)
         link = stack.enter_context(BoardLink(port))
         hello = link.hello()
         summary = Summary()

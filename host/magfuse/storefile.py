@@ -18,7 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from urllib.parse import quote
 
-from magfuse.checks import read_only_fs, writable_folder
+from magfuse.checks import folder_writable, writable_folder
 from magfuse.errors import UserError
 
 SCHEMA_VERSION = 1
@@ -166,8 +166,9 @@ class transaction:
         return False
 
 
-def check_new_store(path: Path) -> None:
-    """StoreError unless a new store can be created at path (its folder exists and can be written)."""
+def check_writable(path: Path) -> None:
+    """StoreError unless a store can be created or written at path: not a folder, and its folder exists
+    and takes new files (SQLite's WAL makes path-wal and path-shm beside it)."""
     if path.is_dir():
         raise StoreError(f"store {path} is a folder, not a file")
     try:
@@ -188,21 +189,20 @@ def damaged(path: Path, exc: sqlite3.DatabaseError) -> StoreError | None:
 
 def connect(path: Path, create: bool) -> sqlite3.Connection:
     """A connection to the store at path, checked (a magfuse store of SCHEMA_VERSION, no corrupt page) and
-    prepared; with create, a missing or empty file gets the schema. A store on a read-only file system is
-    opened read-only (immutable) when create is False, refused when it is True. StoreError naming the file
-    otherwise."""
+    prepared; with create, a missing or empty file gets the schema. A store whose folder takes no new file
+    (a read-only mount) is opened read-only (immutable) when create is False, refused when it is True.
+    StoreError naming the file otherwise."""
     if not create and not path.exists():
         raise StoreError(f"there is no store {path}")
     if path.is_dir():
         raise StoreError(f"store {path} is a folder, not a file")
-    if create and not path.exists():
-        check_new_store(path)
-    read_only = read_only_fs(path.parent)
-    if read_only and create:
-        raise StoreError(f"store {path} cannot be written: its folder is on a read-only file system")
+    if create:
+        check_writable(path)
+    read_only = not create and not folder_writable(path.parent)
     try:
-        # isolation_level=None: the store issues BEGIN/COMMIT itself, one transaction per point. On a
-        # read-only file system the WAL's shared-memory file cannot be made: immutable reads without it.
+        # isolation_level=None: the store issues BEGIN/COMMIT itself, one transaction per point. Where the
+        # folder takes no new file (a read-only mount) the WAL's shared-memory file cannot be made:
+        # immutable reads without it.
         target = f"file:{quote(str(path.resolve()))}?immutable=1" if read_only else path
         conn = sqlite3.connect(target, isolation_level=None, timeout=10.0, uri=read_only)
     except sqlite3.Error as exc:

@@ -32,7 +32,7 @@ from magfuse import checks
 from magfuse.datasets import generic, ipin2016, rtt6
 from magfuse.datasets.reading import DatasetError, Imported
 from magfuse.store import Store
-from magfuse.storefile import StoreError, check_new_store
+from magfuse.storefile import StoreError, check_writable
 
 FORMATS = ("generic", "ipin2016", "rtt6")
 DATASETS_ENV = "MAGFUSE_DATASETS"
@@ -108,7 +108,7 @@ def _check_free(db: Path, survey: str) -> None:
     if db.is_dir():
         raise DatasetError(f"store {db} is a folder, not a file")
     if not db.exists():
-        check_new_store(db)
+        check_writable(db)
     elif db.stat().st_size > 0:
         with Store.open(db, create=True) as st:  # create: a store that cannot be written is refused now
             if survey in {s.name for s in st.surveys()}:
