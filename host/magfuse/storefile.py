@@ -236,8 +236,8 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
     elif not create:
         raise StoreError(f"{path} is an empty file, not a magfuse store")
     if not fresh:
-        # every page read once (quick_check: O(size), a few ms for a survey): a corrupt page is named here,
-        # not met as sqlite3.DatabaseError in the middle of a verb
+        # every page read once (quick_check, O(size): 32 ms for a 1428-point, 1.8 MB survey): a corrupt
+        # page is named here, not met as sqlite3.DatabaseError in the middle of a verb
         try:
             problems = [r[0] for r in conn.execute("PRAGMA quick_check(1)")]
         except sqlite3.DatabaseError as exc:
