@@ -92,3 +92,47 @@ def draw_plan(ax: Any, scn: Plan, label: bool = True) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+
+
+def covariance_ellipse(x: float, y: float, cov, n_sigma: float = 2.0) -> tuple[float, float, float]:
+    """(width, height, angle in degrees) of the n_sigma ellipse of cov = (cxx, cxy, cyy) at (x, y)."""
+    import numpy as np
+
+    c = np.array([[cov[0], cov[1]], [cov[1], cov[2]]], dtype=float)
+    w, v = np.linalg.eigh(c)
+    w = np.sqrt(np.maximum(w, 0.0))
+    return (
+        2 * n_sigma * float(w[1]),
+        2 * n_sigma * float(w[0]),
+        float(np.degrees(np.arctan2(v[1, 1], v[0, 1]))),
+    )
+
+
+def draw_track(
+    ax: Any,
+    fixes=None,
+    filtered=None,
+    cov=None,
+    truth=None,
+    every: int = 4,
+    n_sigma: float = 2.0,
+) -> None:
+    """A robot's track on an axis: the single-shot fixes (grey dots), the filtered track (a line), every
+    `every`-th filtered position's n_sigma covariance ellipse (cov rows (cxx, cxy, cyy)) and the true path,
+    each where given ((N, 2) arrays)."""
+    from matplotlib.patches import Ellipse
+
+    if truth is not None and len(truth):
+        ax.plot(truth[:, 0], truth[:, 1], "-", color="black", lw=1.0, label="true path")
+    if fixes is not None and len(fixes):
+        ax.plot(fixes[:, 0], fixes[:, 1], ".", color="#999999", ms=3, label="fixes")
+    if filtered is not None and len(filtered):
+        ax.plot(filtered[:, 0], filtered[:, 1], "-", color="C1", lw=1.2, label="filtered")
+        if cov is not None:
+            for k in range(0, len(filtered), max(1, every)):
+                w, h, ang = covariance_ellipse(filtered[k, 0], filtered[k, 1], cov[k], n_sigma)
+                ax.add_patch(
+                    Ellipse((filtered[k, 0], filtered[k, 1]), w, h, angle=ang, fill=False, ec="C1", lw=0.5)
+                )
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="upper right")

@@ -9,8 +9,8 @@ sensor. One spec names the transport, parsed here once (`parse_spec`):
     RobotClient("sim://127.0.0.1:40123").attitude(10, -30, 45)   # the simulated robot's full attitude
 
 `RobotClient` is the client side of the world server's line protocol (docs/simulator.md, "Simulated
-boards": POSE, ATTITUDE, WAIT, WHERE); the server lives in the simulator (magfuse.sim.boardsim) and nothing
-but that protocol ties the two.
+boards": POSE, ATTITUDE, WAIT, WHERE, and DRIVE and ODOM for a robot driving a path with its odometry);
+the server lives in the simulator (magfuse.sim.boardsim) and nothing but that protocol ties the two.
 """
 
 from __future__ import annotations
@@ -165,6 +165,20 @@ class RobotClient:
     def where(self) -> tuple[float, float, float, float]:
         _, x, y, h, t = self._ask("WHERE").split()
         return float(x), float(y), float(h), float(t)
+
+    def drive(
+        self, keyframes, scale_error: float = 0.02, drift_deg_per_min: float = 2.0, seed: int = 0
+    ) -> int:
+        """Drive the robot along keyframes ((t_s, x, y, heading_deg) rows, t from 0) in board time, its
+        odometry off by scale_error and drifting by drift_deg_per_min; the board time (ms) it started."""
+        cells = " ".join(f"{v!r}" for row in keyframes for v in map(float, row))
+        return int(self._ask(f"DRIVE {scale_error!r} {drift_deg_per_min!r} {int(seed)} {cells}").split()[1])
+
+    def odometry(self) -> tuple[float, float, float, int]:
+        """The robot's odometry since the previous call (or the drive's start): (dx, dy) m in the plan
+        frame, dtheta rad, and the board time (ms) it runs to."""
+        _, dx, dy, dth, t = self._ask("ODOM").split()
+        return float(dx), float(dy), float(dth), int(t)
 
     def close(self) -> None:
         self.f.close()

@@ -32,6 +32,7 @@ import numpy as np
 from magfuse.errors import UserError
 from magfuse.fw import beacon, boardprofile, hmac256
 from magfuse.sim import magnetic as mag
+from magfuse.sim.drive import Drive
 from magfuse.sim.rogue import Rogue
 from magfuse.sim.scenario import Scenario, load_scenario
 from magfuse.sim.world import World
@@ -95,6 +96,7 @@ class WorldServer:
         self.rx_dropped = self.delivered = self.stale_delivered = self.drained = 0
         self.robot_uart_lines: list[str] = []  # what the node wrote on the robot's UART ($MFPOS lines)
         self._cache: tuple | None = None
+        self.drive: Drive | None = None  # the path the robot is driving (DRIVE), until the next POSE
 
     # ---------------------------------------------------------------------------------- the robot
 
@@ -109,6 +111,7 @@ class WorldServer:
             self._fill(self.clock_floor_ms)
             h = self.pose[2] if heading_deg is None else np.radians(heading_deg)
             self.pose = (x, y, h)
+            self.drive = None
             dxy, dh = self.world.visit_scatter(1, self.scatter_rng)
             self.scatter = (float(dxy[0, 0]), float(dxy[0, 1]), float(dh[0]))
             self.tilt = (0.0, 0.0)  # a move puts the robot back on the floor, level
@@ -131,7 +134,39 @@ class WorldServer:
             self.pose = (x, y, np.radians(yaw_deg))
             self.scatter = (0.0, 0.0, 0.0)
             self.tilt = (np.radians(roll_deg), np.radians(pitch_deg))
+            self.drive = None
             self._cache = None
+
+    def start_drive(self, args: list[str]) -> int:
+        """DRIVE (magfuse.sim.drive): the robot drives the keyframes from now in board time; the start."""
+        with self.lock:
+            idle_ms = 1000.0 * (time.monotonic() - self.board_wall)
+            start = int(np.ceil(max(self.board_ms + idle_ms, self.clock_floor_ms)))
+            self._fill(start)  # what arrived before the drive was heard where the robot stood
+            self.drive = Drive.parse(args, start)
+            self.drive.measure(self.world, self.survey_t_s)
+            self.tilt = (0.0, 0.0)
+            self._follow(start)
+            return start
+
+    def _follow(self, t_ms: float) -> None:
+        """Put the robot where its drive has it at board time t_ms (no visit scatter: it is driving), and
+        what it measures there (Drive.state)."""
+        if self.drive is not None:
+            self.pose, self.scatter = self.drive.pose(t_ms), (0.0, 0.0, 0.0)
+            self._cache = self.drive.state(t_ms)
+
+    def _heard_along(self, t, a_idx, seq) -> list:
+        """_heard() with the robot where its drive has it at each arrival (10 ms steps)."""
+        if self.drive is None or not len(t):
+            return self._heard(t, a_idx, seq)
+        out = []
+        step = np.floor(np.asarray(t) / 10.0)
+        for b in np.unique(step):
+            sel = step == b
+            self._follow(float(np.asarray(t)[sel][0]))
+            out += self._heard(t[sel], a_idx[sel], seq[sel])
+        return out
 
     def wait(self, seconds: float) -> None:
         with self.lock:
@@ -194,7 +229,7 @@ class WorldServer:
         if room <= 0:
             self.rx_dropped += len(t)  # the ring is full: every arrival is lost, heard or not
             return
-        heard = self._heard(t, a_idx, seq)
+        heard = self._heard_along(t, a_idx, seq)
         self.ring.extend(heard[:room])
         self.rx_dropped += max(0, len(heard) - room)
 
@@ -269,7 +304,7 @@ class WorldServer:
             if self.ring:
                 return self._deliver(self.ring.popleft(), now_ms)
             end = now_ms + timeout_ms
-            heard = self._heard(*self._arrivals(self.filled_ms, end))
+            heard = self._heard_along(*self._arrivals(self.filled_ms, end))
             if heard:
                 self.filled_ms = heard[0][0]
                 return self._deliver(heard[0], now_ms)
@@ -290,6 +325,7 @@ class WorldServer:
     def magnetometer(self, gain_code: int):
         """One HMC5883L measurement at the robot's pose: counts (x, y, z), -4096 on overflow."""
         with self.lock:
+            self._follow(self.board_ms)
             _, field = self._state()
             c = mag.hmc_counts(field, gain_code, self.scn.sensor.noise_ut, self.rng)
             return int(c[0]), int(c[1]), int(c[2])
@@ -335,7 +371,17 @@ class WorldServer:
             if cmd == "WAIT":
                 self.wait(float(args[0]))
                 return "OK"
+            if cmd == "DRIVE":
+                return f"OK {self.start_drive(args)}"
+            if cmd == "ODOM":
+                with self.lock:
+                    if self.drive is None:
+                        return "E ODOM: the robot is not driving (DRIVE first)"
+                    dx, dy, dth = self.drive.odometry(self.board_ms)
+                    return f"O {dx:.5f} {dy:.5f} {dth:.6f} {self.board_ms}"
             if cmd == "WHERE":
+                with self.lock:
+                    self._follow(self.board_ms)
                 x, y, h = self.pose
                 return f"P {x:.4f} {y:.4f} {np.degrees(h):.2f} {self.survey_t_s:.1f}"
         except (IndexError, ValueError) as exc:
@@ -398,6 +444,16 @@ class SimBoard:
         self.port = ""
         self.robot_url = ""
 
+    def ticks_start(self) -> int:
+        """Where the firmware's ticks_ms() starts: ticks_start_ms, else five minutes before the wrap."""
+        period = boardprofile.get(self.profile)["ticks_period_ms"]
+        return (period - 300_000 if self.ticks_start_ms is None else self.ticks_start_ms) % period
+
+    def ticks_at(self, board_ms: int) -> int:
+        """The firmware's ticks_ms() at the world's board time board_ms (WorldServer's unwrapped clock, as
+        DRIVE answers it), for a board that has not been reset since it started."""
+        return (self.ticks_start() + int(board_ms)) % boardprofile.get(self.profile)["ticks_period_ms"]
+
     def board_config(self) -> dict:
         from magfuse.fw import boardcfg
 
@@ -430,8 +486,7 @@ class SimBoard:
         env = dict(
             os.environ, MICROPYPATH=f"{fw / 'lib'}:{fw}", MAGFUSE_SIM=addr, MAGFUSE_SIM_PROFILE=self.profile
         )
-        if self.ticks_start_ms is not None:
-            env["MAGFUSE_SIM_TICKS_START"] = str(self.ticks_start_ms)
+        env["MAGFUSE_SIM_TICKS_START"] = str(self.ticks_start())
         env.update(self.extra_env)
         self.bridge = PtyBridge([*cmd, str(fw / "main.py")], env=env, cwd=str(self.workdir))
         self.bridge.__enter__()

@@ -77,6 +77,12 @@ class Trajectory:
             self.name, self.t_s[k] - t0_s, self.xy[k] + np.asarray(dxy), self.heading[k], self.s_m[k]
         )
 
+    def holding(self, heading_deg: float) -> Trajectory:
+        """The same path driven at a constant heading (a holonomic robot, as the survey keeps its heading)."""
+        return Trajectory(
+            self.name, self.t_s, self.xy, np.full(len(self.t_s), np.radians(heading_deg)), self.s_m
+        )
+
     def until(self, t1_s: float) -> Trajectory:
         """The path's first t1_s seconds."""
         k = self.t_s <= t1_s + 1e-9
