@@ -11,9 +11,11 @@ between it and the node's positioning loop. Offsets come from the artifact's own
 
 from __future__ import annotations
 
+import random
 import struct
 from binascii import crc32
 
+import fuzzing
 import numpy as np
 
 from magfuse.export import FloatMLP, int8_artifact
@@ -135,4 +137,21 @@ def malformed(good: bytes) -> list[tuple[str, bytes, str]]:
         ("rescaling-shift-0", patched(good, lay.s1, "<B", 0), "rescaling out of range"),
         ("outputs-beyond-position", patched(good, lay.r2, "<f", 1e20), "POSITION"),
     ]
+    return out
+
+
+def mutated(good: bytes, rng: random.Random, n: int) -> list[bytes]:
+    """n CRC-valid artifacts, each good with one to four random mutations (fuzzing.mutate: flips, cuts,
+    insertions, deletions, replacements, duplications) before its CRC, which is then made valid again;
+    half of them mutate the header and the input scalings only (where a change is most often fatal)."""
+    head = Layout(good).w1
+    out = []
+    for k in range(n):
+        body = good[:-4]
+        span = head if k % 2 else len(body)
+        prog = bytearray()
+        for _ in range(rng.randint(1, 4)):
+            p = rng.randrange(span)
+            prog += bytes((rng.randrange(256), p & 0xFF, p >> 8, rng.randrange(256)))
+        out.append(recrc(fuzzing.mutate(body, bytes(prog)) + bytes(4)))
     return out

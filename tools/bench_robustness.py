@@ -12,6 +12,12 @@ and the table prints their ratio where both are numbers. Sections:
   frames (firmware)   the same kind of streams through the firmware's Deframer under each MicroPython unix
                       port here (tests/mpy/fuzz_deframer.py): the 64-bit one, and the 32-bit one at the board
                       profile's heap where present; each stream's outcome held to the same oracle
+  artifacts           CRC-valid int8 artifacts, each a good one (a position and a cells head) with one to four
+                      random mutations (tests/artifact_cases.py), through the host's parser (mlpq.Model) and
+                      the node's loader under each unix port (tests/mpy/check_artifacts.py): refused with a
+                      sentence, accepted and runs, false accepts (accepted, then an inference that raises
+                      or a fix no POSITION carries), crashes; the control is the unmutated artifacts; and
+                      the 21 curated malformed ones of tests/test_artifact_validation.py
   beacon cost         signing and checking a beacon (us each) under CPython and each port, the unsigned
                       beacon and the keyless site as controls; an ESP32 estimate (the 32-bit port's times
                       the profile's cpu_slowdown: an estimate, not a board measurement)
@@ -28,6 +34,7 @@ The defaults take about a minute on one core; more streams for a longer run.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import random
 import subprocess
@@ -46,7 +53,7 @@ sys.path.append(str(MPY))  # fuzz_deframer.digest: how the firmware side names e
 import fuzzing  # noqa: E402  (after the path above)
 from fuzz_deframer import digest as _digest  # noqa: E402
 
-from magfuse.fw import boardprofile, wire  # noqa: E402
+from magfuse.fw import boardprofile, mlpq, wire  # noqa: E402
 from magfuse.sim import boardsim  # noqa: E402
 
 CHUNKS = (1, 2, 5, 17, 64, 255, 1 << 20)
@@ -204,6 +211,102 @@ def frames_firmware(args) -> list[Row]:
     return rows
 
 
+# --------------------------------------------------------------------------------------- artifacts
+
+
+def _safe(x, y) -> bool:
+    """Whether a prediction is one a POSITION frame can carry: finite, within its int32 millimetres."""
+    return all(math.isfinite(v) and abs(v) <= 2147483 for v in (x, y))
+
+
+def _judge_host(data: bytes) -> str:
+    """refused, accepted, false accept (accepted, then an inference that raises or no POSITION could carry)
+    or crash (anything but ValueError from the parser) for one artifact under the host's mlpq."""
+    try:
+        m = mlpq.Model(data)
+    except ValueError:
+        return "refused"
+    except Exception:  # noqa: BLE001  (what the bench counts)
+        return "crash"
+    try:
+        ok = all(_safe(*m.predict([v] * m.d)) for v in (-60.0, -100.0, -30.0, 40.0))
+    except Exception:  # noqa: BLE001
+        ok = False
+    return "accepted" if ok else "false accept"
+
+
+def _judge_node(command: list[str], arts: list[bytes]) -> list[str]:
+    """The same verdicts from the node's loader (tests/mpy/check_artifacts.py: mlpq.load, FastModel)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = [Path(tmp) / f"{i}.mfq" for i in range(len(arts))]
+        for p, a in zip(paths, arts, strict=True):
+            p.write_bytes(a)
+        env = dict(os.environ, MICROPYPATH=str(ROOT / "firmware" / "lib"))
+        cmd = [*command, str(MPY / "check_artifacts.py"), *map(str, paths)]
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    lines = proc.stdout.splitlines()
+    if proc.returncode != 0 or not lines or lines[-1] != f"done {len(arts)}":
+        raise SystemExit(f"check_artifacts.py under {command[0]} failed: {proc.stderr.strip()[-300:]}")
+    out = []
+    for line in lines[:-1]:
+        word, _, rest = line.partition(" ")
+        if word == "accepted":
+            word = "accepted" if _safe(*(float(v) for v in rest.split())) else "false accept"
+        out.append(word)
+    return out
+
+
+def _artifact_rows(section: str, got: list[str], control: list[str], seconds: float) -> list[Row]:
+    rows = [Row(section, "artifacts (CRC-valid)", len(got), len(control))]
+    for measure, verdict in (
+        ("refused with a sentence", "refused"),
+        ("accepted, and runs", "accepted"),
+        ("false accepts (accepted, then no usable fix)", "false accept"),
+        ("crashes", "crash"),
+    ):
+        rows.append(Row(section, measure, got.count(verdict), control.count(verdict)))
+    return [*rows, Row(section, "seconds", round(seconds, 1), None)]
+
+
+def artifacts(args) -> list[Row]:
+    """Mutated CRC-valid artifacts (tests/artifact_cases.py) through the host's parser and the node's loader
+    under each unix port; the control is the unmutated artifacts, as many times. Also the curated set."""
+    import artifact_cases as ac
+
+    rng = random.Random(args.seed)
+    goods = [ac.base_artifact(0), ac.base_artifact(1, cells=6)]  # a position head and a cells head
+    arts = [a for g in goods for a in ac.mutated(g, rng, args.artifacts // 2)]
+    clean = [goods[k % 2] for k in range(len(arts))]
+    curated = [d for _, d, _ in ac.malformed(goods[0])]
+    t0 = time.perf_counter()
+    host = [_judge_host(a) for a in arts]
+    section = "artifacts (host, CPython)"
+    rows = _artifact_rows(section, host, [_judge_host(a) for a in clean], time.perf_counter() - t0)
+    got = [_judge_host(a) for a in curated]
+    rows.append(Row(section, "curated malformed refused", got.count("refused"), len(curated)))
+    checks, mlpq.validate = mlpq.validate, lambda m, profile=None: None  # what the parser alone lets by
+    try:
+        bare = [_judge_host(a) for a in arts + curated]
+    finally:
+        mlpq.validate = checks
+    for measure, verdict in (("false accepts", "false accept"), ("crashes", "crash")):
+        rows.append(Row(section, f"{measure} without the validation (mlpqcheck)", bare.count(verdict), None))
+    some = slice(0, args.mpy_artifacts // 2)  # as many of each head
+    mine = arts[some] + arts[len(arts) // 2 :][some]
+    theirs = host[some] + host[len(arts) // 2 :][some]
+    for name, command in ports():
+        section = f"artifacts (node loader, {name})"
+        t0 = time.perf_counter()
+        node = _judge_node(command, mine)
+        seconds = time.perf_counter() - t0
+        rows += _artifact_rows(section, node, _judge_node(command, clean[: len(mine)]), seconds)
+        same = sum(1 for a, b in zip(node, theirs, strict=True) if (a == "refused") == (b == "refused"))
+        rows.append(Row(section, "the host's verdict (refused or not)", same, len(node)))
+        got = _judge_node(command, curated)
+        rows.append(Row(section, "curated malformed refused", got.count("refused"), len(curated)))
+    return rows
+
+
 # -------------------------------------------------------------------------------------- bad inputs
 
 
@@ -294,6 +397,7 @@ def beacons_forged(args) -> list[Row]:
 SECTIONS = [
     ("frames-host", frames_host),
     ("frames-firmware", frames_firmware),
+    ("artifacts", artifacts),
     # faults injected / node restarts / fixes lost (the node's fault handling): one entry here
     ("beacon-cost", beacon_cost),
     ("beacons-forged", beacons_forged),
@@ -331,6 +435,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--streams", type=int, default=100000, help="fuzzed streams through the host's Deframer")
     ap.add_argument("--mpy-streams", type=int, default=10000, help="fuzzed streams under MicroPython")
+    ap.add_argument("--artifacts", type=int, default=4000, help="mutated artifacts through the host's parser")
+    ap.add_argument("--mpy-artifacts", type=int, default=1000, help="of them, through the node's loader")
     ap.add_argument(
         "--beacon-seconds", type=int, default=20, help="seconds of beacons (800 rogue ones a second) per port"
     )
