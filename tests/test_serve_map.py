@@ -48,6 +48,8 @@ def test_the_live_map_shows_the_fleet_moving_in_headless_chromium(site_broker, t
                 later = page.evaluate(LATEST)
                 page.screenshot(path=str(tmp_path / "live-map.png"))
                 status = page.inner_text("#status")
+                page.select_option("#layer", "1")  # anchor 1's RSSI at the surveyed points
+                page.screenshot(path=str(tmp_path / "live-map-anchor1.png"))
     finally:
         stop.set()
         if driver.is_alive():
@@ -67,3 +69,4 @@ def test_the_live_map_shows_the_fleet_moving_in_headless_chromium(site_broker, t
     assert "3 nodes" in status
     png = (tmp_path / "live-map.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert (tmp_path / "live-map-anchor1.png").read_bytes() != png  # the heatmap layer drew something else
