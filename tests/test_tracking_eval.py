@@ -240,3 +240,31 @@ def test_recovery_counts_fixes_until_three_in_a_row_are_close():
     flags = np.zeros(len(err), dtype=int)
     assert tk.recovery_fixes(err, flags, 2, 1.0) == 5
     assert tk.recovery_fixes(err, flags, 2, 0.1) is None
+
+
+def test_monitor_plot_draws_fixes_the_filtered_track_and_its_ellipses(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse
+
+    from magfuse import plots, positioning
+
+    raw = [{"x_m": 1.0 + 0.1 * k, "y_m": 2.0, "cov": (0.5, 0.0, 0.5), "flags": 0} for k in range(10)]
+    filt = [
+        {"x_m": 1.0 + 0.1 * k, "y_m": 2.1, "cov": (0.04, 0.0, 0.01), "flags": wirepos.FLAG_FILTERED}
+        for k in range(12)
+    ]
+    out = tmp_path / "track.png"
+    positioning._plot(raw + filt, out, "room")
+    assert out.stat().st_size > 10_000
+    fig, ax = plt.subplots()
+    plots.draw_track(
+        ax, None, np.array([(p["x_m"], p["y_m"]) for p in filt]), np.array([p["cov"] for p in filt])
+    )
+    ellipses = [p for p in ax.patches if isinstance(p, Ellipse)]
+    assert len(ellipses) == 3  # every 4th of 12
+    # 2-sigma: 0.04 m^2 along x is 0.2 m sigma, an ellipse 0.8 m wide; 0.1 m sigma along y, 0.4 m high
+    assert (ellipses[0].width, ellipses[0].height, ellipses[0].angle) == pytest.approx((0.8, 0.4, 0.0))
+    plt.close(fig)

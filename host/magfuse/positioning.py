@@ -229,16 +229,25 @@ def _plot(track, path: Path, scenario) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
+
+    from magfuse.plots import draw_plan, draw_track
 
     fig, ax = plt.subplots(figsize=(7, 5))
     if scenario:
-        from magfuse.plots import draw_plan
         from magfuse.sim.scenario import load_scenario
 
         draw_plan(ax, load_scenario(scenario), label=False)
-    ax.plot([p["x_m"] for p in track], [p["y_m"] for p in track], ".-", ms=3, lw=0.6)
-    ax.set_aspect("equal")
-    ax.set_title(f"{len(track)} positions reported by the mobile node")
+    # The node's single-shot fixes as dots, its filtered ones (FLAG_FILTERED) as a track with the filter's
+    # 2-sigma covariance ellipses.
+    filt = [p for p in track if p["flags"] & wirepos.FLAG_FILTERED]
+    raw = [p for p in track if not p["flags"] & wirepos.FLAG_FILTERED]
+
+    def xy(ps):
+        return np.array([(p["x_m"], p["y_m"]) for p in ps], dtype=float).reshape(-1, 2)
+
+    draw_track(ax, xy(raw), xy(filt), np.array([p["cov"] for p in filt], dtype=float).reshape(-1, 3))
+    ax.set_title(f"{len(track)} positions reported by the mobile node ({len(filt)} filtered)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
