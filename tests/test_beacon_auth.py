@@ -308,3 +308,31 @@ def test_a_rogue_in_the_simulated_room_moves_the_fixes_only_at_a_site_without_a_
     # Positioning: the same error as the clean run's; without a key the fixes move.
     assert abs(np.mean(signed["err"]) - np.mean(clean["err"])) < 0.15
     assert np.mean(open_site["err"]) > np.mean(clean["err"]) + 0.3
+
+
+def test_a_scenario_file_can_hold_rogues_and_the_world_server_takes_them(tmp_path):
+    from importlib import resources
+
+    from magfuse.sim import load_scenario
+    from magfuse.sim.boardsim import WorldServer
+    from magfuse.sim.rogue import Rogue
+    from magfuse.sim.scenario import ScenarioError
+
+    text = resources.files("magfuse.sim").joinpath("scenarios", "room.toml").read_text()
+    path = tmp_path / "room-rogue.toml"
+    path.write_text(text + '\n[[rogues]]\nmode = "replay"\nanchor_id = 1\nx = 2.0\ny = 1.8\nrate_hz = 100\n')
+    scn = load_scenario(path)
+    assert scn.rogues == (Rogue("replay", 1, 2.0, 1.8, 1.0, -30.0, 100.0, 60.0),)
+    assert WorldServer(scn).rogues == scn.rogues and WorldServer(scn, rogues=[]).rogues == ()
+    for bad, why in (
+        ('mode = "jam"', r"rogues\[0\]\.mode must be one of replay, spoof, unsigned, got 'jam'"),
+        ("rate_hz = 0", r"rogues\[0\]\.rate_hz must be positive"),
+        ("x = 99.0", r"rogues\[0\]\.x = 99\.0 is outside the room"),
+        ("anchor_id = 0", r"rogues\[0\]\.anchor_id must be within 1\.\.254"),
+    ):
+        key = bad.split(" =")[0]
+        fields = {"mode": '"spoof"', "anchor_id": "1", "x": "2.0", "y": "1.8", "rate_hz": "50"}
+        fields[key] = bad.split("= ")[1]
+        path.write_text(text + "\n[[rogues]]\n" + "".join(f"{k} = {v}\n" for k, v in fields.items()))
+        with pytest.raises(ScenarioError, match=why):
+            load_scenario(path)

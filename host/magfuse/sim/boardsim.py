@@ -60,12 +60,13 @@ class WorldServer:
         seed: int = 0,
         profile: str = boardprofile.DEFAULT,
         site_key: bytes | None = None,
-        rogues: tuple[Rogue, ...] | list[Rogue] = (),
+        rogues: tuple[Rogue, ...] | list[Rogue] | None = None,
     ):
         self.scn = load_scenario(scenario) if isinstance(scenario, str) else scenario
-        # The anchors sign their beacons with the site key, if any; rogues (rogue.py) do what they do.
+        # The anchors sign their beacons with the site key, if any; rogues (rogue.py: these, else the
+        # scenario's [[rogues]]) do what they do.
         self.key = hmac256.Key(site_key) if site_key else None
-        self.rogues = tuple(rogues)
+        self.rogues = tuple(self.scn.rogues if rogues is None else rogues)
         self.rogue_rng = np.random.default_rng([seed, 60])  # their own stream: the anchors' draws stay
         self.rogue_delivered = 0  # rogue beacons the board read (rogue_sent: the ones transmitted)
         self._rogue_at: tuple | None = None
@@ -425,7 +426,7 @@ class SimBoard:
         ticks_start_ms: int | None = None,
         env: dict | None = None,
         profile: str = boardprofile.DEFAULT,
-        rogues: tuple[Rogue, ...] | list[Rogue] = (),
+        rogues: tuple[Rogue, ...] | list[Rogue] | None = None,
     ):
         # The world's anchors sign with the board's site key (config "site_key"), if it has one.
         key = (config or {}).get("site_key")

@@ -23,6 +23,8 @@ import numpy as np
 
 from magfuse.errors import UserError
 from magfuse.sim.materials import MATERIALS, Material, material_names
+from magfuse.sim.rogue import MODES as ROGUE_MODES
+from magfuse.sim.rogue import Rogue
 
 SCHEMA_VERSION = 1
 BUILTIN = ("room", "lab")
@@ -160,6 +162,7 @@ class Scenario:
     survey: Survey
     anchors: tuple[Anchor, ...]
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
+    rogues: tuple[Rogue, ...] = field(default_factory=tuple)  # hostile transmitters (sim/rogue.py)
 
     def without_visit_scatter(self) -> Scenario:
         """The same world with every visit exactly at its commanded pose (to check a pipeline against truth)."""
@@ -443,9 +446,31 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         )
         f.done()
 
+    rogues = []
+    for i, t in enumerate(data.get("rogues", [])):
+        f = _Fields(source, f"rogues[{i}]", t)
+        mode = f.get("mode", str)
+        if mode not in ROGUE_MODES:
+            raise f.err("mode", f"must be one of {', '.join(ROGUE_MODES)}, got {mode!r}")
+        r = Rogue(
+            mode=mode,
+            anchor_id=f.get("anchor_id", int, lo=1, hi=254),
+            x=f.get("x", float),
+            y=f.get("y", float),
+            z=f.get("z", float, 1.0, nonneg=True),
+            power_dbm=f.get("power_dbm", float, -30.0, lo=-100.0, hi=20.0),
+            rate_hz=f.get("rate_hz", float, 200.0, positive=True, hi=2000.0),
+            lag_s=f.get("lag_s", float, 60.0, nonneg=True),
+        )
+        f.done()
+        inside(f, "x", r.x, width)
+        inside(f, "y", r.y, depth)
+        rogues.append(r)
+
     unknown = sorted(
         set(data)
         - {"scenario", "site", "radio", "magnetics", "robot", "sensor", "survey", "anchors", "obstacles"}
+        - {"rogues"}
     )
     if unknown:
         raise ScenarioError(f"scenario {source}: [{unknown[0]}] is not a known section")
@@ -463,6 +488,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         survey=survey,
         anchors=tuple(anchors),
         obstacles=tuple(obstacles),
+        rogues=tuple(rogues),
     )
 
 
