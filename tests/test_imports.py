@@ -24,8 +24,9 @@ SIM_MAY_IMPORT = ("magfuse.fw", "magfuse.errors", "magfuse.atomic", "magfuse.plo
 # The one part of the simulator the app may read: the documented scenario file format (docs/scenarios.md).
 APP_MAY_IMPORT_FROM_SIM = ("magfuse.sim.scenario",)
 # Modules that compose the app with the simulated world: the command (which registers `magfuse sim`'s
-# verbs), the simulated end-to-end demo and the simulated fleet's demo of `magfuse serve`.
-COMPOSITION = ("magfuse.cli", "magfuse.demo", "magfuse.serve.demo")
+# verbs), the simulated end-to-end demo, the simulated fleet's demo of `magfuse serve`, and the simulated
+# drives of magfuse.mapping.
+COMPOSITION = ("magfuse.cli", "magfuse.demo", "magfuse.serve.demo", "magfuse.mapping.simdrive")
 
 
 def _name(path: Path, root: Path, package: str) -> str:

@@ -20,6 +20,7 @@ _VERB_MODULES = (
     "magfuse.datasets",
     "magfuse.train",
     "magfuse.evaluate",
+    "magfuse.mapping.cli",
     "magfuse.export",
     "magfuse.positioning",
     "magfuse.board",
