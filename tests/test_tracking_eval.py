@@ -268,3 +268,27 @@ def test_monitor_plot_draws_fixes_the_filtered_track_and_its_ellipses(tmp_path):
     # 2-sigma: 0.04 m^2 along x is 0.2 m sigma, an ellipse 0.8 m wide; 0.1 m sigma along y, 0.4 m high
     assert (ellipses[0].width, ellipses[0].height, ellipses[0].angle) == pytest.approx((0.8, 0.4, 0.0))
     plt.close(fig)
+
+
+def test_a_kidnapped_robot_is_found_again(room_model):
+    """Lifted 3 m without odometry, the filter gates the first far fixes, then restarts from the fix."""
+    world, trained, _ = room_model
+    scn = world.scenario
+    path, jump = tj.kidnapped(scn, tj.random_walk(scn, 104, 40.0), 20.0, 3.0, seed=2)
+    rows = _walk_rows(world, path, "test", 3)
+    xy = np.array([r[:2] for r in rows], dtype=float)
+    a = len(scn.anchor_ids)
+    rssi = np.array([[np.nan if v == "" else v for v in r[2 : 2 + a]] for r in rows], dtype=float)
+    field = np.array([r[2 + a : 5 + a] for r in rows], dtype=float)
+    d = Dataset("k", xy, np.array(["test"] * len(rows)), np.array(["l"] * len(rows)), rssi, field, ())
+    z = trained.scaler.transform(d.features("rssi+bxbybz"))
+    t = np.array([r[-2] for r in rows], dtype=float)
+    head = tk.Head.of(trained.model, trained.bundle["report"]["error_cov_m2"])
+    ev = tk.evaluate(head, {"v_max_mps": 0.6}, z, xy, tk.Tracks.from_labels(["k"] * len(rows), t))
+    after = int(np.searchsorted(t, path.t_s[jump]))
+    err = ev.err_filt[0]
+    assert err[after] > 1.5  # just put down: the filter still has the robot where it was
+    n = tk.recovery_fixes(err, ev.runs[0].flags, after, 1.0)
+    assert n is not None and n <= 20  # of the 40 fixes after the put-down (the bench prints the counts)
+    flags = ev.runs[0].flags[after : after + n + 1]
+    assert np.any(flags & wirepos.FLAG_REINIT) or np.any(flags & wirepos.FLAG_OUTLIER)
