@@ -15,8 +15,8 @@ after). Cases run in-process through magfuse.cli.main (fast), except:
 - needs "peer": a pseudo-terminal whose far end (ScriptedPeer) answers HELLO as a mobile node and then
   sends the case's frames: hostile but CRC-valid ones no firmware sends; `{port}` in argv is its device.
 - needs "rofs": the case's `ro/` folder is a read-only mount (a bind mount remounted read-only in a
-  private mount namespace, `unshare -m -r`), so the command runs in a child process; `rofs_available()`
-  says whether this machine allows it.
+  private mount namespace: `unshare -m` as root, `unshare -m -r` otherwise), so the command runs in a
+  child process; `rofs_available()` says whether this machine allows it.
 
 Plain Python (no pytest), so that tools/bench_robustness.py can run the table as tests/test_bad_inputs.py does.
 Fixtures are built once per process (`Fixtures`), by the verbs themselves (FIXTURE_STEPS): a generic CSV
@@ -28,6 +28,7 @@ seed 0), its int8 artifact (`magfuse export`), and a plan of the room (`magfuse 
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -311,38 +312,38 @@ def _in_process(argv: str, folder: Path, stdin: str) -> Outcome:
     return Outcome(status, out.getvalue(), err.getvalue(), traceback)
 
 
-_ROFS_SCRIPT = 'mount --bind "$1" "$1" && mount -o remount,bind,ro "$1" "$1" && shift && exec "$@"'
+_MOUNT_RO = 'mount --bind "$1" "$1" && mount -o remount,bind,ro "$1" "$1"'
+_UNSHARE = (["unshare", "-m"], ["unshare", "-m", "-r"])  # as root; else in a user namespace of one's own
+
+
+@functools.cache
+def _unshare() -> tuple[list[str] | None, str]:
+    """The unshare command that gives a private mount namespace where a bind mount can be made read-only
+    (checked: a file cannot be created under it), or None and the reason."""
+    if shutil.which("unshare") is None:
+        return None, "unshare (util-linux) is not installed"
+    why = ""
+    with tempfile.TemporaryDirectory() as d:
+        for cmd in _UNSHARE:
+            script = _MOUNT_RO + ' && ! touch "$1/x" 2>/dev/null'
+            r = subprocess.run(
+                [*cmd, "sh", "-c", script, "sh", d], capture_output=True, text=True, timeout=30
+            )
+            if r.returncode == 0 and not Path(d, "x").exists():
+                return cmd, ""
+            why = why or r.stderr.strip() or f"exit status {r.returncode}"
+    return None, f"no read-only mount can be made here ({' '.join(_UNSHARE[-1])}: {why})"
 
 
 def rofs_available() -> str | None:
-    """None when a read-only mount can be made here (unshare -m -r), else the reason it cannot."""
-    if shutil.which("unshare") is None:
-        return "unshare (util-linux) is not installed"
-    with tempfile.TemporaryDirectory() as d:
-        r = subprocess.run(
-            [
-                "unshare",
-                "-m",
-                "-r",
-                "sh",
-                "-c",
-                _ROFS_SCRIPT + ' && ! touch "$0/x" 2>/dev/null',
-                d,
-                d,
-                "true",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-    if r.returncode != 0:
-        return f"no read-only mount can be made here (unshare -m -r: {r.stderr.strip() or r.returncode})"
-    return None
+    """None when a read-only mount can be made here (unshare -m, or -m -r), else the reason it cannot."""
+    return _unshare()[1] or None
 
 
 def _read_only_mount(argv: str, folder: Path, stdin: str) -> Outcome:
-    ro = folder / "ro"
-    cmd = ["unshare", "-m", "-r", "sh", "-c", _ROFS_SCRIPT, "sh", str(ro)]
+    unshare = _unshare()[0]
+    assert unshare is not None, rofs_available()
+    cmd = [*unshare, "sh", "-c", _MOUNT_RO + ' && shift && exec "$@"', "sh", str(folder / "ro")]
     cmd += [sys.executable, "-m", "magfuse", *shlex.split(argv)]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
     r = subprocess.run(cmd, cwd=folder, input=stdin, capture_output=True, text=True, timeout=120, env=env)

@@ -415,7 +415,7 @@ def _cases() -> list[Case]:
     add("upload-other-anchors", "upload-model --port {port} --model model.mfq", "refused", MFQ, needs="board")
 
     # ------------------------------------------------------------------------------------- monitor
-    mon = "monitor --port {port} --timeout 0.2"
+    mon = "monitor --port {port} --timeout 0.5"  # the peer sends 0.05 s after its HELLO
     add("monitor-position-short", mon, "malformed POSITION", needs="peer", frames=_position(b"\x01" * 10))
     add("monitor-position-empty", mon, "malformed POSITION", needs="peer", frames=_position(b""))
     add("monitor-position-long", mon, "malformed POSITION", needs="peer", frames=_position(b"\x02" * 80))

@@ -308,6 +308,7 @@ def _register_export(sub) -> None:
 
 
 def _export_csv(args) -> int:
+    checks.output_file(args.out)
     with Store.open(args.db, create=False) as st:
         survey = args.survey
         if survey is None:
