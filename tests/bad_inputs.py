@@ -437,6 +437,8 @@ def _cases() -> list[Case]:
     add("board-install-id-text", "board install --role anchor --id one", "invalid int")
     add("board-install-config-missing", inst + "gone.json", "gone.json")
     add("board-install-config-bad", inst + "c.json", "c.json", [("c.json", "{")])
+    add("map-no-verb", "map", "required")
+    add("map-unknown-verb", "map fly", "invalid choice")
     add("serve-no-verb", "serve", "required")
     add("serve-unknown-verb", "serve fly", "invalid choice")
     add("board-install-id-300", "board install --port /dev/nonexistent --role anchor --id 300", "1..254")
