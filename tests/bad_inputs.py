@@ -453,6 +453,7 @@ def _cases() -> list[Case]:
     add("board-install-id-0", "board install --port /dev/nonexistent --role mobile --id 0", "1..254")
     add("sim-no-verb", "sim", "required")
     add("sim-render-seed-negative", "sim render --scenario room --out o --seed -1", "--seed")
+    add("sim-board-id-300", "sim board --scenario room --id 300", "1..254")
     add("sim-board-seed-huge", f"sim board --scenario room --seed {2**40}", "--seed")
     add("sim-render-scenario", "sim render --scenario nope --out o", "nope")
     add("sim-board-scenario", "sim board --scenario nope", "nope")

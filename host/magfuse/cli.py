@@ -55,9 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _check_common(args: argparse.Namespace) -> None:
     """What an option means in every verb that has it, checked once here before the verb runs: a --seed
-    is a whole number 0..2^32-1 (numpy's and the simulator's seeds)."""
+    is a whole number 0..2^32-1 (numpy's and the simulator's seeds), a board's --id (board install, sim
+    board) 1..254 (docs/board-config.md)."""
     if getattr(args, "seed", None) is not None:
         checks.seed(args.seed)
+    if getattr(args, "id", None) is not None:
+        checks.whole("--id", args.id, 1, 254)
 
 
 def main(argv: list[str] | None = None) -> int:
