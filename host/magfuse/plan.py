@@ -24,14 +24,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
-from magfuse.checks import finite, output_file
+from magfuse.checks import U32_MAX, finite, output_file
 from magfuse.errors import UserError
 
 if TYPE_CHECKING:
     from magfuse.sim.scenario import Scenario
 
 KINDS = ("grid", "test")
-SEQ_MAX = 2**32 - 1  # a point's seq travels as the wire's u32 point_seq
+SEQ_MAX = U32_MAX  # a point's seq travels as the wire's u32 point_seq
 HEADING_LIMIT_DEG = 360.0  # headings in -360..360, as the link sends them (BoardLink.set_heading)
 MAX_POINTS = 100_000  # a plan grid larger than this is refused (a 0.2 s point each: 5.6 hours)
 COLUMNS = ("seq", "kind", "x", "y")
