@@ -103,7 +103,7 @@ def _rename(data: bytes, name: bytes) -> bytes:
 
 
 def malformed(good: bytes) -> list[tuple[str, bytes, str]]:
-    """(name, CRC-valid artifact, a fragment of the sentence that refuses it): 20 cases, one field each."""
+    """(name, CRC-valid artifact, a fragment of the sentence that refuses it): 22 cases, one field each."""
     lay = Layout(good)
     nan, inf = float("nan"), float("inf")
     out = [
@@ -114,6 +114,7 @@ def malformed(good: bytes) -> list[tuple[str, bytes, str]]:
             "inputs",
         ),  # fmt: skip
         ("feature-set-bogus", _rename(good, b"bogus"), "unknown feature set 'bogus'"),
+        ("feature-set-newline", _rename(good, b"rssi\n"), "unknown feature set 'rssi\\n'"),  # one line
         ("nan-input-scaling", patched(good, lay.in_a, "<f", nan), "input scaling of nan"),
         ("1e300-output-scaling", patched(good, lay.r2, "<f", inf), "output scaling of inf"),  # 1e300 as f32
         # Truncated sections and wrong shapes.

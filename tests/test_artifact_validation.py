@@ -1,6 +1,6 @@
 """The int8 artifact is validated once (firmware/lib/mlpqcheck.py) and refused everywhere it could do harm.
 
-21 malformed artifacts with a valid CRC (tests/artifact_cases.py: the issue's four, truncated sections,
+22 malformed artifacts with a valid CRC (tests/artifact_cases.py: the issue's four, truncated sections,
 wrong shapes, duplicate anchors, floats and integers the board cannot run) are each refused:
 - by the firmware's loader under CPython, the 64-bit unix port and the 32-bit one, with the same sentence;
 - by `magfuse upload-model` before it opens the port (exit 2, one line);

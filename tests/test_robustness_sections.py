@@ -15,7 +15,10 @@ from argparse import Namespace
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "tools"))
+import artifact_cases  # noqa: E402
 import bench_robustness as bench  # noqa: E402
+
+CURATED = len(artifact_cases.malformed(artifact_cases.base_artifact()))
 
 
 def _by(rows):
@@ -45,6 +48,6 @@ def test_mutated_artifacts_are_refused_or_run_never_worse():
         assert s["false accepts (accepted, then no usable fix)"] == (0, 0), name
         assert s["crashes"] == (0, 0), name
         assert s["accepted, and runs"][1] == s["artifacts (CRC-valid)"][1]  # the control: all run
-        assert s["curated malformed refused"] == (21, 21), name
+        assert s["curated malformed refused"] == (CURATED, CURATED), name
         if "node loader" in name:
             assert s["the host's verdict (refused or not)"] == (total, total), name

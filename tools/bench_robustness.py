@@ -17,7 +17,7 @@ and the table prints their ratio where both are numbers. Sections:
                       the node's loader under each unix port (tests/mpy/check_artifacts.py): refused with a
                       sentence, accepted and runs, false accepts (accepted, then an inference that raises
                       or a fix no POSITION carries), crashes; the control is the unmutated artifacts; and
-                      the 21 curated malformed ones of tests/test_artifact_validation.py
+                      the curated malformed ones of tests/test_artifact_validation.py
   beacon cost         signing and checking a beacon (us each) under CPython and each port, the unsigned
                       beacon and the keyless site as controls; an ESP32 estimate (the 32-bit port's times
                       the profile's cpu_slowdown: an estimate, not a board measurement)
@@ -244,7 +244,7 @@ def _judge_node(command: list[str], arts: list[bytes]) -> list[str]:
         env = dict(os.environ, MICROPYPATH=str(ROOT / "firmware" / "lib"))
         cmd = [*command, str(MPY / "check_artifacts.py"), *map(str, paths)]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    lines = proc.stdout.splitlines()
+    lines = proc.stdout.rstrip("\n").split("\n")  # lines end in \n alone (splitlines also cuts at \x85)
     if proc.returncode != 0 or not lines or lines[-1] != f"done {len(arts)}":
         raise SystemExit(f"check_artifacts.py under {command[0]} failed: {proc.stderr.strip()[-300:]}")
     out = []

@@ -31,9 +31,7 @@ def _floats(vals, what):
     """ValueError naming the first of vals that is NaN, infinite or beyond +-FLOAT_MAX."""
     for v in vals:
         if not (_FLOAT_MIN <= v <= FLOAT_MAX):  # NaN compares false
-            raise ValueError(
-                "model artifact has " + what + " of " + str(v) + " (NaN, infinite or too large)"
-            )
+            raise ValueError("model artifact has " + what + " of " + str(v) + " (NaN, infinite or too large)")
 
 
 def _row_bound(w, at, n, lo, lo_at, bias):
@@ -62,10 +60,14 @@ def validate(m, profile=None):
     With a board profile (a boardprofile dict: the host's; the board knows its heap by MemoryError) also one
     whose resident heap (mlpq.resident_bytes, the fast path) exceeds the profile's model budget."""
     fs = m.feature_set
-    try:
-        features.parse(fs)
-    except ValueError as e:
-        raise ValueError("model artifact has an " + str(e)) from None
+    if fs not in features.SETS:  # repr: whatever bytes the name holds, the sentence stays on one line
+        raise ValueError(
+            "model artifact has an unknown feature set "
+            + repr(fs)
+            + " (known: "
+            + ", ".join(features.SETS)
+            + ")"
+        )
     ids = m.anchor_ids
     for i in range(len(ids)):
         for j in range(i):
