@@ -92,3 +92,18 @@ def test_a_store_on_a_read_only_mount_is_read(fixtures, tmp_path):
     assert outcome.status == 0, outcome.stderr
     assert outcome.changed == ["out.csv"]
     assert (tmp_path / "case" / "out.csv").read_text().startswith("seq,kind,x,y")
+
+
+def test_the_store_refuses_what_sqlite_or_the_board_cannot_hold(tmp_path):
+    """The bounds hold in the store itself, whatever reader built the records (the table meets them first
+    in the dataset readers): anchor ids 0..255, seqs within SQLite's 64-bit INTEGER; nothing is stored."""
+    from magfuse.records import PointRecord
+    from magfuse.store import FingerprintError, Store
+    from magfuse.storefile import StoreError
+
+    with Store.open(tmp_path / "s.sqlite") as st:
+        with pytest.raises(StoreError, match=r"anchor id 300 is not one of 0\.\.255"):
+            st.import_survey("a", "0" * 64, [1, 300], [PointRecord(0, "grid", 0.0, 0.0)])
+        with pytest.raises(FingerprintError, match="SQLite's largest integer"):
+            st.import_survey("b", "0" * 64, [1], [PointRecord(2**63, "grid", 0.0, 0.0)])
+        assert st.surveys() == []
