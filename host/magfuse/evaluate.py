@@ -226,6 +226,11 @@ def _evaluate(args) -> int:
         return 0
     sets = _feature_list(args.features)
     methods = args.methods.split(",")
+    from magfuse.learn import methods as catalogue  # every method registered (scikit-learn loads here)
+
+    unknown = [m for m in methods if m not in catalogue.names()]
+    if unknown:  # before any method is fitted
+        raise UserError(f"--methods: unknown method {unknown[0]!r}; known: {', '.join(catalogue.names())}")
     plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
     results = [run(d, f, m, plan, args.seed, sweep) for f in sets for m in methods]
     s = plan.splits
