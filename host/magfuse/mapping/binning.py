@@ -18,7 +18,9 @@ has it), with the sample standard deviation as its spread; the magnetometer over
 sensor frame as read (frame "sensor") or each reading turned into the plan frame by its own heading first
 (frame "world", firmware/lib/sampling.py's w = Rz(heading) m: a drive passes a cell at many headings, so
 this is the frame in which its field averages to one vector). The heading kept is the circular mean of the
-samples' headings. Cells with fewer than min_samples samples (RSSI and magnetometer together) are dropped.
+samples' headings. Cells with fewer than min_samples samples (RSSI and magnetometer together) are dropped,
+and so are cells without a valid magnetometer reading when the drive has a magnetometer (the node reads
+it at 15 Hz, its beacons arrive faster), so that every feature set can train on the survey.
 """
 
 from __future__ import annotations
@@ -142,6 +144,8 @@ def bin_samples(
     m_stats = [_moments(mref[valid], mag[ms[valid], k], n_cells) for k in range(3)]
     m_n = m_stats[0][1]
     overflow = np.bincount(mref[~valid], minlength=n_cells) > 0
+    if drive.n_mag:
+        keep &= m_n > 0  # every cell then has a field, so every feature set trains on the survey
     # heading and time span over all the cell's samples
     head = np.radians(np.r_[drive.rssi_heading_deg, drive.mag_heading_deg])[sample]
     hs = np.bincount(ref, weights=np.sin(head), minlength=n_cells)
@@ -224,8 +228,6 @@ def to_records(cm: CellMap, kind: str = "grid") -> list[PointRecord]:
                 calibrated=cm.mag_calibrated,
                 world_frame=cm.frame == "world",
             )
-        elif cm.mag_n[k] == 0 and cm.mag_overflow[k]:
-            mag = MagReading(0, None, None, cm.gain_code, overflow=True, calibrated=cm.mag_calibrated)
         h = cm.heading_deg[k]
         out.append(
             PointRecord(

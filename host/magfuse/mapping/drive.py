@@ -88,6 +88,8 @@ class DriveSamples:
                 kind = np.int64 if name in ("rssi_anchor", "rssi_dbm") else kind or float
                 cols = {"rssi_xy": 2, "mag_xy": 2, "mag_ut": 3}.get(name)
                 a = np.asarray(getattr(self, name), dtype=kind)
+                if a.size != n * (cols or 1):
+                    raise ValueError(f"a drive's {name} has {a.size} values for {n} samples")
                 a = a.reshape(n, cols) if cols else a.reshape(n)
                 set_(self, name, a)
         for name in ("rssi_t_s", "rssi_xy", "rssi_heading_deg", "mag_t_s", "mag_xy", "mag_heading_deg"):

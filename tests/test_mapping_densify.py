@@ -1,0 +1,76 @@
+"""Densification (magfuse.mapping.densify) and its evaluation on fixes inside an undriven area."""
+
+import numpy as np
+import pytest
+
+from magfuse.errors import UserError
+from magfuse.mapping import simdrive
+from magfuse.mapping.binning import CellMap
+from magfuse.mapping.densify import densify, gpr, idw, pathloss
+from magfuse.mapping.evaluate import evaluate_densification, format_table
+
+
+def _grid(n=12, step=0.5):
+    g = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), axis=-1).reshape(-1, 2)
+    return g * step + 0.25
+
+
+def test_idw_reproduces_measured_points_and_stays_within_its_neighbours():
+    src = _grid()
+    v = np.column_stack([src[:, 0] * 2.0, np.where(src[:, 1] > 3, np.nan, 1.0)])
+    q = np.array([[0.25, 0.25], [1.0, 1.0], [5.0, 5.0]])
+    out = idw(src, v, q)
+    assert out[0, 0] == pytest.approx(0.5, abs=1e-6)  # a query on a measured point is that point
+    assert 0.5 <= out[1, 0] <= 3.5 and out[:, 1] == pytest.approx([1.0, 1.0, 1.0])  # NaN is no value
+
+
+def test_pathloss_recovers_a_log_distance_field_and_needs_anchor_positions():
+    src = _grid()
+    anchors = np.array([[0.0, 0.0, 1.0], [6.0, 6.0, 1.0]])
+    d = lambda xy: np.sqrt(((xy[:, None, :] - anchors[None, :, :2]) ** 2).sum(-1) + (1.0 - 0.1) ** 2)  # noqa: E731
+    rssi = np.array([-40.0, -45.0]) - 10.0 * np.array([2.0, 3.0]) * np.log10(d(src))
+    q = np.array([[3.3, 1.1], [5.9, 0.2]])
+    want = np.array([-40.0, -45.0]) - 10.0 * np.array([2.0, 3.0]) * np.log10(d(q))
+    np.testing.assert_allclose(pathloss(src, rssi, anchors, q, 0.1), want, atol=1e-9)
+    with pytest.raises(UserError, match="anchor 9 has none"):
+        pathloss(src, rssi, np.array([[0.0, 0.0, 1.0], [np.nan] * 3]), q, 0.1, (4, 9))
+
+
+def test_gpr_follows_a_smooth_field_between_the_cells():
+    src = _grid(10, 0.6)
+    f = lambda xy: 3.0 * np.sin(xy[:, 0] / 2.0) + xy[:, 1]  # noqa: E731
+    q = np.random.default_rng(0).uniform(0.5, 5.0, (40, 2))
+    out = gpr(src, f(src)[:, None], q, seed=0)
+    assert np.abs(out[:, 0] - f(q)).max() < 0.1
+
+
+def test_densify_appends_only_the_missing_cells_marked_by_method():
+    ij = np.array([[0, 0], [1, 0], [0, 1], [3, 3]])
+    cm = CellMap(
+        0.2, "bin", None, "world", (1,), np.array([[0.0, 0.0, 0.0]]), ij,
+        rssi_mean=np.array([[-50.0], [-55.0], [-56.0], [-70.0]]), rssi_n=np.ones((4, 1), int),
+        rssi_spread=np.zeros((4, 1)), mag_ut=np.tile([20.0, 0.0, -40.0], (4, 1)), mag_n=np.ones(4, int),
+        mag_spread_ut=np.zeros((4, 3)), mag_overflow=np.zeros(4, bool), mag_calibrated=True,
+        heading_deg=np.zeros(4), t_ms=np.zeros(4, int),
+    )  # fmt: skip
+    dense = densify(cm, np.array([[0, 0], [1, 1], [2, 2]]), "pathloss+idw")
+    assert (
+        dense.ij.tolist()[4:] == [[1, 1], [2, 2]] and list(dense.predicted) == [""] * 4 + ["pathloss+idw"] * 2
+    )
+    assert dense.mag_ut[4:] == pytest.approx(np.tile([20.0, 0.0, -40.0], (2, 1)))
+    assert np.isnan(densify(cm, np.array([[1, 1]]), "pathloss").mag_ut[4]).all()
+    with pytest.raises(UserError, match="one of idw, gpr, pathloss"):
+        densify(cm, ij, "kriging")
+
+
+def test_densification_beats_no_densification_inside_an_undriven_area():
+    # a small case: the room, 30 % of it (a corner block) never driven, 40 fixes inside it, fixed seeds
+    case = simdrive.densification_case("room", world_seed=0, seed=0, cell_m=0.4, n_test=40, spacing_m=0.6)
+    assert len(case.hole_ij) > 0 and not {tuple(c) for c in case.hole_ij} & {
+        tuple(c) for c in np.unique(np.floor(case.drive.rssi_xy / 0.4 + 1e-9).astype(int), axis=0)
+    }
+    rows = evaluate_densification(case, methods=("none", "idw", "pathloss+idw"))
+    table = format_table(rows)
+    by = {r["method"]: r for r in rows}
+    assert by["none"]["predicted"] == 0 and by["idw"]["predicted"] > 0 and by["none"]["n"] == 40
+    assert min(by["idw"]["mae"], by["pathloss+idw"]["mae"]) < by["none"]["mae"], table
