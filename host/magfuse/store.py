@@ -167,9 +167,8 @@ class Store:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close()
-        if isinstance(
-            exc, sqlite3.DatabaseError
-        ):  # a page found corrupt, or a file found read-only, meanwhile
+        # a page found corrupt, or the file found read-only, while the store was in use: said as such
+        if isinstance(exc, sqlite3.DatabaseError):
             known = damaged(self.path, exc)
             if known is not None:
                 raise known from exc
