@@ -27,8 +27,9 @@ and the table prints their ratio where both are numbers. Sections:
                       line, no traceback), tracebacks, silent accepts
 
 Seeds are fixed (--seed, default 0): a run prints the same table on any machine, only the times differ.
-Usage: python tools/bench_robustness.py [--streams 100000] [--mpy-streams 10000] [--only frames-host,...]
-The defaults take about a minute on one core; more streams for a longer run.
+Usage: python tools/bench_robustness.py [--streams 50000] [--mpy-streams 5000] [--only frames-host,...]
+The defaults take about a minute of CPU (measured: 48 s user, 10 s system; 3 min 51 s of wall time on 2
+cores under a load of 12); more streams and artifacts for a longer run.
 """
 
 from __future__ import annotations
@@ -433,8 +434,8 @@ def print_table(rows: list[Row]) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n")[0])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--streams", type=int, default=100000, help="fuzzed streams through the host's Deframer")
-    ap.add_argument("--mpy-streams", type=int, default=10000, help="fuzzed streams under MicroPython")
+    ap.add_argument("--streams", type=int, default=50000, help="fuzzed streams through the host's Deframer")
+    ap.add_argument("--mpy-streams", type=int, default=5000, help="fuzzed streams under MicroPython")
     ap.add_argument("--artifacts", type=int, default=4000, help="mutated artifacts through the host's parser")
     ap.add_argument("--mpy-artifacts", type=int, default=1000, help="of them, through the node's loader")
     ap.add_argument(
