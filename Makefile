@@ -56,6 +56,7 @@ lint: setup
 	$(BIN)/python tools/gen_wire_vectors.py --check
 	$(BIN)/python tools/gen_mlpq_vectors.py --check
 	$(BIN)/python tools/gen_locate_vectors.py --check
+	$(BIN)/python tools/gen_track_vectors.py --check
 	$(BIN)/python tools/gen_beacon_vectors.py --check
 
 typecheck: setup

@@ -6,7 +6,8 @@ keeps the I/O around it. Ring buffers hold the last n beacons of each anchor, wi
 last n magnetometer samples. At the set rate the node averages them exactly as a FINGERPRINT is averaged,
 runs the int8 model (mlpq; the viper path on MicroPython) and sends a POSITION frame and, on the robot's
 UART, a `$MFPOS` line (docs/protocol.md, "Positions"). With the fingerprints flag it first sends the
-window's samples as a FINGERPRINT whose point_seq is the POSITION's seq.
+window's samples as a FINGERPRINT whose point_seq is the POSITION's seq. With the filter flag each fix goes
+through the model's tracking filter (track.Tracker), moved by the robot's SET_ODOMETRY between fixes.
 
 A new model arrives over the link (MODEL_BEGIN, MODEL_CHUNK, MODEL_COMMIT) and is written to flash as it
 comes (model.mfq.tmp), never held in RAM whole. At MODEL_COMMIT the file's size and CRC are checked; then
@@ -55,6 +56,8 @@ class Positioner:
         self.rate_dhz = 0
         self.text = True
         self.fingerprints = False
+        self.filtering = False  # POSITION_MODE's MODE_FILTER: each fix through the model's tracking filter
+        self.tracker = None  # track.Tracker, imported when MODE_FILTER first asks (its code off the heap till then)
         self.seq = 0
         self.due = 0
         self.upload = None  # [size, crc so far, bytes written, open file] during MODEL_BEGIN .. COMMIT
@@ -103,6 +106,7 @@ class Positioner:
             wirepos.CMD_MODEL_CHUNK,
             wirepos.CMD_MODEL_COMMIT,
             wirepos.CMD_POSITION_MODE,
+            wirepos.CMD_SET_ODOMETRY,
         ):
             return False
         try:
@@ -117,7 +121,7 @@ class Positioner:
         elif cmd == wirepos.CMD_MODEL_COMMIT:
             self.commit(seq)
         else:
-            self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"])
+            self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"], a["filter"])
         return True
 
     def _abort_upload(self):
@@ -170,6 +174,8 @@ class Positioner:
             )
         had = self.model is not None
         self.model = None  # one model in the heap at a time: the new one gets the old one's room
+        if self.tracker is not None:
+            self.tracker.drop()  # its filter too
         gc.collect()
         m = None
         why = ""
@@ -194,12 +200,31 @@ class Positioner:
         self.model_error = None
         self.node.ack(seq)
 
-    def mode(self, seq, rate_dhz, text, fingerprints=False):
+    def odometry(self, seq, a):
+        """SET_ODOMETRY: the robot's plan-frame displacement since its previous one, summed until the next fix
+        (dtheta is taken and not used: the filters track the position alone)."""
+        if a["age_ms"] > wirepos.ODOMETRY_MAX_AGE_MS:
+            return self.node.error(seq, wire.BAD_ARGUMENT, "odometry " + str(a["age_ms"]) + " ms old: stale")
+        if self.filtering:
+            self._tracker().odometry(a["dx_m"], a["dy_m"])
+        self.node.ack(seq)
+
+    def _tracker(self):
+        if self.tracker is None:
+            import track
+
+            self.tracker = track.Tracker()
+        return self.tracker
+
+    def mode(self, seq, rate_dhz, text, fingerprints=False, filtering=False):
         if rate_dhz and self.model is None:
             return self.node.error(seq, wire.MODEL_MISMATCH, self.model_error or "no model deployed")
         self.rate_dhz = rate_dhz
         self.text = text
         self.fingerprints = fingerprints
+        self.filtering = filtering
+        if filtering:
+            self._tracker().reset()  # a new track
         if rate_dhz:
             self.reset_windows()
         self.due = self.node.board.ticks_ms()
@@ -245,6 +270,9 @@ class Positioner:
             fp = locate.record(self.win, now, horizon, board.ticks_diff, self.seq, gain, node.cal, rot)
             node.send(wire.FINGERPRINT, fp)
         x, y, cov, flags, missing = fix
+        if self.filtering:  # the filter's position and covariance (FLAG_FILTERED), from this inference
+            x, y, cov, f = self._tracker().fix(model, x, y, cov, now, board.ticks_diff)
+            flags |= f
         t = now & 0xFFFFFFFF
         payload = wirepos.pack_position(
             {"seq": self.seq, "t_ms": t, "x_m": x, "y_m": y, "cov": cov, "flags": flags, "missing": missing}

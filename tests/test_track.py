@@ -16,7 +16,7 @@ from conftest import ROOT, VECTORS
 
 from magfuse import track as twin
 from magfuse.errors import UserError
-from magfuse.fw import mlpq, trackgrid, wirepos
+from magfuse.fw import mlpq, trackgrid, wire, wirepos
 
 sys.path.insert(0, str(ROOT / "tools"))
 import gen_track_vectors  # noqa: E402
@@ -205,3 +205,108 @@ def test_the_grid_filter_moves_with_odometry_smaller_than_a_cell():
     for _ in range(10):
         x = f.step([0] * 8, 0.5, (0.2, 0.0))[0]
     assert x0 == pytest.approx(2.5) and x == pytest.approx(4.5, abs=0.05)
+
+
+def _node_track(scenario: str, art: bytes, at, n_fix: int, odo_after: set):
+    """On a simulated node: POSITION_MODE with the filter and each fix's FINGERPRINT, SET_ODOMETRY after
+    the fixes in odo_after. Returns the events in the order the node sent them: ("fix", POSITION, its
+    FINGERPRINT) and ("odo", (dx, dy)) when a SET_ODOMETRY's ACK came."""
+    from magfuse.link import BoardLink
+    from magfuse.positioning import position_mode, upload_model
+    from magfuse.robot import RobotClient
+    from magfuse.sim.boardsim import SimBoard
+
+    events, sent, windows = [], {}, {}
+    with SimBoard(scenario, seed=1) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, art)
+            RobotClient(board.robot_url).move(*at)
+            position_mode(link, 2.0, text=False, fingerprints=True, filter=True)
+            fixes = 0
+            for mtype, _seq, msg in link.messages(10.0):
+                if mtype == wire.FINGERPRINT:
+                    windows[msg["point_seq"]] = msg
+                elif mtype == wire.ACK and msg["ref_seq"] in sent:
+                    assert msg["code"] == wire.OK
+                    events.append(("odo", sent.pop(msg["ref_seq"])))
+                elif mtype == wire.POSITION:
+                    p = wirepos.unpack_position(msg)
+                    events.append(("fix", p, windows.pop(p["seq"])))
+                    fixes += 1
+                    if fixes in odo_after:
+                        odo = (0.04 * fixes, -0.03)  # the node cannot tell: the robot stands still
+                        data = wirepos.pack_command(
+                            wirepos.CMD_SET_ODOMETRY,
+                            {"dx_m": odo[0], "dy_m": odo[1], "dtheta_rad": 0.1, "age_ms": 30},
+                        )
+                        sent[link.send(wire.COMMAND, {"cmd": wirepos.CMD_SET_ODOMETRY, "data": data})] = odo
+                    if fixes == n_fix:
+                        break
+            position_mode(link, 0)
+    return events
+
+
+def _node_model(scenario: str, cells: bool) -> bytes:
+    """A seeded random RSSI network for the scenario's anchors: a cells head over its floor in 2 m squares
+    (its grid filter), or a position head (its Kalman filter). The fixes mean nothing; the filtering is
+    what is compared."""
+    from magfuse.export import FloatMLP, int8_artifact
+    from magfuse.sim import load_scenario
+
+    sc = load_scenario(scenario)
+    ids = list(sc.anchor_ids)
+    rng = np.random.default_rng(7)
+    lo, hi = np.full(len(ids), -100.0), np.full(len(ids), -30.0)
+    w1, b1 = rng.normal(0, 0.7, (12, len(ids))), rng.normal(0, 0.3, 12)
+    cov, params = np.array([0.3, 0.02, 0.25]), dict(DATA["params"])
+    if not cells:
+        w2, b2 = rng.normal(0, 0.4, (2, 12)), rng.normal(0, 0.1, 2)
+        y_hi = np.array([sc.width_m - 0.2, sc.depth_m - 0.2])
+        fm = FloatMLP("rssi", ids, -100.0, lo, hi, w1, b1, w2, b2, np.array([0.2, 0.2]), y_hi, cov)
+    else:
+        nx, ny = int(sc.width_m // 2), int(sc.depth_m // 2)
+        cen = np.array([(2 * ix + 1.0, 2 * iy + 1.0) for ix in range(nx) for iy in range(ny)])
+        w2, b2 = rng.normal(0, 1.5, (len(cen), 12)), rng.normal(0, 0.5, len(cen))
+        fm = FloatMLP("rssi", ids, -100.0, lo, hi, w1, b1, w2, b2, -np.ones(2), np.ones(2), cov, cen, 1, 2.0)
+    fm.track = params
+    return int8_artifact(fm)
+
+
+@pytest.mark.parametrize("scenario, cells, at", [("lab", True, (6.0, 4.0)), ("room", False, (2.0, 1.8))])
+def test_the_node_filters_its_fixes_as_the_twin_does(scenario, cells, at):
+    """A simulated node with MODE_FILTER and odometry (lab: a cells head and its grid filter; room: a
+    position head and its Kalman filter): every POSITION is what the host twin's filter makes of the same
+    fixes (recomputed from their FINGERPRINTs by the int8 reference), with the same dt and odometry."""
+    from magfuse.fw import features as fwf
+
+    art = _node_model(scenario, cells)
+    events = _node_track(scenario, art, at, 10, {3, 4, 7})
+    model = mlpq.Model(art)
+    f = twin.filter_for(model)
+    assert f is not None
+    odo, last, n = None, None, 0
+    for ev in events:
+        if ev[0] == "odo":
+            odo = ev[1] if odo is None else (odo[0] + ev[1][0], odo[1] + ev[1][1])
+            continue
+        _, p, fp = ev
+        rssi, mag = fwf.from_fingerprint(fp, model.anchor_ids)
+        x, y = model.predict(fwf.vector(model.feature_set, rssi, mag, model.floor_dbm))
+        grow = 1.0 + p["missing"]
+        cov = (model.cov[0] * grow, model.cov[1] * grow, model.cov[2] * grow)
+        dt = 0.0 if last is None else wirepos.ticks_diff(p["t_ms"], last) / 1000
+        last = p["t_ms"]
+        if model.head == mlpq.HEAD_CELLS:
+            got = f.step(np.asarray(model.cell_logits()), dt, odo)
+        else:
+            got = f.step((x, y), cov, dt, odo)
+        odo = None
+        n += 1
+        assert p["flags"] & wirepos.FLAG_FILTERED and p["flags"] & 0x70 == got[3], (p, got)
+        assert (round(got[0] * 1000), round(got[1] * 1000)) == (
+            round(p["x_m"] * 1000),
+            round(p["y_m"] * 1000),
+        )
+        assert np.float32(got[2]).tolist() == list(p["cov"]), (got, p)
+    assert n == 10 and sum(ev[0] == "odo" for ev in events) == 3

@@ -14,6 +14,12 @@ Rows, per model:
                  loaded with mlpq.load (plain and FastModel), peak heap during the load (all it allocated, the
                  collector off), bytes allocated per inference (gc.mem_alloc deltas, collector off), and
                  mlpq.resident_bytes against the esp32-generic model budget
+  tracking       the filter of the model's head (firmware/lib/track.py: the grid filter of the cells head,
+                 the Kalman filter of the position head) under each port: the heap its modules' code takes
+                 (compiled by mpy-cross, as the board holds it) and its state, bytes allocated
+                 per step, microseconds per step without and with odometry (the fastest of 7 rounds over the
+                 test rows taken as one track at 2 Hz), and whether its outputs equal the host twin's
+                 (magfuse.track) on the same fixes
   ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
                  core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
 Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3]
@@ -65,9 +71,58 @@ for name, cls in (("viper", mlpq_fast.FastModel), ("plain", mlpq.Model)):  # the
         best = us if best is None or us < best else best
     print(name + "_us", best)
     outs[name] = [m.predict(r) for r in rows]
+    if name == "viper":
+        track_bench(m)
     del m
     gc.collect()
 print("same", outs["plain"] == outs["viper"])
+"""
+
+TRACK_SCRIPT = r"""
+def track_bench(m):
+    # The tracking filter of the model's head (track.py) on the node: its heap, per-step allocation and
+    # time, and its outputs on the test rows taken as one track at 2 Hz, odometry every other fix.
+    cells = m.head == mlpq.HEAD_CELLS
+    import wirepos  # the node has it loaded already (positioning): not the filter's cost
+    gc.collect(); a0 = gc.mem_alloc()
+    import track
+    if cells:
+        import trackgrid
+    else:
+        import trackkf
+    gc.collect(); a1 = gc.mem_alloc()
+    print("track_code", a1 - a0)  # the modules' code, as the board loads them (.mpy)
+    f = track.for_model(m)
+    gc.collect(); print("track_held", gc.mem_alloc() - a1)
+    fixes = []
+    for r in rows:
+        x, y = m.predict(r)
+        fixes.append((x, y, list(m.cell_logits()) if cells else None))
+    def run(odo_every):
+        f.reset()
+        out = []
+        for i in range(len(fixes)):
+            fx = fixes[i]
+            odo = (0.1, -0.05) if odo_every and i % odo_every == 0 else None
+            if cells:
+                out.append(f.step(fx[2], 0.5, odo))
+            else:
+                out.append(f.step((fx[0], fx[1]), m.cov, 0.5, odo))
+        return out
+    run(0)
+    gc.collect(); gc.disable(); b0 = gc.mem_alloc()
+    run(2)
+    print("track_alloc", (gc.mem_alloc() - b0) // len(fixes))
+    gc.enable()
+    for odo_every, key in ((0, "track_us"), (1, "track_odo_us")):
+        best = None
+        for _ in range(7):
+            t = time.ticks_us()
+            run(odo_every)
+            us = time.ticks_diff(time.ticks_us(), t) / len(fixes)
+            best = us if best is None or us < best else best
+        print(key, best)
+    print("track_out", json.dumps([[o[0], o[1], list(o[2]), o[3]] for o in run(2)]))
 """
 
 
@@ -77,18 +132,55 @@ def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
         tmp = Path(tmp)
         (tmp / "x.json").write_text(json.dumps({"x": rows}))
         (tmp / "m.mfq").write_bytes(art)
-        (tmp / "bench.py").write_text(MPY_SCRIPT)
+        (tmp / "bench.py").write_text(MPY_SCRIPT.replace("outs = {}", TRACK_SCRIPT + "\nouts = {}"))
         cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
+        mpy = tmp / "mpy"  # the filter's modules compiled, as a board holds them
+        mpy.mkdir()
+        for name in ("track", "trackgrid", "trackkf"):
+            subprocess.run(
+                [str(Path(sys.executable).with_name("mpy-cross")), "-o", str(mpy / f"{name}.mpy"),
+                 str(ROOT / "firmware" / "lib" / f"{name}.py")],
+                check=True,
+            )  # fmt: skip
         out = subprocess.run(
             [*cmd, str(tmp / "bench.py"), str(tmp / "x.json"), str(tmp / "m.mfq")],
             capture_output=True,
             text=True,
-            env={"MICROPYPATH": f"{ROOT / 'firmware' / 'lib'}"},
+            env={"MICROPYPATH": f"{mpy}:{ROOT / 'firmware' / 'lib'}"},
             timeout=900,
         )
         if out.returncode:
             raise SystemExit(out.stdout + out.stderr)
         return dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
+
+
+def _twin_outputs(art: bytes, rows) -> list:
+    """The host twin's filter (magfuse.track) on the rows as the node's bench runs them: one track at 2 Hz,
+    odometry (0.1, -0.05) m every other fix, the int8 reference's fixes and logits."""
+    from magfuse.fw import mlpq
+    from magfuse.track import filter_for
+
+    model = mlpq.Model(art)
+    f = filter_for(model)
+    assert f is not None
+    out = []
+    for i, r in enumerate(rows):
+        x, y = model.predict(r)
+        odo = (0.1, -0.05) if i % 2 == 0 else None
+        if model.head == mlpq.HEAD_CELLS:
+            out.append(f.step(np.asarray(model.cell_logits()), 0.5, odo))
+        else:
+            out.append(f.step((x, y), tuple(model.cov), 0.5, odo))
+    return out
+
+
+def _same(node: list, twin: list) -> bool:
+    """The node's outputs equal the twin's: flags exactly, the numbers within 1e-9 (the grid's are exact)."""
+    for a, b in zip(node, twin, strict=True):
+        va, vb = [a[0], a[1], *a[2]], [b[0], b[1], *b[2]]
+        if a[3] != b[3] or any(abs(u - v) > 1e-9 * (1 + abs(v)) for u, v in zip(va, vb, strict=True)):
+            return False
+    return True
 
 
 def host_mhz() -> float:
@@ -116,7 +208,7 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     print(f"artifact: {len(art)} bytes (float32 weights alone would be {float_bytes} bytes)")
 
     from magfuse.export import board_fit
-    from magfuse.fw import boardprofile
+    from magfuse.fw import boardprofile, mlpq
     from magfuse.sim.boardsim import micropython32
 
     rows = x[test].tolist()
@@ -153,6 +245,20 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     ):
         print(f"{label:46}" + "".join(f"{float(ports[n][key]):12.0f}" for n in names))
     print(f"{'same outputs plain and viper':46}" + "".join(f"{ports[n]['same']:>12}" for n in names))
+    kind = "grid filter" if mlpq.Model(art).head == mlpq.HEAD_CELLS else "Kalman filter"
+    for key, label in (
+        ("track_code", f"{kind}: its code, .mpy (bytes)"),
+        ("track_held", f"{kind}: its state (bytes)"),
+        ("track_alloc", f"{kind}: allocated per step (bytes)"),
+        ("track_us", f"{kind}: us per step, no odometry"),
+        ("track_odo_us", f"{kind}: us per step, odometry"),
+    ):
+        print(f"{label:46}" + "".join(f"{float(ports[n][key]):12.0f}" for n in names))
+    twin = _twin_outputs(art, rows)
+    print(
+        f"{kind + ': node = host twin (magfuse.track)':46}"
+        + "".join(f"{str(_same(json.loads(ports[n]['track_out']), twin)):>12}" for n in names)
+    )
     print(f"host numpy float: {numpy_us:.1f} us per inference")
     print(
         f"mlpq.resident_bytes: {resident} bytes (FastModel, 32-bit); esp32-generic model budget {budget} bytes: "
@@ -165,6 +271,11 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     print(
         f"ESP32 estimate at 240 MHz: plain {plain * factor / 1000:.1f} ms, viper {viper * factor / 1000:.1f} ms per "
         f"inference (64-bit unix-port time x {ghz:.2f} GHz / 0.24 GHz x 2; an estimate, not a measurement)"
+    )
+    step, odo = float(ports["64-bit"]["track_us"]), float(ports["64-bit"]["track_odo_us"])
+    print(
+        f"ESP32 estimate at 240 MHz: {kind} step {step * factor / 1000:.1f} ms without odometry, "
+        f"{odo * factor / 1000:.1f} ms with (the same estimate)"
     )
 
 

@@ -144,4 +144,4 @@ class Tracker:
         self.moved = False
         if model.head == HEAD_CELLS:
             return f.step(model.cell_logits(), dt, odo)
-        return f.step((x, y), cov, dt, odo)
+        return f.step((x, y), cov, dt, odo)  # pyright: ignore[reportCallIssue] - the Kalman filter here

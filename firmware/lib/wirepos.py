@@ -14,9 +14,12 @@ import struct
 CMD_MODEL_BEGIN = 7  # size u32, crc32 u32 of the whole artifact
 CMD_MODEL_CHUNK = 8  # offset u32, then the bytes (at most MAX_CHUNK)
 CMD_MODEL_COMMIT = 9  # no arguments: check, store, switch
-CMD_POSITION_MODE = 10  # rate in 0.1 Hz u16 (0 = off), flags u8 (MODE_TEXT, MODE_FINGERPRINTS)
+CMD_POSITION_MODE = 10  # rate in 0.1 Hz u16 (0 = off), flags u8 (MODE_TEXT, MODE_FINGERPRINTS, MODE_FILTER)
+CMD_SET_ODOMETRY = 13  # dx_mm i16, dy_mm i16 (plan frame), dtheta_mrad i16, age_ms u16: a displacement
 MODE_TEXT = 1  # $MFPOS lines on the robot UART
 MODE_FINGERPRINTS = 2  # before each POSITION, the FINGERPRINT of the samples it was computed from
+MODE_FILTER = 4  # each fix through the model's tracking filter (track.py): FLAG_FILTERED positions
+ODOMETRY_MAX_AGE_MS = 2000  # an older SET_ODOMETRY is refused (stale), as SET_HEADING's heading
 MAX_CHUNK = 512
 
 TICKS_PERIOD = 1 << 30  # the board's time.ticks_ms() wraps here; POSITION t_ms is such a tick
@@ -105,7 +108,18 @@ def pack_command(cmd, args):
         return b""
     if cmd == CMD_POSITION_MODE:
         flags = (MODE_TEXT if args["text"] else 0) | (MODE_FINGERPRINTS if args.get("fingerprints") else 0)
+        flags |= MODE_FILTER if args.get("filter") else 0
         return struct.pack("<HB", _u(args["rate_dhz"], 65535, "rate_dhz"), flags)
+    if cmd == CMD_SET_ODOMETRY:
+        v = [
+            int(round(args["dx_m"] * 1000)),
+            int(round(args["dy_m"] * 1000)),
+            int(round(args["dtheta_rad"] * 1000)),
+        ]
+        for k in v:
+            if k < -32767 or k > 32767:
+                raise ValueError("odometry displacement out of range (32.767 m, 32.767 rad at most)")
+        return struct.pack("<hhhH", v[0], v[1], v[2], _u(args["age_ms"], 65535, "age_ms"))
     raise ValueError("not a positioning command: " + str(cmd))
 
 
@@ -120,11 +134,15 @@ def unpack_command(cmd, data):
         return {}
     if cmd == CMD_POSITION_MODE and len(data) == 3:
         rate, flags = struct.unpack("<HB", data)
-        if flags & ~(MODE_TEXT | MODE_FINGERPRINTS):
+        if flags & ~(MODE_TEXT | MODE_FINGERPRINTS | MODE_FILTER):
             raise ValueError("POSITION_MODE flags " + str(flags) + " not understood")
         return {
             "rate_dhz": rate,
             "text": bool(flags & MODE_TEXT),
             "fingerprints": bool(flags & MODE_FINGERPRINTS),
+            "filter": bool(flags & MODE_FILTER),
         }
+    if cmd == CMD_SET_ODOMETRY and len(data) == 8:
+        dx, dy, dth, age = struct.unpack("<hhhH", data)
+        return {"dx_m": dx / 1000, "dy_m": dy / 1000, "dtheta_rad": dth / 1000, "age_ms": age}
     raise ValueError("malformed arguments for command " + str(cmd))

@@ -101,11 +101,29 @@ def upload_model(
     return stats
 
 
-def position_mode(link: BoardLink, rate_hz: float, text: bool = True, fingerprints: bool = False) -> None:
-    args = {"rate_dhz": round(rate_hz * 10), "text": text, "fingerprints": fingerprints}
+def position_mode(
+    link: BoardLink, rate_hz: float, text: bool = True, fingerprints: bool = False, filter: bool = False
+) -> None:
+    """POSITION_MODE: fixes at rate_hz (0 stops), $MFPOS lines with text, each fix's FINGERPRINT first with
+    fingerprints, each fix through the model's tracking filter with filter (FLAG_FILTERED positions)."""
+    args = {"rate_dhz": round(rate_hz * 10), "text": text, "fingerprints": fingerprints, "filter": filter}
     data = wirepos.pack_command(wirepos.CMD_POSITION_MODE, args)
     # request: the ACK of this command (command(..., wire.ACK) would take any ACK, one of an earlier one too)
     link.request({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, 5.0, what="positioning")
+
+
+def send_odometry(
+    link: BoardLink, dx_m: float, dy_m: float, dtheta_rad: float = 0.0, age_ms: int = 0
+) -> None:
+    """SET_ODOMETRY: the robot's displacement since its previous one, in the plan frame (dx, dy metres; its
+    heading change dtheta, anticlockwise), measured age_ms before now; the node sums them until its next
+    fix, which its filter moves by (docs/protocol.md, "Positions"). Acked; UserError for a refusal."""
+    args = {"dx_m": dx_m, "dy_m": dy_m, "dtheta_rad": dtheta_rad, "age_ms": age_ms}
+    try:
+        data = wirepos.pack_command(wirepos.CMD_SET_ODOMETRY, args)
+    except ValueError as exc:
+        raise UserError(f"odometry not sent: {exc}") from None
+    link.request({"cmd": wirepos.CMD_SET_ODOMETRY, "data": data}, 5.0, what="odometry")
 
 
 def positions(link: BoardLink, timeout_s: float, skipped: list | None = None):
@@ -141,6 +159,9 @@ def register(sub) -> None:
     )
     p.add_argument("--rate", type=float, default=2.0, help="POSITION frames per second (default 2; 0 stops)")
     p.add_argument("--no-text", action="store_true", help="no $MFPOS line on the robot UART")
+    p.add_argument(
+        "--filter", action="store_true", help="track: each fix through the model's filter (FLAG_FILTERED)"
+    )
     p.set_defaults(func=_upload)
 
     p = sub.add_parser(
@@ -171,7 +192,7 @@ def _upload(args) -> int:
         hello = link.hello()
         t0 = time.monotonic()
         upload_model(link, data)
-        position_mode(link, args.rate, not args.no_text)
+        position_mode(link, args.rate, not args.no_text, filter=args.filter)
     print(
         f"uploaded {args.model} ({len(data)} bytes, {model.feature_set}, {model.h} hidden, {model.c} outputs) to board "
         f"{hello['board_id']} in {time.monotonic() - t0:.1f} s; positions at {args.rate:g} Hz"

@@ -78,7 +78,14 @@ class TrackParams:
         extra = sorted(set(d) - known)
         if extra:
             raise UserError(f"the model's track section has unknown keys: {', '.join(extra)}")
-        p = cls(**{k: (int(v) if k == "reinit_after" else float(v)) for k, v in d.items()})
+        try:
+            vals = {k: float(v) for k, v in d.items()}
+        except (TypeError, ValueError):
+            raise UserError("the model's track parameters must be numbers") from None
+        reinit = vals.pop("reinit_after", float(DEFAULTS[5]))
+        if reinit != int(reinit):
+            raise UserError("the model's track parameter reinit_after must be a whole number")
+        p = cls(**vals, reinit_after=int(reinit))
         p.check()
         return p
 
