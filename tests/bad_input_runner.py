@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 Source = str | bytes | Callable[["Fixtures"], str | bytes]
+_WITH_SUBVERBS = ("plan", "sim", "board", "map", "serve")
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ class Case:
     """One bad input: `magfuse ARGV` in a folder holding `files`; the one-line error contains `expect`."""
 
     id: str
-    argv: str  # shlex-split; {port} is the scripted peer's device
+    argv: str  # shlex-split; {port} is the simulated node's pty (needs "board") or the peer's (needs "peer")
     expect: str  # a fragment of the error message (compared case-insensitively)
     files: tuple[tuple[str, Source], ...] = ()
     stdin: str = ""
@@ -64,8 +65,9 @@ class Case:
 
     @property
     def verb(self) -> str:
-        words = shlex.split(self.argv)
-        return " ".join(words[:2]) if words[0] in ("plan", "sim", "board") and len(words) > 1 else words[0]
+        """The verb the case exercises ("" for none), with its sub-verb where it has them: "plan grid"."""
+        words = shlex.split(self.argv)[:2]
+        return " ".join(words) if words and words[0] in _WITH_SUBVERBS else "".join(words[:1])
 
 
 @dataclass
