@@ -22,8 +22,8 @@ the training rows, and from training tracks where there are some:
   tracks (fixes the model never saw), else the training rows themselves;
 - v_max: 1.25 x the 99th percentile of the speeds along the training tracks (the default, 1 m/s, the
   simulated robot's top speed, without them);
-- q and the temperature's final value: where training tracks are given, the pair among q x {1/4, 1, 4, 16} and
-  T x {1/4, 1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
+- q and the temperature's final value: where training tracks are given, the pair among q x {1/64, 1/16, 1/4, 1, 4, 16}
+  and T x {1/8, 1/4, 1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from magfuse import track
 from magfuse.fw import wirepos
 from magfuse.learn.metrics import errors_m, metrics
 
-TEMPERATURES = (0.25, 0.5, 1.0, 2.0)  # x the calibrated temperature, tried on training tracks
-Q_FACTORS = (0.25, 1.0, 4.0, 16.0)  # x the default process noise, tried on training tracks
+TEMPERATURES = (0.125, 0.25, 0.5, 1.0, 2.0)  # x the calibrated temperature, tried on training tracks
+Q_FACTORS = (1 / 64, 1 / 16, 0.25, 1.0, 4.0, 16.0)  # x the default process noise, tried on training tracks
 
 
 @dataclass
@@ -235,10 +235,11 @@ def fit_params(
     train_z: np.ndarray | None = None,
     train_xy: np.ndarray | None = None,
     train_tracks: Tracks | None = None,
+    train_odo: np.ndarray | None = None,
 ) -> tuple[dict, str]:
     """(bundle["track"], how it was fitted) from training data only (module docstring): z, y the model's
     training rows (scaled), held its held-out residuals (rows, residuals) or None; train_* the training
-    tracks, if any. The keys absent take the filter's defaults (magfuse.track.TrackParams)."""
+    tracks, if any, and train_odo their odometry (as evaluate() takes it) for a robot that reports it. The keys absent take the filter's defaults (magfuse.track.TrackParams)."""
     d = dict(zip(track.TrackParams.__dataclass_fields__, track.DEFAULTS, strict=True))
     tracked = train_tracks is not None and train_z is not None and train_xy is not None
     if held is not None:
@@ -266,7 +267,7 @@ def fit_params(
                 p = {**out, "q": d["q"] * qf}
                 if "temperature" in out:
                     p["temperature"] = round(min(4.0, out["temperature"] * tf), 4)
-                ev = evaluate(head, p, train_z, train_xy, train_tracks)
+                ev = evaluate(head, p, train_z, train_xy, train_tracks, odo=train_odo)
                 if best is None or ev.filtered["mae"] < best[0]:
                     best = (ev.filtered["mae"], p)
         assert best is not None
