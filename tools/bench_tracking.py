@@ -26,8 +26,13 @@ apart: what remains are the stretches where the walks went elsewhere). mlp-auto 
 restarts) on rssi+bxbybz, every 5th sample; the filter's parameters from the training walks. No odometry
 (the phones' IMU is not used).
 
-Usage: python tools/bench_tracking.py [--quick] [--only lab,room,kidnap,rtt6]
---quick: 3 test and 2 training tracks per scenario, rtt6 only Laboratory (well under a minute).
+Node: the reference artifact (models/<name>/model.mfq) on a simulated node, the firmware under the unix
+port (the 32-bit one where present), while the robot drives a 20 s walk (seed 200) at the survey's heading
+without odometry (magfuse.demo.drive_node): the node's filtered fixes against the host twin
+(magfuse.track.filter_for) stepped on the same windows' int8 outputs and the node's own fix times.
+
+Usage: python tools/bench_tracking.py [--quick] [--only lab,room,kidnap,node,rtt6] [--interpreter auto|32|64]
+--quick: 3 test and 2 training tracks per scenario, 10 s node walks, rtt6 only Laboratory (about a minute).
 """
 
 from __future__ import annotations
@@ -106,10 +111,14 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
     train_paths = [tj.random_walk(scn, 1000 + k, DURATION_S, SPEED) for k in range(n_train)]
     tr = drive_fixes(world, b, scaler, train_paths, [3600.0 * (1 + k) for k in range(n_train)], 500)
     p, how = tk.fit_params(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks)
+    # A robot with odometry: its parameters fitted on its training walks with their odometry.
+    p_odo, _ = tk.fit_params(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.odo)
     test_paths = [tj.random_walk(scn, 100 + k, DURATION_S, SPEED) for k in range(n_test)]
     te = drive_fixes(world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
     no_odo = tk.evaluate(head, p, te.z, te.xy, te.tracks, name=f"{name}: no odometry")
-    with_odo = tk.evaluate(head, p, te.z, te.xy, te.tracks, odo=te.odo, name=f"{name}: odometry, 2 % scale")
+    with_odo = tk.evaluate(
+        head, p_odo, te.z, te.xy, te.tracks, odo=te.odo, name=f"{name}: odometry, 2 % scale"
+    )
     kind = "grid filter (cells head)" if head.spec is not None else "Kalman filter (position head)"
     out.append(
         tk.table(
@@ -119,7 +128,7 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
             f"per-fix / filtered [cm], ratio filtered/per-fix",
         )
     )
-    out.append(f"  parameters: {p} ({how}; {n_train} training walks)")
+    out.append(f"  parameters: {p} ({how}; {n_train} training walks); with odometry {p_odo}")
     out.append(f"  no odometry: {tk.flags_summary(no_odo)}; with odometry: {tk.flags_summary(with_odo)}")
     for ev, what in ((no_odo, "without odometry"), (with_odo, "with odometry")):
         med = ev.filtered["median"] / ev.per_fix["median"]
@@ -149,6 +158,84 @@ def kidnapped(name, scn, world, b, scaler, head, p, n_test) -> list[str]:
         f"  kidnapped robot ({name}, lifted {KIDNAP_M[name]:g} m at 30 s, no odometry): fixes to recover (error < "
         f"{RECOVERED_M[name]} m for 3 fixes) per walk: {fixes}; median {np.median(got) if got else 'n/a'}, "
         f"max {max(got) if got else 'n/a'}, never: {len(fixes) - len(got)}"
+    ]
+
+
+def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
+    """The reference model's artifact on a simulated node (the firmware under the unix port) while the robot
+    drives a walk without odometry: the node's filtered fixes against the host twin fed the same windows."""
+    from magfuse import demo, track
+    from magfuse.errors import UserError
+    from magfuse.fw import mlpq, wire, wirepos
+    from magfuse.link import BoardLink
+    from magfuse.positioning import position_mode, upload_model
+    from magfuse.robot import RobotClient
+    from magfuse.sim.boardsim import SimBoard
+
+    t0 = time.perf_counter()
+    art = (ROOT / "models" / name / "model.mfq").read_bytes()
+    scn = load_scenario(name)
+    path = tj.random_walk(scn, 200, seconds, SPEED).holding(scn.robot.heading_deg)
+    with SimBoard(scn, seed=WORLD_SEED, interpreter=interpreter) as board:
+        robot = RobotClient(board.robot_url)
+        robot.move(float(path.xy[0, 0]), float(path.xy[0, 1]), scn.robot.heading_deg)
+        with BoardLink(board.port) as link:
+            link.hello()
+            # The reference models learnt the calibrated field: the node gets the robot's true iron.
+            r = scn.robot
+            link.set_calibration(np.linalg.inv(np.array(r.soft_iron)), np.array(r.hard_iron_ut))
+            try:
+                upload_model(link, art, board=board.profile)
+            except UserError as exc:
+                return [f"  node ({name}): not run: {exc}"]
+            windows: dict[int, dict] = {}
+
+            def stream():
+                while True:
+                    for mtype, _seq, msg in link.messages(10.0):
+                        if mtype == wire.FINGERPRINT:
+                            windows[msg["point_seq"]] = msg
+                        elif mtype == wire.POSITION:
+                            p = wirepos.unpack_position(msg)
+                            yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
+                            break
+                    else:
+                        raise SystemExit("the node stopped sending positions")
+
+            run = demo.drive_node(board, link, robot, art, stream(), path)
+            position_mode(link, 0)
+        where = board.interpreter_text
+    # The twin from the node's first filtered fix of the mode, over every fix after it, in order.
+    starts = np.flatnonzero(run["flags"] & wirepos.FLAG_REINIT)
+    if not len(starts):
+        return [f"  node ({name}): the track's first fix (FLAG_REINIT) was not received: parity not checked"]
+    first = int(starts[0])
+    keep = np.arange(first, len(run["seq"]))
+    gaps = int(np.count_nonzero(np.diff(run["seq"][keep]) != 1))
+    m = mlpq.Model(art)
+    f = track.filter_for(m)
+    assert f is not None
+    twin = []
+    for k, i in enumerate(keep):
+        dt = wirepos.ticks_diff(int(run["ticks"][i]), int(run["ticks"][keep[k - 1]])) / 1000 if k else 0.0
+        x, y = m.predict([float(v) for v in run["x"][i]])
+        if isinstance(f, track.GridFilter):
+            out = f.step(m.cell_logits(), dt, None)
+        else:
+            grow = 1.0 + int(run["missing"][i])  # locate.estimate widens the model's covariance so
+            out = f.step((x, y), tuple(c * grow for c in m.cov), dt, None)
+        twin.append(out[:2])
+    diff = np.abs(np.array(twin) - run["filtered"][keep]).max()
+    on = run["t_s"] >= 0
+    e_fix = np.hypot(*(run["fix"][on] - run["truth"][on]).T)
+    e_flt = np.hypot(*(run["filtered"][on] - run["truth"][on]).T)
+    return [
+        f"  node ({name}, models/{name}/model.mfq on {where}): a {seconds:g} s walk at the survey's heading, "
+        f"no odometry, {int(on.sum())} fixes: per-fix mean {100 * e_fix.mean():.1f} cm, filtered "
+        f"{100 * e_flt.mean():.1f} cm; the node's filtered fixes against the host twin on the same windows: "
+        f"max |difference| {100 * diff:.2f} cm over {len(keep)} fixes ({gaps} gaps in the sequence; "
+        "POSITION carries millimetres) "
+        f"({time.perf_counter() - t0:.0f} s)"
     ]
 
 
@@ -194,7 +281,7 @@ def rtt6(quick: bool) -> list[str]:
         z = trained.scaler.transform(x)
         head = tk.Head.of(trained.model, trained.bundle["report"]["error_cov_m2"])
         held = validation_residuals(trained.model, z[train_rows], d.xy[train_rows])
-        params = tk.fit_params(
+        params, _ = tk.fit_params(
             head, z[train_rows], d.xy[train_rows], held, z, d.xy, _only(tr_all, train_rows)
         )
         ev = tk.evaluate(head, params, z, d.xy, te_tracks, name=f"rtt6 {scenario}")
@@ -253,7 +340,15 @@ def _stretches(t: tk.Tracks, rows, gap_s: float = 2.0) -> tk.Tracks:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="3 test and 2 training tracks; rtt6 Laboratory only")
-    ap.add_argument("--only", default="lab,room,kidnap,rtt6", help="comma list of lab, room, kidnap, rtt6")
+    ap.add_argument(
+        "--only", default="lab,room,kidnap,node,rtt6", help="comma list of lab, room, kidnap, node, rtt6"
+    )
+    ap.add_argument(
+        "--interpreter",
+        default="auto",
+        choices=("auto", "32", "64"),
+        help="the node's unix port (default auto)",
+    )
     a = ap.parse_args()
     only = set(a.only.split(","))
     n_test, n_train = (3, 2) if a.quick else (TEST_TRACKS, TRAIN_TRACKS)
@@ -261,6 +356,8 @@ def main() -> None:
     for name in ("lab", "room"):
         if name in only:
             print("\n".join(simulated(name, n_test, n_train, "kidnap" in only)), flush=True)
+        if name in only and "node" in only:
+            print("\n".join(node(name, 10.0 if a.quick else 20.0, a.interpreter)), flush=True)
     if "rtt6" in only:
         print("\n".join(rtt6(a.quick)), flush=True)
 

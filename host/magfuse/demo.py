@@ -6,10 +6,13 @@
       -> the store and its figures -> train mlp-auto on the grid points (magfuse train: train.train)
       -> the int8 artifact (magfuse export: export.from_bundle, int8_artifact, board_fit)
       -> upload it to the node (magfuse upload-model: positioning.upload_model) -> drive the robot through
-      the test points and score the node's own fixes (positioning.position_mode)
+      the test points and score the node's own fixes (positioning.position_mode) -> drive one trajectory
+      (magfuse.sim.trajectory), the robot sending its odometry (positioning.send_odometry), and score the
+      node's filtered track against its single-shot fixes (track.png)
 
-It leaves in OUT the plan, the store (survey.sqlite), the figures, the bundle (model.json) and the artifact
-(model.mfq). This module composes the app with the simulated world (magfuse.sim), so it lives outside both.
+It leaves in OUT the plan, the store (survey.sqlite), the figures, the bundle (model.json), the artifact
+(model.mfq) and the driven trajectory's plot (track.png). This module composes the app with the simulated
+world (magfuse.sim), so it lives outside both.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ FSET = "rssi+bxbybz"
 METHOD = "mlp-auto"
 SWEEP_HIDDEN, SWEEP_RESTARTS = (10, 20, 30), 2  # mlp-auto's mlp-lm-ens candidate: a short sweep
 REPEATS = 5  # the node's fixes scored at each test stop
+DRIVE_S, DRIVE_SPEED = 30.0, 0.5  # the trajectory driven after the test points, and its cruise speed
+ODOMETRY = (0.02, 2.0)  # the simulated robot's odometry: scale error, heading drift in degrees per minute
 
 
 def register(sub) -> None:
@@ -165,6 +170,9 @@ def _on_device(args, board, t) -> None:
                 xi = features_from_arrays(rssi, np.array([mag_ut]), FSET)
                 host_f.append(np.hypot(*(fm.predict(xi)[0] - d.xy[i])))
                 host_q.append(np.hypot(*(int8_predict(art, xi)[0] - d.xy[i])))
+        drive_track(
+            args, board, link, robot, art, stream, (float(d.xy[test[-1], 0]), float(d.xy[test[-1], 1]))
+        )
         position_mode(link, 0)
     dev, here = np.array(node), np.array(host_f)
     print(
@@ -174,3 +182,99 @@ def _on_device(args, board, t) -> None:
         f"fixes (ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them "
         f"{100 * np.mean(host_q):.1f} cm); {100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
     )
+
+
+def drive_track(args, board, link, robot, art: bytes, stream, start) -> None:
+    """Drive one trajectory from `start` with the node filtering its fixes and the robot sending its
+    odometry after each fix; print the node's filtered errors beside its single-shot ones (the int8 fix of
+    each window's samples, which the node computes before filtering) and plot the track."""
+    from magfuse.learn.metrics import metrics
+    from magfuse.sim import trajectory
+
+    scn = board.server.scn
+    # At the survey's heading (the node's field is in the robot's frame, its model learnt at that heading).
+    walk = trajectory.random_walk(scn, args.seed + 100, DRIVE_S, DRIVE_SPEED, start=start)
+    path = walk.holding(scn.robot.heading_deg)
+    run = drive_node(board, link, robot, art, stream, path, odometry=ODOMETRY, seed=args.seed)
+    on = run["t_s"] >= 0
+    e_fix = metrics(np.hypot(*(run["fix"][on] - run["truth"][on]).T))
+    e_filt = metrics(np.hypot(*(run["filtered"][on] - run["truth"][on]).T))
+    print(
+        f"  drove {path.length_m():.1f} m in {path.duration_s:.0f} s (a random walk at {DRIVE_SPEED} m/s at the "
+        f"survey's heading, odometry {100 * ODOMETRY[0]:.0f} % scale error, {ODOMETRY[1]:g} deg/min drift): "
+        f"{e_fix['n']} fixes on the node, single-shot mean {100 * e_fix['mae']:.1f} cm, median "
+        f"{100 * e_fix['median']:.1f}, p90 {100 * e_fix['p90']:.1f}; filtered mean {100 * e_filt['mae']:.1f} "
+        f"cm, median {100 * e_filt['median']:.1f}, p90 {100 * e_filt['p90']:.1f}; plot {args.out / 'track.png'}"
+    )
+    _plot_track(args.out / "track.png", scn, path.xy, run["fix"][on], run["filtered"][on], run["cov"][on])
+
+
+def drive_node(board, link, robot, art: bytes, stream, path, odometry=None, seed: int = 0) -> dict:
+    """The node positioning at 2 Hz with its filter while the simulated robot drives path (magfuse.sim
+    trajectory), sending its odometry ((scale error, drift deg/min)) after each fix, or none. stream yields
+    (POSITION, its window's FINGERPRINT). Returns, per fix from the mode's start until the path ends:
+    t_s (on the path's clock; negative before the drive began), truth, fix (the int8 model on the window:
+    the node's single-shot fix), filtered, cov, flags, seq, ticks, odo (the odometry the node summed for
+    it, as sent), x (the window's features), missing (anchors not heard)."""
+    from magfuse.export import int8_predict
+    from magfuse.features import features_from_arrays
+    from magfuse.fw import features as fw_features
+    from magfuse.fw import mlpq, wirepos
+    from magfuse.positioning import position_mode, send_odometry
+
+    fset = mlpq.Model(art).feature_set
+    position_mode(link, 2.0, fingerprints=True, filter=True)
+    keys = np.column_stack([path.t_s, path.xy, np.degrees(path.heading)])
+    scale, drift = odometry if odometry is not None else (0.0, 0.0)
+    t0 = board.ticks_at(robot.drive(keys, scale, drift, seed=seed))  # the node's tick at the start
+    out: dict[str, list] = {k: [] for k in ("t_s", "truth", "fix", "filtered", "cov", "flags", "seq")}
+    out.update(ticks=[], odo=[], x=[], missing=[])
+    sent = np.zeros(2)
+    while True:
+        p, fp = next(stream)
+        t = wirepos.ticks_diff(p["t_ms"], t0) / 1000.0
+        if t > path.duration_s:
+            break
+        odo, sent = sent, np.zeros(2)
+        if odometry is not None:
+            dx, dy, dth, _ = robot.odometry()
+            send_odometry(link, dx, dy, dth, 0)
+            sent = np.round(np.array([dx, dy]) * 1000) / 1000  # what the wire carries: whole millimetres
+        if fp is None:
+            continue
+        rssi_dbm, mag_ut = fw_features.from_fingerprint(fp)
+        rssi = np.array([[np.nan if v is None else v for v in rssi_dbm]])
+        xi = features_from_arrays(rssi, np.array([mag_ut]), fset)
+        row = (
+            t,
+            path.pose_at([t])[0][0],
+            int8_predict(art, xi)[0],
+            (p["x_m"], p["y_m"]),
+            p["cov"],
+            p["flags"],
+        )
+        for k, v in zip(("t_s", "truth", "fix", "filtered", "cov", "flags"), row, strict=True):
+            out[k].append(v)
+        out["seq"].append(p["seq"])
+        out["ticks"].append(p["t_ms"])
+        out["odo"].append(odo)
+        out["x"].append(xi[0])
+        out["missing"].append(p["missing"])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _plot_track(out, scn, truth, fixes, filt, cov) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from magfuse.plots import draw_plan, draw_track
+
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    draw_plan(ax, scn, label=False)
+    draw_track(ax, fixes, filt, cov, truth)
+    ax.set_title(f"{scn.name}: the node's fixes and its filtered track (2-sigma ellipses)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
