@@ -119,7 +119,7 @@ FIXTURE_STEPS = (  # valid command lines: what the fixtures are made with, and t
     "import --format generic --db survey.sqlite --survey s survey.csv",
     "import --format generic --db two.sqlite --survey a survey.csv",
     "import --format generic --db two.sqlite --survey b survey.csv",
-    "train --db survey.sqlite --hidden 2 --restarts 1 --out model.json",
+    "train --db survey.sqlite --method mlp-lm --hidden 2 --restarts 1 --out model.json",
     "export --model model.json --format int8 --out model.mfq",
     "plan grid --scenario room --out plan.csv",
     "import --format generic --db tiny.sqlite --survey t tiny.csv",
