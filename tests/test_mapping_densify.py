@@ -72,5 +72,7 @@ def test_densification_beats_no_densification_inside_an_undriven_area():
     rows = evaluate_densification(case, methods=("none", "idw", "pathloss+idw"))
     table = format_table(rows)
     by = {r["method"]: r for r in rows}
+    assert [r["method"] for r in rows] == ["none", "idw", "pathloss+idw", "(driven)"]
+    assert by["(driven)"]["mae"] < by["none"]["mae"], table  # the area driven: the fixes are on the map
     assert by["none"]["predicted"] == 0 and by["idw"]["predicted"] > 0 and by["none"]["n"] == 40
     assert min(by["idw"]["mae"], by["pathloss+idw"]["mae"]) < by["none"]["mae"], table

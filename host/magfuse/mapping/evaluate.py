@@ -8,7 +8,9 @@ The protocol (docs/mapping.md, "Evaluating densification"): the drive's samples 
 (bin_samples); the map is those cells alone ("none") or those cells plus every floor cell they miss,
 predicted by a densification method; one position model (a registered method, wknn by default) is trained
 on each map and positions the same test fixes, all inside the undriven area, so the fixes' locations are
-never in a map's measured cells. Each row gives the error statistics and the MAE's ratio to "none".
+never in a map's measured cells. Each row gives the error statistics and the MAE's ratio to "none"; a
+last row "(driven)", when the case has the full drive, is the map of the same drive with the area driven
+too, what densification works towards.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class DensificationCase:
     test_xy: np.ndarray  # (T, 2) where each fix was taken, all inside the undriven area
     test_rssi: np.ndarray  # (T, A) dBm, NaN where not heard
     test_mag: np.ndarray  # (T, 3) uT, the plan frame (calibrated, turned by the fix's heading)
+    full_drive: DriveSamples | None = None  # the same drive with the area driven too: the reference row
 
 
 def cellmap_dataset(cm: CellMap, rows: np.ndarray | None = None, name: str = "map") -> Dataset:
@@ -97,6 +100,10 @@ def evaluate_densification(
             {"method": m, "measured": int(dense.measured.sum()), "predicted": int((~dense.measured).sum())}
             | metrics(err)
         )
+    if case.full_drive is not None:  # what driving the area too would have given: the floor to work towards
+        full = bin_samples(case.full_drive, case.cell_m, rule, frame=frame)
+        err = position_error(full, case.test_rssi, case.test_mag, case.test_xy, fset, position, seed)
+        rows.append({"method": "(driven)", "measured": len(full), "predicted": 0} | metrics(err))
     base = next((r["mae"] for r in rows if r["method"] == "none"), None)
     for r in rows:
         r["ratio"] = r["mae"] / base if base else float("nan")

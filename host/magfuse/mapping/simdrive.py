@@ -142,7 +142,8 @@ def densification_case(
         return (xy[:, 0] >= hole[0]) & (xy[:, 0] < hole[2]) & (xy[:, 1] >= hole[1]) & (xy[:, 1] < hole[3])
 
     path = drive_path(scn, "lawnmower", spacing_m, speed_mps)
-    drive = simulate_drive(world, path, seed).where(lambda xy: ~inside(xy))
+    full = simulate_drive(world, path, seed)
+    drive = full.where(lambda xy: ~inside(xy))
     rng = np.random.default_rng([world_seed, seed, 95])
     pts = np.empty((0, 2))
     while len(pts) < n_test:
@@ -163,6 +164,7 @@ def densification_case(
         test_xy=pts,
         test_rssi=fx.mean_rssi(),
         test_mag=mag.to_world(fx.mag_calibrated_ut(), heading),
+        full_drive=full,
     )
 
 
