@@ -166,7 +166,7 @@ def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
     drives a walk without odometry: the node's filtered fixes against the host twin fed the same windows."""
     from magfuse import demo, track
     from magfuse.errors import UserError
-    from magfuse.fw import mlpq, wire, wirepos
+    from magfuse.fw import mlpq, wirepos
     from magfuse.link import BoardLink
     from magfuse.positioning import position_mode, upload_model
     from magfuse.robot import RobotClient
@@ -188,21 +188,7 @@ def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
                 upload_model(link, art, board=board.profile)
             except UserError as exc:
                 return [f"  node ({name}): not run: {exc}"]
-            windows: dict[int, dict] = {}
-
-            def stream():
-                while True:
-                    for mtype, _seq, msg in link.messages(10.0):
-                        if mtype == wire.FINGERPRINT:
-                            windows[msg["point_seq"]] = msg
-                        elif mtype == wire.POSITION:
-                            p = wirepos.unpack_position(msg)
-                            yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
-                            break
-                    else:
-                        raise SystemExit("the node stopped sending positions")
-
-            run = demo.drive_node(board, link, robot, art, stream(), path)
+            run = demo.drive_node(board, link, robot, art, demo.fix_stream(link), path)
             position_mode(link, 0)
         where = board.interpreter_text
     # The twin from the node's first filtered fix of the mode, over every fix after it, in order.

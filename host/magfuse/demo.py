@@ -99,7 +99,7 @@ def _on_device(args, board, t) -> None:
     from magfuse.atomic import atomic_write
     from magfuse.export import board_fit, from_bundle, int8_artifact, int8_predict
     from magfuse.features import features_from_arrays
-    from magfuse.fw import boardprofile, wire, wirepos
+    from magfuse.fw import boardprofile, wirepos
     from magfuse.fw import features as fw_features
     from magfuse.learn.bundle import save_bundle
     from magfuse.learn.dataset import Dataset
@@ -137,24 +137,7 @@ def _on_device(args, board, t) -> None:
         link.hello()
         sent = upload_model(link, art, board=board.profile)
         position_mode(link, 2.0, fingerprints=True)
-        windows: dict[int, dict] = {}
-
-        def fixes():
-            """(POSITION, the FINGERPRINT of its samples), as the node sends them."""
-            while True:
-                got = False
-                for mtype, _seq, msg in link.messages(10.0):
-                    if mtype == wire.FINGERPRINT:
-                        windows[msg["point_seq"]] = msg
-                    elif mtype == wire.POSITION:
-                        p = wirepos.unpack_position(msg)
-                        got = True
-                        yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
-                        break
-                if not got:
-                    raise SystemExit("the node stopped sending positions")
-
-        stream = fixes()
+        stream = fix_stream(link)
         for i in test:
             robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]))
             first, _ = next(stream)
@@ -182,6 +165,26 @@ def _on_device(args, board, t) -> None:
         f"fixes (ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them "
         f"{100 * np.mean(host_q):.1f} cm); {100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
     )
+
+
+def fix_stream(link):
+    """(POSITION, the FINGERPRINT of its samples or None), as the node sends them (POSITION_MODE's
+    fingerprints flag); SystemExit when the node sends no position for 10 s."""
+    from magfuse.fw import wire, wirepos
+
+    windows: dict[int, dict] = {}
+    while True:
+        got = False
+        for mtype, _seq, msg in link.messages(10.0):
+            if mtype == wire.FINGERPRINT:
+                windows[msg["point_seq"]] = msg
+            elif mtype == wire.POSITION:
+                p = wirepos.unpack_position(msg)
+                got = True
+                yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
+                break
+        if not got:
+            raise SystemExit("the node stopped sending positions")
 
 
 def drive_track(args, board, link, robot, art: bytes, stream, start) -> None:
