@@ -216,9 +216,20 @@ class Positioner:
             self.tracker = track.Tracker()
         return self.tracker
 
+    def _prepare_filter(self):
+        """The running model's tracking filter made: None, or why there is none (one sentence)."""
+        try:
+            return self._tracker().prepare(self.model)
+        except MemoryError:  # the module's code itself
+            return "the tracking filter does not fit this board's heap beside the model"
+
     def mode(self, seq, rate_dhz, text, fingerprints=False, filtering=False):
         if rate_dhz and self.model is None:
             return self.node.error(seq, wire.MODEL_MISMATCH, self.model_error or "no model deployed")
+        if filtering and rate_dhz:
+            why = self._prepare_filter()
+            if why:
+                return self.node.error(seq, wire.MODEL_MISMATCH, why)
         self.rate_dhz = rate_dhz
         self.text = text
         self.fingerprints = fingerprints

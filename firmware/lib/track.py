@@ -90,10 +90,11 @@ def motion_var(p, dt, odo):
 
 
 class Tracker:
-    """The node's side of tracking (positioning.py): the filter of the running model, made when its first
-    fix comes, and the odometry (SET_ODOMETRY) summed between two fixes.
+    """The node's side of tracking (positioning.py): the filter of the running model, made by prepare() when
+    positioning starts, and the odometry (SET_ODOMETRY) summed between two fixes.
 
         t = track.Tracker()
+        why = t.prepare(model)                    # None, or why the model has no filter on this board
         t.odometry(dx_m, dy_m)                    # each SET_ODOMETRY: a plan-frame displacement
         x, y, cov, flags = t.fix(model, x, y, cov, now_ms, ticks_diff)   # after locate.estimate's inference
         t.drop()                                  # the model is let go: so is its filter
@@ -101,14 +102,12 @@ class Tracker:
 
     def __init__(self):
         self.filter = None
-        self.failed = False
         self.dx = self.dy = 0.0
         self.moved = False  # an odometry since the previous fix
         self.last = None  # the tick of the previous fix
 
     def drop(self):
         self.filter = None
-        self.failed = False
         self.reset()
 
     def reset(self):
@@ -124,16 +123,21 @@ class Tracker:
         self.dy += dy
         self.moved = True
 
-    def fix(self, model, x, y, cov, now, ticks_diff):
-        """The filtered fix of the model's last inference (its single-shot x, y, cov): (x, y, cov, flags).
-        A model with no filter (a cells model without a grid), or a board without the heap for one, gives
-        the fix unchanged with flags 0."""
-        if self.filter is None and not self.failed:
+    def prepare(self, model):
+        """Make the model's filter (when positioning starts): None, or why there is none, one sentence."""
+        if self.filter is None:
             try:
                 self.filter = for_model(model)
             except MemoryError:
                 self.filter = None
-            self.failed = self.filter is None
+                return "the tracking filter does not fit this board's heap beside the model"
+            if self.filter is None:
+                return "the model's cells have no grid for the tracking filter"
+        return None
+
+    def fix(self, model, x, y, cov, now, ticks_diff):
+        """The filtered fix of the model's last inference (its single-shot x, y, cov): (x, y, cov, flags).
+        Without a filter (prepare() said why) the fix unchanged, flags 0."""
         f = self.filter
         if f is None:
             return x, y, cov, 0
