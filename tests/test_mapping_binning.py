@@ -97,6 +97,13 @@ def test_a_drive_file_round_trips_and_a_foreign_file_is_refused(tmp_path):
         _drive(mag_heading_deg=[0.0, 0.0, 0.0])
 
 
+def test_the_verb_offers_the_simulated_patterns():
+    from magfuse.mapping import cli as map_cli
+    from magfuse.mapping import simdrive
+
+    assert map_cli.PATTERNS == simdrive.PATTERNS
+
+
 def test_map_bin_from_the_simulator_makes_a_survey_train_and_export_take(tmp_path, capsys):
     db = tmp_path / "s.sqlite"
     argv = ["map", "bin", "--db", str(db), "--survey", "room-drive", "--from-sim", "room", "--spacing", "0.6"]
@@ -132,6 +139,7 @@ def test_map_bin_from_the_simulator_makes_a_survey_train_and_export_take(tmp_pat
         (["--speed", "3"], "--speed must be a finite number in 0.2..1"),
         (["--radius", "0"], "--radius must be"),
         (["--min-samples", "0"], "--min-samples must be a whole number"),
+        (["--control", "c.csv"], "a simulated drive is in the site frame"),
     ],
 )
 def test_map_bin_refuses_bad_input_in_one_sentence_and_writes_nothing(tmp_path, capsys, extra, says):
@@ -155,3 +163,18 @@ def test_map_bin_refuses_a_survey_name_taken_and_a_site_drive_with_control_point
     assert "in the site frame already" in capsys.readouterr().err
     with Store.open(db, create=False) as st:
         assert [s.name for s in st.surveys()] == ["a"]
+
+
+def test_a_local_drive_is_binned_in_the_site_frame_its_control_points_give(tmp_path, capsys):
+    _drive(frame="local").save(tmp_path / "d.npz")
+    ctl = tmp_path / "c.csv"  # site = local turned by 90 degrees, then shifted by (5, 1)
+    ctl.write_text("local_x,local_y,site_x,site_y\n0,0,5,1\n2,0,5,3\n0,2,3,1\n")
+    db = tmp_path / "s.sqlite"
+    argv = ["map", "bin", "--db", str(db), "--survey", "s", "--drive", str(tmp_path / "d.npz")]
+    assert cli.main([*argv, "--control", str(ctl), "--cell", "0.1"]) == 0
+    assert "rotation 90.0000 deg" in capsys.readouterr().out
+    with Store.open(db, create=False) as st:
+        t = st.load_survey("s")
+    assert t.meta.notes.startswith("frame: site (from local by helmert scale=1.0")
+    # local (0.1, 0.1) .. (0.5, 0.1) lie at site x = 5 - 0.1 = 4.9, y = 1.1 .. 1.5 (cell centres)
+    assert np.all((t.xy[:, 0] > 4.8) & (t.xy[:, 0] < 5.0)) and t.xy[:, 1].min() > 1.0

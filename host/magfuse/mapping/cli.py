@@ -92,7 +92,13 @@ def _check_bin(args) -> None:
         checks.finite("--radius", args.radius, 0.01, 5.0, " m")
     if not args.survey.strip():
         raise UserError("a survey needs a non-empty name (--survey)")
+    if args.from_sim is not None and args.control is not None:
+        raise UserError(
+            "--control moves a drive recorded in a robot's local frame; a simulated drive is in the site frame"
+        )
     if args.save_drive is not None:
+        if args.from_sim is None:
+            raise UserError("--save-drive writes the simulated drive; it goes with --from-sim")
         checks.output_file(args.save_drive, "--save-drive")
     _check_new_survey(args.db, args.survey)
 
