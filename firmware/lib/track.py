@@ -40,10 +40,11 @@ the prediction). After reinit_after outliers in a row the filter takes the fix a
 first step, and a kidnapped robot). Every output carries FLAG_FILTERED.
 
 Arithmetic: the grid filter in integers (small ints on the board: every product below 2^30), its kernel
-from a constant few floats per step; the Kalman filter's 4-state update in floats (a constant few hundred
-bytes of boxed floats per step on the board, none kept). Under CPython and the 64-bit unix port both run
-in double precision and agree bit for bit; the ESP32's single-precision floats can move a rounding step of
-the kernel.
+and output from a constant few floats per step; the Kalman filter's 4-state update in floats. A step
+allocates no array, only the boxed floats of those (on the 32-bit port 0.9 KB a grid step, 1.1 KB a Kalman
+step, about the same whatever the model's size; none kept: tools/bench_infer.py). Under CPython and the unix ports both
+run in double precision and agree bit for bit (the Kalman filter's square root within 1e-9); the ESP32's
+single-precision floats can move a rounding step of the kernel.
 """
 
 try:  # the host imports this file as magfuse.fw.track, the board as the top-level track
