@@ -32,7 +32,7 @@ def test_a_driving_robot_is_heard_where_it_is_at_each_beacon():
     # Straight away from anchor 0: its RSSI falls along the drive, beacon by beacon.
     start = np.array([a.x, a.y]) + np.sign([scn.width_m / 2 - a.x, scn.depth_m / 2 - a.y]) * 0.4
     end = start + np.sign([scn.width_m / 2 - a.x, 0.0]) * [4.0, 0.0]
-    path = tj.waypoints(scn, [start, end], speed_mps=0.5)
+    path = tj.waypoints(scn, [start, end], speed_mps=1.0)
     t0 = int(ws.handle("DRIVE 0.02 2.0 1 " + _keyframes(path)).split()[1])
     got = _beacons(ws, t0, t0 + int(1000 * path.duration_s))
     mine = [(b[0], b[4]) for b in got if b[2] == a.id]
