@@ -97,37 +97,6 @@ def test_a_tampered_dict_is_refused():
 
 
 @pytest.mark.slow
-def test_mlp_auto_chooses_by_the_error_in_held_out_tiles():
-    from magfuse.learn.methods import fit
-    from magfuse.learn.mlp_methods import auto_check_split
-    from magfuse.learn.registry import Context, Sweep
-
-    X, Y, loc = _field()
-    check, size = auto_check_split(Y, loc, seed=0)
-    assert size == pytest.approx(3 * 0.2)  # 3 x the point spacing
-    assert sorted(np.concatenate([check.train, check.test])) == list(range(len(Y)))
-    tile = [tuple(t) for t in np.floor(Y / size).astype(int)]
-    held = {tile[i] for i in check.test}
-    assert held and not held & {tile[i] for i in check.train}  # whole tiles held out
-    assert not set(loc[check.test]) & set(loc[check.train])
-
-    ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), groups=loc)
-    model, info = fit("mlp-auto", ctx, X, Y)
-    expect = {}
-    for m in ("mlp-lm-ens", "mlp-cells"):
-        sub = Context(None, "rssi", 0, ctx.sweep, groups=loc[check.train])
-        cand, _ = fit(m, sub, X[check.train], Y[check.train])
-        expect[m] = np.hypot(*(cand.predict(X[check.test]) - Y[check.test]).T).mean()
-    assert info["candidates_mae_m"] == pytest.approx(expect)
-    assert info["chosen"] == min(expect, key=expect.get)
-    # the chosen candidate, refitted on every training row, is the model returned
-    again, _ = fit(info["chosen"], ctx, X, Y)
-    np.testing.assert_allclose(model.predict(X[:5]), again.predict(X[:5]))
-    with pytest.raises(UserError, match="mlp-auto cannot hold out"):
-        auto_check_split(Y[:4], loc[:4], seed=0)
-
-
-@pytest.mark.slow
 def test_the_merged_network_shrinks_to_fit_the_boards_heap():
     from magfuse.fw import mlpq
 
@@ -144,20 +113,3 @@ def test_the_merged_network_shrinks_to_fit_the_boards_heap():
 
     with pytest.raises(DoesNotFit, match="fits 3000 bytes of board heap"):
         CellMLP(hidden=10, members=3, seed=0, n_jobs=1, max_bytes=3000).fit(X, Y, groups=loc)
-
-
-def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
-    from magfuse.fw import boardprofile
-    from magfuse.learn.methods import fit
-    from magfuse.learn.registry import Context, Sweep
-
-    X, Y, loc = _field()
-    tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=3500)  # an LM network fits, cells do not
-    monkeypatch.setitem(boardprofile.PROFILES, "tiny", tiny)
-    ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), "tiny", groups=loc)
-    _, info = fit("mlp-auto", ctx, X, Y)
-    assert info["chosen"] == "mlp-lm-ens" and list(info["candidates_mae_m"]) == ["mlp-lm-ens"]
-    assert (
-        "mlp-cells" in info["too_large_bytes"] and "not considered, too large for the board" in info["choice"]
-    )
-    assert info["resident_bytes"] <= 3500 and info["board"] == "tiny"

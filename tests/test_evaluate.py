@@ -53,7 +53,7 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
             "--methods",
             "mlp-lm,wknn",
             "--hidden",
-            "4-6",
+            "4,6",
             "--restarts",
             "2",
             "--out",
@@ -62,17 +62,23 @@ def test_evaluate_prints_the_papers_table_and_writes_figures(store, capsys):
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "split every-second" in text and "MAE ± STD [cm]" in text
+    assert "split every-second" in text and "MAE ± STD [cm]" in text and "wall s" in text and "CPU s" in text
     assert text.count("mlp-lm") == 2 and text.count("wknn") == 2
+    assert "MLP sweep hidden 4,6 x 2 restarts" in text
     results = json.loads((out / "results.json").read_text())
     assert all(r["mae"] < 2.0 for r in results)  # metres: far better than guessing in a 6.6 x 3.6 m room
+    # each method's cost: the MLP's sweep (joblib workers) costs CPU, more than the neighbour search
+    by = {(r["features"], r["method"]): r for r in results}
+    assert all(r["seconds"] > 0 and r["cpu_seconds"] > 0 for r in results)
+    assert by["rssi", "mlp-lm"]["cpu_seconds"] > by["rssi", "wknn"]["cpu_seconds"]
+    assert "CPU s" in (out / "table.txt").read_text()
     assert (out / "cdf.png").stat().st_size > 5000 and (out / "error_map.png").stat().st_size > 5000
     assert main(["report", "--eval", str(out), "--out", str(tmp / "report.md")]) == 0
     report = (tmp / "report.md").read_text()
     assert "split every-second" in report and "cdf.png" in report
 
 
-@pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells", "mlp-auto"])
+@pytest.mark.parametrize("method", ["mlp-lm", "mlp-cells", None])
 def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method):
     tmp, db = store
     model = tmp / f"{method}.json"
@@ -80,8 +86,7 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
         main(
             [
                 "train",
-                "--method",
-                method,
+                *(["--method", method] if method else []),  # the default: mlp-auto
                 "--db",
                 str(db),
                 "--survey",
@@ -103,13 +108,23 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
     b = json.loads(model.read_text())
     assert (
         b["format"] == "magfuse-model"
+        and b["method"] == (method or "mlp-auto")
         and b["feature_set"] == "rssi+bxy_bz"
         and b["anchor_ids"] == [1, 2, 3, 4, 5]
     )
     assert b["report"]["protocol"] == "every-second" and "test" in b["report"]
-    if method == "mlp-auto":
-        assert b["report"]["chosen"] in ("mlp-cells", "mlp-lm-ens")
-        assert b["model"]["class"] == ("CellMLP" if b["report"]["chosen"] == "mlp-cells" else "LMMLP")
+    printed = capsys.readouterr().out
+    assert b["report"]["architecture"] in printed  # the real architecture, not the merged width alone
+    if method is None:
+        r = b["report"]
+        assert r["chosen"] in ("mlp-cells", "mlp-lm-ens") and r["inputs"] in ("rssi", "rssi+bxy_bz")
+        assert b["model"]["class"] == ("CellMLP" if r["chosen"] == "mlp-cells" else "LMMLP")
+        assert set(r["candidates_mae_m"]) == {
+            f"{h} on {i}" for h in ("mlp-lm-ens", "mlp-cells") for i in ("rssi", "rssi+bxy_bz")
+        }
+        assert f"check MAE in held-out {r['check_tile_m']:.2f} m tiles" in printed
+        W1 = np.asarray(b["model"]["W1"])
+        assert (W1[:, 5:] == 0).all() == (r["inputs"] == "rssi")  # RSSI alone: no weight on Bxy, Bz
     assert len(b["report"]["error_cov_m2"]) == 3 and b["report"]["error_cov_m2"][0] > 0
     assert main(["export", "--model", str(model), "--format", "int8", "--out", str(tmp / "m.mfq")]) == 0
     assert main(["export", "--model", str(model), "--format", "onnx", "--out", str(tmp / "m.onnx")]) == 0
@@ -127,7 +142,11 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
         (["--survey", "nomag", "--features", "rssi+bxyz"], "needs magnetometer data"),
         (["--split", "grid-test"], "too small"),  # the imported room has no test points
         (["--split", "thirds"], "unknown split"),
-        (["--hidden", "ten"], "--hidden takes N or LO-HI"),
+        (["--hidden", "ten"], "--hidden takes sizes N and ranges LO-HI"),
+        (["--hidden", "5,600"], "at most 511"),
+        (["--check-tile", "0"], "--check-tile takes a positive size"),
+        (["--tile-origin", "1"], "--tile-origin takes X,Y"),
+        (["--split", "blocks:1:5", "--fold-seed", "-1"], "seed"),
     ],
 )
 def test_bad_requests_are_one_sentence_and_exit_2(store, capsys, args, message):
@@ -147,3 +166,12 @@ def test_bad_requests_are_one_sentence_and_exit_2(store, capsys, args, message):
     assert main(base + args) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and err.count("\n") == 0
+
+
+def test_evaluate_help_names_every_method(capsys):
+    from magfuse.learn.methods import names
+
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(f" {m}," in text or f" {m})" in text or f" {m};" in text for m in names())

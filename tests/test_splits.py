@@ -73,3 +73,29 @@ def test_a_split_sharing_a_location_or_too_small_is_refused():
         make_splits("grid-test", np.array(["grid", "grid", "test"]), xy[:3], np.array(["a", "b", "c"]))
     with pytest.raises(UserError, match="unknown split"):
         make_splits("half", kind, xy, loc)
+
+
+def test_blocks_take_an_origin_and_a_fold_seed_and_never_train_on_test_points():
+    kind, xy, location, _ = _repeated_scans()
+    base = make_splits("blocks:3:4", kind, xy, location, seed=0)
+    # the tiles start at the origin: shifted by a whole tile they are the same tiles, by half one they differ
+    same = make_splits("blocks:3:4", kind, xy, location, seed=0, origin=(3.0, -6.0))
+    moved = make_splits("blocks:3:4", kind, xy, location, seed=0, origin=(1.5, 1.5))
+
+    def tiles(p):
+        return sorted(tuple(sorted(set(location[s.test]))) for s in p.splits)
+
+    assert tiles(same) == tiles(base) and tiles(moved) != tiles(base)
+    assert "from (1.5, 1.5)" in moved.description
+    # the fold seed deals the tiles alone: another seed for the models, the same folds
+    other = make_splits("blocks:3:4", kind, xy, location, seed=9, fold_seed=0)
+    assert all(np.array_equal(a.test, b.test) for a, b in zip(base.splits, other.splits, strict=True))
+    assert tiles(make_splits("blocks:3:4", kind, xy, location, seed=0, fold_seed=1)) != tiles(base)
+    # rows of kind "test" are tested in their tile's fold and never trained on
+    kind = kind.copy()
+    kind[::5] = "test"
+    p = make_splits("blocks:3:4", kind, xy, location, seed=0)
+    assert sorted(p.test_rows) == list(range(len(xy)))
+    assert all((kind[s.train] == "grid").all() for s in p.splits)
+    with pytest.raises(UserError, match="blocks takes blocks"):
+        make_splits("blocks:x", kind, xy, location)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,8 +31,8 @@ from magfuse.learn.bundle import load_bundle
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Context, Sweep
-from magfuse.learn.splits import SplitPlan, make_splits
-from magfuse.train import add_survey_arguments, sweep_of
+from magfuse.learn.splits import SplitPlan
+from magfuse.train import add_survey_arguments, plan_of, sweep_of
 
 
 @dataclass
@@ -45,8 +44,9 @@ class Result:
     truth: np.ndarray
     rows: np.ndarray
     metrics: dict
-    seconds: float
+    seconds: float  # wall time of fitting and predicting, every fold
     info: dict = field(default_factory=dict)
+    cpu_seconds: float = 0.0  # CPU time of the same, joblib's workers included (magfuse.learn.cost)
 
 
 def run(
@@ -59,44 +59,59 @@ def run(
     board: str = DEFAULT_BOARD,
 ) -> Result:
     """Fit the method on the training rows of each split of the plan and score it on that split's test rows
-    (the scaling fitted on the training rows only); every fold's predictions pooled into one Result."""
+    (the scaling fitted on the training rows only); every fold's predictions pooled into one Result, with
+    its wall and CPU time. A progress bar on a terminal's stderr counts the folds."""
+    from rich.console import Console
+    from rich.progress import Progress
+
     from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
+    from magfuse.learn.cost import measured
 
     sweep = sweep or Sweep()
     x = d.features(fset)
-    t0 = time.perf_counter()
     preds, rows, infos = [], [], []
-    for s in plan.splits:
-        scaler = MinMax.fit(x[s.train])  # training rows only
-        ctx = Context(d, fset, seed, sweep, board, groups=d.location[s.train])
-        model, info = methods.fit(method, ctx, scaler.transform(x[s.train]), d.xy[s.train])
-        pred = model.predict(scaler.transform(x[s.test]))
-        preds.append(pred)
-        rows.append(s.test)
-        infos.append(info)
+    console = Console(stderr=True)
+    with (
+        measured() as cost,
+        Progress(console=console, transient=True, disable=not console.is_terminal) as bar,
+    ):
+        task = bar.add_task(f"{method} on {fset}", total=len(plan.splits))
+        for s in plan.splits:
+            scaler = MinMax.fit(x[s.train])  # training rows only
+            ctx = Context(d, fset, seed, sweep, board, groups=d.location[s.train])
+            model, info = methods.fit(method, ctx, scaler.transform(x[s.train]), d.xy[s.train])
+            pred = model.predict(scaler.transform(x[s.test]))
+            preds.append(pred)
+            rows.append(s.test)
+            infos.append(info)
+            bar.advance(task)
     rows_all = np.concatenate(rows)
     pred = np.concatenate(preds)
     truth = d.xy[rows_all]
     m = metrics(errors_m(pred, truth))
     info = infos[0] if len(infos) == 1 else {"folds": infos}
-    return Result(fset, method, plan.name, pred, truth, rows_all, m, time.perf_counter() - t0, info)
+    return Result(
+        fset, method, plan.name, pred, truth, rows_all, m, cost["seconds"], info, cost["cpu_seconds"]
+    )
 
 
 # -------------------------------------------------------------------------------------------- tables
 
 
 def table(results: list[Result], title: str) -> str:
-    """The paper's table layout (Tables 2 and 3): one row per feature set or method, in centimetres."""
+    """The paper's table layout (Tables 2 and 3): one row per feature set or method, in centimetres, with
+    the wall and CPU seconds each took (every fold's fit and prediction)."""
     lines = [
         title,
         f"{'used data':22} {'method':12} {'MAE ± STD [cm]':>18} {'RMSE [cm]':>10} "
-        f"{'median':>7} {'p90':>7} {'n':>5}",
+        f"{'median':>7} {'p90':>7} {'n':>5} {'wall s':>7} {'CPU s':>7}",
     ]
     for r in results:
         m = r.metrics
         lines.append(
             f"{LABELS.get(r.fset, r.fset):22} {r.method:12} {100 * m['mae']:8.2f} ± {100 * m['std']:7.2f} "
-            f"{100 * m['rmse']:10.2f} {100 * m['median']:7.1f} {100 * m['p90']:7.1f} {m['n']:5d}"
+            f"{100 * m['rmse']:10.2f} {100 * m['median']:7.1f} {100 * m['p90']:7.1f} {m['n']:5d} "
+            f"{r.seconds:7.1f} {r.cpu_seconds:7.1f}"
         )
     return "\n".join(lines)
 
@@ -155,11 +170,24 @@ def _feature_list(spec: str) -> list[str]:
     return sets
 
 
+class _HelpNamesMethods(argparse.RawDescriptionHelpFormatter):
+    """evaluate --help lists every registered method by name (the registry loads scikit-learn, so only
+    when the help is shown)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.dest == "methods":
+            from magfuse.learn.methods import names
+
+            text += " (" + "; ".join(f"{k}: {', '.join(names(k))}" for k in ("mlp", "baseline")) + ")"
+        return text
+
+
 def register(sub) -> None:
     p = sub.add_parser(
         "evaluate",
         help="the paper-style table, CDF plots and an error map",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=_HelpNamesMethods,
         epilog="Example:\n  magfuse evaluate --db survey.sqlite --features all --methods mlp-lm,wknn "
         "--out out/eval\n  magfuse evaluate --db survey.sqlite --model model.json",
     )
@@ -168,7 +196,7 @@ def register(sub) -> None:
     p.add_argument(
         "--methods",
         default="mlp-lm",
-        help="comma list: mlp-lm, mlp-lm-ens, mlp-lbfgs, mlp-adam, mlp-cells, mlp-auto and the baselines",
+        help="comma list of methods (default mlp-lm)",
     )
     p.add_argument(
         "--model", type=Path, help="evaluate this trained bundle on the survey's test rows instead"
@@ -231,7 +259,7 @@ def _evaluate(args) -> int:
     unknown = [m for m in methods if m not in catalogue.names()]
     if unknown:  # before any method is fitted
         raise UserError(f"--methods: unknown method {unknown[0]!r}; known: {', '.join(catalogue.names())}")
-    plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
+    plan = plan_of(args, d)
     results = [run(d, f, m, plan, args.seed, sweep) for f in sets for m in methods]
     s = plan.splits
     title = (
@@ -258,6 +286,8 @@ def _evaluate(args) -> int:
                             "method": r.method,
                             "protocol": r.split,  # the key keeps the results.json format
                             **r.metrics,
+                            "seconds": r.seconds,
+                            "cpu_seconds": r.cpu_seconds,
                             "info": r.info,
                         }
                         for r in results

@@ -108,9 +108,40 @@ def add_survey_arguments(p, db_required: bool = True) -> None:
         default="grid-test",
         help="all-grid, every-second, grid-test (default), blocks[:SIZE[:FOLDS]], split:A:B",
     )
-    p.add_argument("--hidden", default="1-100", help="MLP hidden sizes to sweep, N or LO-HI (default 1-100)")
+    p.add_argument(
+        "--tile-origin",
+        default="0,0",
+        metavar="X,Y",
+        help="where the blocks split's tiles start, metres (default 0,0)",
+    )
+    p.add_argument(
+        "--fold-seed", type=int, help="seed dealing the blocks split's tiles to folds (default --seed)"
+    )
+    p.add_argument(
+        "--hidden",
+        default="1-100",
+        help="MLP hidden sizes to sweep: sizes and LO-HI ranges, comma-separated, e.g. 2,5,10,20,40 "
+        "(default 1-100)",
+    )
     p.add_argument("--restarts", type=int, default=10, help="restarts per hidden size (default 10)")
+    p.add_argument(
+        "--check-tile",
+        type=float,
+        metavar="M",
+        help="mlp-auto's check tiles, metres (default 1/8 of the site's size, at least 3 x the point spacing)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
+
+
+def plan_of(args, d: Dataset) -> SplitPlan:
+    """The split the shared arguments name over the survey d."""
+    try:
+        x, y = (float(v) for v in args.tile_origin.split(","))
+    except ValueError:
+        raise UserError(f"--tile-origin takes X,Y in metres, e.g. 0,0, not {args.tile_origin!r}") from None
+    if args.fold_seed is not None:
+        checks.seed(args.fold_seed)
+    return make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed, (x, y), args.fold_seed)
 
 
 MAX_HIDDEN = 511  # the int8 format's widest layer (magfuse.export.MAX_LAYER_INPUTS)
@@ -121,12 +152,16 @@ def sweep_of(args) -> Sweep:
     """The MLP sweep of the shared arguments, each checked with one sentence before any data is read."""
     checks.seed(args.seed)
     checks.whole("--restarts", args.restarts, 1, MAX_RESTARTS)
-    sizes = [part.strip() for part in args.hidden.partition("-")[::2] if part.strip()]
-    if any(part.isdigit() and int(part) > MAX_HIDDEN for part in sizes):
+    sweep = Sweep.parse(args.hidden, args.restarts)
+    if max(sweep.hidden) > MAX_HIDDEN:
         raise UserError(
             f"--hidden sizes must be at most {MAX_HIDDEN} (the int8 format's widest layer), not {args.hidden!r}"
         )
-    return Sweep.parse(args.hidden, args.restarts)
+    tile = getattr(args, "check_tile", None)
+    if tile is not None and not 0 < tile < 1e6:
+        raise UserError(f"--check-tile takes a positive size in metres, not {tile!r}")
+    sweep.check_tile = tile
+    return sweep
 
 
 def register(sub) -> None:
@@ -138,7 +173,12 @@ def register(sub) -> None:
     )
     add_survey_arguments(p)
     p.add_argument("--features", default="rssi+bxbybz", help=f"one of {', '.join(FEATURE_SETS)}")
-    p.add_argument("--method", default="mlp-lm", choices=TRAINABLE)
+    p.add_argument(
+        "--method",
+        default="mlp-auto",
+        choices=TRAINABLE,
+        help="the method (default mlp-auto: head and inputs chosen on held-out tiles of the training rows)",
+    )
     p.add_argument(
         "--board",
         default=DEFAULT_BOARD,
@@ -159,13 +199,22 @@ def _train(args) -> int:
     sweep = sweep_of(args)
     checks.output_file(args.out)
     d = Dataset.from_store(args.db, args.survey)
-    plan = make_splits(args.split, d.kind, d.xy, d.location, d.split, args.seed)
+    plan = plan_of(args, d)
     t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks)
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info
-    what = f"{args.method} (chose {info['chosen']})" if "chosen" in info else args.method
+    what = f"{args.method} (chose {info['chosen']} on {info['inputs']})" if "chosen" in info else args.method
+    check = info.get("candidates_mae_m")
+    arch = info.get("architecture") or f"hidden {info.get('hidden')}"
     print(
-        f"trained {what} on {len(t.train_rows)} points of {d.name} ({args.features}, hidden {info.get('hidden')}); "
+        f"trained {what} on {len(t.train_rows)} points of {d.name} ({args.features}; {arch}); "
+        + (
+            f"check MAE in held-out {info['check_tile_m']:.2f} m tiles: "
+            + ", ".join(f"{k} {100 * v:.1f} cm" for k, v in check.items())
+            + "; "
+            if check
+            else ""
+        )
         + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
         + f"wrote {args.out}"
     )

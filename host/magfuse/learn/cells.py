@@ -198,7 +198,10 @@ class CellMLP:
         )
         return {k: getattr(self, k) for k in keys}
 
-    def fit(self, X, Y, groups=None) -> CellMLP:
+    def fit(self, X, Y, groups=None, folds_by=None) -> CellMLP:
+        """Train on X (N, F) scaled to [-1, 1] and Y (N, 2) metres; groups are the rows' locations (they set
+        the point spacing), folds_by the unit the members' k-fold split keeps whole (default groups: e.g.
+        mlp-auto's check tiles, so that out_of_fold_ is the error in tiles a member never saw)."""
         from joblib import Parallel, delayed
         from sklearn.model_selection import StratifiedGroupKFold
 
@@ -208,7 +211,8 @@ class CellMLP:
             raise UserError(f"mlp-cells takes finite X (N, F) and Y (N, 2), got {X.shape} and {Y.shape}")
         groups = np.arange(len(X)) if groups is None else np.asarray(groups)
         k = self.members
-        if len(np.unique(groups)) < k:
+        folds_by = groups if folds_by is None else np.asarray(folds_by)
+        if len(np.unique(folds_by)) < k:
             raise UserError(f"mlp-cells needs at least {k} training locations for its {k} members")
         hidden, factor, fit_note = self._fitting_size(X.shape[1], Y, groups)
         self.cell_m = factor * point_spacing(Y, groups)
@@ -222,7 +226,7 @@ class CellMLP:
         folds = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=self.seed)
         with warnings.catch_warnings():  # cells with fewer locations than folds are expected
             warnings.simplefilter("ignore", UserWarning)
-            splits = list(folds.split(X, label, groups))
+            splits = list(folds.split(X, label, folds_by))
         seeds = np.random.SeedSequence([self.seed, 77]).generate_state(k)
         out = cast(  # joblib's default return_as="list": one (W1, b1, W2, b2, iterations) per member
             list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]],

@@ -5,7 +5,8 @@
     mlp-lm-ens                   the same sweep, the ENSEMBLE_K best merged into one network (magfuse.learn.ensemble)
     mlp-cells                    magfuse's MLP with a softmax over floor cells, sized to the board (CellMLPMethod;
                                  magfuse.learn.cells)
-    mlp-auto                     the better of AUTO_CANDIDATES in held-out tiles of the training rows (AutoMLP)
+    mlp-auto                     the best head of AUTO_CANDIDATES on the best input choice (RSSI alone or fused),
+                                 by the error in held-out tiles of the training rows (AutoMLP); the default
 
 Each registers itself (magfuse.learn.registry.register, kind "mlp") when this module is imported; TRAINABLE
 are the methods `magfuse train` writes as a bundle and `magfuse export` exports. docs/baselines.md describes
@@ -14,6 +15,7 @@ them beside the baselines.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from functools import partial
 
@@ -24,10 +26,8 @@ from magfuse.learn.budget import board_budget, resident_bytes
 from magfuse.learn.cells import CellMLP, DoesNotFit, point_spacing
 from magfuse.learn.ensemble import best_k
 from magfuse.learn.lm import LMMLP
-from magfuse.learn.metrics import errors_m
 from magfuse.learn.registry import Context, TrainedMethod, fit, register
 from magfuse.learn.sklearn_mlp import SklearnMLP
-from magfuse.learn.splits import Split, make_splits
 from magfuse.learn.sweep import sweep as run_sweep
 
 __all__ = [
@@ -38,14 +38,18 @@ __all__ = [
     "AutoMLP",
     "CellMLPMethod",
     "SweptMLP",
-    "auto_check_split",
+    "auto_inputs",
+    "check_tile_m",
+    "check_tiles",
+    "zero_inputs",
 ]
 
 MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 ENSEMBLE_K = 5
-AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # what mlp-auto chooses between
-AUTO_TILE_SPACINGS = 3.0  # mlp-auto's check holds out square tiles of 3 x the point spacing...
-AUTO_CHECK_FOLDS = 5  # ...one fold in five of them
+AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # the heads mlp-auto chooses between (on each input choice)
+AUTO_SITE_FRACTION = 0.125  # mlp-auto's check tiles: 1/8 of the site's size...
+AUTO_TILE_SPACINGS = 3.0  # ...and at least 3 x the point spacing
+AUTO_MIN_TILES = 5  # the fewest check tiles its held-out parts are drawn from
 
 
 class SweptMLP(TrainedMethod):
@@ -76,7 +80,7 @@ class SweptMLP(TrainedMethod):
             restarts=sweep.restarts,
             seed=self.ctx.seed,
             n_jobs=sweep.n_jobs,
-            groups=self.ctx.groups,
+            groups=self.ctx.groups if self.ctx.tiles is None else self.ctx.tiles,
             make=make_net,
             keep_models=ens,
             # the ensemble's members each hold out their own 30%, so together they learn from every row
@@ -92,10 +96,16 @@ class SweptMLP(TrainedMethod):
         else:
             model = res.best
         self.network_ = model
+        members = model.history.get("members") if ens else None
         self.info_ = {
             "hidden": model.hidden,
-            "sweep": f"hidden {min(sweep.hidden)}..{max(sweep.hidden)} "
-            f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts, {how}",
+            "architecture": (
+                f"{len(members)} tanh networks of hidden {', '.join(map(str, members))} averaged into one "
+                f"of {model.hidden}"
+                if members
+                else f"one tanh network of hidden {model.hidden}"
+            ),
+            "sweep": f"hidden {', '.join(map(str, sweep.hidden))} x {sweep.restarts} restarts, {how}",
         }
         return self
 
@@ -108,13 +118,15 @@ class CellMLPMethod(TrainedMethod):
     def fit(self, X, Y) -> CellMLPMethod:
         ctx = self.ctx
         model = CellMLP(seed=ctx.seed, n_jobs=ctx.sweep.n_jobs, max_bytes=board_budget(ctx.board)).fit(
-            X, Y, ctx.groups
+            X, Y, ctx.groups, folds_by=ctx.tiles
         )
         hist = model.history
         assert model.W1 is not None and model.centroids is not None  # fitted
         self.network_ = model
         self.info_ = {
             "hidden": int(model.W1.shape[0]),
+            "architecture": f"{model.members} tanh networks of hidden {hist['member_hidden']} merged into one "
+            f"of {model.W1.shape[0]}, a softmax over {len(model.centroids)} cells",
             "sweep": f"none: {model.members} members of hidden {hist['member_hidden']} on a location-disjoint "
             f"{model.members}-fold split, {len(model.centroids)} cells of {model.cell_m:.2f} m; "
             f"{ctx.board}: {hist['board_fit']}",
@@ -124,81 +136,137 @@ class CellMLPMethod(TrainedMethod):
 
 
 class AutoMLP(TrainedMethod):
-    """mlp-auto: each of AUTO_CANDIDATES fitted on the training rows outside held-out tiles
-    (auto_check_split) and scored in them; the better one of those that fit the board refitted on all."""
+    """mlp-auto: every head of AUTO_CANDIDATES on every input choice of the feature set (auto_inputs: the
+    whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted once on the training rows
+    with the check tiles (check_tiles) as the unit its own held-out part keeps whole (the LM networks' early
+    stopping, the cell members' folds); the one with the lowest error on rows in tiles it never saw, of those
+    that fit the board, is the model. So the magnetometer is used only where it lowered that error."""
 
     name = "mlp-auto"
 
     def params(self) -> dict:
-        return {"candidates": list(AUTO_CANDIDATES), **super().params()}
+        return {
+            "candidates": list(AUTO_CANDIDATES),
+            "check_tile": self.ctx.sweep.check_tile,
+            **super().params(),
+        }
 
     def fit(self, X, Y) -> AutoMLP:
         ctx = self.ctx
+        X = np.asarray(X, dtype=float)
         budget = board_budget(ctx.board)
         n_anchors = None if ctx.dataset is None else len(ctx.dataset.anchor_ids)
-        check, size = auto_check_split(Y, ctx.groups, ctx.seed)
-        scores, too_big = {}, {}
-        g = None if ctx.groups is None else np.asarray(ctx.groups)[check.train]
-        for m in AUTO_CANDIDATES:
-            try:
-                cand, _ = fit(m, replace(ctx, groups=g), X[check.train], Y[check.train])
-            except DoesNotFit:
-                too_big[m] = None  # no size of it fits
-                continue
-            resident = resident_bytes(cand, n_anchors, ctx.fset)
-            if resident is not None and resident > budget:
-                too_big[m] = resident  # cannot run on the board: not considered
-                continue
-            scores[m] = float(errors_m(cand.predict(X[check.test]), Y[check.test]).mean())
-        order = sorted(scores, key=lambda m: scores[m])  # ties go to the first candidate
-        for chosen in order:
-            try:
-                model, info = fit(chosen, ctx, X, Y)
-            except DoesNotFit:
-                too_big[chosen] = None
-                continue
-            resident = resident_bytes(model, n_anchors, ctx.fset)
-            if resident is None or resident <= budget:
-                break
-            too_big[chosen] = resident  # refitted on all rows it outgrew the board
-        else:
+        tiles, size = check_tiles(Y, ctx.groups, ctx.sweep.check_tile)
+        sub = replace(ctx, tiles=tiles)
+        scores: dict[str, float] = {}
+        too_big: dict[str, int | None] = {}
+        fitted: dict[str, tuple] = {}
+        seconds: dict[str, float] = {}  # where the time goes: each candidate's wall time
+        for inputs, off in auto_inputs(ctx.fset, X.shape[1]).items():
+            x = X.copy()
+            x[:, off] = 0.0  # the inputs left out carry nothing the network can learn from...
+            for head in AUTO_CANDIDATES:
+                key = f"{head} on {inputs}"
+                t0 = time.perf_counter()
+                try:
+                    model, info = fit(head, sub, x, Y)
+                except DoesNotFit:
+                    too_big[key] = None  # no size of it fits
+                    continue
+                finally:
+                    seconds[key] = time.perf_counter() - t0
+                zero_inputs(model, off)  # ...and no weight: the same network whatever they hold
+                resident = resident_bytes(model, n_anchors, ctx.fset)
+                if resident is not None and resident > budget:
+                    too_big[key] = resident  # cannot run on the board: not considered
+                    continue
+                scores[key] = float(info["held_out_mae_m"])
+                fitted[key] = (head, inputs, model, info, resident)
+        if not scores:
             raise UserError(
                 f"no mlp-auto candidate fits the {budget}-byte model heap of {ctx.board} "
                 f"({', '.join(f'{m} {b} bytes' if b else f'{m} no size' for m, b in too_big.items())})"
             )
+        best = min(scores, key=lambda k: scores[k])  # ties go to the first: RSSI alone before fusion
+        chosen, inputs, model, info, resident = fitted[best]
         how = (
-            f"each candidate fitted on {len(check.train)} training rows and scored on the {len(check.test)} "
-            f"in held-out {size:.2f} m tiles, the better one of those that fit {ctx.board}'s {budget}-byte model "
-            "heap refitted on all"
+            f"each candidate fitted on the {len(Y)} training rows, its own held-out part whole "
+            f"{size:.2f} m tiles ({len(np.unique(tiles))} tiles), scored on the rows in tiles it never saw; "
+            f"the lowest of those that fit {ctx.board}'s {budget}-byte model heap kept"
         )
         if too_big:
             how += "; not considered, too large for the board: " + ", ".join(
                 f"{m} ({b} bytes)" if b else f"{m} (no size fits)" for m, b in too_big.items()
             )
-        extra = {"chosen": chosen, "candidates_mae_m": scores, "choice": how, "board": ctx.board}
+        extra = {
+            "chosen": chosen,
+            "inputs": inputs,
+            "architecture": f"{info['architecture']}; inputs {inputs}",
+            "candidates_mae_m": scores,
+            "candidates_seconds": seconds,
+            "check_tile_m": size,
+            "choice": how,
+            "board": ctx.board,
+        }
         extra.update({"too_large_bytes": too_big, "resident_bytes": resident, "budget_bytes": budget})
         self.network_, self.info_ = model, {**info, **extra}
         return self
 
 
-def auto_check_split(y_train, groups, seed: int) -> tuple[Split, float]:
-    """mlp-auto's check on the training rows: square tiles of AUTO_TILE_SPACINGS x the point spacing, one
-    fold in AUTO_CHECK_FOLDS of them held out (the rows to score on) and the rest to fit on; and the tile size
-    (m). The held-out rows lie in patches three point spacings wide that hold no training place, as where a
-    robot leaves the surveyed points or a test holds out whole patches of the floor."""
+def auto_inputs(fset: str, n_inputs: int) -> dict[str, list[int]]:
+    """mlp-auto's input choices for X of feature set fset: name -> the columns left out (set to zero, their
+    weights zeroed). The whole set; where it fuses RSSI with magnetic features, RSSI alone as well, first."""
+    from magfuse.fw.features import MAG_WIDTH, parse
+
+    uses_rssi, mag = parse(fset)
+    if not (uses_rssi and mag):
+        return {fset: []}
+    return {"rssi": list(range(n_inputs - MAG_WIDTH[mag], n_inputs)), fset: []}
+
+
+def zero_inputs(model, columns: list[int]) -> None:
+    """Zero the first-layer weights of the given input columns in a network (and in the members it merges)."""
+    if not columns:
+        return
+    for net in [model, *(getattr(model, "members_", None) or [])]:
+        net.W1[:, columns] = 0.0
+
+
+def check_tile_m(y_train, groups) -> float:
+    """mlp-auto's check tile (m): AUTO_SITE_FRACTION of the site's size (the square root of the training
+    positions' bounding-box area), and at least AUTO_TILE_SPACINGS x the point spacing: a tile scales with the
+    floor, not with how densely it was sampled (0.1 m bins would otherwise give 0.3 m tiles, no test of
+    generalisation)."""
+    y_train = np.asarray(y_train, dtype=float)
+    w, h = np.ptp(y_train, axis=0)
+    site = float(np.sqrt(max(w, 1e-9) * max(h, 1e-9)))
+    return max(AUTO_SITE_FRACTION * site, AUTO_TILE_SPACINGS * point_spacing(y_train, groups))
+
+
+def check_tiles(y_train, groups, size: float | None = None) -> tuple[np.ndarray, float]:
+    """(the check tile of each training row, the tile size in metres): squares of `size` metres (None:
+    check_tile_m) from the training positions' lower corner, each location in the tile of its mean position
+    (so a location is never split). One sentence where they fall in fewer than AUTO_MIN_TILES tiles."""
     y_train = np.asarray(y_train, dtype=float)
     if groups is None:  # each distinct position is one location
         groups = np.unique(np.round(y_train, 6), axis=0, return_inverse=True)[1].ravel()
-    size = AUTO_TILE_SPACINGS * point_spacing(y_train, groups)
-    try:
-        p = make_splits(
-            f"blocks:{size:.3f}:{AUTO_CHECK_FOLDS}", np.full(len(y_train), "grid"), y_train, groups, seed=seed
-        )
-    except UserError as exc:
+    size = check_tile_m(y_train, groups) if size is None else float(size)
+    if not size > 0:
+        raise UserError(f"mlp-auto's check tile must be a positive size in metres, not {size!r}")
+    _, loc = np.unique(np.asarray(groups), return_inverse=True)
+    loc = loc.ravel()
+    n = np.bincount(loc)
+    centre = np.stack([np.bincount(loc, y_train[:, k]) / n for k in range(2)], axis=1)
+    ij = np.floor((centre - y_train.min(axis=0)) / size).astype(np.int64)
+    tile_of_loc = np.unique(ij, axis=0, return_inverse=True)[1].ravel()
+    tiles = tile_of_loc[loc]
+    if len(np.unique(tiles)) < AUTO_MIN_TILES:
         raise UserError(
-            f"mlp-auto cannot hold out {size:.2f} m tiles of these training points: {exc}"
-        ) from None
-    return p.splits[0], size
+            f"mlp-auto cannot hold out {size:.2f} m tiles of these training points: they fall in "
+            f"{len(np.unique(tiles))} tiles, and its check needs at least {AUTO_MIN_TILES} (set a smaller "
+            "--check-tile)"
+        )
+    return tiles, size
 
 
 def _register() -> None:

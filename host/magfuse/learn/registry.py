@@ -70,23 +70,34 @@ class PositionModel(Protocol):
 
 @dataclass
 class Sweep:
-    """The MLP methods' model selection: every hidden size x restarts, fitted on n_jobs workers."""
+    """The MLP methods' model selection: every hidden size x restarts, fitted on n_jobs workers; mlp-auto's
+    check tiles of check_tile metres (None: scaled to the site, magfuse.learn.mlp_methods.check_tile_m)."""
 
     hidden: tuple = tuple(range(1, 101))
     restarts: int = 10
     n_jobs: int = -1
+    check_tile: float | None = None
 
     @classmethod
     def parse(cls, hidden: str, restarts: int) -> Sweep:
-        """The sweep of `--hidden N` or `--hidden LO-HI` and `--restarts`; one sentence for a bad one."""
-        lo, _, hi = hidden.partition("-")
+        """The sweep of `--hidden` and `--restarts`: a comma list of sizes N and ranges LO-HI (1-100,
+        2,5,10,20,40 or 1-5,10,20), in increasing order without repeats; one sentence for a bad one."""
+        sizes: list[int] = []
         try:
-            sizes = tuple(range(int(lo), int(hi or lo) + 1))
+            for part in hidden.split(","):
+                lo, _, hi = part.strip().partition("-")
+                run = range(int(lo), int(hi or lo) + 1)
+                if not run:
+                    raise ValueError(part)
+                sizes.extend(run)
         except ValueError:
-            raise UserError(f"--hidden takes N or LO-HI, e.g. 1-100, not {hidden!r}") from None
-        if not sizes or min(sizes) < 1:
+            raise UserError(
+                f"--hidden takes sizes N and ranges LO-HI separated by commas, e.g. 1-100 or 2,5,10,20,40, "
+                f"not {hidden!r}"
+            ) from None
+        if min(sizes) < 1:
             raise UserError(f"--hidden must name sizes of at least 1, not {hidden!r}")
-        return cls(sizes, restarts)
+        return cls(tuple(sorted(set(sizes))), restarts)
 
 
 @dataclass
@@ -99,6 +110,9 @@ class Context:
     sweep: Sweep = field(default_factory=Sweep)
     board: str = DEFAULT_BOARD  # the board profile whose model heap the model must fit
     groups: np.ndarray | None = None  # the location of each training row: a location stays on one side
+    # the unit a method's own held-out part keeps whole (early stopping, out-of-fold rows): mlp-auto's
+    # check tiles; None: the location
+    tiles: np.ndarray | None = None
 
 
 class TrainedMethod(ABC):

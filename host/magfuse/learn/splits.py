@@ -10,7 +10,9 @@ Splits (`--split`):
   every-second   train on every second grid point in survey order, test on the others (paper, room)
   grid-test      train on the grid, test on the off-grid test points (paper, lab)
   blocks[:S[:K]] K-fold cross-validation over S x S metre tiles (default 2 m, 5 folds): every location of a
-                 tile is tested by the one model that never saw the tile
+                 tile is tested by the one model that never saw the tile; the tiles are laid from `origin`
+                 (default the corner (0, 0)) and dealt to folds by `fold_seed` (default the seed). Rows of
+                 kind "test" (off-grid check points) are tested in their tile's fold and never trained on
   split:A:B      a dataset's own split labels: train on label(s) A, test on B ("+" joins labels)
 """
 
@@ -50,8 +52,11 @@ def make_splits(
     location: np.ndarray,
     split: np.ndarray | None = None,
     seed: int = 0,
+    origin: tuple[float, float] = (0.0, 0.0),
+    fold_seed: int | None = None,
 ) -> SplitPlan:
-    """The splits a spec names over a survey's rows (kind, xy, location and split label per row)."""
+    """The splits a spec names over a survey's rows (kind, xy, location and split label per row); origin
+    and fold_seed place the tiles of blocks and deal them to folds (fold_seed None: seed)."""
     kind = np.asarray(kind)
     location = np.asarray(location)
     grid = np.flatnonzero(kind == "grid")
@@ -74,7 +79,13 @@ def make_splits(
         p = SplitPlan(spec, "train on the grid, test on the off-grid test points", [Split(grid, test)])
     elif name == "blocks":
         size, _, folds = rest.partition(":")
-        p = _blocks(spec, xy, location, float(size or 2.0), int(folds or 5), seed)
+        try:
+            size_m, k = float(size or 2.0), int(folds or 5)
+        except ValueError:
+            raise UserError(
+                f"the split {spec}: blocks takes blocks[:SIZE[:FOLDS]], e.g. blocks:3:5"
+            ) from None
+        p = _blocks(spec, kind, xy, location, size_m, k, seed if fold_seed is None else fold_seed, origin)
     elif name == "split":
         a, _, b = rest.partition(":")
         if split is None or not a or not b:
@@ -105,18 +116,25 @@ def make_splits(
     return p
 
 
-def _blocks(spec, xy, location, size, folds, seed) -> SplitPlan:
-    if size <= 0 or folds < 2:
+def _blocks(spec, kind, xy, location, size, folds, seed, origin) -> SplitPlan:
+    if not size > 0 or folds < 2:
         raise UserError(f"the split {spec}: the tile size must be positive and the folds at least 2")
     locs, inv = np.unique(location, return_inverse=True)
     centre = np.zeros((len(locs), 2))
     np.add.at(centre, inv, xy)
     centre /= np.bincount(inv)[:, None]
-    tiles = np.floor(centre / size).astype(int)
+    tiles = np.floor((centre - np.asarray(origin, dtype=float)) / size).astype(int)
     tile_ids, tile_of_loc = np.unique(tiles, axis=0, return_inverse=True)
     order = np.random.default_rng([seed, 70]).permutation(len(tile_ids))
     fold_of_tile = np.empty(len(tile_ids), dtype=int)
     fold_of_tile[order] = np.arange(len(tile_ids)) % folds
     fold_of_row = fold_of_tile[tile_of_loc.ravel()][inv]
-    splits = [Split(np.flatnonzero(fold_of_row != f), np.flatnonzero(fold_of_row == f)) for f in range(folds)]
-    return SplitPlan(spec, f"{folds}-fold cross-validation over {size:g} m tiles (seed {seed})", splits)
+    trainable = np.asarray(kind) != "test"  # off-grid check points are tested, never trained on
+    splits = [
+        Split(np.flatnonzero((fold_of_row != f) & trainable), np.flatnonzero(fold_of_row == f))
+        for f in range(folds)
+    ]
+    at = "" if tuple(origin) == (0.0, 0.0) else f" from ({origin[0]:g}, {origin[1]:g})"
+    return SplitPlan(
+        spec, f"{folds}-fold cross-validation over {size:g} m tiles{at} (fold seed {seed})", splits
+    )
