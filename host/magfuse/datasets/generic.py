@@ -1,6 +1,7 @@
 """The generic fingerprint CSV, both ways: read() imports one, write() is what `magfuse export-csv` writes.
 
     data = generic.read("fingerprints.csv", missing=-100)    # Imported: anchors, PointRecords, meta
+                                                              # (anchor positions: fingerprints.anchors.csv)
     generic.write(store.load_survey("lab-1"), "lab-1.csv")  # one row per point
     generic.write(store.load_survey("lab-1", samples=True), "samples.csv", samples=True)  # per raw sample
     data, tracks = generic.read_tracks("walks.csv")          # and {seq: (track, t)} of the t, track columns
@@ -87,11 +88,54 @@ def read(path: str | os.PathLike, missing: float | None = None) -> Imported:
         )
         for seq, kind, x, y, heading, rssi, mag, split, _line, location in parsed
     ]
+    at = side_anchors(path, [aid for aid, _ in anchors])
     return Imported(
-        [{"id": aid, "x": None, "y": None, "z": None} for aid, _ in anchors],
+        [{"id": aid, **at.get(aid, {"x": None, "y": None, "z": None})} for aid, _ in anchors],
         points,
         {"source": f"generic CSV {path.name}", "plan_name": path.name},
     )
+
+
+def anchors_path(path: str | os.PathLike) -> Path:
+    """The anchors side file of a generic CSV: fingerprints.csv -> fingerprints.anchors.csv beside it."""
+    path = Path(path)
+    return path.with_name(path.stem + ".anchors.csv")
+
+
+def side_anchors(path: Path, ids: list[int]) -> dict[int, dict]:
+    """{anchor id: {"x", "y", "z"}} of the CSV's anchors side file (anchors_path: columns id, x, y and
+    optionally z, metres in the survey's frame), {} where there is none; an anchor it leaves out stays
+    without a position. Every problem is a DatasetError naming the line."""
+    side = anchors_path(path)
+    if not side.exists():
+        return {}
+    out: dict[int, dict] = {}
+    head: list[str] | None = None
+    for line, cells in csv_rows(side):
+        if cells[0].lstrip().startswith("#"):
+            continue
+        where = f"{side}, line {line}"
+        if head is None:
+            head = [c.strip() for c in cells]
+            if head[:3] != ["id", "x", "y"] or head[3:] not in ([], ["z"]):
+                raise DatasetError(
+                    f"{where}: an anchors file's header is id,x,y or id,x,y,z, not {','.join(head)}"
+                )
+            continue
+        if len(cells) != len(head):
+            raise DatasetError(
+                f"{where}: the row has {len(cells)} cells but the header has {len(head)} columns"
+            )
+        aid = number(cells[0], where)
+        if aid != int(aid) or int(aid) not in ids:
+            raise DatasetError(f"{where}: anchor {cells[0].strip()} has no rssi_<id> column in {path.name}")
+        if int(aid) in out:
+            raise DatasetError(f"{where}: anchor {int(aid)} is given twice")
+        xyz = [number(c, where, " (metres)") for c in cells[1:]]
+        out[int(aid)] = {"x": xyz[0], "y": xyz[1], "z": xyz[2] if len(xyz) > 2 else None}
+    if head is None:
+        raise DatasetError(f"{side} is empty; an anchors file starts with the header id,x,y")
+    return out
 
 
 def read_tracks(path: str | os.PathLike, missing: float | None = None) -> tuple[Imported, dict]:
@@ -191,7 +235,9 @@ def _row(cells, header, cols, anchors, missing, path, line, seq_line):
         if not (t and t.isascii() and t.isdigit()):
             raise DatasetError(f"{where(cols['seq'])}: seq '{t}' is not a whole number >= 0")
         if int(t) > SQLITE_INT_MAX:
-            raise DatasetError(f"{where(cols['seq'])}: seq {t} is above {SQLITE_INT_MAX}, the store's largest")
+            raise DatasetError(
+                f"{where(cols['seq'])}: seq {t} is above {SQLITE_INT_MAX}, the store's largest"
+            )
         seq = int(t)
         if seq in seq_line:
             raise DatasetError(f"{where(cols['seq'])}: seq {seq} was already used on line {seq_line[seq]}")
