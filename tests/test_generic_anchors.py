@@ -64,3 +64,37 @@ def test_a_bad_side_file_is_one_sentence_and_nothing_written(tmp_path, capsys, t
     err = capsys.readouterr().err
     assert message in err and "fp.anchors.csv" in err and err.count("\n") == 1, err
     assert not db.exists()
+
+
+def test_top_anchors_are_chosen_on_training_rows_only(tmp_path, capsys):
+    import json
+
+    from magfuse.errors import UserError
+    from magfuse.learn.dataset import anchors_option
+
+    xy = np.column_stack([np.arange(6.0), np.zeros(6)])
+    nan = np.nan
+    # anchor 10 is heard in every training row (0-3), anchor 30 in every test row (4-5) and nowhere else
+    rssi = np.array([[-50, -60, nan]] * 2 + [[-50, nan, nan]] * 2 + [[nan, -60, -70]] * 2, dtype=float)
+    d = Dataset(
+        "t", xy, np.array(["grid"] * 6), np.array([f"p{i}" for i in range(6)]), rssi, None, (10, 20, 30)
+    )
+    top = d.top_anchors(np.arange(4), 2)
+    assert top.anchor_ids == (10, 20) and top.rssi.shape == (6, 2)
+    assert d.top_anchors(np.arange(4, 6), 1).anchor_ids == (20,)  # ties to the lower column
+    assert d.top_anchors(np.arange(4), 5) is d
+    assert anchors_option("top:8") == 8 and anchors_option(None) is None
+    with pytest.raises(UserError, match="--anchors takes all or top:K"):
+        anchors_option("best:3")
+    # through evaluate: each fold's anchors are its training rows' choice, and named in results.json
+    src = _survey(tmp_path, None)
+    db = tmp_path / "s.sqlite"
+    assert main(["import", "--format", "generic", "--db", str(db), "--survey", "s", str(src)]) == 0
+    out = tmp_path / "eval"
+    args = ["evaluate", "--db", str(db), "--split", "blocks:1:3", "--features", "rssi", "--methods", "wknn"]
+    assert main([*args, "--anchors", "top:2", "--out", str(out)]) == 0
+    folds = json.loads((out / "results.json").read_text())[0]["info"]["folds"]
+    assert len(folds) == 3 and all(len(f["anchors"]) == 2 for f in folds)
+    capsys.readouterr()
+    assert main([*args, "--anchors", "top:0"]) == 2
+    assert "--anchors takes all or top:K" in capsys.readouterr().err

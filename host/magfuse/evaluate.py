@@ -28,7 +28,7 @@ from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, LABELS, MinMax, parse_feature_set
 from magfuse.learn.budget import DEFAULT_BOARD
 from magfuse.learn.bundle import load_bundle
-from magfuse.learn.dataset import Dataset
+from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan
@@ -57,10 +57,12 @@ def run(
     seed: int = 0,
     sweep: Sweep | None = None,
     board: str = DEFAULT_BOARD,
+    top_anchors: int | None = None,
 ) -> Result:
     """Fit the method on the training rows of each split of the plan and score it on that split's test rows
-    (the scaling fitted on the training rows only); every fold's predictions pooled into one Result, with
-    its wall and CPU time. A progress bar on a terminal's stderr counts the folds."""
+    (the scaling, and with top_anchors the K anchors heard in the most training rows, chosen on the training
+    rows only); every fold's predictions pooled into one Result, with its wall and CPU time. A progress bar
+    on a terminal's stderr counts the folds."""
     from rich.console import Console
     from rich.progress import Progress
 
@@ -68,7 +70,7 @@ def run(
     from magfuse.learn.cost import measured
 
     sweep = sweep or Sweep()
-    x = d.features(fset)
+    full = d
     preds, rows, infos = [], [], []
     console = Console(stderr=True)
     with (
@@ -77,17 +79,19 @@ def run(
     ):
         task = bar.add_task(f"{method} on {fset}", total=len(plan.splits))
         for s in plan.splits:
+            d = full if top_anchors is None else full.top_anchors(s.train, top_anchors)
+            x = d.features(fset)
             scaler = MinMax.fit(x[s.train])  # training rows only
             ctx = Context(d, fset, seed, sweep, board, groups=d.location[s.train])
             model, info = methods.fit(method, ctx, scaler.transform(x[s.train]), d.xy[s.train])
             pred = model.predict(scaler.transform(x[s.test]))
             preds.append(pred)
             rows.append(s.test)
-            infos.append(info)
+            infos.append({**info, "anchors": list(d.anchor_ids)} if top_anchors else info)
             bar.advance(task)
     rows_all = np.concatenate(rows)
     pred = np.concatenate(preds)
-    truth = d.xy[rows_all]
+    truth = full.xy[rows_all]
     m = metrics(errors_m(pred, truth))
     info = infos[0] if len(infos) == 1 else {"folds": infos}
     return Result(
@@ -221,6 +225,7 @@ def register(sub) -> None:
 
 def _evaluate(args) -> int:
     sweep = sweep_of(args)
+    k = anchors_option(args.anchors)
     if args.out:
         checks.output_folder(args.out)
     if args.tracks:
@@ -260,7 +265,7 @@ def _evaluate(args) -> int:
     if unknown:  # before any method is fitted
         raise UserError(f"--methods: unknown method {unknown[0]!r}; known: {', '.join(catalogue.names())}")
     plan = plan_of(args, d)
-    results = [run(d, f, m, plan, args.seed, sweep) for f in sets for m in methods]
+    results = [run(d, f, m, plan, args.seed, sweep, top_anchors=k) for f in sets for m in methods]
     s = plan.splits
     title = (
         f"{d.name}: split {plan.name} ({plan.description}); "

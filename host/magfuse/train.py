@@ -23,7 +23,7 @@ from magfuse.features import FEATURE_SETS, MinMax, parse_feature_set
 from magfuse.fw.boardprofile import PROFILES
 from magfuse.learn.budget import DEFAULT_BOARD
 from magfuse.learn.bundle import bundle, save_bundle
-from magfuse.learn.dataset import Dataset
+from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.ensemble import validation_residuals
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.mlp_methods import TRAINABLE
@@ -51,6 +51,7 @@ def train(
     sweep: Sweep | None = None,
     board: str = DEFAULT_BOARD,
     tracks: Path | None = None,
+    top_anchors: int | None = None,
 ) -> Trained:
     """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle;
     the tracking filter's parameters from the training rows and the training tracks of `tracks` (a generic
@@ -58,8 +59,10 @@ def train(
     from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
 
     sweep = sweep or Sweep()
+    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(d.xy))
+    if top_anchors is not None:  # the K anchors heard in the most training rows: the bundle's anchors
+        d = d.top_anchors(rows, top_anchors)
     x = d.features(fset)
-    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(x))
     scaler = MinMax.fit(x[rows])
     z = scaler.transform(x[rows])
     ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
@@ -131,6 +134,12 @@ def add_survey_arguments(p, db_required: bool = True) -> None:
         help="mlp-auto's check tiles, metres (default 1/8 of the site's size, at least 3 x the point spacing)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
+    p.add_argument(
+        "--anchors",
+        metavar="top:K",
+        help="use only the K anchors heard in the most training rows (chosen on each fold's training rows; "
+        "default all)",
+    )
 
 
 def plan_of(args, d: Dataset) -> SplitPlan:
@@ -197,10 +206,11 @@ def register(sub) -> None:
 def _train(args) -> int:
     parse_feature_set(args.features)
     sweep = sweep_of(args)
+    k = anchors_option(args.anchors)
     checks.output_file(args.out)
     d = Dataset.from_store(args.db, args.survey)
     plan = plan_of(args, d)
-    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks)
+    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k)
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info
     what = f"{args.method} (chose {info['chosen']} on {info['inputs']})" if "chosen" in info else args.method

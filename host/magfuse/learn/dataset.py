@@ -6,7 +6,7 @@ x = d.features("rssi+bxbybz")                    # the raw feature matrix (magfu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -83,3 +83,33 @@ class Dataset:
 
     def features(self, fset: str) -> np.ndarray:
         return features_from_arrays(self.rssi, self.mag, fset)
+
+    def with_anchors(self, ids) -> Dataset:
+        """The same survey with only the named anchors' RSSI (in the order given)."""
+        cols = [self.anchor_ids.index(a) for a in ids]
+        return replace(
+            self,
+            rssi=None if self.rssi is None else self.rssi[:, cols],
+            anchor_ids=tuple(self.anchor_ids[c] for c in cols),
+            anchor_xy=None if self.anchor_xy is None else self.anchor_xy[cols],
+        )
+
+    def top_anchors(self, rows, k: int) -> Dataset:
+        """The survey with the k anchors heard in the most of `rows` (training rows only: which anchors a
+        model uses is chosen without test data), ties to the lower column; all anchors where there are
+        at most k. Their order stays the survey's."""
+        if self.rssi is None or k >= len(self.anchor_ids):
+            return self
+        heard = np.isfinite(self.rssi[np.asarray(rows)]).sum(axis=0)
+        keep = sorted(np.argsort(-heard, kind="stable")[:k])
+        return self.with_anchors([self.anchor_ids[c] for c in keep])
+
+
+def anchors_option(spec: str | None) -> int | None:
+    """The K of `--anchors top:K` (None: every anchor); one sentence for anything else."""
+    if spec is None or spec == "all":
+        return None
+    name, _, k = spec.partition(":")
+    if name != "top" or not k.isdigit() or int(k) < 1:
+        raise UserError(f"--anchors takes all or top:K (K at least 1, e.g. top:8), not {spec!r}")
+    return int(k)
