@@ -118,7 +118,10 @@ def test_the_real_tree_leaves_out_only_the_simulators_hardware_layer():
     assert sorted(str(p.relative_to(tree)) for p in left) == [
         "hal/hmc5883l_model.py",
         "hal/sim.py",
+        "hal/simboot.py",
+        "hal/simfaults.py",
         "lib/__init__.py",
+        *(f"lib/{m}.py" for m in sorted(board.HOST_ONLY)),
     ]
     remote = {f.remote for f in files}
     assert {"main.py", "anchor.mpy", "mobile.mpy", "positioning.mpy", "lib/locate.mpy"} <= remote
@@ -228,7 +231,7 @@ def test_install_to_a_simulated_board(firmware, tmp_path, magfuse):
             timeout=30,
         )
         assert proc.stdout.split() == ["anchor", "3", "1"], proc.stdout + proc.stderr
-        assert b.connections == 2
+        assert b.connections == 3  # the REPL command (a fresh REPL: no answer), the install, the check
 
 
 def test_install_commands_for_a_real_board(firmware, monkeypatch, magfuse):
@@ -381,7 +384,7 @@ def test_flash_erases_then_writes_at_0x1000(image, monkeypatch, magfuse):
 
     monkeypatch.setattr(board, "_run", fake_run)
     monkeypatch.setattr(board, "FIRST_BOOT_S", 0)
-    code, _, err = magfuse("board", "flash", "--port", "/dev/ttyUSB0", "--image", str(image))
+    code, _, err = magfuse("board", "flash", "--port", "/dev/ttyUSB0", "--image", str(image), "--erase")
     assert code == 0, err
     assert calls == [
         ["--chip", "esp32", "--port", "/dev/ttyUSB0", "erase-flash"],

@@ -278,7 +278,7 @@ anchors = [sampling.anchor_record(i + 1, [-60 - (i + j) % 30 for j in range(wire
            for i in range(wire.MAX_ANCHORS)]
 raw = [(200 + j, -40 - j, -4096 if j == 5 else -430 + j) for j in range(wire.MAX_SAMPLES)]
 point = {"point_seq": 1, "t_ms": 1500, "anchors": anchors, "mag": sampling.mag_record(raw, 1)}
-cmd = wire.encode(wire.COMMAND, 9, {"cmd": wire.CMD_SAMPLE, "n_samples": 10, "timeout_ms": 2000, "point_seq": 5})
+cmd = bytes.fromhex("CMD_HEX")  # the host encodes commands (wirehost): the board only decodes them
 for k in range(50):
     assert out.send(wire.FINGERPRINT, point) == k
     got = d.feed(cmd[:4]) + d.feed(cmd[4:])
@@ -293,7 +293,9 @@ def test_board_workload_fits_a_small_heap(run_micropython, xtensawin_dir):
     # The board's loop: stream the largest FINGERPRINT out with a Writer, deframe a command, average.
     # 72 KiB of heap on the 64-bit unix port (objects are twice their ESP32 size), modules as bytecode: the
     # loop's 64 KiB plus the HMC5883L driver's 8 (sampling takes the chip's units from it; the node has it).
-    proc = run_micropython(BOARD_LOOP, extra_path=(xtensawin_dir,), heapsize="72K")
+    cmd = {"cmd": wire.CMD_SAMPLE, "n_samples": 10, "timeout_ms": 2000, "point_seq": 5}
+    script = BOARD_LOOP.replace("CMD_HEX", wire.encode(wire.COMMAND, 9, cmd).hex())
+    proc = run_micropython(script, extra_path=(xtensawin_dir,), heapsize="72K")
     assert proc.returncode == 0, proc.stderr.decode()
     anchors = [
         sampling.anchor_record(i + 1, [-60 - (i + j) % 30 for j in range(wire.MAX_SAMPLES)])
@@ -455,7 +457,7 @@ BAD_MESSAGES = [
     ("calibration_beyond_float32", wire.COMMAND, {"cmd": 6, "m": [1e39] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("calibration_text", wire.COMMAND, {"cmd": 6, "m": ["1"] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("position_too_long", wire.POSITION, bytes(wire.MAX_PAYLOAD + 1)),
-    ("unknown_type", 10, {}),
+    ("unknown_type", 11, {}),
     ("status_counter_name", wire.STATUS, {"counters": {"Bad Name": 1}, "note": ""}),
     ("status_counter_negative", wire.STATUS, {"counters": {"boots": -1}, "note": ""}),
 ]

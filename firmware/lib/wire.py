@@ -7,8 +7,12 @@
     out = wire.Writer(uart)              # the board sends through a Writer: buffers allocated once
     out.send(wire.LOG, {"level": wire.LOG_INFO, "text": "ready"})
 
-One file for both ends: MicroPython runs it on the ESP32 (top-level `wire`), CPython on the host
-(`magfuse.fw.wire`). Hence plain dicts, struct for signed fields (MicroPython's int.from_bytes ignores
+One codec for both ends: MicroPython runs it on the ESP32 (top-level `wire`), CPython on the host
+(`magfuse.fw.wire`). This file is what the node needs: the encoders of what it sends, COMMAND's decoder,
+framing, Writer and Deframer. The host's half, the decoders of what the node sends and COMMAND's encoder,
+is wirehost.py: importing it adds them to pack() and unpack() here (the host's magfuse.fw imports it, so
+the example above holds there; a board without it decodes every type but COMMAND as its payload bytes),
+and `magfuse board install` leaves it off the board. Hence plain dicts, struct for signed fields (MicroPython's int.from_bytes ignores
 `signed`), explicit range checks before every struct.pack (MicroPython truncates out-of-range values
 silently, CPython raises), and our own strict UTF-8 check (MicroPython's decoder accepts overlong forms and
 surrogates that CPython rejects).
@@ -40,6 +44,7 @@ LOG = const(6)
 POSITION = const(7)  # reserved for on-device inference: payload defined in a later version, passed as bytes
 MAGRAW = const(8)
 STATUS = const(9)  # the node's counters, after the ACK of CMD_STATUS
+STREAM = const(10)  # a batch of raw samples while streaming: bytes passed through (wirestream.py)
 
 # COMMAND numbers (payload byte 0).
 CMD_SAMPLE = const(1)
@@ -51,6 +56,7 @@ CMD_SET_CALIBRATION = const(6)  # M = A^-1 (9 x f32, row-major) and b (3 x f32, 
 # 7..10 are the positioning commands of wirepos.py.
 CMD_STATUS = const(11)  # no arguments: ACK, then a STATUS frame
 CMD_REPL = const(12)  # no arguments: ACK, then the node leaves its main loop for the MicroPython REPL
+# 13 is wirepos's SET_ODOMETRY, 14 wirestream's STREAM.
 
 # ACK / ERROR codes.
 OK = const(0)
@@ -90,7 +96,6 @@ MAX_COUNTERS = const(48)  # STATUS entries
 MAX_COUNTER_NAME = const(24)  # bytes of a STATUS counter name: a..z, 0..9, _
 CALIBRATION_LEN = const(48)  # SET_CALIBRATION arguments: 12 float32
 HEADING_NONE = const(0xFFFF)  # SET_HEADING heading_cdeg: "no heading", the node forgets the one it has
-_FLT_MAX = 3.4028234663852886e38
 
 # In-band "no value": a missing anchor's mean, and the magnetometer mean when no sample was valid.
 MISSING_DDBM = const(-32768)
@@ -122,6 +127,7 @@ TYPE_NAMES = {
     POSITION: "POSITION",
     MAGRAW: "MAGRAW",
     STATUS: "STATUS",
+    STREAM: "STREAM",
 }
 ERROR_NAMES = (
     "OK",
@@ -266,16 +272,6 @@ def _int(v, lo, hi, name):
     return v
 
 
-def _f32(v, name):
-    # A number for a float32 field. inf and NaN pass (the receiver judges values); a finite value beyond
-    # the float32 range is refused, because CPython's struct raises there and MicroPython's gives inf.
-    if type(v) is not float and type(v) is not int:
-        raise ValueError(name + " must be numbers, got " + repr(v))
-    if v == v and (v > _FLT_MAX or v < -_FLT_MAX) and v != float("inf") and v != float("-inf"):
-        raise ValueError(name + " value " + repr(v) + " does not fit a float32")
-    return v
-
-
 def _bad(text):
     return FrameError(REJECT_PAYLOAD, text)
 
@@ -365,21 +361,6 @@ def pack_hello(msg):
     fw = _text_out(msg["fw_version"], MAX_FW_VERSION, "fw_version", False)
     head = struct.pack("<BB", ROLES.index(role) + 1, _int(msg["board_id"], 0, 255, "board_id"))
     return head + mac + bytes((len(fw),)) + fw
-
-
-def unpack_hello(p):
-    if len(p) < 9:
-        raise _bad("HELLO too short")
-    role = p[0]
-    if role != ROLE_ANCHOR and role != ROLE_MOBILE:
-        raise _bad("HELLO role " + str(role) + " unknown")
-    _need(p, 9 + p[8], "HELLO")
-    return {
-        "fw_version": _text_in(p[9:], MAX_FW_VERSION, "fw_version"),
-        "role": ROLES[role - 1],
-        "board_id": p[1],
-        "mac": bytes(p[2:8]),
-    }
 
 
 # ---------------------------------------------------------------------------------------- FINGERPRINT
@@ -505,118 +486,7 @@ def pack_fingerprint(msg):
     return out
 
 
-def unpack_fingerprint(p):
-    n_bytes = len(p)
-    if n_bytes < 10:
-        raise _bad("FINGERPRINT too short")
-    point_seq, t_ms, n_anchors = struct.unpack_from("<IIB", p, 0)
-    if n_anchors > MAX_ANCHORS:
-        raise _bad("FINGERPRINT lists " + str(n_anchors) + " anchors")
-    o = 9
-    anchors = []
-    seen = []
-    for _ in range(n_anchors):
-        if o + 6 > n_bytes:
-            raise _bad("FINGERPRINT anchor truncated")
-        aid, n, mean, spread = struct.unpack_from("<BBhH", p, o)
-        o += 6
-        if n > MAX_SAMPLES or o + n > n_bytes:
-            raise _bad("FINGERPRINT anchor samples truncated")
-        if aid in seen:
-            raise _bad("FINGERPRINT anchor " + str(aid) + " listed twice")
-        seen.append(aid)
-        if n == 0:
-            if mean != MISSING_DDBM or spread:
-                raise _bad("FINGERPRINT missing anchor carries a value")
-            mean = None
-        elif mean == MISSING_DDBM:
-            raise _bad("FINGERPRINT anchor heard but mean missing")
-        samples = list(struct.unpack_from("<" + str(n) + "b", p, o)) if n else []
-        o += n
-        anchors.append({"id": aid, "n": n, "samples": samples, "mean_ddbm": mean, "spread_ddb": spread})
-    if o >= n_bytes:
-        raise _bad("FINGERPRINT mag flags missing")
-    flags = p[o]
-    o += 1
-    if flags & 0xF0 or (flags and not flags & MAG_PRESENT):
-        raise _bad("FINGERPRINT mag flags " + hex(flags))
-    mag = None
-    if flags:
-        if o + 27 > n_bytes:
-            raise _bad("FINGERPRINT mag truncated")
-        n, gain, n_raw, mx, my, mz, sx, sy, sz = struct.unpack_from("<BBBiiiIII", p, o)
-        o += 27
-        if gain > 7 or n_raw > MAX_SAMPLES or n > n_raw:
-            raise _bad("FINGERPRINT mag header out of range")
-        _need(p, o + 6 * n_raw, "FINGERPRINT")
-        if n == 0:
-            if mx != MISSING_NT or my != MISSING_NT or mz != MISSING_NT or sx or sy or sz:
-                raise _bad("FINGERPRINT mag without valid samples carries a value")
-            mean = None
-        elif mx == MISSING_NT or my == MISSING_NT or mz == MISSING_NT:
-            raise _bad("FINGERPRINT mag mean missing")
-        else:
-            mean = (mx, my, mz)
-        raw = []
-        for _ in range(n_raw):
-            raw.append(struct.unpack_from("<hhh", p, o))
-            o += 6
-        mag = {
-            "n": n,
-            "gain": gain,
-            "raw": raw,
-            "mean_nt": mean,
-            "spread_nt": (sx, sy, sz),
-            "overflow": bool(flags & MAG_OVERFLOW),
-            "calibrated": bool(flags & MAG_CALIBRATED),
-            "world_frame": bool(flags & MAG_WORLD_FRAME),
-        }
-    else:
-        _need(p, o, "FINGERPRINT")
-    return {"point_seq": point_seq, "t_ms": t_ms, "anchors": anchors, "mag": mag}
-
-
 # -------------------------------------------------------------------------------------------- COMMAND
-
-
-def pack_command(msg):
-    """{"cmd": CMD_*, ...arguments} -> payload; unknown numbers carry {"data": bytes}."""
-    cmd = _int(msg["cmd"], 0, 255, "cmd")
-    head = bytes((cmd,))
-    if cmd == CMD_SAMPLE:
-        return head + struct.pack(
-            "<BHI",
-            _int(msg["n_samples"], 1, MAX_SAMPLES, "n_samples"),
-            _int(msg["timeout_ms"], 0, 65535, "timeout_ms"),
-            _int(msg["point_seq"], 0, 4294967295, "point_seq"),
-        )
-    if cmd == CMD_SET_CONFIG:
-        return head + _text_out(msg["json"], MAX_TEXT, "SET_CONFIG json", False)
-    if cmd == CMD_MAG_STREAM:
-        return head + struct.pack(
-            "<HH", _int(msg["n"], 0, 65535, "n"), _int(msg["interval_ms"], 0, 65535, "interval_ms")
-        )
-    if cmd == CMD_HELLO_REQUEST or cmd == CMD_STATUS or cmd == CMD_REPL:
-        return head
-    if cmd == CMD_SET_HEADING:
-        return head + struct.pack(
-            "<HH",
-            _int(msg["heading_cdeg"], 0, 65535, "heading_cdeg"),
-            _int(msg["age_ms"], 0, 65535, "age_ms"),
-        )
-    if cmd == CMD_SET_CALIBRATION:
-        m = msg["m"]
-        b = msg["b_ut"]
-        if m is None and b is None:
-            return head  # no arguments: forget the calibration
-        if m is None or b is None or len(m) != 9 or len(b) != 3:
-            raise ValueError("SET_CALIBRATION needs 9 numbers m and 3 numbers b_ut, or both None")
-        vals = [_f32(v, "m") for v in m] + [_f32(v, "b_ut") for v in b]
-        return head + struct.pack("<12f", *vals)
-    data = bytes(msg["data"])
-    if len(data) > MAX_PAYLOAD - 1:
-        raise ValueError("command data too long")
-    return head + data
 
 
 def unpack_command(p):
@@ -663,22 +533,9 @@ def pack_ack(msg):
     return struct.pack("<HB", _int(msg["ref_seq"], 0, 65535, "ref_seq"), _int(msg["code"], 0, 255, "code"))
 
 
-def unpack_ack(p):
-    _need(p, 3, "ACK")
-    ref_seq, code = struct.unpack_from("<HB", p, 0)
-    return {"ref_seq": ref_seq, "code": code}
-
-
 def pack_error(msg):
     """{"ref_seq": u16, "code": u8, "text": str} -> payload; text is cut to MAX_TEXT bytes."""
     return pack_ack(msg) + _text_out(msg["text"], MAX_TEXT, "ERROR text", True)
-
-
-def unpack_error(p):
-    if len(p) < 3:
-        raise _bad("ERROR too short")
-    ref_seq, code = struct.unpack_from("<HB", p, 0)
-    return {"ref_seq": ref_seq, "code": code, "text": _text_in(p[3:], MAX_TEXT, "ERROR text")}
 
 
 def pack_log(msg):
@@ -686,17 +543,12 @@ def pack_log(msg):
     return bytes((_int(msg["level"], 0, 3, "level"),)) + _text_out(msg["text"], MAX_TEXT, "LOG text", True)
 
 
-def unpack_log(p):
-    if len(p) == 0 or p[0] > LOG_ERROR:
-        raise _bad("LOG level missing or above 3")
-    return {"level": p[0], "text": _text_in(p[1:], MAX_TEXT, "LOG text")}
-
-
 # ----------------------------------------------------------------------------------- POSITION, MAGRAW
 
 
 def pack_position(msg):
-    """The payload is the given bytes, unchanged: wirepos.pack_position lays them out."""
+    """The payload is the given bytes, unchanged: wirepos.pack_position lays them out (and
+    wirestream.Batch a STREAM's)."""
     return bytes(msg)
 
 
@@ -716,14 +568,6 @@ def pack_magraw(msg):
         _int(raw[2], -32768, 32767, "raw count"),
         1 if msg["overflow"] else 0,
     )
-
-
-def unpack_magraw(p):
-    _need(p, 10, "MAGRAW")
-    index, gain, x, y, z, flags = struct.unpack_from("<HBhhhB", p, 0)
-    if gain > 7 or flags > 1:
-        raise _bad("MAGRAW gain or flags out of range")
-    return {"index": index, "gain": gain, "raw": (x, y, z), "overflow": flags == 1}
 
 
 # --------------------------------------------------------------------------------------------- STATUS
@@ -755,46 +599,31 @@ def pack_status(msg):
     return bytes(out) + _text_out(msg["note"], MAX_TEXT, "STATUS note", True)
 
 
-def unpack_status(p):
-    if len(p) < 1 or p[0] > MAX_COUNTERS:
-        raise _bad("STATUS counter count missing or above " + str(MAX_COUNTERS))
-    counters = {}
-    o = 1
-    last = b""
-    for _ in range(p[0]):
-        if o >= len(p) or o + 1 + p[o] + 4 > len(p):
-            raise _bad("STATUS truncated")
-        k = bytes(p[o + 1 : o + 1 + p[o]])
-        if not _counter_name_ok(k) or k <= last:
-            raise _bad("STATUS counter names must be a-z 0-9 _ in increasing order")
-        last = k
-        o += 1 + len(k)
-        counters[k.decode("utf-8")] = struct.unpack_from("<I", p, o)[0]
-        o += 4
-    return {"counters": counters, "note": _text_in(p[o:], MAX_TEXT, "STATUS note")}
-
-
 _PACK = {
     HELLO: pack_hello,
     FINGERPRINT: pack_fingerprint,
-    COMMAND: pack_command,
     ACK: pack_ack,
     ERROR: pack_error,
     LOG: pack_log,
     POSITION: pack_position,
     MAGRAW: pack_magraw,
     STATUS: pack_status,
+    STREAM: pack_position,
 }
+# What the node takes: COMMAND decoded, every other type as its payload bytes (the node answers those by
+# UNKNOWN_COMMAND). The host's decoders and COMMAND's encoder live in wirehost.py, which adds itself to
+# these tables when imported (magfuse.fw imports it): the board never holds their code.
 _UNPACK = {
-    HELLO: unpack_hello,
-    FINGERPRINT: unpack_fingerprint,
+    HELLO: unpack_position,
+    FINGERPRINT: unpack_position,
     COMMAND: unpack_command,
-    ACK: unpack_ack,
-    ERROR: unpack_error,
-    LOG: unpack_log,
+    ACK: unpack_position,
+    ERROR: unpack_position,
+    LOG: unpack_position,
     POSITION: unpack_position,
-    MAGRAW: unpack_magraw,
-    STATUS: unpack_status,
+    MAGRAW: unpack_position,
+    STATUS: unpack_position,
+    STREAM: unpack_position,
 }
 
 
@@ -810,7 +639,8 @@ def pack(mtype, msg):
 
 
 def unpack(mtype, payload):
-    """The message dict (bytes for POSITION) of a payload; FrameError when it is malformed."""
+    """The message dict (bytes for POSITION and STREAM; without wirehost, for every type but COMMAND) of a
+    payload; FrameError when it is malformed."""
     f = _UNPACK.get(mtype)
     if f is None:
         raise FrameError(REJECT_TYPE, "unknown message type " + str(mtype))

@@ -8,12 +8,17 @@ then `write-flash 0x1000 IMAGE` (0x0 on the ESP32-S3), after `image-info` has co
 firmware image for that chip. Installing compiles every firmware module except main.py and boot.py with
 `mpy-cross -march=xtensawin` into a build directory, writes board.json (checked by firmware/lib/boardcfg.py,
 the same file the board reads), and copies it all in one `mpremote` session, main.py last, then resets
-the board so main.py starts. Only board code goes: main.py, boot.py, anchor.py, mobile.py, lib/*.py and
-hal/esp32.py (plus hal/__init__.py); never the simulated HAL, fakes or tests. docs/flashing.md has more.
+the board so main.py starts. Only board code goes: main.py, boot.py, anchor.py, mobile.py, lib/*.py but the
+host-only modules (HOST_ONLY), and hal/esp32.py (plus hal/__init__.py); never the simulated HAL, fakes or
+tests. docs/flashing.md has more.
 
 `--no-reset` is for a simulated board (the MicroPython unix port behind magfuse.sim.serialbridge): it
 connects with mpremote's `resume`, so no soft reset happens first, and skips the reset at the end, because
 the unix port exits on a soft reset instead of rebooting (embedded-harness notes, section 3).
+
+A running node is first asked to leave for the REPL (magfuse.redeploy.to_repl: it ignores mpremote's
+Ctrl-C), and `board flash` copies the board's calib.json, model.mfq and settings off before erasing and
+back after, unless `--erase` (magfuse.redeploy.flash_keeping).
 
 When no board answers, the esptool and mpremote failures are turned into one sentence naming the port.
 """
@@ -57,6 +62,11 @@ _BOARD_MODULES = frozenset(
     "inisetup flashbdev _boot".split()
 )
 _TOP_SOURCE = ("boot.py", "main.py")  # MicroPython runs only these two as source, boot.py first
+# Modules of firmware/lib that no board module imports, left off the board: the host's half of the wire
+# codec, the heap arithmetic of a model and the board profiles (which the simulated hardware layer reads).
+# On a stock image every imported module's bytecode is heap; these would only take flash, and nothing may
+# come to import them there (tests/test_board_modules.py checks both; docs/board-profiles.md).
+HOST_ONLY = frozenset(("boardprofile", "wirehost"))
 
 
 @dataclass(frozen=True)
@@ -231,7 +241,7 @@ def board_files(firmware: Path) -> tuple[list[BoardFile], list[Path]]:
     files = [
         BoardFile(p, f"lib/{p.stem}.mpy", True)
         for p in sorted((firmware / "lib").glob("*.py"))
-        if p.name != "__init__.py"
+        if p.name != "__init__.py" and p.stem not in HOST_ONLY
     ]  # lib/__init__.py only makes firmware/lib the host's magfuse.fw
     files += [
         BoardFile(firmware / "hal" / n, f"hal/{Path(n).stem}.mpy", True)
@@ -372,6 +382,9 @@ def install(
         out = Path(build_dir) if build_dir else Path(tmp)
         files = build(firmware, out, cfg)
         if port is not None:
+            from magfuse import redeploy
+
+            redeploy.to_repl(port)  # a running node ignores Ctrl-C: it leaves for the REPL when asked
             copy_to_board(port, files, reset=reset)
         return files
 
@@ -380,9 +393,12 @@ def install(
 
 
 def _cmd_flash(args: argparse.Namespace) -> int:
-    flash(
+    from magfuse import redeploy
+
+    redeploy.flash_keeping(
         args.port,
         Path(args.image),
+        erase_files=args.erase,
         chip=args.chip,
         baud=args.baud,
         connect_attempts=args.connect_attempts,
@@ -453,6 +469,12 @@ def register(subparsers) -> None:
         help="esptool connection attempts (default esptool's 7; 0 = forever)",
     )
     p.add_argument("--no-erase", action="store_true", help="skip erase-flash (keeps the filesystem)")
+    p.add_argument(
+        "--erase",
+        action="store_true",
+        help="let the board's calib.json, model.mfq and settings go with the erase (by default they are "
+        "copied off first and back after)",
+    )
     p.set_defaults(func=_cmd_flash)
 
     p = actions.add_parser(

@@ -8,7 +8,7 @@ A survey collected from a node and a dataset imported from phones arrive the sam
 each decoded FINGERPRINT into a record (from_fingerprint), the dataset readers (magfuse.datasets) build
 records from their files, and the store persists records (docs/store.md, "What the store takes").
 
-from_fingerprint trusts what wire.unpack_fingerprint guarantees (integer fields in range, n equal to the
+from_fingerprint trusts what wirehost.unpack_fingerprint guarantees (integer fields in range, n equal to the
 samples listed, a mean exactly when n > 0, no anchor listed twice), and checks what a CRC cannot: that the
 statistics are those of the raw samples the message carries, recomputed with the firmware's own averaging
 rule (magfuse.fw.sampling: every anchor's n, mean and spread; the field's valid count and overflow flag,
@@ -157,7 +157,7 @@ def from_fingerprint(
     location: str | None = None,
     split: str | None = None,
 ) -> PointRecord:
-    """The record of a decoded FINGERPRINT (wire.unpack_fingerprint) taken at plan point seq, at x, y.
+    """The record of a decoded FINGERPRINT (wirehost.unpack_fingerprint) taken at plan point seq, at x, y.
 
     Wire units become store units (features.decibels: 0.1 dB -> dB(m); features.microtesla: nT -> uT);
     an anchor reported with n = 0 is not heard, with neither mean nor spread. Contradiction when its

@@ -12,6 +12,7 @@ from binascii import hexlify
 import anchor
 import boardcfg
 import wire
+import wirehost  # noqa: F401 - decodes the anchor's frames (the host's half of the codec)
 
 key = sys.argv[1]
 n = int(sys.argv[2])

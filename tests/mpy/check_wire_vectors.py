@@ -6,7 +6,7 @@
 Prints `interpreter: NAME`, then one line per vector (`kind name ok digest` or `kind name FAIL why`), then a
 summary line; exits 1 if anything failed. The digest is the CRC-32 of a canonical rendering of what this
 interpreter computed, so tests/test_wire.py can also demand that the two interpreters print the same lines.
-Only modules both interpreters have (io, json, binascii, sys) and the firmware's top-level wire and sampling.
+Only modules both interpreters have (io, json, binascii, sys) and the firmware's top-level wire (with wirehost) and sampling.
 """
 
 import io
@@ -16,6 +16,7 @@ from binascii import crc32
 
 import sampling
 import wire
+import wirehost  # noqa: F401 - the host's half of the codec, added to wire's tables
 
 
 def from_json(v):

@@ -15,6 +15,7 @@ from binascii import crc32, unhexlify
 
 try:
     import wire
+    import wirehost  # noqa: F401 - the host's half of the codec, added to wire's tables
 except ImportError:  # CPython on the host (tools/bench_robustness.py): the same file, as magfuse.fw
     from magfuse.fw import wire
 

@@ -17,6 +17,7 @@ import sys
 
 import mobile
 import wire
+import wirehost  # noqa: F401 - decodes the node's replies (the host's half of the codec)
 from hal.hmc5883l_model import FakeI2C, HMC5883LModel
 
 
