@@ -3,15 +3,19 @@
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
-chooses it) magfuse's MLP (mlp-auto: of its two candidates, the one with the lower error on training rows
-in held-out tiles of 3 x the point spacing), the two candidates (mlp-cells: the same tanh network with a
+chooses it) magfuse's MLP (mlp-auto, the default: its two heads, mlp-cells and mlp-lm-ens, on the
+combination and on RSSI alone within it, each fitted once with check tiles of the training rows (1/8 of the
+site, at least 3 x the point spacing) as the unit its early stopping and folds hold out, the one with the
+lowest error in tiles it never saw kept), the two heads alone (mlp-cells: the same tanh network with a
 softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's
-sweep's five best networks by validation error averaged into one) and every baseline, side by side, and the
-ratio of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
+sweep's five best networks by validation error averaged into one) and every baseline, side by side, each
+with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio
+of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
 magnetic combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
 board's model heap (mlp-cells sizes itself to it; the summary gives the chosen model's heap and the budget,
-and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its validation
-error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for magfuse's.
+and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its
+validation error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for
+magfuse's. The summary gives mlp-auto's median and p90 beside its mean, and its training cost per dataset.
 
 val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
 rows), in cm, averaged over folds. Datasets and splits (each table repeats its own):
@@ -32,8 +36,11 @@ initial weights 0.
 With --report PATH the bench also writes what it prints as a markdown report (docs/accuracy.md is one):
 the same tables, with this description, the command line, the commit and the date.
 
+Quick configurations (say so when quoting them): --folds N runs only the first N folds of each split,
+--features F only RSSI and the combination F (F is then the best combination, not chosen).
+
 Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
-       [--report PATH]
+       [--rtt-scenarios S,...] [--folds N] [--features F] [--report PATH]
 """
 
 from __future__ import annotations
@@ -120,6 +127,14 @@ def real_datasets(root: Path, rtt_scenarios: list[str] | None = None):
                     yield name, Dataset.from_table(st.load_survey(name)), "blocks:3:5"
 
 
+def _chosen(r) -> str:
+    """What mlp-auto chose in a result's folds (head on inputs, with counts), or nothing for another method."""
+    folds = r.info.get("folds", [r.info])
+    chose = [f"{i['chosen']} on {i['inputs']}" for i in folds if "chosen" in i]
+    note = ", ".join(f"{c} {chose.count(c)}/{len(chose)}" for c in sorted(set(chose)))
+    return f"  chose {note}" if chose else ""
+
+
 def held_out(r) -> float:
     """A result's MAE on the training rows its models held out, averaged over the split's folds."""
     folds = r.info.get("folds", [r.info])
@@ -133,12 +148,19 @@ def bench(
     sweep: Sweep,
     baselines: list[str],
     out: Callable[[str], None] = print,
+    folds: int | None = None,
+    features: str | None = None,
 ) -> dict:
     p = make_splits(split_spec, d.kind, d.xy, d.location, d.split, seed=0)
+    if folds is not None and folds < len(p.splits):  # a quick configuration: the first folds only
+        p.splits = p.splits[:folds]
+        p.description += f", only the first {folds} of its folds"
     sets = [f for f in FEATURE_SETS if d.mag is not None or f == "rssi"]
+    if features is not None and features in sets:  # a quick configuration: RSSI and this combination only
+        sets = list(dict.fromkeys(["rssi", features]))
     t0 = time.perf_counter()
     mlp = {f: run(d, f, "mlp-lm", p, seed=0, sweep=sweep) for f in sets}
-    best = min(sets, key=lambda f: held_out(mlp[f]))
+    best = features if features in sets else min(sets, key=lambda f: held_out(mlp[f]))
     # magfuse's MLP on RSSI alone, every RSSI + magnetic combination, and the best one
     ours_sets = [f for f in sets if f == "rssi" or f.startswith("rssi+") or f == best]
     cells = {f: run(d, f, OURS, p, seed=0, sweep=sweep) for f in ours_sets}
@@ -158,15 +180,17 @@ def bench(
     paper = PAPER_TEST_MAE_CM.get(name, {})
     out(
         f"{'used data':18} {'method':12} {'MAE ± STD [cm]':>17} {'RMSE':>7} {'median':>7} {'p90':>7}"
-        f" {'val MAE':>8}" + (f" {'paper MAE':>9}" if paper else "")
+        f" {'wall s':>7} {'CPU s':>7} {'val MAE':>8}" + (f" {'paper MAE':>9}" if paper else "")
     )
     rows = [(f, "mlp-lm", mlp[f]) for f in sets] + [(f, OURS, cells[f]) for f in ours_sets]
     for f, method, r in rows:
         m = r.metrics
         extra = f" {paper[f]:9.2f}" if paper and method == "mlp-lm" else ""
+        chose = _chosen(r) if method == OURS else ""
         out(
             f"{LABELS[f]:18} {method:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
-            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f} {100 * held_out(r):8.1f}{extra}"
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f} {r.seconds:7.1f} {r.cpu_seconds:7.1f} "
+            f"{100 * held_out(r):8.1f}{extra}{chose}"
         )
     out(f"-- every method on the best combination by the paper's MLP's validation error ({LABELS[best]}):")
     for b, r in base.items():
@@ -174,13 +198,9 @@ def bench(
             out(f"{LABELS[best]:18} {b:12} not run: {r}")
             continue
         m = r.metrics
-        folds = r.info.get("folds", [r.info])
-        chose = [i["chosen"] for i in folds if "chosen" in i]
-        note = ", ".join(f"{c} {chose.count(c)}/{len(chose)}" for c in sorted(set(chose)))
-        note = f"  chose {note}" if chose else ""
         out(
             f"{LABELS[best]:18} {b:12} {100 * m['mae']:7.2f} ± {100 * m['std']:6.2f} {100 * m['rmse']:7.2f} "
-            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f}{note}"
+            f"{100 * m['median']:7.1f} {100 * m['p90']:7.1f} {r.seconds:7.1f} {r.cpu_seconds:7.1f}{_chosen(r)}"
         )
     ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
     ours = cells[best].metrics["mae"]  # base[OURS]
@@ -195,7 +215,15 @@ def bench(
             else "every candidate fit"
         )
     )
-    summary = {"best": best, "mlp": ours, "rssi": mlp["rssi"].metrics["mae"], "fit": fit}
+    summary = {
+        "best": best,
+        "mlp": ours,
+        "median": cells[best].metrics["median"],
+        "p90": cells[best].metrics["p90"],
+        "cost": (cells[best].seconds, cells[best].cpu_seconds),
+        "rssi": mlp["rssi"].metrics["mae"],
+        "fit": fit,
+    }
     if ok:
         top = min(ok, key=lambda b: ok[b])
         summary["best_baseline"] = (top, ok[top])
@@ -204,7 +232,8 @@ def bench(
         ("paper's MLP (mlp-lm)", mlp, "paper_gain"),
         (f"magfuse MLP ({OURS})", cells, "gain"),
     ):
-        # each MLP's best RSSI + magnetic combination (by validation error) against its RSSI alone
+        # each MLP's best RSSI + magnetic combination (by validation error) against its RSSI alone; mlp-auto
+        # given a fused combination may itself choose RSSI alone within it (its check tiles decide)
         fused = min((f for f in res if f.startswith("rssi+")), key=lambda f: held_out(res[f]), default=None)
         if fused:
             gain = 1 - res[fused].metrics["mae"] / res["rssi"].metrics["mae"]
@@ -226,6 +255,10 @@ def main() -> None:
         "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
     )
     ap.add_argument("--report", type=Path, help="also write what the bench prints as a markdown report")
+    ap.add_argument("--folds", type=int, help="a quick configuration: only the first N folds of each split")
+    ap.add_argument(
+        "--features", help="a quick configuration: RSSI and this combination only (no choice among the seven)"
+    )
     args = ap.parse_args()
     lines: list[str] = []
 
@@ -247,7 +280,7 @@ def main() -> None:
     summaries = {}
     for name, d, split in sources:
         if name in only:
-            summaries[name] = bench(name, d, split, sweep, baselines, out)
+            summaries[name] = bench(name, d, split, sweep, baselines, out, args.folds, args.features)
     if {"ipin2016", "rtt6"} & set(only):
         if not args.datasets.is_dir():
             out(f"\nreal datasets skipped: {args.datasets} is absent")
@@ -255,11 +288,12 @@ def main() -> None:
             chosen = [x for x in args.rtt_scenarios.split(",") if x] or None
             for name, d, split in real_datasets(args.datasets, chosen):
                 if name.split("/")[0] in only:
-                    summaries[name] = bench(name, d, split, sweep, baselines, out)
+                    summaries[name] = bench(name, d, split, sweep, baselines, out, args.folds, args.features)
     out("\n## summary")
     out(
-        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'before cm':>9} {'best baseline':>22} "
-        f"{'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13}"
+        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'median':>7} {'p90':>7} {'before cm':>9} "
+        f"{'best baseline':>22} {'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13} "
+        f"{'train wall s':>12} {'CPU s':>7}"
     )
     for name, s in summaries.items():
         bb = s.get("best_baseline")
@@ -270,9 +304,14 @@ def main() -> None:
         before = f"{before:9.1f}" if before else f"{'-':>9}"
         heap = f"{s['fit'][0]}/{s['fit'][1]}"
         out(
-            f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {before} {bbs:>22} {ratio:>6} {gain:>11} "
-            f"{paper:>9} {heap:>13}"
+            f"{name:22} {LABELS[s['best']]:18} {100 * s['mlp']:14.2f} {100 * s['median']:7.1f} "
+            f"{100 * s['p90']:7.1f} {before} {bbs:>22} {ratio:>6} {gain:>11} {paper:>9} {heap:>13} "
+            f"{s['cost'][0]:12.1f} {s['cost'][1]:7.1f}"
         )
+    out(
+        f"train wall s, CPU s: {OURS} on the best combination, every fold's fit and prediction (CPU includes "
+        "joblib's workers; wall depends on what else the 2 cores run)"
+    )
     if args.report:
         with atomic_write(args.report) as f:
             f.write(report(lines, list(summaries)))
