@@ -300,9 +300,9 @@ def test_a_positioning_node_keeps_its_fix_rate_across_the_ticks_wrap(lm_artifact
 def test_a_model_chunk_frame_fits_the_uart_receive_buffer():
     n = chunk_size(boardprofile.get())
     assert 200 < n < boardprofile.get()["uart_rx_bytes"]
-    from magfuse.fw import wirepos
+    from magfuse.fw import wirepos, wireposhost
 
-    data = wirepos.pack_command(wirepos.CMD_MODEL_CHUNK, {"offset": 2**32 - 1, "data": b"\xff" * n})
+    data = wireposhost.pack_command(wirepos.CMD_MODEL_CHUNK, {"offset": 2**32 - 1, "data": b"\xff" * n})
     frame = wire.encode(wire.COMMAND, 65535, {"cmd": wirepos.CMD_MODEL_CHUNK, "data": data})
     assert len(frame) <= boardprofile.get()["uart_rx_bytes"]
 
@@ -312,10 +312,10 @@ def _stream_upload(link: BoardLink, data: bytes, chunk: int) -> list:
     returns the ERRORs the board answered (none when every byte arrived)."""
     from binascii import crc32
 
-    from magfuse.fw import wirepos
+    from magfuse.fw import wirepos, wireposhost
 
     def cmd(c, args):
-        return {"cmd": c, "data": wirepos.pack_command(c, args)}
+        return {"cmd": c, "data": wireposhost.pack_command(c, args)}
 
     link.command(cmd(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data)}), wire.ACK, 5.0)
     msgs = [

@@ -16,7 +16,7 @@ from conftest import ROOT, VECTORS
 
 from magfuse import track as twin
 from magfuse.errors import UserError
-from magfuse.fw import mlpq, trackgrid, wire, wirepos
+from magfuse.fw import mlpq, trackgrid, wire, wirepos, wireposhost
 
 sys.path.insert(0, str(ROOT / "tools"))
 import gen_track_vectors  # noqa: E402
@@ -231,12 +231,12 @@ def _node_track(scenario: str, art: bytes, at, n_fix: int, odo_after: set):
                     assert msg["code"] == wire.OK
                     events.append(("odo", sent.pop(msg["ref_seq"])))
                 elif mtype == wire.POSITION:
-                    p = wirepos.unpack_position(msg)
+                    p = wireposhost.unpack_position(msg)
                     events.append(("fix", p, windows.pop(p["seq"])))
                     fixes += 1
                     if fixes in odo_after:
                         odo = (0.04 * fixes, -0.03)  # the node cannot tell: the robot stands still
-                        data = wirepos.pack_command(
+                        data = wireposhost.pack_command(
                             wirepos.CMD_SET_ODOMETRY,
                             {"dx_m": odo[0], "dy_m": odo[1], "dtheta_rad": 0.1, "age_ms": 30},
                         )

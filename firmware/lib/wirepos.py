@@ -5,8 +5,10 @@ range checks before packing, one file for board and host.
     payload = pack_position({"seq": 7, "t_ms": 1200, "x_m": 3.2, "y_m": 1.5, "cov": (0.4, 0.0, 0.3),
                              "flags": 0, "missing": 0})
     wire.frame_bytes(wire.POSITION, seq, payload)       # POSITION frames carry this payload
-    data = pack_command(CMD_MODEL_BEGIN, {"size": 3800, "crc": 0x1234abcd})
-    wire.encode(wire.COMMAND, seq, {"cmd": CMD_MODEL_BEGIN, "data": data})
+    unpack_command(CMD_MODEL_BEGIN, data)               # the node's side of a positioning COMMAND
+
+This file is what the node needs; the host's half (the POSITION decoder, the commands' encoder) is
+wireposhost.py, which the board does not hold.
 """
 
 import struct
@@ -75,52 +77,6 @@ def pack_position(p):
         _u(p["flags"], 255, "flags"),
         _u(p["missing"], 255, "missing"),
     )
-
-
-def unpack_position(payload):
-    """The POSITION dict of a payload; ValueError when it is not one."""
-    if len(payload) != POSITION_SIZE:
-        raise ValueError(
-            "POSITION payload of " + str(len(payload)) + " bytes, expected " + str(POSITION_SIZE)
-        )
-    seq, t, x, y, cxx, cxy, cyy, flags, missing = struct.unpack(_POS, payload)
-    return {
-        "seq": seq,
-        "t_ms": t,
-        "x_m": x / 1000.0,
-        "y_m": y / 1000.0,
-        "cov": (cxx, cxy, cyy),
-        "flags": flags,
-        "missing": missing,
-    }
-
-
-def pack_command(cmd, args):
-    """The argument bytes of a positioning COMMAND (sent as wire's {"cmd": cmd, "data": bytes})."""
-    if cmd == CMD_MODEL_BEGIN:
-        return struct.pack("<II", _u(args["size"], 4294967295, "size"), _u(args["crc"], 4294967295, "crc"))
-    if cmd == CMD_MODEL_CHUNK:
-        data = bytes(args["data"])
-        if len(data) > MAX_CHUNK:
-            raise ValueError("chunk longer than " + str(MAX_CHUNK))
-        return struct.pack("<I", _u(args["offset"], 4294967295, "offset")) + data
-    if cmd == CMD_MODEL_COMMIT:
-        return b""
-    if cmd == CMD_POSITION_MODE:
-        flags = (MODE_TEXT if args["text"] else 0) | (MODE_FINGERPRINTS if args.get("fingerprints") else 0)
-        flags |= MODE_FILTER if args.get("filter") else 0
-        return struct.pack("<HB", _u(args["rate_dhz"], 65535, "rate_dhz"), flags)
-    if cmd == CMD_SET_ODOMETRY:
-        v = [
-            int(round(args["dx_m"] * 1000)),
-            int(round(args["dy_m"] * 1000)),
-            int(round(args["dtheta_rad"] * 1000)),
-        ]
-        for k in v:
-            if k < -32767 or k > 32767:
-                raise ValueError("odometry displacement out of range (32.767 m, 32.767 rad at most)")
-        return struct.pack("<hhhH", v[0], v[1], v[2], _u(args["age_ms"], 65535, "age_ms"))
-    raise ValueError("not a positioning command: " + str(cmd))
 
 
 def unpack_command(cmd, data):

@@ -62,11 +62,11 @@ _BOARD_MODULES = frozenset(
     "inisetup flashbdev _boot".split()
 )
 _TOP_SOURCE = ("boot.py", "main.py")  # MicroPython runs only these two as source, boot.py first
-# Modules of firmware/lib that no board module imports, left off the board: the host's half of the wire
-# codec, the heap arithmetic of a model and the board profiles (which the simulated hardware layer reads).
+# Modules of firmware/lib that no board module imports, left off the board: the host's halves of the wire
+# codec (wirehost, wireposhost) and the board profiles (which the simulated hardware layer reads).
 # On a stock image every imported module's bytecode is heap; these would only take flash, and nothing may
 # come to import them there (tests/test_board_modules.py checks both; docs/board-profiles.md).
-HOST_ONLY = frozenset(("boardprofile", "wirehost"))
+HOST_ONLY = frozenset(("boardprofile", "wirehost", "wireposhost"))
 
 
 @dataclass(frozen=True)

@@ -170,7 +170,7 @@ def _on_device(args, board, t) -> None:
 def fix_stream(link):
     """(POSITION, the FINGERPRINT of its samples or None), as the node sends them (POSITION_MODE's
     fingerprints flag); SystemExit when the node sends no position for 10 s."""
-    from magfuse.fw import wire, wirepos
+    from magfuse.fw import wire, wireposhost
 
     windows: dict[int, dict] = {}
     while True:
@@ -179,7 +179,7 @@ def fix_stream(link):
             if mtype == wire.FINGERPRINT:
                 windows[msg["point_seq"]] = msg
             elif mtype == wire.POSITION:
-                p = wirepos.unpack_position(msg)
+                p = wireposhost.unpack_position(msg)
                 got = True
                 yield p, windows.pop(p["seq"] & 0xFFFFFFFF, None)
                 break

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from magfuse import checks
 from magfuse.errors import UserError
-from magfuse.fw import boardprofile, mlpq, wire, wirepos
+from magfuse.fw import boardprofile, mlpq, wire, wirepos, wireposhost
 from magfuse.link import BoardLink, NoAnswer
 
 MIN_RATE_HZ = 0.1  # POSITION_MODE's rate is a u16 in 0.1 Hz (docs/protocol.md)
@@ -40,7 +40,7 @@ def chunk_size(profile: dict) -> int:
     budget = profile["uart_rx_bytes"]
 
     def frame(n: int) -> int:
-        data = wirepos.pack_command(
+        data = wireposhost.pack_command(
             wirepos.CMD_MODEL_CHUNK, {"offset": 0xFFFFFFFF, "data": b"\xff" * n}
         )  # COBS worst case
         return len(wire.encode(wire.COMMAND, 0xFFFF, {"cmd": wirepos.CMD_MODEL_CHUNK, "data": data}))
@@ -91,7 +91,7 @@ def upload_model(
         raise UserError(f"no answer from the board on {link.port_name} within {timeout_s:.0f} s")
 
     def command(cmd, args):
-        return {"cmd": cmd, "data": wirepos.pack_command(cmd, args)}
+        return {"cmd": cmd, "data": wireposhost.pack_command(cmd, args)}
 
     ask(command(wirepos.CMD_MODEL_BEGIN, {"size": len(data), "crc": crc32(data) & 0xFFFFFFFF}), False)
     for off in range(0, len(data), size):
@@ -107,7 +107,7 @@ def position_mode(
     """POSITION_MODE: fixes at rate_hz (0 stops), $MFPOS lines with text, each fix's FINGERPRINT first with
     fingerprints, each fix through the model's tracking filter with filter (FLAG_FILTERED positions)."""
     args = {"rate_dhz": round(rate_hz * 10), "text": text, "fingerprints": fingerprints, "filter": filter}
-    data = wirepos.pack_command(wirepos.CMD_POSITION_MODE, args)
+    data = wireposhost.pack_command(wirepos.CMD_POSITION_MODE, args)
     # request: the ACK of this command (command(..., wire.ACK) would take any ACK, one of an earlier one too)
     link.request({"cmd": wirepos.CMD_POSITION_MODE, "data": data}, 5.0, what="positioning")
 
@@ -120,7 +120,7 @@ def send_odometry(
     fix, which its filter moves by (docs/protocol.md, "Positions"). Acked; UserError for a refusal."""
     args = {"dx_m": dx_m, "dy_m": dy_m, "dtheta_rad": dtheta_rad, "age_ms": age_ms}
     try:
-        data = wirepos.pack_command(wirepos.CMD_SET_ODOMETRY, args)
+        data = wireposhost.pack_command(wirepos.CMD_SET_ODOMETRY, args)
     except ValueError as exc:
         raise UserError(f"odometry not sent: {exc}") from None
     link.request({"cmd": wirepos.CMD_SET_ODOMETRY, "data": data}, 5.0, what="odometry")
@@ -134,7 +134,7 @@ def positions(link: BoardLink, timeout_s: float, skipped: list | None = None):
         for mtype, _seq, msg in link.messages(timeout_s):
             if mtype == wire.POSITION:
                 try:
-                    p = wirepos.unpack_position(msg)
+                    p = wireposhost.unpack_position(msg)
                 except ValueError as exc:
                     if skipped is not None:
                         skipped.append(str(exc))
