@@ -145,6 +145,7 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
         (["--hidden", "ten"], "--hidden takes sizes N and ranges LO-HI"),
         (["--hidden", "5,600"], "at most 511"),
         (["--check-tile", "0"], "--check-tile takes a positive size"),
+        (["--not-heard", "-300"], "--not-heard takes a level from -200 to 0 dBm"),
         (["--tile-origin", "1"], "--tile-origin takes X,Y"),
         (["--split", "blocks:1:5", "--fold-seed", "-1"], "seed"),
     ],
@@ -175,3 +176,19 @@ def test_evaluate_help_names_every_method(capsys):
         main(["evaluate", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert all(f" {m}," in text or f" {m})" in text or f" {m};" in text for m in names())
+
+
+def test_the_not_heard_value_fills_training_inputs_and_goes_into_the_model(store, tmp_path):
+    from magfuse.learn.dataset import Dataset
+
+    _, db = store
+    d = Dataset.from_store(db, "room")
+    d.rssi[::3, 0] = np.nan  # anchor 1 unheard at every third point
+    assert d.features("rssi")[::3, 0].tolist() == [-100.0] * len(d.rssi[::3])
+    model = tmp_path / "m.json"
+    args = ["train", "--method", "mlp-lm", "--db", str(db), "--survey", "nomag", "--features", "rssi"]
+    args += ["--split", "every-second", "--hidden", "3", "--restarts", "1", "--not-heard", "-95.5"]
+    assert main([*args, "--out", str(model)]) == 0
+    b = json.loads(model.read_text())
+    assert b["floor_dbm"] == -95.5  # the board fills an anchor it does not hear with the same value
+    assert main(["export", "--model", str(model), "--format", "int8", "--out", str(tmp_path / "m.mfq")]) == 0

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +32,7 @@ from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan
-from magfuse.train import add_survey_arguments, plan_of, sweep_of
+from magfuse.train import add_survey_arguments, not_heard_of, plan_of, sweep_of
 
 
 @dataclass
@@ -226,6 +226,7 @@ def register(sub) -> None:
 def _evaluate(args) -> int:
     sweep = sweep_of(args)
     k = anchors_option(args.anchors)
+    not_heard = not_heard_of(args)
     if args.out:
         checks.output_folder(args.out)
     if args.tracks:
@@ -234,9 +235,10 @@ def _evaluate(args) -> int:
         return evaluate_cli(args)
     if not args.db:
         raise UserError("evaluate needs the survey's store (--db), or --model with --tracks")
-    d = Dataset.from_store(args.db, args.survey)
+    d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
     if args.model:
         b, model, scaler = load_bundle(args.model)
+        d = replace(d, not_heard=float(b["floor_dbm"]))  # the model's own fill value
         if tuple(b["anchor_ids"]) != d.anchor_ids:
             raise UserError(
                 f"model {args.model} is for anchors {b['anchor_ids']}, the survey has {list(d.anchor_ids)}"

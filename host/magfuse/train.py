@@ -11,7 +11,7 @@ board reports with each POSITION) and, where the split has test rows, the test m
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,7 @@ import numpy as np
 
 from magfuse import checks
 from magfuse.errors import UserError
-from magfuse.features import FEATURE_SETS, MinMax, parse_feature_set
+from magfuse.features import FEATURE_SETS, FLOOR_DBM, MinMax, parse_feature_set
 from magfuse.fw.boardprofile import PROFILES
 from magfuse.learn.budget import DEFAULT_BOARD
 from magfuse.learn.bundle import bundle, save_bundle
@@ -135,11 +135,29 @@ def add_survey_arguments(p, db_required: bool = True) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
     p.add_argument(
+        "--not-heard",
+        type=float,
+        default=FLOOR_DBM,
+        metavar="DBM",
+        help=f"the RSSI input of an anchor not heard, written into the model for the board (default {FLOOR_DBM:g})",
+    )
+    p.add_argument(
         "--anchors",
         metavar="top:K",
         help="use only the K anchors heard in the most training rows (chosen on each fold's training rows; "
         "default all)",
     )
+
+
+NOT_HEARD_RANGE = (-200.0, 0.0)  # the artifact's floor_dbm (docs/model-format.md)
+
+
+def not_heard_of(args) -> float:
+    """The --not-heard value, checked with one sentence before any data is read."""
+    lo, hi = NOT_HEARD_RANGE
+    if not lo <= args.not_heard <= hi:
+        raise UserError(f"--not-heard takes a level from {lo:g} to {hi:g} dBm, not {args.not_heard!r}")
+    return float(args.not_heard)
 
 
 def plan_of(args, d: Dataset) -> SplitPlan:
@@ -207,8 +225,9 @@ def _train(args) -> int:
     parse_feature_set(args.features)
     sweep = sweep_of(args)
     k = anchors_option(args.anchors)
+    not_heard = not_heard_of(args)
     checks.output_file(args.out)
-    d = Dataset.from_store(args.db, args.survey)
+    d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
     plan = plan_of(args, d)
     t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k)
     save_bundle(args.out, t.bundle)

@@ -28,7 +28,8 @@ from magfuse.learn.lm import LMMLP
 from magfuse.learn.sklearn_mlp import SklearnMLP
 
 BUNDLE_FORMAT = "magfuse-model"
-BUNDLE_VERSION = 1
+BUNDLE_VERSION = 2  # 2: model dicts may hold deeper hidden layers ("deep"), an "activation" and "act_max"
+READS = (1, 2)  # a version-1 bundle is a version-2 one with one tanh hidden layer
 MODEL_CLASSES = {"LMMLP": LMMLP, "SklearnMLP": SklearnMLP, "CellMLP": CellMLP}  # the "class" of a model dict
 
 
@@ -38,7 +39,7 @@ def bundle(d: Dataset, fset: str, method: str, model, scaler: MinMax, report: di
         "version": BUNDLE_VERSION,
         "feature_set": fset,
         "anchor_ids": list(d.anchor_ids),
-        "floor_dbm": FLOOR_DBM,
+        "floor_dbm": float(getattr(d, "not_heard", FLOOR_DBM)),
         "scaler": scaler.to_dict(),
         "method": method,
         "model": model.to_dict(),
@@ -68,7 +69,7 @@ def load_bundle(path: str | Path):
         raise UserError(f"cannot read model {path}: {exc}") from None
     if not isinstance(b, dict) or b.get("format") != BUNDLE_FORMAT:
         raise UserError(f"{path} is not a magfuse model bundle")
-    if b.get("version") != BUNDLE_VERSION:
+    if b.get("version") not in READS:
         raise UserError(
             f"{path} is model bundle version {b.get('version')}; this magfuse reads {BUNDLE_VERSION}"
         )
@@ -115,6 +116,7 @@ def _checked(path, b: dict):
     except UserError as exc:
         raise UserError(f"{path}: {exc}") from None
     weights = [getattr(model, k, None) for k in ("W1", "b1", "W2", "b2")]
+    weights += [w for layer in getattr(model, "deep", None) or [] for w in layer]
     if any(w is not None and not np.all(np.isfinite(w)) for w in weights):
         raise UserError(f"{path}: the model's weights must all be finite numbers")
     w1 = weights[0]

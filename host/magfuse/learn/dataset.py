@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from magfuse.errors import UserError
-from magfuse.features import features_from_arrays
+from magfuse.features import FLOOR_DBM, features_from_arrays
 
 
 @dataclass
@@ -27,6 +27,7 @@ class Dataset:
     anchor_ids: tuple
     anchor_xy: np.ndarray | None = None  # (A, 2), None when unknown
     split: np.ndarray | None = None
+    not_heard: float = FLOOR_DBM  # the RSSI input of an anchor not heard (the artifact's floor_dbm)
 
     @classmethod
     def from_table(cls, t) -> Dataset:
@@ -82,7 +83,7 @@ class Dataset:
             return cls.from_table(st.load_survey(name))
 
     def features(self, fset: str) -> np.ndarray:
-        return features_from_arrays(self.rssi, self.mag, fset)
+        return features_from_arrays(self.rssi, self.mag, fset, self.not_heard)
 
     def with_anchors(self, ids) -> Dataset:
         """The same survey with only the named anchors' RSSI (in the order given)."""
