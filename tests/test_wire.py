@@ -23,7 +23,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magfuse.fw import hmc5883l, sampling, wire
+from magfuse.fw import hmc5883l, sampling, wire, wirehost
 
 ROOT = Path(__file__).resolve().parent.parent
 VECTORS_PATH = ROOT / "tests" / "vectors" / "wire.json"
@@ -72,7 +72,7 @@ def by_name(kind: str):
 
 def test_vectors_cover_the_protocol():
     types = {v["type"] for v in DOC["messages"]}
-    assert types == set(wire.TYPE_NAMES), "every message type has a vector"
+    assert types == set(wirehost.TYPE_NAMES), "every message type has a vector"
     assert DOC["protocol_version"] == wire.VERSION
     for k in ("messages", "rejects", "cobs", "rssi_stats", "mag_stats", "mag_cal_stats", "heading"):
         assert len({v["name"] for v in DOC[k]}) == len(DOC[k]), k
@@ -122,9 +122,9 @@ def test_reject_vector(v, step):
 @by_name("cobs")
 def test_cobs_vector(v):
     data, enc = bytes.fromhex(v["data"]), bytes.fromhex(v["encoded"])
-    assert wire.cobs_encode(data) == enc
-    assert wire.cobs_decode(enc) == data
-    assert wire.cobs_encode(data, True) == enc + b"\x00"
+    assert wirehost.cobs_encode(data) == enc
+    assert wirehost.cobs_decode(enc) == data
+    assert wirehost.cobs_encode(data, True) == enc + b"\x00"
 
 
 @by_name("rssi_stats")
@@ -362,8 +362,8 @@ def test_constants_are_the_documented_numbers():
     assert wire.MAX_FRAME == wire.HEADER_LEN + wire.MAX_PAYLOAD + wire.CRC_LEN
     assert wire.MAX_ENCODED == wire.MAX_FRAME + wire.MAX_FRAME // 254 + 1
     assert hmc5883l.GAIN_LSB_PER_GAUSS == (1370, 1090, 820, 660, 440, 390, 330, 230)
-    assert [wire.error_name(c) for c in (0, 7, 99)] == ["OK", "NOT_SUPPORTED", "code 99"]
-    assert [wire.type_name(t) for t in (2, 99)] == ["FINGERPRINT", "type 99"]
+    assert [wirehost.error_name(c) for c in (0, 7, 99)] == ["OK", "NOT_SUPPORTED", "code 99"]
+    assert [wirehost.type_name(t) for t in (2, 99)] == ["FINGERPRINT", "type 99"]
 
 
 def test_the_largest_message_fits_the_limits():
@@ -477,7 +477,7 @@ def test_seq_must_be_u16():
 
 def test_cobs_decoder_accepts_the_trailing_empty_block_variant():
     run = bytes(range(1, 255))
-    assert wire.cobs_decode(b"\xff" + run + b"\x01") == run == wire.cobs_decode(b"\xff" + run)
+    assert wirehost.cobs_decode(b"\xff" + run + b"\x01") == run == wirehost.cobs_decode(b"\xff" + run)
 
 
 def test_deframer_bounded_buffer_drops_and_resyncs():

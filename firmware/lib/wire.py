@@ -9,8 +9,8 @@
 
 One codec for both ends: MicroPython runs it on the ESP32 (top-level `wire`), CPython on the host
 (`magfuse.fw.wire`). This file is what the node needs: the encoders of what it sends, COMMAND's decoder,
-framing, Writer and Deframer. The host's half, the decoders of what the node sends and COMMAND's encoder,
-is wirehost.py: importing it adds them to pack() and unpack() here (the host's magfuse.fw imports it, so
+framing, Writer and Deframer. The host's half, the decoders of what the node sends, COMMAND's encoder,
+the names of types and codes and COBS alone, is wirehost.py: importing it adds them to pack() and unpack() here (the host's magfuse.fw imports it, so
 the example above holds there; a board without it decodes every type but COMMAND as its payload bytes),
 and `magfuse board install` leaves it off the board. Hence plain dicts, struct for signed fields (MicroPython's int.from_bytes ignores
 `signed`), explicit range checks before every struct.pack (MicroPython truncates out-of-range values
@@ -117,44 +117,11 @@ REJECT_PAYLOAD = const(5)
 REJECT_OVERLONG = const(6)
 REJECT_NAMES = ("cobs", "length", "crc", "version", "type", "payload", "overlong")
 
-TYPE_NAMES = {
-    HELLO: "HELLO",
-    FINGERPRINT: "FINGERPRINT",
-    COMMAND: "COMMAND",
-    ACK: "ACK",
-    ERROR: "ERROR",
-    LOG: "LOG",
-    POSITION: "POSITION",
-    MAGRAW: "MAGRAW",
-    STATUS: "STATUS",
-    STREAM: "STREAM",
-}
-ERROR_NAMES = (
-    "OK",
-    "BAD_FRAME",
-    "UNKNOWN_COMMAND",
-    "BAD_ARGUMENT",
-    "BUSY",
-    "SENSOR_FAILURE",
-    "MODEL_MISMATCH",
-    "NOT_SUPPORTED",
-    "INTERNAL",
-)
 ROLES = ("anchor", "mobile")  # ROLES[ROLE_ANCHOR - 1] == "anchor"
 
 
 class FrameError(ValueError):
     """A frame that must be rejected. args = (reason, text), plus the peer's version for REJECT_VERSION."""
-
-
-def type_name(mtype):
-    """'FINGERPRINT' for 2; 'type 99' for a number this version does not know."""
-    return TYPE_NAMES.get(mtype) or "type " + str(mtype)
-
-
-def error_name(code):
-    """'BUSY' for 4; 'code 99' for a number this version does not know."""
-    return ERROR_NAMES[code] if 0 <= code < len(ERROR_NAMES) else "code " + str(code)
 
 
 def mismatch_text(peer_version):
@@ -211,19 +178,6 @@ def _cobs(parts, total, out, stream):
     return sent + o
 
 
-def cobs_encode(data, delimit=False):
-    """Consistent Overhead Byte Stuffing (Cheshire & Baker 1999): the result contains no 0x00.
-
-    With delimit=True the frame delimiter 0x00 is appended. A block that reaches 254 data bytes at the very
-    end of `data` is not followed by an empty 0x01 block, as in the Wikipedia examples (the paper's
-    StuffData() emits one; cobs_decode accepts both).
-    """
-    n = len(data)
-    out = bytearray(n + n // 254 + 2)
-    o = _cobs((data,), n, out, None)
-    return bytes(memoryview(out)[: o if delimit else o - 1])
-
-
 def _cobs_decode(enc):
     # -> (buffer, length): the decoded bytes are buffer[:length], without a copy.
     if type(enc) is not bytes:
@@ -251,15 +205,6 @@ def _cobs_decode(enc):
             out[o] = 0
             o += 1
     return out, o
-
-
-def cobs_decode(enc):
-    """Inverse of cobs_encode (enc without delimiter); FrameError(REJECT_COBS) on a malformed block structure.
-
-    Also accepts the variant some libraries emit, an empty 0x01 block after a final 0xFF block.
-    """
-    out, n = _cobs_decode(enc)
-    return bytes(memoryview(out)[:n])
 
 
 # ------------------------------------------------------------------------------------------- helpers

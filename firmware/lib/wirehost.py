@@ -1,5 +1,5 @@
-"""The host's half of the wire codec (docs/protocol.md): the decoders of what a node sends and the encoder of
-the COMMAND the host sends. wire.py holds the rest, all a node needs; importing this module adds these to
+"""The host's half of the wire codec (docs/protocol.md): the decoders of what a node sends, the encoder of
+the COMMAND the host sends, the names of message types and error codes, and COBS alone. wire.py holds the rest, all a node needs; importing this module adds these to
 wire.pack() and wire.unpack(), so wire.encode, wire.decode and wire.Deframer speak every message type.
 
     from magfuse.fw import wire           # on the host: magfuse.fw imports wirehost, nothing else to do
@@ -18,6 +18,63 @@ except ImportError:
     import wire
 
 _FLT_MAX = 3.4028234663852886e38
+
+
+TYPE_NAMES = {
+    wire.HELLO: "HELLO",
+    wire.FINGERPRINT: "FINGERPRINT",
+    wire.COMMAND: "COMMAND",
+    wire.ACK: "ACK",
+    wire.ERROR: "ERROR",
+    wire.LOG: "LOG",
+    wire.POSITION: "POSITION",
+    wire.MAGRAW: "MAGRAW",
+    wire.STATUS: "STATUS",
+    wire.STREAM: "STREAM",
+}
+ERROR_NAMES = (
+    "OK",
+    "BAD_FRAME",
+    "UNKNOWN_COMMAND",
+    "BAD_ARGUMENT",
+    "BUSY",
+    "SENSOR_FAILURE",
+    "MODEL_MISMATCH",
+    "NOT_SUPPORTED",
+    "INTERNAL",
+)
+
+
+def type_name(mtype):
+    """'FINGERPRINT' for 2; 'type 99' for a number this version does not know."""
+    return TYPE_NAMES.get(mtype) or "type " + str(mtype)
+
+
+def error_name(code):
+    """'BUSY' for 4; 'code 99' for a number this version does not know."""
+    return ERROR_NAMES[code] if 0 <= code < len(ERROR_NAMES) else "code " + str(code)
+
+
+def cobs_encode(data, delimit=False):
+    """Consistent Overhead Byte Stuffing (Cheshire & Baker 1999): the result contains no 0x00.
+
+    With delimit=True the frame delimiter 0x00 is appended. A block that reaches 254 data bytes at the very
+    end of `data` is not followed by an empty 0x01 block, as in the Wikipedia examples (the paper's
+    StuffData() emits one; cobs_decode accepts both).
+    """
+    n = len(data)
+    out = bytearray(n + n // 254 + 2)
+    o = wire._cobs((data,), n, out, None)
+    return bytes(memoryview(out)[: o if delimit else o - 1])
+
+
+def cobs_decode(enc):
+    """Inverse of cobs_encode (enc without delimiter); FrameError(REJECT_COBS) on a malformed block structure.
+
+    Also accepts the variant some libraries emit, an empty 0x01 block after a final 0xFF block.
+    """
+    out, n = wire._cobs_decode(enc)
+    return bytes(memoryview(out)[:n])
 
 
 def _f32(v, name):

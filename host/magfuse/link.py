@@ -19,7 +19,7 @@ import time
 import serial
 
 from magfuse.errors import UserError
-from magfuse.fw import wire
+from magfuse.fw import wire, wirehost
 
 BAUD = 115200
 
@@ -30,7 +30,7 @@ class BoardRefused(UserError):
     `what` names the refused thing in the sentence ("the command", "the model", ...)."""
 
     def __init__(self, code: int, text: str, what: str = "the command"):
-        super().__init__(f"the board refused {what}: {wire.error_name(code)}: {text}")
+        super().__init__(f"the board refused {what}: {wirehost.error_name(code)}: {text}")
         self.code = code
 
 

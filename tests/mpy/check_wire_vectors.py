@@ -191,11 +191,11 @@ def check_stream(messages, frames, rep):
 
 def check_cobs(v, rep):
     data = bytes.fromhex(v["data"])
-    enc = wire.cobs_encode(data)
+    enc = wirehost.cobs_encode(data)
     problem = None
     if enc.hex() != v["encoded"]:
         problem = "encoded " + enc.hex()
-    elif wire.cobs_decode(enc) != data:
+    elif wirehost.cobs_decode(enc) != data:
         problem = "decode differs"
     rep.line("cobs", v["name"], problem, enc)
 

@@ -88,7 +88,7 @@ def run(node, step, msg):
         if mtype == wire.ACK:
             print("ack", step)
         elif mtype == wire.ERROR:
-            print("err", step, wire.error_name(reply["code"]), reply["text"])
+            print("err", step, wirehost.error_name(reply["code"]), reply["text"])
         elif mtype == wire.LOG:
             print("log", step, reply["text"])
         elif mtype == wire.FINGERPRINT:
@@ -111,7 +111,7 @@ def run(node, step, msg):
         elif mtype == wire.HELLO:
             print("hello", step, reply["fw_version"])
         else:
-            print("other", step, wire.type_name(mtype))
+            print("other", step, wirehost.type_name(mtype))
 
 
 def file_state(step):

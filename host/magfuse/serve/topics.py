@@ -15,7 +15,7 @@ import json
 import re
 
 from magfuse.errors import UserError
-from magfuse.fw import wire
+from magfuse.fw import wire, wirehost
 
 SERVE_VERSION = 1  # of the topic layout and the position payload (docs/serve.md)
 PREFIX = "magfuse"
@@ -79,7 +79,7 @@ def read_fingerprint(payload: bytes) -> tuple[int, dict]:
     except wire.FrameError as exc:
         raise Refused(f"bad frame: {exc}") from None
     if mtype != wire.FINGERPRINT:
-        raise Refused(f"a {wire.type_name(mtype)} frame, not a FINGERPRINT")
+        raise Refused(f"a {wirehost.type_name(mtype)} frame, not a FINGERPRINT")
     return seq, msg
 
 
