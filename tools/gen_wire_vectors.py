@@ -31,7 +31,7 @@ from decimal import ROUND_HALF_UP, Decimal, localcontext
 from fractions import Fraction
 from pathlib import Path
 
-from magfuse.fw import sampling, wire
+from magfuse.fw import sampling, wire, wirehost, wirestream
 from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "vectors" / "wire.json"
@@ -536,6 +536,29 @@ def message_cases():
             "names sorted on the wire, u32 values",
         ),
         ("status_empty", wire.STATUS, 19, {"counters": {}, "note": ""}, "no counters, no note"),
+        (
+            "stream_batch",
+            wire.STREAM,
+            40,
+            wirestream.pack_stream(
+                {
+                    "batch": 7,
+                    "t0_ms": (1 << 30) - 3,
+                    "missed": 2,
+                    "gain": 1,
+                    "rssi": [(0, 1, -38), (-2, 5, -90), (32767, 255, -128)],
+                    "mag": [(1, 215, -38, -431), (-32767, OVERFLOW, 2047, -2048)],
+                }
+            ),
+            "STREAM payload bytes (wirestream.py): t0 3 ms before the wrap, dt at both limits",
+        ),
+        (
+            "stream_empty",
+            wire.STREAM,
+            41,
+            wirestream.pack_stream({"batch": 0, "t0_ms": 0, "missed": 0, "gain": 7, "rssi": [], "mag": []}),
+            "a batch with no sample: the stream is alive",
+        ),
     ]
 
 
@@ -572,7 +595,7 @@ def message_vectors():
                 "name": name,
                 "note": note,
                 "type": mtype,
-                "type_name": wire.type_name(mtype),
+                "type_name": wirehost.type_name(mtype),
                 "seq": seq,
                 "fields": to_json(fields),
                 "frame": frame.hex(),
@@ -586,7 +609,7 @@ def message_vectors():
                 "name": name,
                 "note": note,
                 "type": mtype,
-                "type_name": wire.type_name(mtype),
+                "type_name": wirehost.type_name(mtype),
                 "seq": seq,
                 "fields": to_json(fields),
                 "decoded": to_json(decoded),
@@ -602,9 +625,9 @@ def message_vectors():
 def reject_vectors():
     fb = wire.frame_bytes
     ack = wire.encode(wire.ACK, 7, {"ref_seq": 3, "code": 0})
-    raw = wire.cobs_decode(ack[:-1])
-    crc_flip = wire.cobs_encode(raw[:-1] + bytes([raw[-1] ^ 0x01]), True)
-    body_flip = wire.cobs_encode(raw[:5] + bytes([raw[5] ^ 0x80]) + raw[6:], True)
+    raw = wirehost.cobs_decode(ack[:-1])
+    crc_flip = wirehost.cobs_encode(raw[:-1] + bytes([raw[-1] ^ 0x01]), True)
+    body_flip = wirehost.cobs_encode(raw[:5] + bytes([raw[5] ^ 0x80]) + raw[6:], True)
     anchor_missing_with_value = bytes.fromhex("01000000000000000102009cff000000")
     anchor_heard_sentinel = bytes.fromhex("010000000000000001020100800000b800")
     dup_anchor = bytes.fromhex("01000000000000000201000080000001000080000000")
@@ -614,7 +637,7 @@ def reject_vectors():
         ("truncated", ack[:-3] + b"\x00", {"cobs": 1}, None, "COBS block runs past the delimiter"),
         (
             "too_short",
-            wire.cobs_encode(b"\x01\x04\x00", True),
+            wirehost.cobs_encode(b"\x01\x04\x00", True),
             {"length": 1},
             None,
             "3 bytes: no room for a CRC",
@@ -651,13 +674,13 @@ def reject_vectors():
         ("version_0", fb(wire.HELLO, 0, b"", version=0), {"version": 1}, 0, ""),
         (
             "version_255_bad_crc",
-            wire.cobs_encode(b"\xff\x04\x07\x00" + b"\x03\x00\x00" + b"\x00" * 4, True),
+            wirehost.cobs_encode(b"\xff\x04\x07\x00" + b"\x03\x00\x00" + b"\x00" * 4, True),
             {"crc": 1},
             None,
             "version byte 255 but CRC wrong: a CRC failure, not a version mismatch",
         ),
         ("type_0", fb(0, 1, b""), {"type": 1}, None, ""),
-        ("type_10", fb(10, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
+        ("type_11", fb(11, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
         ("ack_trailing_byte", fb(wire.ACK, 1, b"\x03\x00\x00\x00"), {"payload": 1}, None, "strict lengths"),
         ("ack_short", fb(wire.ACK, 1, b"\x03\x00"), {"payload": 1}, None, ""),
         ("hello_role_0", fb(wire.HELLO, 1, b"\x00\x01" + bytes(6) + b"\x00"), {"payload": 1}, None, ""),
@@ -994,8 +1017,8 @@ def calibrated_vectors() -> tuple[list[dict], list[dict]]:
 def cobs_vectors():
     out = []
     for name, data, enc in COBS_EXAMPLES:
-        assert wire.cobs_encode(data) == enc, name
-        assert wire.cobs_decode(enc) == data, name
+        assert wirehost.cobs_encode(data) == enc, name
+        assert wirehost.cobs_decode(enc) == data, name
         out.append({"name": name, "data": data.hex(), "encoded": enc.hex()})
     return out
 

@@ -208,7 +208,18 @@ def register(sub) -> None:
         ),
     )
     p.add_argument("--port", required=True, help="serial port of the mobile node (or a pyserial URL)")
-    p.add_argument("--plan", required=True, help="plan CSV (magfuse plan grid ...)")
+    p.add_argument("--plan", help="plan CSV (magfuse plan grid ...)")
+    p.add_argument(
+        "--drive",
+        metavar="PLAN",
+        help="survey while driving: a drive plan CSV (t_s,x,y,heading_deg), or 'lawnmower' (made from "
+        "--scenario, --spacing, --speed); the node streams its samples (with --robot sim://HOST:PORT, pose:FILE "
+        "or pose:-; magfuse.drivecollect)",
+    )
+    p.add_argument(
+        "--spacing", type=float, default=1.0, help="--drive lawnmower: lane spacing in m (default 1.0)"
+    )
+    p.add_argument("--speed", type=float, default=0.5, help="--drive lawnmower: speed in m/s (default 0.5)")
     p.add_argument("--db", required=True, help="fingerprint store (SQLite), created if missing")
     p.add_argument("--survey", help="survey name (default: the plan file's name)")
     p.add_argument("--robot", default="manual", help="manual (default), sim://HOST:PORT, pose:FILE or pose:-")
@@ -216,6 +227,12 @@ def register(sub) -> None:
     p.add_argument("--samples", type=int, default=10, help="samples per anchor and magnetometer (default 10)")
     p.add_argument(
         "--timeout-ms", type=int, default=3000, help="sampling time limit per point (default 3000)"
+    )
+    p.add_argument(
+        "--period-ms", type=int, default=200, help="--drive: ms between the node's batches (default 200)"
+    )
+    p.add_argument(
+        "--cell", type=float, default=0.4, help="--drive: cell size in m for the progress (default 0.4)"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_main)
@@ -227,6 +244,31 @@ def _main(args) -> int:
         from magfuse.sim.scenario import load_scenario
 
         scenario = load_scenario(args.scenario)
+    if (args.plan is None) == (args.drive is None):
+        raise UserError("collect takes one of --plan (stop and go) and --drive (a survey while driving)")
+    if args.drive is not None:
+        from magfuse.drivecollect import LAWNMOWER, collect_drive, lawnmower_drive
+
+        if args.robot == "manual":
+            raise UserError("a survey while driving needs --robot sim://HOST:PORT, pose:FILE or pose:-")
+        drive = args.drive
+        if drive == LAWNMOWER:
+            if scenario is None:
+                raise UserError("--drive lawnmower needs --scenario (the floor to cover)")
+            drive = lawnmower_drive(scenario, args.spacing, args.speed)
+        d = collect_drive(
+            args.port,
+            drive,
+            args.db,
+            args.survey,
+            args.robot,
+            args.period_ms,
+            args.cell,
+            scenario,
+            progress=not args.no_progress,
+        )
+        print(d.line())
+        return 0
     s = collect(
         args.port,
         args.plan,

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
+import numpy as np
+
 from magfuse.checks import U32_MAX, finite, output_file
 from magfuse.errors import UserError
 
@@ -218,6 +220,98 @@ def grid_plan(
     if with_test:
         rows += [("test", round(float(x), 6), round(float(y), 6)) for x, y in scenario.test_points()]
     return [PlanPoint(i, kind, float(x), float(y), heading_deg) for i, (kind, x, y) in enumerate(rows)]
+
+
+# ------------------------------------------------------------------------------------- drive plans
+
+DRIVE_COLUMNS = ("t_s", "x", "y", "heading_deg")
+
+
+class DrivePlan(NamedTuple):
+    """A path to drive: keyframes (t_s from 0, increasing; x, y m; heading_deg), and its sha256."""
+
+    t_s: np.ndarray
+    xy: np.ndarray
+    heading_deg: np.ndarray
+    sha256: str
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1])
+
+    def distance_m(self) -> np.ndarray:
+        """The distance driven at each keyframe, m."""
+        return np.r_[0.0, np.cumsum(np.hypot(*np.diff(self.xy, axis=0).T))]
+
+    def keyframes(self) -> np.ndarray:
+        """(K, 4) rows of t_s, x, y, heading_deg."""
+        return np.column_stack([self.t_s, self.xy, self.heading_deg])
+
+    def after(self, t0_s: float) -> np.ndarray:
+        """The keyframes from plan time t0_s on, shifted to start at 0: where a resumed drive goes."""
+        k = self.keyframes()
+        if t0_s <= 0:
+            return k
+        first = [np.interp(t0_s, k[:, 0], k[:, j]) for j in range(4)]
+        rest = k[k[:, 0] > t0_s + 1e-6]
+        out = np.vstack([first, rest]) if len(rest) else np.array([first, [t0_s + 1.0, *first[1:]]])
+        out[:, 0] -= t0_s
+        return out
+
+
+def drive_plan_text(t_s, xy, heading_deg) -> str:
+    """The canonical text of a drive plan: its identity is the sha256 of this text."""
+    lines = [",".join(DRIVE_COLUMNS)]
+    for t, (x, y), h in zip(t_s, xy, heading_deg, strict=True):
+        lines.append(",".join(_fmt(round(float(v), 6)) for v in (t, x, y, h)))
+    return "\n".join(lines) + "\n"
+
+
+def write_drive_plan(path: str | os.PathLike, plan: DrivePlan) -> str:
+    """Write a drive plan, atomically; returns its sha256."""
+    from magfuse.atomic import atomic_write
+
+    text = drive_plan_text(plan.t_s, plan.xy, plan.heading_deg)
+    with atomic_write(path, newline="") as f:
+        f.write(text)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def load_drive_plan(path: str | os.PathLike) -> DrivePlan:
+    """Read and check a drive plan CSV (`t_s,x,y,heading_deg`); a PlanError naming the line otherwise."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise PlanError(f"drive plan {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PlanError(f"cannot read drive plan {path}: {getattr(exc, 'strerror', None) or exc}") from None
+    return parse_drive_plan(text, str(path))
+
+
+def parse_drive_plan(text: str, source: str = "drive plan") -> DrivePlan:
+    rows, header = [], None
+    for line, raw in enumerate(text.splitlines(), 1):
+        cells = [c.strip() for c in raw.split(",")]
+        if not raw.strip() or raw.lstrip().startswith("#"):
+            continue
+        if header is None:
+            if tuple(cells) != DRIVE_COLUMNS:
+                raise PlanError(f"{source} line {line}: the header must be {','.join(DRIVE_COLUMNS)}")
+            header = cells
+            continue
+        if len(cells) != 4:
+            raise PlanError(f"{source} line {line}: expected 4 values ({','.join(DRIVE_COLUMNS)})")
+        rows.append(
+            [_number(c, n, f"{source} line {line}") for c, n in zip(cells, DRIVE_COLUMNS, strict=True)]
+        )
+    if len(rows) < 2:
+        raise PlanError(f"{source} holds {len(rows)} keyframes; a drive needs at least two")
+    k = np.array(rows)
+    if k[0, 0] != 0 or np.any(np.diff(k[:, 0]) <= 0):
+        raise PlanError(f"{source}: t_s starts at 0 and increases from keyframe to keyframe")
+    canon = drive_plan_text(k[:, 0], k[:, 1:3], k[:, 3])
+    return DrivePlan(k[:, 0], k[:, 1:3], k[:, 3], hashlib.sha256(canon.encode("utf-8")).hexdigest())
 
 
 # ----------------------------------------------------------------------------------------------- CLI

@@ -4,6 +4,7 @@ sensor. One spec names the transport, parsed here once (`parse_spec`):
     manual            the operator moves the sensor and presses Enter
     sim://HOST:PORT   the simulated robot, moved through the world server (never through the board's link)
     pose:FILE, pose:- the robot drives itself and reports `x,y[,heading_deg]` lines, one per plan point
+                      (for a survey while driving, `t,x,y,heading_deg` lines as it goes: TimedPoses)
 
     robot = open_robot("sim://127.0.0.1:40123")      # a transport: robot.goto(point, i, total) -> (x, y, heading)
     RobotClient("sim://127.0.0.1:40123").attitude(10, -30, 45)   # the simulated robot's full attitude
@@ -18,6 +19,7 @@ from __future__ import annotations
 import math
 import socket
 import sys
+import threading
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -131,6 +133,67 @@ class PoseStream:
         return vals[0], vals[1], vals[2] if len(vals) == 3 else None
 
 
+class TimedPoses:
+    """A robot driving itself, reporting `t,x,y,heading_deg` lines as it goes (a survey while driving: t in
+    seconds on the host's clock, time.time(), which the robot's clock must share, e.g. by NTP; heading in
+    degrees anticlockwise from the plan's +x axis). A thread reads the lines as they come; a malformed line
+    ends the stream with its one sentence (`error`), as its end does.
+
+        poses = TimedPoses("-"); poses.start()
+        poses.upto()        # (K, 4) array of t, x, y, heading_deg received so far, in time order
+    """
+
+    def __init__(self, source: str):
+        try:
+            self.f = sys.stdin if source == "-" else open(source, encoding="utf-8")  # noqa: SIM115
+        except OSError as exc:
+            raise UserError(f"cannot read the pose stream {source}: {exc.strerror or exc}") from None
+        self.source = "standard input" if source == "-" else source
+        self.rows: list[tuple[float, float, float, float]] = []
+        self.ended = False
+        self.error: str | None = None
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        threading.Thread(target=self._read, daemon=True, name="pose-stream").start()
+
+    def _read(self) -> None:
+        line = 0
+        try:
+            for text in self.f:
+                line += 1
+                if not text.strip():
+                    continue
+                row = self.parse(text, line)
+                with self._lock:
+                    if self.rows and row[0] <= self.rows[-1][0]:
+                        raise UserError(f"{self.source} line {line}: t must increase from pose to pose")
+                    self.rows.append(row)
+        except UserError as exc:
+            self.error = str(exc)
+        except (OSError, UnicodeDecodeError) as exc:
+            self.error = f"cannot read the pose stream {self.source}: {exc}"
+        finally:
+            self.ended = True
+
+    def parse(self, text: str, line: int) -> tuple[float, float, float, float]:
+        try:
+            vals = [float(c) for c in text.strip().split(",")]
+        except ValueError:
+            vals = []
+        if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+            raise UserError(
+                f"{self.source} line {line}: expected 't,x,y,heading_deg' (finite numbers), got {text!r}"
+            )
+        return vals[0], vals[1], vals[2], vals[3]
+
+    def upto(self):
+        import numpy as np
+
+        with self._lock:
+            return np.array(self.rows, dtype=float).reshape(-1, 4)
+
+
 class RobotClient:
     """Sets the simulated robot's true pose: `RobotClient("sim://127.0.0.1:40123").move(x, y)`."""
 
@@ -179,6 +242,11 @@ class RobotClient:
         frame, dtheta rad, and the board time (ms) it runs to."""
         _, dx, dy, dth, t = self._ask("ODOM").split()
         return float(dx), float(dy), float(dth), int(t)
+
+    def clock_ms(self) -> int:
+        """The world's board time (ms, unwrapped) as the board last reported it, while the robot drives:
+        the simulated robot's clock, the one its drive's poses are in (ODOM's t_ms)."""
+        return self.odometry()[3]
 
     def close(self) -> None:
         self.f.close()

@@ -30,8 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from magfuse import drivestore
 from magfuse.checks import ANCHOR_ID_MAX, SQLITE_INT_MAX
 from magfuse.errors import CalibrationError
+from magfuse.mapping.drive import DriveSamples
 from magfuse.records import PointRecord
 from magfuse.storefile import StoreError, connect, damaged, transaction, utc_now
 
@@ -455,6 +457,30 @@ class Store:
             t.mag_counts[row[pid], idx] = (x, y, z)
 
     # -------------------------------------------------------------------------------- calibrations
+
+    # -------------------------------------------------------------------------------------- drives
+
+    def begin_drive_segment(self, survey_id: int, path_t0_s: float, frame: str, gain_code: int | None) -> int:
+        """A new run of the survey's drive from plan time path_t0_s (drivestore; a version-1 store is
+        migrated to version 2 first)."""
+        return drivestore.begin_segment(self._conn, self.path, survey_id, path_t0_s, frame, gain_code)
+
+    def add_drive_batch(self, survey_id: int, segment: int, rssi: list, mag: list, progress: dict) -> None:
+        """One STREAM batch's samples with their poses, and the run's progress, in one transaction."""
+        drivestore.add_batch(self._conn, self.path, survey_id, segment, rssi, mag, progress)
+
+    def drive_segments(self, survey: int | str) -> list[drivestore.DriveSegment]:
+        return drivestore.segments(self._conn, self._survey_id(survey))
+
+    def load_drive(self, survey: int | str, calibration: Calibration | None = None) -> DriveSamples:
+        """The survey's drive as magfuse.mapping.drive.DriveSamples (drivestore.read_drive)."""
+        info = self.survey_info(survey)
+        rows = self._conn.execute(
+            "SELECT x, y, z FROM anchors WHERE survey_id = ? ORDER BY ordinal", (info.id,)
+        ).fetchall()
+        xyz = _floats(rows, (len(rows), 3))
+        source = f"store {self.path.name}, survey {info.name}"
+        return drivestore.read_drive(self._conn, info.id, info.anchor_ids, xyz, source, calibration)
 
     def add_calibration(
         self, board_id: str, A, b, quality: Mapping, *, created_utc: str | None = None

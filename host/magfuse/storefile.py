@@ -6,7 +6,9 @@
 
 The schema (docs/store.md, "Tables") is created in a fresh file; its version is the database's PRAGMA
 user_version and its application_id marks the file as a magfuse store, so a foreign file or another
-version is refused with one sentence. Every connection has foreign keys on, the WAL journal (a reader never
+version is refused with one sentence. A version-1 store (before drives) is read as it is; the first drive
+written into it migrates it to version 2 in one transaction (`migrate`: version 2 only adds the drive
+tables, so every version-1 row stays as it was). Every connection has foreign keys on, the WAL journal (a reader never
 blocks the collector) and synchronous=FULL (a committed point survives a power cut). magfuse.store builds
 the surveys, points and calibrations on it.
 """
@@ -21,7 +23,8 @@ from urllib.parse import quote
 from magfuse.checks import folder_writable, writable_folder
 from magfuse.errors import UserError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # 1: before drives (no drive tables); migrated to 2 by the first drive
 APPLICATION_ID = 0x4D474653  # "MGFS" in the SQLite header: this file is a magfuse fingerprint store
 
 _SCHEMA = (
@@ -121,6 +124,53 @@ _SCHEMA = (
         quality TEXT NOT NULL
     )""",
     "CREATE INDEX calibrations_board ON calibrations (board_id, created_utc)",
+)
+
+# Version 2: a drive's raw samples with the robot's pose at each (docs/store.md, "Drives").
+_DRIVE_SCHEMA = (
+    """CREATE TABLE drive_segments (
+        survey_id INTEGER NOT NULL REFERENCES surveys(id) ON DELETE CASCADE,
+        segment INTEGER NOT NULL CHECK (segment >= 0),
+        started_utc TEXT NOT NULL,
+        path_t0_s REAL NOT NULL CHECK (path_t0_s >= 0),
+        path_t_s REAL NOT NULL CHECK (path_t_s >= path_t0_s),
+        distance_m REAL NOT NULL CHECK (distance_m >= 0),
+        clock_offset_s REAL,
+        clock_spread_s REAL,
+        batches INTEGER NOT NULL CHECK (batches >= 0),
+        batches_lost INTEGER NOT NULL CHECK (batches_lost >= 0),
+        beacons_missed INTEGER NOT NULL CHECK (beacons_missed >= 0),
+        gain_code INTEGER CHECK (gain_code BETWEEN 0 AND 7),
+        frame TEXT NOT NULL CHECK (frame IN ('site', 'local')),
+        PRIMARY KEY (survey_id, segment)
+    ) WITHOUT ROWID""",
+    """CREATE TABLE drive_rssi (
+        survey_id INTEGER NOT NULL,
+        segment INTEGER NOT NULL,
+        tick INTEGER NOT NULL CHECK (tick >= 0),
+        t_s REAL NOT NULL,
+        anchor_id INTEGER NOT NULL,
+        dbm INTEGER NOT NULL CHECK (dbm BETWEEN -128 AND 127),
+        x REAL NOT NULL,
+        y REAL NOT NULL,
+        heading_deg REAL NOT NULL,
+        FOREIGN KEY (survey_id, segment) REFERENCES drive_segments(survey_id, segment) ON DELETE CASCADE
+    )""",
+    "CREATE INDEX drive_rssi_segment ON drive_rssi (survey_id, segment)",
+    """CREATE TABLE drive_mag (
+        survey_id INTEGER NOT NULL,
+        segment INTEGER NOT NULL,
+        tick INTEGER NOT NULL CHECK (tick >= 0),
+        t_s REAL NOT NULL,
+        cx INTEGER NOT NULL,
+        cy INTEGER NOT NULL,
+        cz INTEGER NOT NULL,
+        x REAL NOT NULL,
+        y REAL NOT NULL,
+        heading_deg REAL NOT NULL,
+        FOREIGN KEY (survey_id, segment) REFERENCES drive_segments(survey_id, segment) ON DELETE CASCADE
+    )""",
+    "CREATE INDEX drive_mag_segment ON drive_mag (survey_id, segment)",
 )
 
 
@@ -229,9 +279,10 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
     if not fresh:
         if app_id != APPLICATION_ID:
             raise StoreError(f"{path} is an SQLite database but not a magfuse store")
-        if version != SCHEMA_VERSION:
+        if version not in READABLE_VERSIONS:
             raise SchemaVersionError(
-                f"{path} was written by store schema {version}; this magfuse reads {SCHEMA_VERSION}"
+                f"{path} was written by store schema {version}; this magfuse reads "
+                + " and ".join(str(v) for v in READABLE_VERSIONS)
             )
     elif not create:
         raise StoreError(f"{path} is an empty file, not a magfuse store")
@@ -259,7 +310,7 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
         with transaction(conn, path, "the schema"):
             # re-check under the write lock: another process may have created the schema meanwhile
             if conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0:
-                for stmt in _SCHEMA:
+                for stmt in _SCHEMA + _DRIVE_SCHEMA:
                     conn.execute(stmt)
                 from magfuse import __version__
 
@@ -269,3 +320,21 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
                 )
                 conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
                 conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+
+def schema_version(conn: sqlite3.Connection) -> int:
+    return conn.execute("PRAGMA user_version").fetchone()[0]
+
+
+def migrate(conn: sqlite3.Connection, path: Path) -> None:
+    """Bring a version-1 store to SCHEMA_VERSION in one transaction (its rows untouched: version 2 adds the
+    drive tables); a store already there is left as it is."""
+    with transaction(conn, path, "the schema migration"):
+        if schema_version(conn) != 1:  # re-checked under the write lock: another process may have done it
+            return
+        for stmt in _DRIVE_SCHEMA:
+            conn.execute(stmt)
+        conn.execute(
+            "INSERT OR REPLACE INTO meta (key, value) VALUES ('migrated_1_to_2_utc', ?)", (utc_now(),)
+        )
+        conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
