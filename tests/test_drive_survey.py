@@ -439,3 +439,49 @@ def test_a_killed_drive_loses_no_committed_batch_and_resumes(tmp_path):
     assert segs[1].path_t_s == pytest.approx(plan.duration_s, abs=0.5)
     assert segs[0].batches_lost == segs[1].batches_lost == 0
     assert drive.n_rssi == segs[0].n_rssi + segs[1].n_rssi
+
+
+def test_a_robots_own_pose_stream_pairs_each_sample_with_the_pose_at_its_moment(tmp_path):
+    """pose:FILE: t,x,y,heading lines on the host's clock; STREAM batches as the node sends them (ticks
+    across the wrap), received 3..20 ms after their newest beacon; each sample gets the pose at its time."""
+    from magfuse.drivecollect import DriveSummary, StreamPoses, _Pairing
+
+    t_host0 = 1_800_000_000.0  # the robot's and the host's clock, s
+    lines = [f"{t_host0 + k * 0.1!r},{k * 0.1!r},1.0,{(350 + k) % 360}" for k in range(101)]  # 10 s at 1 m/s
+    (tmp_path / "poses.txt").write_text("\n".join(lines) + "\n")
+    poses = StreamPoses(str(tmp_path / "poses.txt"), 0.0)
+    poses.start()
+    while not poses.poses.ended:
+        time.sleep(0.01)
+    tick0 = PERIOD - 1500  # board tick at host time t_host0 + 0.5 s; the wrap comes 1.5 s later
+    rows: list = []
+    s = DriveSummary()
+    pair = _Pairing(lambda r, m: rows.append((r, m)), s, 0.4)
+    rng = np.random.default_rng(17)
+    for b in range(60):  # a batch every 200 ms for 12 s: the last 2 s are after the robot's last pose
+        t0 = (tick0 + 200 * b) % PERIOD
+        msg = {
+            "batch": b,
+            "t0_ms": t0,
+            "missed": 0,
+            "gain": 1,
+            "rssi": [(dt, 1 + dt % 3, -50) for dt in range(0, 200, 20)],
+            "mag": [(dt, 1, 2, 3) for dt in range(5, 200, 40)],
+        }
+        received = t_host0 + 0.5 + (200 * b + 180) / 1000 + 0.003 + rng.exponential(0.01)
+        pair.arrive(msg, received)
+    pair.flush(poses, final=True)
+    assert s.batches_lost == 0 and s.batches == 60
+    # board time counts from the first tick observed (batch 0's newest beacon, tick0 + 180 ms)
+    assert pair.clock.offset_s == pytest.approx(t_host0 + 0.5 + 0.18 + 0.003, abs=0.002)
+    stored = [r for batch in rows for r in batch[0]]
+    # the samples after the robot's last pose (10 s) are counted, not stored; the estimate's 3 ms delay is
+    # within the 5 ms grid of the samples' ticks
+    dts = [dt for dt in range(0, 200, 20)] + [dt for dt in range(5, 200, 40)]
+    late = sum(0.5 + (200 * b + dt) / 1000 > 10.0 - 0.004 for b in range(60) for dt in dts)
+    assert s.unpaired == late and s.rssi + s.mag + late == 60 * len(dts)
+    for tick, t_s, _aid, _dbm, x, y, h in stored:
+        true_t = t_host0 + 0.5 + wrap_diff(tick, tick0) / 1000
+        assert t_s == pytest.approx(true_t, abs=0.006)
+        assert x == pytest.approx(true_t - t_host0, abs=0.007) and y == 1.0
+        assert (h - (350 + 10 * (true_t - t_host0))) % 360 == pytest.approx(0, abs=0.1)
