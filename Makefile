@@ -7,15 +7,17 @@ BIN := $(VENV)/bin
 OUT ?= out
 
 # Real boards (docs/flashing.md): make flash PORT=/dev/ttyUSB0 ROLE=anchor ID=1 IMAGE=ESP32_GENERIC-...-v1.29.0.bin
-# (MicroPython, then our firmware); make firmware PORT=... ROLE=... ID=... installs the firmware alone.
+# (MicroPython, then our firmware; the board's calib.json, model.mfq and settings are kept unless ERASE=1);
+# make firmware PORT=... ROLE=... ID=... installs the firmware alone; make deploy the same on a running node.
 PORT ?= /dev/ttyUSB0
 ROLE ?= anchor
 ID ?= 1
 IMAGE ?=
 CONFIG ?=
+ERASE ?=
 INSTALL_ARGS = --port $(PORT) --role $(ROLE) --id $(ID) $(if $(CONFIG),--config $(CONFIG))
 
-.PHONY: setup setup-system test test-all demo demo-fleet models lint typecheck bench clean flash firmware
+.PHONY: setup setup-system test test-all demo demo-fleet models lint typecheck bench clean flash firmware deploy
 
 setup: $(VENV)/.installed
 
@@ -66,11 +68,14 @@ typecheck: setup
 
 flash: setup
 	@test -n "$(IMAGE)" || { echo "make flash needs IMAGE=ESP32_GENERIC-<date>-v1.29.0.bin (docs/flashing.md)"; exit 2; }
-	$(BIN)/magfuse board flash --port $(PORT) --image $(IMAGE)
+	$(BIN)/magfuse board flash --port $(PORT) --image $(IMAGE) $(if $(ERASE),--erase)
 	$(BIN)/magfuse board install $(INSTALL_ARGS)
 
 firmware: setup
 	$(BIN)/magfuse board install $(INSTALL_ARGS)
+
+# A running node first leaves for the REPL when asked (the REPL command), so mpremote reaches it.
+deploy: firmware
 
 bench: setup
 	$(BIN)/python tools/bench_sim_fidelity.py

@@ -11,6 +11,7 @@ import os
 
 import beacon
 import boardcfg
+import health
 import hmac256
 import wire
 
@@ -36,7 +37,9 @@ def next_boot(board):
     return boot
 
 
-def run(board, cfg):
+def run(board, cfg, restarts=0):
+    """The anchor's loop. A beacon the radio refuses (ESP_ERR_ESPNOW_NO_MEM: its queue is full) is lost,
+    counted and reported in a LOG error (one a second at most); the loop goes on and feeds the watchdog."""
     board.link.write(b"\x00")
     board.link.write(
         wire.encode(
@@ -53,8 +56,16 @@ def run(board, cfg):
     period = int(1000 / cfg["beacon_hz"])
     seq = 0
     due = board.ticks_ms()
+    h = health.Health()
+    h.counters["restarts"] = restarts
     while True:
-        board.send_beacon(beacon.pack(cfg["id"], boot, seq, key))
+        board.feed()
+        try:
+            board.send_beacon(beacon.pack(cfg["id"], boot, seq, key))
+        except Exception as e:
+            text = h.fault(e) + " (" + str(h.counters.get("exc_oserror", 0)) + " OSErrors so far)"
+            if h.should_log(board.ticks_ms(), board.ticks_diff, type(e).__name__):
+                board.link.write(wire.encode(wire.LOG, 0, {"level": wire.LOG_ERROR, "text": text}))
         seq += 1
         if seq == beacon.COUNTER_LIMIT:  # 248 days at 50 Hz: the counter goes on in a new boot
             boot = next_boot(board)

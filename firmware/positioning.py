@@ -29,6 +29,9 @@ import wirepos
 
 MODEL_PATH = "model.mfq"
 UPLOAD_PATH = "model.mfq.tmp"
+SETTINGS_PATH = "position.json"  # the last POSITION_MODE (rate, flags): resumed at boot
+MAX_RATE_DHZ = 500  # 50 fixes a second: the anchors beacon at 50 Hz, a faster fix repeats the last one
+_ENOENT = 2
 
 
 def _model_class():
@@ -57,28 +60,41 @@ class Positioner:
         self.text = True
         self.fingerprints = False
         self.filtering = False  # POSITION_MODE's MODE_FILTER: each fix through the model's tracking filter
-        self.tracker = None  # track.Tracker, imported when MODE_FILTER first asks (its code off the heap till then)
+        # track.Tracker, imported when MODE_FILTER first asks (its code off the heap till then)
+        self.tracker = None
         self.seq = 0
         self.due = 0
         self.upload = None  # [size, crc so far, bytes written, open file] during MODEL_BEGIN .. COMMIT
+        self._saved = None  # the settings SETTINGS_PATH holds
+        self.resume_error = None
         self.win = locate.Windows(node.cfg["anchors"], node.cfg["samples"])
         self.load_stored()
 
     def load_stored(self):
-        """Load model.mfq, if any; a model the board cannot hold or use is reported at HELLO."""
+        """Load model.mfq, if any; a model the board cannot hold or use is reported at HELLO and in STATUS,
+        and the node runs on without positioning (whatever the file holds)."""
         self.model = None
         gc.collect()
+        why = None
         try:
             self.model = self.checked(mlpq.load(MODEL_PATH, _model_class()))
             self.model_error = None
-        except OSError:
-            pass  # no model yet
+        except OSError as e:
+            if e.args and e.args[0] == _ENOENT:
+                return  # no model yet
+            why = "cannot read it (OSError: " + str(e) + ")"
         except ValueError as e:
-            self.model_error = "stored model not used: " + str(e)
+            why = str(e)
         except MemoryError:
             self.model = None
             gc.collect()
-            self.model_error = "stored model not used: it does not fit this board's heap"
+            why = "it does not fit this board's heap"
+        except Exception as e:  # a file no check foresaw: the node boots all the same
+            self.model = None
+            why = type(e).__name__ + ": " + str(e)
+        if why is not None:
+            self.model_error = "stored model not used: " + why
+            self.node.health.count("model_load_failures")
 
     def checked(self, m):
         """m, if the board can feed it; ValueError naming the mismatch (other anchors, no magnetometer)."""
@@ -114,14 +130,31 @@ class Positioner:
         except ValueError as e:
             self.node.error(seq, wire.BAD_ARGUMENT, str(e))
             return True
-        if cmd == wirepos.CMD_MODEL_BEGIN:
-            self.begin(seq, a["size"], a["crc"])
-        elif cmd == wirepos.CMD_MODEL_CHUNK:
-            self.chunk(seq, a["offset"], a["data"])
-        elif cmd == wirepos.CMD_MODEL_COMMIT:
-            self.commit(seq)
-        else:
-            self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"], a["filter"])
+        try:
+            if cmd == wirepos.CMD_MODEL_BEGIN:
+                self.begin(seq, a["size"], a["crc"])
+            elif cmd == wirepos.CMD_MODEL_CHUNK:
+                self.chunk(seq, a["offset"], a["data"])
+            elif cmd == wirepos.CMD_MODEL_COMMIT:
+                self.commit(seq)
+            elif cmd == wirepos.CMD_SET_ODOMETRY:
+                self.odometry(seq, a)
+            else:
+                self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"], a["filter"])
+        except MemoryError:
+            # Out of heap while receiving or loading a model: that model is refused, the previous one kept.
+            self._abort_upload()
+            _remove(UPLOAD_PATH)
+            gc.collect()
+            self.node.health.count("model_load_failures")
+            if self.model is None:
+                self.load_stored()
+            if not self.node._answered:
+                self.node.error(
+                    seq,
+                    wire.MODEL_MISMATCH,
+                    "out of memory with the uploaded model: refused, previous model kept",
+                )
         return True
 
     def _abort_upload(self):
@@ -185,7 +218,10 @@ class Positioner:
             why = str(e)
         except MemoryError:
             why = "the model does not fit this board's heap"
+        except Exception as e:  # an artifact no check foresaw: refused like the others
+            why = "the model does not load (" + type(e).__name__ + ": " + str(e) + ")"
         if m is None:
+            self.node.health.count("model_load_failures")
             gc.collect()
             _remove(UPLOAD_PATH)
             if had:
@@ -224,12 +260,23 @@ class Positioner:
             return "the tracking filter does not fit this board's heap beside the model"
 
     def mode(self, seq, rate_dhz, text, fingerprints=False, filtering=False):
+        if rate_dhz > MAX_RATE_DHZ:
+            return self.node.error(
+                seq,
+                wire.BAD_ARGUMENT,
+                "POSITION_MODE rate_dhz must be 0.." + str(MAX_RATE_DHZ) + " (0.1 Hz), got " + str(rate_dhz),
+            )
         if rate_dhz and self.model is None:
             return self.node.error(seq, wire.MODEL_MISMATCH, self.model_error or "no model deployed")
         if filtering and rate_dhz:
             why = self._prepare_filter()
             if why:
                 return self.node.error(seq, wire.MODEL_MISMATCH, why)
+        self.start(rate_dhz, text, fingerprints, filtering)
+        self.save_settings()
+        self.node.ack(seq)
+
+    def start(self, rate_dhz, text, fingerprints, filtering=False):
         self.rate_dhz = rate_dhz
         self.text = text
         self.fingerprints = fingerprints
@@ -239,7 +286,21 @@ class Positioner:
         if rate_dhz:
             self.reset_windows()
         self.due = self.node.board.ticks_ms()
-        self.node.ack(seq)
+
+    # ------------------------------------------------------------------- settings kept across a reset
+
+    def save_settings(self):
+        self.node.rare("save_settings")
+
+    def resume(self):
+        """At boot: positioning as it was before the reset (SETTINGS_PATH), if the model allows it."""
+        self.node.rare("resume")
+
+    def why_off(self):
+        """Why the node does not position, when it was asked to (or has a model it cannot use), else None."""
+        if self.model_error:
+            return self.model_error
+        return self.resume_error
 
     # --------------------------------------------------------------------------------- the loop
 
@@ -251,10 +312,10 @@ class Positioner:
         if not self.active():
             return  # positioning was switched off by the command just handled
         node, board = self.node, self.node.board
-        mag = node.mag
-        if mag is not None and mag.ready():
-            self.win.add_mag(mag.read_raw())
-        got = board.recv_beacon(5)
+        r = node.mag_poll()  # a failed read is counted and reported by the node
+        if r is not None:
+            self.win.add_mag(r)
+        got = node.recv_beacon(5)
         if got is not None:
             aid = node.gate.accept(got[0], got[2])  # signed, fresh and right (beaconauth), or dropped
             if aid is not None:

@@ -118,7 +118,6 @@ def test_the_real_tree_leaves_out_only_the_simulators_hardware_layer():
     assert sorted(str(p.relative_to(tree)) for p in left) == [
         "hal/hmc5883l_model.py",
         "hal/sim.py",
-        "hal/simboot.py",
         "hal/simfaults.py",
         "lib/__init__.py",
         *(f"lib/{m}.py" for m in sorted(board.HOST_ONLY)),

@@ -173,9 +173,8 @@ def _run(interpreter: str, tmp_path, run_micropython) -> list[str]:
             [sys.executable, str(SCRIPT), "in.json"], env=env, cwd=work, capture_output=True, timeout=60
         )
     assert proc.returncode == 0, proc.stderr.decode() + proc.stdout.decode()
-    assert sorted(p.name for p in work.iterdir()) == [
-        "in.json"
-    ]  # calib.json cleared at the end, no leftovers
+    # calib.json cleared at the end, no leftovers (counters.json: the boot count the node keeps, health.py)
+    assert sorted(p.name for p in work.iterdir()) == ["counters.json", "in.json"]
     return proc.stdout.decode().splitlines()
 
 
@@ -287,9 +286,11 @@ print(sampling.mag_stats(raw, 1, cal))
 
 
 def test_calibrated_world_frame_averaging_fits_a_small_heap(run_micropython):
-    # 64 samples corrected and rotated in big integers, in 64 KiB of heap (objects twice their ESP32 size)
+    # 64 samples corrected and rotated in big integers, in 72 KiB of heap (objects twice their ESP32 size;
+    # compiling the HMC5883L driver from source, which sampling imports, peaks at about 67 KiB here, while
+    # a board loads it compiled)
     m = f32(np.linalg.inv(LAB_A)).ravel().tolist()
-    proc = run_micropython(HEAP_SCRIPT % (m, LAB_B), heapsize="64K")
+    proc = run_micropython(HEAP_SCRIPT % (m, LAB_B), heapsize="72K")
     assert proc.returncode == 0, proc.stderr.decode()
     cal = sampling.calibration(m, LAB_B)
     raw = [(200 + j, -40 - j, -4096 if j == 5 else -430 + j) for j in range(64)]

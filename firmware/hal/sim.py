@@ -23,8 +23,16 @@ The board is held to its profile (boardprofile, docs/board-profiles.md), no kind
   256 bytes (or part) written, and a sector erase each time the file's data crosses into a new 4096-byte
   filesystem block (LittleFS erases a block before it programs it), at the profile's typical times. The
   CPU runs no Python code meanwhile, but the line goes on delivering: a 45 ms erase lets ~520 bytes arrive.
+* **Watchdog and resets.** feed() is the main loop's; a board whose clock runs WATCHDOG_MS past the last
+  feed resets, as machine.WDT resets a hung ESP32. A reset writes the clock and its cause to
+  MAGFUSE_SIM_STATE and raises SystemExit(RESET_EXIT) (the firmware's `except Exception` does not stop
+  it) out of whatever hardware call the firmware is in; the process ends, and magfuse.sim.reboot starts
+  main.py again in a fresh interpreter, with the files kept and the clock running on (reset_cause()).
+* **Faults.** MAGFUSE_SIM_FAULTS holds a plan of injected faults (hal/simfaults.py, docs/simulator.md):
+  I2C errors, a magnetometer outage or a sticky RDY bit, ESP-NOW errors, resets, a hung I2C transfer.
 """
 
+import json
 import os
 import select
 import socket
@@ -33,10 +41,25 @@ import time
 from binascii import unhexlify
 
 import boardprofile
+from hal import WATCHDOG_MS
 from hal.hmc5883l_model import FakeI2C, HMC5883LModel
 
 _TX_FIFO = 128  # bytes the ESP32 UART takes without blocking (its hardware FIFO)
 _CHARGE_CAP_US = 5000  # one stretch of host time charged at most this much (a descheduled process)
+
+
+RESET_EXIT = 75  # the exit status of a simulated board that resets (magfuse.sim.reboot starts it again)
+
+
+def _power_state():
+    """What survives a reset (MAGFUSE_SIM_STATE, written at the reset): the clock since power-on, why the
+    reset came, the fault plan's generator state."""
+    path = os.getenv("MAGFUSE_SIM_STATE")
+    try:
+        with open(path) as f:
+            return json.loads(f.read())
+    except (OSError, TypeError, ValueError):
+        return {"t": 0.0, "cause": "power", "rng": None}
 
 
 def _env_int(name, default):
@@ -63,13 +86,26 @@ class Board:
         self._page = p["flash_page_bytes"]
         self._erase_ms = p["flash_sector_erase_ms"]
         self._program_ms = p["flash_page_program_ms"]
-        # Board time since boot in ms, unwrapped, as a float (always one heap object, so a long run's heap
-        # does not grow when a count of microseconds outgrows the 32-bit port's small ints).
-        self._t = 0.0
+        # Board time since power-on in ms, unwrapped, as a float (always one heap object, so a long run's
+        # heap does not grow when a count of microseconds outgrows the 32-bit port's small ints). It runs on
+        # across a reset (the world's clock); ticks_ms() starts again at each boot, as on the board.
+        self._power = _power_state()
+        self._t = float(self._power["t"])
+        self._boot_t = int(self._t)
         self._mark = time.ticks_us()
+        self._dead = False
+        self._fed = self._t
+        self._wdt = WATCHDOG_MS
+        self._faults = None
+        plan = os.getenv("MAGFUSE_SIM_FAULTS")
+        if plan:
+            from hal.simfaults import Faults
+
+            self._faults = Faults(plan, self._report, self._boot_t, self._power["rng"])
         self.mac = unhexlify(self._ask("MAC " + str(cfg["id"])).split()[1])
         bus = FakeI2C()
-        self.chip = bus.attach(HMC5883LModel(source=self._mag, clock_ms=self._ms))
+        sticky = self._faults is not None and self._faults.rdy_sticky
+        self.chip = bus.attach(HMC5883LModel(source=self._mag, clock_ms=self._ms, rdy_sticky=sticky))
         self.i2c = _TimedI2C(self, bus, cfg["i2c"]["freq"])
         self.link = SimUart(self)
         self.robot_uart = _RobotUart(self)
@@ -77,10 +113,49 @@ class Board:
     # ------------------------------------------------------------------------------------- the clock
 
     def _enter(self):
-        """Charge the firmware's work since the last hardware call, at the board's speed."""
+        """Charge the firmware's work since the last hardware call, at the board's speed; reset the board
+        when the watchdog has run out or a reset is planned for now."""
         w = time.ticks_us()
         if self._slow:
             self._t += self._slow * min(time.ticks_diff(w, self._mark), _CHARGE_CAP_US) / 1000
+        self._check()
+
+    def _check(self):
+        if self._dead:
+            raise SystemExit(RESET_EXIT)  # every hardware call after the reset ends the firmware's run
+        if self._wdt and self._t - self._fed > self._wdt:
+            self._reset("watchdog")
+        f = self._faults
+        if f is not None and f.resets and f.reset_due(int(self._t)):
+            self._reset("reset")
+
+    def _reset(self, cause):
+        state = {"t": self._t, "cause": cause, "rng": self._faults.state() if self._faults else None}
+        with open(os.getenv("MAGFUSE_SIM_STATE") or "sim-state.json", "w") as f:
+            f.write(json.dumps(state))
+        self._dead = True
+        try:
+            self._sock.close()
+        except OSError:
+            pass
+        raise SystemExit(RESET_EXIT)
+
+    def _report(self, kind):
+        self._ask("FAULT " + kind)
+
+    # ------------------------------------------------------------------------------ watchdog, reset
+
+    def feed(self):
+        """Feed the watchdog (the main loop's, once a turn)."""
+        self._fed = self._t
+
+    def release(self):
+        """The firmware leaves for the REPL: no watchdog there."""
+        self._wdt = 0
+
+    def reset_cause(self):
+        """Why this boot: "power", "watchdog" or "reset" (a planned reset of the fault plan)."""
+        return self._power["cause"]
 
     def _leave(self):
         self._mark = time.ticks_us()  # the hardware layer's own time here is not the firmware's work
@@ -94,7 +169,7 @@ class Board:
 
     def ticks_ms(self):
         self._enter()
-        t = (self._start + int(self._t)) % self._period
+        t = (self._start + int(self._t) - self._boot_t) % self._period
         self._leave()
         return t
 
@@ -112,7 +187,7 @@ class Board:
         return (t + delta) % self._period
 
     def _wrap(self, ms):
-        return (self._start + ms) % self._period
+        return (self._start + ms - self._boot_t) % self._period
 
     def sleep_ms(self, ms):
         self._enter()
@@ -151,6 +226,8 @@ class Board:
 
     def send_beacon(self, msg):
         self._enter()
+        if self._faults is not None:
+            self._faults.espnow(True)
         p = self._ask("SEND " + str(self._ms()) + " " + str(len(msg))).split()
         self._set_ms(int(p[1]) + 1)
         self._leave()
@@ -158,6 +235,8 @@ class Board:
     def recv_beacon(self, timeout_ms):
         """(msg, rssi_dbm, arrival tick) of the oldest beacon received and not yet read, or None."""
         self._enter()
+        if self._faults is not None:
+            self._faults.espnow(False)
         p = self._ask("RECV " + str(self._ms()) + " " + str(timeout_ms)).split()
         if p[0] == "T":
             self._set_ms(int(p[1]))
@@ -310,7 +389,13 @@ class _TimedI2C:
     def _timed(self, nbytes, fn, *args):
         b = self._b
         b._enter()
+        f = b._faults
         try:
+            if f is not None and args:
+                if f.hangs and f.hang_due(int(b._t)):
+                    b._t += b._wdt + 1000  # a transfer that never ends: the clock runs on to the watchdog
+                    b._check()
+                f.i2c(int(b._t), args[0])
             return fn(*args)
         finally:
             b._t += (nbytes + 2) * 9 * self._bit_ms

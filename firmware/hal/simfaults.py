@@ -1,5 +1,6 @@
 """Faults of the simulated hardware, injected (docs/simulator.md, "Faults"): the sim HAL asks here before
-each I2C transfer, ESP-NOW send or receive, and at every call whether the board resets now.
+each I2C transfer, ESP-NOW send or receive, and at every call whether the board resets now. The plan is
+read again at each boot; the generator's state and the boot time say what is behind a board that reset.
 
 The plan is a JSON object in MAGFUSE_SIM_FAULTS (SimBoard(faults=...) sets it); times are board
 milliseconds since power-on (the simulated board's clock, which runs on across its resets):
@@ -54,7 +55,7 @@ def _times(spec, key):
 class Faults:
     """The plan, and a xorshift32 generator seeded from it (the same plan gives the same faults)."""
 
-    def __init__(self, text, report):
+    def __init__(self, text, report, boot_ms=0, rng=None):
         spec = json.loads(text) if text else {}
         if type(spec) is not dict:
             raise ValueError("fault plan must be a JSON object")
@@ -62,7 +63,7 @@ class Faults:
             if k not in _KEYS:
                 raise ValueError("fault plan: unknown key " + repr(k))
         self.report = report
-        self._x = (int(spec.get("seed", 1)) & 0xFFFFFFFF) or 0x9E3779B9
+        self._x = rng or (int(spec.get("seed", 1)) & 0xFFFFFFFF) or 0x9E3779B9
         self.i2c_rate = _rate(spec, "i2c_error_rate")
         self.burst = int(spec.get("i2c_burst", 1))
         if self.burst < 1:
@@ -77,8 +78,9 @@ class Faults:
         self.rdy_sticky = spec.get("mag_rdy_sticky", False) is True
         self.send_rate = _rate(spec, "espnow_send_error_rate")
         self.recv_rate = _rate(spec, "espnow_recv_error_rate")
-        self.resets = _times(spec, "resets_at_ms")
-        self.hangs = _times(spec, "i2c_hangs_at_ms")
+        # A board that boots again after a reset has the events before its boot behind it.
+        self.resets = [t for t in _times(spec, "resets_at_ms") if t > boot_ms]
+        self.hangs = [t for t in _times(spec, "i2c_hangs_at_ms") if t > boot_ms]
         self._left = 0  # transfers still to fail in the current burst
 
     def _random(self):
@@ -89,10 +91,12 @@ class Faults:
         self._x = x
         return x / 4294967296.0
 
-    def reset_due(self, t_ms, boot_ms):
-        """True once for each planned reset time in (boot_ms, t_ms]: the board resets now."""
-        while self.resets and self.resets[0] <= boot_ms:
-            self.resets.pop(0)  # already past at this boot
+    def state(self):
+        """The generator's state, carried across a reset (the faults after it go on from there)."""
+        return self._x
+
+    def reset_due(self, t_ms):
+        """True once for each planned reset time reached: the board resets now."""
         if self.resets and self.resets[0] <= t_ms:
             self.resets.pop(0)
             self.report("reset")

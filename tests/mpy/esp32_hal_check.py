@@ -15,4 +15,11 @@ assert beacon.unpack(msg) == (3, 1, 7, False) and rssi == -61 and t == 1234
 assert b.drain_beacons() == 0
 assert ("I2C", 0, 400000) in machine.calls
 assert ("UART", 2, 115200, 17, 16) in machine.calls  # the robot's UART for $MFPOS lines
+assert ("WDT", 10000) in machine.calls and b.reset_cause() == "watchdog"
+b.feed()
+assert b.wdt.fed == 1
+b.release()  # the REPL: a timer feeds the watchdog from now on
+assert ("Timer", 2500, machine.Timer.PERIODIC) in machine.calls
+b._timer.callback(b._timer)
+assert b.wdt.fed == 2
 print("esp32 hal ok")

@@ -72,6 +72,12 @@ class Board:
     def drain_beacons(self):
         return 0
 
+    def feed(self):
+        pass  # the watchdog: nothing hangs here
+
+    def reset_cause(self):
+        return "power"
+
     def flash_write(self, f, buf):
         return f.write(buf)
 

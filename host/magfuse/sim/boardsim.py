@@ -18,8 +18,10 @@ survey clock that drives the radio's slow drift advances by the scenario's secon
 
 from __future__ import annotations
 
+import json
 import os
 import socketserver
+import sys
 import tempfile
 import threading
 import time
@@ -96,6 +98,7 @@ class WorldServer:
         self.filled_ms = -1.0  # arrivals up to this board time are in the ring (or were dropped)
         self.rx_dropped = self.delivered = self.stale_delivered = self.drained = 0
         self.robot_uart_lines: list[str] = []  # what the node wrote on the robot's UART ($MFPOS lines)
+        self.faults: dict[str, int] = {}  # faults the board's hardware layer injected, by kind (simfaults)
         self._cache: tuple | None = None
         self.drive: Drive | None = None  # the path the robot is driving (DRIVE), until the next POSE
 
@@ -353,6 +356,10 @@ class WorldServer:
                 return "M {} {} {}".format(*self.magnetometer(int(args[0])))
             if cmd == "MAC":
                 return "OK " + board_mac(int(args[0])).hex()
+            if cmd == "FAULT":
+                with self.lock:
+                    self.faults[args[0]] = self.faults.get(args[0], 0) + 1
+                return "OK"
             if cmd == "RUART":
                 with self.lock:
                     self.robot_uart_lines.append(line[len("RUART ") :])
@@ -427,7 +434,9 @@ class SimBoard:
         env: dict | None = None,
         profile: str = boardprofile.DEFAULT,
         rogues: tuple[Rogue, ...] | list[Rogue] | None = None,
+        faults: dict | None = None,
     ):
+        self.faults = faults  # the hardware faults to inject (firmware/hal/simfaults.py), or None
         # The world's anchors sign with the board's site key (config "site_key"), if it has one.
         key = (config or {}).get("site_key")
         self.server = WorldServer(scenario, seed, profile, bytes.fromhex(key) if key else None, rogues)
@@ -489,7 +498,14 @@ class SimBoard:
         )
         env["MAGFUSE_SIM_TICKS_START"] = str(self.ticks_start())
         env.update(self.extra_env)
-        self.bridge = PtyBridge([*cmd, str(fw / "main.py")], env=env, cwd=str(self.workdir))
+        if self.faults:
+            env["MAGFUSE_SIM_FAULTS"] = json.dumps(self.faults)
+        # What a reset carries over (the clock, its cause): hal/sim.py writes it, the next boot reads it.
+        self._state = tempfile.TemporaryDirectory(prefix="magfuse-power-")
+        env["MAGFUSE_SIM_STATE"] = str(Path(self._state.name) / "state.json")
+        # magfuse.sim.reboot runs main.py again after a reset, and the REPL when main.py ends.
+        boot = [sys.executable, "-m", "magfuse.sim.reboot", *cmd, str(fw / "main.py"), "--", *cmd]
+        self.bridge = PtyBridge(boot, env=env, cwd=str(self.workdir))
         self.bridge.__enter__()
         self.port = self.bridge.port
         return self
@@ -499,6 +515,7 @@ class SimBoard:
             self.bridge.__exit__(*exc)
         self._srv.shutdown()
         self._srv.server_close()
+        self._state.cleanup()
         if self._tmp is not None:
             self._tmp.cleanup()
 
@@ -508,8 +525,8 @@ MICROPYTHON32_ENV = "MAGFUSE_MICROPYTHON32"
 # to the world, boardprofile, its Board): the simulated board's heap is the profile's, less what the real
 # hardware layer holds there (hal_heap_bytes: the ESP-NOW ring and buffers the simulated one does not
 # allocate), plus this, so the firmware has exactly the board's. tests/test_board_limits.py holds it to
-# measurement (16.7 KB on the 32-bit port).
-SIM_HAL_ALLOWANCE_BYTES = 18 * 1024
+# measurement (19.8 KB on the 32-bit port: the watchdog, resets and the fault plan included).
+SIM_HAL_ALLOWANCE_BYTES = 20 * 1024
 
 
 def micropython32() -> str | None:
