@@ -140,7 +140,12 @@ class AutoMLP(TrainedMethod):
     whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted once on the training rows
     with the check tiles (check_tiles) as the unit its own held-out part keeps whole (the LM networks' early
     stopping, the cell members' folds); the one with the lowest error on rows in tiles it never saw, of those
-    that fit the board, is the model. So the magnetometer is used only where it lowered that error."""
+    that fit the board, is the model. So the magnetometer is used only where it lowered that error.
+
+    One fit per candidate, no refit: the cost is the candidates' fits (info["candidates_seconds"] says
+    where the time went). The check is not blind for mlp-lm-ens: its members were picked by their error on
+    the same held-out tiles (the best ENSEMBLE_K of the sweep), which flatters it a little against
+    mlp-cells, whose out-of-fold rows chose nothing."""
 
     name = "mlp-auto"
 
