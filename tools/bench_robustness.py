@@ -23,6 +23,9 @@ and the table prints their ratio where both are numbers. Sections:
                       the profile's cpu_slowdown: an estimate, not a board measurement)
   beacons forged      a rogue's replayed, forged and unsigned beacons through the node's beacon check under
                       each port (tests/mpy/beacon_attack.py): accepted with the site key, and without one
+  node faults         a positioning node with I2C errors, a magnetometer outage, ESP-NOW errors and a reset
+                      injected (tools/bench_faults.py): faults injected, restarts, fixes lost; the control
+                      is the same run without faults
   bad inputs          the host's bad-input table (tests/bad_inputs.py): cases, clear errors (exit 2, one
                       line, no traceback), tracebacks, silent accepts
 
@@ -391,6 +394,13 @@ def beacons_forged(args) -> list[Row]:
     return rows
 
 
+def node_faults(args) -> list[Row]:
+    """Faults injected, node restarts and fixes lost on a positioning node (tools/bench_faults.py)."""
+    import bench_faults
+
+    return [Row(*r) for r in bench_faults.node_faults(args.fault_seconds)]
+
+
 # -------------------------------------------------------------------------------------------- table
 
 # One entry per section: (name for --only, function). Add a section with one line here and its function
@@ -399,7 +409,7 @@ SECTIONS = [
     ("frames-host", frames_host),
     ("frames-firmware", frames_firmware),
     ("artifacts", artifacts),
-    # faults injected / node restarts / fixes lost (the node's fault handling): one entry here
+    ("node-faults", node_faults),
     ("beacon-cost", beacon_cost),
     ("beacons-forged", beacons_forged),
     ("bad-inputs", bad_inputs),
@@ -441,6 +451,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--beacon-seconds", type=int, default=20, help="seconds of beacons (800 rogue ones a second) per port"
     )
+    ap.add_argument("--fault-seconds", type=float, default=20, help="wall seconds of each node-faults run")
     ap.add_argument(
         "--only", default="", help="comma-separated sections: " + ",".join(n for n, _ in SECTIONS)
     )
