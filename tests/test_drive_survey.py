@@ -276,7 +276,9 @@ def _drive_on(interpreter, tmp_path, seed=3):
     return scn, plan, summary, drops, drive, segs, truth, span
 
 
-@pytest.mark.parametrize("port", ["64", "32"])
+# the 64-bit pip port runs the firmware about 2.5 times slower than the 32-bit one (18 s here against 7.5 s):
+# slow; the resume test below streams through it in the quick tier
+@pytest.mark.parametrize("port", [pytest.param("64", marks=pytest.mark.slow), "32"])
 def test_a_streaming_survey_through_the_firmware_loses_no_sample(port, tmp_path):
     if port == "32":
         require_micropython32()
@@ -303,6 +305,11 @@ def test_a_streaming_survey_through_the_firmware_loses_no_sample(port, tmp_path)
     assert 3.0 < first.path_t_s < 8.0
     assert first.distance_m == pytest.approx(float(np.interp(first.path_t_s, plan.t_s, plan.distance_m())))
     assert not drive.mag_calibrated.any() and np.isfinite(drive.mag_ut).all()
+    # the stored drive is the mapping's drive form: it bins into cells (docs/mapping.md)
+    from magfuse.mapping.binning import bin_samples
+
+    cells = bin_samples(drive, 0.4)
+    assert len(cells.ij) >= 5 and np.isfinite(cells.mag_ut).all() and (cells.rssi_n.sum(axis=1) > 0).all()
 
 
 def wrap_diff(a, b):
