@@ -15,6 +15,7 @@ import numpy as np
 
 from magfuse import checks
 from magfuse.errors import UserError
+from magfuse.mapping import changecli
 from magfuse.mapping.binning import MAG_FRAMES, RULES, bin_samples, check_cell, to_records
 from magfuse.mapping.densify import METHODS as DENSIFY
 
@@ -75,6 +76,7 @@ def register(sub) -> None:
     r.add_argument("--repeats", type=int, default=5, help="shuffles per input and fold (default 5)")
     r.add_argument("--seed", type=int, default=0, help="seed of the folds, shuffles and method (default 0)")
     r.set_defaults(func=_rank)
+    changecli.register(m)  # map check, map update
 
 
 # ------------------------------------------------------------------------------------------------- bin

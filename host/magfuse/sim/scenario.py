@@ -28,6 +28,8 @@ from magfuse.sim.rogue import Rogue
 
 SCHEMA_VERSION = 1
 BUILTIN = ("room", "lab")
+# lab with one change each (magfuse.sim.variant; docs/scenarios.md, "Variants")
+VARIANTS = ("lab-anchor-moved", "lab-anchor-off", "lab-anchor-weak", "lab-cabinet-moved")
 
 T = TypeVar("T")
 D = TypeVar("D")
@@ -224,12 +226,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {source} is not valid TOML: {exc}") from None
+    if "variant" in data:
+        from magfuse.sim.variant import parse_variant
+
+        folder = Path(str(name_or_path)).parent if str(name_or_path) not in VARIANTS else None
+        return parse_variant(data, source, folder)
     return parse_scenario(data, source)
 
 
 def _read(name_or_path: str | Path) -> tuple[str, str]:
     s = str(name_or_path)
-    if s in BUILTIN:
+    if s in BUILTIN or s in VARIANTS:
         res = resources.files("magfuse.sim").joinpath("scenarios", f"{s}.toml")
         return res.read_text(encoding="utf-8"), f"{s}.toml"
     path = Path(s)

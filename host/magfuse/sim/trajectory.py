@@ -249,13 +249,16 @@ def waypoints(scn: Scenario, points, speed_mps: float = 0.5, name: str = "waypoi
     return drive(name, poly, speed_mps)
 
 
-def lawnmower(scn: Scenario, spacing_m: float = 1.0, speed_mps: float = 0.5) -> Trajectory:
+def lawnmower(
+    scn: Scenario, spacing_m: float = 1.0, speed_mps: float = 0.5, box: tuple | None = None
+) -> Trajectory:
     """Rows along x, spacing_m apart, alternately left to right and back; each row's drivable stretches
-    joined around what blocks it."""
+    joined around what blocks it. box (x0, y0, x1, y1): cover only that part of the floor."""
     m = scn.survey.grid_margin_m + SAFETY_M
+    x0, y0, x1, y1 = box if box is not None else (0.0, 0.0, scn.width_m, scn.depth_m)
     pts = []
-    for k, y in enumerate(np.arange(m, scn.depth_m - m + 1e-9, spacing_m)):
-        xs = np.arange(m, scn.width_m - m + 1e-9, LATTICE_M)
+    for k, y in enumerate(np.arange(max(m, y0 + m), min(scn.depth_m - m, y1 - m) + 1e-9, spacing_m)):
+        xs = np.arange(max(m, x0 + m), min(scn.width_m - m, x1 - m) + 1e-9, LATTICE_M)
         ok = drivable(scn, np.column_stack([xs, np.full(len(xs), y)]), SAFETY_M)
         if not ok.any():
             continue

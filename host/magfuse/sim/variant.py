@@ -1,0 +1,113 @@
+"""Scenario variants: a scenario file that names a base scenario and the changes made to it since.
+
+    >>> scn = load_scenario("lab-anchor-moved")     # lab with anchor 3 moved 2 m along the north wall
+    >>> [(a.id, a.x) for a in scn.anchors][2]
+    (3, 9.95)
+
+A variant keeps everything of its base that it does not change, and keeps its anchors and obstacles in
+the base's order, so World(variant, seed) is World(base, seed) with only the changes made: the same
+shadowing, fading, drift and per-anchor power spread (they are drawn per anchor index), the same magnetic
+dipoles for every obstacle (a moved obstacle keeps its size, so its dipoles and their remanent directions
+are the base's, moved with it). This is what a map made in the base world, checked in the variant's,
+should find changed (magfuse.mapping.change). docs/scenarios.md, "Variants", has the schema:
+
+    [variant]
+    schema_version = 1
+    name = "lab-anchor-moved"
+    base = "lab"                       # a built-in name or a path relative to this file
+    description = "..."
+
+    [[variant.anchors]]                # any number: one anchor each
+    id = 3
+    dx = -2.0                          # metres (dx, dy, dz default 0)
+    tx_db = -6.0                       # transmit power change, dB (default 0)
+    off = true                         # switched off: never heard (default false)
+
+    [[variant.obstacles]]
+    name = "metal cabinets (west)"     # the base obstacle's name
+    dx = 0.0
+    dy = 1.5
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from magfuse.sim import scenario as sc
+
+OFF_DB = -300.0  # a switched-off anchor: its power this far down is never above any receiver's sensitivity
+
+
+def parse_variant(data: dict, source: str, folder: Path | None) -> sc.Scenario:
+    """The scenario a [variant] table describes (see the module docstring)."""
+    top = sc._Fields(source, "variant", data.get("variant"))
+    version = top.get("schema_version", int)
+    if version != sc.SCHEMA_VERSION:
+        raise top.err("schema_version", f"is {version}; this magfuse reads version {sc.SCHEMA_VERSION}")
+    name = top.get("name", str)
+    description = top.get("description", str, "")
+    base_name = top.get("base", str)
+    anchors_t = top.get("anchors", list, [])
+    obstacles_t = top.get("obstacles", list, [])
+    top.done()
+    extra = sorted(set(data) - {"variant"})
+    if extra:
+        raise sc.ScenarioError(f"scenario {source}: [{extra[0]}] is not a known section of a variant")
+    base_path = base_name
+    if base_name not in sc.BUILTIN and folder is not None:
+        base_path = str(folder / base_name)
+    base = sc.load_scenario(base_path)
+    if base_name == name:
+        raise top.err("base", "names the variant itself")
+
+    anchors = list(base.anchors)
+    for i, t in enumerate(anchors_t):
+        f = sc._Fields(source, f"variant.anchors[{i}]", t)
+        aid = f.get("id", int)
+        k = next((j for j, a in enumerate(anchors) if a.id == aid), None)
+        if k is None:
+            raise f.err("id", f"= {aid} is not an anchor of {base.name}")
+        a = anchors[k]
+        moved = replace(
+            a,
+            x=a.x + f.get("dx", float, 0.0),
+            y=a.y + f.get("dy", float, 0.0),
+            z=a.z + f.get("dz", float, 0.0),
+            tx_offset_db=a.tx_offset_db
+            + f.get("tx_db", float, 0.0)
+            + (OFF_DB if f.get("off", bool, False) else 0.0),
+        )
+        f.done()
+        if not (0 <= moved.x <= base.width_m and 0 <= moved.y <= base.depth_m and moved.z >= 0):
+            raise f.err(
+                "dx", f"moves anchor {aid} to ({moved.x:g}, {moved.y:g}, {moved.z:g}), outside the room"
+            )
+        anchors[k] = moved
+
+    obstacles = list(base.obstacles)
+    for i, t in enumerate(obstacles_t):
+        f = sc._Fields(source, f"variant.obstacles[{i}]", t)
+        oname = f.get("name", str)
+        k = next((j for j, o in enumerate(obstacles) if o.name == oname), None)
+        if k is None:
+            raise f.err("name", f"'{oname}' is not an obstacle of {base.name}")
+        dx, dy = f.get("dx", float, 0.0), f.get("dy", float, 0.0)
+        f.done()
+        o = obstacles[k]
+        moved_o = replace(o, x0=o.x0 + dx, x1=o.x1 + dx, y0=o.y0 + dy, y1=o.y1 + dy)
+        if min(moved_o.x0, moved_o.y0) < 0 or moved_o.x1 > base.width_m or moved_o.y1 > base.depth_m:
+            raise f.err("dx", f"moves '{oname}' outside the room")
+        obstacles[k] = moved_o
+
+    return replace(
+        base,
+        name=name,
+        description=description or base.description,
+        source=source,
+        anchors=tuple(anchors),
+        obstacles=tuple(obstacles),
+    )
+
+
+__all__ = ["OFF_DB", "parse_variant"]

@@ -1,0 +1,170 @@
+"""Keeping the map true: the scenario variants, change detection and repair (magfuse.sim.variant,
+magfuse.mapping.change, .update, `magfuse map check` and `map update`).
+
+The map: the simulated lab (world seed 0) driven at 0.5 m lanes and 1 m/s, 0.3 m cells. Re-drives cover
+a quarter of the floor (25 %) likewise with other sample seeds, within an hour (the anchors' drift over a
+day can mask a 6 dB power change or pass for one: tools/bench_survey.py measures the day-later case).
+"""
+
+import numpy as np
+import pytest
+
+from magfuse import cli
+from magfuse.errors import UserError
+from magfuse.mapping.binning import bin_samples
+from magfuse.mapping.change import cellmap_from_table, check_map
+from magfuse.mapping.simchange import QUARTERS, redrive
+from magfuse.mapping.simdrive import scenario_drive
+from magfuse.mapping.update import update_map
+from magfuse.sim.scenario import load_scenario
+from magfuse.sim.world import World
+from magfuse.store import Store
+
+CELL = 0.3
+WEST = QUARTERS[0]
+
+
+@pytest.fixture(scope="module")
+def old():
+    return bin_samples(
+        scenario_drive(load_scenario("lab"), 0, "lawnmower", 1.0, 1.0, 0), CELL, "bin", frame="world"
+    )
+
+
+def _new(name, seed=7, at_h=0.5, box=WEST):
+    return bin_samples(redrive(name, 0, seed, box, at_h, 0.5, 1.0), CELL, "bin", frame="world")
+
+
+def test_variants_change_one_thing_each_and_keep_the_rest_of_the_world():
+    lab = load_scenario("lab")
+    moved, off, weak, cab = (
+        load_scenario(f"lab-{n}") for n in ("anchor-moved", "anchor-off", "anchor-weak", "cabinet-moved")
+    )
+    assert (moved.anchors[2].x, moved.anchors[2].y) == (lab.anchors[2].x - 2.0, lab.anchors[2].y)
+    assert moved.anchors[:2] == lab.anchors[:2] and moved.obstacles == lab.obstacles
+    assert weak.anchors[3].tx_offset_db == lab.anchors[3].tx_offset_db - 6.0
+    cabinet = next(o for o in cab.obstacles if o.name == "metal cabinets (west)")
+    assert (cabinet.y0, cabinet.y1) == (3.0, 5.0) and cab.anchors == lab.anchors
+    xy = np.array([[6.0, 2.0], [10.0, 6.0]])
+    b, v = World(lab, 0).radio.mean_rssi(xy, 0.0, 0.0, 0.1), World(weak, 0).radio.mean_rssi(xy, 0.0, 0.0, 0.1)
+    assert np.allclose(v[:, 3], b[:, 3] - 6.0) and np.allclose(np.delete(v, 3, 1), np.delete(b, 3, 1))
+    far = World(off, 0).radio.beacons(
+        World(off, 0).radio.mean_rssi(xy, 0.0, 0.0, 0.1), 50, np.random.default_rng(0)
+    )
+    assert np.isnan(far[:, 1]).all() and not np.isnan(far[:, 0]).all()
+    f_lab, f_cab = World(lab, 0).field_sensor(xy, np.zeros(2)), World(cab, 0).field_sensor(xy, np.zeros(2))
+    near = World(cab, 0).field_sensor(np.array([[0.8, 4.0]]), np.zeros(1)) - World(lab, 0).field_sensor(
+        np.array([[0.8, 4.0]]), np.zeros(1)
+    )
+    assert np.abs(f_lab - f_cab).max() < 0.05 and np.linalg.norm(near) > 1.0
+
+
+def test_a_variant_naming_what_its_base_lacks_is_refused_in_one_sentence(tmp_path):
+    p = tmp_path / "v.toml"
+    p.write_text(
+        '[variant]\nschema_version = 1\nname = "v"\nbase = "lab"\n[[variant.anchors]]\nid = 9\ndx = 1.0\n'
+    )
+    with pytest.raises(UserError, match=r"variant.anchors\[0\].id = 9 is not an anchor of lab"):
+        load_scenario(p)
+    p.write_text(
+        '[variant]\nschema_version = 1\nname = "v"\nbase = "lab"\n[[variant.anchors]]\nid = 3\ndx = 5.0\n'
+    )
+    with pytest.raises(UserError, match="outside the room"):
+        load_scenario(p)
+
+
+@pytest.mark.parametrize(
+    "name, kind, anchor",
+    [("lab-anchor-moved", "moved", 3), ("lab-anchor-off", "off", 2), ("lab-anchor-weak", "level", 4)],
+)
+def test_each_anchor_change_is_flagged_with_its_anchor(old, name, kind, anchor):
+    rep = check_map(old, _new(name))
+    assert kind in rep.flagged_anchors().get(anchor, set()), rep.findings
+    assert not rep.areas()
+    others = {a: k for a, k in rep.flagged_anchors().items() if a != anchor}
+    assert not others, others
+
+
+def test_a_moved_cabinet_is_flagged_as_an_area_where_it_was_or_is():
+    old = bin_samples(
+        scenario_drive(load_scenario("lab"), 0, "lawnmower", 0.5, 1.0, 0), CELL, "bin", frame="world"
+    )
+    rep = check_map(
+        old, bin_samples(redrive("lab-cabinet-moved", 0, 7, WEST, 0.5, 0.5, 1.0), CELL, "bin", frame="world")
+    )
+    areas = rep.areas()
+    assert areas, rep.findings
+    assert all(a[0] < 1.5 and 1.0 <= a[3] and a[1] <= 6.0 for a in areas), areas  # by the west wall, y 1-6 m
+    assert not any(f.kind in ("moved", "off", "level") for f in rep.findings), rep.findings
+
+
+@pytest.mark.parametrize("seed, box, at_h", [(11, QUARTERS[0], 0.5), (12, QUARTERS[2], 0.5)])
+def test_no_flag_on_an_unchanged_redrive(old, seed, box, at_h):
+    rep = check_map(old, _new("lab", seed, at_h, box))
+    assert rep.matched >= 30 and not rep.findings, rep.findings
+
+
+def test_update_replaces_the_driven_cells_and_mends_the_rest(old):
+    new = _new("lab-anchor-off")
+    rep = check_map(old, new)
+    fixed, notes = update_map(old, new, rep)
+    a2 = list(old.anchor_ids).index(2)
+    assert np.isnan(fixed.rssi_mean[:, a2]).all() and not np.isnan(old.rssi_mean[:, a2]).all()
+    key = {tuple(c): k for k, c in enumerate(fixed.ij.tolist())}
+    rows = [key[tuple(c)] for c in new.ij.tolist()]
+    assert np.allclose(fixed.mag_ut[rows], new.mag_ut, equal_nan=True)
+    assert len(fixed) >= len(old) and any("anchor 2: off" in n for n in notes)
+    und = [k for k, c in enumerate(old.ij.tolist()) if tuple(c) not in {tuple(x) for x in new.ij.tolist()}]
+    a1 = list(old.anchor_ids).index(1)
+    assert np.allclose(
+        fixed.rssi_mean[[key[tuple(old.ij[k])] for k in und], a1], old.rssi_mean[und, a1], equal_nan=True
+    )
+
+
+def test_map_check_and_update_verbs_keep_the_old_survey(tmp_path, capsys):
+    db = tmp_path / "s.sqlite"
+    base = [
+        "map",
+        "bin",
+        "--db",
+        str(db),
+        "--survey",
+        "m",
+        "--from-sim",
+        "lab",
+        "--spacing",
+        "1",
+        "--speed",
+        "1",
+    ]
+    assert cli.main([*base, "--cell", "0.3"]) == 0
+    with Store.open(db) as st:
+        before = st.load_survey("m")
+    redo = [
+        "--db",
+        str(db),
+        "--survey",
+        "m",
+        "--from-sim",
+        "lab-anchor-off",
+        "--box",
+        "0,0,3,8",
+        "--at",
+        "0.5",
+    ]
+    redo += ["--spacing", "1", "--speed", "1"]
+    png = tmp_path / "changed.png"
+    capsys.readouterr()
+    assert cli.main(["map", "check", *redo, "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "CHANGED: anchor 2 off" in out and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert cli.main(["map", "update", *redo, "--out", "m-2"]) == 0
+    with Store.open(db) as st:
+        after, rev = st.load_survey("m"), st.load_survey("m-2")
+    assert np.array_equal(before.rssi_mean, after.rssi_mean, equal_nan=True)
+    assert "revision of 'm'" in rev.meta.notes and rev.meta.notes.startswith("frame: site")
+    assert (rev.rssi_n[:, list(rev.anchor_ids).index(2)] == 0).all()
+    assert cellmap_from_table(rev).cell_m == CELL
+    assert cli.main(["map", "update", *redo, "--out", "m-2"]) == 2  # the revision's name is taken
+    assert cli.main(["map", "check", *redo[:-4], "--box", "3,0,1,8"]) == 2
+    assert "--box is x0,y0,x1,y1" in capsys.readouterr().err

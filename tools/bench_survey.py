@@ -1,0 +1,226 @@
+#!/usr/bin/env python3
+"""Mapping the simulated lab by driving against today's stop-and-go survey, densification, and keeping the
+map true (change detection and repair). World seed 0 throughout; every other seed is printed.
+
+1. Survey: robot time to map the lab and the lab-200 MAE of one model trained on each map, side by side.
+   Stop-and-go: every one of the plan's 1408 grid points, at the board's own sampling time per point
+   measured on the simulated board (magfuse.collect against magfuse.sim.boardsim, its virtual clock, over
+   the first --board-points points, as `make demo` collects) plus the scenario's move time between points
+   (survey.move_s); its fingerprints are the world's stationary survey of the grid (10 samples a point,
+   seed 0). Driving: lawnmower coverage at each speed and lane spacing (magfuse.mapping.simdrive, sample
+   seed 0), binned into 0.3 m cells, robot time the path's duration. The lab-200 fixes: the lab's 200
+   random test points (tools/bench_accuracy.py's lab-200), measured 1 h after the maps began at a random
+   heading each (magfuse.mapping.simchange.test_fixes). Model: --method (default mlp-auto, the default of
+   bench_accuracy; --quick uses wknn) on --features (rssi+bxbybz), seed 0. Ratio: against stop-and-go.
+2. Densification: F2's evaluate_densification on the lab with 30 % never driven (corner), seeds 0.
+3. Change detection (magfuse.mapping.change) of a map driven at 0.5 m lanes and 0.5 m/s: each of the four
+   simulated changes (lab-anchor-moved, -off, -weak, lab-cabinet-moved) re-driven over the west quarter of
+   the floor (x 0-3 m: 25 %) a day later (sample seed 7); then 10 unchanged re-drives (sample seeds
+   11-20, each quarter of the floor in turn, 6-51 h after the map). After `map update` (update_map) the
+   lab-200 MAE (fixes 1 h after the re-drive, in the changed world) against a fresh full drive of the
+   changed lab at the re-drive's time; ratio updated / fresh.
+
+Usage: python tools/bench_survey.py [--quick] [--method M] [--features F]
+--quick (say so when quoting it): wknn, one speed/spacing pair less, densification without gpr, 5 unchanged
+re-drives, 10 board points.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from magfuse.features import MinMax, features_from_arrays
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.metrics import errors_m
+from magfuse.mapping.binning import bin_samples
+from magfuse.mapping.change import check_map
+from magfuse.mapping.evaluate import cellmap_dataset, evaluate_densification, format_table
+from magfuse.mapping.simchange import QUARTERS, redrive, test_fixes
+from magfuse.mapping.simdrive import densification_case, scenario_drive
+from magfuse.mapping.update import update_map
+from magfuse.sim import World, load_scenario
+
+CELL_M = 0.3
+CHANGES = (  # scenario, what a correct check names: (kind, anchor) or ("area", footprint boxes)
+    ("lab-anchor-moved", ("moved", 3)),
+    ("lab-anchor-off", ("off", 2)),
+    ("lab-anchor-weak", ("level", 4)),
+    ("lab-cabinet-moved", ("area", ((0.0, 1.5, 0.5, 3.5), (0.0, 3.0, 0.5, 5.0)))),
+)
+NEW_POSITION = {"lab-anchor-moved": {3: (9.95, 7.95)}}
+
+
+def mae(d: Dataset, fixes, fset: str, method: str) -> float:
+    from magfuse.learn.methods import make
+    from magfuse.learn.registry import Context
+
+    xy, rssi, mag = fixes
+    X = d.features(fset)
+    scaler = MinMax.fit(X)
+    model = make(method, Context(d, fset, seed=0)).fit(scaler.transform(X), d.xy)
+    return float(errors_m(model.predict(scaler.transform(features_from_arrays(rssi, mag, fset))), xy).mean())
+
+
+def map_mae(cm, fixes, fset, method) -> float:
+    keep = ~np.isnan(cm.mag_ut).any(axis=1)
+    return mae(cellmap_dataset(cm, keep), fixes, fset, method)
+
+
+def board_seconds_per_point(scn, n_points: int) -> float:
+    """The simulated board's own sampling time per point (its virtual clock), over the plan's first points."""
+    from magfuse.collect import collect
+    from magfuse.plan import grid_plan, write_plan
+    from magfuse.sim.boardsim import SimBoard
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_plan(Path(tmp) / "plan.csv", grid_plan(scn)[:n_points])
+        with SimBoard(scn, seed=0) as board:
+            s = collect(
+                board.port,
+                Path(tmp) / "plan.csv",
+                Path(tmp) / "s.sqlite",
+                "lab",
+                board.robot_url,
+                scenario=scn,
+                progress=False,
+            )
+    return sum(s.board_ms) / len(s.board_ms) / 1000
+
+
+def survey_section(args, lab, fixes) -> None:
+    t0 = time.perf_counter()
+    per_point = board_seconds_per_point(lab, args.board_points) + lab.survey.move_s
+    grid = lab.grid_points()
+    world = World(lab, 0)
+    stop = world.survey(grid, kind=np.array(["grid"] * len(grid)), t_s=np.arange(len(grid)) * per_point)
+    stop_time = len(grid) * per_point
+    stop_mae = mae(Dataset.from_sim(stop), fixes, args.features, args.method)
+    print(f"\n## Survey time and lab-200 MAE ({args.method} on {args.features}, cells {CELL_M} m)")
+    print(
+        f"stop-and-go: {len(grid)} points x ({per_point - lab.survey.move_s:.2f} s board sampling, measured "
+        f"over {args.board_points} points, + {lab.survey.move_s:.2f} s move)"
+    )
+    head = f"{'survey':<28} {'robot min':>9} {'cells':>6} {'MAE m':>7} {'time/stop':>9} {'MAE/stop':>9}"
+    print(head + "\n" + "-" * len(head))
+    print(
+        f"{'stop-and-go grid':<28} {stop_time / 60:>9.1f} {len(grid):>6} {stop_mae:>7.3f} {1:>9.2f} {1:>9.2f}"
+    )
+    configs = [(0.5, 0.5), (0.5, 1.0), (1.0, 0.5), (1.0, 1.0)]
+    for spacing, speed in configs[1:] if args.quick else configs:
+        drive = scenario_drive(lab, 0, "lawnmower", spacing, speed, 0)
+        cm = bin_samples(drive, CELL_M, "bin", frame="world")
+        m = map_mae(cm, fixes, args.features, args.method)
+        label = f"drive {spacing} m lanes, {speed} m/s"
+        print(
+            f"{label:<28} {drive.duration_s / 60:>9.1f} {len(cm):>6} {m:>7.3f} "
+            f"{drive.duration_s / stop_time:>9.2f} {m / stop_mae:>9.2f}"
+        )
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+def densify_section(args) -> None:
+    t0 = time.perf_counter()
+    case = densification_case("lab", 0, 0, hole_frac=0.3, where="corner")
+    methods = (
+        ("none", "idw", "pathloss", "pathloss+idw")
+        if args.quick
+        else ("none", "idw", "gpr", "pathloss", "pathloss+idw")
+    )
+    rows = evaluate_densification(case, methods)
+    print(f"\n## Densification: {case.name} (wknn on rssi, F2's evaluate_densification)")
+    print(format_table(rows))
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+def _correct(rep, expect) -> bool:
+    kind, what = expect
+    if kind == "area":
+        return any(
+            a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3] for a in rep.areas() for b in what
+        )
+    return kind in rep.flagged_anchors().get(what, set())
+
+
+def change_section(args, lab) -> None:
+    t0 = time.perf_counter()
+    old = bin_samples(scenario_drive(lab, 0, "lawnmower", 0.5, 0.5, 0), CELL_M, "bin", frame="world")
+    print(
+        f"\n## Change detection: map of {len(old)} cells (0.5 m lanes, 0.5 m/s); re-drive x 0-3 m (25 %), 24 h later"
+    )
+    head = (
+        f"{'change':<18} {'expected':<14} {'found':<34} {'ok':>3} {'MAE upd':>8} {'fresh':>7} {'upd/fresh':>9}"
+        f" {'old map':>8}"
+    )
+    print(head + "\n" + "-" * len(head))
+    for name, expect in CHANGES:
+        scn = load_scenario(name)
+        new = bin_samples(redrive(scn, 0, 7, QUARTERS[0], 24.0), CELL_M, "bin", frame="world")
+        rep = check_map(old, new)
+        fixes = test_fixes(scn, at_h=25.0)
+        fixed, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8))
+        fresh = bin_samples(redrive(scn, 0, 8, None, 24.0), CELL_M, "bin", frame="world")
+        m_upd, m_fresh = (
+            map_mae(fixed, fixes, args.features, args.method),
+            map_mae(fresh, fixes, args.features, args.method),
+        )
+        m_old = map_mae(old, fixes, args.features, args.method)
+        found = ", ".join(
+            sorted({f"{f.kind} {f.anchor}" if f.anchor is not None else "area" for f in rep.findings})
+        )
+        exp = f"{expect[0]} {expect[1]}" if expect[0] != "area" else "area (cabinet)"
+        print(
+            f"{name:<18} {exp:<14} {found or '-':<34} {'yes' if _correct(rep, expect) else 'NO':>3} "
+            f"{m_upd:>8.3f} {m_fresh:>7.3f} {m_upd / m_fresh:>9.2f} {m_old:>8.3f}"
+        )
+        if name in NEW_POSITION:
+            given, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8), anchor_at=NEW_POSITION[name])
+            m_g = map_mae(given, fixes, args.features, args.method)
+            print(
+                f"{'  (position given)':<18} {'':<14} {'':<34} {'':>3} {m_g:>8.3f} {m_fresh:>7.3f} {m_g / m_fresh:>9.2f}"
+            )
+    n_null = 5 if args.quick else 10
+    flagged = 0
+    print(f"\nunchanged re-drives (lab, sample seeds 11-{10 + n_null}):")
+    for k in range(n_null):
+        box = QUARTERS[k % 4]
+        new = bin_samples(redrive(lab, 0, 11 + k, box, 6.0 + 5 * k), CELL_M, "bin", frame="world")
+        rep = check_map(old, new)
+        flagged += bool(rep.findings)
+        levels = " ".join(f"{a}:{i.get('level', float('nan')):+.1f}" for a, i in rep.anchors.items())
+        print(
+            f"  seed {11 + k} x {box[0]:g}-{box[2]:g} m at {6 + 5 * k} h: {len(rep.findings)} flags "
+            f"{[f.describe() for f in rep.findings] or ''} (levels dB {levels}; worst area Q/crit "
+            f"{max(t[4] for t in rep.tiles):.2f}, worst pattern {max(i.get('q_ratio', 0) for i in rep.anchors.values()):.2f})"
+        )
+    print(f"re-drives with any flag: {flagged} of {n_null}")
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--method", help="position model (default mlp-auto; wknn with --quick)")
+    ap.add_argument("--features", default="rssi+bxbybz")
+    ap.add_argument("--board-points", type=int, help="stop-and-go points timed on the simulated board (30)")
+    ap.add_argument("--only", default="survey,densify,change")
+    args = ap.parse_args()
+    args.method = args.method or ("wknn" if args.quick else "mlp-auto")
+    args.board_points = args.board_points or (10 if args.quick else 30)
+    lab = load_scenario("lab")
+    print(f"bench_survey{' --quick' if args.quick else ''}: simulated lab, world seed 0")
+    only = set(args.only.split(","))
+    if "survey" in only:
+        survey_section(args, lab, test_fixes(lab, at_h=1.0))
+    if "densify" in only:
+        densify_section(args)
+    if "change" in only:
+        change_section(args, lab)
+
+
+if __name__ == "__main__":
+    main()
