@@ -247,6 +247,19 @@ def _drops_while_streaming(world, run):
     return result, events[last + 1 :]
 
 
+def _drive(board, folder, scn, seconds):
+    """collect_drive of folder/drive.csv into folder/s.sqlite for `seconds` of robot time."""
+    return collect_drive(
+        board.port,
+        folder / "drive.csv",
+        folder / "s.sqlite",
+        robot=board.robot_url,
+        scenario=scn,
+        progress=False,
+        max_robot_s=seconds,
+    )
+
+
 def _drive_on(interpreter, tmp_path, seed=3):
     scn = load_scenario("lab")
     plan = lawnmower_drive(scn, 1.0, 1.0)
@@ -255,15 +268,7 @@ def _drive_on(interpreter, tmp_path, seed=3):
     with SimBoard(scn, seed=seed, interpreter=interpreter) as board:
 
         def run():
-            return collect_drive(
-                board.port,
-                tmp_path / "drive.csv",
-                db,
-                robot=board.robot_url,
-                scenario=scn,
-                progress=False,
-                max_robot_s=6.0,
-            )
+            return _drive(board, tmp_path, scn, 6.0)
 
         summary, drops = _drops_while_streaming(board.server, run)
         with Store.open(db, create=False) as st:
@@ -322,18 +327,7 @@ def test_a_resumed_drive_goes_on_where_the_last_batch_reached(tmp_path):
     write_drive_plan(tmp_path / "drive.csv", lawnmower_drive(scn, 1.0, 1.0))
     db = tmp_path / "s.sqlite"
     with SimBoard(scn, seed=5, interpreter="64") as board:
-        runs = [
-            collect_drive(
-                board.port,
-                tmp_path / "drive.csv",
-                db,
-                robot=board.robot_url,
-                scenario=scn,
-                progress=False,
-                max_robot_s=3.0,
-            )
-            for _ in range(2)
-        ]
+        runs = [_drive(board, tmp_path, scn, 3.0) for _ in range(2)]
     with Store.open(db, create=False) as st:
         segs = st.drive_segments("drive")
         drive = st.load_drive("drive")

@@ -16,6 +16,11 @@ each sample's tick is t0_ms + dt_ms across the wrap (ticks_add).
 
 import struct
 
+try:  # the host imports this file as magfuse.fw.wirestream, the board as the top-level wirestream
+    from .wire import _int
+except ImportError:
+    from wire import _int
+
 CMD_STREAM = 14  # period_ms u16: 0 stops the stream, else PERIOD_MIN_MS..PERIOD_MAX_MS between batches
 PERIOD_MIN_MS = 50
 PERIOD_MAX_MS = 2000
@@ -80,20 +85,6 @@ class Batch:
         return memoryview(buf)[: o + k]
 
 
-def _u(v, hi, name):
-    v = int(v)
-    if v < 0 or v > hi:
-        raise ValueError(name + " out of range")
-    return v
-
-
-def _dt(v):
-    v = int(v)
-    if v < -DT_LIMIT or v > DT_LIMIT:
-        raise ValueError("a sample's dt_ms is out of range")
-    return v
-
-
 def pack_stream(msg):
     """The STREAM payload of a dict as unpack_stream returns it (host side: tests, vectors)."""
     rssi, mag = msg["rssi"], msg["mag"]
@@ -103,24 +94,26 @@ def pack_stream(msg):
         )
     out = struct.pack(
         HEAD,
-        _u(msg["batch"], 4294967295, "batch"),
-        _u(msg["t0_ms"], TICKS_PERIOD - 1, "t0_ms"),
-        _u(msg["missed"], 4294967295, "missed"),
-        _u(msg["gain"], 7, "gain"),
+        _int(msg["batch"], 0, 4294967295, "batch"),
+        _int(msg["t0_ms"], 0, TICKS_PERIOD - 1, "t0_ms"),
+        _int(msg["missed"], 0, 4294967295, "missed"),
+        _int(msg["gain"], 0, 7, "gain"),
         len(rssi),
         len(mag),
     )
     parts = [out]
     for dt, aid, dbm in rssi:
-        v = int(dbm)
-        if v < -128 or v > 127:
-            raise ValueError("rssi out of range")
-        parts.append(struct.pack("<hBb", _dt(dt), _u(aid, 255, "anchor id"), v))
+        parts.append(
+            struct.pack(
+                "<hBb",
+                _int(dt, -DT_LIMIT, DT_LIMIT, "dt_ms"),
+                _int(aid, 0, 255, "anchor id"),
+                _int(dbm, -128, 127, "rssi"),
+            )
+        )
     for dt, x, y, z in mag:
-        for c in (x, y, z):
-            if int(c) < -32768 or int(c) > 32767:
-                raise ValueError("magnetometer count out of range")
-        parts.append(struct.pack("<hhhh", _dt(dt), int(x), int(y), int(z)))
+        c = [_int(v, -32768, 32767, "magnetometer count") for v in (x, y, z)]
+        parts.append(struct.pack("<hhhh", _int(dt, -DT_LIMIT, DT_LIMIT, "dt_ms"), c[0], c[1], c[2]))
     return b"".join(parts)
 
 
@@ -151,8 +144,7 @@ def unpack_stream(payload):
 
 def pack_command(args):
     """STREAM's argument bytes (sent as wire's {"cmd": CMD_STREAM, "data": bytes})."""
-    p = _u(args["period_ms"], 65535, "period_ms")
-    return struct.pack("<H", p)
+    return struct.pack("<H", _int(args["period_ms"], 0, 65535, "period_ms"))
 
 
 def unpack_command(data):

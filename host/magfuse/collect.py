@@ -34,7 +34,7 @@ from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
 from magfuse.records import Contradiction, from_fingerprint
 from magfuse.robot import open_robot
-from magfuse.store import Store
+from magfuse.store import Store, node_meta
 from magfuse.storefile import check_writable
 
 SAMPLES_MAX = 64  # SAMPLE's n_samples (docs/protocol.md)
@@ -130,17 +130,9 @@ def collect(
                 store = stack.enter_context(Store.open(db))
             if not opened:  # creates the survey, or checks that a resumed one has the same plan and anchors
                 anchors = list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
-                sid = store.create_or_resume_survey(
-                    name,
-                    plan.sha256,
-                    anchors,
-                    source=f"serial {port}",
-                    board_id=hello["board_id"],
-                    fw_version=hello["fw_version"],
-                    protocol_version=wire.VERSION,
-                    plan_name=str(plan_path),
-                    site=scenario.name if scenario is not None else None,
-                )
+                site = scenario.name if scenario is not None else None
+                meta = node_meta(f"serial {port}", hello, wire.VERSION, str(plan_path), site)
+                sid = store.create_or_resume_survey(name, plan.sha256, anchors, **meta)
             assert sid is not None  # created or resumed at the first point stored
             opened = True
             store.add_point(sid, rec)

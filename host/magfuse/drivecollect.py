@@ -38,7 +38,7 @@ from magfuse.fw import wire, wirestream
 from magfuse.link import BoardLink
 from magfuse.plan import DrivePlan, drive_plan_text, load_drive_plan, parse_drive_plan
 from magfuse.robot import RobotClient, TimedPoses, parse_spec
-from magfuse.store import Store
+from magfuse.store import Store, node_meta
 from magfuse.storefile import check_writable
 
 STOP_TIMEOUT_S = 5.0
@@ -300,17 +300,9 @@ def collect_drive(
                 store = stack.enter_context(Store.open(db))
             if sid is None:
                 anchors = list(scenario.anchors) if scenario is not None else expected
-                sid = store.create_or_resume_survey(
-                    name,
-                    plan.sha256,
-                    anchors,
-                    source=f"serial {port}, driving",
-                    board_id=hello["board_id"],
-                    fw_version=hello["fw_version"],
-                    protocol_version=wire.VERSION,
-                    plan_name=plan_name,
-                    site=scenario.name if scenario is not None else None,
-                )
+                site = scenario.name if scenario is not None else None
+                meta = node_meta(f"serial {port}, driving", hello, wire.VERSION, plan_name, site)
+                sid = store.create_or_resume_survey(name, plan.sha256, anchors, **meta)
             if "segment" not in seg_state:
                 seg_state["segment"] = store.begin_drive_segment(sid, t0, poses.frame, seg_state.get("gain"))
             s.distance_m = poses.driven(s.path_t_s)

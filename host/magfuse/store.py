@@ -549,6 +549,19 @@ class Store:
         ]
 
 
+def node_meta(source: str, hello: dict, protocol_version: int, plan_name: str, site: str | None) -> dict:
+    """The metadata of a survey a node measures (create_or_resume_survey's meta): where it came from, the
+    board's HELLO, the protocol, the plan file and the site."""
+    return {
+        "source": source,
+        "board_id": hello["board_id"],
+        "fw_version": hello["fw_version"],
+        "protocol_version": protocol_version,
+        "plan_name": plan_name,
+        "site": site,
+    }
+
+
 # ---------------------------------------------------------------------------------------- point rows
 
 
