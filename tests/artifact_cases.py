@@ -67,10 +67,11 @@ class Layout:
         self.na = data[self.na_at]
         self.ids_at = self.na_at + 1
         self.floor_at = self.ids_at + self.na
-        self.dims_at = self.floor_at + 4  # D u8, H u16, head u8, C u16, P u8
-        d, h, head, c, planes = struct.unpack_from("<BHBHB", data, self.dims_at)
+        self.dims_at = self.floor_at + 4  # D u8, H u16, head u8, C u16, P u8, L u8, act u8
+        d, h, head, c, planes, layers, _ = struct.unpack_from("<BHBHBBB", data, self.dims_at)
+        assert layers == 1, "Layout knows one hidden layer"
         self.d, self.h, self.head, self.c, self.planes = d, h, head, c, planes
-        self.in_a = self.dims_at + 7
+        self.in_a = self.dims_at + 9
         self.in_c = self.in_a + 4 * d
         self.w1 = self.in_c + 4 * d
         self.b1 = self.w1 + 2 * h * d
@@ -84,7 +85,7 @@ class Layout:
         after = self.b2 + 4 * c
         if head == mlpq.HEAD_POSITION:
             self.r2, self.c2 = after, after + 4 * c
-            self.cov = after + 8 * c
+            self.cov = after + 8 * c + 16  # after the position bound
         else:
             self.grid = after + 3 * c
             self.cov = self.grid + 16 + 4 * c

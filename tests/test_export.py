@@ -47,6 +47,99 @@ def _hidden(rng, h, d):
     return rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
 
 
+def _deep(seed=1, layers=3, act="tanh", cells=0, h=16):
+    """_model's network with `layers` hidden layers of h neurons of activation act (ReLU: act_max from x)."""
+    m, x = _model(seed, h=h, cells=cells)
+    rng = np.random.default_rng(seed + 100)
+    m.deep = [(rng.normal(0, 1.0 / np.sqrt(h), (h, h)), rng.normal(0, 0.2, h)) for _ in range(layers - 1)]
+    m.activation = act
+    if act == "relu":
+        a, c = m.input_affine()
+        z, m.act_max = np.clip(x * a + c, -2, 2), []
+        for w, b in m.layers():
+            z = np.maximum(z @ w.T + b, 0.0)
+            m.act_max.append(z.max(axis=0))
+    return m, x
+
+
+@pytest.mark.parametrize(
+    ("layers", "act", "cells"), [(2, "tanh", 0), (3, "relu", 0), (5, "relu", 0), (3, "tanh", 30)]
+)
+def test_deep_networks_export_to_onnx_and_int8(layers, act, cells):
+    m, x = _deep(layers=layers, act=act, cells=cells)
+    sess = ort.InferenceSession(onnx_model(m).SerializeToString())
+    assert np.abs(sess.run(None, {"features": x.astype(np.float32)})[0] - m.predict(x)).max() < 1e-5
+    art = int8_artifact(m)
+    model = mlpq.Model(art)
+    assert len(model.deep) == layers - 1 and model.act == (mlpq.ACT_RELU if act == "relu" else mlpq.ACT_TANH)
+    err = np.hypot(*(int8_predict(art, x) - m.predict(x)).T)
+    assert err.max() < 0.005 and err.mean() < 0.001  # metres
+
+
+def _degenerate(act):
+    """A 3-layer network with degenerate neurons: zero input weights and a bias, and per activation a dead
+    ReLU (bias far below any input's reach) or a saturated tanh (bias far beyond), in each hidden layer."""
+    m, x = _deep(seed=3, layers=3, act=act)
+    for w, b in m.layers():
+        w[2], b[2] = 0.0, 0.7  # constant: no input weights
+        b[5] = -1e3 if act == "relu" else 60.0  # dead / saturated over every clipped input
+    w, b = m.deep[0]
+    w[:, 9] = 0.0  # a neuron of the first layer nothing uses
+    if act == "relu":
+        m.act_max = None  # deadness from the interval bound alone
+    return m, x
+
+
+@pytest.mark.parametrize("act", ["tanh", "relu"])
+def test_degenerate_neurons_are_folded_and_the_model_exports(act):
+    from magfuse.fold import fold_degenerate
+
+    m, x = _degenerate(act)
+    folded, report = fold_degenerate(m)
+    assert [len(b) for _, b in folded.layers()] == [13, 14, 14]  # 16 each: 3, 2 and 2 neurons gone
+    assert [sum(r.values()) for r in report] == [3, 2, 2]
+    # beyond the training range too: every input the clipping lets through
+    wide = np.vstack([x, x * 1.7, np.random.default_rng(0).uniform(-300, 300, (200, 8))])
+    assert np.abs(folded.predict(wide) - m.predict(wide)).max() < 1e-9  # metres: the float fold
+    art = int8_artifact(m)  # folds, then quantises
+    assert mlpq.header(art)["h"] == 13 and mlpq.header(art)["deep"] == [14, 14]
+    err = np.hypot(*(int8_predict(art, x) - m.predict(x)).T)
+    assert err.max() < 0.005 and err.mean() < 0.001
+
+
+def test_the_issues_degenerate_neuron_no_longer_blocks_export():
+    """#14: one of 100 neurons with input weights below 4e-5 and a nonzero bias made export refuse."""
+    m, x = _model(seed=5, h=100)
+    m.w1[17] = np.random.default_rng(1).uniform(-4e-5, 4e-5, 8)
+    m.b1[17] = 2.5
+    err = np.hypot(*(int8_predict(int8_artifact(m), x) - m.predict(x)).T)
+    assert err.max() < 0.005
+
+
+@pytest.mark.parametrize("cells", [0, 40])
+def test_host_and_board_clip_inputs_and_positions_alike(cells):
+    """One input rule (scaled inputs clipped to +-mlpq.IN_CLIP) and, for the position head, the artifact's
+    box: far outside the training range the float model, ONNX and the int8 model still agree."""
+    m, x = _deep(seed=4, layers=2, act="tanh", cells=cells)
+    far = np.vstack([x * 3.0, x - 150.0, x + 150.0])
+    a, c = m.input_affine()
+    inside = np.clip(far * a + c, -mlpq.IN_CLIP, mlpq.IN_CLIP)
+    at_edge = (inside - c) / np.where(a != 0, a, 1.0)  # the raw inputs that scale to the clipped values
+    np.testing.assert_allclose(m.predict(far), m.predict(at_edge), atol=1e-9)
+    err = np.hypot(*(int8_predict(int8_artifact(m), far) - m.predict(far)).T)
+    assert err.max() < 0.005
+    if not cells:
+        m.w2 *= 40.0  # outputs far beyond the floor: clipped to the training box plus the margin, on both
+        box = m.position_bound()
+        q = int8_predict(int8_artifact(m), far)
+        f = m.predict(far)
+        assert (f >= box[:2] - 1e-9).all() and (f <= box[2:] + 1e-9).all()
+        assert (q >= box[:2] - 1e-6).all() and (q <= box[2:] + 1e-6).all()
+        assert np.isclose(f, box[:2]).any() or np.isclose(f, box[2:]).any()  # the clip did bite
+        sess = ort.InferenceSession(onnx_model(m).SerializeToString())
+        assert np.abs(sess.run(None, {"features": far.astype(np.float32)})[0] - f).max() < 1e-4
+
+
 @pytest.mark.parametrize("cells", [0, 40])
 def test_onnx_output_equals_the_float_model(cells):
     m, x = _model(cells=cells)
@@ -65,11 +158,27 @@ def test_int8_follows_the_float_model_closely(cells):
 
 def test_the_vectors_are_what_the_code_produces():
     data = json.loads((VECTORS / "mlpq.json").read_text())
-    assert sorted(data) == ["cells", "cells2", "position"]
+    assert sorted(data) == [
+        "cells",
+        "cells2",
+        "deep-cells-relu",
+        "deep-cells-tanh",
+        "deep-position-relu",
+        "deep-position-tanh",
+        "position",
+    ]
     for head, part in data.items():
         model = mlpq.Model(unhexlify(part["artifact_hex"]))
-        assert model.head == (mlpq.HEAD_POSITION if head == "position" else mlpq.HEAD_CELLS)
-        assert model.out_planes == (1 if head == "cells" else 2)
+        assert model.head == (mlpq.HEAD_POSITION if "position" in head else mlpq.HEAD_CELLS)
+        assert model.out_planes == (1 if head in ("cells", "deep-cells-relu") else 2)
+        layers = {
+            "deep-position-tanh": 3,
+            "deep-position-relu": 5,
+            "deep-cells-relu": 2,
+            "deep-cells-tanh": 3,
+        }
+        assert len(model.deep) + 1 == layers.get(head, 1)
+        assert model.act == (mlpq.ACT_RELU if head.endswith("relu") else mlpq.ACT_TANH)
         for v in part["vectors"]:
             acc = model.outputs(model.hidden(model.quantize(v["x"])))
             assert acc == v["acc"]
@@ -80,7 +189,7 @@ def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
     proc = run_micropython(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
     out = proc.stdout.decode()
     assert proc.returncode == 0, out + proc.stderr.decode()
-    assert "240 passed, 0 failed" in out  # 40 vectors, three artifacts, plain and viper
+    assert "560 passed, 0 failed" in out  # 40 vectors, seven artifacts, plain and viper
 
 
 def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython32):
@@ -88,7 +197,7 @@ def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython3
     proc = run_micropython32(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
     out = proc.stdout.decode()
     assert proc.returncode == 0, out + proc.stderr.decode()
-    assert "240 passed, 0 failed" in out
+    assert "560 passed, 0 failed" in out
 
 
 @pytest.mark.parametrize(
@@ -100,7 +209,7 @@ def test_the_32_bit_port_equals_the_host_int8_reference_exactly(run_micropython3
         (lambda b: b[:40] + bytes([b[40] ^ 0x10]) + b[41:], "corrupt or truncated \\(CRC mismatch\\)"),
         (lambda b: b[:-30] + bytes([b[-30] ^ 0x01]) + b[-29:], "CRC mismatch"),
         (lambda b: b"XXXX" + b[4:], "bad magic"),
-        (lambda b: _recrc(b[:4] + b"\x04" + b[5:]), "version 4; this firmware reads 6"),
+        (lambda b: _recrc(b[:4] + b"\x04" + b[5:]), "version 4; this firmware reads 7"),
         (lambda b: _recrc(b[:33] + b"\x03" + b[34:]), "an output layer of 3 weight planes"),
         (lambda b: _recrc(b[:-4] + b"\x00\x00" + b[-4:]), "has 2 unexpected bytes"),
     ],
@@ -140,6 +249,7 @@ def test_loading_from_a_file_equals_parsing_bytes(tmp_path):
             "n_anchors": 5,
             "name_len": 11,
             "out_planes": 2,
+            "deep": [],
         }
 
 

@@ -94,7 +94,9 @@ def test_early_stopping_stops_on_validation_failures_and_keeps_the_best_epoch():
     assert h["train_mse"][-1] < h["train_mse"][best]  # training kept improving while validation did not
     _, va = model.split_
     lo, hi = model.y_lo, model.y_hi
-    val_mse_now = np.mean((scale_targets(model.predict(X[va]), lo, hi) - scale_targets(Y[va], lo, hi)) ** 2)
+    val_mse_now = np.mean(
+        (scale_targets(model.predict(X[va], clip=False), lo, hi) - scale_targets(Y[va], lo, hi)) ** 2
+    )
     assert val_mse_now == pytest.approx(h["best_val_mse"], rel=1e-9)  # the kept weights are the best epoch's
 
 
@@ -154,7 +156,9 @@ def test_sklearn_solvers_share_the_interface_and_the_sweep():
         assert m.name == f"mlp-{solver}" and json.dumps(m.params())
         assert np.mean(np.hypot(*(m.predict(X) - Y).T)) < within * const
         lo, hi = m.y_lo, m.y_hi  # our numpy forward is sklearn's own
-        np.testing.assert_allclose(m.predict(X), unscale_targets(m.estimator_.predict(X), lo, hi), atol=1e-12)
+        np.testing.assert_allclose(
+            m.predict(X, clip=False), unscale_targets(m.estimator_.predict(X), lo, hi), atol=1e-12
+        )
     adam = SklearnMLP(20, solver="adam", seed=0, max_fail=5, learning_rate_init=0.05).fit(*noisy_data(60))
     assert adam.history["stop"] == "max_fail" and adam.history["epochs"] == adam.history["best_epoch"] + 6
     res = sweep(X, Y, hidden=[2, 4], restarts=2, n_jobs=1, make=functools.partial(SklearnMLP, max_iter=100))

@@ -35,13 +35,23 @@ SIZES = [  # d, h, cells (0: the position head), anchors, output planes (d: the 
     (8, 130, 110, 5, 1),
     (6, 13, 7, 3, 1),
     (5, 8, 0, 5, 1),
+    # deeper networks: the widths of the hidden layers after the first, their activation
+    (5, 8, 0, 5, 2, (6,), "tanh"),
+    (8, 30, 0, 8, 2, (20, 20), "relu"),
+    (8, 24, 0, 8, 2, (24, 24, 24, 24), "relu"),
+    (8, 20, 40, 5, 1, (16, 16, 12), "tanh"),
+    (8, 40, 110, 5, 1, (30,), "relu"),
 ]
 
 
-def _artifact(seed, d, h, cells, na, planes=2):
+def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh"):
     rng = np.random.default_rng(seed)
     x = rng.normal(0, 10, (50, d))
     w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
+    layers = []
+    for w in deep:
+        layers.append((rng.normal(0, 0.5, (w, h)), rng.normal(0, 0.3, w)))
+        h = w
     ids = list(range(1, na + 1))
     if cells:
         w2, b2, cent = (
@@ -56,6 +66,7 @@ def _artifact(seed, d, h, cells, na, planes=2):
     m = FloatMLP(
         fset, ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, y_lo, np.ones(2), np.zeros(3), cent, planes
     )
+    m.deep, m.activation = layers, act
     return int8_artifact(m)
 
 
@@ -87,9 +98,12 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts):
     assert len(rows) == 2 * len(artifacts)
     per_inference = {}
     for path, kind, resident, peak, per, check, *hd in rows:
-        d, h, head, c, lut_n, na, name_len, planes = map(int, hd)
+        d, h, head, c, lut_n, na, name_len, planes = map(int, hd[:8])
+        deep = [int(w) for w in hd[8].split("-") if w]
         fast = kind == "fast"
-        want = mlpq.resident_bytes(d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes)
+        want = mlpq.resident_bytes(
+            d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes, deep=deep
+        )
         assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
         assert int(peak) - int(resident) < 4352, (path, kind, peak, resident)  # no copy of the artifact
         assert int(check) < 4096, (path, kind, check)  # the checks' module, let go after (3.4 KB measured)

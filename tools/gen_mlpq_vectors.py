@@ -2,7 +2,8 @@
 """Write tests/vectors/mlpq.json: int8 artifacts, raw feature vectors and the int8 reference's outputs.
 
 Artifacts quantised from seeded random networks: the position head (two output planes), the cells head with
-one output plane (what mlp-cells exports) and with two ("cells2"); the expected outputs come from the
+one output plane (what mlp-cells exports) and with two ("cells2"), and deeper networks of both heads (tanh and
+ReLU, 2 to 5 hidden layers, one with a degenerate neuron the export folds); the expected outputs come from the
 firmware's own mlpq module under CPython. Tests check the same vectors under the MicroPython unix port (plain and viper).
 Usage: python tools/gen_mlpq_vectors.py [--check]
 """
@@ -21,19 +22,33 @@ from magfuse.fw import mlpq
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "mlpq.json"
 
 
-def _float_model(rng, x, h: int, n_cells: int, planes: int = 2) -> FloatMLP:
-    """A seeded random network on x's range: the position head, or a cells head of n_cells cells."""
+def _float_model(rng, x, h: int, n_cells: int, planes: int = 2, deep=(), act="tanh") -> FloatMLP:
+    """A seeded random network on x's range: the position head, or a cells head of n_cells cells; deep, the
+    widths of the hidden layers after the first; act, their activation (ReLU layers get act_max from x)."""
     d = x.shape[1]
     w1, b1 = rng.normal(0, 0.6, (h, d)), rng.normal(0, 0.4, h)
+    layers, prev = [], h
+    for w in deep:
+        layers.append((rng.normal(0, 1.2 / np.sqrt(prev), (w, prev)), rng.normal(0, 0.3, w)))
+        prev = w
     cov = np.array([0.4, 0.05, 0.3])
     common = ("rssi+bxbybz", [1, 2, 3, 4, 5], -100.0, x[:30].min(0), x[:30].max(0), w1, b1)
     if not n_cells:
         lo, hi = np.array([0.2, 0.2]), np.array([11.8, 7.8])
-        return FloatMLP(*common, rng.normal(0, 0.3, (2, h)), rng.normal(0, 0.1, 2), lo, hi, cov)
-    one = np.ones(2)
-    w2, b2 = rng.normal(0, 1.5, (n_cells, h)), rng.normal(0, 0.5, n_cells)
-    cent = rng.uniform([0.2, 0.2], [11.8, 7.8], (n_cells, 2))
-    return FloatMLP(*common, w2, b2, -one, one, cov, cent, planes)
+        m = FloatMLP(*common, rng.normal(0, 0.3, (2, prev)), rng.normal(0, 0.1, 2), lo, hi, cov)
+    else:
+        one = np.ones(2)
+        w2, b2 = rng.normal(0, 1.5, (n_cells, prev)), rng.normal(0, 0.5, n_cells)
+        cent = rng.uniform([0.2, 0.2], [11.8, 7.8], (n_cells, 2))
+        m = FloatMLP(*common, w2, b2, -one, one, cov, cent, planes)
+    m.deep, m.activation = layers, act
+    if act == "relu":  # each neuron's largest activation over the training rows (network.record_ranges)
+        z = np.clip(x[:30] * m.input_affine()[0] + m.input_affine()[1], -2, 2)
+        m.act_max = []
+        for w, b in m.layers():
+            z = np.maximum(z @ w.T + b, 0.0)
+            m.act_max.append(z.max(axis=0))
+    return m
 
 
 def build() -> dict:
@@ -43,8 +58,20 @@ def build() -> dict:
     x[7] = x[7] * 1.8  # outside the training range: inputs clamp
     rows = [[round(float(v), 6) for v in r] for r in x]
     out = {}
-    for head, h, n_cells, planes in (("position", 24, 0, 2), ("cells", 16, 37, 1), ("cells2", 16, 37, 2)):
-        art = int8_artifact(_float_model(rng, x, h, n_cells, planes))
+    cases = (
+        ("position", 24, 0, 2, (), "tanh"),
+        ("cells", 16, 37, 1, (), "tanh"),
+        ("cells2", 16, 37, 2, (), "tanh"),
+        ("deep-position-tanh", 12, 0, 2, (10, 8), "tanh"),
+        ("deep-position-relu", 16, 0, 2, (12, 12, 10, 8), "relu"),
+        ("deep-cells-relu", 12, 23, 1, (10,), "relu"),
+        ("deep-cells-tanh", 10, 23, 2, (8, 8), "tanh"),
+    )
+    for head, h, n_cells, planes, deep, act in cases:
+        fm = _float_model(rng, x, h, n_cells, planes, deep, act)
+        if head == "deep-position-tanh":  # a neuron with no input weights: folded into the next layer's bias
+            fm.w1[3] = 0.0
+        art = int8_artifact(fm)
         model = mlpq.Model(art)
         vecs = []
         for r in rows:

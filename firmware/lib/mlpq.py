@@ -30,11 +30,17 @@ from array import array
 from binascii import crc32
 
 MAGIC = b"MFQM"
-VERSION = 6
+VERSION = 7
 MAX_BYTES = 65536  # the largest artifact a board accepts
 HEAD_POSITION = 0  # two outputs: x, y in metres
 HEAD_CELLS = 1  # C outputs: logits over floor cells; the position is the softmax-weighted mean of centroids
-Q_IN = 32767  # inputs in [-1, 1] -> int16
+Q_IN = 32767  # inputs in [-IN_CLIP, IN_CLIP] -> int16
+# The one input clipping rule of host and board: min-max scaled inputs (training range -> [-1, 1]) are clipped
+# to [-IN_CLIP, IN_CLIP]; the artifact's in_a, in_c map that interval onto +-Q_IN, whose clamp applies it.
+IN_CLIP = 2.0
+ACT_TANH = 0  # the hidden layers' activation (header byte): tanh from the table
+ACT_RELU = 1  # max(0, .) in int16 units of each neuron's own range (no table: lut_n = 0)
+MAX_LAYERS = 5  # hidden layers an artifact may hold
 Q_H = 32767  # tanh table values in [-1, 1] -> int16
 LUT_MAX_N = 1025  # the longest tanh table: indices saturate below 2^18, which requant's clamp keeps
 M_LIMIT = 1 << 14  # requant multipliers are below this (their products with 16-bit halves fit an int32)
@@ -96,13 +102,25 @@ TRACK_BYTES = 21  # the tracking section's fixed part (its cells head part: 8 + 
 TRACK_LATTICE_MAX = 1024  # the largest cell lattice the node's grid filter takes (track.py)
 
 
-def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2):
-    """The size an artifact with these header fields has (docs/model-format.md). One expression, no local:
-    a frame of more than 8 locals would be allocated on the heap at each call, which the load's peak feels."""
+def deep_bytes(h, deep):
+    """The bytes of the hidden layers after the first (widths deep, the first h wide): per layer its u16
+    width, two weight planes, bias, multiplier and shift."""
+    n = 0
+    for w in deep:
+        n += 2 + 2 * w * h + 7 * w
+        h = w
+    return n
+
+
+def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2, deep=()):
+    """The size an artifact with these header fields has (docs/model-format.md); deep, the widths of the
+    hidden layers after the first (the output layer takes the last). One expression, no local: a frame of
+    more than 8 locals would be allocated on the heap at each call, which the load's peak feels."""
     return (
-        4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2 + 1
-        + 8 * d + 2 * h * d + 4 * h + 2 * h + h + 2 + 2 * lut_n + out_planes * c * h + 4 * c
-        + (8 * c if head == HEAD_POSITION else 3 * c + 16 + 4 * c)
+        4 + 1 + 1 + name_len + 1 + n_anchors + 4 + 1 + 2 + 1 + 2 + 1 + 2
+        + 8 * d + 2 * h * d + 4 * h + 2 * h + h + deep_bytes(h, deep) + 2 + 2 * lut_n
+        + out_planes * c * (deep[-1] if deep else h) + 4 * c
+        + (8 * c + 16 if head == HEAD_POSITION else 3 * c + 16 + 4 * c)
         + 12 + TRACK_BYTES + (0 if head == HEAD_POSITION else 8 + 2 * c) + 4
     )  # fmt: skip
 
@@ -114,7 +132,7 @@ def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2):
 # measurement.
 _MARGIN = 32
 _FIXED = {
-    (HEAD_POSITION, False): 192 + _MARGIN,
+    (HEAD_POSITION, False): 240 + _MARGIN,  # version 7: act, deep, bound step the table
     (HEAD_POSITION, True): 240 + _MARGIN,
     (HEAD_CELLS, False): 272 + _MARGIN,  # version 6's track and lattice (and _logit) step the table
     (HEAD_CELLS, True): 336 + _MARGIN,
@@ -126,13 +144,21 @@ def _floats(n):
     return 16 + _blocks(4 * n) + 16 * n
 
 
-def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2):
+def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2, deep=()):
     """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
     and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
     fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
-    out_planes, the output layer's int8 planes (1 or 2)."""
+    out_planes, the output layer's int8 planes (1 or 2); deep, the widths of the hidden layers after the
+    first (h wide)."""
     n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
     n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
+    n += 16 + (_blocks(4 * len(deep)) if deep else 0)  # the list of the deeper layers
+    prev = widest = h
+    for w in deep:  # each: a list of its four arrays
+        n += 16 + 16 + _arr("b", 2 * w * prev) + _arr("i", w) + _arr("H", w) + _arr("B", w)
+        prev = w
+        widest = w if w > widest else widest
+    h = prev  # the output layer's inputs
     per = rows_per_chunk(h)
     full, rest = divmod(c, per)
     plane = 16 + _blocks(4 * (full + (1 if rest else 0))) + full * _arr("b", per * h)
@@ -140,11 +166,12 @@ def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True
     n += _arr("h", lut_n) + out_planes * plane + _arr("i", c) + _arr("f", 3)
     n += 16 + _blocks(4 * (9 if head == HEAD_POSITION else 10)) + 16 * (5 if head == HEAD_POSITION else 6)
     if head == HEAD_POSITION:
-        n += 2 * _floats(c)
+        n += 2 * _floats(c) + _floats(4)
     else:
         n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c) + _arr("H", c) + _arr("i", c)
     if fast:
-        n += _arr("h", d) + _arr("h", h) + _arr("i", out_planes * c)
+        n += _arr("h", d) + _arr("h", widest) + _arr("i", out_planes * c)
+        n += _arr("h", widest) if deep else 0  # the second activation buffer of a deeper network
         if head == HEAD_CELLS:
             n += _arr("i", 5)
     return n
@@ -152,7 +179,7 @@ def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True
 
 def header(data):
     """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len,
-    out_planes), for resident_bytes; ValueError as Model gives for a damaged one."""
+    out_planes, deep), for resident_bytes; ValueError as Model gives for a damaged one."""
     m = Model(data)
     return {
         "d": m.d,
@@ -163,6 +190,7 @@ def header(data):
         "n_anchors": len(m.anchor_ids),
         "name_len": len(m.feature_set),
         "out_planes": m.out_planes,
+        "deep": [len(layer[1]) for layer in m.deep],
     }
 
 
@@ -204,6 +232,8 @@ class _Source:
     def array(self, code, n):
         """n little-endian values read straight into a new array (both the ESP32 and the host are
         little-endian), the array allocated once at its exact size."""
+        if self.got + _SIZE[code] * n > self.size:  # checked before the allocation a damaged width asks for
+            raise ValueError("model artifact is corrupt or truncated (it ends early)")
         a = new_array(code, n)
         if n:
             k = self.f.readinto(a)
@@ -258,16 +288,20 @@ class Model:
         na = r.one("<B")
         self.anchor_ids = _list(r.take("<" + str(na) + "B"))
         self.floor_dbm = r.one("<f")
-        d, h, head, c, planes = r.take("<BHBHB")
+        d, h, head, c, planes, layers, act = r.take("<BHBHBBB")
         if head not in (HEAD_POSITION, HEAD_CELLS) or c < 2 or (head == HEAD_POSITION and c != 2):
             raise ValueError("model artifact has an unknown output head " + str(head) + " with " + str(c))
         if planes < 1 or planes > 2:
             raise ValueError("model artifact has an output layer of " + str(planes) + " weight planes")
+        if layers < 1 or layers > MAX_LAYERS or act > ACT_RELU:
+            raise ValueError("model artifact has an unknown layer count or activation")
         self.d, self.h, self.head, self.c = d, h, head, c  # the plane count is w2_lo's: no attribute more
+        self.act = act
         # Before any weight is allocated: the header must describe this many bytes (a damaged header would
-        # otherwise ask for arrays the heap cannot hold). The table's length comes later; 2 is its least.
-        if file_bytes(n, na, d, h, head, c, 2, planes) > size:
-            raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 2, planes)))
+        # otherwise ask for arrays the heap cannot hold). The table's length comes later; 0 is its least,
+        # and each deeper layer at least one neuron wide (their widths come with them: _Source checks each).
+        if file_bytes(n, na, d, h, head, c, 0, planes) + 9 * (layers - 1) > size:
+            raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 0, planes)))
         # q = round(clamp(in_a * x + in_c, -Q_IN, Q_IN)), ties to even. As lists of floats, not arrays: an
         # array's item is boxed anew at each read (a heap allocation on the board), a list's is not.
         self.in_a = _list(r.array("f", d))
@@ -277,10 +311,21 @@ class Model:
         self.b1 = r.array("i", h)
         self.m1 = r.array("H", h)
         self.s1 = r.array("B", h)
+        # The deeper hidden layers: [w (hi rows, then lo rows), b, m, s] each, on the previous layer's width.
+        self.deep = [None] * (layers - 1)
+        widths = [0] * (layers - 1)
+        prev = h
+        for k in range(layers - 1):
+            w = r.one("<H")
+            if w < 1:
+                raise ValueError("model artifact has an unknown layer count or activation")
+            widths[k] = w
+            self.deep[k] = [r.array("b", 2 * w * prev), r.array("i", w), r.array("H", w), r.array("B", w)]
+            prev = w
         lut_n = r.one("<H")
-        if lut_n < 2 or lut_n > LUT_MAX_N:
+        if (act == ACT_TANH and (lut_n < 2 or lut_n > LUT_MAX_N)) or (act == ACT_RELU and lut_n):
             raise ValueError("model artifact has a tanh table of " + str(lut_n) + " entries")
-        want = file_bytes(n, na, d, h, head, c, lut_n, planes)
+        want = file_bytes(n, na, d, h, head, c, lut_n, planes, widths)
         if want > size:
             raise ValueError(self._short(size, want))
         if want < size:
@@ -289,12 +334,13 @@ class Model:
         # The output planes as lists of arrays of whole rows, each at most CHUNK_BYTES: a board's heap,
         # fragmented by the firmware, has far fewer large free runs than it has free bytes (the node with
         # 39 KB free had no 10 KB run left for a second whole plane). One plane: w2_lo is None.
-        self.w2 = self._chunks(r, c, h)
-        self.w2_lo = self._chunks(r, c, h) if planes == 2 else None
+        self.w2 = self._chunks(r, c, prev)
+        self.w2_lo = self._chunks(r, c, prev) if planes == 2 else None
         self.b2 = r.array("i", c)
         if head == HEAD_POSITION:
             self.r2 = _list(r.array("f", c))
             self.c2 = _list(r.array("f", c))
+            self.bound = _list(r.array("f", 4))  # x_lo, y_lo, x_hi, y_hi: positions are clipped to it
         else:
             self.m2 = r.array("H", c)
             self.s2 = r.array("B", c)
@@ -306,6 +352,8 @@ class Model:
         if r.one("<I") != crc:
             raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
         _check_requant(self.m1, self.s1)
+        for layer in self.deep:
+            _check_requant(layer[2], layer[3])
         if head == HEAD_CELLS:
             _check_requant(self.m2, self.s2)
 
@@ -372,24 +420,37 @@ class Model:
             q.append(Q_IN if z >= Q_IN else (-Q_IN if z <= -Q_IN else round(z)))
         return q
 
-    def hidden(self, q):
-        """int16 inputs -> int16 tanh activations of the hidden layer.
+    @property
+    def h_out(self):
+        """The width of the last hidden layer: what the output layer takes."""
+        return len(self.deep[-1][1]) if self.deep else self.h
 
-        Neuron j's table index t = requant(hi + lo >> 7) is in 1/256 entries; the activation interpolates
-        linearly between the two entries around it, with odd symmetry for negative t, and saturates at the
-        table's end."""
-        d, w, lut = self.d, self.w1, self.lut
-        lo = self.h * d  # where the lo plane starts
+    def hidden(self, q):
+        """int16 inputs -> int16 activations of the last hidden layer (every layer in turn, _dense)."""
+        a = self._dense(self.w1, self.b1, self.m1, self.s1, self.d, q)
+        for layer in self.deep:
+            a = self._dense(layer[0], layer[1], layer[2], layer[3], len(a), a)
+        return a
+
+    def _dense(self, w, b, m, s, d, q):
+        """One hidden layer: neuron j's t = requant(hi + lo >> 7). tanh: t is the table index in 1/256
+        entries; the activation interpolates linearly between the two entries around it, with odd symmetry
+        for negative t, and saturates at the table's end. relu: t is the activation, clamped to 0 .. Q_H."""
+        lut, relu = self.lut, self.act == ACT_RELU
+        lo = len(b) * d  # where the lo plane starts
         top = len(lut) - 1
         out = []
-        for j in range(self.h):
-            s_hi = self.b1[j]
+        for j in range(len(b)):
+            s_hi = b[j]
             s_lo = 0
             base = j * d
             for i in range(d):
                 s_hi += w[base + i] * q[i]
                 s_lo += w[lo + base + i] * q[i]
-            t = requant(s_hi + (s_lo >> 7), self.m1[j], self.s1[j])
+            t = requant(s_hi + (s_lo >> 7), m[j], s[j])
+            if relu:
+                out.append(0 if t < 0 else (Q_H if t > Q_H else t))
+                continue
             neg = t < 0
             if neg:
                 t = -t
@@ -405,7 +466,7 @@ class Model:
     def outputs(self, a):
         """int16 activations -> the output accumulators: C hi ones (b2 in them), then with two planes C lo
         ones."""
-        h, c = self.h, self.c
+        h, c = self.h_out, self.c
         acc = list(self.b2) + [0] * (c * (self.out_planes - 1))
         per = rows_per_chunk(h)
         for o in range(self.out_planes * c):
@@ -447,10 +508,15 @@ class Model:
         """(x, y) in metres: the two outputs, or the cells' centroids weighted by the softmax of the logits."""
         c = self.c
         if self.head == HEAD_POSITION:
-            r, off = self.r2, self.c2
+            r, off, b = self.r2, self.c2, self.bound
             if self.out_planes == 1:
-                return acc[0] * r[0] + off[0], acc[1] * r[1] + off[1]
-            return (acc[0] + (acc[c] >> 7)) * r[0] + off[0], (acc[1] + (acc[c + 1] >> 7)) * r[1] + off[1]
+                x, y = acc[0] * r[0] + off[0], acc[1] * r[1] + off[1]
+            else:
+                x = (acc[0] + (acc[c] >> 7)) * r[0] + off[0]
+                y = (acc[1] + (acc[c + 1] >> 7)) * r[1] + off[1]
+            x = b[0] if x < b[0] else (b[2] if x > b[2] else x)  # clipped to the artifact's box
+            return x, (b[1] if y < b[1] else (b[3] if y > b[3] else y))
+        # within the centroids' hull: a mean weighted by the softmax
         return self.centre(self.softmax_sums(acc))
 
     def centre(self, s):

@@ -40,9 +40,20 @@ def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32, at: int):
 
 @micropython.viper
 def _hidden(
-    w: ptr8, q: ptr16, d: int, h: int, b1: ptr16, m1: ptr16, s1: ptr8, lut: ptr16, n_lut: int, out: ptr16
+    w: ptr8,
+    q: ptr16,
+    d: int,
+    h: int,
+    b1: ptr16,
+    m1: ptr16,
+    s1: ptr8,
+    lut: ptr16,
+    n_lut: int,
+    out: ptr16,
+    relu: int,
 ):
-    """mlpq.Model.hidden: both planes' dot products, the bias, requant and the tanh table, into out."""
+    """mlpq.Model._dense, one hidden layer: both planes' dot products, the bias, requant and the tanh table
+    (or with relu the clamp to 0 .. 32767), into out."""
     top = n_lut - 1
     lo = h * d
     j = 0
@@ -82,6 +93,14 @@ def _hidden(
             t = (u1 * m + ((u0 * m + (1 << (s - 1))) >> 16)) >> (s - 16)
         else:
             t = ((u1 * m) << (16 - s)) + ((u0 * m + (1 << (s - 1))) >> s)
+        if relu:
+            if t < 0:
+                t = 0
+            elif t > 32767:
+                t = 32767
+            out[j] = t
+            j += 1
+            continue
         neg = t < 0
         if neg:
             t = 0 - t
@@ -181,7 +200,13 @@ class FastModel(mlpq.Model):
     def prepare(self):
         new = mlpq.new_array
         self._q = new("h", self.d)
-        self._a = new("h", self.h)
+        widest = self.h
+        for layer in self.deep:
+            widest = max(widest, len(layer[1]))
+        self._a = new("h", widest)
+        self._a2 = (
+            new("h", widest) if self.deep else None
+        )  # a deeper layer reads one buffer, writes the other
         self._acc2 = new("i", self.out_planes * self.c)  # C hi accumulators (w2), then C lo (w2_lo, 2 planes)
         if self.head == mlpq.HEAD_CELLS:
             self._res = new("i", 5)
@@ -195,9 +220,14 @@ class FastModel(mlpq.Model):
         return q
 
     def hidden(self, q):
-        lut = self.lut
-        _hidden(self.w1, q, self.d, self.h, self.b1, self.m1, self.s1, lut, len(lut), self._a)  # pyright: ignore[reportArgumentType]
-        return self._a
+        lut, relu, a, b = self.lut, self.act, self._a, self._a2
+        _hidden(self.w1, q, self.d, self.h, self.b1, self.m1, self.s1, lut, len(lut), a, relu)  # pyright: ignore[reportArgumentType]
+        n = self.h
+        for layer in self.deep:  # ping-pong between the two buffers
+            w = len(layer[1])
+            _hidden(layer[0], a, n, w, layer[1], layer[2], layer[3], lut, len(lut), b, relu)  # pyright: ignore[reportArgumentType]
+            a, b, n = b, a, w
+        return a
 
     def outputs(self, a):
         acc, c, b2 = self._acc2, self.c, self.b2
@@ -205,7 +235,7 @@ class FastModel(mlpq.Model):
             acc[o] = b2[o]
         for o in range(c, len(acc)):
             acc[o] = 0
-        h = self.h
+        h = self.h_out
         per = mlpq.rows_per_chunk(h)
         hi, lo = self.w2, self.w2_lo
         for k in range(len(hi)):  # the planes' arrays of whole rows (mlpq.CHUNK_BYTES each at most)

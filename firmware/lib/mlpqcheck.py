@@ -89,6 +89,9 @@ def validate(m, profile=None):
     if m.head == mlpq.HEAD_POSITION:
         _floats(m.r2, "an output scaling")
         _floats(m.c2, "an output offset")
+        _floats(m.bound, "a position bound")  # a clamp: within the outputs' own check below
+        if not (m.bound[0] <= m.bound[2] and m.bound[1] <= m.bound[3]):
+            raise ValueError("model artifact has an empty position bound")
     else:
         _floats(m.grid, "a centroid grid")
     if m.cov[0] < 0 or m.cov[2] < 0:
@@ -99,6 +102,11 @@ def validate(m, profile=None):
     d, h, c = m.d, m.h, m.c
     for j in range(h):
         _row_bound(m.w1, j * d, d, m.w1, h * d + j * d, m.b1[j])
+    for layer in m.deep:  # each on the previous layer's h activations
+        w, b = layer[0], layer[1]
+        for j in range(len(b)):
+            _row_bound(w, j * h, h, w, len(b) * h + j * h, b[j])
+        h = len(b)
     per = mlpq.rows_per_chunk(h)
     for o in range(c):
         k, at = o // per, (o % per) * h
@@ -116,7 +124,9 @@ def validate(m, profile=None):
             ) > POSITION_MAX_M:
                 raise ValueError("model artifact has centroids beyond the +-2147 km a POSITION carries")
     if profile is not None:
-        need = mlpq.resident_bytes(d, h, m.head, c, len(m.lut), len(ids), len(fs), True, m.out_planes)
+        need = mlpq.resident_bytes(
+            d, m.h, m.head, c, len(m.lut), len(ids), len(fs), True, m.out_planes, [len(x[1]) for x in m.deep]
+        )
         if need > profile["model_budget_bytes"]:
             raise ValueError(
                 "the model would hold " + str(need) + " bytes of heap on " + profile["name"]

@@ -6,7 +6,8 @@
 The int8 export refuses, writing nothing, an artifact the board would refuse or could not run: the
 firmware's own validation (mlpq.validate, firmware/lib/mlpqcheck.py: feature set, anchors, input width,
 finite floats, accumulator ranges) and a loaded form that would not fit the board's heap (--board, default
-esp32-generic): board_fit gives the resident heap (mlpq.resident_bytes) and the profile's model budget.
+esp32-generic): board_fit gives the resident heap of the model and its tracking filter (mlpq.resident_bytes,
+trackheap.of_model) and the profile's model budget.
 
 Both take the raw feature vector of magfuse.fw.features.vector (RSSI in anchor order with the floor for
 anchors not heard, then the magnetic part) and include the input scaling and the output de-scaling, so
@@ -18,7 +19,7 @@ from __future__ import annotations
 import argparse
 import struct
 from binascii import crc32
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,8 @@ from magfuse.fw import boardprofile, mlpq
 
 LUT_Q = 7  # tanh table step 1/128 (769 int16 entries up to 6), linearly interpolated by the reader
 LUT_MAX = 6.0  # tanh(6) = 0.99998: beyond it the table saturates
-IN_RANGE = 2.0  # scaled inputs are represented over [-2, 2], room for test points beyond the training range
+IN_RANGE = mlpq.IN_CLIP  # scaled inputs are clipped to [-2, 2] (the one rule, mlpq.IN_CLIP), host and board
+RELU_MARGIN = 1.25  # a ReLU neuron's int16 range: 1.25 x its largest activation over the training inputs
 
 
 @dataclass
@@ -53,13 +55,31 @@ class FloatMLP:
     out_planes: int = 2  # int8 planes of the output layer in the artifact: 2 (15-bit weights) or 1 (8-bit)
     cell_m: float | None = None  # the cells head's square size (mlp-cells' cell_m), for the grid filter
     track: dict | None = None  # the tracking filter's parameters (the bundle's "track"; defaults if absent)
+    deep: list = field(default_factory=list)  # the hidden layers after the first: (W, b) pairs
+    activation: str = "tanh"  # every hidden layer's: "tanh" or "relu"
+    act_max: list | None = None  # per hidden layer, each neuron's largest activation over the training inputs
+    bound: np.ndarray | None = None  # position head: x_lo, y_lo, x_hi, y_hi the position is clipped to
+
+    def layers(self) -> list:
+        """Every hidden layer's (W, b), first to last."""
+        return [(self.w1, self.b1), *self.deep]
+
+    def position_bound(self) -> np.ndarray:
+        """The box the position head's output is clipped to: the bound given, else the training targets'
+        range plus magfuse.learn.mlp.BOUND_MARGIN_M each side."""
+        if self.bound is not None:
+            return np.asarray(self.bound, dtype=float)
+        from magfuse.learn.mlp import BOUND_MARGIN_M
+
+        return np.concatenate([self.y_lo - BOUND_MARGIN_M, self.y_hi + BOUND_MARGIN_M])
 
     @classmethod
     def from_model(
         cls, model, scaler, feature_set: str, anchor_ids, floor_dbm: float = -100.0, cov=None, track=None
     ):
-        """The FloatMLP of a trained one-hidden-layer MLP (magfuse.learn.mlp or .cells) and its input scaler;
-        track, the tracking filter's parameters (a bundle's "track" dict)."""
+        """The FloatMLP of a trained MLP (magfuse.learn.mlp or .cells; its hidden layers as
+        magfuse.learn.network holds them) and its input scaler; track, the tracking filter's parameters (a
+        bundle's "track" dict)."""
         cent = getattr(model, "centroids", None)  # the cells head: logits, no target scaling
         planes = int(getattr(model, "out_planes", 2))  # mlp-cells says how many its output layer takes
         y_lo, y_hi = (model.y_lo, model.y_hi) if cent is None else (-np.ones(2), np.ones(2))
@@ -80,6 +100,12 @@ class FloatMLP:
             planes,
             getattr(model, "cell_m", None),
             track,
+            [
+                (np.asarray(w, dtype=float), np.asarray(b, dtype=float))
+                for w, b in getattr(model, "deep", None) or []
+            ],
+            getattr(model, "activation", "tanh"),
+            getattr(model, "act_max", None),
         )
 
     def input_affine(self):
@@ -91,18 +117,25 @@ class FloatMLP:
         return (self.y_hi - self.y_lo) / 2.0, (self.y_hi + self.y_lo) / 2.0
 
     def predict(self, x: np.ndarray) -> np.ndarray:
+        """Positions (N, 2) of raw feature vectors x (N, D): inputs scaled and clipped to +-IN_RANGE, the
+        hidden layers, then the head (the position head's output clipped to position_bound)."""
+        from magfuse.learn.network import activate
+
         a, c = self.input_affine()
-        h = np.tanh((x * a + c) @ self.w1.T + self.b1)
+        h = np.clip(x * a + c, -IN_RANGE, IN_RANGE)
+        for w, b in self.layers():
+            h = activate(h @ w.T + b, self.activation)
         if self.centroids is not None:
             from magfuse.learn.cells import softmax_position
 
             return softmax_position(h @ self.w2.T + self.b2, self.centroids)
         ya, yc = self.output_affine()
-        return (h @ self.w2.T + self.b2) * ya + yc
+        box = self.position_bound()
+        return np.clip((h @ self.w2.T + self.b2) * ya + yc, box[:2], box[2:])
 
 
 def from_bundle(b: dict, model, scaler) -> FloatMLP:
-    """The FloatMLP of a bundle written by `magfuse train` (its model must be a one-hidden-layer MLP)."""
+    """The FloatMLP of a bundle written by `magfuse train` (its model must be an MLP)."""
     cov = b["report"].get("error_cov_m2", [0.0, 0.0, 0.0])
     return FloatMLP.from_model(
         model, scaler, b["feature_set"], b["anchor_ids"], b["floor_dbm"], cov, b.get("track")
@@ -155,49 +188,87 @@ def _accumulators_fit(b: np.ndarray, n_in: int) -> bool:
     return worst < 2**31 - 1
 
 
+def _layer_bytes(w, b, g, u0, relu_range=None) -> tuple[bytes, np.ndarray]:
+    """A hidden layer's planes, bias, multiplier and shift (its inputs' integer step g * u0), and its
+    outputs' integer step per neuron in units of 1 / Q_H (1 for tanh; each ReLU neuron's range)."""
+    n_in = w.shape[1]
+    s, hi, lo = planes(w * g[None, :], np.abs(b) / _bias_room(n_in) / u0 * 1.001)
+    unit = s * u0  # pre-activation of one hi-plane accumulator step of each neuron
+    bq = np.round(b / unit).astype(np.int64)
+    if not _accumulators_fit(bq, n_in):
+        raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
+    if relu_range is None:
+        m, sh = requant_params(unit * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
+        g_out = np.ones(len(b))
+    else:
+        m, sh = requant_params(unit * mlpq.Q_H / relu_range)  # -> activation in 1/Q_H of the neuron's range
+        g_out = relu_range
+    data = hi.tobytes() + lo.tobytes() + bq.astype("<i4").tobytes() + m.tobytes() + sh.tobytes()
+    return data, g_out
+
+
 def int8_artifact(m: FloatMLP) -> bytes:
-    """Quantise and serialise (docs/model-format.md)."""
+    """Quantise and serialise (docs/model-format.md), after folding the model's degenerate neurons into
+    the next layer's bias (magfuse.fold: constant over every input the clipping lets through, or a ReLU that
+    never fires on the training inputs), so that no constant neuron reaches the quantiser."""
+    from magfuse.fold import fold_degenerate, relu_ranges
+
+    m = fold_degenerate(m)[0]
+    layers = m.layers()
     h, d = m.w1.shape
     n_out = len(m.b2)
-    if d > 255 or h > 65535 or n_out > 65535 or len(m.anchor_ids) > 255:
+    widths = [len(b) for _, b in layers]
+    if d > 255 or max(widths) > 65535 or n_out > 65535 or len(m.anchor_ids) > 255:
         raise UserError(
-            f"a {d}-input, {h}-hidden, {n_out}-output model is larger than the artifact format holds"
+            f"a {d}-input, {'-'.join(map(str, widths))}-hidden, {n_out}-output model is larger than the "
+            "artifact format holds"
         )
-    if max(d, h) > MAX_LAYER_INPUTS:
+    if not 1 <= len(layers) <= mlpq.MAX_LAYERS or m.activation not in ("tanh", "relu"):
         raise UserError(
-            f"a layer of {max(d, h)} inputs could overflow the board's 32-bit accumulators; "
+            f"the int8 format takes 1 to {mlpq.MAX_LAYERS} hidden layers of tanh or relu, not "
+            f"{len(layers)} of {m.activation}"
+        )
+    if max(d, *widths) > MAX_LAYER_INPUTS:
+        raise UserError(
+            f"a layer of {max(d, *widths)} inputs could overflow the board's 32-bit accumulators; "
             f"the int8 format takes at most {MAX_LAYER_INPUTS}"
         )
     head = mlpq.HEAD_POSITION if m.centroids is None else mlpq.HEAD_CELLS
-    for what, v in (("input range", (m.in_lo, m.in_hi)), ("weights", (m.w1, m.b1, m.w2, m.b2))):
+    weights = [m.w2, m.b2, *[v for layer in layers for v in layer]]
+    for what, v in (("input range", (m.in_lo, m.in_hi)), ("weights", weights)):
         if not all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in v):
             # NaN would be cast to an arbitrary int8: an artifact that passes every check and computes nonsense
             raise UserError(f"the model's {what} hold a value that is not a finite number")
     if m.out_planes not in (1, 2):
         raise UserError(f"the output layer takes 1 or 2 int8 planes, not {m.out_planes!r}")
+    relu = m.activation == "relu"
+    ranges = relu_ranges(m, RELU_MARGIN) if relu else [None] * len(layers)
     a, c = m.input_affine()
     in_a, in_c = _f32(a / IN_RANGE * mlpq.Q_IN), _f32(c / IN_RANGE * mlpq.Q_IN)
-    # A row whose weights are tiny beside its bias (a cell a merged member never saw) gets a scale large
-    # enough that the bias, in accumulator steps, still fits the int32 accumulator.
-    s1, hi1, lo1 = planes(m.w1, np.abs(m.b1) / _bias_room(d) * mlpq.Q_IN / IN_RANGE * 1.001)
-    unit1 = s1 * IN_RANGE / mlpq.Q_IN  # pre-activation of one hi-plane accumulator step of neuron j
-    b1q = np.round(m.b1 / unit1).astype(np.int64)
-    m1, sh1 = requant_params(unit1 * (1 << LUT_Q) * 256)  # -> table index in 1/256 entries
-    lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
-        "<i2"
-    )
-    s2, hi2, lo2 = planes(m.w2, np.abs(m.b2) / _bias_room(h) * mlpq.Q_H * 1.001)
+    first, g = _layer_bytes(m.w1, m.b1, np.ones(d), IN_RANGE / mlpq.Q_IN, ranges[0])
+    deep = b""
+    for (w, b), rng in zip(layers[1:], ranges[1:], strict=True):
+        part, g = _layer_bytes(w, b, g, 1.0 / mlpq.Q_H, rng)
+        deep += struct.pack("<H", len(b)) + part
+    if relu:
+        lut = np.zeros(0, dtype="<i2")
+    else:
+        lut = np.round(np.tanh(np.arange(int(LUT_MAX * (1 << LUT_Q)) + 1) / (1 << LUT_Q)) * mlpq.Q_H).astype(
+            "<i2"
+        )
+    hl = widths[-1]
+    s2, hi2, lo2 = planes(m.w2 * g[None, :], np.abs(m.b2) / _bias_room(hl) * mlpq.Q_H * 1.001)
     unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
     b2q = np.round(m.b2 / unit2).astype(np.int64)
-    if not (_accumulators_fit(b1q, d) and _accumulators_fit(b2q, h)):
+    if not _accumulators_fit(b2q, hl):
         raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
     name = m.feature_set.encode()
+    act = mlpq.ACT_RELU if relu else mlpq.ACT_TANH
     out = bytearray(mlpq.MAGIC)
     out += struct.pack("<BB", mlpq.VERSION, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
-    out += struct.pack("<fBHBHB", m.floor_dbm, d, h, head, n_out, m.out_planes)
-    out += in_a.tobytes() + in_c.tobytes() + hi1.tobytes() + lo1.tobytes()
-    out += b1q.astype("<i4").tobytes() + m1.tobytes() + sh1.tobytes()
+    out += struct.pack("<fBHBHBBB", m.floor_dbm, d, h, head, n_out, m.out_planes, len(layers), act)
+    out += in_a.tobytes() + in_c.tobytes() + first + deep
     out += struct.pack("<H", len(lut)) + lut.tobytes()
     # one plane: hi alone, each weight rounded to its row's scale (no fine part)
     out += hi2.tobytes() + (lo2.tobytes() if m.out_planes == 2 else b"") + b2q.astype("<i4").tobytes()
@@ -213,7 +284,7 @@ def int8_artifact(m: FloatMLP) -> bytes:
         out += _f32([origin[0], origin[1], k[0], k[1]]).tobytes() + cq.astype("<i2").tobytes()  # row per cell
     else:
         ya, yc = m.output_affine()
-        out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes()
+        out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes() + _f32(m.position_bound()).tobytes()
     out += _f32(m.cov).tobytes()
     out += track_section(m)
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
@@ -226,32 +297,29 @@ def track_section(m: FloatMLP) -> bytes:
     cells' squares on their lattice (magfuse.track.GridSpec). Cells that no lattice of at most
     mlpq.TRACK_LATTICE_MAX squares separates, one to a square, get nx = ny = 0: no grid filter (export
     says so)."""
-    from magfuse.track import GridSpec, TrackParams
+    from magfuse.learn.budget import cells_grid
+    from magfuse.track import TrackParams
 
     p = TrackParams.from_dict(m.track)
     out = struct.pack("<fffffB", *p.as_tuple())
     if m.centroids is None:
         return out
-    cen = np.asarray(m.centroids, dtype=float)
-    cell = m.cell_m
-    if cell is None:  # no cell size: the largest that puts every centroid in a square of its own
-        d = np.abs(cen[:, None, :] - cen[None, :, :]).max(axis=2)
-        cell = float(d[np.triu_indices(len(cen), 1)].min())
-    try:
-        spec = GridSpec.from_cells(cen, cell)
-    except UserError:
-        return out + struct.pack("<fHH", 1.0, 0, 0) + bytes(2 * len(cen))
+    spec = cells_grid(m.centroids, m.cell_m)
+    if spec is None:
+        return out + struct.pack("<fHH", 1.0, 0, 0) + bytes(2 * len(m.centroids))
     return out + struct.pack("<fHH", spec.cell_m, spec.nx, spec.ny) + spec.lattice.astype("<u2").tobytes()
 
 
 def board_fit(artifact: bytes, profile="esp32-generic") -> tuple[int, int]:
-    """(resident heap bytes the loaded model holds on the board's fast path, the board's model budget), by
-    mlpq.resident_bytes from the artifact's header; profile is a boardprofile dict or name. ValueError for
-    an artifact the board would refuse."""
-    from magfuse.fw import boardprofile
+    """(resident heap bytes the loaded model and its tracking filter hold on the board's fast path, the
+    board's model budget): mlpq.resident_bytes from the artifact's header plus trackheap.of_model (POSITION_MODE
+    may switch the filter on at any time); profile is a boardprofile dict or name. ValueError for an artifact
+    the board would refuse."""
+    from magfuse.fw import boardprofile, trackheap
 
     p = boardprofile.get(profile) if isinstance(profile, str) else profile
-    return mlpq.resident_bytes(**mlpq.header(artifact), fast=True), int(p["model_budget_bytes"])
+    tracking = trackheap.of_model(mlpq.Model(artifact))
+    return mlpq.resident_bytes(**mlpq.header(artifact), fast=True) + tracking, int(p["model_budget_bytes"])
 
 
 def int8_predict(artifact: bytes, x: np.ndarray) -> np.ndarray:
@@ -261,46 +329,56 @@ def int8_predict(artifact: bytes, x: np.ndarray) -> np.ndarray:
 
 
 def onnx_model(m: FloatMLP):
-    """A float ONNX graph from the weights (skl2onnx mis-shapes two-output MLPs): scaling, MLP, de-scaling,
-    or for the cells head: scaling, MLP, softmax, the probabilities times the centroids."""
+    """A float ONNX graph from the weights (skl2onnx mis-shapes two-output MLPs): scaling and the clipping
+    to +-IN_RANGE, the hidden layers, then the linear outputs de-scaled and clipped to the position bound,
+    or for the cells head: softmax, the probabilities times the centroids."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
     a, c = m.input_affine()
     ya, yc = m.output_affine()
-    inits = [
-        numpy_helper.from_array(np.asarray(v, dtype=np.float32), name)
-        for name, v in (
-            ("in_a", a),
-            ("in_c", c),
-            ("w1t", m.w1.T),
-            ("b1", m.b1),
-            ("w2t", m.w2.T),
-            ("b2", m.b2),
-            ("out_a", ya),
-            ("out_c", yc),
-            *([("centroids", m.centroids)] if m.centroids is not None else []),
-        )
+    tensors = [
+        ("in_a", a),
+        ("in_c", c),
+        ("clip_lo", -IN_RANGE),
+        ("clip_hi", IN_RANGE),
+        ("w_out", m.w2.T),
+        ("b_out", m.b2),
     ]
     nodes = [
         helper.make_node("Mul", ["features", "in_a"], ["za"]),
-        helper.make_node("Add", ["za", "in_c"], ["z"]),
-        helper.make_node("MatMul", ["z", "w1t"], ["u"]),
-        helper.make_node("Add", ["u", "b1"], ["ub"]),
-        helper.make_node("Tanh", ["ub"], ["h"]),
-        helper.make_node("MatMul", ["h", "w2t"], ["o"]),
-        helper.make_node("Add", ["o", "b2"], ["ob"]),
+        helper.make_node("Add", ["za", "in_c"], ["zs"]),
+        helper.make_node("Clip", ["zs", "clip_lo", "clip_hi"], ["h0"]),
+    ]
+    act = "Tanh" if m.activation == "tanh" else "Relu"
+    for k, (w, b) in enumerate(m.layers(), start=1):
+        tensors += [(f"w{k}t", w.T), (f"b{k}", b)]
+        nodes += [
+            helper.make_node("MatMul", [f"h{k - 1}", f"w{k}t"], [f"u{k}"]),
+            helper.make_node("Add", [f"u{k}", f"b{k}"], [f"z{k}"]),
+            helper.make_node(act, [f"z{k}"], [f"h{k}"]),
+        ]
+    last = f"h{len(m.layers())}"
+    nodes += [
+        helper.make_node("MatMul", [last, "w_out"], ["o"]),
+        helper.make_node("Add", ["o", "b_out"], ["ob"]),
     ]
     if m.centroids is not None:
+        tensors.append(("centroids", m.centroids))
         nodes += [
             helper.make_node("Softmax", ["ob"], ["p"], axis=-1),
             helper.make_node("MatMul", ["p", "centroids"], ["position"]),
         ]
     else:
+        box = m.position_bound()
+        tensors += [("out_a", ya), ("out_c", yc), ("pos_lo", box[:2]), ("pos_hi", box[2:])]
         nodes += [
             helper.make_node("Mul", ["ob", "out_a"], ["oa"]),
-            helper.make_node("Add", ["oa", "out_c"], ["position"]),
+            helper.make_node("Add", ["oa", "out_c"], ["oc"]),
+            helper.make_node("Max", ["oc", "pos_lo"], ["om"]),
+            helper.make_node("Min", ["om", "pos_hi"], ["position"]),
         ]
+    inits = [numpy_helper.from_array(np.asarray(v, dtype=np.float32), name) for name, v in tensors]
     d = m.w1.shape[1]
     graph = helper.make_graph(
         nodes,
@@ -364,6 +442,11 @@ def _export(args) -> int:
         except ValueError as exc:
             raise UserError(f"{args.out} not written: {exc}") from None
         resident, budget = board_fit(data, args.board)
+        if resident > budget:
+            raise UserError(
+                f"{args.out} not written: the model with its tracking filter would hold {resident} bytes of "
+                f"heap on {args.board}, whose model budget is {budget} bytes; train a smaller model"
+            )
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:

@@ -7,7 +7,8 @@ its trainers share.
     >>> model = LMMLP(hidden=20, seed=0).fit(X, Y)          # X scaled to [-1, 1], Y in metres
     >>> model.predict(X[:3]), model.to_dict()               # (3, 2) metres; the network as JSON data
 
-Network: x (F) -> tanh(W1 x + b1) (H) -> W2 h + b2 (2) on targets min-max scaled to [-1, 1] (mapminmax over
+Network: x (F) -> tanh(W1 x + b1) (H) [-> deeper hidden layers, magfuse.learn.network] -> W2 h + b2 (2) on
+targets min-max scaled to [-1, 1] (mapminmax over
 the Y given to fit), unscaled by predict. Both trainers follow Table 1's protocol: MSE performance, a seeded
 random 70/30 train/validation split of the rows given to fit (split_rows; whole groups to one side when
 `groups` is given), the weights of the best validation epoch kept. Errors and MSEs in `history` are in
@@ -27,6 +28,7 @@ from magfuse.errors import UserError
 from magfuse.learn.network import hidden_layer, network_dict, network_from_dict, trained_weights
 
 __all__ = [
+    "BOUND_MARGIN_M",
     "FORMAT",
     "FORMAT_VERSION",
     "MLP",
@@ -39,6 +41,9 @@ __all__ = [
 
 FORMAT = "magfuse.mlp"
 FORMAT_VERSION = 1
+# The position head's outputs are clipped to the training targets' box plus this margin each side, on the
+# host (predict) and on the board (the int8 artifact carries the box): no fix far outside the surveyed area.
+BOUND_MARGIN_M = 0.5
 
 
 def check_xy(X, Y) -> tuple[np.ndarray, np.ndarray]:
@@ -127,12 +132,14 @@ class MLP(ABC):
     @abstractmethod
     def fit(self, X, Y, groups=None, split_seed: int | None = None) -> MLP: ...
 
-    def predict(self, X) -> np.ndarray:
-        """Positions (N, 2) in metres for inputs X (N, F) scaled as in training."""
+    def predict(self, X, clip: bool = True) -> np.ndarray:
+        """Positions (N, 2) in metres for inputs X (N, F) scaled as in training, clipped to the training
+        targets' box plus BOUND_MARGIN_M (as the board clips them; clip=False: the network's own output)."""
         h = hidden_layer(self, X)
         _, _, W2, b2 = trained_weights(self, "fit it or load a bundle first")
         y_lo, y_hi = self._target_range()
-        return unscale_targets(h @ W2.T + b2, y_lo, y_hi)
+        out = unscale_targets(h @ W2.T + b2, y_lo, y_hi)
+        return np.clip(out, y_lo - BOUND_MARGIN_M, y_hi + BOUND_MARGIN_M) if clip else out
 
     @abstractmethod
     def params(self) -> dict: ...
@@ -185,9 +192,10 @@ class MLP(ABC):
         m = network_from_dict(cls, d, FORMAT, FORMAT_VERSION, "MLP", ("y_lo", "y_hi"))
         W1, b1, W2, b2 = trained_weights(m, "its data is incomplete")
         y_lo, y_hi = m._target_range()
-        H, F = m.hidden, W1.shape[-1] if W1.ndim == 2 else -1
-        shapes = [(W1, (H, F)), (b1, (H,)), (W2, (2, H)), (b2, (2,)), (y_lo, (2,)), (y_hi, (2,))]
-        if any(a.shape != s for a, s in shapes):
+        H, F = len(b1) if b1.ndim == 1 else -1, W1.shape[-1] if W1.ndim == 2 else -1
+        last = W2.shape[-1]  # network_from_dict checked that the hidden layers chain into W2
+        shapes = [(W1, (H, F)), (b1, (H,)), (W2, (2, last)), (b2, (2,)), (y_lo, (2,)), (y_hi, (2,))]
+        if any(a.shape != s for a, s in shapes) or (not m.deep and H != m.hidden):
             raise UserError(f"the MLP weights do not match a {F}-{H}-2 network")
         return m
 
