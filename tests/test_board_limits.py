@@ -53,8 +53,12 @@ def lm_artifact():
 
 
 def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes:
-    """A cells model of the lab's anchors and inputs with random weights: for its size and its cost."""
+    """A cells model of the lab's anchors and inputs with random weights, for its size and its cost: its
+    cells squares of 0.8 m on the lab's floor (12 x 8 m: a 15 x 10 lattice), so its grid filter counts
+    with it as mlp-cells' does."""
     rng = np.random.default_rng(1)
+    squares = rng.choice(15 * 10, cells, replace=False)
+    centroids = (np.column_stack([squares % 15, squares // 15]) + 0.5) * 0.8
     d = 8 if fset == "rssi+bxbybz" else 5
     lo = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]][:d]
     return int8_artifact(
@@ -71,8 +75,9 @@ def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes
             -np.ones(2),
             np.ones(2),
             np.array([0.3, 0.0, 0.3]),
-            rng.uniform([0.2, 0.2], [11.8, 7.8], (cells, 2)),
+            centroids,
             out_planes=1,  # as mlp-cells exports it
+            cell_m=0.8,
         )
     )
 

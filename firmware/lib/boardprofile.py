@@ -5,7 +5,7 @@
     >>> p["heap_bytes"], p["uart_rx_bytes"], p["espnow_rx_beacons"]
     (112640, 256, 80)
     >>> p["model_budget_bytes"]               # heap_bytes - firmware_heap_bytes - reserve_bytes
-    17408
+    20480
 
 One place for every figure, each with its source in docs/board-profiles.md. The firmware proper never
 imports this module (a real board is its own profile); the simulated hardware layer, the world server,
@@ -69,15 +69,17 @@ PROFILES = {
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
         "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
         # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
-        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 67.8 KB
-        # without a hardware layer of its own, 3.5 KB of it the beacon check: beaconauth, hmac256) plus
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 66352
+        # bytes without a hardware layer of its own; the host's halves of the wire codec, wirehost and
+        # wireposhost, are not on the board, and boardcfg is let go once board.json is read) plus
         # hal_heap_bytes, rounded up. tests/test_board_limits.py holds it to the measurement.
-        "firmware_heap_bytes": 73 * 1024,
+        "firmware_heap_bytes": 70 * 1024,
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
         # free heap is ~38 KB, but ~15 KB of that lies in holes too small for a model's arrays (rows of up
         # to 1 KB): on the 32-bit port, after an upload, a cells model of 22.4 KB resident loads and one of
         # 24.9 KB does not (tests/test_board_limits.py uploads one of the budget's size). The rest: a load's
         # transients (file object, header reads: ~2.5 KB), the link's frame and chunk buffers, inference.
+        # The tracking filter is not in it: it counts with its model (trackheap.py, the budget's checks).
         "reserve_bytes": 20 * 1024,
     },
 }

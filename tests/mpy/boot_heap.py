@@ -23,10 +23,13 @@ else:
     gc.collect()
     base = gc.mem_alloc()
     import boardcfg
+
+    cfg = boardcfg.load("board.json")
+    del sys.modules["boardcfg"]  # as main.config() lets it go once board.json is read
+    del boardcfg
     import mobile
     from hal import sim as hal
 
-    cfg = boardcfg.load("board.json")
     board = hal.Board(cfg)
     node = mobile.Mobile(board, cfg)
 gc.collect()

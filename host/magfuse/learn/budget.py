@@ -1,7 +1,10 @@
-"""What a trained model costs on the board: the heap its int8 artifact holds, against the board's budget.
+"""What a trained model costs on the board: the heap its int8 artifact and its tracking filter hold, against
+the board's budget.
 
-mlp-cells sizes itself to the budget, and mlp-auto considers only candidates that fit it
-(magfuse.learn.mlp_methods); export refuses an artifact that would not fit (magfuse.export).
+The filter (track.py: the grid filter of a cells head, the Kalman filter of a position head) counts with
+the model: POSITION_MODE may switch it on at any time (magfuse.fw.trackheap). mlp-cells sizes itself to the
+budget, and mlp-auto considers only candidates that fit it (magfuse.learn.mlp_methods); export refuses an
+artifact that would not fit (magfuse.export.board_fit).
 """
 
 from __future__ import annotations
@@ -21,10 +24,42 @@ def board_budget(board: str) -> int:
         raise UserError(str(exc)) from None
 
 
+def cells_grid(centroids, cell_m: float | None):
+    """The cells' squares on their lattice as export writes them (magfuse.track.GridSpec), or None where no
+    lattice of at most mlpq.TRACK_LATTICE_MAX squares separates them, one to a square (no grid filter).
+    Without a cell size: the largest that puts every centroid in a square of its own."""
+    import numpy as np
+
+    from magfuse.errors import UserError
+    from magfuse.track import GridSpec
+
+    cen = np.asarray(centroids, dtype=float)
+    cell = cell_m
+    if cell is None:
+        d = np.abs(cen[:, None, :] - cen[None, :, :]).max(axis=2)
+        cell = float(d[np.triu_indices(len(cen), 1)].min())
+    try:
+        return GridSpec.from_cells(cen, cell)
+    except UserError:
+        return None
+
+
+def tracking_bytes(centroids=None, cell_m: float | None = None) -> int:
+    """The heap the tracking filter of a model takes beside it (trackheap.filter_bytes): a position head's
+    (no centroids), or a cells head's on the lattice export gives its cells (cells_grid; none without one)."""
+    from magfuse.fw import mlpq, trackheap
+
+    if centroids is None:
+        return trackheap.filter_bytes(mlpq.HEAD_POSITION, 2, 0)
+    spec = cells_grid(centroids, cell_m)
+    n = 0 if spec is None else spec.nx * spec.ny
+    return trackheap.filter_bytes(mlpq.HEAD_CELLS, len(centroids), n)
+
+
 def resident_bytes(model, n_anchors: int | None, fset: str) -> int | None:
-    """The heap the model's int8 artifact holds once loaded on a board (mlpq.resident_bytes), or None for
-    a model that does not export (not a one-hidden-layer MLP). n_anchors is the survey's anchor count
-    (None: the model's input count, the largest it can be)."""
+    """The heap the model's int8 artifact and its tracking filter hold once loaded on a board
+    (mlpq.resident_bytes + tracking_bytes), or None for a model that does not export (not an MLP). n_anchors
+    is the survey's anchor count (None: the model's input count, the largest it can be)."""
     from magfuse.fw import mlpq
 
     if getattr(model, "W1", None) is None:
@@ -34,4 +69,5 @@ def resident_bytes(model, n_anchors: int | None, fset: str) -> int | None:
     head = mlpq.HEAD_CELLS if cells else mlpq.HEAD_POSITION
     planes = int(getattr(model, "out_planes", 2))  # as export.FloatMLP.from_model writes it
     anchors = n_in if n_anchors is None else n_anchors
-    return mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, anchors, len(fset), out_planes=planes)
+    resident = mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, anchors, len(fset), out_planes=planes)
+    return resident + tracking_bytes(model.centroids if cells else None, getattr(model, "cell_m", None))

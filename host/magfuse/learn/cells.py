@@ -267,6 +267,7 @@ class CellMLP:
         """(hidden per member, cell factor, what was done): the defaults where the merged network's int8
         model fits the board's heap budget; else fewer hidden neurons per member (down to min_hidden), then cells 1.25 x coarser at a time."""
         from magfuse.fw import mlpq
+        from magfuse.learn.budget import tracking_bytes
 
         budget = self.budget()
         spacing = point_spacing(Y, groups)
@@ -278,12 +279,14 @@ class CellMLP:
 
         factor = self.cell_factor
         for _ in range(12):
-            c = len(cells_of(Y, factor * spacing)[1])
+            cen = cells_of(Y, factor * spacing)[1]
+            c = len(cen)
             if c < 2:
                 break
+            tracking = tracking_bytes(cen, factor * spacing)  # its grid filter counts with it
             for h in range(self.hidden, self.min_hidden - 1, -1):
-                if resident(h, c) <= budget:
-                    note = f"{resident(h, c)} of {budget} bytes"
+                if resident(h, c) + tracking <= budget:
+                    note = f"{resident(h, c) + tracking} of {budget} bytes (tracking filter included)"
                     if (h, factor) != (self.hidden, self.cell_factor):
                         note += f" (shrunk from {self.members} x {self.hidden} hidden, cell factor {self.cell_factor:g})"
                     return h, factor, note

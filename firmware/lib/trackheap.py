@@ -1,0 +1,43 @@
+"""The heap the node's tracking filter takes beside its model on a 32-bit board: the code of track.py and of
+the model's filter module (.mpy), and the filter's state (docs/model-format.md, "Tracking").
+
+    trackheap.filter_bytes(mlpq.HEAD_CELLS, 110, 15 * 10)   # the grid filter of 110 cells on a 15 x 10 lattice
+    trackheap.of_model(mlpq.Model(data))                    # the same from an artifact's tracking section
+
+A model that can filter must fit the board's model budget with its filter (magfuse.export.board_fit,
+magfuse.learn.budget): POSITION_MODE may ask for it at any time. Host-only (magfuse.board.HOST_ONLY): the
+node learns its heap by MemoryError. tests/test_filter_heap.py holds these figures to the 32-bit port.
+"""
+
+try:  # the host imports this file as magfuse.fw.trackheap
+    from .mlpq import HEAD_CELLS, _arr
+except ImportError:
+    from mlpq import HEAD_CELLS, _arr
+
+# track.py with trackgrid.py, and with trackkf.py: the heap their import takes on the 32-bit unix port once
+# the firmware has booted and loaded a model (tests/test_filter_heap.py; the interpreter's string pool
+# grows in steps, which this includes).
+GRID_CODE_BYTES = 7392
+KALMAN_CODE_BYTES = 3520
+# The grid filter's fixed state: its three kernels (arrays of 17 and 18 int32), the instance, its attribute
+# table, the spec and the Tracker; the Kalman filter's state: the instance, its floats and the Tracker.
+GRID_FIXED_BYTES = 592
+KALMAN_STATE_BYTES = 432
+
+
+def filter_bytes(head, c, lattice_n):
+    """Heap bytes of the filter of a model with this head and c outputs, whose cells lie on a lattice of
+    lattice_n squares (nx * ny; 0: the cells head has no grid filter, which costs nothing)."""
+    if head != HEAD_CELLS:
+        return KALMAN_CODE_BYTES + KALMAN_STATE_BYTES
+    if not lattice_n:
+        return 0
+    # the posterior (int16) and the accumulator (int32) per square, the likelihood (u16) and the centres
+    # (2 x int16) per cell
+    state = _arr("h", lattice_n) + _arr("i", lattice_n) + _arr("H", c) + _arr("h", 2 * c)
+    return GRID_CODE_BYTES + GRID_FIXED_BYTES + state
+
+
+def of_model(m):
+    """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section."""
+    return filter_bytes(m.head, m.c, m.track[7] * m.track[8])

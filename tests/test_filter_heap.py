@@ -1,0 +1,102 @@
+"""The tracking filter's heap beside its model (magfuse.fw.trackheap) against the 32-bit unix port: the code
+of track.py and the model's filter module, and the filter's state, as a node allocates them when
+POSITION_MODE first asks for filtering (tests/mpy/filter_heap.py). The state is predicted to the byte; the
+code within the steps in which the interpreter's string pool grows."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+
+from magfuse.export import FloatMLP, board_fit, int8_artifact
+from magfuse.fw import mlpq, trackheap
+from magfuse.learn.budget import tracking_bytes
+
+LO = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]]
+
+
+def _cells(centres: np.ndarray, cell: float, h: int = 30) -> bytes:
+    """A cells model of the given cell centres (random weights: for its size alone)."""
+    rng = np.random.default_rng(1)
+    c = len(centres)
+    return int8_artifact(
+        FloatMLP(
+            "rssi+bxbybz", [1, 2, 3, 4, 5], -100.0, LO, LO + 60, rng.normal(0, 0.7, (h, 8)),
+            rng.normal(0, 0.3, h), rng.normal(0, 1, (c, h)), rng.normal(0, 0.3, c), -np.ones(2), np.ones(2),
+            np.array([0.3, 0.0, 0.3]), centres, out_planes=1, cell_m=cell,
+        )
+    )  # fmt: skip
+
+
+def _grid(nx: int, ny: int, cell: float = 0.8, every: int = 1) -> np.ndarray:
+    """The centres of every `every`-th square of an nx x ny lattice (both corners kept: the lattice's span)."""
+    sq = [(i, j) for j in range(ny) for i in range(nx)]
+    keep = sq[::every] + ([sq[-1]] if (len(sq) - 1) % every else [])
+    return (np.array(keep, dtype=float) + 0.5) * cell
+
+
+def _position() -> bytes:
+    rng = np.random.default_rng(0)
+    return int8_artifact(
+        FloatMLP(
+            "rssi", [1, 2, 3, 4, 5], -100.0, np.full(5, -100.0), np.full(5, -20.0), rng.normal(0, 1, (30, 5)),
+            rng.normal(0, 1, 30), rng.normal(0, 0.1, (2, 30)), np.zeros(2), -np.ones(2), np.ones(2),
+            np.array([0.3, 0.0, 0.3]),
+        )
+    )  # fmt: skip
+
+
+def _measure(tmp_path, art: bytes) -> tuple[int, int]:
+    from conftest import ROOT, require_micropython32
+
+    from magfuse.sim import boardsim
+
+    require_micropython32()
+    cmd, arch, _ = boardsim.interpreter("32")
+    fw = boardsim.compiled_firmware(arch)
+    (tmp_path / "model.mfq").write_bytes(art)
+    p = subprocess.run(
+        [*cmd, str(ROOT / "tests" / "mpy" / "filter_heap.py"), "model.mfq"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"MICROPYPATH": f"{fw / 'lib'}:{fw}"},
+        timeout=60,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+    out = p.stdout.split()
+    assert out[-2:] == ["why", "None"], p.stdout  # the filter was made
+    return int(out[1]), int(out[3])
+
+
+@pytest.mark.parametrize(
+    "name, art",
+    [
+        ("kalman", _position()),
+        ("grid 15x10, every square", _cells(_grid(15, 10), 0.8)),
+        ("grid 20x12, every third square", _cells(_grid(20, 12, 0.5, every=3), 0.5)),
+        ("grid 6x4", _cells(_grid(6, 4, 1.0), 1.0)),
+    ],
+)
+def test_the_filters_heap_is_what_trackheap_predicts(tmp_path, name, art):
+    m = mlpq.Model(art)
+    code, state = _measure(tmp_path, art)
+    want = trackheap.of_model(m)
+    want_code = trackheap.GRID_CODE_BYTES if m.head == mlpq.HEAD_CELLS else trackheap.KALMAN_CODE_BYTES
+    assert state == want - want_code, (name, state, want - want_code)
+    assert want_code - 1024 <= code <= want_code, (name, code, want_code)
+
+
+def test_the_budget_counts_the_filter_with_its_model():
+    cen = _grid(15, 10)
+    art = _cells(cen, 0.8)
+    resident, _ = board_fit(art)
+    m = mlpq.Model(art)
+    assert resident == mlpq.resident_bytes(**mlpq.header(art)) + trackheap.of_model(m)
+    assert tracking_bytes(cen, 0.8) == trackheap.of_model(m) > trackheap.GRID_CODE_BYTES
+    assert tracking_bytes() == trackheap.of_model(mlpq.Model(_position()))
+    # cells no lattice of the filter's size separates: export writes no grid, and there is no filter to count
+    far = np.array([[0.0, 0.0], [0.5, 0.0], [40.0, 30.0]])
+    assert tracking_bytes(far, 0.5) == 0 == trackheap.of_model(mlpq.Model(_cells(far, 0.5)))
