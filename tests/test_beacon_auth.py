@@ -310,6 +310,26 @@ def test_a_rogue_in_the_simulated_room_moves_the_fixes_only_at_a_site_without_a_
     assert np.mean(open_site["err"]) > np.mean(clean["err"]) + 0.3
 
 
+def test_the_node_reports_what_its_beacon_check_dropped_in_status():
+    """A spoofer and a replayer against a node with the key, through a SAMPLE: STATUS counts every beacon
+    of theirs the node read as forged or replayed (one replay may come before its anchor: probation)."""
+    from magfuse.link import BoardLink
+    from magfuse.sim.boardsim import SimBoard
+    from magfuse.sim.rogue import Rogue
+
+    rogues = [Rogue("spoof", 1, 2.0, 1.8), Rogue("replay", 2, 2.0, 1.8)]
+    with SimBoard("room", seed=1, config={"site_key": KEY}, rogues=rogues) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            fp = link.sample(1, 10, 3000)
+            c = link.status()["counters"]
+        read = board.server.rogue_delivered
+    assert [a["n"] for a in fp["anchors"]] == [10] * 5
+    assert c["beacon_auth"] == 1 and c["beacon_accepted"] >= 50 and c["beacon_unsigned"] == 0
+    assert c["beacon_forged"] > 0 and c["beacon_replayed"] > 0
+    assert 0 <= read - (c["beacon_forged"] + c["beacon_replayed"]) <= 1
+
+
 def test_a_scenario_file_can_hold_rogues_and_the_world_server_takes_them(tmp_path):
     from importlib import resources
 
