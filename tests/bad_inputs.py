@@ -165,6 +165,24 @@ def _cases() -> list[Case]:
     add("collect-pose-four", node, "expected", PLAN, stdin="1,2,3,4\n", needs="board")
     add("collect-pose-ended", node, "ended after 0 poses", PLAN, stdin="", needs="board")
     add("collect-pose-heading-720", node, "-360..360", PLAN, stdin="1,2,720\n", needs="board")
+    drv = f"collect {NO_PORT} --db new.sqlite --robot sim://127.0.0.1:9"
+    two = [("d.csv", "t_s,x,y,heading_deg\n0,1,1,0\n1,2,1,0\n")]
+    add("collect-drive-and-plan", drv + " --plan plan.csv --drive d.csv", "one of --plan", [*PLAN, *two])
+    add("collect-drive-manual", f"collect {NO_PORT} --db new.sqlite --drive d.csv", "needs --robot", two)
+    add("collect-drive-period-20", drv + " --drive d.csv --period-ms 20", "50..2000", two)
+    add("collect-drive-cell-0", drv + " --drive d.csv --cell 0", "--cell", two)
+    add("collect-drive-missing", drv + " --drive d.csv", "does not exist", [])
+    add("collect-drive-no-scenario", drv + " --drive lawnmower", "needs --scenario", [])
+    add("collect-drive-spacing-0", drv + " --drive lawnmower --scenario room --spacing 0", "--spacing", [])
+    add(
+        "collect-drive-one-row",
+        drv + " --drive d.csv",
+        "at least two",
+        [("d.csv", "t_s,x,y,heading_deg\n0,1,1,0\n")],
+    )
+    back = "t_s,x,y,heading_deg\n0,1,1,0\n1,2,1,0\n0.5,3,1,0\n"
+    add("collect-drive-backwards", drv + " --drive d.csv", "increases", [("d.csv", back)])
+    add("collect-drive-header", drv + " --drive d.csv", "header", [("d.csv", "t,x,y\n0,1,1\n1,2,1\n")])
     add(
         "collect-manual-closed",
         node.replace(" --robot pose:-", ""),
