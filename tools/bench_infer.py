@@ -22,7 +22,11 @@ Rows, per model:
                  (magfuse.track) on the same fixes
   ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
                  core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
-Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3]
+  depth          position MLPs of 1, 2 and 3 hidden layers of --depth-width neurons, tanh and ReLU (trained
+                 by scikit-learn's MLPRegressor, adam, seed 0, on the same grid): int8 against float p95 on
+                 the test and grid points, test MAE, artifact and resident bytes, us per inference (viper)
+                 under each port, and each beside its activation's one-layer row as a ratio
+Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3] [--depth-width 24] [--depth-only]
 """
 
 from __future__ import annotations
@@ -279,10 +283,84 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     )
 
 
+def _deep_model(z, y, layers: int, act: str, width: int):
+    """A position MLP of `layers` hidden layers trained by sklearn (adam, seed 0) on scaled inputs z and
+    targets y, as magfuse's network (magfuse.learn.network: W1, b1, deep, W2, b2, act_max)."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPRegressor
+
+    from magfuse.learn.mlp import scale_targets
+
+    lo, hi = y.min(axis=0), y.max(axis=0)
+    est = MLPRegressor(
+        hidden_layer_sizes=(width,) * layers, activation=act, solver="adam", max_iter=600, random_state=0
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        est.fit(z, scale_targets(y, lo, hi))
+    ws = [w.T for w in est.coefs_]
+    bs = list(est.intercepts_)
+    return ws, bs, lo, hi
+
+
+def depth_table(x, truth, grid, test, scaler, fset, anchor_ids, width: int) -> None:
+    """The depth section (module docstring): 1, 2, 3 hidden layers of tanh and ReLU side by side."""
+    from magfuse.export import FloatMLP, int8_artifact, int8_predict
+    from magfuse.fw import boardprofile, mlpq
+    from magfuse.learn.network import activate
+    from magfuse.sim.boardsim import micropython32
+
+    z = scaler.transform(x[grid])
+    mpy64 = str(Path(sys.executable).with_name("micropython"))
+    mpy32 = micropython32()
+    heap = str(boardprofile.get()["heap_bytes"])
+    print(f"\n### depth: position MLPs of {width} neurons a layer (sklearn adam, seed 0)\n")
+    cols = ["p95 test", "p95 grid", "MAE float", "MAE int8", "artifact", "resident", "us 64", "us 32"]
+    print("int8 against float p95, test MAE, .mfq bytes, mlpq.resident_bytes (FastModel, 32-bit, no filter),")
+    print("us per inference on the viper path under the 64-bit and the 32-bit unix port")
+    print(f"{'model':12}" + "".join(f"{c:>10}" for c in cols) + "   (cm, cm, cm, cm, bytes, bytes, us, us)")
+    for act in ("tanh", "relu"):
+        base = None
+        for layers in (1, 2, 3):
+            ws, bs, lo, hi = _deep_model(z, truth[grid], layers, act, width)
+            fm = FloatMLP(fset, list(anchor_ids), -100.0, scaler.lo, scaler.hi, ws[0], bs[0], ws[-1], bs[-1],
+                          lo, hi, np.zeros(3), deep=list(zip(ws[1:-1], bs[1:-1], strict=True)), activation=act)  # fmt: skip
+            h, fm.act_max = np.clip(z, -2, 2), []
+            for w, b in fm.layers():  # network.record_ranges' figures, on the training rows
+                h = activate(h @ w.T + b, act)
+                fm.act_max.append(np.abs(h).max(axis=0))
+            art = int8_artifact(fm)
+            p95 = [
+                np.percentile(np.hypot(*(int8_predict(art, x[r]) - fm.predict(x[r])).T), 95) * 100
+                for r in (test, grid)
+            ]
+            mae = [
+                np.hypot(*(p - truth[test]).T).mean() * 100
+                for p in (fm.predict(x[test]), int8_predict(art, x[test]))
+            ]
+            rows = x[test].tolist()
+            us = [float(run_port(mpy64, None, rows, art)["viper_us"])]
+            us.append(float(run_port(mpy32, heap, rows, art)["viper_us"]) if mpy32 else float("nan"))
+            vals = [*p95, *mae, len(art), mlpq.resident_bytes(**mlpq.header(art)), *us]
+            print(
+                f"{act + ' x ' + str(layers):12}"
+                + "".join(f"{v:10.2f}" if i < 4 else f"{v:10.0f}" for i, v in enumerate(vals))
+            )
+            if base is None:
+                base = vals
+            else:
+                ratio = [v / b if b else float("nan") for v, b in zip(vals, base, strict=True)]
+                print(f"{'  / 1 layer':12}" + "".join(f"{r:10.2f}" for r in ratio))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--hidden", default="10,20,30")
     ap.add_argument("--restarts", type=int, default=3)
+    ap.add_argument("--depth-width", type=int, default=24)
+    ap.add_argument("--depth-only", action="store_true", help="only the depth section")
     args = ap.parse_args()
 
     from magfuse.export import FloatMLP, int8_artifact
@@ -299,6 +377,9 @@ def main() -> None:
     scaler = MinMax.fit(x[grid])
     z = scaler.transform(x[grid])
     print("int8 inference bench: lab (world seed 0), RSSI + Bx, By, Bz, trained on the grid (seed 0)")
+    depth_table(x, d.xy, grid, test, scaler, fset, d.anchor_ids, args.depth_width)
+    if args.depth_only:
+        return
     hidden = [int(h) for h in args.hidden.split(",")]
     m = sweep(z, d.xy[grid], hidden=hidden, restarts=args.restarts, seed=0).best
     fm = FloatMLP.from_model(m, scaler, fset, d.anchor_ids)

@@ -31,7 +31,7 @@ from magfuse.fw import boardprofile, mlpq
 LUT_Q = 7  # tanh table step 1/128 (769 int16 entries up to 6), linearly interpolated by the reader
 LUT_MAX = 6.0  # tanh(6) = 0.99998: beyond it the table saturates
 IN_RANGE = mlpq.IN_CLIP  # scaled inputs are clipped to [-2, 2] (the one rule, mlpq.IN_CLIP), host and board
-RELU_MARGIN = 1.25  # a ReLU neuron's int16 range: 1.25 x its largest activation over the training inputs
+RELU_MARGIN = 4.0  # a ReLU neuron's int16 range: 4 x its largest activation over the training inputs
 
 
 @dataclass
