@@ -80,6 +80,7 @@ def read_fingerprint(payload: bytes) -> tuple[int, dict]:
         raise Refused(f"bad frame: {exc}") from None
     if mtype != wire.FINGERPRINT:
         raise Refused(f"a {wirehost.type_name(mtype)} frame, not a FINGERPRINT")
+    assert isinstance(msg, dict)  # wirehost's FINGERPRINT decoder gives a dict (only POSITION, STREAM: bytes)
     return seq, msg
 
 
