@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 import serial
 
@@ -50,6 +51,7 @@ class BoardLink:
         self.seq = 0
         self.port.write(b"\x00")  # a lone delimiter ends any noise on the line before our first frame
         self.logs: list[str] = []
+        self._pending: deque = deque()  # frames read and not yet handed to a caller of messages()
         self.hello_msg: dict | None = None
 
     def __enter__(self) -> BoardLink:
@@ -70,9 +72,15 @@ class BoardLink:
         return seq
 
     def messages(self, timeout_s: float):
-        """Yield (type, seq, msg) as frames arrive, until timeout_s passes without the caller stopping."""
+        """Yield (type, seq, msg) as frames arrive, until timeout_s passes without the caller stopping.
+
+        Frames read with the one the caller stopped at wait for the next call: none is lost."""
         end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
+        while True:
+            while self._pending:
+                yield self._pending.popleft()
+            if time.monotonic() >= end:
+                return
             try:
                 data = self.port.read(self.port.in_waiting or 1)
             except (serial.SerialException, OSError) as exc:
@@ -80,7 +88,7 @@ class BoardLink:
             for m in self.deframer.feed(data):
                 if m[0] == wire.LOG:
                     self.logs.append(m[2]["text"])
-                yield m
+                self._pending.append(m)
             if self.deframer.peer_version is not None:
                 raise UserError(f"{self.port_name}: {wire.mismatch_text(self.deframer.peer_version)}")
 
