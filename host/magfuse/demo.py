@@ -153,18 +153,19 @@ def _on_device(args, board, t) -> None:
                 xi = features_from_arrays(rssi, np.array([mag_ut]), FSET)
                 host_f.append(np.hypot(*(fm.predict(xi)[0] - d.xy[i])))
                 host_q.append(np.hypot(*(int8_predict(art, xi)[0] - d.xy[i])))
+        dev, here = np.array(node), np.array(host_f)
+        print(
+            f"  deployed in {sent['chunks']} chunks of {sent['chunk_bytes']} bytes ({sent['resent']} sent again); "
+            f"on the {len(test)} test points (the robot driven there, {REPEATS} fixes each): on-device int8 MAE "
+            f"{100 * dev.mean():.1f} cm, host float model MAE {100 * here.mean():.1f} cm on the samples of the same "
+            f"fixes (ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them "
+            f"{100 * np.mean(host_q):.1f} cm); {100 * host_err.mean():.1f} cm on the surveyed test fingerprints",
+            flush=True,
+        )
         drive_track(
             args, board, link, robot, art, stream, (float(d.xy[test[-1], 0]), float(d.xy[test[-1], 1]))
         )
         position_mode(link, 0)
-    dev, here = np.array(node), np.array(host_f)
-    print(
-        f"  deployed in {sent['chunks']} chunks of {sent['chunk_bytes']} bytes ({sent['resent']} sent again); "
-        f"on the {len(test)} test points (the robot driven there, {REPEATS} fixes each): on-device int8 MAE "
-        f"{100 * dev.mean():.1f} cm, host float model MAE {100 * here.mean():.1f} cm on the samples of the same "
-        f"fixes (ratio {dev.mean() / here.mean():.3f}; the host's int8 reference on them "
-        f"{100 * np.mean(host_q):.1f} cm); {100 * host_err.mean():.1f} cm on the surveyed test fingerprints"
-    )
 
 
 def fix_stream(link):
