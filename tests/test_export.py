@@ -371,3 +371,61 @@ def test_a_model_beyond_the_boards_heap_budget_is_refused_at_export(tmp_path, ca
     assert f"{resident} of {budget} bytes of esp32-generic's model heap" in shown
     with pytest.raises(SystemExit):
         main([*args, "--board", "esp8266"])  # argparse lists the known boards
+
+
+def test_magfuse_export_writes_a_deep_bundle_with_degenerate_neurons(tmp_path):
+    """The verb end to end: a bundle (version 2) of a 3-layer ReLU network with a dead and a constant neuron
+    exports to int8 and ONNX, the int8 model within 2 cm at the 95th percentile of the bundle's own
+    predictions (the acceptance's bound; tools/bench_infer.py measures trained models)."""
+    from magfuse import cli
+    from magfuse.features import MinMax
+    from magfuse.learn.bundle import BUNDLE_FORMAT, BUNDLE_VERSION, load_bundle, save_bundle
+    from magfuse.learn.lm import LMMLP
+    from magfuse.learn.network import record_ranges
+
+    rng = np.random.default_rng(8)
+    x = np.column_stack([rng.uniform(-95, -40, (150, 5)), rng.normal(0, 10, (150, 3))])
+    y = rng.uniform([0, 0], [10, 7], (150, 2))
+    sc = MinMax.fit(x)
+    m = LMMLP(10, seed=0).fit(sc.transform(x), y)
+    m.deep = [
+        (rng.normal(0, 0.4, (8, 10)), rng.normal(0, 0.1, 8)),
+        (rng.normal(0, 0.4, (6, 8)), rng.normal(0, 0.1, 6)),
+    ]
+    m.activation = "relu"
+    m.W2 = rng.normal(0, 0.4, (2, 6))
+    m.W1[4], m.b1[4] = 0.0, 0.3  # constant
+    m.b1[7] = -500.0  # dead
+    record_ranges(m, sc.transform(x))
+    b = {
+        "format": BUNDLE_FORMAT,
+        "version": BUNDLE_VERSION,
+        "feature_set": "rssi+bxbybz",
+        "anchor_ids": [1, 2, 3, 4, 5],
+        "floor_dbm": -100.0,
+        "scaler": sc.to_dict(),
+        "method": "mlp-lm",
+        "model": m.to_dict(),
+        "report": {"error_cov_m2": [0.2, 0.0, 0.2]},
+    }
+    save_bundle(tmp_path / "model.json", b)
+    for fmt, name in (("int8", "m.mfq"), ("onnx", "m.onnx")):
+        args = [
+            "export",
+            "--model",
+            str(tmp_path / "model.json"),
+            "--format",
+            fmt,
+            "--out",
+            str(tmp_path / name),
+        ]
+        assert cli.main(args) == 0
+    art = (tmp_path / "m.mfq").read_bytes()
+    head = mlpq.header(art)
+    assert head["h"] == 8 and len(head["deep"]) == 2  # the constant and the dead neuron folded away
+    _, model, scaler = load_bundle(tmp_path / "model.json")
+    want = model.predict(scaler.transform(x))
+    err = np.hypot(*(int8_predict(art, x) - want).T)
+    assert np.percentile(err, 95) < 0.02  # the issue's bound (random deep weights: 5.7 mm measured)
+    sess = ort.InferenceSession((tmp_path / "m.onnx").read_bytes())
+    assert np.abs(sess.run(None, {"features": x.astype(np.float32)})[0] - want).max() < 1e-4

@@ -183,3 +183,65 @@ def test_sklearn_solvers_share_the_interface_and_the_sweep():
 def test_user_errors_are_one_sentence(call):
     with pytest.raises(UserError):
         call()
+
+
+def _deep_lm(act="relu"):
+    """A trained one-layer LMMLP given two deeper hidden layers (magfuse.learn.network's layout) by hand."""
+    X, Y = noisy_data(n=60)
+    m = LMMLP(6, seed=0).fit(X, Y)
+    rng = np.random.default_rng(2)
+    m.deep = [
+        (rng.normal(0, 0.5, (5, 6)), rng.normal(0, 0.1, 5)),
+        (rng.normal(0, 0.5, (4, 5)), rng.normal(0, 0.1, 4)),
+    ]
+    m.activation = act
+    m.W2 = rng.normal(0, 0.5, (2, 4))
+    return m, X
+
+
+@pytest.mark.parametrize("act", ["tanh", "relu"])
+def test_a_deep_network_round_trips_through_the_bundle_format(act):
+    from magfuse.learn.network import record_ranges
+
+    m, X = _deep_lm(act)
+    record_ranges(m, X)
+    d = json.loads(json.dumps(m.to_dict()))
+    assert d["activation"] == act and [len(layer["b"]) for layer in d["deep"]] == [5, 4]
+    back = model_from_dict(d)
+    assert np.array_equal(back.predict(X), m.predict(X))
+    assert [len(a) for a in back.act_max] == [6, 5, 4]
+    h = np.tanh(X @ m.W1.T + m.b1) if act == "tanh" else np.maximum(X @ m.W1.T + m.b1, 0)
+    for w, b in m.deep:
+        h = np.tanh(h @ w.T + b) if act == "tanh" else np.maximum(h @ w.T + b, 0)
+    np.testing.assert_allclose(m.predict(X, clip=False), unscale_targets(h @ m.W2.T + m.b2, m.y_lo, m.y_hi))
+
+
+@pytest.mark.parametrize(
+    ("change", "fragment"),
+    [
+        (lambda d: d.update(activation="sigmoid"), "unknown activation"),
+        (lambda d: d["deep"][1].update(W=[[0.0] * 4] * 4), "do not chain"),
+        (lambda d: d.update(W2=[[0.0] * 5] * 2), "output layer does not take"),
+        (lambda d: d.update(deep=d["deep"] * 3), "at most 5"),
+        (lambda d: d.update(act_max=[[1.0]]), "act_max"),
+    ],
+)
+def test_a_malformed_deep_network_is_refused_with_one_sentence(change, fragment):
+    m, _ = _deep_lm()
+    d = m.to_dict()
+    change(d)
+    with pytest.raises(UserError, match=fragment):
+        model_from_dict(d)
+
+
+def test_predictions_are_clipped_to_the_training_box_plus_the_margin():
+    from magfuse.learn.mlp import BOUND_MARGIN_M
+
+    X, Y = noisy_data(n=60)
+    m = LMMLP(6, seed=0).fit(X, Y)
+    m.W2 = m.W2 * 50  # outputs far outside the surveyed area
+    p = m.predict(X)
+    assert (p >= Y.min(axis=0) - BOUND_MARGIN_M - 1e-12).all() and (
+        p <= Y.max(axis=0) + BOUND_MARGIN_M + 1e-12
+    ).all()
+    assert not np.array_equal(p, m.predict(X, clip=False))

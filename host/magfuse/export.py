@@ -452,6 +452,14 @@ def _export(args) -> int:
     with atomic_write(args.out, "wb") as f:
         f.write(data)
     h, d = fm.w1.shape
+    if args.format == "int8":  # the layers as exported, degenerate neurons folded (magfuse.fold)
+        hd = mlpq.header(data)
+        widths = [hd["h"], *hd["deep"]]
+        gone = sum(len(b) for _, b in fm.layers()) - sum(widths)
+        h = "-".join(map(str, widths)) + (f" ({gone} degenerate folded)" if gone else "")
+    else:
+        h = "-".join(str(len(b)) for _, b in fm.layers())
+    h = f"{h} {fm.activation}"
     head = "2 outputs" if fm.centroids is None else f"softmax over {len(fm.centroids)} cells"
     fit = f", {resident} of {budget} bytes of {args.board}'s model heap" if args.format == "int8" else ""
     if args.format == "int8" and fm.centroids is not None:
