@@ -19,7 +19,7 @@ import pytest
 from conftest import ROOT, require_micropython32
 
 from magfuse.export import FloatMLP, board_fit, int8_artifact
-from magfuse.fw import boardprofile, mlpq
+from magfuse.fw import boardprofile, mlpq, trackheap
 
 TOLERANCE = 96  # bytes the formula may over-predict
 SIZES = [  # d, h, cells (0: the position head), anchors, output planes (d: the feature set's width)
@@ -111,7 +111,7 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts):
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))
             data = open(path, "rb").read()
-            assert board_fit(data)[0] == want
+            assert board_fit(data)[0] == want + trackheap.of_model(mlpq.Model(data))  # its filter counts too
     # the same inputs, any hidden or cell count: the same allocation per inference
     assert len(per_inference[(0, 8)]) == len(per_inference[(1, 8)]) == 1, per_inference
 
