@@ -25,8 +25,9 @@ SIM_MAY_IMPORT = ("magfuse.fw", "magfuse.errors", "magfuse.atomic", "magfuse.plo
 APP_MAY_IMPORT_FROM_SIM = ("magfuse.sim.scenario",)
 # Modules that compose the app with the simulated world: the command (which registers `magfuse sim`'s
 # verbs), the simulated end-to-end demo, the simulated fleet's demo of `magfuse serve`, and the simulated
-# drives of magfuse.mapping.
+# drives and re-drives of magfuse.mapping.
 COMPOSITION = ("magfuse.cli", "magfuse.demo", "magfuse.serve.demo", "magfuse.mapping.simdrive")
+COMPOSITION += ("magfuse.mapping.simchange",)
 
 
 def _name(path: Path, root: Path, package: str) -> str:

@@ -8,17 +8,21 @@ map true (change detection and repair). World seed 0 throughout; every other see
    the first --board-points points, as `make demo` collects) plus the scenario's move time between points
    (survey.move_s); its fingerprints are the world's stationary survey of the grid (10 samples a point,
    seed 0). Driving: lawnmower coverage at each speed and lane spacing (magfuse.mapping.simdrive, sample
-   seed 0), binned into 0.3 m cells, robot time the path's duration. The lab-200 fixes: the lab's 200
-   random test points (tools/bench_accuracy.py's lab-200), measured 1 h after the maps began at a random
-   heading each (magfuse.mapping.simchange.test_fixes). Model: --method (default mlp-auto, the default of
-   bench_accuracy; --quick uses wknn) on --features (rssi+bxbybz), seed 0. Ratio: against stop-and-go.
+   seed 0), each drive ending when the stop-and-go survey ends, binned into 0.2 m cells (the grid's
+   pitch); robot time is the path's duration; "+densified" is the same map with every floor cell it
+   lacks predicted by pathloss+idw (F2's densify). The lab-200 fixes: the lab's 200 random test points
+   (tools/bench_accuracy.py's lab-200), from the scenario's test_delay_h (0.5 h) after the maps end, as
+   the paper's test points, at a random heading each (magfuse.mapping.simchange.test_fixes). Model:
+   --method (default mlp-auto, bench_accuracy's default; --quick uses wknn) on --features (rssi+bxbybz),
+   seed 0. Ratios: against stop-and-go.
 2. Densification: F2's evaluate_densification on the lab with 30 % never driven (corner), seeds 0.
 3. Change detection (magfuse.mapping.change) of a map driven at 0.5 m lanes and 0.5 m/s: each of the four
    simulated changes (lab-anchor-moved, -off, -weak, lab-cabinet-moved) re-driven over the west quarter of
    the floor (x 0-3 m: 25 %) a day later (sample seed 7); then 10 unchanged re-drives (sample seeds
    11-20, each quarter of the floor in turn, 6-51 h after the map). After `map update` (update_map) the
    lab-200 MAE (fixes 1 h after the re-drive, in the changed world) against a fresh full drive of the
-   changed lab at the re-drive's time; ratio updated / fresh.
+   changed lab at the re-drive's time; ratio updated / fresh. Last, lab-anchor-weak re-driven at the
+   unchanged re-drives' times and places: how often the -6 dB is flagged when the drift has moved on.
 
 Usage: python tools/bench_survey.py [--quick] [--method M] [--features F]
 --quick (say so when quoting it): wknn, one speed/spacing pair less, densification without gpr, 5 unchanged
@@ -39,13 +43,15 @@ from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m
 from magfuse.mapping.binning import bin_samples
 from magfuse.mapping.change import check_map
+from magfuse.mapping.densify import densify, floor_cells
 from magfuse.mapping.evaluate import cellmap_dataset, evaluate_densification, format_table
 from magfuse.mapping.simchange import QUARTERS, redrive, test_fixes
-from magfuse.mapping.simdrive import densification_case, scenario_drive
+from magfuse.mapping.simdrive import densification_case, drive_path, scenario_drive, simulate_drive
 from magfuse.mapping.update import update_map
 from magfuse.sim import World, load_scenario
 
-CELL_M = 0.3
+CELL_M = 0.3  # change detection's cells
+SURVEY_CELL_M = 0.2  # the drive maps, against the 0.2 m stop-and-go grid
 CHANGES = (  # scenario, what a correct check names: (kind, anchor) or ("area", footprint boxes)
     ("lab-anchor-moved", ("moved", 3)),
     ("lab-anchor-off", ("off", 2)),
@@ -92,33 +98,38 @@ def board_seconds_per_point(scn, n_points: int) -> float:
     return sum(s.board_ms) / len(s.board_ms) / 1000
 
 
-def survey_section(args, lab, fixes) -> None:
+def survey_section(args, lab) -> None:
     t0 = time.perf_counter()
     per_point = board_seconds_per_point(lab, args.board_points) + lab.survey.move_s
     grid = lab.grid_points()
     world = World(lab, 0)
     stop = world.survey(grid, kind=np.array(["grid"] * len(grid)), t_s=np.arange(len(grid)) * per_point)
     stop_time = len(grid) * per_point
+    fixes = test_fixes(lab, at_h=stop_time / 3600 + lab.survey.test_delay_h)
     stop_mae = mae(Dataset.from_sim(stop), fixes, args.features, args.method)
-    print(f"\n## Survey time and lab-200 MAE ({args.method} on {args.features}, cells {CELL_M} m)")
+    print(f"\n## Survey time and lab-200 MAE ({args.method} on {args.features}, cells {SURVEY_CELL_M} m)")
     print(
         f"stop-and-go: {len(grid)} points x ({per_point - lab.survey.move_s:.2f} s board sampling, measured "
         f"over {args.board_points} points, + {lab.survey.move_s:.2f} s move)"
     )
     head = f"{'survey':<28} {'robot min':>9} {'cells':>6} {'MAE m':>7} {'time/stop':>9} {'MAE/stop':>9}"
+    head += f" {'+densified':>10} {'MAE/stop':>9}"
     print(head + "\n" + "-" * len(head))
     print(
         f"{'stop-and-go grid':<28} {stop_time / 60:>9.1f} {len(grid):>6} {stop_mae:>7.3f} {1:>9.2f} {1:>9.2f}"
     )
-    configs = [(0.5, 0.5), (0.5, 1.0), (1.0, 0.5), (1.0, 1.0)]
+    configs = [(0.5, 0.5), (0.5, 1.0), (0.3, 0.5), (0.3, 1.0)]
+    floor = floor_cells(lab, SURVEY_CELL_M)
     for spacing, speed in configs[1:] if args.quick else configs:
-        drive = scenario_drive(lab, 0, "lawnmower", spacing, speed, 0)
-        cm = bin_samples(drive, CELL_M, "bin", frame="world")
+        path = drive_path(lab, "lawnmower", spacing, speed)
+        drive = simulate_drive(world, path, 0, survey_t0_s=stop_time - path.duration_s)
+        cm = bin_samples(drive, SURVEY_CELL_M, "bin", frame="world")
         m = map_mae(cm, fixes, args.features, args.method)
+        md = map_mae(densify(cm, floor, "pathloss+idw"), fixes, args.features, args.method)
         label = f"drive {spacing} m lanes, {speed} m/s"
         print(
             f"{label:<28} {drive.duration_s / 60:>9.1f} {len(cm):>6} {m:>7.3f} "
-            f"{drive.duration_s / stop_time:>9.2f} {m / stop_mae:>9.2f}"
+            f"{drive.duration_s / stop_time:>9.2f} {m / stop_mae:>9.2f} {md:>10.3f} {md / stop_mae:>9.2f}"
         )
     print(f"({time.perf_counter() - t0:.0f} s)")
 
@@ -198,6 +209,17 @@ def change_section(args, lab) -> None:
             f"{max(t[4] for t in rep.tiles):.2f}, worst pattern {max(i.get('q_ratio', 0) for i in rep.anchors.values()):.2f})"
         )
     print(f"re-drives with any flag: {flagged} of {n_null}")
+    weak = load_scenario("lab-anchor-weak")
+    found = 0
+    for k in range(n_null):  # the -6 dB anchor at the same times and places: the drift's share
+        rep = check_map(
+            old,
+            bin_samples(redrive(weak, 0, 11 + k, QUARTERS[k % 4], 6.0 + 5 * k), CELL_M, "bin", frame="world"),
+        )
+        found += "level" in rep.flagged_anchors().get(4, set())
+    print(
+        f"lab-anchor-weak re-driven at the same {n_null} times and places: anchor 4's level flagged {found} times"
+    )
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 
@@ -215,7 +237,7 @@ def main() -> None:
     print(f"bench_survey{' --quick' if args.quick else ''}: simulated lab, world seed 0")
     only = set(args.only.split(","))
     if "survey" in only:
-        survey_section(args, lab, test_fixes(lab, at_h=1.0))
+        survey_section(args, lab)
     if "densify" in only:
         densify_section(args)
     if "change" in only:

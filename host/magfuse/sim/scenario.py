@@ -13,6 +13,7 @@ ScenarioError, a UserError, so the CLI prints one sentence and exits non-zero.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -230,7 +231,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         from magfuse.sim.variant import parse_variant
 
         folder = Path(str(name_or_path)).parent if str(name_or_path) not in VARIANTS else None
-        return parse_variant(data, source, folder)
+        return parse_variant(data, source, folder, sys.modules[__name__])
     return parse_scenario(data, source)
 
 

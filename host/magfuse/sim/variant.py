@@ -33,14 +33,15 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-
-from magfuse.sim import scenario as sc
+from types import ModuleType
+from typing import Any
 
 OFF_DB = -300.0  # a switched-off anchor: its power this far down is never above any receiver's sensitivity
 
 
-def parse_variant(data: dict, source: str, folder: Path | None) -> sc.Scenario:
-    """The scenario a [variant] table describes (see the module docstring)."""
+def parse_variant(data: dict, source: str, folder: Path | None, sc: ModuleType) -> Any:
+    """The scenario a [variant] table describes (see the module docstring); sc is magfuse.sim.scenario,
+    which calls this for a file holding [variant] (passed in, so the two modules import in one direction)."""
     top = sc._Fields(source, "variant", data.get("variant"))
     version = top.get("schema_version", int)
     if version != sc.SCHEMA_VERSION:
@@ -65,9 +66,7 @@ def parse_variant(data: dict, source: str, folder: Path | None) -> sc.Scenario:
     for i, t in enumerate(anchors_t):
         f = sc._Fields(source, f"variant.anchors[{i}]", t)
         aid = f.get("id", int)
-        k = next((j for j, a in enumerate(anchors) if a.id == aid), None)
-        if k is None:
-            raise f.err("id", f"= {aid} is not an anchor of {base.name}")
+        k = _find(f, "id", [a.id for a in anchors], aid, f"= {aid} is not an anchor of {base.name}")
         a = anchors[k]
         moved = replace(
             a,
@@ -89,9 +88,9 @@ def parse_variant(data: dict, source: str, folder: Path | None) -> sc.Scenario:
     for i, t in enumerate(obstacles_t):
         f = sc._Fields(source, f"variant.obstacles[{i}]", t)
         oname = f.get("name", str)
-        k = next((j for j, o in enumerate(obstacles) if o.name == oname), None)
-        if k is None:
-            raise f.err("name", f"'{oname}' is not an obstacle of {base.name}")
+        k = _find(
+            f, "name", [o.name for o in obstacles], oname, f"'{oname}' is not an obstacle of {base.name}"
+        )
         dx, dy = f.get("dx", float, 0.0), f.get("dy", float, 0.0)
         f.done()
         o = obstacles[k]
@@ -108,6 +107,13 @@ def parse_variant(data: dict, source: str, folder: Path | None) -> sc.Scenario:
         anchors=tuple(anchors),
         obstacles=tuple(obstacles),
     )
+
+
+def _find(f: Any, key: str, have: list, value, missing: str) -> int:
+    """The index of value in have; the field's error saying missing when it is not there."""
+    if value not in have:
+        raise f.err(key, missing)
+    return have.index(value)
 
 
 __all__ = ["OFF_DB", "parse_variant"]
