@@ -175,9 +175,11 @@ def _var_of_mean(spread: np.ndarray, n: np.ndarray, floor: float) -> np.ndarray:
     return s**2 / np.maximum(n, 1)
 
 
-def check_map(old: CellMap, new: CellMap, alpha: float = ALPHA, noise_db: float = 3.0) -> ChangeReport:
+def check_map(
+    old: CellMap, new: CellMap, alpha: float = ALPHA, noise_db: float = 3.0, level_db: float = LEVEL_DB
+) -> ChangeReport:
     """The tests of the module docstring on the cells both maps measured; noise_db stands in for a
-    cell's spread where it has a single beacon."""
+    cell's spread where it has a single beacon; level_db is the level test's threshold."""
     if tuple(old.anchor_ids) != tuple(new.anchor_ids):
         raise UserError(
             f"the new drive's anchors {list(new.anchor_ids)} are not the map's {list(old.anchor_ids)}"
@@ -211,7 +213,7 @@ def check_map(old: CellMap, new: CellMap, alpha: float = ALPHA, noise_db: float 
         r = (mn - mo)[both]
         level = float(np.median(r))
         info["level"] = level
-        if abs(level) > LEVEL_DB:
+        if abs(level) > level_db:
             rep.findings.append(Finding("level", aid, level))
         var = (
             _var_of_mean(old.rssi_spread[io, a], old.rssi_n[io, a], noise_db)

@@ -47,6 +47,9 @@ def _drive_args(p) -> None:
     p.add_argument("--seed", type=int, default=1, help="seed of the re-drive's samples (default 1)")
     p.add_argument("--world-seed", type=int, default=0, help="simulated world's seed (default 0)")
     p.add_argument("--alpha", type=float, default=0.01, help="false-alarm rate per check (default 0.01)")
+    p.add_argument(
+        "--level-db", type=float, default=5.0, help="flag an anchor level change beyond this (5 dB)"
+    )
 
 
 def _box(text: str | None):
@@ -83,6 +86,7 @@ def _load(args):
     from magfuse.store import Store
 
     checks.finite("--alpha", args.alpha, 1e-9, 0.5)
+    checks.finite("--level-db", args.level_db, 0.5, 60.0, " dB")
     checks.finite("--at", args.at, 0.0, 1e5, " h")
     checks.finite("--speed", args.speed, 0.2, 1.0, " m/s")
     checks.finite("--spacing", args.spacing, 0.1, 10.0, " m")
@@ -109,7 +113,7 @@ def _load(args):
     else:
         drive = DriveSamples.load(args.drive)
     new = bin_samples(drive, old.cell_m, "bin", frame=old.frame)
-    return table, old, new, check_map(old, new, args.alpha), scn
+    return table, old, new, check_map(old, new, args.alpha, level_db=args.level_db), scn
 
 
 def _check(args) -> int:
@@ -170,7 +174,7 @@ def _plot(path: Path, old, new, rep, scn) -> None:
     if scn is not None:
         draw_plan(ax, scn, label=False)
     ax.scatter(*old.xy.T, s=3, c="#cccccc", label="map cells")
-    ax.scatter(*new.xy.T, s=3, c="#4a90d9", label="re-driven cells")
+    ax.scatter(*new.xy.T, s=4, c="#1f5fa8", label="re-driven cells", zorder=4)
     for x0, y0, x1, y1, _ in rep.tiles:
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="#999999", lw=0.3))
     for f in rep.findings:
