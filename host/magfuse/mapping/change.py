@@ -17,8 +17,8 @@ and each matched cell c the residual is r_ac = new - old (dB). Three tests per a
 - **moved**: the residuals' pattern once the level is taken out, by a chi-square test: with
   z_ac = (r_ac - level_a) / s_ac and s_ac^2 = spread_old^2 / n_old + spread_new^2 / n_new + ALLOW_DB^2
   + (g_ac / 2)^2 (the two cells' noise of the mean, an allowance for the node's antenna pattern at
-  another heading, and half the map's change g across one cell (to its 4-neighbours) for
-  where in the cell the samples fell),
+  another heading, and half the map's change g across one cell (to its 4-neighbours) for where in
+  the cell the samples fell),
   Q_a = sum z^2 against the chi-square quantile of n - 1 degrees of freedom at alpha / (A + T)
   (Bonferroni over the A anchors and the T area tests). A moved anchor changes its path loss and its
   multipath everywhere; a change confined to an area (a cabinet shadowing some paths) shows in that
@@ -28,8 +28,11 @@ and each matched cell c the residual is r_ac = new - old (dB). Three tests per a
   spread_new^2 / n_new + MAG_ALLOW_UT^2 + (g / 2)^2 likewise, against chi-square with 3 n_t degrees
   of freedom at alpha / (A + T). A moved steel cabinet changes the field around its old and new place.
 
-The false-alarm rate the Bonferroni correction aims at is alpha per check (default 0.01); what it is
-on unchanged re-drives is measured by tools/bench_survey.py (docs/mapping.md, "Change detection").
+The Bonferroni correction holds the chi-square tests' family-wise false-alarm rate at alpha per
+check_map (default 0.01) if their noise model holds; the off and level tests have fixed thresholds. What
+the rates are on unchanged re-drives is measured by tools/bench_survey.py (docs/mapping.md, "Change
+detection and repair"). A changed pattern whose excess overlaps a changed magnetic area is reported as
+kind "radio" (an object moved there), not as the anchor moved.
 """
 
 from __future__ import annotations
