@@ -265,7 +265,8 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
     )
     print(f"host numpy float: {numpy_us:.1f} us per inference")
     print(
-        f"mlpq.resident_bytes: {resident} bytes (FastModel, 32-bit); esp32-generic model budget {budget} bytes: "
+        f"board_fit: {resident} bytes (mlpq.resident_bytes, FastModel, 32-bit, and the tracking filter's "
+        f"trackheap.of_model); esp32-generic model budget {budget} bytes: "
         + ("fits" if resident <= budget else "DOES NOT FIT")
     )
     ghz = host_mhz() / 1000

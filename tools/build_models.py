@@ -268,7 +268,8 @@ def card(ref: Reference, folder: Path, d: Dataset, plan: SplitPlan) -> str:
         "",
         f"- files: model.json {len(data['model.json'])} bytes, model.mfq {len(data['model.mfq'])} bytes, "
         f"model.onnx {len(data['model.onnx'])} bytes",
-        f"- resident heap on {BOARD} (mlpq.resident_bytes, the fast path): {resident} bytes of its "
+        f"- resident heap on {BOARD} with its tracking filter (export.board_fit: mlpq.resident_bytes, the fast "
+        f"path, and trackheap.of_model): {resident} bytes of its "
         f"{budget}-byte model budget",
         (
             f"- measured: {measured[0]} bytes resident (FastModel; plain Model {measured[1]}), loaded under the "
