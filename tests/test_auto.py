@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.learn.mlp_methods import auto_inputs, check_tile_m, check_tiles, zero_inputs
+from magfuse.learn.mlp_methods import auto_inputs, check_split, check_tile_m, check_tiles, zero_inputs
 
 
 def _field(n_side=12, repeats=2, seed=0, step=0.2):
@@ -24,14 +24,13 @@ def _field(n_side=12, repeats=2, seed=0, step=0.2):
 
 
 def test_check_tiles_scale_with_the_site_and_keep_locations_whole():
-    _, Y, loc = _field()  # 2.2 m square at 0.2 m: 3 spacings (0.6 m) are more than 1/8 of the site
+    _, Y, loc = _field()  # 2.2 m square at 0.2 m: 3 spacings (0.6 m) are more than 1/16 of the site
     assert check_tile_m(Y, loc) == pytest.approx(0.6)
-    _, Y2, loc2 = _field(n_side=41, repeats=1, step=0.25)  # 10 m square at 0.25 m: 1/8 of the site, 1.25 m
+    _, Y2, loc2 = _field(n_side=81, repeats=1, step=0.25)  # 20 m square at 0.25 m: 1/16 of it, 1.25 m
     assert check_tile_m(Y2, loc2) == pytest.approx(1.25)
     tiles, size = check_tiles(Y2, loc2)
-    assert (
-        size == pytest.approx(1.25) and len(np.unique(tiles)) == 81
-    )  # 8 x 8 of 5 x 5 points, and the far edges
+    # 16 x 16 tiles of 5 x 5 points, and the far edges' row and column
+    assert size == pytest.approx(1.25) and len(np.unique(tiles)) == 17 * 17
     tiles, size = check_tiles(Y, loc, 1.0)  # settable
     assert size == 1.0 and len(np.unique(tiles)) == 9
     for g in np.unique(loc):  # a location in one tile
@@ -62,26 +61,33 @@ def test_mlp_auto_chooses_head_and_inputs_by_the_error_in_held_out_tiles():
     from magfuse.learn.methods import fit
     from magfuse.learn.registry import Context, Sweep
 
-    X, Y, loc = _field(n_side=10, repeats=1)  # 100 rows in 9 check tiles: eight fits of a few seconds
+    X, Y, loc = _field(n_side=10, repeats=1)  # 100 rows in 9 check tiles: ten fits of a few seconds
     ctx = Context(None, "rssi+bxyz", 0, Sweep((3,), 1), groups=loc)
     model, info = fit("mlp-auto", ctx, X, Y)
-    tiles, size = check_tiles(Y, loc)
+    check, size = check_split(Y, loc, seed=0)
     assert info["check_tile_m"] == size
+    tiles, _ = check_tiles(Y, loc)
+    held = set(tiles[check.test])
+    assert held and not held & set(tiles[check.train])  # whole tiles held out
+    assert sorted(np.concatenate([check.train, check.test])) == list(range(len(Y)))
     expect = {}
     for inputs, off in (("rssi", [3]), ("rssi+bxyz", [])):
         x = X.copy()
         x[:, off] = 0.0
         for head in ("mlp-lm-ens", "mlp-cells"):
-            sub = Context(None, "rssi+bxyz", 0, ctx.sweep, groups=loc, tiles=tiles)
-            cand, cinfo = fit(head, sub, x, Y)
-            expect[f"{head} on {inputs}"] = cinfo["held_out_mae_m"]
-            if (head, inputs) == (info["chosen"], info["inputs"]):  # the chosen candidate is the model
-                zero_inputs(cand, off)
-                np.testing.assert_allclose(model.predict(X), cand.predict(X))
+            sub = Context(None, "rssi+bxyz", 0, ctx.sweep, groups=loc[check.train])
+            cand, _ = fit(head, sub, x[check.train], Y[check.train])
+            expect[f"{head} on {inputs}"] = np.hypot(*(cand.predict(x[check.test]) - Y[check.test]).T).mean()
     assert info["candidates_mae_m"] == pytest.approx(expect)
     assert f"{info['chosen']} on {info['inputs']}" == min(expect, key=lambda k: expect[k])
-    # the fourth input is noise: where fusing it did not lower the held-out error, it has no weight
+    # the chosen candidate, refitted on every training row, is the model returned
+    x = X.copy()
     if info["inputs"] == "rssi":
+        x[:, 3] = 0.0
+    again, _ = fit(info["chosen"], ctx, x, Y)
+    zero_inputs(again, [3] if info["inputs"] == "rssi" else [])
+    np.testing.assert_allclose(model.predict(X), again.predict(X))
+    if info["inputs"] == "rssi":  # the fourth input did not lower the check's error: it has no weight
         assert (model.W1[:, 3] == 0).all()
     assert info["architecture"].endswith(f"inputs {info['inputs']}")
 
@@ -92,7 +98,7 @@ def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
     from magfuse.learn.registry import Context, Sweep
 
     X, Y, loc = _field()
-    tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=3500)  # an LM network fits, cells do not
+    tiny = dict(boardprofile.get(), name="tiny", model_budget_bytes=8000)  # an LM network fits, cells do not
     monkeypatch.setitem(boardprofile.PROFILES, "tiny", tiny)
     ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), "tiny", groups=X[:, 0] * 0 + loc)
     _, info = fit("mlp-auto", ctx, X[:, :3], Y)
@@ -101,4 +107,4 @@ def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
         "mlp-cells on rssi" in info["too_large_bytes"]
         and "not considered, too large for the board" in info["choice"]
     )
-    assert info["resident_bytes"] <= 3500 and info["board"] == "tiny"
+    assert info["resident_bytes"] <= 8000 and info["board"] == "tiny"

@@ -131,7 +131,7 @@ def add_survey_arguments(p, db_required: bool = True) -> None:
         "--check-tile",
         type=float,
         metavar="M",
-        help="mlp-auto's check tiles, metres (default 1/8 of the site's size, at least 3 x the point spacing)",
+        help="mlp-auto's check tiles, metres (default 1/16 of the site's size, at least 3 x the point spacing)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of splits and initial weights (default 0)")
     p.add_argument(

@@ -26,8 +26,10 @@ from magfuse.learn.budget import board_budget, resident_bytes
 from magfuse.learn.cells import CellMLP, DoesNotFit, point_spacing
 from magfuse.learn.ensemble import best_k
 from magfuse.learn.lm import LMMLP
+from magfuse.learn.metrics import errors_m
 from magfuse.learn.registry import Context, TrainedMethod, fit, register
 from magfuse.learn.sklearn_mlp import SklearnMLP
+from magfuse.learn.splits import Split
 from magfuse.learn.sweep import sweep as run_sweep
 
 __all__ = [
@@ -39,6 +41,7 @@ __all__ = [
     "CellMLPMethod",
     "SweptMLP",
     "auto_inputs",
+    "check_split",
     "check_tile_m",
     "check_tiles",
     "zero_inputs",
@@ -47,9 +50,10 @@ __all__ = [
 MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 ENSEMBLE_K = 5
 AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # the heads mlp-auto chooses between (on each input choice)
-AUTO_SITE_FRACTION = 0.125  # mlp-auto's check tiles: 1/8 of the site's size...
+AUTO_SITE_FRACTION = 0.0625  # mlp-auto's check tiles: 1/16 of the site's size...
 AUTO_TILE_SPACINGS = 3.0  # ...and at least 3 x the point spacing
-AUTO_MIN_TILES = 5  # the fewest check tiles its held-out parts are drawn from
+AUTO_MIN_TILES = 5  # the fewest check tiles it holds out from
+AUTO_CHECK_FOLDS = 5  # one check tile in five held out
 
 
 class SweptMLP(TrainedMethod):
@@ -137,15 +141,13 @@ class CellMLPMethod(TrainedMethod):
 
 class AutoMLP(TrainedMethod):
     """mlp-auto: every head of AUTO_CANDIDATES on every input choice of the feature set (auto_inputs: the
-    whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted once on the training rows
-    with the check tiles (check_tiles) as the unit its own held-out part keeps whole (the LM networks' early
-    stopping, the cell members' folds); the one with the lowest error on rows in tiles it never saw, of those
-    that fit the board, is the model. So the magnetometer is used only where it lowered that error.
+    whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted on the training rows
+    outside held-out check tiles (check_split) and scored on the rows inside them; the one with the lowest
+    error, of those that fit the board, refitted on every training row. So the magnetometer is used only
+    where it lowered the error in tiles the candidates never saw.
 
-    One fit per candidate, no refit: the cost is the candidates' fits (info["candidates_seconds"] says
-    where the time went). The check is not blind for mlp-lm-ens: its members were picked by their error on
-    the same held-out tiles (the best ENSEMBLE_K of the sweep), which flatters it a little against
-    mlp-cells, whose out-of-fold rows chose nothing."""
+    The cost is the candidates' fits on 4/5 of the rows and one refit (info["candidates_seconds"] says where
+    the time went)."""
 
     name = "mlp-auto"
 
@@ -158,53 +160,67 @@ class AutoMLP(TrainedMethod):
 
     def fit(self, X, Y) -> AutoMLP:
         ctx = self.ctx
-        X = np.asarray(X, dtype=float)
+        X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
         budget = board_budget(ctx.board)
         n_anchors = None if ctx.dataset is None else len(ctx.dataset.anchor_ids)
-        tiles, size = check_tiles(Y, ctx.groups, ctx.sweep.check_tile)
-        sub = replace(ctx, tiles=tiles)
+        check, size = check_split(Y, ctx.groups, ctx.seed, ctx.sweep.check_tile)
+        tr, te = check.train, check.test
+        sub = replace(ctx, groups=None if ctx.groups is None else np.asarray(ctx.groups)[tr])
         scores: dict[str, float] = {}
         too_big: dict[str, int | None] = {}
-        fitted: dict[str, tuple] = {}
         seconds: dict[str, float] = {}  # where the time goes: each candidate's wall time
-        for inputs, off in auto_inputs(ctx.fset, X.shape[1]).items():
-            x = X.copy()
-            x[:, off] = 0.0  # the inputs left out carry nothing the network can learn from...
+        inputs_of = auto_inputs(ctx.fset, X.shape[1])
+        for inputs, off in inputs_of.items():
+            x = _without(X, off)
             for head in AUTO_CANDIDATES:
                 key = f"{head} on {inputs}"
                 t0 = time.perf_counter()
                 try:
-                    model, info = fit(head, sub, x, Y)
+                    cand, _ = fit(head, sub, x[tr], Y[tr])
                 except DoesNotFit:
                     too_big[key] = None  # no size of it fits
                     continue
                 finally:
                     seconds[key] = time.perf_counter() - t0
-                zero_inputs(model, off)  # ...and no weight: the same network whatever they hold
-                resident = resident_bytes(model, n_anchors, ctx.fset)
+                zero_inputs(cand, off)
+                resident = resident_bytes(cand, n_anchors, ctx.fset)
                 if resident is not None and resident > budget:
                     too_big[key] = resident  # cannot run on the board: not considered
                     continue
-                scores[key] = float(info["held_out_mae_m"])
-                fitted[key] = (head, inputs, model, info, resident)
-        if not scores:
+                scores[key] = float(errors_m(cand.predict(X[te]), Y[te]).mean())
+        # ties go to the first: RSSI alone before fusion, mlp-lm-ens before mlp-cells
+        for key in sorted(scores, key=lambda k: scores[k]):
+            head, inputs = key.split(" on ")
+            off = inputs_of[inputs]
+            t0 = time.perf_counter()
+            try:
+                model, info = fit(head, ctx, _without(X, off), Y)
+            except DoesNotFit:
+                too_big[key] = None
+                continue
+            finally:
+                seconds["refit " + key] = time.perf_counter() - t0
+            zero_inputs(model, off)
+            resident = resident_bytes(model, n_anchors, ctx.fset)
+            if resident is None or resident <= budget:
+                break
+            too_big[key] = resident  # refitted on all rows it outgrew the board
+        else:
             raise UserError(
                 f"no mlp-auto candidate fits the {budget}-byte model heap of {ctx.board} "
                 f"({', '.join(f'{m} {b} bytes' if b else f'{m} no size' for m, b in too_big.items())})"
             )
-        best = min(scores, key=lambda k: scores[k])  # ties go to the first: RSSI alone before fusion
-        chosen, inputs, model, info, resident = fitted[best]
         how = (
-            f"each candidate fitted on the {len(Y)} training rows, its own held-out part whole "
-            f"{size:.2f} m tiles ({len(np.unique(tiles))} tiles), scored on the rows in tiles it never saw; "
-            f"the lowest of those that fit {ctx.board}'s {budget}-byte model heap kept"
+            f"each candidate fitted on {len(tr)} training rows and scored on the {len(te)} in held-out "
+            f"{size:.2f} m tiles, the best of those that fit {ctx.board}'s {budget}-byte model heap refitted "
+            "on all"
         )
         if too_big:
             how += "; not considered, too large for the board: " + ", ".join(
                 f"{m} ({b} bytes)" if b else f"{m} (no size fits)" for m, b in too_big.items()
             )
         extra = {
-            "chosen": chosen,
+            "chosen": head,
             "inputs": inputs,
             "architecture": f"{info['architecture']}; inputs {inputs}",
             "candidates_mae_m": scores,
@@ -216,6 +232,16 @@ class AutoMLP(TrainedMethod):
         extra.update({"too_large_bytes": too_big, "resident_bytes": resident, "budget_bytes": budget})
         self.network_, self.info_ = model, {**info, **extra}
         return self
+
+
+def _without(X: np.ndarray, columns: list[int]) -> np.ndarray:
+    """X with the given input columns set to zero: they carry nothing a network can learn from (and
+    zero_inputs then removes their weights, so the network ignores whatever they hold)."""
+    if not columns:
+        return X
+    x = X.copy()
+    x[:, columns] = 0.0
+    return x
 
 
 def auto_inputs(fset: str, n_inputs: int) -> dict[str, list[int]]:
@@ -272,6 +298,16 @@ def check_tiles(y_train, groups, size: float | None = None) -> tuple[np.ndarray,
             "--check-tile)"
         )
     return tiles, size
+
+
+def check_split(y_train, groups, seed: int, size: float | None = None) -> tuple[Split, float]:
+    """mlp-auto's check on the training rows: the check tiles (check_tiles), one in AUTO_CHECK_FOLDS of
+    them (dealt by seed) held out, the rows to score on, the rest to fit on; and the tile size (m)."""
+    tiles, size = check_tiles(y_train, groups, size)
+    ids = np.unique(tiles)
+    order = np.random.default_rng([seed, 71]).permutation(len(ids))
+    held = np.isin(tiles, ids[order[::AUTO_CHECK_FOLDS]])
+    return Split(np.flatnonzero(~held), np.flatnonzero(held)), size
 
 
 def _register() -> None:
