@@ -185,6 +185,24 @@ def test_the_vectors_are_what_the_code_produces():
             assert list(model.position(acc)) == v["pos"]
 
 
+def test_host_and_board_clip_alike_on_the_vectors():
+    """The vectors' rows beyond the training range (inputs clipped at +-IN_CLIP) and the position head's rows
+    beyond its bound: the int8 positions (what both unix ports reproduce bit for bit) stay within 5 mm of the
+    host's float model, which clips by the same rule (two-plane output layers; one plane is coarser)."""
+    data = json.loads((VECTORS / "mlpq.json").read_text())
+    clipped = 0
+    for head, part in data.items():
+        model = mlpq.Model(unhexlify(part["artifact_hex"]))
+        err = [np.hypot(*(np.array(v["pos"]) - v["float"])) for v in part["vectors"]]
+        if model.out_planes == 2:  # one output plane rounds the random vectors' sharp logits by ~2 cm:
+            assert max(err) < 0.005, head  # tools/bench_infer.py measures it on trained models
+        for v in part["vectors"]:
+            if model.head == mlpq.HEAD_POSITION:
+                b = model.bound
+                clipped += v["pos"][0] in (b[0], b[2]) or v["pos"][1] in (b[1], b[3])
+    assert clipped >= 3  # the bound bit on the board too
+
+
 def test_the_unix_port_equals_the_host_int8_reference_exactly(run_micropython):
     proc = run_micropython(ROOT / "tests" / "mpy" / "check_mlpq_vectors.py", str(VECTORS / "mlpq.json"))
     out = proc.stdout.decode()

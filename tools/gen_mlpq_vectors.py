@@ -56,6 +56,7 @@ def build() -> dict:
     x = np.column_stack([np.round(rng.uniform(-97, -35, (40, 5))), rng.normal([8, -14, -43], 9, (40, 3))])
     x[3, 1] = -100.0  # an anchor not heard
     x[7] = x[7] * 1.8  # outside the training range: inputs clamp
+    x[11] = x[11] * 4.0  # far outside: every input clipped at +-mlpq.IN_CLIP, host and board alike
     rows = [[round(float(v), 6) for v in r] for r in x]
     out = {}
     cases = (
@@ -71,12 +72,17 @@ def build() -> dict:
         fm = _float_model(rng, x, h, n_cells, planes, deep, act)
         if head == "deep-position-tanh":  # a neuron with no input weights: folded into the next layer's bias
             fm.w1[3] = 0.0
+        if head == "position":  # outputs beyond the floor for some rows: clipped to the bound on both
+            fm.w2 = fm.w2 * 6.0
         art = int8_artifact(fm)
         model = mlpq.Model(art)
         vecs = []
         for r in rows:
             acc = model.outputs(model.hidden(model.quantize(r)))
-            vecs.append({"x": r, "acc": acc, "pos": list(model.position(acc))})
+            host = [
+                float(v) for v in fm.predict(np.array([r]))[0]
+            ]  # the host's float model, the same clipping
+            vecs.append({"x": r, "acc": acc, "pos": list(model.position(acc)), "float": host})
         out[head] = {"artifact_hex": art.hex(), "vectors": vecs}
     return out
 
