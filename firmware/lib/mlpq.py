@@ -8,11 +8,13 @@
 
 The output is either the position itself (head 0, the paper's two linear outputs) or logits over floor cells
 (head 1, magfuse's mlp-cells) turned into a position by a softmax over the cells' centroids.
-The model is data loaded at run time, not generated code, so a new model needs no reflash. Arithmetic:
-int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
+The model is data loaded at run time, not generated code, so a new model needs no reflash. It has 1 to 5
+hidden layers, all tanh or all ReLU, the inputs clipped by one rule (IN_CLIP) and head 0's position to the
+artifact's bound, as the host's float model does. Arithmetic: int16 inputs; each layer's weights as two int8 planes (coarse + fine, w = s (hi + lo / 128)) with one scale
 per neuron, each plane's products summed in an int32 accumulator (the cells head's output layer: one plane,
 the header says); every rescaling an integer multiply and
-shift (requant); tanh from a small int16 table with linear interpolation; int16 hidden activations; for the
+shift (requant); tanh from a small int16 table with linear interpolation (ReLU: a clamp); int16 hidden
+activations; for the
 cells head an integer softmax (base-2 exponent from two 32-entry tables) and integer centroid sums. Floats
 remain only where a constant few are needed: the D input scalings and the final x, y. The same file runs
 under CPython, which makes it the host's int8 reference; CPython and MicroPython compute bit for bit the same.
