@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from conftest import FIRMWARE, micropython_binary
 
-from magfuse import board, cli
+from magfuse import board, boardtools, cli
 from magfuse.errors import UserError
 from magfuse.fw import boardcfg
 from magfuse.sim.serialbridge import PtyBridge, TcpBridge
@@ -235,7 +235,7 @@ def test_install_to_a_simulated_board(firmware, tmp_path, magfuse):
 
 def test_install_commands_for_a_real_board(firmware, monkeypatch, magfuse):
     calls = []
-    real_run = board._run
+    real_run = boardtools.run
 
     def fake_run(argv, echo=True):
         if "mpremote" in argv:
@@ -243,7 +243,7 @@ def test_install_commands_for_a_real_board(firmware, monkeypatch, magfuse):
             return 0, ""
         return real_run(argv, echo)
 
-    monkeypatch.setattr(board, "_run", fake_run)
+    monkeypatch.setattr(boardtools, "run", fake_run)
     code, _, err = magfuse(
         "board",
         "install",
@@ -373,7 +373,7 @@ def test_flash_refuses_a_missing_image(tmp_path, magfuse):
 
 def test_flash_erases_then_writes_at_0x1000(image, monkeypatch, magfuse):
     calls = []
-    real_run = board._run
+    real_run = boardtools.run
 
     def fake_run(argv, echo=True):
         if "image-info" in argv:
@@ -381,7 +381,7 @@ def test_flash_erases_then_writes_at_0x1000(image, monkeypatch, magfuse):
         calls.append(argv[3:])
         return 0, ""
 
-    monkeypatch.setattr(board, "_run", fake_run)
+    monkeypatch.setattr(boardtools, "run", fake_run)
     monkeypatch.setattr(board, "FIRST_BOOT_S", 0)
     code, _, err = magfuse("board", "flash", "--port", "/dev/ttyUSB0", "--image", str(image), "--erase")
     assert code == 0, err
@@ -423,7 +423,7 @@ def test_flash_erases_then_writes_at_0x1000(image, monkeypatch, magfuse):
     ],
 )
 def test_esptool_failures_become_one_sentence(output, sentence):
-    assert board.esptool_failure("/dev/ttyUSB0", output, "write-flash").startswith(sentence)
+    assert boardtools.esptool_failure("/dev/ttyUSB0", output, "write-flash").startswith(sentence)
 
 
 @pytest.mark.parametrize(
@@ -444,4 +444,4 @@ def test_esptool_failures_become_one_sentence(output, sentence):
     ],
 )
 def test_mpremote_failures_become_one_sentence(output, sentence):
-    assert board.mpremote_failure("/dev/ttyUSB0", output).startswith(sentence)
+    assert boardtools.mpremote_failure("/dev/ttyUSB0", output).startswith(sentence)

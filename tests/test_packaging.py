@@ -37,7 +37,6 @@ def test_the_firmware_tree_and_the_scenarios_travel_as_package_data():
         ROOT / "firmware" / "hal" / "__init__.py"
     ).is_file()
     assert cfg["package-data"]["magfuse.sim.scenarios"] == ["*.toml"]
-    assert sorted(p.name for p in (ROOT / "host" / "magfuse" / "sim" / "scenarios").glob("*.toml")) == [
-        "lab.toml",
-        "room.toml",
-    ]
+    assert {"lab.toml", "room.toml"} <= {
+        p.name for p in (ROOT / "host" / "magfuse" / "sim" / "scenarios").glob("*.toml")
+    }

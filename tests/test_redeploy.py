@@ -12,7 +12,7 @@ import sys
 import pytest
 from test_board import esp32_image
 
-from magfuse import board
+from magfuse import board, boardtools
 from magfuse.cli import main
 from magfuse.link import BoardLink
 from magfuse.sim.boardsim import FIRMWARE, SimBoard
@@ -61,7 +61,7 @@ def test_install_reaches_a_running_node(tmp_path, capsys):
 @pytest.fixture
 def fake_esptool(monkeypatch):
     """esptool's erase-flash and write-flash, on the simulated board whose folder is set in `target`."""
-    real = board._run
+    real = boardtools.run
     target: dict = {}
 
     def run(argv, echo=True):
@@ -73,7 +73,7 @@ def fake_esptool(monkeypatch):
             return 0, ""
         return real(argv, echo)
 
-    monkeypatch.setattr(board, "_run", run)
+    monkeypatch.setattr(boardtools, "run", run)
     monkeypatch.setattr(board, "FIRST_BOOT_S", 0)
     return target
 

@@ -570,8 +570,8 @@ def test_export_csv_error_leaves_no_file(db, tmp_path, main, monkeypatch):
     out = tmp_path / "survey.csv"
     real = generic._point_rows
 
-    def failing(t):
-        for k, r in enumerate(real(t)):
+    def failing(*args):
+        for k, r in enumerate(real(*args)):
             if k == 3:
                 raise OSError(28, "No space left on device")
             yield r

@@ -18,7 +18,7 @@ the unix port exits on a soft reset instead of rebooting (embedded-harness notes
 
 A running node is first asked to leave for the REPL (magfuse.redeploy.to_repl: it ignores mpremote's
 Ctrl-C), and `board flash` copies the board's calib.json, model.mfq and settings off before erasing and
-back after, unless `--erase` (magfuse.redeploy.flash_keeping).
+back after, unless `--erase` (magfuse.redeploy.files_kept).
 
 When no board answers, the esptool and mpremote failures are turned into one sentence naming the port.
 """
@@ -26,11 +26,8 @@ When no board answers, the esptool and mpremote failures are turned into one sen
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import io
 import json
 import re
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,6 +35,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from magfuse import boardtools
 from magfuse.errors import UserError
 from magfuse.fw import beacon, boardcfg
 
@@ -79,91 +77,6 @@ class BoardFile:
     compile: bool
 
 
-# ---------------------------------------------------------------------------------------------- tools
-
-
-def _run(argv: list[str], echo: bool = True) -> tuple[int, str]:
-    """Run a tool, echoing its output as it comes (esptool's progress), and return (rc, all output)."""
-    try:
-        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    except OSError as exc:
-        raise UserError(f"cannot run {argv[0]}: {exc}") from exc
-    stdout = proc.stdout
-    assert isinstance(stdout, io.BufferedIOBase)  # stdout=PIPE in binary mode
-    chunks = []
-    for chunk in iter(lambda: stdout.read1(4096), b""):
-        chunks.append(chunk)
-        if echo:
-            sys.stdout.write(chunk.decode(errors="replace"))
-            sys.stdout.flush()
-    return proc.wait(), b"".join(chunks).decode(errors="replace")
-
-
-def _require(module: str, package: str) -> None:
-    if importlib.util.find_spec(module) is None:
-        raise UserError(f"{package} is not installed in this Python: pip install {package}")
-
-
-def _fatal_line(output: str) -> str:
-    """esptool's own one-line reason ("A fatal error occurred: ..."), else its last non-empty line."""
-    m = re.search(r"A fatal error occurred: (.+)", output)
-    if m:
-        return m.group(1).strip().rstrip(".")
-    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
-    return lines[-1] if lines else "no output"
-
-
-def esptool_failure(port: str, output: str, step: str) -> str:
-    """The sentence for a failed esptool run on `port`."""
-    if "Could not open" in output:
-        return (
-            f"no board answers on {port}: the port does not exist or is busy (esptool could not open it; "
-            "check the cable, `ls /dev/ttyUSB* /dev/ttyACM*`, and that no serial monitor holds it)"
-        )
-    if "No serial data received" in output:
-        return (
-            f"no board answers on {port}: the ESP32 bootloader sent nothing back (esptool: No serial data "
-            "received); check that the board is powered and hold BOOT while esptool connects"
-        )
-    if "Wrong boot mode" in output:
-        return (
-            f"the ESP32 on {port} is not in download mode (esptool: {_fatal_line(output)}); hold BOOT "
-            "and tap EN while esptool connects"
-        )
-    if "Invalid head of packet" in output or "Timed out waiting for packet" in output:
-        return (
-            f"the link to the ESP32 on {port} failed during {step} (esptool: {_fatal_line(output)}); "
-            "retry with --baud 115200"
-        )
-    return f"esptool {step} failed on {port}: {_fatal_line(output)}"
-
-
-def mpremote_failure(port: str, output: str) -> str:
-    """The sentence for a failed mpremote run on `port`."""
-    if "failed to access" in output or "no device found" in output:
-        return (
-            f"no board answers on {port}: mpremote could not open it (no such port, or another program "
-            "such as a serial monitor holds it)"
-        )
-    if "could not enter raw repl" in output:
-        return (
-            f"no board answers on {port}: mpremote could not reach MicroPython's raw REPL (no MicroPython on "
-            "it yet, or our firmware running, which turns Ctrl-C off; `make flash` erases and starts over, "
-            "see docs/flashing.md)"
-        )
-    if "disconnected" in output or "Input/output error" in output:
-        return (
-            f"the board on {port} went away during install ({_last_line(output)}); for a simulated board "
-            "use --no-reset"
-        )
-    return f"mpremote failed on {port}: {_last_line(output)}"
-
-
-def _last_line(output: str) -> str:
-    lines = [ln.strip() for ln in output.splitlines() if ln.strip()]
-    return lines[-1].removeprefix("mpremote: ") if lines else "no output"
-
-
 # ---------------------------------------------------------------------------------------------- flash
 
 
@@ -172,10 +85,12 @@ def check_image(image: Path, chip: str = "esp32") -> str:
     image = Path(image)
     if not image.is_file():
         raise UserError(f"the firmware image {image} does not exist")
-    _require("esptool", "esptool")
-    rc, out = _run([sys.executable, "-m", "esptool", "image-info", str(image)], echo=False)
+    boardtools.require("esptool", "esptool")
+    rc, out = boardtools.run([sys.executable, "-m", "esptool", "image-info", str(image)], echo=False)
     if rc != 0:
-        raise UserError(f"{image} is not an ESP32 firmware image (esptool image-info: {_fatal_line(out)})")
+        raise UserError(
+            f"{image} is not an ESP32 firmware image (esptool image-info: {boardtools.fatal_line(out)})"
+        )
     m = re.search(r"Detected image type: (\S+)", out)
     found = m.group(1) if m else "unknown"
     if found.replace("-", "").lower() != chip:
@@ -198,9 +113,9 @@ def _esptool(
         argv += ["--baud", str(baud)]
     if connect_attempts is not None:
         argv += ["--connect-attempts", str(connect_attempts)]
-    rc, out = _run(argv + command)
+    rc, out = boardtools.run(argv + command)
     if rc != 0:
-        raise UserError(esptool_failure(port, out, command[0]))
+        raise UserError(boardtools.esptool_failure(port, out, command[0]))
 
 
 def flash(
@@ -299,7 +214,7 @@ def build(firmware: Path, out: Path, cfg: dict) -> list[BoardFile]:
 
     Returns the files as they are in `out`, in copy order: compiled modules, board.json, boot.py, main.py.
     """
-    _require("mpy_cross", "mpy-cross")
+    boardtools.require("mpy_cross", "mpy-cross")
     files, _ = board_files(firmware)
     out = Path(out)
     built = []
@@ -309,7 +224,7 @@ def build(firmware: Path, out: Path, cfg: dict) -> list[BoardFile]:
         if f.compile:
             # -s names the source as the board sees it, so tracebacks read "lib/wire.py", line N.
             source_name = str(Path(f.remote).with_suffix(".py"))
-            rc, msg = _run(
+            rc, msg = boardtools.run(
                 [
                     sys.executable,
                     "-m",
@@ -326,7 +241,9 @@ def build(firmware: Path, out: Path, cfg: dict) -> list[BoardFile]:
             if rc != 0:
                 line = re.search(r"line (\d+)", msg)
                 where = f" line {line.group(1)}" if line else ""
-                raise UserError(f"{f.source}{where} does not compile for the ESP32: {_last_line(msg)}")
+                raise UserError(
+                    f"{f.source}{where} does not compile for the ESP32: {boardtools.last_line(msg)}"
+                )
         else:
             dest.write_bytes(f.source.read_bytes())
         built.append(BoardFile(dest, f.remote, f.compile))
@@ -359,7 +276,7 @@ def _prepare_script(files: list[BoardFile]) -> str:
 
 def copy_to_board(port: str, files: list[BoardFile], reset: bool = True) -> None:
     """Copy built `files` to the board on `port` in one mpremote session, then reset it unless told not to."""
-    _require("mpremote", "mpremote")
+    boardtools.require("mpremote", "mpremote")
     argv = [sys.executable, "-m", "mpremote", "connect", port]
     if not reset:
         argv.append("resume")
@@ -370,9 +287,9 @@ def copy_to_board(port: str, files: list[BoardFile], reset: bool = True) -> None
         # mpremote's soft-reset stays in the raw REPL, which skips main.py; machine.reset() runs boot.py and
         # main.py, as after power-on.
         argv += ["+", "reset"]
-    rc, out = _run(argv)
+    rc, out = boardtools.run(argv)
     if rc != 0:
-        raise UserError(mpremote_failure(port, out))
+        raise UserError(boardtools.mpremote_failure(port, out))
 
 
 def install(
@@ -396,15 +313,13 @@ def install(
 def _cmd_flash(args: argparse.Namespace) -> int:
     from magfuse import redeploy
 
-    redeploy.flash_keeping(
-        args.port,
-        Path(args.image),
-        erase_files=args.erase,
-        chip=args.chip,
-        baud=args.baud,
-        connect_attempts=args.connect_attempts,
-        erase=not args.no_erase,
-    )
+    flash_args = dict(chip=args.chip, baud=args.baud, connect_attempts=args.connect_attempts)
+    if args.erase or args.no_erase:  # the files go, or erase-flash is skipped and the filesystem stays
+        flash(args.port, Path(args.image), erase=not args.no_erase, **flash_args)
+    else:
+        check_image(Path(args.image), args.chip)  # refuse a bad image before touching the board
+        with redeploy.files_kept(args.port):
+            flash(args.port, Path(args.image), **flash_args)
     print(f"magfuse: MicroPython written to the {args.chip} on {args.port}; next: magfuse board install")
     return 0
 

@@ -14,9 +14,14 @@ reset, which the MicroPython unix port of a simulated board would answer by exit
 from __future__ import annotations
 
 import ast
+import shutil
 import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
+from magfuse import boardtools
 from magfuse.errors import UserError
 
 # The board's own data (docs/flashing.md): calibration, model, positioning settings, the STATUS counters
@@ -48,11 +53,9 @@ def to_repl(port: str, timeout_s: float = REPL_WAIT_S) -> bool:
 
 
 def _mpremote(port: str, *args: str) -> str:
-    from magfuse import board
-
-    rc, out = board._run([sys.executable, "-m", "mpremote", "connect", port, "resume", *args], echo=False)
+    rc, out = boardtools.run([sys.executable, "-m", "mpremote", "connect", port, "resume", *args], echo=False)
     if rc != 0:
-        raise UserError(board.mpremote_failure(port, out))
+        raise UserError(boardtools.mpremote_failure(port, out))
     return out
 
 
@@ -87,20 +90,11 @@ def restore(port: str, src: Path, names: list[str]) -> None:
     _mpremote(port, *args[1:])
 
 
-def flash_keeping(port: str, image: Path, erase_files: bool = False, **flash_args) -> list[str]:
-    """board.flash, with the board's KEPT_FILES copied off before the erase and back after (unless
-    erase_files); returns the names kept. Only a magfuse node that acknowledges the REPL command is read;
-    a board where none answers keeps nothing. If the copy back fails, the sentence names the folder
-    holding the copies."""
-    import shutil
-    import tempfile
-
-    from magfuse import board
-
-    if erase_files or not flash_args.get("erase", True):
-        board.flash(port, image, **flash_args)  # erase-flash skipped: the filesystem stays as it is
-        return []
-    board.check_image(image, flash_args.get("chip", "esp32"))  # refuse a bad image before touching the board
+@contextmanager
+def files_kept(port: str) -> Iterator[list[str]]:
+    """Around a flash: the board's KEPT_FILES copied off before and back after; yields the names kept.
+    Only a magfuse node that acknowledges the REPL command is read; a board where none answers keeps
+    nothing. If the copy back fails, the sentence names the folder holding the copies."""
     saved = Path(tempfile.mkdtemp(prefix="magfuse-kept-"))
     names: list[str] = []
     if not to_repl(port):
@@ -114,10 +108,9 @@ def flash_keeping(port: str, image: Path, erase_files: bool = False, **flash_arg
             print(f"magfuse: nothing kept from {port}: {exc}")
     if names:
         print(f"magfuse: kept {', '.join(names)} from {port} (copies in {saved})")
-    board.flash(port, image, **flash_args)
+    yield names
     try:
         restore(port, saved, names)
     except UserError as exc:
         raise UserError(f"{exc}; the board's files are in {saved}: copy them back with mpremote cp") from None
     shutil.rmtree(saved, ignore_errors=True)
-    return names
