@@ -238,8 +238,8 @@ def test_the_node_applies_the_calibration_and_the_heading_as_numpy_does(node_lin
 def test_the_node_refuses_bad_calibrations_and_headings_without_applying_them(node_lines):
     steps = _by_step(node_lines[0])
 
-    def only(step, kind):
-        got = [p for p in steps[step] if p[0] == kind]
+    def only(step, kind):  # the boot's "beacons unauthenticated" notice is test_beacon_auth's
+        got = [p for p in steps[step] if p[0] == kind and not p[-1].startswith("beacons unauthenticated")]
         assert len(got) == 1, (step, steps[step])
         return got[0]
 
