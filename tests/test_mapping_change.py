@@ -168,3 +168,17 @@ def test_map_check_and_update_verbs_keep_the_old_survey(tmp_path, capsys):
     assert cli.main(["map", "update", *redo, "--out", "m-2"]) == 2  # the revision's name is taken
     assert cli.main(["map", "check", *redo[:-4], "--box", "3,0,1,8"]) == 2
     assert "--box is x0,y0,x1,y1" in capsys.readouterr().err
+
+
+def test_update_moves_a_moved_anchors_trend_to_its_given_position(old):
+    new = _new("lab-anchor-moved")
+    rep = check_map(old, new)
+    fixed, notes = update_map(old, new, rep, anchor_at={3: (9.95, 7.95)})
+    a3 = list(old.anchor_ids).index(3)
+    assert tuple(fixed.anchor_xyz[a3, :2]) == (9.95, 7.95) and any(
+        "now given at (9.95, 7.95)" in n for n in notes
+    )
+    key = {tuple(c): k for k, c in enumerate(fixed.ij.tolist())}
+    near = [k for k, c in enumerate(old.ij.tolist()) if np.hypot(*(old.xy[k] - (9.95, 7.5))) < 0.5]
+    # the anchor came 2 m nearer these cells, far from the re-driven quarter: its trend raised them
+    assert near and all(fixed.rssi_mean[key[tuple(old.ij[k])], a3] > old.rssi_mean[k, a3] for k in near)
