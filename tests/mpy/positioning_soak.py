@@ -5,8 +5,12 @@ import gc
 import sys
 
 import boardcfg
-import mobile
-from hal import sim as hal
+
+cfg = boardcfg.load("board.json")
+del sys.modules["boardcfg"]  # as main.config() lets it go once board.json is read
+del boardcfg
+import mobile  # noqa: E402
+from hal import sim as hal  # noqa: E402
 
 
 class _Sink:
@@ -15,7 +19,6 @@ class _Sink:
 
 
 fixes, every, rate = int(sys.argv[-3]), int(sys.argv[-2]), int(sys.argv[-1])
-cfg = boardcfg.load("board.json")
 board = hal.Board(cfg)
 node = mobile.Mobile(board, cfg)
 if node.pos.model is None:
