@@ -328,7 +328,7 @@ class CellMLP:
         H = len(b1)
         F = W1.shape[-1] if W1.ndim == 2 else -1
         C = len(b2)
-        shapes = [(W1, (H, F)), (W2, (C, H)), (centroids, (C, 2))]
+        shapes = [(W1, (H, F)), (W2, (C, W2.shape[-1])), (centroids, (C, 2))]  # network_from_dict chained W2
         if C < 2 or any(a.shape != s for a, s in shapes):
             raise UserError(f"the cell MLP weights do not match a {F}-{H}-{C} network")
         return m
