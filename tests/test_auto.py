@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.learn.mlp_methods import auto_inputs, check_split, check_tile_m, check_tiles, zero_inputs
+from magfuse.learn.mlp_methods import auto_inputs, check_tile_m, check_tiles, zero_inputs
 
 
 def _field(n_side=12, repeats=2, seed=0, step=0.2):
@@ -64,20 +64,17 @@ def test_mlp_auto_chooses_head_and_inputs_by_the_error_in_held_out_tiles():
     X, Y, loc = _field(n_side=10, repeats=1)  # 100 rows in 9 check tiles: ten fits of a few seconds
     ctx = Context(None, "rssi+bxyz", 0, Sweep((3,), 1), groups=loc)
     model, info = fit("mlp-auto", ctx, X, Y)
-    check, size = check_split(Y, loc, seed=0)
+    tiles, size = check_tiles(Y, loc)
     assert info["check_tile_m"] == size
-    tiles, _ = check_tiles(Y, loc)
-    held = set(tiles[check.test])
-    assert held and not held & set(tiles[check.train])  # whole tiles held out
-    assert sorted(np.concatenate([check.train, check.test])) == list(range(len(Y)))
     expect = {}
     for inputs, off in (("rssi", [3]), ("rssi+bxyz", [])):
         x = X.copy()
         x[:, off] = 0.0
         for head in ("mlp-lm-ens", "mlp-cells"):
-            sub = Context(None, "rssi+bxyz", 0, ctx.sweep, groups=loc[check.train])
-            cand, _ = fit(head, sub, x[check.train], Y[check.train])
-            expect[f"{head} on {inputs}"] = np.hypot(*(cand.predict(x[check.test]) - Y[check.test]).T).mean()
+            # each candidate holds out whole check tiles itself and is scored on the rows it held out
+            sub = Context(None, "rssi+bxyz", 0, ctx.sweep, groups=loc, tiles=tiles)
+            _, cinfo = fit(head, sub, x, Y)
+            expect[f"{head} on {inputs}"] = cinfo["held_out_mae_m"]
     assert info["candidates_mae_m"] == pytest.approx(expect)
     assert f"{info['chosen']} on {info['inputs']}" == min(expect, key=lambda k: expect[k])
     # the chosen candidate, refitted on every training row, is the model returned

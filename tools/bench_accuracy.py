@@ -4,8 +4,9 @@
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
 chooses it) magfuse's MLP (mlp-auto, the default: its two heads, mlp-cells and mlp-lm-ens, on the
-combination and on RSSI alone within it, each fitted on the training rows outside held-out check tiles (1/16
-of the site, at least 3 x the point spacing) and scored inside them, the best refitted on all), the two heads alone (mlp-cells: the same tanh network with a
+combination and on RSSI alone within it, each fitted with check tiles of the training rows (1/16 of the
+site, at least 3 x the point spacing) as the unit its early stopping and folds hold out and scored on the
+rows in tiles it never saw, the best refitted on all), the two heads alone (mlp-cells: the same tanh network with a
 softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's
 sweep's five best networks by validation error averaged into one) and every baseline, side by side, each
 with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio

@@ -26,10 +26,8 @@ from magfuse.learn.budget import board_budget, resident_bytes
 from magfuse.learn.cells import CellMLP, DoesNotFit, point_spacing
 from magfuse.learn.ensemble import best_k
 from magfuse.learn.lm import LMMLP
-from magfuse.learn.metrics import errors_m
 from magfuse.learn.registry import Context, TrainedMethod, fit, register
 from magfuse.learn.sklearn_mlp import SklearnMLP
-from magfuse.learn.splits import Split
 from magfuse.learn.sweep import sweep as run_sweep
 
 __all__ = [
@@ -41,7 +39,6 @@ __all__ = [
     "CellMLPMethod",
     "SweptMLP",
     "auto_inputs",
-    "check_split",
     "check_tile_m",
     "check_tiles",
     "zero_inputs",
@@ -52,8 +49,7 @@ ENSEMBLE_K = 5
 AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # the heads mlp-auto chooses between (on each input choice)
 AUTO_SITE_FRACTION = 0.0625  # mlp-auto's check tiles: 1/16 of the site's size...
 AUTO_TILE_SPACINGS = 3.0  # ...and at least 3 x the point spacing
-AUTO_MIN_TILES = 5  # the fewest check tiles it holds out from
-AUTO_CHECK_FOLDS = 5  # one check tile in five held out
+AUTO_MIN_TILES = 5  # the fewest check tiles its candidates hold out from
 
 
 class SweptMLP(TrainedMethod):
@@ -141,13 +137,17 @@ class CellMLPMethod(TrainedMethod):
 
 class AutoMLP(TrainedMethod):
     """mlp-auto: every head of AUTO_CANDIDATES on every input choice of the feature set (auto_inputs: the
-    whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted on the training rows
-    outside held-out check tiles (check_split) and scored on the rows inside them; the one with the lowest
-    error, of those that fit the board, refitted on every training row. So the magnetometer is used only
-    where it lowered the error in tiles the candidates never saw.
+    whole set, and where it fuses RSSI with the magnetic field, RSSI alone) fitted on the training rows with
+    the check tiles (check_tiles) as the unit its own held-out part keeps whole (the LM networks' early
+    stopping split, the cell members' folds), and scored on the rows it held out: each predicted by networks
+    that never saw its tile. The best of those that fit the board is refitted on every training row as the
+    method fits by itself (its held-out part whole locations). So the magnetometer is used only where it
+    lowered the error in tiles the candidates never saw.
 
-    The cost is the candidates' fits on 4/5 of the rows and one refit (info["candidates_seconds"] says where
-    the time went)."""
+    The cost is one fit per candidate and one refit (info["candidates_seconds"] says where the time went).
+    The check is not blind for mlp-lm-ens: its members were picked by their error on the same held-out
+    tiles (the best ENSEMBLE_K of the sweep), which flatters it a little against mlp-cells, whose
+    out-of-fold rows chose nothing."""
 
     name = "mlp-auto"
 
@@ -163,9 +163,8 @@ class AutoMLP(TrainedMethod):
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
         budget = board_budget(ctx.board)
         n_anchors = None if ctx.dataset is None else len(ctx.dataset.anchor_ids)
-        check, size = check_split(Y, ctx.groups, ctx.seed, ctx.sweep.check_tile)
-        tr, te = check.train, check.test
-        sub = replace(ctx, groups=None if ctx.groups is None else np.asarray(ctx.groups)[tr])
+        tiles, size = check_tiles(Y, ctx.groups, ctx.sweep.check_tile)
+        sub = replace(ctx, tiles=tiles)  # each candidate's own held-out part: whole check tiles
         scores: dict[str, float] = {}
         too_big: dict[str, int | None] = {}
         seconds: dict[str, float] = {}  # where the time goes: each candidate's wall time
@@ -176,7 +175,7 @@ class AutoMLP(TrainedMethod):
                 key = f"{head} on {inputs}"
                 t0 = time.perf_counter()
                 try:
-                    cand, _ = fit(head, sub, x[tr], Y[tr])
+                    cand, cinfo = fit(head, sub, x, Y)
                 except DoesNotFit:
                     too_big[key] = None  # no size of it fits
                     continue
@@ -187,7 +186,7 @@ class AutoMLP(TrainedMethod):
                 if resident is not None and resident > budget:
                     too_big[key] = resident  # cannot run on the board: not considered
                     continue
-                scores[key] = float(errors_m(cand.predict(X[te]), Y[te]).mean())
+                scores[key] = float(cinfo["held_out_mae_m"])
         # ties go to the first: RSSI alone before fusion, mlp-lm-ens before mlp-cells
         for key in sorted(scores, key=lambda k: scores[k]):
             head, inputs = key.split(" on ")
@@ -211,9 +210,9 @@ class AutoMLP(TrainedMethod):
                 f"({', '.join(f'{m} {b} bytes' if b else f'{m} no size' for m, b in too_big.items())})"
             )
         how = (
-            f"each candidate fitted on {len(tr)} training rows and scored on the {len(te)} in held-out "
-            f"{size:.2f} m tiles, the best of those that fit {ctx.board}'s {budget}-byte model heap refitted "
-            "on all"
+            f"each candidate fitted on the {len(Y)} training rows with whole {size:.2f} m tiles "
+            f"({len(np.unique(tiles))}) as its own held-out part, scored on the rows in tiles it never saw; the "
+            f"best of those that fit {ctx.board}'s {budget}-byte model heap refitted on all as the method fits"
         )
         if too_big:
             how += "; not considered, too large for the board: " + ", ".join(
@@ -298,16 +297,6 @@ def check_tiles(y_train, groups, size: float | None = None) -> tuple[np.ndarray,
             "--check-tile)"
         )
     return tiles, size
-
-
-def check_split(y_train, groups, seed: int, size: float | None = None) -> tuple[Split, float]:
-    """mlp-auto's check on the training rows: the check tiles (check_tiles), one in AUTO_CHECK_FOLDS of
-    them (dealt by seed) held out, the rows to score on, the rest to fit on; and the tile size (m)."""
-    tiles, size = check_tiles(y_train, groups, size)
-    ids = np.unique(tiles)
-    order = np.random.default_rng([seed, 71]).permutation(len(ids))
-    held = np.isin(tiles, ids[order[::AUTO_CHECK_FOLDS]])
-    return Split(np.flatnonzero(~held), np.flatnonzero(held)), size
 
 
 def _register() -> None:
