@@ -89,7 +89,7 @@ def demo_artifact():
     from magfuse.export import board_fit
 
     best = None
-    for h in range(20, 200, 5):
+    for h in range(5, 200, 5):
         art = _cells_artifact(h, 110)
         resident, budget = board_fit(art)
         if resident > budget:

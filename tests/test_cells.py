@@ -102,13 +102,16 @@ def test_the_merged_network_shrinks_to_fit_the_boards_heap():
 
     X, Y, loc = _field()
     big = CellMLP(hidden=10, members=3, seed=0, n_jobs=1, max_bytes=10**6).fit(X, Y, groups=loc)
-    assert big.history["member_hidden"] == 10 and big.history["board_fit"].endswith("bytes")
+    assert big.history["member_hidden"] == 10 and "bytes" in big.history["board_fit"]
+    from magfuse.learn.budget import tracking_bytes
+
     need = mlpq.resident_bytes(4, 30, mlpq.HEAD_CELLS, len(big.centroids), 769, 4, 11, out_planes=1)
+    need += tracking_bytes(big.centroids, big.cell_m)  # the model's grid filter counts with it
     small = CellMLP(hidden=10, members=3, min_hidden=4, seed=0, n_jobs=1, max_bytes=need - 200).fit(X, Y, loc)
     h = small.history["member_hidden"]
     assert 4 <= h < 10 and small.W1.shape == (3 * h, 4) and "shrunk from 3 x 10" in small.history["board_fit"]
     got = mlpq.resident_bytes(4, 3 * h, mlpq.HEAD_CELLS, len(small.centroids), 769, 4, 11, out_planes=1)
-    assert got <= need - 200
+    assert got + tracking_bytes(small.centroids, small.cell_m) <= need - 200
     from magfuse.learn.cells import DoesNotFit
 
     with pytest.raises(DoesNotFit, match="fits 3000 bytes of board heap"):

@@ -57,7 +57,8 @@ BOARD = DEFAULT_BOARD
 REBUILD_TIME = (
     "two to three minutes on 2 cores for both models"  # measured once, stated, never written by a run
 )
-TIME_KEYS = ("seconds", "cpu_seconds")  # wall and CPU times in a bundle: zeroed (the loader reads none)
+# wall and CPU times in a bundle (mlp-auto's per candidate too): zeroed (the loader reads none)
+TIME_KEYS = ("seconds", "cpu_seconds", "candidates_seconds")
 FILES = ("model.json", "model.mfq", "model.onnx", "card.md")
 
 
@@ -106,12 +107,16 @@ def dataset(ref: Reference) -> tuple[Dataset, SplitPlan]:
 
 
 def zero_times(obj):
-    """obj with every timing field (TIME_KEYS) at any depth set to 0.0."""
+    """obj with every timing field (TIME_KEYS) at any depth set to 0.0 (a dict of times: each of them)."""
     if isinstance(obj, dict):
-        return {k: 0.0 if k in TIME_KEYS else zero_times(v) for k, v in obj.items()}
+        return {k: _zeroed(v) if k in TIME_KEYS else zero_times(v) for k, v in obj.items()}
     if isinstance(obj, list):
         return [zero_times(v) for v in obj]
     return obj
+
+
+def _zeroed(v):
+    return {k: 0.0 for k in v} if isinstance(v, dict) else 0.0
 
 
 def exports(b: dict, model, scaler) -> tuple[bytes, bytes]:

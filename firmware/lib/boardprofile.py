@@ -5,7 +5,7 @@
     >>> p["heap_bytes"], p["uart_rx_bytes"], p["espnow_rx_beacons"]
     (112640, 256, 80)
     >>> p["model_budget_bytes"]               # heap_bytes - firmware_heap_bytes - reserve_bytes
-    20480
+    16384
 
 One place for every figure, each with its source in docs/board-profiles.md. The firmware proper never
 imports this module (a real board is its own profile); the simulated hardware layer, the world server,
@@ -78,9 +78,13 @@ PROFILES = {
         # free heap is ~38 KB, but ~15 KB of that lies in holes too small for a model's arrays (rows of up
         # to 1 KB): on the 32-bit port, after an upload, a cells model of 22.4 KB resident loads and one of
         # 24.9 KB does not (tests/test_board_limits.py uploads one of the budget's size). The rest: a load's
-        # transients (file object, header reads: ~2.5 KB), the link's frame and chunk buffers, inference.
-        # The tracking filter is not in it: it counts with its model (trackheap.py, the budget's checks).
-        "reserve_bytes": 20 * 1024,
+        # transients (file object, header reads: ~2.5 KB), the link's frame and chunk buffers, inference,
+        # and the code the node imports per call and lets go (nodecmd for SET_CONFIG, STATUS and the rest;
+        # mlpqcheck at a model's load: ~3-4 KB each). At 20 KB, a model of the budget's size left SET_CONFIG
+        # a MemoryError (821 bytes) and POSITION_MODE out of memory on the 32-bit port (tests/test_node_faults.py,
+        # tests/test_board_limits.py); at 24 KB they run. The tracking filter is not in it: it counts with
+        # its model (trackheap.py, the budget's checks).
+        "reserve_bytes": 24 * 1024,
     },
 }
 
