@@ -10,11 +10,11 @@ Usage: python tools/gen_locate_vectors.py [--check]
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+import vectorfile
 
 from magfuse.export import FloatMLP, int8_artifact
 from magfuse.fw import hmc5883l, locate, mlpq, sampling, wirepos
@@ -129,17 +129,5 @@ def build() -> dict:
     return {"anchors": ANCHORS, "n": N, "models": models, "cases": cases}
 
 
-def main(argv: list[str]) -> int:
-    text = json.dumps(build(), indent=1) + "\n"
-    if "--check" in argv:
-        if OUT.read_text() != text:
-            print(f"{OUT} is stale: run python tools/gen_locate_vectors.py", file=sys.stderr)
-            return 1
-        return 0
-    OUT.write_text(text)
-    print(f"wrote {OUT}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(vectorfile.main(OUT, build, sys.argv[1:]))
