@@ -203,7 +203,7 @@ def test_the_simulated_board_gives_the_firmware_the_boards_heap_and_the_profile_
 @pytest.mark.slow
 def test_ten_thousand_fixes_leave_the_heap_as_they_found_it(tmp_path, demo_artifact):
     out = _harness(
-        tmp_path, "positioning_soak.py", "10000", "1000", "1000", files={"model.mfq": demo_artifact}
+        tmp_path, "positioning_soak.py", "10000", "1000", "500", files={"model.mfq": demo_artifact}
     )
     heaps = [int(v) for v in out.split("heap")[1].split("\n")[0].split()]
     assert len(heaps) == 10 and "fixes 10000" in out

@@ -86,7 +86,9 @@ def test_the_filters_heap_is_what_trackheap_predicts(tmp_path, name, art):
     want = trackheap.of_model(m)
     want_code = trackheap.GRID_CODE_BYTES if m.head == mlpq.HEAD_CELLS else trackheap.KALMAN_CODE_BYTES
     assert state == want - want_code, (name, state, want - want_code)
-    assert want_code - 1024 <= code <= want_code, (name, code, want_code)
+    # The measured code holds the compiled modules' source paths (longer in a deep checkout than the board's
+    # lib/track*.mpy): up to 256 bytes over the prediction is the path, not the code.
+    assert want_code - 1024 <= code <= want_code + 256, (name, code, want_code)
 
 
 def test_the_budget_counts_the_filter_with_its_model():

@@ -6,6 +6,7 @@ byte for byte."""
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 import sys
 
@@ -67,10 +68,20 @@ def test_the_index_lists_every_model_with_its_cards_figures():
 
 
 def test_the_bundle_holds_no_time():
+    def times(obj):  # every value of a TIME_KEYS key, at any depth (a dict of times: each of them)
+        if isinstance(obj, dict):
+            for k, v in obj.items():
+                if k in build_models.TIME_KEYS:
+                    yield from v.values() if isinstance(v, dict) else [v]
+                else:
+                    yield from times(v)
+        elif isinstance(obj, list):
+            for v in obj:
+                yield from times(v)
+
     for name in REFS:
-        text = (MODELS / name / "model.json").read_text()
-        for key in build_models.TIME_KEYS:
-            assert not re.search(rf'"{key}": (?!0\.0[,\n }}])', text), (name, key)
+        got = list(times(json.loads((MODELS / name / "model.json").read_text())))
+        assert got and all(t == 0.0 for t in got), name
 
 
 @pytest.mark.slow

@@ -30,6 +30,7 @@ heaps = [0] * (fixes // every)  # allocated before: a list that grew here would 
 k = 0
 while node.pos.seq < fixes:
     node.pos.tick()
+    board.feed()  # as the main loop does: the watchdog resets a node that stops feeding it
     if node.pos.seq == (k + 1) * every:
         gc.collect()
         heaps[k] = gc.mem_alloc()
