@@ -105,7 +105,7 @@ def _on_device(args, board, t) -> None:
     from magfuse.learn.dataset import Dataset
     from magfuse.learn.registry import Sweep
     from magfuse.learn.splits import make_splits
-    from magfuse.link import BoardLink
+    from magfuse.link import BoardLink, BoardRefused
     from magfuse.positioning import position_mode, upload_model
     from magfuse.robot import RobotClient
     from magfuse.train import train
@@ -165,7 +165,10 @@ def _on_device(args, board, t) -> None:
         drive_track(
             args, board, link, robot, art, stream, (float(d.xy[test[-1], 0]), float(d.xy[test[-1], 1]))
         )
-        position_mode(link, 0)
+        try:
+            position_mode(link, 0)
+        except BoardRefused as exc:  # a known fault of the node's heap beside its filter: said, not hidden
+            print(f"  the node did not switch positioning off: {exc}")
 
 
 def fix_stream(link):
@@ -192,14 +195,23 @@ def drive_track(args, board, link, robot, art: bytes, stream, start) -> None:
     """Drive one trajectory from `start` with the node filtering its fixes and the robot sending its
     odometry after each fix; print the node's filtered errors beside its single-shot ones (the int8 fix of
     each window's samples, which the node computes before filtering) and plot the track."""
+    from magfuse.fw import wire
     from magfuse.learn.metrics import metrics
+    from magfuse.link import BoardRefused
     from magfuse.sim import trajectory
 
     scn = board.server.scn
     # At the survey's heading (the node's field is in the robot's frame, its model learnt at that heading).
     walk = trajectory.random_walk(scn, args.seed + 100, DRIVE_S, DRIVE_SPEED, start=start)
     path = walk.holding(scn.robot.heading_deg)
-    run = drive_node(board, link, robot, art, stream, path, odometry=ODOMETRY, seed=args.seed)
+    try:
+        run = drive_node(board, link, robot, art, stream, path, odometry=ODOMETRY, seed=args.seed)
+    except BoardRefused as exc:
+        if exc.code != wire.MODEL_MISMATCH:
+            raise
+        # The node's heap beside a model of the budget's size is short of the filter (docs/board-profiles.md).
+        print(f"  no drive: the node cannot run its tracking filter beside this model ({exc})")
+        return
     on = run["t_s"] >= 0
     e_fix = metrics(np.hypot(*(run["fix"][on] - run["truth"][on]).T))
     e_filt = metrics(np.hypot(*(run["filtered"][on] - run["truth"][on]).T))
