@@ -414,4 +414,5 @@ def test_the_same_command_sent_while_the_node_idles_is_answered():
     with SimBoard("room", seed=1) as board:
         with BoardLink(board.port) as link:
             link.hello()
+            link.status()  # answered: the node is past its boot and idles in its main loop
             link.request({"cmd": wire.CMD_SET_CONFIG, "json": '{"samples": 10' + " " * 235 + "}"})
