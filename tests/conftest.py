@@ -59,6 +59,13 @@ def run_micropython():
     return run
 
 
+def skip_outside_ci(why: str) -> None:
+    """A part the test needs is missing: skip, except under CI=true, which must have it (fail)."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(why)
+    pytest.skip(why)
+
+
 def require_micropython32() -> str:
     """The 32-bit unix port (magfuse.sim.boardsim.micropython32: $MAGFUSE_MICROPYTHON32, else
     ../shared/tools/micropython32/micropython); skips where it is absent, except under CI=true (fails: CI
@@ -71,9 +78,7 @@ def require_micropython32() -> str:
             f"the 32-bit MicroPython unix port is absent (set ${MICROPYTHON32_ENV} or put it at "
             "../shared/tools/micropython32/micropython)"
         )
-        if os.environ.get("CI") == "true":
-            pytest.fail(why)
-        pytest.skip(why)
+        skip_outside_ci(why)
     return binary
 
 
@@ -147,7 +152,4 @@ def require_system(what: str, found: bool, install: str) -> None:
     """A system part a test needs (mosquitto, chromium): skips where it is absent, except under CI=true
     (fails: CI installs it, `make setup-system`)."""
     if not found:
-        why = f"{what} is not installed ({install})"
-        if os.environ.get("CI") == "true":
-            pytest.fail(why)
-        pytest.skip(why)
+        skip_outside_ci(f"{what} is not installed ({install})")

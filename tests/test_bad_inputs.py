@@ -3,12 +3,12 @@ exit status 2, no traceback, and no file of its folder created, removed or chang
 
 from __future__ import annotations
 
-import os
 from collections import Counter
 
 import pytest
 from bad_input_runner import Fixtures, rofs_available, run_case
 from bad_inputs import CASES
+from conftest import skip_outside_ci
 
 from magfuse.cli import build_parser
 
@@ -25,9 +25,7 @@ def _rofs_or_skip() -> None:
     why = rofs_available()
     if why is None:
         return
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"CI must be able to make a read-only mount: {why}")
-    pytest.skip(why)
+    skip_outside_ci(f"a read-only mount cannot be made here: {why}")
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
