@@ -115,12 +115,9 @@ def mag_stream(node, seq, n, interval_ms):
 
 
 def save_settings(node):
-    """Keep the positioning settings in positioning.SETTINGS_PATH (write, then rename), if they changed."""
+    """Keep the positioning settings in positioning.SETTINGS_PATH (write, then rename)."""
     pos = node.pos
-    doc = {"rate_dhz": pos.rate_dhz, "text": pos.text, "fingerprints": pos.fingerprints}
-    doc["filter"] = pos.filtering
-    if doc == pos._saved:
-        return
+    doc = pos.settings()
     tmp = positioning.SETTINGS_PATH + ".new"
     try:
         with open(tmp, "w") as f:

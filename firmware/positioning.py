@@ -150,11 +150,11 @@ class Positioner:
             if self.model is None:
                 self.load_stored()
             if not self.node._answered:
-                self.node.error(
-                    seq,
-                    wire.MODEL_MISMATCH,
-                    "out of memory with the uploaded model: refused, previous model kept",
-                )
+                if cmd in (wirepos.CMD_MODEL_CHUNK, wirepos.CMD_MODEL_COMMIT):
+                    why = "out of memory with the uploaded model: refused, previous model kept"
+                else:
+                    why = "out of memory beside the model"
+                self.node.error(seq, wire.MODEL_MISMATCH, why)
         return True
 
     def _abort_upload(self):
@@ -289,8 +289,25 @@ class Positioner:
 
     # ------------------------------------------------------------------- settings kept across a reset
 
+    def settings(self):
+        return {
+            "rate_dhz": self.rate_dhz,
+            "text": self.text,
+            "fingerprints": self.fingerprints,
+            "filter": self.filtering,
+        }
+
     def save_settings(self):
-        self.node.rare("save_settings")
+        """Keep the settings for a reset, if they changed (the writing code is loaded only then). Out of heap,
+        they are not kept and the node says so: the mode itself holds, and stopping never fails."""
+        if self.settings() == self._saved:
+            return
+        try:
+            self.node.rare("save_settings")
+        except MemoryError:
+            gc.collect()
+            self.node.health.count("flash_errors")
+            self.node.log(wire.LOG_WARNING, "positioning settings not kept: out of memory")
 
     def resume(self):
         """At boot: positioning as it was before the reset (SETTINGS_PATH), if the model allows it."""
