@@ -54,10 +54,7 @@ def read(
         wifi = read_wifi(wifi_f)
         windows = _windows(win_f)
         ts, mag = _sensors(sens_f)
-        keep = sorted(
-            p for p in wifi if p in coords and p in windows and any(v != NOT_DETECTED for v in wifi[p])
-        )
-        campaigns[c] = (wifi, windows, ts, mag, keep)
+        campaigns[c] = (wifi, windows, ts, mag, _kept(wifi, windows, coords))
     if ap_ids:
         bad = [a for a in ap_ids if not 1 <= a <= APS]
         if bad:
@@ -118,6 +115,31 @@ def read(
         points,
         {"source": f"dataset {folder.name} (ipin2016)", "site": "ISTI-CNR Pisa", "notes": notes},
     )
+
+
+def wifi_scans(folder: str | os.PathLike) -> list[tuple[int, int, tuple[float, float], list[int]]]:
+    """Every Wi-Fi scan of both campaigns as (campaign, place, (x, y), its 127 RSSI values, -100 = not
+    detected), the places kept as read() keeps them (a coordinate, a time window, some AP detected) but
+    not needing a magnetometer reading. For magfuse.learn.scan.ScanData.from_ipin2016."""
+    folder = Path(folder)
+    files = ["PointsMapping.csv"] + [
+        f"measure{c}_{k}.csv" for c in (1, 2) for k in ("smartphone_wifi", "timestamp_id")
+    ]
+    for f in files:
+        if not (folder / f).is_file():
+            raise DatasetError(f"{folder} is not the ipin2016 dataset: {f} is missing")
+    coords = _points(folder / files[0])
+    out = []
+    for c in (1, 2):
+        wifi = read_wifi(folder / f"measure{c}_smartphone_wifi.csv")
+        windows = _windows(folder / f"measure{c}_timestamp_id.csv")
+        out += [(c, p, coords[p], wifi[p]) for p in _kept(wifi, windows, coords)]
+    return out
+
+
+def _kept(wifi, windows, coords) -> list[int]:
+    """The places of a campaign with a coordinate, a time window and some AP detected."""
+    return sorted(p for p in wifi if p in coords and p in windows and any(v != NOT_DETECTED for v in wifi[p]))
 
 
 def select_aps(wifi: dict[int, list[int]], places: list[int], k: int) -> list[int]:
