@@ -56,3 +56,22 @@ def test_uncalibrated_readings_carry_the_robots_iron(room_drive):
     r = world.scenario.robot
     back = (raw.mag_ut - np.array(r.hard_iron_ut)) @ np.linalg.inv(np.array(r.soft_iron)).T
     np.testing.assert_allclose(back, d.mag_ut)
+
+
+def test_coverage_drives_every_stretch_between_obstacles_that_the_lawnmower_skips():
+    lab = load_scenario("lab")
+    grid = lab.grid_points()
+
+    def missed(path):  # grid points farther than half the grid's pitch from anywhere the robot drove
+        from scipy.spatial import cKDTree
+
+        xy = path.pose_at(np.linspace(0.0, path.duration_s, 40_000))[0]
+        return int((cKDTree(xy).query(grid)[0] >= 0.1).sum())
+
+    cov = simdrive.drive_path(lab, "coverage", spacing_m=0.2, speed_mps=1.0)
+    assert missed(cov) == 0
+    assert missed(simdrive.drive_path(lab, "lawnmower", spacing_m=0.2, speed_mps=1.0)) > 200
+    assert cov.duration_s < 600.0  # a 0.2 m coverage of the lab at 1 m/s: under 10 minutes of robot time
+    # lanes evenly spread and at most the spacing apart, each driven along x (rows at constant y)
+    box = simdrive.coverage(lab, spacing_m=0.5, speed_mps=0.5, box=(0.0, 0.0, 3.0, 8.0))
+    assert box.xy[:, 0].max() <= 3.0 - lab.survey.grid_margin_m + 1e-6

@@ -7,9 +7,12 @@ map true (change detection and repair). World seed 0 throughout; every other see
    measured on the simulated board (magfuse.collect against magfuse.sim.boardsim, its virtual clock, over
    the first --board-points points, as `make demo` collects) plus the scenario's move time between points
    (survey.move_s); its fingerprints are the world's stationary survey of the grid (10 samples a point,
-   seed 0). Driving: lawnmower coverage at each speed and lane spacing (magfuse.mapping.simdrive, sample
-   seed 0), each drive ending when the stop-and-go survey ends, binned into 0.2 m cells (the grid's
-   pitch); robot time is the path's duration; "+densified" is the same map with every floor cell it
+   seed 0). Driving: coverage of the floor (magfuse.mapping.simdrive.coverage: lanes along x, every
+   drivable stretch of each) at each speed and lane spacing (sample seed 0), each drive ending when the
+   stop-and-go survey ends, binned into 0.2 m cells (the grid's pitch); robot time is the path's
+   duration. A last row drives trajectory.lawnmower (a lane's first to last drivable point, round each
+   obstacle by the shortest route), and under it the stop-and-go map cut to the grid points within
+   0.1 m of that path: what its map loses by the stretches it skips; "+densified" is the same map with every floor cell it
    lacks predicted by pathloss+idw (F2's densify). The lab-200 fixes: the lab's 200 random test points
    (tools/bench_accuracy.py's lab-200), from the scenario's test_delay_h (0.5 h) after the maps end, as
    the paper's test points, at a random heading each (magfuse.mapping.simchange.test_fixes). Model:
@@ -34,9 +37,11 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree  # pyright: ignore[reportAttributeAccessIssue]
 
 from magfuse.features import MinMax, features_from_arrays
 from magfuse.learn.dataset import Dataset
@@ -118,19 +123,34 @@ def survey_section(args, lab) -> None:
     print(
         f"{'stop-and-go grid':<28} {stop_time / 60:>9.1f} {len(grid):>6} {stop_mae:>7.3f} {1:>9.2f} {1:>9.2f}"
     )
-    configs = [(0.5, 0.5), (0.5, 1.0), (0.3, 0.5), (0.3, 1.0)]
+    configs = [
+        ("coverage", 0.5, 0.5),
+        ("coverage", 0.5, 1.0),
+        ("coverage", 0.25, 0.5),
+        ("coverage", 0.25, 1.0),
+    ]
+    configs += [("lawnmower", 0.25, 1.0)]  # the planner that skips the stretches between obstacles
     floor = floor_cells(lab, SURVEY_CELL_M)
-    for spacing, speed in configs[1:] if args.quick else configs:
-        path = drive_path(lab, "lawnmower", spacing, speed)
+    for pattern, spacing, speed in configs[1:] if args.quick else configs:
+        path = drive_path(lab, pattern, spacing, speed)
         drive = simulate_drive(world, path, 0, survey_t0_s=stop_time - path.duration_s)
         cm = bin_samples(drive, SURVEY_CELL_M, "bin", frame="world")
         m = map_mae(cm, fixes, args.features, args.method)
         md = map_mae(densify(cm, floor, "pathloss+idw"), fixes, args.features, args.method)
-        label = f"drive {spacing} m lanes, {speed} m/s"
+        label = f"{pattern} {spacing} m, {speed} m/s"
         print(
             f"{label:<28} {drive.duration_s / 60:>9.1f} {len(cm):>6} {m:>7.3f} "
             f"{drive.duration_s / stop_time:>9.2f} {m / stop_mae:>9.2f} {md:>10.3f} {md / stop_mae:>9.2f}"
         )
+        if pattern == "lawnmower":  # where its loss comes from: the grid points it never came near
+            xy = path.pose_at(np.linspace(0.0, path.duration_s, 40_000))[0]
+            near = cKDTree(xy).query(grid)[0] < SURVEY_CELL_M / 2
+            sub = Dataset.from_sim(stop)
+            sub = replace(sub, xy=sub.xy[near], kind=sub.kind[near], location=sub.location[near])
+            sub = replace(sub, rssi=sub.rssi[near], mag=None if sub.mag is None else sub.mag[near])
+            ms = mae(sub, fixes, args.features, args.method)
+            label = "  stop-and-go on its cover"
+            print(f"{label:<28} {'':>9} {int(near.sum()):>6} {ms:>7.3f} {'':>9} {ms / stop_mae:>9.2f}")
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 

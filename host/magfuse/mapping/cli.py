@@ -19,7 +19,11 @@ from magfuse.mapping import changecli
 from magfuse.mapping.binning import MAG_FRAMES, RULES, bin_samples, check_cell, to_records
 from magfuse.mapping.densify import METHODS as DENSIFY
 
-PATTERNS = ("lawnmower", "random")  # magfuse.mapping.simdrive.PATTERNS, without importing the simulator
+PATTERNS = (
+    "lawnmower",
+    "coverage",
+    "random",
+)  # magfuse.mapping.simdrive.PATTERNS, without importing the simulator
 
 
 def register(sub) -> None:
@@ -43,9 +47,14 @@ def register(sub) -> None:
         "--from-sim", metavar="SCENARIO", help="drive the simulated robot in room, lab or a .toml"
     )
     b.add_argument(
-        "--pattern", choices=PATTERNS, default="lawnmower", help="simulated path (default lawnmower)"
+        "--pattern",
+        choices=PATTERNS,
+        default="lawnmower",
+        help="simulated path (default lawnmower; coverage drives every stretch between obstacles too)",
     )
-    b.add_argument("--spacing", type=float, default=1.0, help="lawnmower lane spacing, m (default 1.0)")
+    b.add_argument(
+        "--spacing", type=float, default=1.0, help="lane spacing (lawnmower, coverage), m (default 1.0)"
+    )
     b.add_argument("--speed", type=float, default=0.5, help="cruise speed, 0.2..1.0 m/s (default 0.5)")
     b.add_argument("--duration", type=float, default=600.0, help="random walk's length, s (default 600)")
     b.add_argument("--seed", type=int, default=0, help="seed of the simulated path and samples (default 0)")

@@ -30,7 +30,8 @@ from magfuse.sim import trajectory as tj
 from magfuse.sim.scenario import Scenario, load_scenario
 from magfuse.sim.world import World
 
-PATTERNS = ("lawnmower", "random")
+PATTERNS = ("lawnmower", "coverage", "random")
+COVERAGE_STEP_M = 0.05  # coverage(): where along a lane the drivable stretches are looked for
 
 
 def drive_path(
@@ -41,12 +42,36 @@ def drive_path(
     seed: int = 0,
     duration_s: float = 600.0,
 ) -> tj.Trajectory:
-    """A lawnmower over the whole floor (lanes spacing_m apart), or a seeded random walk of duration_s."""
+    """A lawnmower over the whole floor (lanes spacing_m apart), its every drivable stretch (coverage), or
+    a seeded random walk of duration_s."""
     if pattern == "lawnmower":
         return tj.lawnmower(scn, spacing_m, speed_mps)
+    if pattern == "coverage":
+        return coverage(scn, spacing_m, speed_mps)
     if pattern == "random":
         return tj.random_walk(scn, seed, duration_s, speed_mps)
     raise ValueError(f"a drive pattern is one of {PATTERNS}, not {pattern!r}")
+
+
+def coverage(scn: Scenario, spacing_m: float = 0.2, speed_mps: float = 0.5, box: tuple | None = None):
+    """Lanes along x at most spacing_m apart, spread evenly from the floor's (or box's) first drivable y to
+    its last, each lane's every drivable stretch driven end to end, alternately left to right and back,
+    the legs between stretches routed around what blocks them (trajectory.waypoints). Where
+    trajectory.lawnmower drives a lane from its first drivable point to its last and goes round an
+    obstacle by the shortest route (so the stretches between obstacles are left out), this covers them."""
+    m = scn.survey.grid_margin_m + tj.SAFETY_M
+    x0, y0, x1, y1 = box if box is not None else (0.0, 0.0, scn.width_m, scn.depth_m)
+    lo, hi = max(m, y0 + m), min(scn.depth_m - m, y1 - m)
+    lanes = np.linspace(lo, hi, int(np.ceil((hi - lo) / spacing_m - 1e-9)) + 1) if hi > lo else [lo]
+    xs = np.arange(max(m, x0 + m), min(scn.width_m - m, x1 - m) + 1e-9, COVERAGE_STEP_M)
+    pts = []
+    for k, y in enumerate(lanes):
+        ok = tj.drivable(scn, np.column_stack([xs, np.full(len(xs), y)]), tj.SAFETY_M)
+        edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(np.int8), 0]))  # each run's start, end + 1
+        runs = [(xs[a], xs[b - 1]) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+        for a, b in runs if k % 2 == 0 else [(b, a) for a, b in runs[::-1]]:
+            pts += [(a, y)] if a == b else [(a, y), (b, y)]
+    return tj.waypoints(scn, pts, speed_mps, "coverage")
 
 
 def simulate_drive(
@@ -168,4 +193,4 @@ def densification_case(
     )
 
 
-__all__ = ["PATTERNS", "densification_case", "drive_path", "scenario_drive", "simulate_drive"]
+__all__ = ["PATTERNS", "coverage", "densification_case", "drive_path", "scenario_drive", "simulate_drive"]
