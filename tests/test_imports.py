@@ -28,6 +28,8 @@ APP_MAY_IMPORT_FROM_SIM = ("magfuse.sim.scenario",)
 # drives and re-drives of magfuse.mapping.
 COMPOSITION = ("magfuse.cli", "magfuse.demo", "magfuse.serve.demo", "magfuse.mapping.simdrive")
 COMPOSITION += ("magfuse.mapping.simchange",)
+# The simulated building's Wi-Fi survey handed to learning as its ScanData (magfuse.learn.scan).
+COMPOSITION += ("magfuse.sim.scan",)
 
 
 def _name(path: Path, root: Path, package: str) -> str:
@@ -92,7 +94,7 @@ def test_the_simulator_is_a_leaf():
     bad = sorted(
         f"{m} -> {t}"
         for m, targets in GRAPH.items()
-        if _within(m, ("magfuse.sim",))
+        if _within(m, ("magfuse.sim",)) and m not in COMPOSITION
         for t in targets
         if not _within(t, ("magfuse.sim", *SIM_MAY_IMPORT))
     )

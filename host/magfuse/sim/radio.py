@@ -95,6 +95,24 @@ def distance(xy: np.ndarray, z: float, pos: np.ndarray) -> np.ndarray:
     return np.maximum(d, 0.1)
 
 
+def wall_loss(obstacles, xy: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Sum of the losses of the obstacles the direct (plan) path from points xy to transmitters at pos
+    (K, 3) crosses, (N, K): the anchors' and the building's access points' alike."""
+    loss = np.zeros((len(xy), len(pos)))
+    for ob in obstacles:
+        if ob.material.loss_db == 0:
+            continue
+        for j, (ax, ay, _) in enumerate(pos):
+            if ob.is_wall:
+                hit = segments_cross(xy[:, 0], xy[:, 1], ax, ay, ob.x0, ob.y0, ob.x1, ob.y1)
+            else:
+                hit = segment_crosses_box(xy[:, 0], xy[:, 1], ax, ay, ob.x0, ob.y0, ob.x1, ob.y1)
+                # A transmitter standing against a box does not send through it.
+                hit &= ~ob.contains(ax, ay, 1e-9)
+            loss[:, j] += np.where(hit, ob.material.loss_db, 0.0)
+    return loss
+
+
 class RadioModel:
     """Deterministic radio channel of one scenario for one seed."""
 
@@ -145,20 +163,7 @@ class RadioModel:
     def wall_loss(self, xy: np.ndarray, pos: np.ndarray | None = None) -> np.ndarray:
         """Sum of the losses of the obstacles the direct path crosses, (N, A); pos: other transmitters'
         positions (K, 3) instead of the anchors', giving (N, K)."""
-        pos = self.pos if pos is None else pos
-        loss = np.zeros((len(xy), len(pos)))
-        for ob in self.scn.obstacles:
-            if ob.material.loss_db == 0:
-                continue
-            for j, (ax, ay, _) in enumerate(pos):
-                if ob.is_wall:
-                    hit = segments_cross(xy[:, 0], xy[:, 1], ax, ay, ob.x0, ob.y0, ob.x1, ob.y1)
-                else:
-                    hit = segment_crosses_box(xy[:, 0], xy[:, 1], ax, ay, ob.x0, ob.y0, ob.x1, ob.y1)
-                    # An anchor standing against a box does not send through it.
-                    hit &= ~ob.contains(ax, ay, 1e-9)
-                loss[:, j] += np.where(hit, ob.material.loss_db, 0.0)
-        return loss
+        return wall_loss(self.scn.obstacles, xy, self.pos if pos is None else pos)
 
     def shadowing(self, xy: np.ndarray) -> np.ndarray:
         return np.stack([bilinear(s, -_PAD_M, _LATTICE_M, xy[:, 0], xy[:, 1]) for s in self.shadow], axis=1)

@@ -23,12 +23,14 @@ from typing import Any, TypeVar, overload
 import numpy as np
 
 from magfuse.errors import UserError
+from magfuse.sim.building import Building, parse_building
 from magfuse.sim.materials import MATERIALS, Material, material_names
 from magfuse.sim.rogue import MODES as ROGUE_MODES
 from magfuse.sim.rogue import Rogue
 
-SCHEMA_VERSION = 1
-BUILTIN = ("room", "lab")
+SCHEMA_VERSION = 2  # 2: a building's floors and Wi-Fi access points ([building], [[access_points]])
+READS = (1, 2)  # a version-1 file is read as before (it has no building)
+BUILTIN = ("room", "lab", "office", "office-3f")
 # lab with one change each (magfuse.sim.variant; docs/scenarios.md, "Variants")
 VARIANTS = ("lab-anchor-moved", "lab-anchor-off", "lab-anchor-weak", "lab-cabinet-moved")
 
@@ -166,6 +168,7 @@ class Scenario:
     anchors: tuple[Anchor, ...]
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
     rogues: tuple[Rogue, ...] = field(default_factory=tuple)  # hostile transmitters (sim/rogue.py)
+    building: Building | None = None  # floors and Wi-Fi access points (sim/building.py), schema 2
 
     def without_visit_scatter(self) -> Scenario:
         """The same world with every visit exactly at its commanded pose (to check a pipeline against truth)."""
@@ -304,8 +307,8 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a decoded scenario table; see docs/scenarios.md for the schema."""
     top = _Fields(source, "scenario", data.get("scenario"))
     version = top.get("schema_version", int)
-    if version != SCHEMA_VERSION:
-        raise top.err("schema_version", f"is {version}; this magfuse reads version {SCHEMA_VERSION}")
+    if version not in READS:
+        raise top.err("schema_version", f"is {version}; this magfuse reads versions 1 and {SCHEMA_VERSION}")
     name = top.get("name", str)
     description = top.get("description", str, "")
     width = top.get("width_m", float, positive=True)
@@ -475,10 +478,16 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         inside(f, "y", r.y, depth)
         rogues.append(r)
 
+    building = None
+    if version >= 2:
+        building = parse_building(
+            data, source, lambda where, table: _Fields(source, where, table), inside, width, depth
+        )
     unknown = sorted(
         set(data)
         - {"scenario", "site", "radio", "magnetics", "robot", "sensor", "survey", "anchors", "obstacles"}
         - {"rogues"}
+        - ({"building", "access_points"} if version >= 2 else set())
     )
     if unknown:
         raise ScenarioError(f"scenario {source}: [{unknown[0]}] is not a known section")
@@ -497,6 +506,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         anchors=tuple(anchors),
         obstacles=tuple(obstacles),
         rogues=tuple(rogues),
+        building=building,
     )
 
 

@@ -44,8 +44,8 @@ def parse_variant(data: dict, source: str, folder: Path | None, sc: ModuleType) 
     which calls this for a file holding [variant] (passed in, so the two modules import in one direction)."""
     top = sc._Fields(source, "variant", data.get("variant"))
     version = top.get("schema_version", int)
-    if version != sc.SCHEMA_VERSION:
-        raise top.err("schema_version", f"is {version}; this magfuse reads version {sc.SCHEMA_VERSION}")
+    if version != 1:
+        raise top.err("schema_version", f"is {version}; this magfuse reads variant version 1")
     name = top.get("name", str)
     description = top.get("description", str, "")
     base_name = top.get("base", str)
