@@ -11,7 +11,7 @@ and magfuse.learn.floors; docs/scan.md says how.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -32,7 +32,8 @@ class ScanData:
     bssids: np.ndarray  # (K,) str, one per AP column
     channel: np.ndarray  # (K,) int, the AP's Wi-Fi channel, UNKNOWN_CHANNEL where the data has none
     split: np.ndarray | None = None  # (N,) str: a dataset's own split labels (ipin2016: m1, m2)
-    kind: np.ndarray | None = None  # (N,) str: "grid" or "test" (off-grid check points); None: all grid
+    # (N,) str: "grid" or "test" (off-grid check points, never trained on); not given: all grid
+    kind: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=str))
 
     def __post_init__(self) -> None:
         self.xy = np.asarray(self.xy, dtype=float).reshape(-1, 2)
@@ -43,7 +44,7 @@ class ScanData:
         k = self.rssi.shape[1]
         self.bssids = np.asarray(self.bssids, dtype=str).reshape(k)
         self.channel = np.asarray(self.channel, dtype=int).reshape(k)
-        if self.kind is None:
+        if self.kind is None or len(self.kind) == 0:  # None accepted as "not given"
             self.kind = np.full(n, "grid")
         self.kind = np.asarray(self.kind, dtype=str).reshape(n)
         if self.split is not None:
@@ -69,7 +70,7 @@ class ScanData:
             location=self.location[idx],
             rssi=self.rssi[idx],
             split=None if self.split is None else self.split[idx],
-            kind=None if self.kind is None else self.kind[idx],
+            kind=self.kind[idx],
         )
 
     def with_aps(self, bssids) -> ScanData:
