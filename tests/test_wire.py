@@ -457,7 +457,7 @@ BAD_MESSAGES = [
     ("calibration_beyond_float32", wire.COMMAND, {"cmd": 6, "m": [1e39] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("calibration_text", wire.COMMAND, {"cmd": 6, "m": ["1"] + [1.0] * 8, "b_ut": [0.0] * 3}),
     ("position_too_long", wire.POSITION, bytes(wire.MAX_PAYLOAD + 1)),
-    ("unknown_type", 11, {}),
+    ("unknown_type", 12, {}),
     ("status_counter_name", wire.STATUS, {"counters": {"Bad Name": 1}, "note": ""}),
     ("status_counter_negative", wire.STATUS, {"counters": {"boots": -1}, "note": ""}),
 ]

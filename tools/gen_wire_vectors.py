@@ -31,7 +31,7 @@ from decimal import ROUND_HALF_UP, Decimal, localcontext
 from fractions import Fraction
 from pathlib import Path
 
-from magfuse.fw import sampling, wire, wirehost, wirestream
+from magfuse.fw import sampling, wire, wirehost, wirescan, wirestream
 from magfuse.fw.hmc5883l import GAIN_LSB_PER_GAUSS, OVERFLOW
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "vectors" / "wire.json"
@@ -559,7 +559,91 @@ def message_cases():
             wirestream.pack_stream({"batch": 0, "t0_ms": 0, "missed": 0, "gain": 7, "rssi": [], "mag": []}),
             "a batch with no sample: the stream is alive",
         ),
+        (
+            "scan_aps",
+            wire.SCAN,
+            42,
+            wirescan.pack_scan(9, 1480, SCAN_APS),
+            "SCAN payload bytes (wirescan.py): strongest first, a tie ordered by BSSID, channels 1/6/11/14",
+        ),
+        (
+            "scan_capped",
+            wire.SCAN,
+            43,
+            wirescan.pack_scan(0xFFFFFFFF, 1560, SCAN_MANY),
+            "40 APs heard, the 29 strongest sent: the largest SCAN, a frame within the 256-byte UART buffer",
+        ),
+        ("scan_empty", wire.SCAN, 44, wirescan.pack_scan(0, 1560, []), "a scan that heard nothing"),
+        (
+            "command_scan",
+            wire.COMMAND,
+            112,
+            {"cmd": wirescan.CMD_SCAN, "data": wirescan.pack_command(7)},
+            "scan_seq u32: ACK, then one SCAN echoing it (the codec passes the bytes through)",
+        ),
     ]
+
+
+# Scans (wirescan.py): three APs and a tie, and forty, of which only the 29 strongest travel.
+SCAN_APS = [
+    (bytes.fromhex("0a4d46000003"), 6, -71),
+    (bytes.fromhex("0a4d46000001"), 1, -48),
+    (bytes.fromhex("0a4d46000002"), 11, -71),
+    (bytes.fromhex("0a4d46000004"), 14, -128),
+]
+SCAN_MANY = [(bytes([0x0A, 0x4D, 0x46, 0, 1, k]), (1, 6, 11)[k % 3], -40 - (k * 7) % 53) for k in range(40)]
+
+
+def scan_vectors() -> dict:
+    """SCAN payloads: what pack_scan makes of records in any order, and payloads unpack_scan refuses."""
+    packed = []
+    for name, seq, t_ms, aps in (
+        ("three_and_a_tie", 9, 1480, SCAN_APS),
+        ("forty_capped", 0xFFFFFFFF, 1560, SCAN_MANY),
+        ("none", 0, 0, []),
+    ):
+        payload = wirescan.pack_scan(seq, t_ms, aps)
+        kept = sorted(aps, key=lambda a: (-a[2], a[0]))[: wirescan.MAX_APS]
+        want = {"scan_seq": seq, "t_ms": t_ms, "n_seen": len(aps), "aps": kept}
+        assert wirescan.unpack_scan(payload) == want, name
+        assert len(wire.encode(wire.SCAN, 65535, payload)) <= 256, name
+        packed.append({"name": name, "seq": seq, "t_ms": t_ms, "aps": to_json(aps), "payload": payload.hex()})
+    good = wirescan.pack_scan(9, 1480, SCAN_APS)
+    rec = wirescan.HEAD_SIZE
+
+    def with_byte(i, v):
+        return good[:i] + bytes([v]) + good[i + 1 :]
+
+    refused = [
+        ("short_head", good[:9], "shorter than its 10-byte head"),
+        ("truncated_record", good[:-1], "bytes for 4 records"),
+        ("extra_byte", good + b"\x00", "bytes for 4 records"),
+        ("more_records_than_seen", with_byte(8, 3), "records of 3 seen"),
+        ("too_many_records", bytes(8) + bytes([40, 30]) + bytes(240), "at most 29"),
+        ("channel_zero", with_byte(rec + 6, 0), "channel 0"),
+        ("channel_fifteen", with_byte(rec + 6, 15), "channel 15"),
+        ("bssid_twice", good[: rec + 8] + good[rec : rec + 8] + good[rec + 16 :], "twice"),
+        (
+            "weaker_first",
+            good[:rec] + good[rec + 8 : rec + 16] + good[rec : rec + 8] + good[rec + 16 :],
+            "strongest first",
+        ),
+        (
+            "tie_out_of_order",
+            good[: rec + 8] + good[rec + 16 : rec + 24] + good[rec + 8 : rec + 16] + good[rec + 24 :],
+            "ties by BSSID",
+        ),
+    ]
+    rejects = []
+    for name, payload, text in refused:
+        try:
+            wirescan.unpack_scan(payload)
+        except wire.FrameError as e:
+            assert text in e.args[1], (name, e.args[1])
+        else:
+            raise AssertionError(name + " decoded")
+        rejects.append({"name": name, "payload": payload.hex(), "text": text})
+    return {"packed": packed, "rejects": rejects}
 
 
 def encode_only_cases():
@@ -680,7 +764,7 @@ def reject_vectors():
             "version byte 255 but CRC wrong: a CRC failure, not a version mismatch",
         ),
         ("type_0", fb(0, 1, b""), {"type": 1}, None, ""),
-        ("type_11", fb(11, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
+        ("type_12", fb(12, 1, b"\x01"), {"type": 1}, None, "a type this version does not know"),
         ("ack_trailing_byte", fb(wire.ACK, 1, b"\x03\x00\x00\x00"), {"payload": 1}, None, "strict lengths"),
         ("ack_short", fb(wire.ACK, 1, b"\x03\x00"), {"payload": 1}, None, ""),
         ("hello_role_0", fb(wire.HELLO, 1, b"\x00\x01" + bytes(6) + b"\x00"), {"payload": 1}, None, ""),
@@ -1039,6 +1123,7 @@ def build() -> dict:
         "mag_stats": mag,
         "mag_cal_stats": mag_cal,
         "heading": headings,
+        "scans": scan_vectors(),
     }
 
 

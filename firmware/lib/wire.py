@@ -45,6 +45,7 @@ POSITION = const(7)  # reserved for on-device inference: payload defined in a la
 MAGRAW = const(8)
 STATUS = const(9)  # the node's counters, after the ACK of CMD_STATUS
 STREAM = const(10)  # a batch of raw samples while streaming: bytes passed through (wirestream.py)
+SCAN = const(11)  # the access points one Wi-Fi scan heard: bytes passed through (wirescan.py)
 
 # COMMAND numbers (payload byte 0).
 CMD_SAMPLE = const(1)
@@ -56,7 +57,7 @@ CMD_SET_CALIBRATION = const(6)  # M = A^-1 (9 x f32, row-major) and b (3 x f32, 
 # 7..10 are the positioning commands of wirepos.py.
 CMD_STATUS = const(11)  # no arguments: ACK, then a STATUS frame
 CMD_REPL = const(12)  # no arguments: ACK, then the node leaves its main loop for the MicroPython REPL
-# 13 is wirepos's SET_ODOMETRY, 14 wirestream's STREAM.
+# 13 is wirepos's SET_ODOMETRY, 14 wirestream's STREAM, 15 wirescan's SCAN.
 
 # ACK / ERROR codes.
 OK = const(0)
@@ -493,7 +494,7 @@ def pack_log(msg):
 
 def pack_position(msg):
     """The payload is the given bytes, unchanged: wirepos.pack_position lays them out (and
-    wirestream.Batch a STREAM's)."""
+    wirestream.Batch a STREAM's, wirescan.pack_scan a SCAN's)."""
     return bytes(msg)
 
 
@@ -554,6 +555,7 @@ _PACK = {
     MAGRAW: pack_magraw,
     STATUS: pack_status,
     STREAM: pack_position,
+    SCAN: pack_position,
 }
 # What the node takes: COMMAND decoded, every other type as its payload bytes (the node answers those by
 # UNKNOWN_COMMAND). The host's decoders and COMMAND's encoder live in wirehost.py, which adds itself to
@@ -569,6 +571,7 @@ _UNPACK = {
     MAGRAW: unpack_position,
     STATUS: unpack_position,
     STREAM: unpack_position,
+    SCAN: unpack_position,
 }
 
 
@@ -584,7 +587,7 @@ def pack(mtype, msg):
 
 
 def unpack(mtype, payload):
-    """The message dict (bytes for POSITION and STREAM; without wirehost, for every type but COMMAND) of a
+    """The message dict (bytes for POSITION, STREAM and SCAN; without wirehost, for every type but COMMAND) of a
     payload; FrameError when it is malformed."""
     f = _UNPACK.get(mtype)
     if f is None:

@@ -31,6 +31,7 @@ TYPE_NAMES = {
     wire.MAGRAW: "MAGRAW",
     wire.STATUS: "STATUS",
     wire.STREAM: "STREAM",
+    wire.SCAN: "SCAN",
 }
 ERROR_NAMES = (
     "OK",
