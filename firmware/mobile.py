@@ -28,6 +28,7 @@ HEADING_MAX_AGE_MS = 2000  # a heading older than this when it arrives or when a
 _MAG_RATE = hmc5883l.RATE_75HZ  # 10 samples in 133 ms, within the 200 ms that 10 beacons at 50 Hz take
 _CMD_STREAM = 14  # wirestream.CMD_STREAM: that module and streaming.py are loaded by the first STREAM
 _WHILE_STREAMING = (_CMD_STREAM, wire.CMD_STATUS, wire.CMD_HELLO_REQUEST)  # what a streaming node takes
+_CMD_SCAN = 15  # wirescan.CMD_SCAN: that module is loaded for each SCAN and let go after
 
 
 class Mobile:
@@ -162,6 +163,8 @@ class Mobile:
             )
         elif cmd == _CMD_STREAM:
             self.stream_command(seq, msg.get("data", b""))
+        elif cmd == _CMD_SCAN:
+            self.scan_command(seq, msg.get("data", b""))
         elif cmd == wire.CMD_SAMPLE:
             rot, expired = self.fresh_heading()
             self.ack(seq)
@@ -202,6 +205,34 @@ class Mobile:
             self.stream = None
             for name in ("streaming", "wirestream"):
                 sys.modules.pop(name, None)
+
+    def scan_command(self, seq, data):
+        """SCAN: one Wi-Fi scan of the building's access points (board.scan_aps, which blocks for the scan),
+        ACK then one SCAN frame; wirescan is loaded for the call and let go after."""
+        import wirescan
+
+        try:
+            try:
+                scan_seq = wirescan.unpack_command(data)
+            except ValueError as e:
+                return self.error(seq, wire.BAD_ARGUMENT, str(e))
+            if self.pos.active():
+                return self.error(
+                    seq, wire.BUSY, "SCAN refused: the node is positioning (POSITION_MODE 0 first)"
+                )
+            self.ack(seq)
+            board = self.board
+            t0 = board.ticks_ms()
+            try:
+                aps = board.scan_aps()
+            except OSError as e:
+                self.health.count("radio_errors")
+                self.log(wire.LOG_ERROR, "Wi-Fi scan failed: " + str(e))
+                aps = []
+            self.health.count("scans")
+            self.send(wire.SCAN, wirescan.pack_scan(scan_seq, board.ticks_diff(board.ticks_ms(), t0), aps))
+        finally:
+            sys.modules.pop("wirescan", None)
 
     # -------------------------------------------------------------------------- calibration, heading
 

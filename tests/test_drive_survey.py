@@ -189,8 +189,10 @@ def test_a_version_1_store_stays_readable_and_its_first_drive_migrates_it(tmp_pa
         after = st.load_survey("grid", samples=True)
         d = st.load_drive("drive")
     raw = sqlite3.connect(db)
-    assert raw.execute("PRAGMA user_version").fetchone()[0] == 2
-    assert "migrated_1_to_2_utc" in dict(raw.execute("SELECT key, value FROM meta"))
+    assert raw.execute("PRAGMA user_version").fetchone()[0] == 3  # to the newest: the scan tables too
+    assert {"migrated_1_to_2_utc", "migrated_2_to_3_utc"} <= set(
+        dict(raw.execute("SELECT key, value FROM meta"))
+    )
     raw.close()
     for name in ("xy", "rssi_mean", "rssi_samples", "mag_ut", "mag_counts", "seq"):
         np.testing.assert_array_equal(getattr(before, name), getattr(after, name))

@@ -318,13 +318,13 @@ def test_other_schema_version_is_refused_clearly(tmp_path, main, capsys):
     path = tmp_path / "s.sqlite"
     Store.open(path).close()
     raw = sqlite3.connect(path)
-    raw.execute("PRAGMA user_version = 3")
+    raw.execute("PRAGMA user_version = 4")
     raw.close()
     with pytest.raises(SchemaVersionError) as err:
         Store.open(path)
-    assert str(err.value) == f"{path} was written by store schema 3; this magfuse reads 1 and 2"
+    assert str(err.value) == f"{path} was written by store schema 4; this magfuse reads 1, 2 and 3"
     assert main(["export-csv", "--db", str(path), "--out", str(tmp_path / "o.csv")]) == 2
-    assert "was written by store schema 3; this magfuse reads 1 and 2" in capsys.readouterr().err
+    assert "was written by store schema 4; this magfuse reads 1, 2 and 3" in capsys.readouterr().err
     assert not (tmp_path / "o.csv").exists()
 
 

@@ -12,6 +12,8 @@
                                    received and not yet read (the receive ring drops new ones when full),
                                    or None after timeout_ms
     board.drain_beacons()          mobile: drop what the receive ring holds; returns how many
+    board.scan_aps()               mobile: [(bssid, channel, rssi)] of one Wi-Fi scan of the building's
+                                   access points; blocks for the scan, ESP-NOW hears nothing meanwhile
     board.link                     the serial link to the host: read() -> bytes-like, write(buf), wait(ms)
     board.feed()                   feed the watchdog (the main loop, once a turn): a board not fed for
                                    WATCHDOG_MS resets

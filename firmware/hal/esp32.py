@@ -102,3 +102,20 @@ class Board:
             self.now.recvinto(self._rx, 0)
             n += 1
         return n
+
+    def scan_aps(self):
+        """[(bssid, channel, rssi dBm)] of the access points one scan of the STA interface heard.
+
+        network.WLAN.scan() blocks until the scan is done: ESP-IDF's default active scan, up to 120 ms on
+        each of channels 1..13 (docs/hardware.md, "Wi-Fi scans"), so the watchdog is fed first. The radio
+        leaves the ESP-NOW channel for the channels it scans: beacons sent meanwhile are not heard, and
+        the channel is set again after, so ESP-NOW goes on where the anchors are."""
+        self.wdt.feed()
+        try:
+            found = self.sta.scan()  # (ssid, bssid, channel, RSSI, security, hidden) each
+        finally:
+            self.sta.config(channel=self.cfg["channel"])
+        out = []
+        for ap in found:
+            out.append((bytes(ap[1]), ap[2], ap[3]))
+        return out

@@ -256,6 +256,21 @@ class Board:
         self._leave()
         return int(p[1])
 
+    def scan_aps(self):
+        """[(bssid, channel, rssi dBm)] of the building's access points one scan heard where the robot is.
+        The world server takes the scan's time (each channel's dwell, magfuse.sim.aps) on the board's clock,
+        and hears no beacon meanwhile: the radio is off the ESP-NOW channel, as a board's is."""
+        self._enter()
+        p = self._ask("SCAN " + str(self._ms())).split()
+        self._set_ms(int(p[1]))
+        data = unhexlify(p[3]) if len(p) > 3 else b""
+        out = []
+        for o in range(0, len(data), 8):
+            r = data[o + 7]
+            out.append((data[o : o + 6], data[o + 6], r - 256 if r > 127 else r))
+        self._leave()
+        return out
+
 
 class SimUart:
     """The host link as the board's UART0 receives it: baud-rate arrival into a bounded buffer."""

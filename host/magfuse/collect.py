@@ -16,6 +16,11 @@ stored are skipped, and the skipped ones are taken again. Bad input (arguments o
 ranges, a bad plan or store, no such port, no HELLO, another protocol version) is refused before anything
 is written: an existing store is checked before the board is opened, and a new one is created only when
 the first point is there to go into it.
+
+With --scan, the node also scans the building's Wi-Fi access points at every point (SCAN, docs/protocol.md
+"Scans"), after its FINGERPRINT, and the scan is stored with the point in its one transaction (on --floor,
+docs/store.md "Scans"); a SCAN that breaks its layout is counted and skipped with its point, as a
+contradicting FINGERPRINT is.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from pathlib import Path
 
 from magfuse.checks import whole
 from magfuse.errors import UserError
-from magfuse.fw import wire
+from magfuse.fw import wire, wirescan
 from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
 from magfuse.records import Contradiction, from_fingerprint
@@ -39,6 +44,8 @@ from magfuse.storefile import check_writable
 
 SAMPLES_MAX = 64  # SAMPLE's n_samples (docs/protocol.md)
 TIMEOUT_MAX_MS = 65535  # SAMPLE's timeout_ms, a u16
+SCAN_TIMEOUT_S = 10.0  # a scan takes about 1.6 s on the board (13 channels, at most 120 ms each)
+FLOOR_MAX = 255
 
 
 @dataclass
@@ -51,6 +58,8 @@ class Summary:
     wall_s: float = 0.0
     frames_bad: int = 0
     contradictions: list[str] = field(default_factory=list)  # FINGERPRINTs skipped: why, one each
+    scans: int = 0  # points stored with their Wi-Fi scan (--scan)
+    aps_heard: int = 0  # access points those scans heard, in all
 
     def line(self) -> str:
         if not self.collected and not self.contradictions:
@@ -61,8 +70,13 @@ class Summary:
         return (
             f"{self.collected} points collected, {self.skipped} already stored; anchors heard {heard:.1%}; "
             f"{per:.2f} s of sampling per point on the board, {wall * 1000:.0f} ms per point on the host; "
-            f"{self.frames_bad} corrupt frames skipped" + self._contradicted()
+            f"{self.frames_bad} corrupt frames skipped" + self._scanned() + self._contradicted()
         )
+
+    def _scanned(self) -> str:
+        if not self.scans:
+            return ""
+        return f"; {self.scans} Wi-Fi scans, {self.aps_heard / self.scans:.1f} access points heard per scan"
 
     def _contradicted(self) -> str:
         if not self.contradictions:
@@ -85,9 +99,12 @@ def collect(
     timeout_ms: int = 3000,
     scenario=None,
     progress: bool = True,
+    scan: bool = False,
+    floor: int = 0,
 ) -> Summary:
     whole("--samples", n, 1, SAMPLES_MAX)
     whole("--timeout-ms", timeout_ms, 1, TIMEOUT_MAX_MS)
+    whole("--floor", floor, 0, FLOOR_MAX)
     if survey is not None and not survey.strip():
         raise UserError("a survey needs a non-empty name (--survey)")
     plan = load_plan(plan_path)
@@ -126,6 +143,15 @@ def collect(
             except Contradiction as exc:  # counted and skipped, as a corrupt frame is; a re-run takes it
                 summary.contradictions.append(str(exc))
                 continue
+            wifi = None
+            if scan:
+                try:
+                    wifi = take_scan(link, p.seq)
+                except (
+                    wire.FrameError
+                ) as exc:  # a SCAN that breaks its layout: counted, the point taken again
+                    summary.contradictions.append(f"point {p.seq}: its SCAN was refused ({exc.args[1]})")
+                    continue
             if store is None:  # a new store: made now that there is a point to put in it
                 store = stack.enter_context(Store.open(db))
             if not opened:  # creates the survey, or checks that a resumed one has the same plan and anchors
@@ -135,7 +161,10 @@ def collect(
                 sid = store.create_or_resume_survey(name, plan.sha256, anchors, **meta)
             assert sid is not None  # created or resumed at the first point stored
             opened = True
-            store.add_point(sid, rec)
+            store.add_point(sid, rec, scan=wifi, floor=floor)
+            if wifi is not None:
+                summary.scans += 1
+                summary.aps_heard += len(wifi["aps"])
             summary.collected += 1
             summary.board_ms.append(fp["t_ms"])
             summary.anchor_slots += len(fp["anchors"])
@@ -147,6 +176,19 @@ def collect(
         summary.wall_s = time.monotonic() - t0
         summary.frames_bad = link.deframer.frames_bad
     return summary
+
+
+def take_scan(link: BoardLink, point_seq: int) -> dict:
+    """The node's Wi-Fi scan at this point (SCAN, echoing point_seq): wirescan.unpack_scan's dict;
+    wire.FrameError when the SCAN breaks its layout."""
+    seq = point_seq & 0xFFFFFFFF
+    payload = link.command(
+        {"cmd": wirescan.CMD_SCAN, "data": wirescan.pack_command(seq)},
+        wire.SCAN,
+        SCAN_TIMEOUT_S,
+        match=lambda p: len(p) >= 4 and int.from_bytes(p[:4], "little") == seq,
+    )
+    return wirescan.unpack_scan(payload)
 
 
 def _tell_heading(link: BoardLink, heading: float) -> bool:
@@ -226,6 +268,12 @@ def register(sub) -> None:
     p.add_argument(
         "--cell", type=float, default=0.4, help="--drive: cell size in m for the progress (default 0.4)"
     )
+    p.add_argument(
+        "--scan",
+        action="store_true",
+        help="also scan the building's Wi-Fi access points at every point (stored with the point)",
+    )
+    p.add_argument("--floor", type=int, default=0, help="--scan: the floor the plan is on (default 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_main)
 
@@ -238,6 +286,8 @@ def _main(args) -> int:
         scenario = load_scenario(args.scenario)
     if (args.plan is None) == (args.drive is None):
         raise UserError("collect takes one of --plan (stop and go) and --drive (a survey while driving)")
+    if args.drive is not None and args.scan:
+        raise UserError("--scan takes a stop-and-go survey (--plan): a scan stops the node for over a second")
     if args.drive is not None:
         from magfuse.drivecollect import LAWNMOWER, collect_drive, lawnmower_drive
 
@@ -271,6 +321,8 @@ def _main(args) -> int:
         args.timeout_ms,
         scenario,
         progress=not args.no_progress,
+        scan=args.scan,
+        floor=args.floor,
     )
     print(s.line())
     return 0

@@ -30,12 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from magfuse import drivestore
+from magfuse import drivestore, scanstore
 from magfuse.checks import ANCHOR_ID_MAX, SQLITE_INT_MAX
 from magfuse.errors import CalibrationError
 from magfuse.mapping.drive import DriveSamples
 from magfuse.records import PointRecord
-from magfuse.storefile import StoreError, connect, damaged, transaction, utc_now
+from magfuse.storefile import StoreError, connect, damaged, migrate, schema_version, transaction, utc_now
 
 META_FIELDS = ("source", "board_id", "fw_version", "protocol_version", "plan_name", "site", "notes")
 
@@ -222,16 +222,24 @@ class Store:
             self._insert(sid, checked)
         return sid
 
-    def add_point(self, survey_id: int, record: PointRecord) -> int:
+    def add_point(self, survey_id: int, record: PointRecord, scan: dict | None = None, floor: int = 0) -> int:
         """Store one point and all its samples in one transaction; returns the point's row id.
 
         Anchors of the survey that the record does not report are stored as not heard. DuplicatePointError
         if its seq is already stored, FingerprintError if it names an anchor the survey does not have;
-        neither stores anything.
+        neither stores anything. With scan (a wirescan.unpack_scan dict), the Wi-Fi scan taken at the
+        point on floor goes into the same transaction (scanstore; a store of schema 1 or 2 is migrated to
+        3 first).
         """
         checked = _point_rows([record], self._anchor_ids(survey_id))
+        scan_rows = scanstore.scan_rows(scan, floor) if scan is not None else None
+        if scan_rows is not None and schema_version(self._conn) < 3:
+            migrate(self._conn, self.path)
         with transaction(self._conn, self.path, f"point {record.seq}"):
-            return self._insert(survey_id, checked)
+            pid = self._insert(survey_id, checked)
+            if scan_rows is not None:
+                scanstore.insert(self._conn, pid, scan_rows)
+            return pid
 
     def add_points(self, survey_id: int, points: Iterable[PointRecord]) -> int:
         """Store many points in one transaction (all or none); returns how many were stored.
@@ -434,6 +442,11 @@ class Store:
         if samples:
             self._load_samples(t, sid, row, col)
         return t
+
+    def load_scans(self, survey: int | str) -> scanstore.ScanTable:
+        """The survey's Wi-Fi scans, one row per scanned point (scanstore.read_scans)."""
+        info = self.survey_info(survey)
+        return scanstore.read_scans(self._conn, info.id, info.name)
 
     def _load_samples(self, t: SurveyTable, sid: int, row: dict, col: dict) -> None:
         c = self._conn

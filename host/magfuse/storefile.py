@@ -6,9 +6,10 @@
 
 The schema (docs/store.md, "Tables") is created in a fresh file; its version is the database's PRAGMA
 user_version and its application_id marks the file as a magfuse store, so a foreign file or another
-version is refused with one sentence. A version-1 store (before drives) is read as it is; the first drive
-written into it migrates it to version 2 in one transaction (`migrate`: version 2 only adds the drive
-tables, so every version-1 row stays as it was). Every connection has foreign keys on, the WAL journal (a reader never
+version is refused with one sentence. A version-1 store (before drives) or version-2 store (before
+scans) is read as it is; the first drive or scan written into it migrates it to version 3 in one
+transaction (`migrate`: version 2 only adds the drive tables, version 3 the scan tables, so every older
+row stays as it was). Every connection has foreign keys on, the WAL journal (a reader never
 blocks the collector) and synchronous=FULL (a committed point survives a power cut). magfuse.store builds
 the surveys, points and calibrations on it.
 """
@@ -23,8 +24,9 @@ from urllib.parse import quote
 from magfuse.checks import folder_writable, writable_folder
 from magfuse.errors import UserError
 
-SCHEMA_VERSION = 2
-READABLE_VERSIONS = (1, 2)  # 1: before drives (no drive tables); migrated to 2 by the first drive
+SCHEMA_VERSION = 3
+# 1: before drives (no drive tables), 2: before scans (no scan tables); migrated by the first drive or scan
+READABLE_VERSIONS = (1, 2, 3)
 APPLICATION_ID = 0x4D474653  # "MGFS" in the SQLite header: this file is a magfuse fingerprint store
 
 _SCHEMA = (
@@ -174,6 +176,24 @@ _DRIVE_SCHEMA = (
 )
 
 
+# Version 3: the Wi-Fi scan taken at a point, its access points (docs/store.md, "Scans").
+_SCAN_SCHEMA = (
+    """CREATE TABLE scans (
+        point_id INTEGER PRIMARY KEY REFERENCES points(id) ON DELETE CASCADE,
+        floor INTEGER NOT NULL CHECK (floor >= 0),
+        t_ms INTEGER NOT NULL CHECK (t_ms >= 0),
+        n_seen INTEGER NOT NULL CHECK (n_seen >= 0)
+    )""",
+    """CREATE TABLE scan_aps (
+        point_id INTEGER NOT NULL REFERENCES scans(point_id) ON DELETE CASCADE,
+        bssid TEXT NOT NULL CHECK (length(bssid) = 17),
+        channel INTEGER NOT NULL CHECK (channel BETWEEN 1 AND 14),
+        dbm INTEGER NOT NULL CHECK (dbm BETWEEN -128 AND 127),
+        PRIMARY KEY (point_id, bssid)
+    ) WITHOUT ROWID""",
+)
+
+
 class StoreError(UserError):
     """A store that cannot be opened or written as asked; one sentence naming the file."""
 
@@ -282,7 +302,8 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
         if version not in READABLE_VERSIONS:
             raise SchemaVersionError(
                 f"{path} was written by store schema {version}; this magfuse reads "
-                + " and ".join(str(v) for v in READABLE_VERSIONS)
+                + ", ".join(str(v) for v in READABLE_VERSIONS[:-1])
+                + f" and {READABLE_VERSIONS[-1]}"
             )
     elif not create:
         raise StoreError(f"{path} is an empty file, not a magfuse store")
@@ -310,7 +331,7 @@ def _prepare(conn: sqlite3.Connection, path: Path, create: bool, read_only: bool
         with transaction(conn, path, "the schema"):
             # re-check under the write lock: another process may have created the schema meanwhile
             if conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0] == 0:
-                for stmt in _SCHEMA + _DRIVE_SCHEMA:
+                for stmt in _SCHEMA + _DRIVE_SCHEMA + _SCAN_SCHEMA:
                     conn.execute(stmt)
                 from magfuse import __version__
 
@@ -327,14 +348,18 @@ def schema_version(conn: sqlite3.Connection) -> int:
 
 
 def migrate(conn: sqlite3.Connection, path: Path) -> None:
-    """Bring a version-1 store to SCHEMA_VERSION in one transaction (its rows untouched: version 2 adds the
-    drive tables); a store already there is left as it is."""
+    """Bring a version-1 or -2 store to SCHEMA_VERSION in one transaction (its rows untouched: version 2
+    adds the drive tables, version 3 the scan tables); a store already there is left as it is."""
     with transaction(conn, path, "the schema migration"):
-        if schema_version(conn) != 1:  # re-checked under the write lock: another process may have done it
-            return
-        for stmt in _DRIVE_SCHEMA:
-            conn.execute(stmt)
-        conn.execute(
-            "INSERT OR REPLACE INTO meta (key, value) VALUES ('migrated_1_to_2_utc', ?)", (utc_now(),)
-        )
-        conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        version = schema_version(conn)  # re-checked under the write lock: another process may have done it
+        for old, stmts in ((1, _DRIVE_SCHEMA), (2, _SCAN_SCHEMA)):
+            if version != old:
+                continue
+            for stmt in stmts:
+                conn.execute(stmt)
+            conn.execute(
+                f"INSERT OR REPLACE INTO meta (key, value) VALUES ('migrated_{old}_to_{old + 1}_utc', ?)",
+                (utc_now(),),
+            )
+            version = old + 1
+        conn.execute(f"PRAGMA user_version = {version}")

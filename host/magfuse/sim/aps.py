@@ -88,3 +88,21 @@ class APRadio:
         answered = np.stack([(~np.isnan(heard[:, self.channel == c])).any(axis=1) for c in CHANNELS], 1)
         early = rng.uniform(b.min_dwell_ms, b.active_dwell_ms, answered.shape)
         return np.where(answered, early, b.active_dwell_ms).sum(axis=1)
+
+
+DEFAULT_DWELL_MS = 120.0  # ESP-IDF's default active scan time per channel: a site without a building's APs
+
+
+def scan_at(radio: APRadio | None, xy, floor: int, rng) -> tuple[list[tuple[bytes, int, int]], float]:
+    """One scan where the robot stands: ([(bssid, channel, rssi)] of the APs heard, in the building's order;
+    the scan's time in ms). radio None (a scenario without a building) hears nothing, every channel silent."""
+    if radio is None:
+        return [], DEFAULT_DWELL_MS * len(CHANNELS)
+    row = radio.scan(radio.mean_rssi(np.asarray([xy], dtype=float), floor), rng)
+    ms = float(radio.scan_ms(row, rng)[0])
+    heard = np.flatnonzero(~np.isnan(row[0]))
+    recs = [
+        (bytes.fromhex(radio.bssids[k].replace(":", "")), int(radio.channel[k]), int(row[0, k]))
+        for k in heard
+    ]
+    return recs, ms

@@ -33,6 +33,7 @@ import numpy as np
 
 from magfuse.errors import UserError
 from magfuse.fw import beacon, boardprofile, hmac256
+from magfuse.sim import aps as wifi
 from magfuse.sim import magnetic as mag
 from magfuse.sim.drive import Drive
 from magfuse.sim.rogue import Rogue
@@ -101,6 +102,12 @@ class WorldServer:
         self.faults: dict[str, int] = {}  # faults the board's hardware layer injected, by kind (simfaults)
         self._cache: tuple | None = None
         self.drive: Drive | None = None  # the path the robot is driving (DRIVE), until the next POSE
+        # The building's Wi-Fi (SCAN, sim/aps.py): the robot's floor (FLOOR n), what each scan heard.
+        self.floor = 0
+        self.aps = wifi.APRadio(self.scn, seed) if self.scn.building is not None else None
+        self.scan_rng = np.random.default_rng([seed, 72])
+        self.scans: list[tuple[int, int, tuple, list]] = []  # (end ms, floor, (x, y), [(bssid, ch, rssi)])
+        self.scan_deaf = 0  # beacons sent while the board's radio was scanning other channels
 
     # ---------------------------------------------------------------------------------- the robot
 
@@ -334,6 +341,25 @@ class WorldServer:
             c = mag.hmc_counts(field, gain_code, self.scn.sensor.noise_ut, self.rng)
             return int(c[0]), int(c[1]), int(c[2])
 
+    def scan(self, now_ms: int) -> tuple[int, list]:
+        """One Wi-Fi scan by the board at now_ms where the robot really stands: (the board's clock when
+        it ends, [(bssid, channel, rssi)]). Beacons sent meanwhile are not heard (the radio is away)."""
+        now = self._clock(now_ms)
+        with self.lock:
+            self._fill(now)
+            self._follow(now)
+            x, y, _ = self.pose
+            dx, dy, _ = self.scatter
+            if self.aps is not None and not 0 <= self.floor < self.aps.b.floors:
+                raise ValueError(f"floor {self.floor} is not in the building (0..{self.aps.b.floors - 1})")
+            recs, ms = wifi.scan_at(self.aps, (x + dx, y + dy), self.floor, self.scan_rng)
+            end = now + int(np.ceil(ms))
+            self.scan_deaf += len(self._arrivals(self.filled_ms, end)[0])
+            self.filled_ms = float(end)
+            self.board_ms, self.board_wall = end, time.monotonic()
+            self.scans.append((end, self.floor, (x, y), recs))
+            return end, recs
+
     # ------------------------------------------------------------------------------ line protocol
 
     def handle(self, line: str) -> str:
@@ -352,6 +378,15 @@ class WorldServer:
             if cmd == "DRAIN":
                 n, now = self.drain(int(args[0]))
                 return f"D {n} {now}"
+            if cmd == "SCAN":
+                end, recs = self.scan(int(args[0]))
+                return f"S {end} {len(recs)} " + "".join(
+                    b.hex() + f"{c:02x}{r & 0xFF:02x}" for b, c, r in recs
+                )
+            if cmd == "FLOOR":
+                with self.lock:
+                    self.floor = int(args[0])
+                return "OK"
             if cmd == "MAG":
                 return "M {} {} {}".format(*self.magnetometer(int(args[0])))
             if cmd == "MAC":
