@@ -116,8 +116,13 @@ def test_update_replaces_the_driven_cells_and_mends_the_rest(old):
     assert len(fixed) >= len(old) and any("anchor 2: off" in n for n in notes)
     und = [k for k, c in enumerate(old.ij.tolist()) if tuple(c) not in {tuple(x) for x in new.ij.tolist()}]
     a1 = list(old.anchor_ids).index(1)
+    # an unchanged anchor's cells not driven again follow its level now (the drift since the map)
+    level = rep.anchors[1]["level"]
+    assert level != 0.0
     assert np.allclose(
-        fixed.rssi_mean[[key[tuple(old.ij[k])] for k in und], a1], old.rssi_mean[und, a1], equal_nan=True
+        fixed.rssi_mean[[key[tuple(old.ij[k])] for k in und], a1],
+        old.rssi_mean[und, a1] + level,
+        equal_nan=True,
     )
 
 
@@ -168,6 +173,30 @@ def test_map_check_and_update_verbs_keep_the_old_survey(tmp_path, capsys):
     assert cli.main(["map", "update", *redo, "--out", "m-2"]) == 2  # the revision's name is taken
     assert cli.main(["map", "check", *redo[:-4], "--box", "3,0,1,8"]) == 2
     assert "--box is x0,y0,x1,y1" in capsys.readouterr().err
+
+
+def test_update_moves_a_moved_anchors_walls_with_it(old):
+    new = _new("lab-anchor-moved")
+    rep = check_map(old, new)
+    lab = load_scenario("lab")
+    boxes = [(o.x0, o.y0, o.x1, o.y1) for o in lab.obstacles]
+    a3 = list(old.anchor_ids).index(3)
+    truth = World(load_scenario("lab-anchor-moved"), 0).radio.mean_rssi(
+        old.xy, 0.0, 3600.0 * 0.5, lab.robot.sensor_height_m
+    )[:, a3]
+    far = old.xy[:, 0] > 3.5  # the cells the re-drive did not reach
+
+    def err(**kw):
+        fixed, notes = update_map(old, new, rep, anchor_at={3: (9.95, 7.95)}, **kw)
+        key = {tuple(c): k for k, c in enumerate(fixed.ij.tolist())}
+        got = fixed.rssi_mean[[key[tuple(c)] for c in old.ij[far].tolist()], a3]
+        return float(np.sqrt(np.nanmean((got - truth[far]) ** 2))), notes
+
+    e_walls, notes = err(obstacles=boxes)
+    e_trend, _ = err()
+    assert any("multi-wall model moved" in n for n in notes)
+    # the walls the anchor now sends through are taken from its map: far nearer the changed world
+    assert e_walls < 0.75 * e_trend
 
 
 def test_update_moves_a_moved_anchors_trend_to_its_given_position(old):

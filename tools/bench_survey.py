@@ -193,7 +193,8 @@ def change_section(args, lab) -> None:
         new = bin_samples(redrive(scn, 0, 7, QUARTERS[0], 24.0), CELL_M, "bin", frame="world")
         rep = check_map(old, new)
         fixes = test_fixes(scn, at_h=25.0)
-        fixed, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8))
+        boxes = [(o.x0, o.y0, o.x1, o.y1) for o in lab.obstacles]  # the site plan, as the map's
+        fixed, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8), obstacles=boxes)
         fresh = bin_samples(redrive(scn, 0, 8, None, 24.0), CELL_M, "bin", frame="world")
         m_upd, m_fresh = (
             map_mae(fixed, fixes, args.features, args.method),
@@ -209,7 +210,9 @@ def change_section(args, lab) -> None:
             f"{m_upd:>8.3f} {m_fresh:>7.3f} {m_upd / m_fresh:>9.2f} {m_old:>8.3f}"
         )
         if name in NEW_POSITION:
-            given, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8), anchor_at=NEW_POSITION[name])
+            given, _ = update_map(
+                old, new, rep, floor_box=(0, 0, 12, 8), anchor_at=NEW_POSITION[name], obstacles=boxes
+            )
             m_g = map_mae(given, fixes, args.features, args.method)
             print(
                 f"{'  (position given)':<18} {'':<14} {'':<34} {'':>3} {m_g:>8.3f} {m_fresh:>7.3f} {m_g / m_fresh:>9.2f}"

@@ -29,6 +29,11 @@ def register(m) -> None:
     u.add_argument(
         "--anchor-at", action="append", default=[], metavar="ID:X,Y", help="a moved anchor's new position, m"
     )
+    u.add_argument(
+        "--scenario",
+        help="the site plan (room, lab or a .toml): a moved anchor is mended with its obstacles (the "
+        "multi-wall model); --from-sim's scenario by default",
+    )
     u.set_defaults(func=_update)
 
 
@@ -140,8 +145,14 @@ def _update(args) -> int:
         raise UserError("a survey needs a non-empty name (--out)")
     table, old, new, rep, scn = _load(args)
     print(format_report(rep))
+    if args.scenario is not None:
+        from magfuse.sim.scenario import load_scenario
+
+        scn = load_scenario(args.scenario)
     box = (0.0, 0.0, scn.width_m, scn.depth_m) if scn is not None else None
-    fixed, notes = update_map(old, new, rep, floor_box=box, anchor_at=_anchor_at(args.anchor_at, old))
+    boxes = [(o.x0, o.y0, o.x1, o.y1) for o in scn.obstacles] if scn is not None else None
+    at = _anchor_at(args.anchor_at, old)
+    fixed, notes = update_map(old, new, rep, floor_box=box, anchor_at=at, obstacles=boxes)
     anchors = [
         {"id": a, "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
         for a, p in zip(fixed.anchor_ids, fixed.anchor_xyz, strict=True)

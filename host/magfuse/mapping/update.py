@@ -26,6 +26,7 @@ from scipy.optimize import least_squares
 
 from magfuse.mapping.binning import CellMap
 from magfuse.mapping.change import ChangeReport, match_cells
+from magfuse.mapping.walls import fit_walls
 
 
 def _distance(xy: np.ndarray, pos: np.ndarray, node_z: float) -> np.ndarray:
@@ -55,14 +56,29 @@ def locate_anchor(
 
 
 def update_map(
-    old: CellMap, new: CellMap, rep: ChangeReport, node_z: float = 0.1, floor_box=None, anchor_at=None
+    old: CellMap,
+    new: CellMap,
+    rep: ChangeReport,
+    node_z: float = 0.1,
+    floor_box=None,
+    anchor_at=None,
+    obstacles=None,
 ) -> tuple[CellMap, list[str]]:
     """The repaired map (measured cells of old and new; old's predicted cells are dropped) and one line
     per repair made. floor_box (x0, y0, x1, y1) bounds a moved anchor's estimated position (default: the
     maps' cells' extent); anchor_at {id: (x, y)} gives a moved anchor's new position instead (its P0 is
-    then fitted to the new drive with the map's n)."""
+    then fitted to the new drive with the map's n). obstacles: the plan's obstacles (x0, y0, x1, y1); with
+    them and every anchor's position known, a moved anchor is mended by the multi-wall model fitted to the
+    map (magfuse.mapping.walls) instead of its log-distance trend alone."""
     anchor_at = anchor_at or {}
     old = _rows(old, old.measured)
+    walls = None
+    if (
+        obstacles
+        and np.isfinite(old.anchor_xyz).all()
+        and any("moved" in k for k in rep.flagged_anchors().values())
+    ):
+        walls = fit_walls(old, obstacles, node_z)
     flags = rep.flagged_anchors()
     io, jn = match_cells(old, new)
     new_only = np.setdiff1d(np.flatnonzero(new.measured), jn)
@@ -81,11 +97,25 @@ def update_map(
         kinds = flags.get(aid, set())
         level = rep.anchors.get(aid, {}).get("level", 0.0)
         if not kinds & {"level", "moved", "off"}:
-            rssi_new[:, a] -= level
+            rssi_old[und, a] += level  # the map follows the anchor's level now (its drift since)
             continue
         if "off" in kinds:
             rssi_old[und, a], rssi_n[und, a], rssi_spread[und, a] = np.nan, 0, np.nan
             notes.append(f"anchor {aid}: off, not heard in the {int(und.sum())} cells not driven again")
+        elif "moved" in kinds and walls is not None:
+            hn = ~np.isnan(new.rssi_mean[:, a]) & new.measured
+            if aid in anchor_at:
+                pos = np.array([*anchor_at[aid][:2], anchor_xyz[a, 2]])
+                p0n = walls.fit_p0(new.xy[hn], new.rssi_mean[hn, a], a, pos)
+            else:
+                pos, p0n = walls.locate(new.xy[hn], new.rssi_mean[hn, a], a, anchor_xyz[a, 2], box)
+            q = old.xy[und]
+            rssi_old[und, a] += walls.predict(q, a, pos, p0n) - walls.predict(q, a, anchor_xyz[a])
+            notes.append(
+                f"anchor {aid}: moved, now {'given' if aid in anchor_at else 'estimated'} at ({pos[0]:.2f}, "
+                f"{pos[1]:.2f}) m; its multi-wall model moved in the {int(und.sum())} cells not driven again"
+            )
+            anchor_xyz[a] = pos
         elif "moved" in kinds and np.isfinite(anchor_xyz[a]).all():
             ho, hn = ~np.isnan(old.rssi_mean[:, a]), ~np.isnan(new.rssi_mean[:, a]) & new.measured
             p0o, no = _fit_fixed(old.xy[ho], old.rssi_mean[ho, a], anchor_xyz[a], node_z)
