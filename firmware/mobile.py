@@ -28,7 +28,7 @@ HEADING_MAX_AGE_MS = 2000  # a heading older than this when it arrives or when a
 _MAG_RATE = hmc5883l.RATE_75HZ  # 10 samples in 133 ms, within the 200 ms that 10 beacons at 50 Hz take
 _CMD_STREAM = 14  # wirestream.CMD_STREAM: that module and streaming.py are loaded by the first STREAM
 _WHILE_STREAMING = (_CMD_STREAM, wire.CMD_STATUS, wire.CMD_HELLO_REQUEST)  # what a streaming node takes
-_CMD_SCAN = 15  # wirescan.CMD_SCAN: that module is loaded for each SCAN and let go after
+_CMD_SCAN = 15  # wirescan.CMD_SCAN: scancmd.py and wirescan are loaded for each SCAN and let go after
 
 
 class Mobile:
@@ -207,32 +207,14 @@ class Mobile:
                 sys.modules.pop(name, None)
 
     def scan_command(self, seq, data):
-        """SCAN: one Wi-Fi scan of the building's access points (board.scan_aps, which blocks for the scan),
-        ACK then one SCAN frame; wirescan is loaded for the call and let go after."""
-        import wirescan
+        """SCAN (scancmd.scan): the command's module and wirescan are loaded for the call, let go after."""
+        import scancmd
 
         try:
-            try:
-                scan_seq = wirescan.unpack_command(data)
-            except ValueError as e:
-                return self.error(seq, wire.BAD_ARGUMENT, str(e))
-            if self.pos.active():
-                return self.error(
-                    seq, wire.BUSY, "SCAN refused: the node is positioning (POSITION_MODE 0 first)"
-                )
-            self.ack(seq)
-            board = self.board
-            t0 = board.ticks_ms()
-            try:
-                aps = board.scan_aps()
-            except OSError as e:
-                self.health.count("radio_errors")
-                self.log(wire.LOG_ERROR, "Wi-Fi scan failed: " + str(e))
-                aps = []
-            self.health.count("scans")
-            self.send(wire.SCAN, wirescan.pack_scan(scan_seq, board.ticks_diff(board.ticks_ms(), t0), aps))
+            scancmd.scan(self, seq, data)
         finally:
-            sys.modules.pop("wirescan", None)
+            for name in ("scancmd", "wirescan"):
+                sys.modules.pop(name, None)
 
     # -------------------------------------------------------------------------- calibration, heading
 
