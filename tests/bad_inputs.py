@@ -172,6 +172,10 @@ def _cases() -> list[Case]:
     add("collect-drive-period-20", drv + " --drive d.csv --period-ms 20", "50..2000", two)
     add("collect-drive-cell-0", drv + " --drive d.csv --cell 0", "--cell", two)
     add("collect-drive-missing", drv + " --drive d.csv", "does not exist", [])
+    add("collect-scan-floor-negative", col + " --scan --floor -1", "--floor", PLAN)
+    add("collect-scan-floor-256", col + " --scan --floor 256", "0..255", PLAN)
+    add("collect-scan-drive", drv + " --drive d.csv --scan", "stop-and-go", two)
+    add("collect-floor-without-scan", col + " --floor 2", "takes --scan", PLAN)
     add("collect-drive-no-scenario", drv + " --drive lawnmower", "needs --scenario", [])
     add("collect-drive-spacing-0", drv + " --drive lawnmower --scenario room --spacing 0", "--spacing", [])
     add(

@@ -105,6 +105,8 @@ def collect(
     whole("--samples", n, 1, SAMPLES_MAX)
     whole("--timeout-ms", timeout_ms, 1, TIMEOUT_MAX_MS)
     whole("--floor", floor, 0, FLOOR_MAX)
+    if floor and not scan:
+        raise UserError("--floor is the floor of the Wi-Fi scans: it takes --scan")
     if survey is not None and not survey.strip():
         raise UserError("a survey needs a non-empty name (--survey)")
     plan = load_plan(plan_path)
