@@ -480,6 +480,8 @@ def _cases() -> list[Case]:
     add("sim-render-scenario", "sim render --scenario nope --out o", "nope")
     add("sim-board-scenario", "sim board --scenario nope", "nope")
     add("sim-board-role", "sim board --scenario room --role hub", "invalid choice")
+    add("sim-board-floor-3", "sim board --scenario office-3f --floor 3", "0..2")
+    add("sim-board-floor-one-storey", "sim board --scenario room --floor 1", "0..0")
 
     # ---------------------------------------------------------------------------------------- demo
     add("demo-seed-negative", "demo --out o --seed -1", "--seed")

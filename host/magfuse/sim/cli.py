@@ -38,6 +38,13 @@ def register(sub) -> None:
     b.add_argument("--role", choices=("mobile", "anchor"), default="mobile")
     b.add_argument("--id", type=int, help="board id (default 100 for a mobile node, 1 for an anchor)")
     b.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    b.add_argument(
+        "--floor",
+        type=int,
+        default=0,
+        help="a building scenario (office-3f): the floor the robot stands on (default 0; the world "
+        "server's FLOOR line moves it)",
+    )
     b.set_defaults(func=_board)
 
 
@@ -72,11 +79,18 @@ def _board(args) -> int:
     import signal
     import threading
 
+    from magfuse.errors import UserError
     from magfuse.sim.boardsim import SimBoard
+    from magfuse.sim.scenario import load_scenario
 
+    scn = load_scenario(args.scenario)
+    floors = scn.building.floors if scn.building is not None else 1
+    if not 0 <= args.floor < floors:
+        raise UserError(f"--floor must be a floor of {scn.name}, 0..{floors - 1}, not {args.floor}")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with SimBoard(args.scenario, seed=args.seed, role=args.role, board_id=args.id) as board:
+    with SimBoard(scn, seed=args.seed, role=args.role, board_id=args.id) as board:
+        board.server.floor = args.floor
         print(f"serial port: {board.port}")
         print(f"robot:       {board.robot_url}")
         print("running; Ctrl-C stops the board", flush=True)
