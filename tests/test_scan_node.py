@@ -87,6 +87,22 @@ def test_a_scan_with_a_bad_argument_is_refused_and_the_node_goes_on(building):
         assert _scan(link, 5)["scan_seq"] == 5
 
 
+def test_a_failed_scan_is_counted_said_and_answered_empty(building):
+    board, *_ = building
+    with BoardLink(board.port) as link:
+        link.hello()
+        before = link.status()["counters"].get("radio_errors", 0)
+        board.server.handle("FLOOR 7")  # no such floor: the world refuses the scan, the HAL raises OSError
+        try:
+            got = _scan(link, 11)
+        finally:
+            board.server.handle("FLOOR 0")
+        assert got["n_seen"] == 0 and got["aps"] == []
+        assert link.status()["counters"]["radio_errors"] == before + 1
+        assert any(t.startswith("Wi-Fi scan failed") for t in link.logs)
+        assert _scan(link, 12)["n_seen"] > 0  # and the next one hears the building again
+
+
 def test_collect_scan_stores_each_points_scan_and_learning_reads_it_back(building):
     _, summary, world_scans, db = building
     assert summary.collected == summary.scans == 6
