@@ -16,6 +16,7 @@ from magfuse.mapping.change import cellmap_from_table, check_map
 from magfuse.mapping.simchange import QUARTERS, redrive
 from magfuse.mapping.simdrive import scenario_drive
 from magfuse.mapping.update import update_map
+from magfuse.mapping.walls import plan_boxes
 from magfuse.sim.scenario import load_scenario
 from magfuse.sim.world import World
 from magfuse.store import Store
@@ -179,7 +180,7 @@ def test_update_moves_a_moved_anchors_walls_with_it(old):
     new = _new("lab-anchor-moved")
     rep = check_map(old, new)
     lab = load_scenario("lab")
-    boxes = [(o.x0, o.y0, o.x1, o.y1) for o in lab.obstacles]
+    boxes = plan_boxes(lab)
     a3 = list(old.anchor_ids).index(3)
     truth = World(load_scenario("lab-anchor-moved"), 0).radio.mean_rssi(
         old.xy, 0.0, 3600.0 * 0.5, lab.robot.sensor_height_m

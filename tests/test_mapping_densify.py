@@ -76,3 +76,33 @@ def test_densification_beats_no_densification_inside_an_undriven_area():
     assert by["(driven)"]["mae"] < by["none"]["mae"], table  # the area driven: the fixes are on the map
     assert by["none"]["predicted"] == 0 and by["idw"]["predicted"] > 0 and by["none"]["n"] == 40
     assert min(by["idw"]["mae"], by["pathloss+idw"]["mae"]) < by["none"]["mae"], table
+
+
+def test_walls_idw_carries_an_obstacles_shadow_into_the_gap_and_needs_the_plan():
+    # one anchor at (0.25, 3.25), a 15 dB obstacle at x 2-2.5 over y 2-4.5: the cells behind it are low
+    src = _grid(14, 0.5)
+    box = (2.0, 2.0, 2.5, 4.5)
+    pos = np.array([[0.25, 3.25, 0.1]])
+    from magfuse.mapping.walls import crossings
+
+    def law(xy):
+        d = np.maximum(np.hypot(*(xy - pos[0, :2]).T), 0.1)
+        return -40.0 - 20.0 * np.log10(d) - 15.0 * crossings(xy, pos[0], (box,))[:, 0]
+
+    hole = (src[:, 0] > 3.0) & (src[:, 0] < 5.5) & (src[:, 1] > 2.5) & (src[:, 1] < 4.0)  # behind it
+    ij = np.floor(src / 0.5 + 1e-9).astype(int)
+    c = int((~hole).sum())
+    cm = CellMap(
+        0.5, "bin", None, "world", (1,), pos, ij[~hole], rssi_mean=law(src[~hole])[:, None],
+        rssi_n=np.ones((c, 1), int), rssi_spread=np.zeros((c, 1)), mag_ut=np.zeros((c, 3)),
+        mag_n=np.ones(c, int), mag_spread_ut=np.zeros((c, 3)), mag_overflow=np.zeros(c, bool),
+        mag_calibrated=True, heading_deg=np.zeros(c), t_ms=np.zeros(c, int),
+    )  # fmt: skip
+    target = ij[hole]
+    err = {}
+    for m in ("pathloss+idw", "walls+idw"):
+        d = densify(cm, target, m, obstacles=(box,))
+        err[m] = np.abs(d.rssi_mean[c:, 0] - law(src[hole])).mean()
+    assert err["walls+idw"] < 0.05 < err["pathloss+idw"], err  # the law itself, where IDW only blends
+    with pytest.raises(UserError, match="needs the site plan's obstacles"):
+        densify(cm, target, "walls+idw")

@@ -50,3 +50,16 @@ def test_fit_gives_back_the_law_and_locate_finds_a_moved_anchor():
     rssi = model.predict(xy, 0, pos, p0=-45.0) + np.random.default_rng(1).normal(0.0, 2.0, len(xy))
     found, p0 = model.locate(xy, rssi, 0, 0.05, (0.0, 0.0, 10.0, 8.0))
     assert np.hypot(*(found[:2] - pos[:2])) < 0.5 and abs(p0 + 45.0) < 1.5
+
+
+def test_crossings_agree_with_the_simulators_walls_on_random_paths():
+    from magfuse.sim.radio import segment_crosses_box
+
+    rng = np.random.default_rng(5)
+    xy = rng.uniform(0.0, 10.0, (2000, 2))
+    pos = np.array([4.0, 2.5, 0.0])
+    for box in BOXES + ((4.0, 0.0, 4.0, 8.0),):  # a thin wall along y through the transmitter's x too
+        want = segment_crosses_box(xy[:, 0], xy[:, 1], pos[0], pos[1], *box)
+        got = crossings(xy, pos, (box,))[:, 0]
+        inside = box[0] <= pos[0] <= box[2] and box[1] <= pos[1] <= box[3]
+        assert (got == (want & (not inside))).all()

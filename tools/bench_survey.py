@@ -18,8 +18,9 @@ map true (change detection and repair). World seed 0 throughout; every other see
    the paper's test points, at a random heading each (magfuse.mapping.simchange.test_fixes). Model:
    --method (default mlp-auto, bench_accuracy's default; --quick uses wknn) on --features (rssi+bxbybz),
    seed 0. Ratios: against stop-and-go.
-2. Densification: F2's evaluate_densification on the lab with 30 % never driven (corner), seeds 0.
-3. Change detection (magfuse.mapping.change) of a map driven at 0.5 m lanes and 0.5 m/s: each of the four
+2. Densification: F2's evaluate_densification on the lab with 30 % never driven (a corner block, then a
+   strip across the middle), seeds 0.
+3. Change detection (magfuse.mapping.change) of a map driven (lawnmower) at 0.5 m lanes and 0.5 m/s: each of the four
    simulated changes (lab-anchor-moved, -off, -weak, lab-cabinet-moved) re-driven over the west quarter of
    the floor (x 0-3 m: 25 %) a day later (sample seed 7); then 10 unchanged re-drives (sample seeds
    11-20, each quarter of the floor in turn, 6-51 h after the map). After `map update` (update_map) the
@@ -53,6 +54,7 @@ from magfuse.mapping.evaluate import cellmap_dataset, evaluate_densification, fo
 from magfuse.mapping.simchange import QUARTERS, redrive, test_fixes
 from magfuse.mapping.simdrive import densification_case, drive_path, scenario_drive, simulate_drive
 from magfuse.mapping.update import update_map
+from magfuse.mapping.walls import plan_boxes
 from magfuse.sim import World, load_scenario
 
 CELL_M = 0.3  # change detection's cells
@@ -155,17 +157,16 @@ def survey_section(args, lab) -> None:
 
 
 def densify_section(args) -> None:
-    t0 = time.perf_counter()
-    case = densification_case("lab", 0, 0, hole_frac=0.3, where="corner")
-    methods = (
-        ("none", "idw", "pathloss", "pathloss+idw")
-        if args.quick
-        else ("none", "idw", "gpr", "pathloss", "pathloss+idw")
-    )
-    rows = evaluate_densification(case, methods)
-    print(f"\n## Densification: {case.name} (wknn on rssi, F2's evaluate_densification)")
-    print(format_table(rows))
-    print(f"({time.perf_counter() - t0:.0f} s)")
+    methods = ("none", "idw", "pathloss", "pathloss+idw", "walls+idw")
+    if not args.quick:
+        methods = ("none", "idw", "gpr", "pathloss", "pathloss+idw", "walls+idw")
+    for where in ("corner", "middle"):
+        t0 = time.perf_counter()
+        case = densification_case("lab", 0, 0, hole_frac=0.3, where=where)
+        rows = evaluate_densification(case, methods)
+        print(f"\n## Densification: {case.name} (wknn on rssi, F2's evaluate_densification)")
+        print(format_table(rows))
+        print(f"({time.perf_counter() - t0:.0f} s)")
 
 
 def _correct(rep, expect) -> bool:
@@ -181,7 +182,8 @@ def change_section(args, lab) -> None:
     t0 = time.perf_counter()
     old = bin_samples(scenario_drive(lab, 0, "lawnmower", 0.5, 0.5, 0), CELL_M, "bin", frame="world")
     print(
-        f"\n## Change detection: map of {len(old)} cells (0.5 m lanes, 0.5 m/s); re-drive x 0-3 m (25 %), 24 h later"
+        f"\n## Change detection: map of {len(old)} cells (lawnmower, 0.5 m lanes, 0.5 m/s); re-drive x 0-3 m "
+        "(25 %), 24 h later"
     )
     head = (
         f"{'change':<18} {'expected':<14} {'found':<34} {'ok':>3} {'MAE upd':>8} {'fresh':>7} {'upd/fresh':>9}"
@@ -193,7 +195,7 @@ def change_section(args, lab) -> None:
         new = bin_samples(redrive(scn, 0, 7, QUARTERS[0], 24.0), CELL_M, "bin", frame="world")
         rep = check_map(old, new)
         fixes = test_fixes(scn, at_h=25.0)
-        boxes = [(o.x0, o.y0, o.x1, o.y1) for o in lab.obstacles]  # the site plan, as the map's
+        boxes = plan_boxes(lab)  # the site plan, as the map's
         fixed, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8), obstacles=boxes)
         fresh = bin_samples(redrive(scn, 0, 8, None, 24.0), CELL_M, "bin", frame="world")
         m_upd, m_fresh = (

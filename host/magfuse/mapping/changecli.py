@@ -140,6 +140,7 @@ def _update(args) -> int:
     from magfuse.mapping.binning import to_records
     from magfuse.mapping.change import format_report
     from magfuse.mapping.update import update_map
+    from magfuse.mapping.walls import plan_boxes
 
     if not args.out.strip():
         raise UserError("a survey needs a non-empty name (--out)")
@@ -150,7 +151,7 @@ def _update(args) -> int:
 
         scn = load_scenario(args.scenario)
     box = (0.0, 0.0, scn.width_m, scn.depth_m) if scn is not None else None
-    boxes = [(o.x0, o.y0, o.x1, o.y1) for o in scn.obstacles] if scn is not None else None
+    boxes = plan_boxes(scn) if scn is not None else None
     at = _anchor_at(args.anchor_at, old)
     fixed, notes = update_map(old, new, rep, floor_box=box, anchor_at=at, obstacles=boxes)
     anchors = [

@@ -163,8 +163,10 @@ def _bin(args) -> int:
     cm = bin_samples(drive, args.cell, args.rule, args.radius, args.frame, args.min_samples)
     if args.densify:
         from magfuse.mapping.densify import densify
+        from magfuse.mapping.walls import plan_boxes
 
-        cm = densify(cm, _floor(cm, scn), args.densify, node_z=args.node_height, seed=args.seed)
+        boxes = None if scn is None else plan_boxes(scn)
+        cm = densify(cm, _floor(cm, scn), args.densify, args.node_height, args.seed, boxes)
     records = to_records(cm)
     n_pred = int((~cm.measured).sum())
     how = f"map: rule {cm.rule}, cell {cm.cell_m:g} m"

@@ -19,6 +19,9 @@ a time over the cells where that column has a value (an anchor not heard in a ce
   predicts no magnetic field, so a predicted cell of this method has none.
 - "pathloss+idw": the log-distance model plus the IDW of what it leaves at the measured cells (the walls'
   and the shadowing's offsets carried into the gap); the magnetic field by IDW.
+- "walls+idw": the multi-wall model (magfuse.mapping.walls: log-distance per anchor plus a loss per
+  obstacle of the plan that the direct path crosses, the losses fitted to the measured cells) plus the IDW
+  of what it leaves; needs the plan's obstacles and every anchor's position; the magnetic field by IDW.
 """
 
 from __future__ import annotations
@@ -32,16 +35,21 @@ from magfuse.errors import UserError
 from magfuse.mapping.binning import CellMap
 from magfuse.sim.scenario import Scenario
 
-METHODS = ("idw", "gpr", "pathloss", "pathloss+idw")
+METHODS = ("idw", "gpr", "pathloss", "pathloss+idw", "walls+idw")
 IDW_POWER, IDW_K = 2.0, 8
 GPR_OPT_POINTS = 200
 GPR_NU = 1.5
 
 
-def densify(cm: CellMap, target_ij: np.ndarray, method: str, node_z: float = 0.1, seed: int = 0) -> CellMap:
-    """cm with the cells of target_ij (K, 2) that it does not hold appended, predicted by method."""
+def densify(
+    cm: CellMap, target_ij: np.ndarray, method: str, node_z: float = 0.1, seed: int = 0, obstacles=None
+) -> CellMap:
+    """cm with the cells of target_ij (K, 2) that it does not hold appended, predicted by method;
+    obstacles: the plan's obstacles (x0, y0, x1, y1), which "walls+idw" needs."""
     if method not in METHODS:
         raise UserError(f"a densification method is one of {', '.join(METHODS)}, not {method!r}")
+    if method == "walls+idw" and obstacles is None:
+        raise UserError("walls+idw densification needs the site plan's obstacles; give the plan (--scenario)")
     measured = cm.measured
     if measured.sum() < 3:
         raise UserError(f"densification needs at least 3 measured cells; the map has {int(measured.sum())}")
@@ -55,7 +63,9 @@ def densify(cm: CellMap, target_ij: np.ndarray, method: str, node_z: float = 0.1
     known = bool(np.isfinite(cm.anchor_xyz).all())
     trend = method.startswith("pathloss") or (method == "gpr" and known)
     t_src = t_q = 0.0
-    if trend:  # the log-distance model of each anchor, and what it leaves
+    if method == "walls+idw":  # the multi-wall model of each anchor, and what it leaves
+        t_src, t_q = _walls(cm, obstacles, src, q, node_z)
+    elif trend:  # the log-distance model of each anchor, and what it leaves
         t_src = pathloss(src, rssi, cm.anchor_xyz, src, node_z, cm.anchor_ids)
         t_q = pathloss(src, rssi, cm.anchor_xyz, q, node_z, cm.anchor_ids)
     if method == "pathloss":
@@ -79,6 +89,31 @@ def densify(cm: CellMap, target_ij: np.ndarray, method: str, node_z: float = 0.1
         t_ms=np.r_[cm.t_ms, np.zeros(k, dtype=np.int64)],
         predicted=np.r_[cm.predicted, np.full(k, method, dtype=object)],
     )
+
+
+def _walls(cm: CellMap, obstacles, src: np.ndarray, q: np.ndarray, node_z: float):
+    """(at src, at q): every anchor's multi-wall model fitted to cm's measured cells."""
+    from magfuse.mapping.walls import fit_walls
+
+    _positions(cm.anchor_xyz, cm.anchor_ids, "walls+idw")
+    w = fit_walls(cm, obstacles, node_z)
+    at = [
+        np.column_stack([w.predict(p, a, cm.anchor_xyz[a]) for a in range(len(cm.anchor_ids))])
+        for p in (src, q)
+    ]
+    return at[0], at[1]
+
+
+def _positions(anchor_xyz, anchor_ids: tuple[int, ...], what: str) -> np.ndarray:
+    """The anchors' positions (A, 3), or one sentence naming the first anchor without one."""
+    pos = np.asarray(anchor_xyz, dtype=float)
+    unknown = [anchor_ids[a] if anchor_ids else a for a in range(len(pos)) if not np.isfinite(pos[a]).all()]
+    if unknown:
+        raise UserError(
+            f"{what} densification needs every anchor's position, and anchor {unknown[0]} has none; "
+            "use idw or gpr"
+        )
+    return pos
 
 
 def floor_cells(scn: Scenario, cell_m: float) -> np.ndarray:
@@ -161,13 +196,7 @@ def pathloss(
     """(Q, A) the log-distance model of each anchor, fitted on rssi (C, A) at src_xy, at query_xy."""
     from magfuse.learn.radiomap import fit_log_distance
 
-    pos = np.asarray(anchor_xyz, dtype=float)
-    unknown = [anchor_ids[a] if anchor_ids else a for a in range(len(pos)) if not np.isfinite(pos[a]).all()]
-    if unknown:
-        raise UserError(
-            f"path-loss densification needs every anchor's position, and anchor {unknown[0]} has none; "
-            "use idw or gpr"
-        )
+    pos = _positions(anchor_xyz, anchor_ids, "path-loss")
 
     def dist(xy):
         dxy = np.linalg.norm(xy[:, None, :] - pos[None, :, :2], axis=2)

@@ -1,7 +1,7 @@
 """How much densification helps: the positioning error on fixes inside an area the robot never drove.
 
     case = magfuse.mapping.simdrive.densification_case("lab", world_seed=0, seed=0)
-    rows = evaluate_densification(case)                 # none, idw, gpr, pathloss, pathloss+idw
+    rows = evaluate_densification(case)                 # none, idw, gpr, pathloss, pathloss+idw, walls+idw
     print(format_table(rows))
 
 The protocol (docs/mapping.md, "Evaluating densification"): the drive's samples are binned into cells
@@ -26,7 +26,7 @@ from magfuse.mapping.binning import CellMap, bin_samples
 from magfuse.mapping.densify import densify
 from magfuse.mapping.drive import DriveSamples
 
-DENSIFY_CHOICES = ("none", "idw", "gpr", "pathloss", "pathloss+idw")
+DENSIFY_CHOICES = ("none", "idw", "gpr", "pathloss", "pathloss+idw", "walls+idw")
 
 
 @dataclass
@@ -42,6 +42,7 @@ class DensificationCase:
     test_rssi: np.ndarray  # (T, A) dBm, NaN where not heard
     test_mag: np.ndarray  # (T, 3) uT, the plan frame (calibrated, turned by the fix's heading)
     full_drive: DriveSamples | None = None  # the same drive with the area driven too: the reference row
+    obstacles: tuple = ()  # the plan's obstacles (x0, y0, x1, y1), for walls+idw
 
 
 def cellmap_dataset(cm: CellMap, rows: np.ndarray | None = None, name: str = "map") -> Dataset:
@@ -94,7 +95,7 @@ def evaluate_densification(
     cm = bin_samples(case.drive, case.cell_m, rule, frame=frame)
     rows = []
     for m in methods:
-        dense = cm if m == "none" else densify(cm, case.floor_ij, m, node_z=node_z, seed=seed)
+        dense = cm if m == "none" else densify(cm, case.floor_ij, m, node_z, seed, case.obstacles)
         err = position_error(dense, case.test_rssi, case.test_mag, case.test_xy, fset, position, seed)
         rows.append(
             {"method": m, "measured": int(dense.measured.sum()), "predicted": int((~dense.measured).sum())}

@@ -25,6 +25,7 @@ import numpy as np
 from magfuse.mapping.densify import floor_cells
 from magfuse.mapping.drive import DriveSamples
 from magfuse.mapping.evaluate import DensificationCase
+from magfuse.mapping.walls import plan_boxes
 from magfuse.sim import magnetic as mag
 from magfuse.sim import trajectory as tj
 from magfuse.sim.scenario import Scenario, load_scenario
@@ -190,6 +191,7 @@ def densification_case(
         test_rssi=fx.mean_rssi(),
         test_mag=mag.to_world(fx.mag_calibrated_ut(), heading),
         full_drive=full,
+        obstacles=plan_boxes(scn),
     )
 
 

@@ -22,9 +22,13 @@ import numpy as np
 from scipy.optimize import lsq_linear
 
 from magfuse.mapping.binning import CellMap
-from magfuse.sim.radio import segment_crosses_box
 
 LOCATE_STEP_M = 0.1  # locate(): the candidate positions' lattice
+
+
+def plan_boxes(scn) -> tuple:
+    """A site plan's (magfuse.sim.scenario.Scenario's) obstacles as the boxes (x0, y0, x1, y1) this takes."""
+    return tuple((o.x0, o.y0, o.x1, o.y1) for o in scn.obstacles)
 
 
 def crossings(xy: np.ndarray, pos: np.ndarray, boxes) -> np.ndarray:
@@ -33,8 +37,21 @@ def crossings(xy: np.ndarray, pos: np.ndarray, boxes) -> np.ndarray:
     for k, (x0, y0, x1, y1) in enumerate(boxes):
         if x0 - 1e-9 <= pos[0] <= x1 + 1e-9 and y0 - 1e-9 <= pos[1] <= y1 + 1e-9:
             continue
-        out[:, k] = segment_crosses_box(xy[:, 0], xy[:, 1], pos[0], pos[1], x0, y0, x1, y1)
+        out[:, k] = _through(xy, pos[:2], (x0, y0), (x1, y1))
     return out
+
+
+def _through(p: np.ndarray, q: np.ndarray, lo, hi) -> np.ndarray:
+    """(N,) bool: the segment from each p (N, 2) to q (2,) meets the box [lo, hi]: the parameter range
+    t in [0, 1] in which the segment lies between the box's faces, intersected over both axes, is not empty."""
+    d = q[None, :] - p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (np.asarray(lo)[None, :] - p) / d, (np.asarray(hi)[None, :] - p) / d
+    flat = np.abs(d) < 1e-12  # parallel to the faces: inside their slab for every t, or for none
+    inside = (p >= np.asarray(lo)[None, :]) & (p <= np.asarray(hi)[None, :])
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(a, b)).max(axis=1)
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(a, b)).min(axis=1)
+    return np.maximum(enter, 0.0) <= np.minimum(leave, 1.0)
 
 
 def _log_d(xy: np.ndarray, pos: np.ndarray, node_z: float) -> np.ndarray:
@@ -101,4 +118,4 @@ def fit_walls(cm: CellMap, boxes, node_z: float = 0.1) -> WallModel:
     return WallModel(boxes, fit.x[:n_a], fit.x[n_a : 2 * n_a], fit.x[2 * n_a :], node_z, rms)
 
 
-__all__ = ["WallModel", "crossings", "fit_walls"]
+__all__ = ["WallModel", "crossings", "fit_walls", "plan_boxes"]
