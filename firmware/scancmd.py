@@ -8,7 +8,7 @@ import wirescan
 
 
 def scan(node, seq, data):
-    """ACK, then one SCAN of what board.scan_aps() heard (it blocks for the scan: about 1.6 s on an ESP32);
+    """ACK, then one SCAN of what board.scan_aps() heard (it blocks for the scan: up to 1.3 s on an ESP32);
     BAD_ARGUMENT for arguments that are not a u32, BUSY while positioning (the scan would stop the fixes)."""
     try:
         scan_seq = wirescan.unpack_command(data)

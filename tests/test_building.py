@@ -91,6 +91,14 @@ def test_a_scan_never_hears_an_ap_below_the_sensitivity_and_misses_some_near_it(
     assert 0.95 < strong.mean() < 0.99  # far above: only the lost probe responses (3 %)
 
 
+def test_an_ap_on_channel_13_is_never_found_by_the_default_scan(office3):
+    aps = office3.building.access_points
+    moved = replace(office3.building, access_points=(replace(aps[0], channel=13), *aps[1:]))
+    radio = APRadio(replace(office3, building=moved), seed=0)
+    got = radio.scan(np.full((200, len(aps)), -40.0), np.random.default_rng(2))
+    assert np.isnan(got[:, 0]).all() and not np.isnan(got[:, 1:]).all()
+
+
 def test_a_scan_takes_each_channels_dwell(office3):
     radio = APRadio(office3, seed=0)
     rng = np.random.default_rng(1)

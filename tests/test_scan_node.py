@@ -65,7 +65,7 @@ def test_a_scan_answers_with_the_aps_the_world_heard_there(building):
             assert (at_floor, at) == (floor, (x, y))
             assert got["scan_seq"] == 1000 + floor and got["n_seen"] == len(heard) > wirescan.MAX_APS // 2
             assert got["aps"] == wirescan.strongest(heard)  # what the world heard, the strongest 29
-            assert got["t_ms"] >= 60 * 13  # the scan's real time: 13 channels, 60..120 ms each
+            assert got["t_ms"] >= 60 * 11  # the scan's real time: 11 channels, 60..120 ms each
             assert srv.scan_deaf > deaf  # the anchors' beacons sent meanwhile went unheard
             own = [a for a in got["aps"][:5] if a[0][3] == floor]
             assert len(own) >= 3  # the strongest APs are the robot's own floor's (bssid byte 3: floor)

@@ -107,7 +107,7 @@ class Board:
         """[(bssid, channel, rssi dBm)] of the access points one scan of the STA interface heard.
 
         network.WLAN.scan() blocks until the scan is done: ESP-IDF's default active scan, up to 120 ms on
-        each of channels 1..13 (docs/hardware.md, "Wi-Fi scans"), so the watchdog is fed first. The radio
+        each of channels 1..11 (docs/hardware.md, "Wi-Fi scans"), so the watchdog is fed first. The radio
         leaves the ESP-NOW channel for the channels it scans: beacons sent meanwhile are not heard, and
         the channel is set again after, so ESP-NOW goes on where the anchors are."""
         self.wdt.feed()

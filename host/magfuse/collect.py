@@ -44,7 +44,7 @@ from magfuse.storefile import check_writable
 
 SAMPLES_MAX = 64  # SAMPLE's n_samples (docs/protocol.md)
 TIMEOUT_MAX_MS = 65535  # SAMPLE's timeout_ms, a u16
-SCAN_TIMEOUT_S = 10.0  # a scan takes about 1.6 s on the board (13 channels, at most 120 ms each)
+SCAN_TIMEOUT_S = 10.0  # a scan takes up to 1.3 s on the board (11 channels, at most 120 ms each)
 FLOOR_MAX = 255
 
 

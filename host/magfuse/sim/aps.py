@@ -78,7 +78,7 @@ class APRadio:
         # probe responses' own loss (0.63 one edge above, 0.95 three).
         margin = np.maximum(s - b.sensitivity_dbm, 0.0)
         p = (1.0 - b.probe_loss) * (1.0 - np.exp(-margin / b.detect_edge_db))
-        heard = rng.random(s.shape) < p
+        heard = (rng.random(s.shape) < p) & np.isin(self.channel, CHANNELS)[None, :]  # 12, 13: not scanned
         return np.where(heard, np.clip(np.round(s), -127, 0), np.nan)
 
     def scan_ms(self, heard: np.ndarray, rng) -> np.ndarray:

@@ -13,8 +13,9 @@ materials as the anchors' radio, materials.py), L_floors ITU-R P.1238's floor pe
 S a Gaussian shadowing field per AP and receiving floor (radio.gaussian_field). A scan adds white noise
 per AP (the probe response's fast fading), rounds to integer dBm as the ESP32 reports, never hears an AP
 below the sensitivity and hears one above it with a chance 1 - exp(-margin / detect_edge_db), times one
-less the chance its probe response is lost. It takes its real time: every channel dwells active_dwell_ms (ESP-IDF's default active scan,
-120 ms at most per channel), less when the channel answers early.
+less the chance its probe response is lost. It takes its real time: every channel scanned (1..11,
+ESP-IDF's default country) dwells active_dwell_ms (ESP-IDF's default active scan, at most 120 ms per
+channel), less when the channel answers early; an AP on channel 12 or 13 is never found.
 """
 
 from __future__ import annotations
@@ -24,14 +25,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CHANNELS = tuple(range(1, 14))  # 2.4 GHz channels an ESP32 scans by default (country "01": 1..13)
+CHANNELS = tuple(range(1, 12))  # what an ESP32 scans by default: ESP-IDF's default country "01", 1..11
+AP_CHANNEL_MAX = 13  # an AP may sit on 12 or 13 (Europe): the default scan never finds it there
 _BSSID = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
 
 
 @dataclass(frozen=True)
 class AccessPoint:
     bssid: str  # "aa:bb:cc:dd:ee:ff", lower case
-    channel: int  # 1..13
+    channel: int  # 1..13 (only 1..11 are scanned)
     x: float
     y: float
     floor: int
@@ -101,7 +103,7 @@ def parse_building(data: dict, source: str, fields, inside, width: float, depth:
             raise g.err("bssid", f"must be six hex bytes as aa:bb:cc:dd:ee:ff, got {bssid!r}")
         ap = AccessPoint(
             bssid=bssid,
-            channel=g.get("channel", int, lo=CHANNELS[0], hi=CHANNELS[-1]),
+            channel=g.get("channel", int, lo=1, hi=AP_CHANNEL_MAX),
             x=g.get("x", float),
             y=g.get("y", float),
             floor=g.get("floor", int, 0, lo=0, hi=floors - 1),
