@@ -38,7 +38,7 @@ from magfuse.export import board_fit, from_bundle, int8_artifact, int8_predict, 
 from magfuse.features import LABELS
 from magfuse.fw import boardprofile, mlpq
 from magfuse.learn.budget import DEFAULT_BOARD
-from magfuse.learn.bundle import BUNDLE_FORMAT, BUNDLE_VERSION, load_bundle, save_bundle
+from magfuse.learn.bundle import BUNDLE_FORMAT, BUNDLE_VERSION, TIME_KEYS, load_bundle, save_bundle
 from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Sweep
@@ -57,8 +57,6 @@ BOARD = DEFAULT_BOARD
 REBUILD_TIME = (
     "two to three minutes on 2 cores for both models"  # measured once, stated, never written by a run
 )
-# wall and CPU times in a bundle (mlp-auto's per candidate too): zeroed (the loader reads none)
-TIME_KEYS = ("seconds", "cpu_seconds", "candidates_seconds")
 FILES = ("model.json", "model.mfq", "model.onnx", "card.md")
 
 
@@ -104,19 +102,6 @@ def dataset(ref: Reference) -> tuple[Dataset, SplitPlan]:
 
     d = Dataset.from_sim(World(load_scenario(ref.scenario), seed=WORLD_SEED).paper_survey())
     return d, make_splits(ref.split, d.kind, d.xy, d.location, d.split, SEED)
-
-
-def zero_times(obj):
-    """obj with every timing field (TIME_KEYS) at any depth set to 0.0 (a dict of times: each of them)."""
-    if isinstance(obj, dict):
-        return {k: _zeroed(v) if k in TIME_KEYS else zero_times(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [zero_times(v) for v in obj]
-    return obj
-
-
-def _zeroed(v):
-    return {k: 0.0 for k in v} if isinstance(v, dict) else 0.0
 
 
 def exports(b: dict, model, scaler) -> tuple[bytes, bytes]:
@@ -332,7 +317,7 @@ def build(ref: Reference, out: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     d, plan = dataset(ref)
     t = train(d, ref.features, METHOD, plan, SEED, SWEEP, BOARD)
-    save_bundle(folder / "model.json", zero_times(t.bundle))
+    save_bundle(folder / "model.json", t.bundle)  # train zeroed its times (bundle.zero_times)
     b, model, scaler = load_bundle(folder / "model.json")  # export what was written, as `magfuse export` does
     for name, data in zip(("model.mfq", "model.onnx"), exports(b, model, scaler), strict=True):
         with atomic_write(folder / name, "wb") as f:

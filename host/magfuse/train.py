@@ -11,6 +11,7 @@ board reports with each POSITION) and, where the split has test rows, the test m
 from __future__ import annotations
 
 import argparse
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, FLOOR_DBM, MinMax, parse_feature_set
 from magfuse.fw.boardprofile import PROFILES
 from magfuse.learn.budget import DEFAULT_BOARD
-from magfuse.learn.bundle import bundle, save_bundle
+from magfuse.learn.bundle import bundle, save_bundle, zero_times
 from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.ensemble import validation_residuals
 from magfuse.learn.metrics import errors_m, metrics
@@ -96,7 +97,9 @@ def train(
         tz, txy, walks = training_tracks(tracks, b, scaler)
     head = Head.of(model, report["error_cov_m2"])
     b["track"], report["track_fitted"] = fit_params(head, z, d.xy[rows], held, tz, txy, walks)
-    return Trained(b, model, scaler, info, rows)
+    # the same survey, method, seed and code give the same bytes: no wall or CPU time in the bundle (info
+    # keeps them)
+    return Trained(zero_times(b), model, scaler, info, rows)
 
 
 # ----------------------------------------------------------------------------------------------- CLI
@@ -229,7 +232,9 @@ def _train(args) -> int:
     checks.output_file(args.out)
     d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
     plan = plan_of(args, d)
+    t0 = time.perf_counter()
     t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k)
+    seconds = time.perf_counter() - t0
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info
     what = f"{args.method} (chose {info['chosen']} on {info['inputs']})" if "chosen" in info else args.method
@@ -245,6 +250,6 @@ def _train(args) -> int:
             else ""
         )
         + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
-        + f"wrote {args.out}"
+        + f"{seconds:.0f} s; wrote {args.out}"
     )
     return 0

@@ -53,7 +53,8 @@ def tracking_bytes(centroids=None, cell_m: float | None = None) -> int:
         return trackheap.filter_bytes(mlpq.HEAD_POSITION, 2, 0)
     spec = cells_grid(centroids, cell_m)
     n = 0 if spec is None else spec.nx * spec.ny
-    return trackheap.filter_bytes(mlpq.HEAD_CELLS, len(centroids), n)
+    side = 0 if spec is None else max(spec.nx, spec.ny)
+    return trackheap.filter_bytes(mlpq.HEAD_CELLS, len(centroids), n, side)
 
 
 def resident_bytes(model, n_anchors: int | None, fset: str) -> int | None:
@@ -69,5 +70,8 @@ def resident_bytes(model, n_anchors: int | None, fset: str) -> int | None:
     head = mlpq.HEAD_CELLS if cells else mlpq.HEAD_POSITION
     planes = int(getattr(model, "out_planes", 2))  # as export.FloatMLP.from_model writes it
     anchors = n_in if n_anchors is None else n_anchors
-    resident = mlpq.resident_bytes(n_in, h, head, len(model.b2), 769, anchors, len(fset), out_planes=planes)
+    deep = [len(b) for _, b in getattr(model, "deep", None) or []]  # the hidden layers after the first
+    resident = mlpq.resident_bytes(
+        n_in, h, head, len(model.b2), 769, anchors, len(fset), out_planes=planes, deep=deep
+    )
     return resident + tracking_bytes(model.centroids if cells else None, getattr(model, "cell_m", None))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,6 +32,8 @@ BUNDLE_FORMAT = "magfuse-model"
 BUNDLE_VERSION = 2  # 2: model dicts may hold deeper hidden layers ("deep"), an "activation" and "act_max"
 READS = (1, 2)  # a version-1 bundle is a version-2 one with one tanh hidden layer
 MODEL_CLASSES = {"LMMLP": LMMLP, "SklearnMLP": SklearnMLP, "CellMLP": CellMLP}  # the "class" of a model dict
+# the wall and CPU times a fit reports (mlp-auto's per candidate too): zeroed in a bundle (zero_times)
+TIME_KEYS = ("seconds", "cpu_seconds", "candidates_seconds")
 
 
 def bundle(d: Dataset, fset: str, method: str, model, scaler: MinMax, report: dict) -> dict:
@@ -45,6 +48,21 @@ def bundle(d: Dataset, fset: str, method: str, model, scaler: MinMax, report: di
         "model": model.to_dict(),
         "report": report,
     }
+
+
+def zero_times(obj: Any) -> Any:
+    """obj with every timing field (TIME_KEYS) at any depth set to 0.0 (a dict of times: each of them), so
+    that a bundle is a function of the survey, the method, the seed and the code alone: the same training
+    writes the same bytes. The loader reads none of them; `magfuse train` prints the fit's time."""
+    if isinstance(obj, dict):
+        return {k: _zeroed(v) if k in TIME_KEYS else zero_times(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [zero_times(v) for v in obj]
+    return obj
+
+
+def _zeroed(v):
+    return {k: 0.0 for k in v} if isinstance(v, dict) else 0.0
 
 
 def save_bundle(path: str | Path, b: dict) -> None:

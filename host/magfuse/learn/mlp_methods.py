@@ -5,6 +5,8 @@
     mlp-lm-ens                   the same sweep, the ENSEMBLE_K best merged into one network (magfuse.learn.ensemble)
     mlp-cells                    magfuse's MLP with a softmax over floor cells, sized to the board (CellMLPMethod;
                                  magfuse.learn.cells)
+    mlp-deep                     DEEP["layers"] hidden ReLU layers trained by Adam, stopped early on held-out
+                                 check tiles, as wide as the board allows (DeepMLPMethod)
     mlp-auto                     the best head of AUTO_CANDIDATES on the best input choice (RSSI alone or fused),
                                  by the error in held-out tiles of the training rows (AutoMLP); the default
 
@@ -37,6 +39,8 @@ __all__ = [
     "TRAINABLE",
     "AutoMLP",
     "CellMLPMethod",
+    "DEEP",
+    "DeepMLPMethod",
     "SweptMLP",
     "auto_inputs",
     "check_tile_m",
@@ -46,7 +50,12 @@ __all__ = [
 
 MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 ENSEMBLE_K = 5
-AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")  # the heads mlp-auto chooses between (on each input choice)
+# the heads mlp-auto chooses between (on each input choice); mlp-deep is not one: chosen by the same check
+# tiles it lowered the error there but raised it on the test tiles (docs/accuracy.md)
+AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")
+# mlp-deep's network: hidden layers, the widest width (narrowed until it fits the board, not below the
+# narrowest), activation, L2 penalty, Adam's mini-batch
+DEEP = {"layers": 2, "width": 64, "min_width": 16, "activation": "relu", "alpha": 0.1, "batch_size": 200}
 AUTO_SITE_FRACTION = 0.0625  # mlp-auto's check tiles: 1/16 of the site's size...
 AUTO_TILE_SPACINGS = 3.0  # ...and at least 3 x the point spacing
 AUTO_MIN_TILES = 5  # the fewest check tiles its candidates hold out from
@@ -131,6 +140,62 @@ class CellMLPMethod(TrainedMethod):
             f"{model.members}-fold split, {len(model.centroids)} cells of {model.cell_m:.2f} m; "
             f"{ctx.board}: {hist['board_fit']}",
             "params": model.params(),
+        }
+        return self
+
+
+class DeepMLPMethod(TrainedMethod):
+    """mlp-deep: DEEP["layers"] hidden layers of one width, ReLU, trained by scikit-learn's Adam on the
+    targets' MSE with an L2 penalty, stopped early on a held-out 30% of whole check tiles
+    (_stopping_tiles), the best epoch's weights kept. The width is
+    DEEP["width"], or the widest below it (each try 0.8 x narrower) whose int8 model and tracking filter
+    fit the board's model heap (board_budget); DoesNotFit where not even DEEP["min_width"] does."""
+
+    name = "mlp-deep"
+
+    def params(self) -> dict:
+        return {**DEEP, **super().params()}
+
+    def fit(self, X, Y) -> DeepMLPMethod:
+        from magfuse.fw import mlpq
+        from magfuse.learn.budget import tracking_bytes
+
+        ctx = self.ctx
+        X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
+        budget, layers = board_budget(ctx.board), int(DEEP["layers"])
+        n_anchors = X.shape[1] if ctx.dataset is None else len(ctx.dataset.anchor_ids)
+
+        def resident(w: int) -> int:  # as budget.resident_bytes counts the trained network
+            deep = [w] * (layers - 1)
+            n = mlpq.resident_bytes(
+                X.shape[1], w, mlpq.HEAD_POSITION, 2, 769, n_anchors, len(ctx.fset), deep=deep
+            )
+            return n + tracking_bytes()
+
+        width = int(DEEP["width"])
+        while resident(width) > budget:
+            if width <= DEEP["min_width"]:
+                raise DoesNotFit(
+                    f"no mlp-deep network of {layers} x {DEEP['min_width']} hidden or more fits {budget} bytes "
+                    "of board heap"
+                )
+            width = max(int(DEEP["min_width"]), int(0.8 * width))
+        net = SklearnMLP(
+            width,
+            solver="adam",
+            seed=ctx.seed,
+            layers=layers,
+            activation=str(DEEP["activation"]),
+            alpha=float(DEEP["alpha"]),
+            batch_size=int(DEEP["batch_size"]),
+        ).fit(X, Y, groups=_stopping_tiles(ctx, Y))
+        self.network_ = net
+        self.info_ = {
+            "hidden": width,
+            "architecture": f"{layers} {DEEP['activation']} hidden layers of {width}",
+            "sweep": f"none: Adam, alpha {DEEP['alpha']}, early stopping on 30 % of the check tiles held out "
+            f"(stopped: {net.history['stop']} after {net.history['epochs']} epochs); {ctx.board}: "
+            f"{resident(width)} of {budget} bytes (tracking filter included)",
         }
         return self
 
@@ -233,6 +298,18 @@ class AutoMLP(TrainedMethod):
         return self
 
 
+def _stopping_tiles(ctx: Context, Y) -> np.ndarray | None:
+    """The unit mlp-deep's early stopping holds out whole: mlp-auto's check tiles where it is a candidate
+    (ctx.tiles), else check tiles of its own training rows (check_tiles), else (too few tiles) the
+    locations. Held-out locations beside trained ones would let it fit neighbours, not places unseen."""
+    if ctx.tiles is not None:
+        return ctx.tiles
+    try:
+        return check_tiles(Y, ctx.groups, ctx.sweep.check_tile)[0]
+    except UserError:
+        return ctx.groups
+
+
 def _without(X: np.ndarray, columns: list[int]) -> np.ndarray:
     """X with the given input columns set to zero: they carry nothing a network can learn from (and
     zero_inputs then removes their weights, so the network ignores whatever they hold)."""
@@ -303,9 +380,10 @@ def _register() -> None:
     for name in MLP_SOLVERS:
         register(name, partial(SweptMLP, name), "mlp")
     register(CellMLPMethod.name, CellMLPMethod, "mlp")
+    register(DeepMLPMethod.name, DeepMLPMethod, "mlp")
     register(AutoMLP.name, AutoMLP, "mlp")
 
 
 _register()
-#: the methods `magfuse train` writes as a bundle and `magfuse export` exports (one-hidden-layer networks)
-TRAINABLE = (*sorted(MLP_SOLVERS), CellMLPMethod.name, AutoMLP.name)
+#: the methods `magfuse train` writes as a bundle and `magfuse export` exports (the networks of magfuse.learn)
+TRAINABLE = (*sorted(MLP_SOLVERS), CellMLPMethod.name, DeepMLPMethod.name, AutoMLP.name)
