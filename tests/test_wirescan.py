@@ -14,7 +14,7 @@ from conftest import ROOT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magfuse.fw import wire, wirescan
+from magfuse.fw import boardprofile, wire, wirescan
 
 VECTORS = ROOT / "tests" / "vectors" / "wire.json"
 SCRIPT = ROOT / "tests" / "mpy" / "check_scan_vectors.py"
@@ -59,7 +59,7 @@ def test_micropython_prints_the_same_lines_from_source_and_from_xtensawin_byteco
 def test_the_largest_scan_frame_fits_the_boards_uart_buffer():
     many = [(bytes([2, 0, 0, 0, k, 7]), 1 + k % 13, -30 - k) for k in range(80)]
     frame = wire.encode(wire.SCAN, 65535, wirescan.pack_scan(0xFFFFFFFF, 0xFFFFFFFF, many))
-    assert len(frame) <= 256  # delimiter included
+    assert len(frame) <= boardprofile.get()["uart_rx_bytes"]  # 256 on ESP32_GENERIC, delimiter included
     d = wirescan.unpack_scan(wire.decode(frame[:-1])[2])
     assert d["n_seen"] == 80 and len(d["aps"]) == wirescan.MAX_APS
     assert [a[2] for a in d["aps"]] == [-30 - k for k in range(wirescan.MAX_APS)]  # the strongest kept
