@@ -8,7 +8,8 @@ combination and on RSSI alone within it, each fitted with check tiles of the tra
 site, at least 3 x the point spacing) as the unit its early stopping and folds hold out and scored on the
 rows in tiles it never saw, the best refitted on all), the two heads alone (mlp-cells: the same tanh network with a
 softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's
-sweep's five best networks by validation error averaged into one) and every baseline, side by side, each
+sweep's five best networks by validation error averaged into one), mlp-deep (two ReLU layers by Adam, as
+wide as the board allows; not one of mlp-auto's candidates) and every baseline, side by side, each
 with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio
 of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
 magnetic combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
@@ -67,7 +68,7 @@ QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
 # 4 x the spacing, no board check), from this bench's earlier runs: the summary prints them beside today's.
 BEFORE_CM = {"lab-200": 47.7, "ipin2016": 254.9, "rtt6/Laboratory": 160.8}
 OURS = "mlp-auto"
-MLPS = (OURS, "mlp-cells", "mlp-lm-ens")
+MLPS = (OURS, "mlp-cells", "mlp-lm-ens", "mlp-deep")  # mlp-deep: measured beside, not a candidate
 PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
     "room": {
         "rssi": 75.43,
@@ -223,6 +224,7 @@ def bench(
         "cost": (cells[best].seconds, cells[best].cpu_seconds),
         "rssi": mlp["rssi"].metrics["mae"],
         "fit": fit,
+        "folds": len(p.splits),
     }
     if ok:
         top = min(ok, key=lambda b: ok[b])
@@ -312,9 +314,47 @@ def main() -> None:
         f"train wall s, CPU s: {OURS} on the best combination, every fold's fit and prediction (CPU includes "
         "joblib's workers; wall depends on what else the 2 cores run)"
     )
+    out("\n## targets (issue #14)")
+    for line in targets(summaries):
+        out(line)
     if args.report:
         with atomic_write(args.report) as f:
             f.write(report(lines, list(summaries)))
+
+
+RATIO_TARGET = 0.90  # the default's MAE at most this x the best baseline's
+FUSION_TOLERANCE = 0.01  # its fused result at most 1 % worse than its own RSSI-only one
+TRAIN_TARGET_S = 180.0  # its training at most 3 minutes per dataset (one fit) on 2 cores
+
+
+def targets(summaries: dict) -> list[str]:
+    """One line per dataset: each target of issue #14 and whether this run met it, from the summary's
+    figures (the ratio, the fusion gain, one fit's wall time: the folds' cost over their number)."""
+    lines = [
+        f"{'dataset':22} {'ratio <= ' + str(RATIO_TARGET):>14} {'fused vs RSSI >= -1 %':>22} "
+        f"{'one fit <= 180 s':>17}"
+    ]
+    for name, s in summaries.items():
+        bb = s.get("best_baseline")
+        ratio = (
+            f"{s['mlp'] / bb[1]:.3f} {'met' if s['mlp'] / bb[1] <= RATIO_TARGET else 'NOT met'}"
+            if bb
+            else "-"
+        )
+        gain = s.get("gain")
+        fusion = (
+            f"{100 * gain:.1f} % {'met' if gain >= -FUSION_TOLERANCE else 'NOT met'}"
+            if gain is not None
+            else "-"
+        )
+        per_fit = s["cost"][0] / s["folds"]
+        cost = f"{per_fit:.0f} s {'met' if per_fit <= TRAIN_TARGET_S else 'NOT met'}"
+        lines.append(f"{name:22} {ratio:>14} {fusion:>22} {cost:>17}")
+    lines.append(
+        "one fit: mlp-auto's wall time on the best combination over the folds run (fit and prediction; the "
+        "2 cores shared with other work)"
+    )
+    return lines
 
 
 # ----------------------------------------------------------------------------------------- the report
