@@ -60,6 +60,14 @@ def test_rci_and_sfe_of_a_hand_made_scan_set():
     assert X[2].tolist() == [f, f, f, 0, 0, 0, f, f, f, 0, -1, -1, 0, 0, 0, 0, 0, 0]
 
 
+def test_dbm_is_rci_without_its_channels():
+    d = tiny()
+    enc = ScanEncoder.fit(d, "dbm")
+    assert enc.names == ["dBm_aa", "dBm_bb", "dBm_cc", "dBm_dd"]
+    f = NOT_HEARD
+    assert enc.transform(d).tolist() == [[-40, -60, f, f], [-50, f, -70, f], [f, f, f, -55]]
+
+
 def test_sfe_channel_counts_and_ties():
     d = ScanData(
         name="t",

@@ -58,8 +58,7 @@ def pfi_importance(
     from magfuse.learn.scanfeat import ScanEncoder
     from magfuse.learn.splits import make_splits
 
-    enc = ScanEncoder.fit(train, "rci")
-    enc.channel = np.zeros_like(enc.channel)  # the dBm columns alone, as the paper's selection
+    enc = ScanEncoder.fit(train, "dbm")  # the dBm columns alone, as the paper's selection
     X = enc.transform(train)
     if tile_m is None:
         tile_m = max(1.0, float(np.ptp(train.xy, axis=0).min()) / 5.0)

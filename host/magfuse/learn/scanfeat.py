@@ -1,4 +1,4 @@
-"""Feature matrices of AP scans (seed 001, Abaci et al. 2024, Table 1): RCI, SFE and RCI+SFE.
+"""Feature matrices of AP scans (seed 001, Abaci et al. 2024, Table 1): RCI, SFE, RCI+SFE and dBm.
 
     enc = ScanEncoder.fit(data.rows(train), "rci+sfe")   # the APs heard in training, their channels
     X = enc.transform(data)                               # (N, F) raw inputs; enc.names: the columns
@@ -12,6 +12,7 @@ The sets (docs/scan.md):
            heard, then, where the data gives channels, the channel of the weakest and of the strongest AP,
            the number of distinct channels, the most and the least frequent channel (ties: the lower one)
   rci+sfe  the two side by side
+  dbm      the dBm_<ap> columns of RCI alone (the paper's "dBm" set of its AP selection, Table 7)
 
 The not-heard rule: an AP not heard in a scan has NOT_HEARD dBm in RCI (the anchors' floor, -100 dBm, below
 every RSS a scan reports) and takes no part in SFE's statistics; a scan that heard none of the encoder's APs
@@ -33,16 +34,16 @@ from magfuse.errors import UserError
 from magfuse.features import FLOOR_DBM
 from magfuse.learn.scan import UNKNOWN_CHANNEL, ScanData
 
-SCAN_SETS = ("rci", "sfe", "rci+sfe")
+SCAN_SETS = ("rci", "sfe", "rci+sfe", "dbm")
 NOT_HEARD = FLOOR_DBM  # dBm of an AP not heard, as for an anchor (magfuse.features)
-LABELS = {"rci": "RCI", "sfe": "SFE", "rci+sfe": "RCI+SFE"}
+LABELS = {"rci": "RCI", "sfe": "SFE", "rci+sfe": "RCI+SFE", "dbm": "dBm"}
 
 
 def parse_scan_set(name: str) -> tuple[bool, bool]:
-    """(uses RCI, uses SFE) of a scan feature set; one sentence for an unknown one."""
+    """(uses RCI's dBm, uses SFE) of a scan feature set; one sentence for an unknown one."""
     if name not in SCAN_SETS:
         raise UserError(f"unknown scan feature set {name!r} (known: {', '.join(SCAN_SETS)})")
-    return name != "sfe", name != "rci"
+    return name != "sfe", name in ("sfe", "rci+sfe")
 
 
 @dataclass
@@ -82,7 +83,7 @@ class ScanEncoder:
         out: list[str] = []
         if rci:
             out += [f"dBm_{b}" for b in self.bssids]
-            if self.has_channels:
+            if self.has_channels and self.fset != "dbm":
                 out += [f"CH_{b}" for b in self.bssids]
         if sfe:
             out += ["dB_min", "dB_max", "dB_mean", "dB_std", "AP_min", "AP_max", "n_aps"]
@@ -108,7 +109,7 @@ class ScanEncoder:
         parts = []
         if rci:
             parts.append(np.where(heard, r, self.not_heard))
-            if self.has_channels:
+            if self.has_channels and self.fset != "dbm":
                 parts.append(np.where(heard, self.channel[None, :], 0))
         if sfe:
             parts.append(self._sfe(r, heard))
