@@ -187,8 +187,10 @@ def test_cells_that_share_a_square_are_refused_for_the_grid():
 
 
 def test_the_grid_filter_moves_with_odometry_smaller_than_a_cell():
-    """Odometry of a fifth of a cell per fix moves the posterior (the kernel's shift interpolates between
-    two lattice offsets), so ten fixes of a flat likelihood carry it two cells."""
+    """Odometry of a fifth of a cell per fix moves the posterior (whole squares of the fine lattice, the rest
+    kept as its offset), so ten fixes of a flat likelihood carry it two cells; and it does not blur it:
+    without process noise and odometry error its spread stays what the first fix gave (a posterior
+    interpolated between lattice offsets at every fix would widen by a fraction of a square each time)."""
     cen = np.array([[0.5 + i, 0.5] for i in range(8)])
     f = trackgrid.GridFilter(
         (
@@ -201,10 +203,11 @@ def test_the_grid_filter_moves_with_odometry_smaller_than_a_cell():
         (1.0, 1.0, 0.0, 13.8, 0.0, 3),
     )
     peaked = [0 if i == 2 else -20000 for i in range(8)]
-    x0 = f.step(peaked, 0.5)[0]
+    x0, _, c0, _ = f.step(peaked, 0.5)
     for _ in range(10):
-        x = f.step([0] * 8, 0.5, (0.2, 0.0))[0]
+        x, _, c, _ = f.step([0] * 8, 0.5, (0.2, 0.0))
     assert x0 == pytest.approx(2.5) and x == pytest.approx(4.5, abs=0.05)
+    assert c[0] == pytest.approx(c0[0], rel=0.02), (c0, c)
 
 
 def _node_track(scenario: str, art: bytes, at, n_fix: int, odo_after: set):

@@ -138,10 +138,33 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool) -> list[str]:
             f"  {what}: filtered median {100 * (1 - med):+.0f} % below per-fix (target >= {100 * (1 - target):.0f} %), "
             f"p90 ratio {p90:.2f} (target <= 1.00)"
         )
+    out.append(bound(head, te))
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
     return out
+
+
+def bound(head, te: Drives) -> str:
+    """What averaging the fixes can give at best: each fix's error vector averaged with those of the
+    previous n - 1 fixes of its track, as a filter fed perfect odometry would (the truth's own displacement),
+    and the track's mean error vector (its bias, what no filter over these fixes removes)."""
+    e = head.predict(te.z) - te.xy
+    cells, bias = [], []
+    for n in (9, 41):
+        got = []
+        for _, r in te.tracks.groups():
+            c = np.cumsum(np.vstack([np.zeros(2), e[r]]), axis=0)
+            lo = np.maximum(0, np.arange(len(r)) + 1 - n)
+            got.append(np.hypot(*((c[1:] - c[lo]) / (np.arange(len(r)) + 1 - lo)[:, None]).T))
+        cells.append(f"{n} fixes {100 * np.median(np.concatenate(got)):.1f}")
+    for _, r in te.tracks.groups():
+        bias.append(np.hypot(*e[r].mean(axis=0)))
+    return (
+        f"  the fixes' errors averaged with perfect odometry (median, cm): {', '.join(cells)}; each track's "
+        f"mean error (its bias): median {100 * np.median(bias):.1f}, against the per-fix median "
+        f"{100 * np.median(np.hypot(*e.T)):.1f}"
+    )
 
 
 def kidnapped(name, scn, world, b, scaler, head, p, n_test) -> list[str]:

@@ -13,20 +13,22 @@ that grows with the model: every array is allocated once, in the constructor).
 
 params = (temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after), defaults DEFAULTS; spec =
 (cell_m, nx, ny, lattice, centres_cm) as trackgrid.grid_spec() builds it from an artifact. odo = (dx_m, dy_m), the
-robot's displacement since the previous fix in the plan (world) frame, or None. The host's numpy twin is
-magfuse.track (the same numbers: tests/vectors/track.json under CPython and both MicroPython ports).
+robot's displacement since the previous fix in the plan (world) frame, or None. The host's twin is
+magfuse.track (the grid filter this very code under CPython, the Kalman filter in numpy; the same numbers:
+tests/vectors/track.json under CPython and both MicroPython ports).
 
 **Grid filter** (docs/model-format.md, "Tracking"). The cells of an mlp-cells model are squares of cell_m
-on the floor's grid; the posterior lives on their bounding lattice (nx x ny, cell o at lattice[o]) as
-integers, the largest 2^14. Predict: a separable convolution by a motion kernel per axis, the shift
-(odometry, in cells) as linear interpolation between two lattice offsets and the spread as a discrete
-kernel of variance var (in cells^2): three taps (a, 1 - 2a, a), a = var / 2, up to var = 1/2, a sampled
-Gaussian above (at most KMAX cells each side). var = ((odo_sigma_frac |odo|)^2 + q dt) / cell_m^2 with
-odometry, ((v_max dt / 2)^2 + q dt) / cell_m^2 without (a random walk whose 2-sigma step is v_max dt).
-Update: the prior times the cells' likelihood 2^(-temperature d / 1024), d the logit's distance from the
-largest (the softmax's probability raised to the temperature), then normalised to a largest of 2^14.
-Output: the posterior mean of the cells' centres and its covariance, plus cell_m^2 / 12 on each axis (a
-cell is a square, not a point).
+on the floor's grid; the posterior lives on their bounding lattice (nx x ny, cell o at lattice[o]), each
+square split SUB x SUB (trackgrid.subdivision), as integers, the largest 2^14, with an offset r (under half
+a fine square per axis) between the lattice and the floor. Predict: odometry moves the posterior by whole
+squares and keeps the remainder in r; then a separable convolution by a discrete kernel of variance var (in
+squares^2): three taps (a, 1 - 2a, a), a = var / 2, up to var = 1/2, a sampled Gaussian above (at most KMAX
+squares each side). var = ((odo_sigma_frac |odo|)^2 + q dt) / h^2 with odometry, ((v_max dt / 2)^2 + q dt)
+/ h^2 without (a random walk whose 2-sigma step is v_max dt), h the fine square's side. Update: each square's
+prior times the likelihood of its cell at the square moved by r (bilinear between squares),
+2^(-temperature d / 1024), d the logit's distance from the largest (the softmax's probability raised to the
+temperature), then normalised to a largest of 2^14. Output: the posterior mean of the squares' centres plus
+r, and its covariance, plus h^2 / 12 on each axis (a square is not a point).
 
 **Kalman filter.** State x, y, vx, vy. Predict: constant velocity with white acceleration of spectral
 density q (m^2/s^3), or with odometry the position moved by it (variance (odo_sigma_frac |odo|)^2 + q dt
@@ -39,12 +41,12 @@ largest (grid: the same threshold for a Gaussian); an outlier is not applied (FL
 the prediction). After reinit_after outliers in a row the filter takes the fix alone (FLAG_REINIT: the
 first step, and a kidnapped robot). Every output carries FLAG_FILTERED.
 
-Arithmetic: the grid filter in integers (small ints on the board: every product below 2^30), its kernel
-and output from a constant few floats per step; the Kalman filter's 4-state update in floats. A step
-allocates no array, only the boxed floats of those (on the 32-bit port 0.9 KB a grid step, 1.1 KB a Kalman
-step, about the same whatever the model's size; none kept: tools/bench_infer.py). Under CPython and the unix ports both
-run in double precision and agree bit for bit (the Kalman filter's square root within 1e-9); the ESP32's
-single-precision floats can move a rounding step of the kernel.
+Arithmetic: the grid filter in small integers only (every value below 2^30 on a 32-bit board):
+GridFilter.run() takes the logits, dt in ms and odometry in mm and fills its preallocated out; it allocates
+nothing (tests/test_track_alloc.py), step() and the Tracker give its result in floats. The Kalman filter's
+4-state update is in floats, each boxed on the board (2.5 KB allocated a step on the 32-bit port, none
+kept). Under CPython and the unix ports the grid filter agrees bit for bit, the Kalman filter within 1e-9
+(its square root); the ESP32's single-precision floats can move a rounding step of the grid's constants.
 """
 
 try:  # the host imports this file as magfuse.fw.track, the board as the top-level track
@@ -54,7 +56,7 @@ except ImportError:
 
 # temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after: the artifact's when it has them
 DEFAULTS = (1.0, 1.0, 0.05, 13.8, 0.03, 3)
-LATTICE_MAX = TRACK_LATTICE_MAX  # the largest lattice a grid filter takes (6 bytes of heap per square)
+LATTICE_MAX = TRACK_LATTICE_MAX  # the largest lattice a grid filter takes (fine squares, trackgrid.SUB)
 
 
 def params_of(model):
@@ -142,11 +144,14 @@ class Tracker:
         f = self.filter
         if f is None:
             return x, y, cov, 0
-        dt = 0.0 if self.last is None else ticks_diff(now, self.last) / 1000
+        dt_ms = 0 if self.last is None else ticks_diff(now, self.last)
         self.last = now
-        odo = (self.dx, self.dy) if self.moved else None
-        self.dx = self.dy = 0.0
+        moved = self.moved
         self.moved = False
-        if model.head == HEAD_CELLS:
-            return f.step(model.cell_logits(), dt, odo)
-        return f.step((x, y), cov, dt, odo)  # pyright: ignore[reportCallIssue] - the Kalman filter here
+        if model.head == HEAD_CELLS:  # the grid filter in integers: it allocates nothing
+            f.run(model.cell_logits(), dt_ms, round(self.dx * 1000), round(self.dy * 1000), moved)  # pyright: ignore[reportAttributeAccessIssue]
+            self.dx = self.dy = 0.0
+            return f.result()  # pyright: ignore[reportAttributeAccessIssue]
+        odo = (self.dx, self.dy) if moved else None
+        self.dx = self.dy = 0.0
+        return f.step((x, y), cov, dt_ms / 1000, odo)  # pyright: ignore[reportCallIssue] - the Kalman filter here

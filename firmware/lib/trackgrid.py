@@ -1,21 +1,30 @@
 """The cells head's grid (HMM forward) filter: see track.py, whose for_model() makes it.
 
 g = trackgrid.GridFilter(trackgrid.grid_spec(model), track.params_of(model))
-x, y, cov, flags = g.step(model.cell_logits(), dt_s, odo)
+x, y, cov, flags = g.step(model.cell_logits(), dt_s, odo)     # floats, as the POSITION frame takes them
+flags = g.run(model.cell_logits(), dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only:
+                                                               # g.out = x_mm, y_mm, vxx, vxy, vyy, flags
+
+run() allocates nothing on the board: every array is made in the constructor, and a step computes in
+small integers only (every intermediate below 2^30 for steps of at most MAX_DT_MS and MAX_ODO_MM).
 """
 
 try:  # the host imports this file as magfuse.fw.trackgrid, the board as the top-level trackgrid
     from .mlpq import EXP2_HI, EXP2_LO, new_array
-    from .track import DEFAULTS, LATTICE_MAX, motion_var
+    from .track import DEFAULTS, LATTICE_MAX
     from .wirepos import FLAG_FILTERED, FLAG_OUTLIER, FLAG_REINIT
 except ImportError:
     from mlpq import EXP2_HI, EXP2_LO, new_array
-    from track import DEFAULTS, LATTICE_MAX, motion_var
+    from track import DEFAULTS, LATTICE_MAX
     from wirepos import FLAG_FILTERED, FLAG_OUTLIER, FLAG_REINIT
 
 Q = 16384  # the posterior's largest value (2^14); the kernels sum to it
-KMAX = 8  # the spread kernel reaches at most this many cells each side
-_E2 = 738.6598  # 1024 / (2 ln 2): a Gaussian's exponent u^2 / (2 var) in 1/1024 of a base-2 exponent
+KMAX = 8  # the spread kernel reaches at most this many squares each side
+SUB = 2  # each cell's square is split into SUB x SUB squares where the lattice stays within LATTICE_MAX
+MAX_DT_MS = 10000  # a step's motion is that of at most 10 s
+MAX_ODO_MM = 20000  # and odometry of at most 20 m per axis
+_E2 = 189097  # 256 * 1024 / (2 ln 2): a Gaussian's exponent u^2 / (2 var) in 1/1024 of a base-2 exponent,
+#               var in 1/256 of a square^2
 _CUT = 16 << 10  # exponents at or beyond 2^-16 give a zero weight
 
 
@@ -24,7 +33,9 @@ def exp2q(e):
     n = e >> 10
     if n > 15:
         return 0
-    return ((EXP2_HI[(e >> 5) & 31] * EXP2_LO[e & 31] + 16384) >> 15) >> n
+    # (hi lo + 2^14) >> 15 without the product's 2^30 (beyond a 32-bit board's small integers): lo >= 2^14
+    hi = EXP2_HI[(e >> 5) & 31]
+    return (((hi * (EXP2_LO[e & 31] - 16384) + ((1 + (hi & 1)) << 14)) >> 15) + (hi >> 1)) >> n
 
 
 def grid_spec(model):
@@ -40,89 +51,122 @@ def grid_spec(model):
     return (t[6], t[7], t[8], model.track[9], cm)
 
 
+def subdivision(nx, ny):
+    """How many squares each cell's square splits into along an axis: SUB, or 1 where SUB would make the
+    lattice larger than LATTICE_MAX."""
+    return SUB if nx * ny * SUB * SUB <= LATTICE_MAX else 1
+
+
+def _origin(cell_cm, lattice, cm, nx, axis):
+    """The lattice's first edge along an axis in millimetres: the cells are squares of the floor's grid
+    (multiples of cell_m), so cell 0's square index less its lattice index."""
+    i = lattice[0] % nx if axis == 0 else lattice[0] // nx
+    return round((int(cm[axis] // cell_cm) - i) * cell_cm * 10)
+
+
+def _clamp(v, m):
+    return m if v > m else (-m if v < -m else v)
+
+
 class GridFilter:
     def __init__(self, spec, params=DEFAULTS):
-        self.cell_m, self.nx, self.ny, self.lattice, self.cm = spec
-        n = self.nx * self.ny
-        if n > LATTICE_MAX:
-            raise ValueError("a grid of " + str(n) + " cells is larger than the filter takes")
-        self.c = len(self.lattice)
+        cell_m, nx, ny, lattice, cm = spec
+        if nx * ny > LATTICE_MAX:
+            raise ValueError("a grid of " + str(nx * ny) + " cells is larger than the filter takes")
+        s = subdivision(nx, ny)
+        self.s, self.fx, self.fy = s, nx * s, ny * s
+        self.c = len(lattice)
         self.p = params
+        h = cell_m / s  # a square's side, metres
         self.tq = round(params[0] * 256)  # the temperature in 1/256
         self.rho = round(2.718281828459045 ** (-params[3] / 2) * 32768)  # the gate's likelihood ratio, Q15
-        self.a = new_array("h", n)  # the posterior (then the prior, the x pass) on the lattice
-        self.b = new_array("i", n)  # the accumulator of a convolution pass, the update's products
+        # the motion in integers: odometry mm -> 1/256 square (Q16 factor), the random walk's and the
+        # process noise's variance per ms, the odometry's error per 1/256 square travelled (1/256)
+        self.k_odo = round(16777216 / (1000 * h))
+        self.k_v = round(params[1] / (2 * h) * 16777.216)  # (v_max dt / 2) in 1/256 square: dt_ms k_v >> 16
+        self.k_q = min(65535, round(params[2] * 256 / (h * h) * 1.024))  # q dt in 1/256 square^2: >> 10
+        self.k_s = round(params[4] * 256)
+        self.h16 = round(h * 16000)  # a square in 1/16 mm
+        self.var_m2 = h * h / 256  # the output's variances: 1/256 square^2 -> m^2
+        self.ox = _origin(cell_m * 100, lattice, cm, nx, 0)
+        self.oy = _origin(cell_m * 100, lattice, cm, nx, 1)
+        self.cell = new_array("h", nx * ny)  # the cell of each of the cells' squares, -1 for none
+        for i in range(nx * ny):
+            self.cell[i] = -1
+        for o in range(self.c):
+            self.cell[lattice[o]] = o
+        self.nx = nx
+        self.a = new_array("h", self.fx * self.fy)  # the posterior on the fine lattice, its largest 2^14
+        self.line = new_array("i", max(self.fx, self.fy))  # one row or column of a convolution pass
         self.lik = new_array("H", self.c)  # each cell's tempered likelihood, Q15
         self.g = new_array("i", 2 * KMAX + 1)  # the spread kernel
-        self.kx = new_array("i", 2 * KMAX + 2)  # the per-axis kernels: spread and shift
-        self.ky = new_array("i", 2 * KMAX + 2)
+        self.out = new_array("i", 6)  # x_mm, y_mm, vxx, vxy, vyy (1/256 square^2), flags
         self.reset()
 
     def reset(self):
         self.started = False
         self.outliers = 0
+        self.rx = self.ry = 0  # the posterior's offset from the lattice, 1/256 square (|r| <= 128)
 
-    def _kernel(self, k, shift, var):
-        """Fill k with the axis kernel (spread var cells^2, then shifted by shift cells); its first
-        offset."""
+    def _kernel(self, var):
+        """Fill g with the spread kernel of variance var (1/256 square^2), summing to 2^14; its radius."""
         g = self.g
-        if var <= 0.5:
-            a = round(8192 * var)
-            r = 1
+        if var <= 128:
+            a = var << 5
             g[0] = a
             g[1] = Q - 2 * a
             g[2] = a
+            r = 1
         else:
-            bc = round(_E2 / var)
+            bc = (_E2 + (var >> 1)) // var
             r = 1
             while r < KMAX and (r + 1) * (r + 1) * bc < _CUT:
                 r += 1
             for u in range(r + 1):
-                v = exp2q(u * u * bc) >> 1
+                v = exp2q(u * u * bc)
                 g[r + u] = v
                 g[r - u] = v
-        s0 = int(shift // 1)
-        f = round((shift - s0) * 256)
-        if f >= 256:
-            s0 += 1
-            f = 0
         tot = 0
-        for j in range(2 * r + 2):
-            v = (256 - f) * g[j] if j <= 2 * r else 0
-            if j:
-                v += f * g[j - 1]
-            v >>= 8
-            k[j] = v
-            tot += v
-        for j in range(2 * r + 2):
-            k[j] = (k[j] << 14) // tot
-        return s0 - r, 2 * r + 2
+        for j in range(2 * r + 1):
+            tot += g[j]
+        for j in range(2 * r + 1):
+            g[j] = (g[j] << 14) // tot
+        return r
 
-    def _pass(self, k, k0, width, along_x):
-        """One convolution pass over the lattice: b = a convolved with k (first offset k0) along an axis,
-        then a = b >> 14."""
-        a, b, nx, ny = self.a, self.b, self.nx, self.ny
-        n = nx * ny
-        for i in range(n):
-            b[i] = 0
-        for i in range(n):
-            v = a[i]
-            if not v:
-                continue
-            if along_x:
-                ix = i % nx
-                for j in range(width):
-                    t = ix + k0 + j
-                    if 0 <= t < nx:
-                        b[i - ix + t] += v * k[j]
-            else:
-                iy = i // nx
-                for j in range(width):
-                    t = iy + k0 + j
-                    if 0 <= t < ny:
-                        b[i + (t - iy) * nx] += v * k[j]
-        for i in range(n):
-            a[i] = b[i] >> 14
+    def _pass(self, r, along_x):
+        """One convolution pass of the posterior with g (radius r) along an axis, in place, row by row."""
+        a, g, line = self.a, self.g, self.line  # (at most three names at once: a longer tuple allocates)
+        fx = self.fx
+        if along_x:
+            n, m = fx, self.fy
+            step, stride = 1, fx
+        else:
+            n, m = self.fy, fx
+            step, stride = fx, 1
+        for k in range(m):
+            base = k * stride
+            for i in range(n):
+                line[i] = 0
+            for i in range(n):
+                v = a[base + i * step]
+                if not v:
+                    continue
+                for j in range(2 * r + 1):
+                    t = i + j - r
+                    if 0 <= t < n:
+                        line[t] += v * g[j]
+            for i in range(n):
+                a[base + i * step] = line[i] >> 14
+
+    def _shift(self, sx, sy):
+        """Move the posterior by whole squares (sx, sy), in place; what leaves the lattice is lost."""
+        a, fx, fy = self.a, self.fx, self.fy
+        for yy in range(fy):
+            y = fy - 1 - yy if sy > 0 else yy
+            for xx in range(fx):
+                x = fx - 1 - xx if sx > 0 else xx
+                u, w = x - sx, y - sy
+                a[y * fx + x] = a[w * fx + u] if 0 <= u < fx and 0 <= w < fy else 0
 
     def _likelihood(self, logits):
         """The tempered likelihood of each cell into lik; the largest is 2^15."""
@@ -137,116 +181,161 @@ class GridFilter:
                 d = 524288
             lik[o] = exp2q((d * tq) >> 8)
 
+    def _fine(self, x, y):
+        """The likelihood of square (x, y) of the fine lattice (its cell's, 0 off the cells), Q15."""
+        if x < 0 or y < 0 or x >= self.fx or y >= self.fy:
+            return 0
+        o = self.cell[(y // self.s) * self.nx + x // self.s]
+        return self.lik[o] if o >= 0 else 0
+
+    def _at(self, x, y):
+        """The likelihood at square (x, y) moved by the posterior's offset: bilinear between squares, Q15."""
+        rx, ry = self.rx, self.ry
+        x1 = x + 1 if rx >= 0 else x - 1
+        y1 = y + 1 if ry >= 0 else y - 1
+        wx = rx if rx >= 0 else -rx
+        wy = ry if ry >= 0 else -ry
+        u = ((256 - wx) * self._fine(x, y) + wx * self._fine(x1, y)) >> 8
+        v = ((256 - wx) * self._fine(x, y1) + wx * self._fine(x1, y1)) >> 8
+        return ((256 - wy) * u + wy * v) >> 8
+
     def _restart(self):
         """The posterior from the likelihood alone (the fix by itself)."""
-        a, lik, lat = self.a, self.lik, self.lattice
-        for i in range(len(a)):
-            a[i] = 0
-        for o in range(self.c):
-            a[lat[o]] = lik[o] >> 1
+        self.rx = self.ry = 0
+        a, fx = self.a, self.fx
+        for y in range(self.fy):
+            for x in range(fx):
+                a[y * fx + x] = self._fine(x, y) >> 1
         self.started = True
         self.outliers = 0
 
     def step(self, logits, dt_s, odo=None):
-        """One fix: see the module docstring. Returns (x_m, y_m, (cov_xx, cov_xy, cov_yy), flags)."""
+        """One fix (see the module docstring of track.py): (x_m, y_m, (cov_xx, cov_xy, cov_yy), flags)."""
+        if odo is None:
+            self.run(logits, round(dt_s * 1000), 0, 0, False)
+        else:
+            self.run(logits, round(dt_s * 1000), round(odo[0] * 1000), round(odo[1] * 1000), True)
+        return self.result()
+
+    def result(self):
+        """The last run()'s out in floats: (x_m, y_m, (cov_xx, cov_xy, cov_yy) m^2, flags)."""
+        o, k = self.out, self.var_m2
+        return o[0] / 1000, o[1] / 1000, (o[2] * k, o[3] * k, o[4] * k), o[5]
+
+    def run(self, logits, dt_ms, ox_mm, oy_mm, has_odo):
+        """One fix in integers: the C cell logits, the milliseconds since the previous fix and the odometry
+        since it (mm, plan frame; has_odo False: none). The result in self.out; returns its flags."""
         self._likelihood(logits)
         flags = FLAG_FILTERED
         if not self.started:
             self._restart()
             return self._moments(flags | FLAG_REINIT)
-        cm = self.cell_m
-        var = motion_var(self.p, dt_s, odo) / (cm * cm)
-        mx = 0.0 if odo is None else odo[0] / cm
-        my = 0.0 if odo is None else odo[1] / cm
-        k0, w = self._kernel(self.kx, mx, var)
-        self._pass(self.kx, k0, w, True)
-        k0, w = self._kernel(self.ky, my, var)
-        self._pass(self.ky, k0, w, False)
-        a, b, lat, lik = self.a, self.b, self.lattice, self.lik
-        top = 0
-        sp = su = 0
-        for o in range(self.c):
-            pr = a[lat[o]]
-            u = pr * lik[o]
-            b[o] = u
-            sp += pr
-            su += u >> 15
-            if u > top:
-                top = u
+        dt = _clamp(dt_ms, MAX_DT_MS) if dt_ms > 0 else 0
+        var = (dt * self.k_q) >> 10
+        if has_odo:
+            dx = (_clamp(ox_mm, MAX_ODO_MM) * self.k_odo) >> 16  # 1/256 square
+            dy = (_clamp(oy_mm, MAX_ODO_MM) * self.k_odo) >> 16
+            ex = (dx * self.k_s) >> 8
+            ey = (dy * self.k_s) >> 8
+            var += (ex * ex + ey * ey) >> 8
+            rx, ry = self.rx + dx, self.ry + dy
+            sx, sy = (rx + 128) >> 8, (ry + 128) >> 8
+            self.rx, self.ry = rx - (sx << 8), ry - (sy << 8)
+            if sx or sy:
+                self._shift(sx, sy)
+        else:
+            s = (dt * self.k_v) >> 16
+            var += (s * s) >> 8
+        r = self._kernel(var)
+        self._pass(r, True)
+        self._pass(r, False)
+        a, fx = self.a, self.fx
+        top = sp = su = 0
+        for y in range(self.fy):
+            for x in range(fx):
+                pr = a[y * fx + x]
+                if not pr:
+                    continue
+                u = pr * self._at(x, y)
+                sp += pr
+                su += u >> 15
+                if u > top:
+                    top = u
         while sp >= 32768 or su >= 32768:
             sp >>= 1
             su >>= 1
+        use = True
         if sp == 0 or top == 0 or (su << 15) // sp < self.rho:
             self.outliers += 1
             if sp == 0 or self.outliers >= self.p[5]:
                 self._restart()
                 return self._moments(flags | FLAG_REINIT)
             flags |= FLAG_OUTLIER
-            for o in range(self.c):  # the prior, on the model's cells only
-                b[o] = a[lat[o]]
+            use = False  # the prediction stands
             top = 0
-            for o in range(self.c):
-                if b[o] > top:
-                    top = b[o]
+            for i in range(len(a)):
+                if a[i] > top:
+                    top = a[i]
         else:
             self.outliers = 0
         sh = 0
         while (top >> sh) >= 32768:
             sh += 1
         mq = top >> sh
-        for i in range(len(a)):
-            a[i] = 0
-        for o in range(self.c):
-            a[lat[o]] = ((b[o] >> sh) << 14) // mq
+        for y in range(self.fy):
+            for x in range(fx):
+                i = y * fx + x
+                u = a[i]
+                if u and use:
+                    u *= self._at(x, y)
+                a[i] = ((u >> sh) << 14) // mq
         return self._moments(flags)
 
     def _moments(self, flags):
-        """The posterior's mean and covariance over the cells' centres, in metres."""
-        a, lat, cen = self.a, self.lattice, self.cm
-        sp = sxh = sxl = syh = syl = 0
-        for o in range(self.c):
-            p = a[lat[o]]
-            if not p:
-                continue
-            sp += p
-            v = p * cen[2 * o]
-            sxh += v >> 14
-            sxl += v & 0x3FFF
-            v = p * cen[2 * o + 1]
-            syh += v >> 14
-            syl += v & 0x3FFF
-        x = (sxh * 16384.0 + sxl) / sp
-        y = (syh * 16384.0 + syl) / sp
-        mx = round(x)
-        my = round(y)
-        s8 = hxx = lxx = hxy = lxy = hyy = lyy = 0
-        for o in range(self.c):
-            p = a[lat[o]] >> 6
-            if not p:
-                continue
-            s8 += p
-            dx = (cen[2 * o] - mx + 5) // 10
-            dy = (cen[2 * o + 1] - my + 5) // 10
-            dx = 2047 if dx > 2047 else (-2047 if dx < -2047 else dx)
-            dy = 2047 if dy > 2047 else (-2047 if dy < -2047 else dy)
-            v = p * dx
-            w = v * dx
-            hxx += w >> 16
-            lxx += w & 0xFFFF
-            w = v * dy
-            hxy += w >> 16
-            lxy += w & 0xFFFF
-            w = p * dy * dy
-            hyy += w >> 16
-            lyy += w & 0xFFFF
-        cell = self.cell_m * self.cell_m / 12
-        return (
-            x / 100,
-            y / 100,
-            (
-                (hxx * 65536.0 + lxx) / s8 / 100 + cell,
-                (hxy * 65536.0 + lxy) / s8 / 100,
-                (hyy * 65536.0 + lyy) / s8 / 100 + cell,
-            ),
-            flags,
-        )
+        """The posterior's mean (mm) and covariance (1/256 square^2, plus a square's own 1/12) into out."""
+        a, fx, fy = self.a, self.fx, self.fy
+        sp = sx = sy = 0
+        for y in range(fy):
+            for x in range(fx):
+                p = a[y * fx + x] >> 6
+                if p:
+                    sp += p
+                    sx += p * x
+                    sy += p * y
+        mx = (sx // sp) * 256 + ((sx % sp) << 8) // sp + 128  # 1/256 square
+        my = (sy // sp) * 256 + ((sy % sp) << 8) // sp + 128
+        hxx = lxx = hxy = lxy = hyy = lyy = 0
+        for y in range(fy):
+            dy = ((y << 8) + 128 - my) >> 4  # 1/16 square
+            for x in range(fx):
+                p = a[y * fx + x] >> 6
+                if not p:
+                    continue
+                dx = ((x << 8) + 128 - mx) >> 4
+                v = p * dx
+                w = v * dx
+                hxx += w >> 16
+                lxx += w & 0xFFFF
+                w = v * dy
+                hxy += w >> 16
+                lxy += w & 0xFFFF
+                w = p * dy * dy
+                hyy += w >> 16
+                lyy += w & 0xFFFF
+        o = self.out
+        o[0] = self.ox + (((mx + self.rx) * self.h16) >> 12)
+        o[1] = self.oy + (((my + self.ry) * self.h16) >> 12)
+        o[2] = _ratio(hxx, lxx, sp) + 21  # a square's own variance, 1/12 square^2
+        o[3] = _ratio(hxy, lxy, sp)
+        o[4] = _ratio(hyy, lyy, sp) + 21
+        o[5] = flags
+        return flags
+
+
+def _ratio(hi, lo, sp):
+    """(hi 2^16 + lo) / sp rounded down, within small integers."""
+    while hi >= 8192 or hi < -8192 or lo >= 1 << 27:
+        lo = ((hi & 1) << 15) + (lo >> 1)
+        hi >>= 1
+        sp >>= 1
+    return ((hi << 16) + lo) // sp if sp else 0

@@ -10,34 +10,36 @@ node learns its heap by MemoryError. tests/test_filter_heap.py holds these figur
 """
 
 try:  # the host imports this file as magfuse.fw.trackheap
-    from .mlpq import HEAD_CELLS, _arr
+    from .mlpq import HEAD_CELLS, TRACK_LATTICE_MAX, _arr
 except ImportError:
-    from mlpq import HEAD_CELLS, _arr
+    from mlpq import HEAD_CELLS, TRACK_LATTICE_MAX, _arr
 
 # track.py with trackgrid.py, and with trackkf.py: the heap their import takes on the 32-bit unix port once
 # the firmware has booted and loaded a model (tests/test_filter_heap.py; the interpreter's string pool
 # grows in steps, which this includes).
-GRID_CODE_BYTES = 7392
+GRID_CODE_BYTES = 8832
 KALMAN_CODE_BYTES = 3520
-# The grid filter's fixed state: its three kernels (arrays of 17 and 18 int32), the instance, its attribute
-# table, the spec and the Tracker; the Kalman filter's state: the instance, its floats and the Tracker.
-GRID_FIXED_BYTES = 592
+# The grid filter's fixed state: its kernel (17 int32), its output (6 int32), the instance, its attribute
+# table and the Tracker; the Kalman filter's state: the instance, its floats and the Tracker.
+GRID_FIXED_BYTES = 560
 KALMAN_STATE_BYTES = 432
 
 
-def filter_bytes(head, c, lattice_n):
+def filter_bytes(head, c, lattice_n, side=0):
     """Heap bytes of the filter of a model with this head and c outputs, whose cells lie on a lattice of
-    lattice_n squares (nx * ny; 0: the cells head has no grid filter, which costs nothing)."""
+    lattice_n squares (nx * ny; 0: the cells head has no grid filter, which costs nothing), side its longer
+    side max(nx, ny) in squares."""
     if head != HEAD_CELLS:
         return KALMAN_CODE_BYTES + KALMAN_STATE_BYTES
     if not lattice_n:
         return 0
-    # the posterior (int16) and the accumulator (int32) per square, the likelihood (u16) and the centres
-    # (2 x int16) per cell
-    state = _arr("h", lattice_n) + _arr("i", lattice_n) + _arr("H", c) + _arr("h", 2 * c)
+    # trackgrid.GridFilter: the posterior (int16) per square of the fine lattice (each square split s x s),
+    # one of its rows or columns (int32), each square's cell (int16), each cell's likelihood (u16)
+    s = 2 if lattice_n * 4 <= TRACK_LATTICE_MAX else 1  # trackgrid.subdivision
+    state = _arr("h", lattice_n * s * s) + _arr("i", side * s) + _arr("h", lattice_n) + _arr("H", c)
     return GRID_CODE_BYTES + GRID_FIXED_BYTES + state
 
 
 def of_model(m):
     """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section."""
-    return filter_bytes(m.head, m.c, m.track[7] * m.track[8])
+    return filter_bytes(m.head, m.c, m.track[7] * m.track[8], max(m.track[7], m.track[8]))

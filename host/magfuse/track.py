@@ -1,4 +1,4 @@
-"""The node's tracking filters in numpy: the twin of firmware/lib/track.py (magfuse.fw.track).
+"""The node's tracking filters on the host: the twin of firmware/lib/track.py (magfuse.fw.track).
 
     from magfuse import track
     params = track.TrackParams.from_dict(bundle.get("track"))    # defaults for what is absent
@@ -27,9 +27,10 @@ the grid, m^2/s^3 of white acceleration for the Kalman filter), `gate` (a Mahala
 `odo_sigma_frac` (odometry's displacement error per metre travelled), `reinit_after` (outliers in a row
 before a restart).
 
-Written from the filters' description (firmware/lib/track.py's docstring, docs/model-format.md "Tracking"):
-the grid filter's integer arithmetic vectorised, so it gives the node's numbers exactly; the Kalman filter
-with matrices (within 1e-9 of the node's). tests/test_track.py holds both to tests/vectors/track.json.
+The grid filter is the node's own class (magfuse.fw.trackgrid.GridFilter, integers only) built from a
+GridSpec and fed numpy logits, so it gives the node's numbers exactly; the Kalman filter is written from
+its description (firmware/lib/track.py's docstring, docs/model-format.md "Tracking") with matrices (within
+1e-9 of the node's). tests/test_track.py holds both to tests/vectors/track.json.
 """
 
 from __future__ import annotations
@@ -40,9 +41,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from magfuse.errors import UserError
-from magfuse.fw import mlpq, wirepos
+from magfuse.fw import mlpq, trackgrid, wirepos
 from magfuse.fw.track import DEFAULTS, LATTICE_MAX
-from magfuse.fw.trackgrid import KMAX
 
 __all__ = [
     "GridFilter",
@@ -53,10 +53,6 @@ __all__ = [
     "logits_from_logits",
     "logits_from_probs",
 ]
-
-_Q = 1 << 14
-_EXP_HI = np.asarray(mlpq.EXP2_HI, dtype=np.int64)
-_EXP_LO = np.asarray(mlpq.EXP2_LO, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -153,14 +149,6 @@ class GridSpec:
         )
 
 
-def _exp2q(e: np.ndarray) -> np.ndarray:
-    """2^(-e/1024) in Q15 (mlpq's softmax tables), 0 beyond 2^-15."""
-    e = np.asarray(e, dtype=np.int64)
-    n = e >> 10
-    v = ((_EXP_HI[(e >> 5) & 31] * _EXP_LO[e & 31] + 16384) >> 15) >> np.minimum(n, 16)
-    return np.where(n > 15, 0, v)
-
-
 def logits_from_probs(p) -> np.ndarray:
     """Integer cell logits (1/1024 of a base-2 exponent) of probabilities p (C,): what the node's model
     gives, for a float model."""
@@ -181,115 +169,21 @@ def _motion_var(p: tuple, dt: float, odo) -> float:
     return p[4] * p[4] * (odo[0] * odo[0] + odo[1] * odo[1]) + p[2] * dt
 
 
-def _axis_kernel(shift: float, var: float) -> tuple[int, np.ndarray]:
-    """(first offset, weights summing to about 2^14): the spread of variance var cells^2, shifted."""
-    if var <= 0.5:
-        a = round(8192 * var)
-        g = np.array([a, _Q - 2 * a, a], dtype=np.int64)
-    else:
-        bc = round(738.6598 / var)
-        u = np.arange(1, KMAX + 1)
-        r = int(min(KMAX, 1 + np.count_nonzero((u[1:] ** 2) * bc < (16 << 10))))
-        u = np.arange(-r, r + 1)
-        g = _exp2q(u * u * bc) >> 1
-    r = (len(g) - 1) // 2
-    s0 = math.floor(shift)
-    f = round((shift - s0) * 256)
-    if f >= 256:
-        s0, f = s0 + 1, 0
-    k = ((256 - f) * np.r_[g, 0] + f * np.r_[0, g]) >> 8
-    return s0 - r, (k << 14) // k.sum()
-
-
-def _convolve(a: np.ndarray, k0: int, k: np.ndarray, axis: int) -> np.ndarray:
-    """a (ny, nx) convolved with k (first offset k0) along axis, each sum >> 14."""
-    out = np.zeros_like(a)
-    n = a.shape[axis]
-    for j, w in enumerate(k):
-        t = k0 + j
-        if abs(t) >= n:
-            continue
-        src = [slice(None)] * 2
-        dst = [slice(None)] * 2
-        src[axis] = slice(max(0, -t), n - max(0, t))
-        dst[axis] = slice(max(0, t), n - max(0, -t))
-        out[tuple(dst)] += a[tuple(src)] * w
-    return out >> 14
-
-
-class GridFilter:
-    """The cells head's grid (HMM forward) filter: see firmware/lib/track.py."""
+class GridFilter(trackgrid.GridFilter):
+    """The cells head's grid (HMM forward) filter: the node's own (firmware/lib/trackgrid.py, integers only),
+    built from a GridSpec and fed numpy logits."""
 
     def __init__(self, spec: GridSpec, params: TrackParams | tuple = TrackParams()):
         self.spec = spec
-        self.p = params.as_tuple() if isinstance(params, TrackParams) else tuple(params)
-        self.tq = round(self.p[0] * 256)
-        self.rho = round(2.718281828459045 ** (-self.p[3] / 2) * 32768)
-        self.iy, self.ix = np.divmod(np.asarray(spec.lattice, dtype=np.int64), spec.nx)
-        self.a = np.zeros((spec.ny, spec.nx), dtype=np.int64)
-        self.reset()
-
-    def reset(self) -> None:
-        self.started = False
-        self.outliers = 0
-
-    def _restart(self, lik: np.ndarray) -> None:
-        self.a[:] = 0
-        self.a[self.iy, self.ix] = lik >> 1
-        self.started, self.outliers = True, 0
+        p = params.as_tuple() if isinstance(params, TrackParams) else tuple(params)
+        lat = [int(v) for v in np.asarray(spec.lattice).ravel()]
+        cen = [int(v) for v in np.asarray(spec.centres_cm).ravel()]
+        super().__init__((float(spec.cell_m), int(spec.nx), int(spec.ny), lat, cen), p)
 
     def step(self, logits, dt_s: float, odo=None):
-        lg = np.asarray(logits, dtype=np.int64)
-        d = np.minimum(lg.max() - lg, 524288)
-        lik = _exp2q((d * self.tq) >> 8)
-        if not self.started:
-            self._restart(lik)
-            return self._moments(wirepos.FLAG_FILTERED | wirepos.FLAG_REINIT)
-        flags = wirepos.FLAG_FILTERED
-        cm = self.spec.cell_m
-        var = _motion_var(self.p, dt_s, odo) / (cm * cm)
-        for axis, m in ((1, 0.0 if odo is None else odo[0] / cm), (0, 0.0 if odo is None else odo[1] / cm)):
-            k0, k = _axis_kernel(m, var)
-            self.a = _convolve(self.a, k0, k, axis)
-        prior = self.a[self.iy, self.ix]
-        u = prior * lik
-        sp, su = int(prior.sum()), int((u >> 15).sum())
-        while sp >= 32768 or su >= 32768:
-            sp, su = sp >> 1, su >> 1
-        if sp == 0 or u.max() == 0 or (su << 15) // sp < self.rho:
-            self.outliers += 1
-            if sp == 0 or self.outliers >= self.p[5]:
-                self._restart(lik)
-                return self._moments(flags | wirepos.FLAG_REINIT)
-            flags |= wirepos.FLAG_OUTLIER
-            u = prior
-        else:
-            self.outliers = 0
-        top = int(u.max())
-        sh = max(0, top.bit_length() - 15)
-        self.a[:] = 0
-        self.a[self.iy, self.ix] = ((u >> sh) << 14) // (top >> sh)
-        return self._moments(flags)
-
-    def _moments(self, flags: int):
-        p = self.a[self.iy, self.ix]
-        cen = self.spec.centres_cm
-        sp = int(p.sum())
-        vx, vy = p * cen[:, 0], p * cen[:, 1]
-        x = (int((vx >> 14).sum()) * 16384.0 + int((vx & 0x3FFF).sum())) / sp
-        y = (int((vy >> 14).sum()) * 16384.0 + int((vy & 0x3FFF).sum())) / sp
-        p8 = p >> 6
-        dx = np.clip((cen[:, 0] - round(x) + 5) // 10, -2047, 2047)
-        dy = np.clip((cen[:, 1] - round(y) + 5) // 10, -2047, 2047)
-        s8 = int(p8.sum())
-
-        def moment(v: np.ndarray) -> float:
-            return (int((v >> 16).sum()) * 65536.0 + int((v & 0xFFFF).sum())) / s8 / 100
-
-        cm = self.spec.cell_m
-        cell = cm * cm / 12
-        cov = (moment(p8 * dx * dx) + cell, moment(p8 * dx * dy), moment(p8 * dy * dy) + cell)
-        return x / 100, y / 100, cov, flags
+        lg = [int(v) for v in np.asarray(logits).ravel()]
+        o = None if odo is None else (float(odo[0]), float(odo[1]))
+        return super().step(lg, float(dt_s), o)
 
 
 class KalmanFilter:

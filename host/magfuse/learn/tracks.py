@@ -22,7 +22,7 @@ the training rows, and from training tracks where there are some:
   tracks (fixes the model never saw), else the training rows themselves;
 - v_max: 1.25 x the 99th percentile of the speeds along the training tracks (the default, 1 m/s, the
   simulated robot's top speed, without them);
-- q and the temperature's final value: where training tracks are given, the pair among q x {1/64, 1/16, 1/4, 1, 4, 16}
+- q and the temperature's final value: where training tracks are given, the pair among q x {1/64, 1/16, 1/4, 1, 4, 16, 32, 64}
   and T x {1/8, 1/4, 1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
 """
 
@@ -37,7 +37,16 @@ from magfuse.fw import wirepos
 from magfuse.learn.metrics import errors_m, metrics
 
 TEMPERATURES = (0.125, 0.25, 0.5, 1.0, 2.0)  # x the calibrated temperature, tried on training tracks
-Q_FACTORS = (1 / 64, 1 / 16, 0.25, 1.0, 4.0, 16.0)  # x the default process noise, tried on training tracks
+Q_FACTORS = (
+    1 / 64,
+    1 / 16,
+    0.25,
+    1.0,
+    4.0,
+    16.0,
+    32.0,
+    64.0,
+)  # x the default process noise, tried on training tracks
 
 
 @dataclass
