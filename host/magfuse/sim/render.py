@@ -56,6 +56,11 @@ def render_survey(
     fig, ax = plt.subplots(figsize=(7, 7 * scn.depth_m / scn.width_m + 0.6))
     draw_plan(ax, scn)
     ax.plot(xy[:, 0], xy[:, 1], ".", ms=1.5, color="#444444")
+    if scn.building is not None:  # the building's Wi-Fi access points, a marker colour per floor
+        for f in range(scn.building.floors):
+            aps = [a for a in scn.building.access_points if a.floor == f]
+            ax.plot([a.x for a in aps], [a.y for a in aps], "^", ms=5, label=f"Wi-Fi APs, floor {f}")
+        ax.legend(loc="lower right", fontsize=6, framealpha=0.8)
     ax.set_title(f"{scn.name}: floor plan, anchors and {len(xy)} grid points ({source})")
     fig.tight_layout()
     written.append(out / "plan.png")
