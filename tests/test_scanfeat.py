@@ -201,3 +201,27 @@ def test_ipin2016_scans():
     # -100 (not detected) became NaN; every kept scan heard some AP; both campaigns of a place share it
     assert not (d.rssi == -100).any() and np.isfinite(d.rssi).any(axis=1).all()
     assert len(np.unique(d.location)) == 315
+
+
+def test_scans_of_a_stored_survey_are_scan_data(tmp_path):
+    from magfuse.records import PointRecord
+    from magfuse.store import Store
+
+    db = tmp_path / "s.sqlite"
+    aa, bb = bytes.fromhex("0a0000000001"), bytes.fromhex("0a0000000002")
+    with Store.open(db) as st:
+        sid = st.create_or_resume_survey("f1", "0" * 64, [1])
+        st.add_point(
+            sid, PointRecord(0, "grid", 1.0, 2.0), {"aps": [(aa, 6, -50)], "n_seen": 1, "t_ms": 9}, 1
+        )
+        scan = {"aps": [(aa, 6, -61), (bb, 11, -70)], "n_seen": 2, "t_ms": 9}
+        st.add_point(sid, PointRecord(1, "grid", 3.0, 2.0), scan, 1)
+        st.create_or_resume_survey("plain", "1" * 64, [1])
+    d = ScanData.from_store(db, "f1")
+    assert d.bssids.tolist() == ["0a:00:00:00:00:01", "0a:00:00:00:00:02"] and d.channel.tolist() == [6, 11]
+    np.testing.assert_array_equal(d.rssi, [[-50, NAN], [-61, -70]])
+    assert d.floor.tolist() == [1, 1] and d.xy.tolist() == [[1, 2], [3, 2]]
+    X = ScanEncoder.fit(d, "rci").transform(d)
+    assert X.tolist() == [[-50, NOT_HEARD, 6, 0], [-61, -70, 6, 11]]
+    with pytest.raises(UserError, match="has no Wi-Fi scans"):
+        ScanData.from_store(db, "plain")

@@ -1,6 +1,7 @@
 """Scans of a building's access points as learning sees them: one row per scan, one column per AP.
 
     d = ScanData.from_ipin2016(folder)              # the IPIN 2016 Wi-Fi scans, both campaigns
+    d = ScanData.from_store("survey.sqlite", "f0")  # a survey collected with magfuse collect --scan
     d = magfuse.sim.scan.scan_survey("...", seed=0, spacing_m=1.0)   # a simulated building
     d.rssi[i, j]                                     # dBm of AP d.bssids[j] in scan i, NaN = not heard
 
@@ -81,6 +82,20 @@ class ScanData:
             raise UserError(f"the scan data {self.name} has no AP {missing[0]}")
         cols = [index[b] for b in bssids]
         return replace(self, rssi=self.rssi[:, cols], bssids=self.bssids[cols], channel=self.channel[cols])
+
+    @classmethod
+    def from_store(cls, db: str | os.PathLike, survey: str) -> ScanData:
+        """The Wi-Fi scans of a stored survey (`magfuse collect --scan`, docs/store.md "Scans"); one
+        sentence where the survey has none."""
+        from magfuse.store import Store
+
+        with Store.open(db, create=False) as st:
+            table = st.load_scans(survey)
+        if not len(table):
+            raise UserError(
+                f"survey {survey} of {db} has no Wi-Fi scans; collect it with magfuse collect --scan"
+            )
+        return cls(**table.fields())
 
     @classmethod
     def from_ipin2016(cls, folder: str | os.PathLike) -> ScanData:
