@@ -220,13 +220,16 @@ def change_section(args, lab) -> None:
                 f"{'  (position given)':<18} {'':<14} {'':<34} {'':>3} {m_g:>8.3f} {m_fresh:>7.3f} {m_g / m_fresh:>9.2f}"
             )
     n_null = 5 if args.quick else 10
-    flagged = 0
+    flagged = others = 0
+    null_levels, weak_levels = [], []
     print(f"\nunchanged re-drives (lab, sample seeds 11-{10 + n_null}):")
     for k in range(n_null):
         box = QUARTERS[k % 4]
         new = bin_samples(redrive(lab, 0, 11 + k, box, 6.0 + 5 * k), CELL_M, "bin", frame="world")
         rep = check_map(old, new)
         flagged += bool(rep.findings)
+        null_levels.append([i.get("level", 0.0) for i in rep.anchors.values()])
+        others += any(f.kind != "level" for f in rep.findings)
         levels = " ".join(f"{a}:{i.get('level', float('nan')):+.1f}" for a, i in rep.anchors.items())
         print(
             f"  seed {11 + k} x {box[0]:g}-{box[2]:g} m at {6 + 5 * k} h: {len(rep.findings)} flags "
@@ -242,9 +245,20 @@ def change_section(args, lab) -> None:
             bin_samples(redrive(weak, 0, 11 + k, QUARTERS[k % 4], 6.0 + 5 * k), CELL_M, "bin", frame="world"),
         )
         found += "level" in rep.flagged_anchors().get(4, set())
+        weak_levels.append(rep.anchors[4].get("level", 0.0))
     print(
         f"lab-anchor-weak re-driven at the same {n_null} times and places: anchor 4's level flagged {found} times"
     )
+    lv = np.abs(np.array(null_levels))
+    print(
+        f"\nthe level test's threshold against the unchanged re-drives' levels (rms {np.sqrt((lv**2).mean()):.2f} dB "
+        f"over {lv.size} anchor levels; {others} re-drives flagged by another test):"
+    )
+    print(f"{'level dB':>8} {'unchanged flagged':>17} {'-6 dB anchor found':>18}")
+    for thr in (4.0, 5.0, 6.0, 7.0, 8.0):
+        n_false = int((lv.max(axis=1) > thr).sum())
+        n_found = int((np.array(weak_levels) < -thr).sum())
+        print(f"{thr:>8.1f} {f'{n_false} of {n_null}':>17} {f'{n_found} of {n_null}':>18}")
     print(f"({time.perf_counter() - t0:.0f} s)")
 
 
