@@ -172,6 +172,9 @@ def test_map_check_and_update_verbs_keep_the_old_survey(tmp_path, capsys):
     assert (rev.rssi_n[:, list(rev.anchor_ids).index(2)] == 0).all()
     assert cellmap_from_table(rev).cell_m == CELL
     assert cli.main(["map", "update", *redo, "--out", "m-2"]) == 2  # the revision's name is taken
+    assert cli.main(["map", "update", *redo, "--out", "m-3", "--scenario", "no-such-plan"]) == 2
+    with Store.open(db) as st:
+        assert "m-3" not in {s.name for s in st.surveys()}
     assert cli.main(["map", "check", *redo[:-4], "--box", "3,0,1,8"]) == 2
     assert "--box is x0,y0,x1,y1" in capsys.readouterr().err
 

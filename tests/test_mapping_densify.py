@@ -106,3 +106,20 @@ def test_walls_idw_carries_an_obstacles_shadow_into_the_gap_and_needs_the_plan()
     assert err["walls+idw"] < 0.05 < err["pathloss+idw"], err  # the law itself, where IDW only blends
     with pytest.raises(UserError, match="needs the site plan's obstacles"):
         densify(cm, target, "walls+idw")
+
+
+def test_map_bin_drives_coverage_and_densifies_by_walls_with_the_plan_only(tmp_path, capsys):
+    from magfuse import cli
+    from magfuse.store import Store
+
+    db, drive = tmp_path / "s.sqlite", tmp_path / "d.npz"
+    base = ["map", "bin", "--db", str(db), "--cell", "0.4", "--densify", "walls+idw"]
+    sim = ["--from-sim", "lab", "--pattern", "coverage", "--spacing", "1", "--speed", "1"]
+    assert cli.main([*base, "--survey", "a", *sim, "--save-drive", str(drive)]) == 0
+    with Store.open(db) as st:
+        t = st.load_survey("a")
+    assert {"measured", "walls+idw"} <= set(t.split)
+    capsys.readouterr()
+    assert cli.main([*base, "--survey", "b", "--drive", str(drive)]) == 2  # a drive file and no plan
+    assert "needs the site plan's obstacles" in capsys.readouterr().err
+    assert cli.main([*base, "--survey", "b", "--drive", str(drive), "--scenario", "lab"]) == 0
