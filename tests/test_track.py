@@ -23,6 +23,7 @@ import gen_track_vectors  # noqa: E402
 
 DATA = json.loads((VECTORS / "track.json").read_text())
 CHECK = ROOT / "tests" / "mpy" / "check_track_vectors.py"
+ALLOC = ROOT / "tests" / "mpy" / "track_alloc.py"
 CELLS = bytes.fromhex(DATA["models"]["cells"])
 POSITION = bytes.fromhex(DATA["models"]["position"])
 
@@ -49,15 +50,40 @@ def test_the_vectors_cover_restarts_outliers_and_odometry():
     assert any(s["dt"] > 1 for c in _cases("grid") for s in c["steps"])  # the sampled Gaussian spread
 
 
-@pytest.mark.parametrize("port", ["64", "32"])
-def test_micropython_gives_the_same_tracks(port, run_micropython, request):
+def _on_port(port, script, run_micropython, request) -> str:
+    """A tests/mpy script on the track vectors under the 64- or 32-bit unix port: its standard output."""
     if port == "32":
-        proc = request.getfixturevalue("run_micropython32")(CHECK, str(VECTORS / "track.json"))
+        proc = request.getfixturevalue("run_micropython32")(script, str(VECTORS / "track.json"))
     else:
-        proc = run_micropython(CHECK, str(VECTORS / "track.json"))
+        proc = run_micropython(script, str(VECTORS / "track.json"))
     out = proc.stdout.decode()
     assert proc.returncode == 0, out + proc.stderr.decode()
+    return out
+
+
+@pytest.mark.parametrize("port", ["64", "32"])
+def test_micropython_gives_the_same_tracks(port, run_micropython, request):
+    out = _on_port(port, CHECK, run_micropython, request)
     assert f"{2 * len(DATA['cases'])} passed, 0 failed" in out
+
+
+@pytest.mark.parametrize("port", ["64", "32"])
+def test_the_grid_filter_allocates_nothing_per_step(port, run_micropython, request):
+    """GridFilter.run, 200 steps with and without odometry, gated and restarted ones among them, with the
+    collector off (tests/mpy/track_alloc.py): gc.mem_alloc() does not move (the 32-bit port's small
+    integers are 31-bit, as the ESP32's). The same measurement sees the floats that step() and the Kalman
+    filter box."""
+    got = {}
+    for line in _on_port(port, ALLOC, run_micropython, request).splitlines():
+        if "bytes/step" in line:
+            name, value = line.split(" bytes/step ")
+            got[name] = float(value)
+        elif line.startswith("flags seen"):
+            got["flags"] = int(line.split()[-1])
+    assert got["grid run"] == 0.0, got
+    assert got["grid step"] > 0 and got["kalman step"] > 0, got
+    every = wirepos.FLAG_FILTERED | wirepos.FLAG_OUTLIER | wirepos.FLAG_REINIT
+    assert got["flags"] & every == every, got
 
 
 def _twin_run(case):

@@ -43,7 +43,7 @@ first step, and a kidnapped robot). Every output carries FLAG_FILTERED.
 
 Arithmetic: the grid filter in small integers only (every value below 2^30 on a 32-bit board):
 GridFilter.run() takes the logits, dt in ms and odometry in mm and fills its preallocated out; it allocates
-nothing (tests/test_track_alloc.py), step() and the Tracker give its result in floats. The Kalman filter's
+nothing (tests/test_track.py), step() and the Tracker give its result in floats. The Kalman filter's
 4-state update is in floats, each boxed on the board (2.5 KB allocated a step on the 32-bit port, none
 kept). Under CPython and the unix ports the grid filter agrees bit for bit, the Kalman filter within 1e-9
 (its square root); the ESP32's single-precision floats can move a rounding step of the grid's constants.

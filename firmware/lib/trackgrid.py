@@ -191,6 +191,8 @@ class GridFilter:
     def _at(self, x, y):
         """The likelihood at square (x, y) moved by the posterior's offset: bilinear between squares, Q15."""
         rx, ry = self.rx, self.ry
+        if not rx and not ry:  # no offset (no odometry yet): the square's own
+            return self._fine(x, y)
         x1 = x + 1 if rx >= 0 else x - 1
         y1 = y + 1 if ry >= 0 else y - 1
         wx = rx if rx >= 0 else -rx

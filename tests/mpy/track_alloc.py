@@ -1,4 +1,4 @@
-# The heap the node's grid filter allocates per step (tests/test_track_alloc.py): the cells model of
+# The heap the node's grid filter allocates per step (tests/test_track.py): the cells model of
 # tests/vectors/track.json, its filter stepped STEPS times through run() (integers in, self.out out) with the
 # collector off, and gc.mem_alloc() read before and after; likewise through step() (the floats the POSITION
 # frame takes) and the Kalman filter's step(), whose figures are printed, not held to zero.
