@@ -164,3 +164,28 @@ def test_a_killed_scan_survey_resumes_every_point_with_its_scan(tmp_path):
         t = st.load_scans("plan")
         assert sorted(t.seq.tolist()) == sorted(st.load_survey("plan").seq.tolist())
     assert len(t) == 16 and (t.n_seen > 0).all()
+
+
+def test_a_node_holding_the_largest_model_the_board_takes_still_scans():
+    """SCAN's code and the scan's list, loaded beside a model of the board's whole model budget (a cells
+    head of 40 cells, as many hidden neurons as export lets on), on the simulated board's heap."""
+    from test_board_limits import _cells_artifact
+
+    from magfuse.export import board_fit
+    from magfuse.positioning import upload_model
+
+    best = None
+    for h in range(5, 200, 5):
+        art = _cells_artifact(h, 40)
+        if board_fit(art)[0] > board_fit(art)[1]:
+            break
+        best = art
+    assert best is not None
+    with SimBoard("office-3f", seed=0, config={"anchors": [1, 2, 3, 4, 5]}) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            upload_model(link, best)
+            for i in range(5):
+                assert _scan(link, i)["n_seen"] > 0
+            c = link.status()["counters"]
+    assert c["scans"] == 5 and c.get("exc_memoryerror", 0) == 0 and c["model_loaded"] == 1
