@@ -16,7 +16,9 @@ scale error, 2 deg/min heading drift and 1 % / 0.2 deg noise (trajectory.Odometr
 track's true start pose into plan-frame displacements between fixes, as the robot would send them
 (SET_ODOMETRY). Kidnapped robot: each test walk, the robot lifted at 30 s and put down 5 m away without
 odometry (3 m in the room: few of its places have a drivable point 5 m away); fixes to recover = fixes after the put-down until the filtered error is below 1 m (lab) / 0.8 m
-(room) for three fixes in a row.
+(room) for three fixes in a row. Bound: what averaging these fixes can give at best (each fix's error
+averaged with those of the previous 8 or 40 fixes of its track, as with perfect odometry; and each track's
+mean error, its bias), printed beside the filter's figures (bound()).
 
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
 once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every

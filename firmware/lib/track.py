@@ -83,15 +83,6 @@ def for_model(model):
     return trackkf.KalmanFilter(params_of(model))  # pyright: ignore[reportPossiblyUnbound]
 
 
-def motion_var(p, dt, odo):
-    """The motion's variance per axis (m^2) over dt seconds, and its squared displacement."""
-    if odo is None:
-        s = p[1] * dt / 2
-        return s * s + p[2] * dt
-    d2 = odo[0] * odo[0] + odo[1] * odo[1]
-    return p[4] * p[4] * d2 + p[2] * dt
-
-
 class Tracker:
     """The node's side of tracking (positioning.py): the filter of the running model, made by prepare() when
     positioning starts, and the odometry (SET_ODOMETRY) summed between two fixes.

@@ -57,17 +57,6 @@ def subdivision(nx, ny):
     return SUB if nx * ny * SUB * SUB <= LATTICE_MAX else 1
 
 
-def _origin(cell_cm, lattice, cm, nx, axis):
-    """The lattice's first edge along an axis in millimetres: the cells are squares of the floor's grid
-    (multiples of cell_m), so cell 0's square index less its lattice index."""
-    i = lattice[0] % nx if axis == 0 else lattice[0] // nx
-    return round((int(cm[axis] // cell_cm) - i) * cell_cm * 10)
-
-
-def _clamp(v, m):
-    return m if v > m else (-m if v < -m else v)
-
-
 class GridFilter:
     def __init__(self, spec, params=DEFAULTS):
         cell_m, nx, ny, lattice, cm = spec
@@ -88,8 +77,10 @@ class GridFilter:
         self.k_s = round(params[4] * 256)
         self.h16 = round(h * 16000)  # a square in 1/16 mm
         self.var_m2 = h * h / 256  # the output's variances: 1/256 square^2 -> m^2
-        self.ox = _origin(cell_m * 100, lattice, cm, nx, 0)
-        self.oy = _origin(cell_m * 100, lattice, cm, nx, 1)
+        # the lattice's first edge in mm: the cells are squares of the floor's grid (multiples of cell_m), so
+        # cell 0's square index less its lattice index
+        self.ox = round((int(cm[0] // (cell_m * 100)) - lattice[0] % nx) * cell_m * 1000)
+        self.oy = round((int(cm[1] // (cell_m * 100)) - lattice[0] // nx) * cell_m * 1000)
         self.cell = new_array("h", nx * ny)  # the cell of each of the cells' squares, -1 for none
         for i in range(nx * ny):
             self.cell[i] = -1
@@ -232,11 +223,11 @@ class GridFilter:
         if not self.started:
             self._restart()
             return self._moments(flags | FLAG_REINIT)
-        dt = _clamp(dt_ms, MAX_DT_MS) if dt_ms > 0 else 0
+        dt = min(dt_ms, MAX_DT_MS) if dt_ms > 0 else 0
         var = (dt * self.k_q) >> 10
         if has_odo:
-            dx = (_clamp(ox_mm, MAX_ODO_MM) * self.k_odo) >> 16  # 1/256 square
-            dy = (_clamp(oy_mm, MAX_ODO_MM) * self.k_odo) >> 16
+            dx = (max(-MAX_ODO_MM, min(ox_mm, MAX_ODO_MM)) * self.k_odo) >> 16  # 1/256 square
+            dy = (max(-MAX_ODO_MM, min(oy_mm, MAX_ODO_MM)) * self.k_odo) >> 16
             ex = (dx * self.k_s) >> 8
             ey = (dy * self.k_s) >> 8
             var += (ex * ex + ey * ey) >> 8

@@ -17,8 +17,8 @@ except ImportError:
 # track.py with trackgrid.py, and with trackkf.py: the heap their import takes on the 32-bit unix port once
 # the firmware has booted and loaded a model (tests/test_filter_heap.py; the interpreter's string pool
 # grows in steps, which this includes).
-GRID_CODE_BYTES = 8832
-KALMAN_CODE_BYTES = 3520
+GRID_CODE_BYTES = 8560
+KALMAN_CODE_BYTES = 3632
 # The grid filter's fixed state: its kernel (17 int32), its output (6 int32), the instance, its attribute
 # table and the Tracker; the Kalman filter's state: the instance, its floats and the Tracker.
 GRID_FIXED_BYTES = 560

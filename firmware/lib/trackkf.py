@@ -5,11 +5,21 @@ x, y, cov, flags = k.step((x_m, y_m), (cxx, cxy, cyy), dt_s, odo)
 """
 
 try:  # the host imports this file as magfuse.fw.trackkf, the board as the top-level trackkf
-    from .track import DEFAULTS, motion_var
+    from .track import DEFAULTS
     from .wirepos import FLAG_FILTERED, FLAG_OUTLIER, FLAG_REINIT
 except ImportError:
-    from track import DEFAULTS, motion_var
+    from track import DEFAULTS
     from wirepos import FLAG_FILTERED, FLAG_OUTLIER, FLAG_REINIT
+
+
+def motion_var(p, dt, odo):
+    """The motion's variance per axis (m^2) over dt seconds, and its squared displacement (the grid filter
+    computes the same in integers: trackgrid.GridFilter.run)."""
+    if odo is None:
+        s = p[1] * dt / 2
+        return s * s + p[2] * dt
+    d2 = odo[0] * odo[0] + odo[1] * odo[1]
+    return p[4] * p[4] * d2 + p[2] * dt
 
 
 class KalmanFilter:
