@@ -1,6 +1,6 @@
 """The mobile node's rarely used commands, loaded for the call and let go after (mobile.Mobile.rare):
 SET_CONFIG's checks, MAG_STREAM, SET_CALIBRATION and loading calib.json at boot, the STATUS reply, and
-keeping or resuming the positioning settings.
+resuming the positioning settings at boot (positioning.py keeps them: every POSITION_MODE may).
 
 Resident, their bytecode would hold about 2.5 KB of the heap a model needs (docs/hardware.md, "A node that
 never stops"); loaded from flash when one comes, it costs a few milliseconds.
@@ -12,7 +12,6 @@ import os
 import struct
 from binascii import hexlify, unhexlify
 
-import boardcfg
 import hmc5883l
 import mobile
 import positioning
@@ -52,6 +51,8 @@ def set_config(node, seq, text):
         if key not in ("samples", "anchor_timeout_ms", "anchors"):
             return node.error(seq, wire.BAD_ARGUMENT, "SET_CONFIG cannot change " + str(key)[:40])
         new[key] = changes[key]
+    import boardcfg  # SET_CONFIG's alone (3.7 KB of code): the other calls load without it
+
     try:
         new = boardcfg.validate(new)  # the board.json rules: types, ranges, distinct anchor ids
         if len(new["anchors"]) > wire.MAX_ANCHORS or new["samples"] > wire.MAX_SAMPLES:
@@ -112,22 +113,6 @@ def mag_stream(node, seq, n, interval_ms):
         node.send(wire.MAGRAW, {"index": i, "gain": node.mag.gain, "raw": raw, "overflow": over})
         if interval_ms:
             board.sleep_ms(interval_ms)
-
-
-def save_settings(node):
-    """Keep the positioning settings in positioning.SETTINGS_PATH (write, then rename)."""
-    pos = node.pos
-    doc = pos.settings()
-    tmp = positioning.SETTINGS_PATH + ".new"
-    try:
-        with open(tmp, "w") as f:
-            pos.node.board.flash_write(f, json.dumps(doc))
-        positioning._remove(positioning.SETTINGS_PATH)
-        os.rename(tmp, positioning.SETTINGS_PATH)
-        pos._saved = doc
-    except OSError as e:
-        pos.node.health.count("flash_errors")
-        pos.node.log(wire.LOG_WARNING, "positioning settings not kept: OSError: " + str(e))
 
 
 def resume(node):

@@ -18,6 +18,7 @@ running: it is loaded again from model.mfq.
 """
 
 import gc
+import json
 import os
 import sys
 from binascii import crc32
@@ -60,7 +61,7 @@ class Positioner:
         self.text = True
         self.fingerprints = False
         self.filtering = False  # POSITION_MODE's MODE_FILTER: each fix through the model's tracking filter
-        # track.Tracker, imported when MODE_FILTER first asks (its code off the heap till then)
+        # track.Tracker: the model's tracking filter, made as the model loads (loaded())
         self.tracker = None
         self.seq = 0
         self.due = 0
@@ -74,10 +75,11 @@ class Positioner:
         """Load model.mfq, if any; a model the board cannot hold or use is reported at HELLO and in STATUS,
         and the node runs on without positioning (whatever the file holds)."""
         self.model = None
+        self._drop_filter()
         gc.collect()
         why = None
         try:
-            self.model = self.checked(mlpq.load(MODEL_PATH, _model_class()))
+            self.model = self.loaded(MODEL_PATH)
             self.model_error = None
         except OSError as e:
             if e.args and e.args[0] == _ENOENT:
@@ -87,6 +89,7 @@ class Positioner:
             why = str(e)
         except MemoryError:
             self.model = None
+            self._drop_filter()
             gc.collect()
             why = "it does not fit this board's heap"
         except Exception as e:  # a file no check foresaw: the node boots all the same
@@ -100,6 +103,20 @@ class Positioner:
         """m, if the board can feed it; ValueError naming the mismatch (other anchors, no magnetometer)."""
         m.check(self.node.cfg["anchors"], self.node.mag is not None)
         return m
+
+    def loaded(self, path):
+        """The model at path, checked, with its tracking filter made beside it: the filter is part of the
+        model's heap (the budget counts it), made as the model loads, so that POSITION_MODE can switch it
+        on at any time without asking the heap for more. MemoryError when the two do not fit."""
+        m = self.checked(mlpq.load(path, _model_class()))
+        import track
+
+        self._tracker().filter = track.for_model(m)  # None for cells without a grid: prepare() says why
+        return m
+
+    def _drop_filter(self):
+        if self.tracker is not None:
+            self.tracker.drop()
 
     def reset_windows(self):
         """Start the windows afresh, and drop what the radio holds: every fix is of beacons heard from now."""
@@ -146,9 +163,9 @@ class Positioner:
             self._abort_upload()
             _remove(UPLOAD_PATH)
             gc.collect()
-            self.node.health.count("model_load_failures")
             if self.model is None:
                 self.load_stored()
+            self.node.health.count("model_load_failures")
             if not self.node._answered:
                 if cmd in (wirepos.CMD_MODEL_CHUNK, wirepos.CMD_MODEL_COMMIT):
                     why = "out of memory with the uploaded model: refused, previous model kept"
@@ -207,25 +224,25 @@ class Positioner:
             )
         had = self.model is not None
         self.model = None  # one model in the heap at a time: the new one gets the old one's room
-        if self.tracker is not None:
-            self.tracker.drop()  # its filter too
+        self._drop_filter()  # its filter too
         gc.collect()
         m = None
         why = ""
         try:
-            m = self.checked(mlpq.load(UPLOAD_PATH, _model_class()))
+            m = self.loaded(UPLOAD_PATH)
         except ValueError as e:
             why = str(e)
         except MemoryError:
+            self._drop_filter()
             why = "the model does not fit this board's heap"
         except Exception as e:  # an artifact no check foresaw: refused like the others
             why = "the model does not load (" + type(e).__name__ + ": " + str(e) + ")"
         if m is None:
-            self.node.health.count("model_load_failures")
             gc.collect()
             _remove(UPLOAD_PATH)
             if had:
-                self.load_stored()
+                self.load_stored()  # first, into the heap the refused one left: the count's dict may grow
+            self.node.health.count("model_load_failures")
             return self.node.error(seq, wire.MODEL_MISMATCH, why + "; previous model kept")
         try:
             os.remove(MODEL_PATH)
@@ -298,16 +315,28 @@ class Positioner:
         }
 
     def save_settings(self):
-        """Keep the settings for a reset, if they changed (the writing code is loaded only then). Out of heap,
-        they are not kept and the node says so: the mode itself holds, and stopping never fails."""
-        if self.settings() == self._saved:
+        """Keep the settings for a reset in SETTINGS_PATH (write, then rename), if they changed. Resident, as
+        every POSITION_MODE may need it: loaded per call, its code found no room on a heap fragmented
+        beside a model of the budget's size. Not kept (a full flash, out of heap), the node says so and the
+        mode holds: stopping never fails."""
+        doc = self.settings()
+        if doc == self._saved:
             return
+        tmp = SETTINGS_PATH + ".new"
         try:
-            self.node.rare("save_settings")
+            with open(tmp, "w") as f:
+                self.node.board.flash_write(f, json.dumps(doc))
+            _remove(SETTINGS_PATH)
+            os.rename(tmp, SETTINGS_PATH)
+            self._saved = doc
+            return
+        except OSError as e:
+            why = "OSError: " + str(e)
         except MemoryError:
-            gc.collect()
-            self.node.health.count("flash_errors")
-            self.node.log(wire.LOG_WARNING, "positioning settings not kept: out of memory")
+            why = "out of memory"
+        gc.collect()
+        self.node.health.count("flash_errors")
+        self.node.log(wire.LOG_WARNING, "positioning settings not kept: " + why)
 
     def resume(self):
         """At boot: positioning as it was before the reset (SETTINGS_PATH), if the model allows it."""

@@ -251,6 +251,88 @@ def test_a_model_the_heap_cannot_hold_is_refused_and_the_running_one_goes_on(lm_
     assert len(got) == 5 and all(0 <= p["x_m"] <= 6.6 and 0 <= p["y_m"] <= 3.6 for p in got)  # in the room
 
 
+def _position_artifact(hidden: int) -> bytes:
+    """A position model of the room's anchors on RSSI, Bx, By, Bz with `hidden` neurons: random weights, for
+    its size (its first layer's planes, bias and rescaling grow with it)."""
+    rng = np.random.default_rng(0)
+    lo = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]]
+    return int8_artifact(
+        FloatMLP(
+            "rssi+bxbybz", [1, 2, 3, 4, 5], -100.0, lo, lo + 60.0, rng.normal(0, 1, (hidden, 8)),
+            rng.normal(0, 1, hidden), rng.normal(0, 0.1, (2, hidden)), np.zeros(2), -np.ones(2), np.ones(2),
+            np.array([0.3, 0.0, 0.3]),
+        )
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def position_artifact():
+    """The largest position model `magfuse export` lets onto the board, its Kalman filter counted."""
+    from magfuse.export import board_fit
+
+    best = None
+    for h in range(20, 1000, 10):
+        art = _position_artifact(h)
+        resident, budget = board_fit(art)
+        if resident > budget:
+            break
+        best = art
+    assert best is not None
+    return best
+
+
+def _node_heap(tmp_path, artifact: bytes, fixes: int) -> tuple[dict, dict]:
+    """tests/mpy/node_heap.py on the 32-bit port at the board's heap with `artifact` uploaded and a refused
+    oversized one: {phase: (heap allocated, flash_errors, answer)}, {run: (heaps per quarter, fixes)}."""
+    out = _harness(
+        tmp_path, "node_heap.py", str(fixes), files={"upload.mfq": artifact, "big.mfq": _big_artifact(150)}
+    )
+    phases, runs = {}, {}
+    for line in out.splitlines():
+        f = line.split(" ", 5)
+        if f[0] == "phase":
+            phases[f[1]] = (int(f[2]), int(f[4]), f[5])
+        elif f[0] == "heaps":  # heaps NAME H1 H2 H3 H4 fixes N
+            f = line.split()
+            runs[f[1]] = ([int(v) for v in f[2:6]], int(f[7]))
+    return phases, runs
+
+
+def _held_beside_its_filter(tmp_path, artifact: bytes, fixes: int) -> None:
+    """The node takes the model (its filter made as it loads), positions with the filter for `fixes` fixes
+    (the robot's odometry after each) with its heap the same after each quarter of them, stops, refuses a
+    model the heap cannot hold, and positions with the filter and stops again; every settings write kept.
+    What it holds with the model is what board_fit predicts, not more."""
+    from magfuse.export import board_fit
+
+    resident, budget = board_fit(artifact)
+    assert resident <= budget
+    phases, runs = _node_heap(tmp_path, artifact, fixes)
+    for name in ("uploaded", "filter_on", "off", "filter_again", "off_again"):
+        assert phases[name][2] == "ACK", (name, phases)
+    assert phases["refused"][2] == "ERROR the model does not fit this board's heap; previous model kept"
+    assert sorted(runs) == ["fixes", "fixes_again"]
+    for name, (heaps, n) in runs.items():
+        assert n == fixes and max(heaps) == min(heaps), (name, heaps, n)
+    assert phases["off_again"][1] == 0, "positioning settings not kept"
+    # the model and its filter, and what the upload's code interned once: board_fit's, within 512 bytes
+    # (the filter's code is measured to +-256 bytes: tests/test_filter_heap.py)
+    held = phases["filter_on"][0] - phases["boot"][0]
+    assert held <= resident + 512, (held, resident)
+
+
+def test_the_largest_cells_model_filters_beside_its_heap_and_after_a_refused_one(tmp_path, demo_artifact):
+    _held_beside_its_filter(tmp_path, demo_artifact, 200)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("head", ["cells", "position"])
+def test_the_largest_models_filter_thousands_of_fixes_with_the_heap_stable(
+    tmp_path, head, demo_artifact, position_artifact
+):
+    _held_beside_its_filter(tmp_path, demo_artifact if head == "cells" else position_artifact, 2000)
+
+
 # ------------------------------------------------------------------------------------------ ticks
 
 

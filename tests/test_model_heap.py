@@ -105,8 +105,14 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts):
             d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes, deep=deep
         )
         assert 0 <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
-        assert int(peak) - int(resident) < 4352, (path, kind, peak, resident)  # no copy of the artifact
-        assert int(check) < 4096, (path, kind, check)  # the checks' module, let go after (3.4 KB measured)
+        # no copy of the artifact: what a read leaves beside the model, its garbage included (the collector
+        # is off): 2.6 KB, and some 50 bytes per weight array (the CRC's long int, each a whole 256-byte
+        # chunk of rows at most: mlpq.CHUNK_BYTES)
+        m = mlpq.Model(open(path, "rb").read())
+        arrays = sum(len(p) for p in m.w1) + sum(len(p) for layer in m.deep for p in layer[0])
+        arrays += len(m.w2) + (len(m.w2_lo) if m.w2_lo is not None else 0)
+        assert int(peak) - int(resident) < 4096 + 64 * arrays, (path, kind, peak, resident, arrays)
+        assert int(check) < 4352, (path, kind, check)  # the checks' module, let go after (4.1 KB measured)
         if fast:
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))

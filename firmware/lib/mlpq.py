@@ -21,7 +21,8 @@ under CPython, which makes it the host's int8 reference; CPython and MicroPython
 
 Loading reads the header with small reads, allocates each weight array once at its exact size and fills it
 with readinto, computing the CRC-32 as it goes; refusals are ValueError with one sentence, and a
-MemoryError propagates. resident_bytes() predicts the heap a loaded model holds on a 32-bit board.
+MemoryError propagates. resident_bytes() (the host's, mlpqsize) predicts the heap a loaded model holds on a
+32-bit board.
 """
 
 import gc
@@ -82,22 +83,15 @@ def new_array(code, n):
     return array(code, bytes(_SIZE[code] * n))
 
 
-CHUNK_BYTES = 1024  # the output planes are read into arrays of whole rows of at most this many bytes
+# Every weight plane is read into arrays of whole rows of at most this many bytes: the booted node's free
+# heap is mostly runs shorter than 1 KB (on the 32-bit port 21 of its 33 KB; two runs longer), so a model
+# of 1 KB arrays found no room where one of 256-byte arrays loads (tests/test_board_limits.py).
+CHUNK_BYTES = 256
 
 
 def rows_per_chunk(h):
     """How many output rows of h int8 weights one array of an output plane holds."""
     return max(1, CHUNK_BYTES // h) if h else 1
-
-
-def _blocks(n):
-    """Heap bytes of an allocation of n bytes on a 32-bit board: whole GC blocks of 16 bytes."""
-    return (n + 15) // 16 * 16
-
-
-def _arr(code, n):
-    """Heap bytes of an array of n items on a 32-bit board: the object (one block) and its items."""
-    return 16 + (_blocks(_SIZE[code] * n) if n else 0)
 
 
 TRACK_BYTES = 21  # the tracking section's fixed part (its cells head part: 8 + 2 C more)
@@ -127,75 +121,6 @@ def file_bytes(name_len, n_anchors, d, h, head, c, lut_n, out_planes=2, deep=())
     )  # fmt: skip
 
 
-# The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
-# table (its size steps with the attribute count: FastModel's position head has one step more) and the
-# floor_dbm float, per (head, fast), measured on the 32-bit unix port, plus 32 bytes of margin (the first
-# FastModel load of a process allocates 32 bytes once). tests/test_model_heap.py holds resident_bytes to
-# measurement.
-_MARGIN = 32
-_FIXED = {
-    (HEAD_POSITION, False): 240 + _MARGIN,  # version 7: act, deep, bound step the table
-    (HEAD_POSITION, True): 240 + _MARGIN,
-    (HEAD_CELLS, False): 272 + _MARGIN,  # version 6's track and lattice (and _logit) step the table
-    (HEAD_CELLS, True): 336 + _MARGIN,
-}
-
-
-def _floats(n):
-    """Heap bytes of a list of n boxed floats on a 32-bit board."""
-    return 16 + _blocks(4 * n) + 16 * n
-
-
-def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2, deep=()):
-    """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
-    and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
-    fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
-    out_planes, the output layer's int8 planes (1 or 2); deep, the widths of the hidden layers after the
-    first (h wide)."""
-    n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
-    n += 2 * _floats(d) + _arr("b", 2 * h * d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
-    n += 16 + (_blocks(4 * len(deep)) if deep else 0)  # the list of the deeper layers
-    prev = widest = h
-    for w in deep:  # each: a list of its four arrays
-        n += 16 + 16 + _arr("b", 2 * w * prev) + _arr("i", w) + _arr("H", w) + _arr("B", w)
-        prev = w
-        widest = w if w > widest else widest
-    h = prev  # the output layer's inputs
-    per = rows_per_chunk(h)
-    full, rest = divmod(c, per)
-    plane = 16 + _blocks(4 * (full + (1 if rest else 0))) + full * _arr("b", per * h)
-    plane += _arr("b", rest * h) if rest else 0
-    n += _arr("h", lut_n) + out_planes * plane + _arr("i", c) + _arr("f", 3)
-    n += 16 + _blocks(4 * (9 if head == HEAD_POSITION else 10)) + 16 * (5 if head == HEAD_POSITION else 6)
-    if head == HEAD_POSITION:
-        n += 2 * _floats(c) + _floats(4)
-    else:
-        n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c) + _arr("H", c) + _arr("i", c)
-    if fast:
-        n += _arr("h", d) + _arr("h", widest) + _arr("i", out_planes * c)
-        n += _arr("h", widest) if deep else 0  # the second activation buffer of a deeper network
-        if head == HEAD_CELLS:
-            n += _arr("i", 5)
-    return n
-
-
-def header(data):
-    """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len,
-    out_planes, deep), for resident_bytes; ValueError as Model gives for a damaged one."""
-    m = Model(data)
-    return {
-        "d": m.d,
-        "h": m.h,
-        "head": m.head,
-        "c": m.c,
-        "lut_n": len(m.lut),
-        "n_anchors": len(m.anchor_ids),
-        "name_len": len(m.feature_set),
-        "out_planes": m.out_planes,
-        "deep": [len(layer[1]) for layer in m.deep],
-    }
-
-
 def _list(seq):
     """A list of seq's items allocated at its exact length (list(seq) may leave room to grow)."""
     out = [0] * len(seq)
@@ -208,6 +133,26 @@ def _check_requant(m, s):
     for i in range(len(m)):
         if m[i] >= M_LIMIT or s[i] < 1 or s[i] > 30:
             raise ValueError("model artifact has a rescaling out of range")
+
+
+def _lut_n(f, d, h, layers):
+    """The tanh table's length, read ahead where the file holds it (after the first layer and each deeper
+    one: their widths read on the way) and the stream put back; 0 where those bytes are not there or name
+    a longer table than any (the read itself then refuses the file, as it does every damaged field)."""
+    at = f.tell()
+    f.seek(at + 8 * d + 2 * h * d + 7 * h)  # past in_a, in_c, the two planes, b1, m1 and s1
+    n = 0
+    prev = h
+    for _ in range(layers):  # layers - 1 widths, each followed by its layer, then the table's length
+        b = f.read(2)
+        if len(b) != 2:
+            n = 0
+            break
+        n = struct.unpack("<H", b)[0]
+        f.seek(f.tell() + 2 * n * prev + 7 * n)
+        prev = n
+    f.seek(at)
+    return n if n <= LUT_MAX_N else 0
 
 
 class _Source:
@@ -236,10 +181,13 @@ class _Source:
         little-endian), the array allocated once at its exact size."""
         if self.got + _SIZE[code] * n > self.size:  # checked before the allocation a damaged width asks for
             raise ValueError("model artifact is corrupt or truncated (it ends early)")
-        a = new_array(code, n)
+        return self.fill(new_array(code, n), _SIZE[code] * n)
+
+    def fill(self, a, n):
+        """Read the n bytes of the array a (allocated before) into it."""
         if n:
             k = self.f.readinto(a)
-            if k != _SIZE[code] * n:
+            if k != n:
                 raise ValueError("model artifact is corrupt or truncated (it ends early)")
             self.got += k
             self.crc = crc32(a, self.crc)
@@ -304,16 +252,25 @@ class Model:
         # and each deeper layer at least one neuron wide (their widths come with them: _Source checks each).
         if file_bytes(n, na, d, h, head, c, 0, planes) + 9 * (layers - 1) > size:
             raise ValueError(self._short(size, file_bytes(n, na, d, h, head, c, 0, planes)))
+        # The largest arrays first, while the heap still has free runs that long (a fragmented heap has
+        # room for the model's small arrays long after it has none for a 1.5 KB one): the tanh table, its
+        # length looked up where the file holds it, and the first layer's bias and rescaling; each is
+        # filled when the read reaches it.
+        self.lut = new_array("h", _lut_n(r.f, d, h, layers))
+        self.b1 = new_array("i", h)
+        self.m1 = new_array("H", h)
+        self.s1 = new_array("B", h)
         # q = round(clamp(in_a * x + in_c, -Q_IN, Q_IN)), ties to even. As lists of floats, not arrays: an
         # array's item is boxed anew at each read (a heap allocation on the board), a list's is not.
         self.in_a = _list(r.array("f", d))
         self.in_c = _list(r.array("f", d))
-        # Each layer's two weight planes as one array: the hi rows, then the lo rows (the fast path's layout).
-        self.w1 = r.array("b", 2 * h * d)
-        self.b1 = r.array("i", h)
-        self.m1 = r.array("H", h)
-        self.s1 = r.array("B", h)
-        # The deeper hidden layers: [w (hi rows, then lo rows), b, m, s] each, on the previous layer's width.
+        # Each hidden layer's weights as [hi, lo], its two planes, each a list of arrays of whole rows (as
+        # the output planes are: _chunks).
+        self.w1 = [self._chunks(r, h, d), self._chunks(r, h, d)]
+        r.fill(self.b1, 4 * h)
+        r.fill(self.m1, 2 * h)
+        r.fill(self.s1, h)
+        # The deeper hidden layers: [w (arrays as w1's), b, m, s] each, on the previous layer's width.
         self.deep = [None] * (layers - 1)
         widths = [0] * (layers - 1)
         prev = h
@@ -322,7 +279,8 @@ class Model:
             if w < 1:
                 raise ValueError("model artifact has an unknown layer count or activation")
             widths[k] = w
-            self.deep[k] = [r.array("b", 2 * w * prev), r.array("i", w), r.array("H", w), r.array("B", w)]
+            ws = [self._chunks(r, w, prev), self._chunks(r, w, prev)]
+            self.deep[k] = [ws, r.array("i", w), r.array("H", w), r.array("B", w)]
             prev = w
         lut_n = r.one("<H")
         if (act == ACT_TANH and (lut_n < 2 or lut_n > LUT_MAX_N)) or (act == ACT_RELU and lut_n):
@@ -332,10 +290,13 @@ class Model:
             raise ValueError(self._short(size, want))
         if want < size:
             raise ValueError("model artifact has " + str(size - want) + " unexpected bytes")
-        self.lut = r.array("h", lut_n)
+        if lut_n != len(self.lut):  # pragma: no cover - the lookup read these very bytes
+            self.lut = new_array("h", lut_n)
+        r.fill(self.lut, 2 * lut_n)
         # The output planes as lists of arrays of whole rows, each at most CHUNK_BYTES: a board's heap,
         # fragmented by the firmware, has far fewer large free runs than it has free bytes (the node with
-        # 39 KB free had no 10 KB run left for a second whole plane). One plane: w2_lo is None.
+        # 39 KB free had no 10 KB run left for a second whole plane; the booted node's largest is ~7 KB,
+        # ~2-4 KB once a model came over the link). One plane: w2_lo is None.
         self.w2 = self._chunks(r, c, prev)
         self.w2_lo = self._chunks(r, c, prev) if planes == 2 else None
         self.b2 = r.array("i", c)
@@ -389,10 +350,13 @@ class Model:
 
     @staticmethod
     def _chunks(r, c, h):
+        """A plane of c rows of h int8 weights: a list of arrays of rows_per_chunk(h) rows."""
         per = rows_per_chunk(h)
         out = [None] * ((c + per - 1) // per)
-        for k in range(len(out)):
+        k = 0
+        while k < len(out):  # not a range: its iterator would be one more allocation per plane
             out[k] = r.array("b", (min(c, (k + 1) * per) - k * per) * h)
+            k += 1
         return out
 
     @staticmethod
@@ -434,21 +398,23 @@ class Model:
             a = self._dense(layer[0], layer[1], layer[2], layer[3], len(a), a)
         return a
 
-    def _dense(self, w, b, m, s, d, q):
-        """One hidden layer: neuron j's t = requant(hi + lo >> 7). tanh: t is the table index in 1/256
-        entries; the activation interpolates linearly between the two entries around it, with odd symmetry
-        for negative t, and saturates at the table's end. relu: t is the activation, clamped to 0 .. Q_H."""
+    def _dense(self, ws, b, m, s, d, q):
+        """One hidden layer (its weights ws: [hi, lo], each a list of arrays of rows_per_chunk(d) rows):
+        neuron j's t = requant(hi + lo >> 7). tanh: t is the table index in 1/256 entries; the activation
+        interpolates linearly between the two entries around it, with odd symmetry for negative t, and
+        saturates at the table's end. relu: t is the activation, clamped to 0 .. Q_H."""
         lut, relu = self.lut, self.act == ACT_RELU
-        lo = len(b) * d  # where the lo plane starts
+        per = rows_per_chunk(d)
         top = len(lut) - 1
         out = []
         for j in range(len(b)):
+            w, wl = ws[0][j // per], ws[1][j // per]
             s_hi = b[j]
             s_lo = 0
-            base = j * d
+            base = (j % per) * d
             for i in range(d):
                 s_hi += w[base + i] * q[i]
-                s_lo += w[lo + base + i] * q[i]
+                s_lo += wl[base + i] * q[i]
             t = requant(s_hi + (s_lo >> 7), m[j], s[j])
             if relu:
                 out.append(0 if t < 0 else (Q_H if t > Q_H else t))
@@ -534,33 +500,52 @@ class Model:
         return self.position(self.outputs(self.hidden(self.quantize(vec))))
 
 
+def _checks():
+    try:  # the host imports this file as magfuse.fw.mlpq, the board as the top-level mlpq
+        from . import mlpqcheck
+    except ImportError:
+        import mlpqcheck
+    return mlpqcheck
+
+
 def validate(m, profile=None):
     """ValueError with one sentence for a parsed artifact the board cannot run as it is (mlpqcheck.validate:
     its feature set, anchors, width, floats, accumulators and outputs; with a board profile, its heap).
     Model() calls it on every parse: the node checks at MODEL_COMMIT and at boot, the host wherever it reads
     an artifact.
 
-    On the board the checks' module is imported for the check and let go after it: its code (3.4 KB on the
+    On the board the checks' module is imported for the check and let go after it: its code (4 KB on the
     32-bit port) would otherwise stay on a heap that has no room to spare, for a check made once per load."""
-    try:  # the host imports this file as magfuse.fw.mlpq, the board as the top-level mlpq
-        from . import mlpqcheck
-    except ImportError:
-        import mlpqcheck
     try:
-        mlpqcheck.validate(m, profile)
+        _checks().validate(m, profile)
     finally:
         if _MPY:
-            del sys.modules["mlpqcheck"]
+            sys.modules.pop("mlpqcheck", None)
 
 
 def load(path, cls=None):
     """The model of class cls (default Model; the node passes mlpq_fast.FastModel) read from the file at path
     in blocks, never holding the whole artifact in RAM. ValueError for a refused artifact; MemoryError when
-    the heap cannot hold it; OSError when the file cannot be read."""
+    the heap cannot hold it; OSError when the file cannot be read.
+
+    The checks' module comes in first: its code takes its room before the model's arrays break up the
+    heap's free runs (imported after them, its largest piece, 925 bytes, found no run left on the 32-bit
+    port beside a model of the budget's size), and goes when the model is checked."""
     size = os.stat(path)[6]
-    with open(path, "rb") as f:
-        m = (cls or Model)(None, f, size)
-    gc.collect()  # the file object and the header reads go before the checks' module comes in
-    validate(m)
+    _checks()
+    try:
+        with open(path, "rb") as f:
+            m = (cls or Model)(None, f, size)
+        gc.collect()  # the file object and the header reads go before the checks run
+        validate(m)
+    finally:
+        if _MPY:
+            sys.modules.pop("mlpqcheck", None)
     m.prepare()
     return m
+
+
+try:  # the host's half (host-only): what a model holds on a board's heap
+    from .mlpqsize import _arr, header, resident_bytes  # noqa: F401
+except ImportError:  # the board (no package): never imported there
+    pass

@@ -41,6 +41,7 @@ def _layer(w: ptr8, q: ptr16, n_in: int, n_out: int, acc: ptr32, at: int):
 @micropython.viper
 def _hidden(
     w: ptr8,
+    wl: ptr8,
     q: ptr16,
     d: int,
     h: int,
@@ -51,11 +52,16 @@ def _hidden(
     n_lut: int,
     out: ptr16,
     relu: int,
+    at: int,
 ):
-    """mlpq.Model._dense, one hidden layer: both planes' dot products, the bias, requant and the tanh table
-    (or with relu the clamp to 0 .. 32767), into out."""
+    """mlpq.Model._dense, h neurons of one hidden layer from the at-th (w and wl: one array of each plane,
+    their rows): both planes' dot products, the bias, requant and the tanh table (or with relu the clamp to
+    0 .. 32767), into out[at:at + h]."""
+    b1 = ptr16(uint(b1) + 4 * at)  # int32 biases read as two 16-bit halves
+    m1 = ptr16(uint(m1) + 2 * at)
+    s1 = ptr8(uint(s1) + at)
+    out = ptr16(uint(out) + 2 * at)
     top = n_lut - 1
-    lo = h * d
     j = 0
     while j < h:
         bh = int(b1[2 * j + 1])
@@ -73,7 +79,7 @@ def _hidden(
             if wv > 127:
                 wv -= 256
             s_hi += wv * qv
-            wv = int(w[lo + base + i])
+            wv = int(wl[base + i])
             if wv > 127:
                 wv -= 256
             s_lo += wv * qv
@@ -220,14 +226,23 @@ class FastModel(mlpq.Model):
         return q
 
     def hidden(self, q):
-        lut, relu, a, b = self.lut, self.act, self._a, self._a2
-        _hidden(self.w1, q, self.d, self.h, self.b1, self.m1, self.s1, lut, len(lut), a, relu)  # pyright: ignore[reportArgumentType]
+        a, b = self._a, self._a2
+        self._dense(self.w1, self.b1, self.m1, self.s1, self.d, q, a)
         n = self.h
         for layer in self.deep:  # ping-pong between the two buffers
-            w = len(layer[1])
-            _hidden(layer[0], a, n, w, layer[1], layer[2], layer[3], lut, len(lut), b, relu)  # pyright: ignore[reportArgumentType]
-            a, b, n = b, a, w
+            self._dense(layer[0], layer[1], layer[2], layer[3], n, a, b)
+            a, b, n = b, a, len(layer[1])
         return a
+
+    def _dense(self, ws, b, m, s, d, q, out):  # pyright: ignore[reportIncompatibleMethodOverride]
+        """One hidden layer into out: _hidden on each array of rows of its two planes (ws: [hi, lo])."""
+        lut = self.lut  # one assignment each: unpacking more than three builds a tuple on the heap
+        per = mlpq.rows_per_chunk(d)
+        hi = ws[0]
+        lo = ws[1]
+        for k in range(len(hi)):
+            w = hi[k]
+            _hidden(w, lo[k], q, d, len(w) // d, b, m, s, lut, len(lut), out, self.act, k * per)  # pyright: ignore[reportArgumentType]
 
     def outputs(self, a):
         acc, c, b2 = self._acc2, self.c, self.b2

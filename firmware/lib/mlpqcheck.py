@@ -99,13 +99,13 @@ def validate(m, profile=None):
     for v in m.lut:
         if v < -mlpq.Q_H or v > mlpq.Q_H:
             raise ValueError("model artifact has a tanh table entry of " + str(v) + " (beyond +-32767)")
-    d, h, c = m.d, m.h, m.c
-    for j in range(h):
-        _row_bound(m.w1, j * d, d, m.w1, h * d + j * d, m.b1[j])
-    for layer in m.deep:  # each on the previous layer's h activations
-        w, b = layer[0], layer[1]
+    d = h = m.d  # h: the inputs of the layer at hand
+    c = m.c
+    for layer in [[m.w1, m.b1]] + m.deep:  # each on the previous layer's h activations
+        ws, b = layer[0], layer[1]  # its weights: [hi, lo], each a list of arrays of whole rows
+        per = mlpq.rows_per_chunk(h)
         for j in range(len(b)):
-            _row_bound(w, j * h, h, w, len(b) * h + j * h, b[j])
+            _row_bound(ws[0][j // per], (j % per) * h, h, ws[1][j // per], (j % per) * h, b[j])
         h = len(b)
     per = mlpq.rows_per_chunk(h)
     for o in range(c):

@@ -61,11 +61,11 @@ _BOARD_MODULES = frozenset(
 )
 _TOP_SOURCE = ("boot.py", "main.py")  # MicroPython runs only these two as source, boot.py first
 # Modules of firmware/lib that no board module imports, left off the board: the host's halves of the wire
-# codec (wirehost, wireposhost), the tracking filter's heap arithmetic (trackheap) and the board profiles
-# (which the simulated hardware layer reads).
+# codec (wirehost, wireposhost), the heap arithmetic of a model (mlpqsize) and of its tracking filter
+# (trackheap), and the board profiles (which the simulated hardware layer reads).
 # On a stock image every imported module's bytecode is heap; these would only take flash, and nothing may
 # come to import them there (tests/test_board_modules.py checks both; docs/board-profiles.md).
-HOST_ONLY = frozenset(("boardprofile", "trackheap", "wirehost", "wireposhost"))
+HOST_ONLY = frozenset(("boardprofile", "mlpqsize", "trackheap", "wirehost", "wireposhost"))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,101 @@
+"""What a loaded model holds on a 32-bit board's heap (ESP32), predicted from its artifact's header: the host's
+half of mlpq (host-only, magfuse.board.HOST_ONLY: the node learns its heap by MemoryError, and this code
+would hold heap a model needs). The host reaches it as mlpq.resident_bytes and mlpq.header.
+
+    mlpqsize.resident_bytes(**mlpqsize.header(data))   # bytes, the FastModel's (fast=True) by default
+
+tests/test_model_heap.py holds it to the 32-bit unix port.
+"""
+
+try:  # the host imports this file as magfuse.fw.mlpqsize
+    from .mlpq import _SIZE, HEAD_CELLS, HEAD_POSITION, Model, rows_per_chunk
+except ImportError:
+    from mlpq import _SIZE, HEAD_CELLS, HEAD_POSITION, Model, rows_per_chunk
+
+
+def _blocks(n):
+    """Heap bytes of an allocation of n bytes on a 32-bit board: whole GC blocks of 16 bytes."""
+    return (n + 15) // 16 * 16
+
+
+def _arr(code, n):
+    """Heap bytes of an array of n items on a 32-bit board: the object (one block) and its items."""
+    return 16 + (_blocks(_SIZE[code] * n) if n else 0)
+
+
+def _plane(c, h):
+    """Heap bytes of one int8 weight plane of c rows of h on a 32-bit board: the list of its arrays of
+    rows_per_chunk(h) rows, and each array."""
+    per = rows_per_chunk(h)
+    full, rest = divmod(c, per)
+    return (
+        16
+        + _blocks(4 * (full + (1 if rest else 0)))
+        + full * _arr("b", per * h)
+        + (_arr("b", rest * h) if rest else 0)
+    )
+
+
+# The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
+# table (its size steps with the attribute count: FastModel's position head has one step more) and the
+# floor_dbm float, per (head, fast), measured on the 32-bit unix port, plus 32 bytes of margin (the first
+# FastModel load of a process allocates 32 bytes once). tests/test_model_heap.py holds resident_bytes to
+# measurement.
+_MARGIN = 32
+_FIXED = {
+    (HEAD_POSITION, False): 240 + _MARGIN,  # version 7: act, deep, bound step the table
+    (HEAD_POSITION, True): 240 + _MARGIN,
+    (HEAD_CELLS, False): 272 + _MARGIN,  # version 6's track and lattice (and _logit) step the table
+    (HEAD_CELLS, True): 336 + _MARGIN,
+}
+
+
+def _floats(n):
+    """Heap bytes of a list of n boxed floats on a 32-bit board."""
+    return 16 + _blocks(4 * n) + 16 * n
+
+
+def resident_bytes(d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2, deep=()):
+    """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
+    and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
+    fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
+    out_planes, the output layer's int8 planes (1 or 2); deep, the widths of the hidden layers after the
+    first (h wide)."""
+    n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
+    # a hidden layer's weights: the list of its two planes (32 bytes), each a list of arrays of rows
+    n += 2 * _floats(d) + 32 + 2 * _plane(h, d) + _arr("i", h) + _arr("H", h) + _arr("B", h)
+    n += 16 + (_blocks(4 * len(deep)) if deep else 0)  # the list of the deeper layers
+    prev = widest = h
+    for w in deep:  # each: a list of its four arrays
+        n += 16 + 16 + 32 + 2 * _plane(w, prev) + _arr("i", w) + _arr("H", w) + _arr("B", w)
+        prev = w
+        widest = w if w > widest else widest
+    n += _arr("h", lut_n) + out_planes * _plane(c, prev) + _arr("i", c) + _arr("f", 3)
+    n += 16 + _blocks(4 * (9 if head == HEAD_POSITION else 10)) + 16 * (5 if head == HEAD_POSITION else 6)
+    if head == HEAD_POSITION:
+        n += 2 * _floats(c) + _floats(4)
+    else:
+        n += _arr("H", c) + _arr("B", c) + _floats(4) + _arr("h", 2 * c) + _arr("H", c) + _arr("i", c)
+    if fast:
+        n += _arr("h", d) + _arr("h", widest) + _arr("i", out_planes * c)
+        n += _arr("h", widest) if deep else 0  # the second activation buffer of a deeper network
+        if head == HEAD_CELLS:
+            n += _arr("i", 5)
+    return n
+
+
+def header(data):
+    """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len,
+    out_planes, deep), for resident_bytes; ValueError as Model gives for a damaged one."""
+    m = Model(data)
+    return {
+        "d": m.d,
+        "h": m.h,
+        "head": m.head,
+        "c": m.c,
+        "lut_n": len(m.lut),
+        "n_anchors": len(m.anchor_ids),
+        "name_len": len(m.feature_set),
+        "out_planes": m.out_planes,
+        "deep": [len(layer[1]) for layer in m.deep],
+    }
