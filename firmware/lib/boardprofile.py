@@ -69,21 +69,22 @@ PROFILES = {
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
         "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
         # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
-        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 66352
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 65600
         # bytes without a hardware layer of its own; the host's halves of the wire codec, wirehost and
         # wireposhost, are not on the board, and boardcfg is let go once board.json is read) plus
         # hal_heap_bytes, rounded up. tests/test_board_limits.py holds it to the measurement.
         "firmware_heap_bytes": 70 * 1024,
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
-        # free heap is ~38 KB, but ~15 KB of that lies in holes too small for a model's arrays (rows of up
-        # to 1 KB): on the 32-bit port, after an upload, a cells model of 22.4 KB resident loads and one of
-        # 24.9 KB does not (tests/test_board_limits.py uploads one of the budget's size). The rest: a load's
-        # transients (file object, header reads: ~2.5 KB), the link's frame and chunk buffers, inference,
-        # and the code the node imports per call and lets go (nodecmd for SET_CONFIG, STATUS and the rest;
-        # mlpqcheck at a model's load: ~3-4 KB each). At 20 KB, a model of the budget's size left SET_CONFIG
-        # a MemoryError (821 bytes) and POSITION_MODE out of memory on the 32-bit port (tests/test_node_faults.py,
-        # tests/test_board_limits.py); at 24 KB they run. The tracking filter is not in it: it counts with
-        # its model (trackheap.py, the budget's checks).
+        # free heap is ~36 KB, but ~23 KB of that lies in runs shorter than 1 KB (mlpq reads a model in
+        # arrays of at most 256 bytes, the largest first). On the 32-bit port (tests/mpy/node_heap.py:
+        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 19136
+        # bytes with its filter goes through and one of 20368 does not load: the budget is ~3 KB under what
+        # the node holds (tests/test_board_limits.py runs the largest models export allows). The rest: a
+        # load's transients (~2.6 KB), the link's frame and chunk buffers, inference, and the code the node
+        # imports per call and lets go (nodecmd for STATUS and the rest: 4 KB, boardcfg with SET_CONFIG;
+        # mlpqcheck at a model's load: 4.1 KB). At 20 KB (and 1 KB arrays), a model of the budget's size
+        # left SET_CONFIG a MemoryError and POSITION_MODE out of memory (tests/test_node_faults.py); at 24
+        # KB they run. The tracking filter is not in it: it counts with its model (trackheap.py).
         "reserve_bytes": 24 * 1024,
     },
 }
