@@ -176,6 +176,10 @@ def _cases() -> list[Case]:
     add("collect-scan-floor-256", col + " --scan --floor 256", "0..255", PLAN)
     add("collect-scan-drive", drv + " --drive d.csv --scan", "stop-and-go", two)
     add("collect-floor-without-scan", col + " --floor 2", "takes --scan", PLAN)
+    add("collect-scan-only-drive", drv + " --drive d.csv --scan-only", "stop-and-go", two)
+    add("collect-scan-only-floor-256", col + " --scan-only --floor 256", "0..255", PLAN)
+    add("collect-scan-floor-not-in-building", col + " --scan --floor 3 --scenario office-3f", "0..2", PLAN)
+    add("collect-scan-only-floor-one-storey", col + " --scan-only --floor 1 --scenario room", "0..0", PLAN)
     add("collect-drive-no-scenario", drv + " --drive lawnmower", "needs --scenario", [])
     add("collect-drive-spacing-0", drv + " --drive lawnmower --scenario room --spacing 0", "--spacing", [])
     add(

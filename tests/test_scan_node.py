@@ -31,12 +31,13 @@ def _scan(link: BoardLink, seq: int) -> dict:
 
 @pytest.fixture(scope="module")
 def building(tmp_path_factory):
-    """A node in the three-storey office: a six-point survey with --scan on floor 2, then the link free."""
+    """A node in the three-storey office: a six-point survey with --scan --floor 2 (which puts the
+    simulated robot on floor 2: the world starts it on 0), then the link free."""
     tmp = tmp_path_factory.mktemp("office")
     scn = load_scenario("office-3f")
     write_plan(tmp / "plan.csv", grid_plan(scn)[::120][:6])
     with SimBoard(scn, seed=3) as board:
-        board.server.handle("FLOOR 2")
+        assert board.server.floor == 0
         summary = collect(
             board.port,
             tmp / "plan.csv",
@@ -119,6 +120,45 @@ def test_collect_scan_stores_each_points_scan_and_learning_reads_it_back(buildin
         assert stored == {":".join(f"{v:02x}" for v in b): r for b, _, r in kept}
     d = ScanData(**t.fields())
     assert d.rssi.shape == (6, len(t.bssids)) and set(d.channel.tolist()) <= {1, 6, 11}
+
+
+def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_path):
+    """--scan-only in the office, whose node has anchors configured but none in reach on floor 1: no
+    SAMPLE is sent (none waits out its timeout), each point is its position and its scan, the survey has
+    no anchors, and learning reads the scans back (docs/store.md "Scans")."""
+    scn = load_scenario("office-3f")
+    write_plan(tmp_path / "plan.csv", grid_plan(scn)[::150][:4])
+    db = tmp_path / "s.sqlite"
+    with SimBoard(scn, seed=4) as board:
+        s = collect(
+            board.port,
+            tmp_path / "plan.csv",
+            db,
+            "f1",
+            board.robot_url,
+            progress=False,
+            scan_only=True,
+            floor=1,
+        )
+        world_scans, delivered = list(board.server.scans), board.server.delivered
+        with BoardLink(board.port) as link:
+            link.hello()
+            counters = link.status()["counters"]
+    assert s.collected == s.scans == 4 and s.board_ms == [] and "no anchors sampled" in s.line()
+    assert counters["scans"] == 4 and delivered == 0  # no SAMPLE: not one beacon read
+    assert [f for _, f, _, _ in world_scans] == [1] * 4
+    with Store.open(db, create=False) as st:
+        t = st.load_scans("f1")
+        pts = st.load_survey("f1")
+        c = st._conn
+        assert c.execute("SELECT count(*) FROM anchors").fetchone()[0] == 0
+        assert c.execute("SELECT count(*) FROM rssi").fetchone()[0] == 0
+        assert c.execute("SELECT count(*) FROM mag").fetchone()[0] == 0
+        t_ms = [r[0] for r in c.execute("SELECT t_ms FROM points ORDER BY seq")]
+    assert t.seq.tolist() == pts.seq.tolist() and (t.floor == 1).all() and (t.n_seen > 0).all()
+    assert t_ms == t.t_ms.tolist()  # the point took its scan's time
+    np.testing.assert_array_equal(t.xy, pts.xy)
+    assert ScanData(**t.fields()).rssi.shape[0] == 4
 
 
 def _stored(db) -> int:

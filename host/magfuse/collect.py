@@ -20,7 +20,13 @@ the first point is there to go into it.
 With --scan, the node also scans the building's Wi-Fi access points at every point (SCAN, docs/protocol.md
 "Scans"), after its FINGERPRINT, and the scan is stored with the point in its one transaction (on --floor,
 docs/store.md "Scans"); a SCAN that breaks its layout is counted and skipped with its point, as a
-contradicting FINGERPRINT is.
+contradicting FINGERPRINT is. With --scan and the simulated robot (sim://), the robot is put on --floor
+(the world server's FLOOR line) before the first point, so the floor a row is labelled with is the floor its
+scan was taken on; a real node is carried to that floor by the operator.
+
+With --scan-only (a building without anchors), the node scans at every point and takes no SAMPLE: the point
+has no anchors and no magnetometer, only its position and its scan (docs/store.md "Scans"), and it takes
+the scan's time instead of waiting out a SAMPLE's timeout for anchors that are not there.
 """
 
 from __future__ import annotations
@@ -37,8 +43,8 @@ from magfuse.errors import UserError
 from magfuse.fw import wire, wirescan
 from magfuse.link import BoardLink, BoardRefused
 from magfuse.plan import load_plan
-from magfuse.records import Contradiction, from_fingerprint
-from magfuse.robot import open_robot
+from magfuse.records import Contradiction, PointRecord, from_fingerprint
+from magfuse.robot import SimRobot, open_robot
 from magfuse.store import Store, node_meta
 from magfuse.storefile import check_writable
 
@@ -60,23 +66,34 @@ class Summary:
     contradictions: list[str] = field(default_factory=list)  # FINGERPRINTs skipped: why, one each
     scans: int = 0  # points stored with their Wi-Fi scan (--scan)
     aps_heard: int = 0  # access points those scans heard, in all
+    scan_ms: list[int] = field(default_factory=list)  # each scan's time on the board
 
     def line(self) -> str:
         if not self.collected and not self.contradictions:
             return f"nothing to collect: all {self.skipped} points of the plan are already stored"
-        heard = self.heard / self.anchor_slots if self.anchor_slots else float("nan")
-        per = sum(self.board_ms) / len(self.board_ms) / 1000 if self.board_ms else float("nan")
         wall = self.wall_s / self.collected if self.collected else float("nan")
         return (
-            f"{self.collected} points collected, {self.skipped} already stored; anchors heard {heard:.1%}; "
-            f"{per:.2f} s of sampling per point on the board, {wall * 1000:.0f} ms per point on the host; "
+            f"{self.collected} points collected, {self.skipped} already stored; "
+            + self._sampled()
+            + f"{wall * 1000:.0f} ms per point on the host; "
             f"{self.frames_bad} corrupt frames skipped" + self._scanned() + self._contradicted()
         )
+
+    def _sampled(self) -> str:
+        if not self.board_ms:  # --scan-only: no SAMPLE taken
+            return "no anchors sampled (--scan-only); "
+        heard = f"{self.heard / self.anchor_slots:.1%}" if self.anchor_slots else "none (no anchors)"
+        per = sum(self.board_ms) / len(self.board_ms) / 1000
+        return f"anchors heard {heard}; {per:.2f} s of sampling per point on the board, "
 
     def _scanned(self) -> str:
         if not self.scans:
             return ""
-        return f"; {self.scans} Wi-Fi scans, {self.aps_heard / self.scans:.1f} access points heard per scan"
+        per = sum(self.scan_ms) / len(self.scan_ms) / 1000
+        return (
+            f"; {self.scans} Wi-Fi scans, {self.aps_heard / self.scans:.1f} access points heard per scan, "
+            f"{per:.2f} s per scan on the board"
+        )
 
     def _contradicted(self) -> str:
         if not self.contradictions:
@@ -101,16 +118,25 @@ def collect(
     progress: bool = True,
     scan: bool = False,
     floor: int = 0,
+    scan_only: bool = False,
 ) -> Summary:
+    """Collect the plan's points not yet stored (module docstring); scan_only implies scan."""
+    scan = scan or scan_only
     whole("--samples", n, 1, SAMPLES_MAX)
     whole("--timeout-ms", timeout_ms, 1, TIMEOUT_MAX_MS)
     whole("--floor", floor, 0, FLOOR_MAX)
     if floor and not scan:
-        raise UserError("--floor is the floor of the Wi-Fi scans: it takes --scan")
+        raise UserError("--floor is the floor of the Wi-Fi scans: it takes --scan or --scan-only")
+    if scan and scenario is not None:
+        floors = scenario.building.floors if scenario.building is not None else 1
+        if floor >= floors:
+            raise UserError(f"--floor must be a floor of {scenario.name}, 0..{floors - 1}, not {floor}")
     if survey is not None and not survey.strip():
         raise UserError("a survey needs a non-empty name (--survey)")
     plan = load_plan(plan_path)
     mover = open_robot(robot)
+    if scan and isinstance(mover, SimRobot):  # the simulated robot scans on the floor the rows say
+        mover.robot._ask(f"FLOOR {floor}")  # the world server's line (docs/simulator.md)
     name = survey or Path(plan_path).stem
     db = Path(db)
     with contextlib.ExitStack() as stack:
@@ -134,17 +160,19 @@ def collect(
         opened = False  # the survey created or its resumption checked (at the first point stored)
         for i, p in enumerate(todo):
             x, y, heading = mover.goto(p, i, len(todo))
-            if heading is not None and forward:
-                forward = told = _tell_heading(link, heading)
-            elif heading is None and told:  # no heading here: the last one must not turn this field
-                link.clear_heading()
-                told = False
-            fp = link.sample(p.seq, n, timeout_ms)
-            try:
-                rec = from_fingerprint(fp, p.seq, p.kind, x, y, heading)
-            except Contradiction as exc:  # counted and skipped, as a corrupt frame is; a re-run takes it
-                summary.contradictions.append(str(exc))
-                continue
+            fp = rec = None
+            if not scan_only:
+                if heading is not None and forward:
+                    forward = told = _tell_heading(link, heading)
+                elif heading is None and told:  # no heading here: the last one must not turn this field
+                    link.clear_heading()
+                    told = False
+                fp = link.sample(p.seq, n, timeout_ms)
+                try:
+                    rec = from_fingerprint(fp, p.seq, p.kind, x, y, heading)
+                except Contradiction as exc:  # counted and skipped, as a corrupt frame is; a re-run takes it
+                    summary.contradictions.append(str(exc))
+                    continue
             wifi = None
             if scan:
                 try:
@@ -154,10 +182,18 @@ def collect(
                 ) as exc:  # a SCAN that breaks its layout: counted, the point taken again
                     summary.contradictions.append(f"point {p.seq}: its SCAN was refused ({exc.args[1]})")
                     continue
+            if rec is None:  # --scan-only: the point is its position and its scan (docs/store.md "Scans")
+                assert wifi is not None
+                rec = PointRecord(p.seq, p.kind, x, y, heading, t_ms=wifi["t_ms"], node_seq=wifi["scan_seq"])
             if store is None:  # a new store: made now that there is a point to put in it
                 store = stack.enter_context(Store.open(db))
             if not opened:  # creates the survey, or checks that a resumed one has the same plan and anchors
-                anchors = list(scenario.anchors) if scenario is not None else [a["id"] for a in fp["anchors"]]
+                if fp is None:  # --scan-only: a survey of no anchors
+                    anchors = []
+                elif scenario is not None:
+                    anchors = list(scenario.anchors)
+                else:
+                    anchors = [a["id"] for a in fp["anchors"]]
                 site = scenario.name if scenario is not None else None
                 meta = node_meta(f"serial {port}", hello, wire.VERSION, str(plan_path), site)
                 sid = store.create_or_resume_survey(name, plan.sha256, anchors, **meta)
@@ -167,10 +203,12 @@ def collect(
             if wifi is not None:
                 summary.scans += 1
                 summary.aps_heard += len(wifi["aps"])
+                summary.scan_ms.append(wifi["t_ms"])
             summary.collected += 1
-            summary.board_ms.append(fp["t_ms"])
-            summary.anchor_slots += len(fp["anchors"])
-            summary.heard += sum(1 for a in fp["anchors"] if a["n"] > 0)
+            if fp is not None:
+                summary.board_ms.append(fp["t_ms"])
+                summary.anchor_slots += len(fp["anchors"])
+                summary.heard += sum(1 for a in fp["anchors"] if a["n"] > 0)
             if bar is not None:
                 bar[0].advance(bar[1])
         if bar is not None:
@@ -275,7 +313,18 @@ def register(sub) -> None:
         action="store_true",
         help="also scan the building's Wi-Fi access points at every point (stored with the point)",
     )
-    p.add_argument("--floor", type=int, default=0, help="--scan: the floor the plan is on (default 0)")
+    p.add_argument(
+        "--scan-only",
+        action="store_true",
+        help="scan the Wi-Fi access points at every point and take no SAMPLE (no anchors, no magnetometer): "
+        "a building without anchors, surveyed at the scan's pace",
+    )
+    p.add_argument(
+        "--floor",
+        type=int,
+        default=0,
+        help="--scan/--scan-only: the floor the plan is on (default 0; the simulated robot is put there)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_main)
 
@@ -288,8 +337,10 @@ def _main(args) -> int:
         scenario = load_scenario(args.scenario)
     if (args.plan is None) == (args.drive is None):
         raise UserError("collect takes one of --plan (stop and go) and --drive (a survey while driving)")
-    if args.drive is not None and args.scan:
-        raise UserError("--scan takes a stop-and-go survey (--plan): a scan stops the node for over a second")
+    if args.drive is not None and (args.scan or args.scan_only):
+        raise UserError(
+            "--scan and --scan-only take a stop-and-go survey (--plan): a scan stops the node for over a second"
+        )
     if args.drive is not None:
         from magfuse.drivecollect import LAWNMOWER, collect_drive, lawnmower_drive
 
@@ -325,6 +376,7 @@ def _main(args) -> int:
         progress=not args.no_progress,
         scan=args.scan,
         floor=args.floor,
+        scan_only=args.scan_only,
     )
     print(s.line())
     return 0

@@ -183,11 +183,11 @@ class Store:
     def create_or_resume_survey(self, name: str, plan_sha256: str, anchors: Iterable, **meta) -> int:
         """The id of survey `name`: created if new, resumed if it exists with the same plan and anchors.
 
-        anchors: anchor ids, or objects/mappings with id and optionally x, y, z (e.g. scenario.anchors).
-        meta: any of META_FIELDS. A different plan, anchor list or board_id under an existing name is a
+        anchors: anchor ids, or objects/mappings with id and optionally x, y, z (e.g. scenario.anchors); none
+        for a survey of Wi-Fi scans alone (collect --scan-only). meta: any of META_FIELDS. A different plan, anchor list or board_id under an existing name is a
         SurveyMismatchError; other meta of an existing survey is kept as first written.
         """
-        rows = _survey_rows(name, plan_sha256, anchors, meta)
+        rows = _survey_rows(name, plan_sha256, anchors, meta, need_anchor=False)
         c = self._conn
         with transaction(c, self.path):
             old = c.execute(
@@ -302,7 +302,7 @@ class Store:
                 "SELECT anchor_id FROM anchors WHERE survey_id = ? ORDER BY ordinal", (survey_id,)
             )
         ]
-        if not ids:
+        if not ids and not self._conn.execute("SELECT 1 FROM surveys WHERE id = ?", (survey_id,)).fetchone():
             raise StoreError(f"{self.path} has no survey with id {survey_id}")
         return ids
 
@@ -661,7 +661,9 @@ def _json_default(o):
     raise TypeError(f"{type(o).__name__} is not JSON serializable")
 
 
-def _survey_rows(name, plan_sha256, anchors: Iterable, meta: Mapping) -> list[tuple]:
+def _survey_rows(
+    name, plan_sha256, anchors: Iterable, meta: Mapping, need_anchor: bool = True
+) -> list[tuple]:
     """Check a new survey's name, plan identity, anchors and meta; the anchors as (id, x, y, z) rows."""
     unknown = set(meta) - set(META_FIELDS)
     if unknown:
@@ -676,7 +678,7 @@ def _survey_rows(name, plan_sha256, anchors: Iterable, meta: Mapping) -> list[tu
         raise ValueError(f"plan_sha256 must be 64 lower-case hex digits, not {plan_sha256!r}")
     rows = [_anchor_row(a) for a in anchors]
     ids = [r[0] for r in rows]
-    if not rows:
+    if need_anchor and not rows:
         raise StoreError(f"survey '{name}' needs at least one anchor")
     if len(set(ids)) != len(ids):
         raise StoreError(f"survey '{name}' lists an anchor twice: {ids}")
