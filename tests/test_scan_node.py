@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from magfuse.collect import collect
+from magfuse.errors import UserError
 from magfuse.fw import wire, wirescan
 from magfuse.learn.scan import ScanData
 from magfuse.link import BoardLink, BoardRefused
@@ -141,6 +142,17 @@ def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_p
             floor=1,
         )
         world_scans, delivered = list(board.server.scans), board.server.delivered
+        with pytest.raises(UserError, match="floor 1, not --floor 2: another floor is a survey of its own"):
+            collect(
+                board.port,
+                tmp_path / "plan.csv",
+                db,
+                "f1",
+                board.robot_url,
+                progress=False,
+                scan_only=True,
+                floor=2,
+            )
         with BoardLink(board.port) as link:
             link.hello()
             counters = link.status()["counters"]

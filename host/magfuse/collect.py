@@ -152,6 +152,9 @@ def collect(
         existing = {s.name: s for s in store.surveys()} if store is not None else {}
         if name in existing:
             sid = existing[name].id
+            if scan:
+                assert store is not None
+                _same_floor(store, name, floor)
         done = store.done_seqs(sid) if store is not None and sid is not None else set()
         todo = [p for p in plan.points if p.seq not in done]
         summary.skipped = len(plan.points) - len(todo)
@@ -216,6 +219,17 @@ def collect(
         summary.wall_s = time.monotonic() - t0
         summary.frames_bad = link.deframer.frames_bad
     return summary
+
+
+def _same_floor(store: Store, name: str, floor: int) -> None:
+    """A resumed scan survey goes on on its own floor: another floor is a survey of its own, never points
+    skipped as already stored."""
+    other = sorted(set(store.load_scans(name).floor.tolist()) - {floor})
+    if other:
+        raise UserError(
+            f"survey '{name}' holds scans of floor {other[0]}, not --floor {floor}: another floor is a survey "
+            "of its own (give it --survey NAME)"
+        )
 
 
 def take_scan(link: BoardLink, point_seq: int) -> dict:
