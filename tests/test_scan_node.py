@@ -4,6 +4,7 @@ killed scan survey resumes (docs/protocol.md "Scans", docs/store.md "Scans")."""
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -124,14 +125,15 @@ def test_collect_scan_stores_each_points_scan_and_learning_reads_it_back(buildin
 
 
 def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_path):
-    """--scan-only in the office, whose node has anchors configured but none in reach on floor 1: no
-    SAMPLE is sent (none waits out its timeout), each point is its position and its scan, the survey has
-    no anchors, and learning reads the scans back (docs/store.md "Scans")."""
+    """--scan-only in the three-storey office on floor 1, the node configured for the building's anchors: no
+    SAMPLE is sent (none waits for them), each point is its position and its scan, the survey has no
+    anchors, learning reads the scans back (docs/store.md "Scans"), and another floor is refused."""
     scn = load_scenario("office-3f")
     write_plan(tmp_path / "plan.csv", grid_plan(scn)[::150][:4])
     db = tmp_path / "s.sqlite"
     with SimBoard(scn, seed=4) as board:
-        s = collect(
+        run = functools.partial(
+            collect,
             board.port,
             tmp_path / "plan.csv",
             db,
@@ -139,20 +141,11 @@ def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_p
             board.robot_url,
             progress=False,
             scan_only=True,
-            floor=1,
         )
+        s = run(floor=1)
         world_scans, delivered = list(board.server.scans), board.server.delivered
         with pytest.raises(UserError, match="floor 1, not --floor 2: another floor is a survey of its own"):
-            collect(
-                board.port,
-                tmp_path / "plan.csv",
-                db,
-                "f1",
-                board.robot_url,
-                progress=False,
-                scan_only=True,
-                floor=2,
-            )
+            run(floor=2)
         with BoardLink(board.port) as link:
             link.hello()
             counters = link.status()["counters"]
