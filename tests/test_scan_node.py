@@ -166,6 +166,26 @@ def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_p
     assert ScanData(**t.fields()).rssi.shape[0] == 4
 
 
+def test_a_scan_survey_that_hears_no_anchor_says_scan_only_would_not_wait(tmp_path):
+    """A node configured for anchors the building does not have: --scan works, every SAMPLE waits out its
+    timeout (a short one here), and the summary names --scan-only."""
+    scn = load_scenario("office")
+    write_plan(tmp_path / "plan.csv", grid_plan(scn)[::100][:2])
+    with SimBoard(scn, seed=5, config={"anchors": [201, 202]}) as board:
+        s = collect(
+            board.port,
+            tmp_path / "plan.csv",
+            tmp_path / "s.sqlite",
+            None,
+            board.robot_url,
+            timeout_ms=300,
+            progress=False,
+            scan=True,
+        )
+    assert s.collected == s.scans == 2 and s.heard == 0 and min(s.board_ms) >= 300
+    assert "--scan-only takes the scans alone" in s.line()
+
+
 def _stored(db) -> int:
     try:  # the collector may be between creating the file and writing its schema
         with Store.open(db, create=False) as st:

@@ -90,9 +90,12 @@ class Summary:
         if not self.scans:
             return ""
         per = sum(self.scan_ms) / len(self.scan_ms) / 1000
+        hint = ""
+        if self.anchor_slots and not self.heard:  # every SAMPLE waited out its timeout for nothing
+            hint = "; no anchor was heard at any point: where the building has none, --scan-only takes the scans alone"
         return (
             f"; {self.scans} Wi-Fi scans, {self.aps_heard / self.scans:.1f} access points heard per scan, "
-            f"{per:.2f} s per scan on the board"
+            f"{per:.2f} s per scan on the board" + hint
         )
 
     def _contradicted(self) -> str:
