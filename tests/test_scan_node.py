@@ -166,6 +166,16 @@ def test_a_scan_only_survey_stores_positions_and_scans_and_takes_no_sample(tmp_p
     assert ScanData(**t.fields()).rssi.shape[0] == 4
 
 
+def test_only_a_collected_survey_may_have_no_anchors(tmp_path):
+    """A survey of scans alone is begun by the collector; an import of no anchors is still refused."""
+    sha = "0" * 64
+    with Store.open(tmp_path / "s.sqlite") as st:
+        sid = st.create_or_resume_survey("scans", sha, [])
+        assert st.create_or_resume_survey("scans", sha, []) == sid  # resumed, not made twice
+        with pytest.raises(StoreError, match="needs at least one anchor"):
+            st.import_survey("imported", sha, [], [])
+
+
 def test_a_scan_survey_that_hears_no_anchor_says_scan_only_would_not_wait(tmp_path):
     """A node configured for anchors the building does not have: --scan works, every SAMPLE waits out its
     timeout (a short one here), and the summary names --scan-only."""
