@@ -84,7 +84,7 @@ def new_array(code, n):
 
 
 # Every weight plane is read into arrays of whole rows of at most this many bytes: the booted node's free
-# heap is mostly runs shorter than 1 KB (on the 32-bit port 21 of its 33 KB; two runs longer), so a model
+# heap is mostly runs shorter than 1 KB (on the 32-bit port ~23 of its ~36 KB; two runs longer), so a model
 # of 1 KB arrays found no room where one of 256-byte arrays loads (tests/test_board_limits.py).
 CHUNK_BYTES = 256
 

@@ -105,7 +105,7 @@ def _on_device(args, board, t) -> None:
     from magfuse.learn.dataset import Dataset
     from magfuse.learn.registry import Sweep
     from magfuse.learn.splits import make_splits
-    from magfuse.link import BoardLink, BoardRefused
+    from magfuse.link import BoardLink
     from magfuse.positioning import position_mode, upload_model
     from magfuse.robot import RobotClient
     from magfuse.train import train
@@ -165,10 +165,7 @@ def _on_device(args, board, t) -> None:
         drive_track(
             args, board, link, robot, art, stream, (float(d.xy[test[-1], 0]), float(d.xy[test[-1], 1]))
         )
-        try:
-            position_mode(link, 0)
-        except BoardRefused as exc:  # a known fault of the node's heap beside its filter: said, not hidden
-            print(f"  the node did not switch positioning off: {exc}")
+        position_mode(link, 0)
 
 
 def fix_stream(link):
@@ -209,8 +206,9 @@ def drive_track(args, board, link, robot, art: bytes, stream, start) -> None:
     except BoardRefused as exc:
         if exc.code != wire.MODEL_MISMATCH:
             raise
-        # The node's heap beside a model of the budget's size is short of the filter (docs/board-profiles.md).
-        print(f"  no drive: the node cannot run its tracking filter beside this model ({exc})")
+        # A cells model whose cells have no grid has no filter (the node makes a model's filter as the model
+        # loads, so its heap is never what refuses it: docs/hardware.md, "The model's heap").
+        print(f"  no drive: the node has no tracking filter for this model ({exc})")
         return
     on = run["t_s"] >= 0
     e_fix = metrics(np.hypot(*(run["fix"][on] - run["truth"][on]).T))
