@@ -23,7 +23,9 @@ the training rows, and from training tracks where there are some:
 - v_max: 1.25 x the 99th percentile of the speeds along the training tracks (the default, 1 m/s, the
   simulated robot's top speed, without them);
 - q and the temperature's final value: where training tracks are given, the pair among q x {1/64, 1/16, 1/4, 1, 4, 16, 32, 64}
-  and T x {1/8, 1/4, 1/2, 1, 2} with the lowest mean filtered error on the training tracks (the defaults otherwise).
+  and T x {1/8, 1/4, 1/2, 1, 2} or T = 1 (the model's own softmax) with the lowest mean filtered error on
+  the training tracks among the pairs whose filtered p90 there is no worse than the fixes' (the lowest
+  mean error of all where none is); the defaults otherwise.
 """
 
 from __future__ import annotations
@@ -270,17 +272,18 @@ def fit_params(
         v = train_tracks.speeds(train_xy)
         if len(v):
             out["v_max_mps"] = round(float(min(20.0, 1.25 * np.percentile(v, 99))), 3)
-        best = None
-        for tf in TEMPERATURES if head.spec is not None else (1.0,):
+        temps = [None]
+        if "temperature" in out:  # the calibrated one's multiples, and the model's own softmax (1)
+            temps = sorted({round(min(4.0, out["temperature"] * tf), 4) for tf in TEMPERATURES} | {1.0})
+        tried = []
+        for t in temps:
             for qf in Q_FACTORS:
                 p = {**out, "q": d["q"] * qf}
-                if "temperature" in out:
-                    p["temperature"] = round(min(4.0, out["temperature"] * tf), 4)
+                if t is not None:
+                    p["temperature"] = t
                 ev = evaluate(head, p, train_z, train_xy, train_tracks, odo=train_odo)
-                if best is None or ev.filtered["mae"] < best[0]:
-                    best = (ev.filtered["mae"], p)
-        assert best is not None
-        out = best[1]
+                tried.append((ev.filtered["p90"] > ev.per_fix["p90"], ev.filtered["mae"], len(tried), p))
+        out = min(tried)[3]  # the lowest mean error among those whose p90 is no worse than the fixes
         source += "; v_max from the training tracks' speeds, q"
         source += " and the temperature" * (head.spec is not None) + " chosen on the training tracks"
     else:
