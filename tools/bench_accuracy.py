@@ -361,6 +361,7 @@ def targets(summaries: dict) -> list[str]:
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ("ipin2016", "rtt6")
+RTT6_SCENARIOS = 6  # the haiyaoyu RTT data set's scenarios
 CODE = ("host", "firmware", "tools/bench_accuracy.py")  # the code the figures depend on
 
 
@@ -403,6 +404,18 @@ def report(lines: list[str], covered: list[str]) -> str:
             "- not in this run: the real datasets (ipin2016, rtt6), read from ../shared/datasets; the full run "
             "is `python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
         )
+    else:
+        missing = [n for n in ("room", "lab", "lab-200", "ipin2016") if n not in covered]
+        rtt = [n for n in covered if n.startswith("rtt6/")]
+        if len(rtt) < RTT6_SCENARIOS:
+            missing.append(
+                f"the rtt6 scenarios not named above ({RTT6_SCENARIOS - len(rtt)} of {RTT6_SCENARIOS})"
+            )
+        if missing:
+            head.append(
+                f"- not in this run: {', '.join(missing)}; the full run is "
+                "`python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
+            )
     head += ["", "## What the bench measures", ""]
     for para in what.split("\n\n"):  # prose as paragraphs, the indented lists as fixed-width blocks
         for indented, group in itertools.groupby(para.splitlines(), key=lambda line: line.startswith("  ")):
