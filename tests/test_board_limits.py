@@ -52,13 +52,14 @@ def lm_artifact():
     return int8_artifact(FloatMLP.from_model(m, sc, "rssi", [1, 2, 3, 4, 5], cov=[0.25, 0.0, 0.2]))
 
 
-def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes:
+def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz", cell_m: float = 0.8) -> bytes:
     """A cells model of the lab's anchors and inputs with random weights, for its size and its cost: its
-    cells squares of 0.8 m on the lab's floor (12 x 8 m: a 15 x 10 lattice), so its grid filter counts
-    with it as mlp-cells' does."""
+    cells squares of cell_m on the lab's floor (12 x 8 m: at 0.8 m a 15 x 10 lattice), so its grid filter
+    counts with it as mlp-cells' does."""
     rng = np.random.default_rng(1)
-    squares = rng.choice(15 * 10, cells, replace=False)
-    centroids = (np.column_stack([squares % 15, squares // 15]) + 0.5) * 0.8
+    nx, ny = round(12 / cell_m), round(8 / cell_m)
+    squares = rng.choice(nx * ny, cells, replace=False)
+    centroids = (np.column_stack([squares % nx, squares // nx]) + 0.5) * cell_m
     d = 8 if fset == "rssi+bxbybz" else 5
     lo = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]][:d]
     return int8_artifact(
@@ -77,7 +78,7 @@ def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes
             np.array([0.3, 0.0, 0.3]),
             centroids,
             out_planes=1,  # as mlp-cells exports it
-            cell_m=0.8,
+            cell_m=cell_m,
         )
     )
 
@@ -85,18 +86,22 @@ def _cells_artifact(hidden: int, cells: int, fset: str = "rssi+bxbybz") -> bytes
 @pytest.fixture(scope="module")
 def demo_artifact():
     """The largest model `magfuse export` lets onto the board (the demo's is sized to the same budget): a
-    cells head over the lab's 110 cells of 0.8 m with as many hidden neurons as the model heap holds."""
+    cells head over the lab's 110 cells of 0.8 m with as many hidden neurons as the model heap holds, or,
+    where no such model fits beside its grid filter, over fewer, larger cells (as mlp-cells shrinks)."""
     from magfuse.export import board_fit
 
-    best = None
-    for h in range(5, 200, 5):
-        art = _cells_artifact(h, 110)
-        resident, budget = board_fit(art)
-        if resident > budget:
-            break
-        best = art
-    assert best is not None
-    return best
+    for cell_m in (0.8, 1.2, 1.6, 2.4):
+        best = None
+        cells = min(110, round(12 / cell_m) * round(8 / cell_m))
+        for h in range(5, 200, 5):
+            art = _cells_artifact(h, cells, cell_m=cell_m)
+            resident, budget = board_fit(art)
+            if resident > budget:
+                break
+            best = art
+        if best is not None:
+            return best
+    pytest.fail("no cells model of the lab fits the model budget beside its grid filter")
 
 
 # ------------------------------------------------------------------------------------- ESP-NOW ring
