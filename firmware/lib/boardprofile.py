@@ -77,9 +77,9 @@ PROFILES = {
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
         # free heap is ~36 KB, but ~23 KB of that lies in runs shorter than 1 KB (mlpq reads a model in
         # arrays of at most 256 bytes, the largest first). On the 32-bit port (tests/mpy/node_heap.py:
-        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 19136
-        # bytes with its filter goes through and one of 20368 does not load: the budget is ~3 KB under what
-        # the node holds (tests/test_board_limits.py runs the largest models export allows). The rest: a
+        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 19248
+        # bytes with its filter goes through and one of 19936 does not load (cells: 18672 and 19408): the
+        # budget is 2.3-2.9 KB under what the node holds (tests/test_board_limits.py runs the largest models export allows). The rest: a
         # load's transients (~2.6 KB), the link's frame and chunk buffers, inference, and the code the node
         # imports per call and lets go (nodecmd for STATUS and the rest: 4 KB, boardcfg with SET_CONFIG;
         # mlpqcheck at a model's load: 4.1 KB). At 20 KB (and 1 KB arrays), a model of the budget's size
