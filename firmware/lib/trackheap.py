@@ -10,9 +10,11 @@ node learns its heap by MemoryError. tests/test_filter_heap.py holds these figur
 """
 
 try:  # the host imports this file as magfuse.fw.trackheap
-    from .mlpq import HEAD_CELLS, TRACK_LATTICE_MAX, _arr
+    from .mlpq import HEAD_CELLS, TRACK_LATTICE_MAX
+    from .mlpqsize import _arr
 except ImportError:
-    from mlpq import HEAD_CELLS, TRACK_LATTICE_MAX, _arr
+    from mlpq import HEAD_CELLS, TRACK_LATTICE_MAX
+    from mlpqsize import _arr
 
 # track.py with trackgrid.py, and with trackkf.py: the heap their import takes on the 32-bit unix port once
 # the firmware has booted and loaded a model (tests/test_filter_heap.py; the interpreter's string pool
