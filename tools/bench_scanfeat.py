@@ -168,8 +168,11 @@ def main() -> None:
     ap.add_argument("--restarts", type=int, default=3)
     ap.add_argument("--root", type=Path, help="the folder of the real datasets (default: $MAGFUSE_DATASETS)")
     args = ap.parse_args()
-    for f in args.sets.split(","):
-        parse_scan_set(f)
+    try:
+        for f in args.sets.split(","):
+            parse_scan_set(f)
+    except UserError as exc:
+        ap.error(str(exc))
     root = args.root or Path(os.environ.get("MAGFUSE_DATASETS") or REPO.parent / "shared" / "datasets")
     sweep = Sweep.parse(args.hidden, args.restarts)
     print(
