@@ -46,8 +46,8 @@ import numpy as np
 from magfuse.errors import UserError
 from magfuse.learn.registry import Sweep
 from magfuse.learn.scan import ScanData
-from magfuse.learn.scaneval import ScanResult, context_of, fold_aps, run_scan
-from magfuse.learn.scanfeat import LABELS, SCAN_SETS, ScanEncoder, parse_scan_set
+from magfuse.learn.scaneval import ScanResult, fold_aps, run_scan
+from magfuse.learn.scanfeat import LABELS, SCAN_SETS, ScanEncoder, context_of, parse_scan_set
 from magfuse.learn.splits import make_splits
 
 OURS = "mlp-auto"

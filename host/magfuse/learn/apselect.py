@@ -54,8 +54,7 @@ def pfi_importance(
     from sklearn.inspection import permutation_importance
 
     from magfuse.learn import methods
-    from magfuse.learn.scaneval import context_of
-    from magfuse.learn.scanfeat import ScanEncoder
+    from magfuse.learn.scanfeat import ScanEncoder, context_of
     from magfuse.learn.splits import make_splits
 
     enc = ScanEncoder.fit(train, "dbm")  # the dBm columns alone, as the paper's selection

@@ -24,11 +24,10 @@ import numpy as np
 
 from magfuse.features import MinMax
 from magfuse.learn.budget import DEFAULT_BOARD
-from magfuse.learn.dataset import Dataset
 from magfuse.learn.metrics import errors_m, metrics
-from magfuse.learn.registry import Context, Sweep
+from magfuse.learn.registry import Sweep
 from magfuse.learn.scan import ScanData
-from magfuse.learn.scanfeat import ScanEncoder, parse_scan_set
+from magfuse.learn.scanfeat import ScanEncoder, context_of, parse_scan_set
 from magfuse.learn.splits import SplitPlan
 
 
@@ -50,29 +49,6 @@ class ScanResult:
     @property
     def floor_accuracy(self) -> float:
         return float(np.mean(self.floor_pred == self.floor_true))
-
-
-def context_of(
-    train: ScanData, enc: ScanEncoder, seed: int = 0, sweep: Sweep | None = None, board: str = DEFAULT_BOARD
-) -> Context:
-    """The registry Context of a model fitted on these training scans with enc's features: the chosen APs'
-    dBm as the survey's RSSI (NaN = not heard) where the set has RCI, none for SFE alone; the locations as
-    the groups its own held-out part keeps whole."""
-    rci, _ = parse_scan_set(enc.fset)
-    rssi = enc.rssi_of(train) if rci else np.empty((len(train), 0))
-    d = Dataset(
-        train.name,
-        train.xy,
-        train.kind,
-        train.location,
-        rssi,
-        None,
-        tuple(enc.bssids.tolist()) if rci else (),
-        None,
-        train.split,
-        enc.not_heard,
-    )
-    return Context(d, "rssi", seed, sweep or Sweep(), board, groups=train.location)
 
 
 def fold_aps(

@@ -32,6 +32,9 @@ import numpy as np
 
 from magfuse.errors import UserError
 from magfuse.features import FLOOR_DBM
+from magfuse.learn.budget import DEFAULT_BOARD
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.scan import UNKNOWN_CHANNEL, ScanData
 
 SCAN_SETS = ("rci", "sfe", "rci+sfe", "dbm")
@@ -153,3 +156,26 @@ class ScanEncoder:
                 np.where(any_heard, least, 0),
             ]
         return np.column_stack(cols).astype(float)
+
+
+def context_of(
+    train: ScanData, enc: ScanEncoder, seed: int = 0, sweep: Sweep | None = None, board: str = DEFAULT_BOARD
+) -> Context:
+    """The registry Context of a model fitted on these training scans with enc's features: the chosen APs'
+    dBm as the survey's RSSI (NaN = not heard) where the set has RCI, none for SFE alone; the locations as
+    the groups its own held-out part keeps whole."""
+    rci, _ = parse_scan_set(enc.fset)
+    rssi = enc.rssi_of(train) if rci else np.empty((len(train), 0))
+    d = Dataset(
+        train.name,
+        train.xy,
+        train.kind,
+        train.location,
+        rssi,
+        None,
+        tuple(enc.bssids.tolist()) if rci else (),
+        None,
+        train.split,
+        enc.not_heard,
+    )
+    return Context(d, "rssi", seed, sweep or Sweep(), board, groups=train.location)
