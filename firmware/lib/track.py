@@ -84,8 +84,9 @@ def for_model(model):
 
 
 class Tracker:
-    """The node's side of tracking (positioning.py): the filter of the running model, made by prepare() when
-    positioning starts, and the odometry (SET_ODOMETRY) summed between two fixes.
+    """The node's side of tracking (positioning.py): the filter of the running model, made as the model loads
+    (positioning.Positioner.loaded sets .filter; prepare() makes it where none was made and says why there is
+    none), and the odometry (SET_ODOMETRY) summed between two fixes.
 
         t = track.Tracker()
         why = t.prepare(model)                    # None, or why the model has no filter on this board
@@ -118,7 +119,8 @@ class Tracker:
         self.moved = True
 
     def prepare(self, model):
-        """Make the model's filter (when positioning starts): None, or why there is none, one sentence."""
+        """The model's filter, made if it was not as the model loaded: None, or why there is none (one
+        sentence)."""
         if self.filter is None:
             try:
                 self.filter = for_model(model)
