@@ -26,6 +26,7 @@ from bad_input_runner import (
     run_table,
     tally,
 )
+from scan_store_helpers import write_scan_store
 
 NO_PORT = "--port /dev/nonexistent"
 STORE = (("survey.sqlite", fixture("survey.sqlite")),)
@@ -47,6 +48,17 @@ def _plan(*rows: str, header: str = "seq,kind,x,y") -> tuple:
 
 def _csv(*rows: str, header: str = "seq,kind,x,y,rssi_1,bx,by,bz") -> tuple:
     return (("in.csv", csv_rows(*rows, header=header)),)
+
+
+def _scan_store(fx: Fixtures) -> bytes:
+    """A scan-only survey of the simulated office (24 APs, one floor), written once per table run."""
+    path = fx.dir / "scans.sqlite"
+    if not path.exists():
+        write_scan_store(path, "office", seed=0, spacing_m=4.0)
+    return path.read_bytes()
+
+
+SCANS = (("scans.sqlite", _scan_store),)
 
 
 def _bundle(edit) -> tuple:
@@ -384,6 +396,22 @@ def _cases() -> list[Case]:
     add("evaluate-model-no-model", evm, "model", [*STORE, *_bundle(_set("model", _DELETE))])
     add("evaluate-model-anchors", evm, "anchors", [*STORE, *_bundle(_set("anchor_ids", [7, 8]))])
     add("evaluate-out-file", ev + " --methods wknn --out taken", "taken", [*STORE, ("taken", "x")])
+    evs = "evaluate --scans --db scans.sqlite --methods kelm"
+    add("evaluate-scans-features", evs + " --scan-features bogus", "bogus", SCANS)
+    add("evaluate-scans-features-empty", evs + " --scan-features ''", "unknown scan feature set", SCANS)
+    add("evaluate-scans-features-anchor-set", evs + " --scan-features rssi", "rssi", SCANS)
+    add("evaluate-scans-none-in-store", "evaluate --scans --db survey.sqlite", "no Wi-Fi scans", STORE)
+    add("evaluate-scans-two-surveys", "evaluate --scans --db two.sqlite", "--survey", TWO)
+    add("evaluate-scans-no-db", "evaluate --scans --methods kelm", "--db")
+    add("evaluate-scans-source", "evaluate --scans bogus --db scans.sqlite", "invalid choice", SCANS)
+    add("evaluate-scans-aps-0", evs + " --aps top:0", "at least 1", SCANS)
+    add("evaluate-scans-aps-rule", evs + " --aps best:3", "pfi:K", SCANS)
+    add("evaluate-scans-aps-k-over", evs + " --aps all,pfi:25", "1..24", SCANS)
+    add("evaluate-scans-methods-nope", evs + " --methods nope", "nope", SCANS)
+    add("evaluate-scans-model", evs + " --model model.json", "no --model", [*SCANS, *BUNDLE])
+    add("evaluate-scans-out-file", evs + " --out taken", "taken", [*SCANS, ("taken", "x")])
+    add("evaluate-aps-without-scans", ev + " --aps top:3", "add --scans", STORE)
+    add("evaluate-scan-only-store", "evaluate --db scans.sqlite --methods kelm", "with --scans", SCANS)
 
     # -------------------------------------------------------------------------------------- report
     add("report-eval-empty", "report --eval --out r.md", "expected at least one")

@@ -4,12 +4,14 @@ honest splits.
     magfuse evaluate --db survey.sqlite --split grid-test --features all --methods mlp-lm,wknn --out out/eval
     magfuse evaluate --db survey.sqlite --model model.json
     magfuse evaluate --model model.json --tracks walks.csv --out out/tracks   # the trajectory protocol
+    magfuse evaluate --scans --db scans.sqlite --scan-features rci+sfe --aps all,pfi:7 --methods wknn  # Wi-Fi
     magfuse report --eval out/eval --out report.md
 
 Every table states its split, split sizes and seeds; each method is fitted (magfuse.learn.registry.fit) on
 the training rows of each split with the scaling fitted on those rows only, and scored on its test rows.
 MLP model selection (hidden size x restarts) uses the model's own 70/30 validation split of the training
-rows, never the test rows. Training one model and writing its bundle is `magfuse train` (magfuse.train).
+rows, never the test rows. Training one model and writing its bundle is `magfuse train` (magfuse.train);
+a Wi-Fi scan survey's table (--scans) is magfuse.scanreport's.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan
+from magfuse.scanreport import add_scan_arguments, evaluate_scans
 from magfuse.train import add_survey_arguments, not_heard_of, plan_of, sweep_of
 
 
@@ -211,6 +214,7 @@ def register(sub) -> None:
         help="with --model: its test tracks (a CSV with t and track columns), per fix and filtered (magfuse.tracking)",
     )
     p.add_argument("--out", type=Path, help="folder for the table, the CDF plot and the error map")
+    add_scan_arguments(p)
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser(
@@ -229,6 +233,10 @@ def _evaluate(args) -> int:
     not_heard = not_heard_of(args)
     if args.out:
         checks.output_folder(args.out)
+    if args.scans:
+        return evaluate_scans(args, sweep, _methods_of(args.methods))
+    if args.scan_features is not None or args.aps is not None:
+        raise UserError("--scan-features and --aps apply to a scan survey: add --scans")
     if args.tracks:
         from magfuse.tracking import evaluate_cli
 
@@ -236,6 +244,10 @@ def _evaluate(args) -> int:
     if not args.db:
         raise UserError("evaluate needs the survey's store (--db), or --model with --tracks")
     d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
+    if not d.anchor_ids and d.mag is None:
+        raise UserError(
+            f"survey {d.name} has no anchor or magnetometer fingerprints; evaluate its Wi-Fi scans with --scans"
+        )
     if args.model:
         b, model, scaler = load_bundle(args.model)
         d = replace(d, not_heard=float(b["floor_dbm"]))  # the model's own fill value
@@ -260,12 +272,7 @@ def _evaluate(args) -> int:
         print(table([r], f"{d.name}: model {args.model} on the {len(test)} test points"))
         return 0
     sets = _feature_list(args.features)
-    methods = args.methods.split(",")
-    from magfuse.learn import methods as catalogue  # every method registered (scikit-learn loads here)
-
-    unknown = [m for m in methods if m not in catalogue.names()]
-    if unknown:  # before any method is fitted
-        raise UserError(f"--methods: unknown method {unknown[0]!r}; known: {', '.join(catalogue.names())}")
+    methods = _methods_of(args.methods)
     plan = plan_of(args, d)
     results = [run(d, f, m, plan, args.seed, sweep, top_anchors=k) for f in sets for m in methods]
     s = plan.splits
@@ -303,6 +310,17 @@ def _evaluate(args) -> int:
                 )
             )
     return 0
+
+
+def _methods_of(spec: str) -> list[str]:
+    """The --methods list, every name checked against the registry before any method is fitted."""
+    from magfuse.learn import methods as catalogue  # every method registered (scikit-learn loads here)
+
+    methods = spec.split(",")
+    unknown = [m for m in methods if m not in catalogue.names()]
+    if unknown:
+        raise UserError(f"--methods: unknown method {unknown[0]!r}; known: {', '.join(catalogue.names())}")
+    return methods
 
 
 def _report(args) -> int:
