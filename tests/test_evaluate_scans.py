@@ -96,3 +96,19 @@ def test_ipin2016_scans_without_the_datasets_folder_is_one_sentence(monkeypatch,
     assert main(["evaluate", "--scans", "ipin2016", "--methods", "kelm", "--out", str(tmp_path / "o")]) == 2
     assert "$MAGFUSE_DATASETS" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_pfi_selection_is_fold_aps_own_on_each_fold(tmp_path, capsys):
+    db = tmp_path / "office.sqlite"
+    write_scan_store(db, "office", seed=0, spacing_m=3.0)
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--scans", "--db", str(db), "--scan-features", "dbm", "--aps", "pfi:3"]
+    assert main([*argv, "--methods", "kelm", "--split", SPLIT, "--out", str(out)]) == 0
+    assert "floor %" not in capsys.readouterr().out  # one floor: no floor column
+    (row,) = json.loads((out / "results.json").read_text())
+    data = ScanData.from_store(db, "scans")
+    plan = make_splits(SPLIT, data.kind, data.xy, data.location, data.split, seed=0)
+    aps = fold_aps(data, plan, "pfi:3", seed=0)
+    assert row["aps_per_fold"] == aps and all(len(a or ()) == 3 for a in aps)
+    want = run_scan(data, "dbm", "kelm", plan, seed=0, aps=aps, selection="pfi:3")
+    assert row["mae"] == pytest.approx(want.metrics["mae"]) and row["floor_accuracy"] is None
