@@ -200,12 +200,12 @@ class Model:
     Model(data) parses and validates bytes; Model(None, stream, size) reads size bytes from a file object
     and leaves validate() and prepare() to its caller (mlpq.load, once the file is closed)."""
 
-    def __init__(self, buf=None, stream=None, size=None):
+    def __init__(self, buf=None, stream=None, size=None, then=None):
         if buf is not None:
             from io import BytesIO
 
             stream, size = BytesIO(buf), len(buf)
-        self._read(_Source(stream, size))
+        self._read(_Source(stream, size), then)
         if buf is not None:  # from a stream (load), the checks and prepare() come once the file is closed
             validate(self)
             self.prepare()
@@ -220,7 +220,9 @@ class Model:
         if self.head == HEAD_CELLS:
             self._logit = new_array("i", self.c)
 
-    def _read(self, r):
+    def _read(self, r, then=None):
+        """Parse the artifact from r; then() (if given) runs once the largest arrays are allocated, before
+        the weights' (mlpq.load brings in the checks' code there)."""
         size = r.size
         if size < 12 or bytes(r.f.read(4)) != MAGIC:
             raise ValueError("not a magfuse model artifact (bad magic)")
@@ -260,6 +262,8 @@ class Model:
         self.b1 = new_array("i", h)
         self.m1 = new_array("H", h)
         self.s1 = new_array("B", h)
+        if then is not None:
+            then()
         # q = round(clamp(in_a * x + in_c, -Q_IN, Q_IN)), ties to even. As lists of floats, not arrays: an
         # array's item is boxed anew at each read (a heap allocation on the board), a list's is not.
         self.in_a = _list(r.array("f", d))
@@ -528,14 +532,15 @@ def load(path, cls=None):
     in blocks, never holding the whole artifact in RAM. ValueError for a refused artifact; MemoryError when
     the heap cannot hold it; OSError when the file cannot be read.
 
-    The checks' module comes in first: its code takes its room before the model's arrays break up the
-    heap's free runs (imported after them, its largest piece, 925 bytes, found no run left on the 32-bit
-    port beside a model of the budget's size), and goes when the model is checked."""
+    The checks' module comes in once the model's largest arrays are allocated and before its weights: its
+    code takes its room before the weights' small arrays break up the heap's free runs (imported after
+    them, its largest piece, 925 bytes, found no run left on the 32-bit port beside a model of the budget's
+    size), yet after the tanh table (imported before it, the table's 1.5 KB found no run left on a heap an
+    I2C fault had broken up), and goes when the model is checked."""
     size = os.stat(path)[6]
-    _checks()
     try:
         with open(path, "rb") as f:
-            m = (cls or Model)(None, f, size)
+            m = (cls or Model)(None, f, size, _checks)
         gc.collect()  # the file object and the header reads go before the checks run
         validate(m)
     finally:
