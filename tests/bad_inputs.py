@@ -413,7 +413,7 @@ def _cases() -> list[Case]:
     add("evaluate-aps-without-scans", ev + " --aps top:3", "add --scans", STORE)
     add("evaluate-scan-only-store", "evaluate --db scans.sqlite --methods kelm", "with --scans", SCANS)
     add("train-scan-only-store", "train --db scans.sqlite --features rssi --out m.json", "--scans", SCANS)
-    add("train-scan-only-store-fused", "train --db scans.sqlite --out m.json", "anchors", SCANS)
+    add("train-scan-only-store-fused", "train --db scans.sqlite --out m.json", "Wi-Fi scans", SCANS)
 
     # -------------------------------------------------------------------------------------- report
     add("report-eval-empty", "report --eval --out r.md", "expected at least one")

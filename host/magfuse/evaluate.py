@@ -244,10 +244,6 @@ def _evaluate(args) -> int:
     if not args.db:
         raise UserError("evaluate needs the survey's store (--db), or --model with --tracks")
     d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
-    if not d.anchor_ids and d.mag is None:
-        raise UserError(
-            f"survey {d.name} has no anchor or magnetometer fingerprints; evaluate its Wi-Fi scans with --scans"
-        )
     if args.model:
         b, model, scaler = load_bundle(args.model)
         d = replace(d, not_heard=float(b["floor_dbm"]))  # the model's own fill value

@@ -46,11 +46,6 @@ def features_from_arrays(
     if uses_rssi:
         if rssi is None:
             raise UserError(f"feature set '{fset}' needs RSSI, and there is none")
-        if rssi.shape[1] == 0:
-            raise UserError(
-                f"feature set '{fset}' needs the RSSI of anchors, and the survey has none "
-                "(a survey of Wi-Fi scans alone is evaluated with magfuse evaluate --scans)"
-            )
         cols.append(np.where(np.isnan(rssi), floor_dbm, rssi))
     if part:
         if mag is None or np.isnan(mag).any():

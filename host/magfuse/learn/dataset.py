@@ -67,7 +67,7 @@ class Dataset:
     @classmethod
     def from_store(cls, db, survey: str | None = None) -> Dataset:
         """The named survey of a fingerprint store, or its only one; one sentence when the store holds
-        none, or several and none is named."""
+        none, or several and none is named, or the survey holds Wi-Fi scans alone."""
         from magfuse.store import Store
 
         with Store.open(db, create=False) as st:
@@ -80,7 +80,13 @@ class Dataset:
                     f"{db} holds {len(surveys)} surveys; name one with --survey "
                     f"({', '.join(s.name for s in surveys)})"
                 )
-            return cls.from_table(st.load_survey(name))
+            d = cls.from_table(st.load_survey(name))
+        if not d.anchor_ids and d.mag is None:  # collect --scan-only: ScanData.from_store reads it
+            raise UserError(
+                f"survey {d.name} has no anchor or magnetometer fingerprints; "
+                "evaluate its Wi-Fi scans with --scans (magfuse evaluate --scans)"
+            )
+        return d
 
     def features(self, fset: str) -> np.ndarray:
         return features_from_arrays(self.rssi, self.mag, fset, self.not_heard)
