@@ -12,6 +12,23 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+# The real datasets: $MAGFUSE_DATASETS, else ../shared/datasets beside this checkout (the package guesses
+# no path; the tests that need them are skipped where they are absent, as the project's rule for real data
+# says: they are never copied into the project).
+DATASETS = Path(os.environ.get("MAGFUSE_DATASETS") or ROOT.parent / "shared" / "datasets")
+IPIN = DATASETS / "ipin2016_wlan_mag"
+RTT = DATASETS / "rtt_rss_mag_6scenarios"
+needs_ipin = pytest.mark.skipif(not IPIN.is_dir(), reason=f"the ipin2016 dataset is not at {IPIN}")
+needs_rtt = pytest.mark.skipif(not (RTT / "Laboratory").is_dir(), reason=f"the rtt6 dataset is not at {RTT}")
+
+
+def collect_cmd(board, plan, db, *extra: str) -> list[str]:
+    """The `magfuse collect` command line of a survey of plan into db through a simulated board, its robot
+    and no progress bar, run as its own process (a test may kill it)."""
+    cmd = [sys.executable, "-m", "magfuse", "collect", "--port", board.port, "--plan", str(plan)]
+    return cmd + ["--db", str(db), "--robot", board.robot_url, "--no-progress", *extra]
+
+
 FIRMWARE = ROOT / "firmware"
 VECTORS = ROOT / "tests" / "vectors"
 

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import collect_cmd
 
 from magfuse.cli import main
 from magfuse.collect import collect
@@ -93,21 +94,7 @@ def test_a_killed_collector_resumes_without_losing_or_repeating_a_point(tmp_path
     write_plan(tmp_path / "plan.csv", points)
     db = tmp_path / "s.sqlite"
     with SimBoard(scn, seed=1) as board:
-        cmd = [
-            sys.executable,
-            "-m",
-            "magfuse",
-            "collect",
-            "--port",
-            board.port,
-            "--plan",
-            str(tmp_path / "plan.csv"),
-            "--db",
-            str(db),
-            "--robot",
-            board.robot_url,
-            "--no-progress",
-        ]
+        cmd = collect_cmd(board, tmp_path / "plan.csv", db)
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 60
         stored = 0

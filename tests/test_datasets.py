@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import shutil
 import sqlite3
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT as REPO
+from conftest import DATASETS, IPIN, RTT, needs_ipin, needs_rtt
 from store_helpers import make_fingerprint, make_record
 
 from magfuse import cli, datasets
@@ -24,13 +23,12 @@ from magfuse.store import DuplicatePointError, FingerprintError, Store
 from magfuse.storefile import StoreError
 
 SHA = "ab" * 32
-# The real datasets: $MAGFUSE_DATASETS, else ../shared/datasets beside this checkout (the package guesses
-# no path; the tests that need them are skipped where they are absent).
-ROOT = Path(os.environ.get(datasets.DATASETS_ENV) or REPO.parent / "shared" / "datasets")
-IPIN = ROOT / ipin2016.FOLDER
-RTT = ROOT / rtt6.FOLDER
-needs_ipin = pytest.mark.skipif(not IPIN.is_dir(), reason=f"the ipin2016 dataset is not at {IPIN}")
-needs_rtt = pytest.mark.skipif(not (RTT / "Laboratory").is_dir(), reason=f"the rtt6 dataset is not at {RTT}")
+ROOT = DATASETS
+assert (
+    IPIN == ROOT / ipin2016.FOLDER
+    and RTT == ROOT / rtt6.FOLDER
+    and datasets.DATASETS_ENV == "MAGFUSE_DATASETS"
+)
 
 
 @pytest.fixture

@@ -8,11 +8,11 @@ import functools
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from conftest import collect_cmd
 
 from magfuse.collect import collect
 from magfuse.errors import UserError
@@ -210,17 +210,7 @@ def test_a_killed_scan_survey_resumes_every_point_with_its_scan(tmp_path):
     write_plan(tmp_path / "plan.csv", grid_plan(scn)[::40][:16])
     db = tmp_path / "s.sqlite"
     with SimBoard(scn, seed=2) as board:
-        cmd = [
-            sys.executable,
-            "-m",
-            "magfuse",
-            "collect",
-            "--port",
-            board.port,
-            "--plan",
-            str(tmp_path / "plan.csv"),
-        ]
-        cmd += ["--db", str(db), "--robot", board.robot_url, "--scan", "--no-progress"]
+        cmd = collect_cmd(board, tmp_path / "plan.csv", db, "--scan")
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 90
         stored = 0

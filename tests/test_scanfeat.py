@@ -3,11 +3,9 @@ permutation importance, and the floor classifier (docs/scan.md)."""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import IPIN, needs_ipin
 
 from magfuse.errors import UserError
 from magfuse.learn.apselect import most_heard, pfi_select, selection_option
@@ -19,8 +17,6 @@ from magfuse.learn.scanfeat import NOT_HEARD, ScanEncoder
 from magfuse.learn.splits import make_splits
 
 NAN = np.nan
-REPO = Path(__file__).resolve().parent.parent
-IPIN = Path(os.environ.get("MAGFUSE_DATASETS") or REPO.parent / "shared" / "datasets") / "ipin2016_wlan_mag"
 
 
 def tiny() -> ScanData:
@@ -193,7 +189,7 @@ def test_one_floor_is_always_that_floor():
     assert clf.predict(np.ones((4, 2))).tolist() == [2, 2, 2, 2]
 
 
-@pytest.mark.skipif(not IPIN.is_dir(), reason=f"the ipin2016 dataset is not at {IPIN}")
+@needs_ipin
 def test_ipin2016_scans():
     d = ScanData.from_ipin2016(IPIN)
     assert d.rssi.shape == (630, 127) and set(d.split.tolist()) == {"m1", "m2"}
