@@ -23,12 +23,12 @@ from magfuse.store import DuplicatePointError, FingerprintError, Store
 from magfuse.storefile import StoreError
 
 SHA = "ab" * 32
-ROOT = DATASETS
-assert (
-    IPIN == ROOT / ipin2016.FOLDER
-    and RTT == ROOT / rtt6.FOLDER
-    and datasets.DATASETS_ENV == "MAGFUSE_DATASETS"
-)
+ROOT = DATASETS  # conftest's: $MAGFUSE_DATASETS, else ../shared/datasets beside this checkout
+
+
+def test_the_tests_find_the_datasets_where_the_package_does():
+    assert datasets.DATASETS_ENV == "MAGFUSE_DATASETS"
+    assert IPIN == ROOT / ipin2016.FOLDER and RTT == ROOT / rtt6.FOLDER
 
 
 @pytest.fixture
