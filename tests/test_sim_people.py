@@ -1,7 +1,8 @@
 """The people and robots moving about (docs/simulator.md, "People"): a shadowing field per anchor with the
 stated rms, decorrelating over its time scale, continuous in space and time, absent at 0.
 
-The lab with 5 dB of people (the size that brings its RSSI-only error to the paper's). Seeds fixed: world
+The lab with 5 dB of people (the size that brings its RSSI-only error to the paper's): the built-in
+lab-day, the lab by day, a variant whose [variant.radio] adds them (magfuse.sim.variant). Seeds fixed: world
 seeds 0-5, point sets from default_rng(7), default_rng(8).
 """
 
@@ -15,6 +16,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from magfuse.errors import UserError
 from magfuse.sim import ScenarioError, World, load_scenario
 from magfuse.sim.radio import RadioModel
 from magfuse.sim.scenario import parse_scenario
@@ -120,3 +122,67 @@ def test_version_2_files_without_people_still_read():
     for key in ("people_db", "people_time_s", "people_corr_m"):
         del d["radio"][key]
     assert parse_scenario(d, "lab.toml").radio.people_db == 0
+
+
+def test_lab_day_is_the_lab_with_people_and_nothing_else():
+    day, lab = load_scenario("lab-day"), load_scenario("lab")
+    assert day.radio.people_db == 5.0 and lab.radio.people_db == 0.0
+    assert (day.radio.people_time_s, day.radio.people_corr_m) == (60.0, 1.0)
+    assert replace(day, name="lab", description=lab.description, source=lab.source) == LAB
+    assert (day.anchors, day.obstacles, day.radio.drift_sigma_db) == (lab.anchors, lab.obstacles, 0.7)
+    # so the worlds differ by the people field alone: the same shadowing, fading, drift and magnetic field
+    xy, t = points(300, 7), np.linspace(0, 8 * 3600, 300)
+    w_day, w_lab = World(day, 3), World(lab, 3)
+    people = w_day.radio.people(xy, t)
+    assert np.sqrt(np.mean(people**2)) > 4.0
+    assert np.allclose(
+        w_day.radio.mean_rssi(xy, 0.3, t, 0.108) - people, w_lab.radio.mean_rssi(xy, 0.3, t, 0.108)
+    )
+    assert np.array_equal(
+        w_day.field_sensor(xy, np.zeros(len(xy))), w_lab.field_sensor(xy, np.zeros(len(xy)))
+    )
+
+
+def _variant(tmp_path, version: int, radio: str):
+    p = tmp_path / "v.toml"
+    p.write_text(
+        f'[variant]\nschema_version = {version}\nname = "v"\nbase = "lab"\n[variant.radio]\n{radio}\n'
+    )
+    return p
+
+
+def test_a_variant_changes_the_people_of_its_base(tmp_path):
+    v = load_scenario(_variant(tmp_path, 2, "people_db = 3\npeople_time_s = 120.0"))
+    assert (v.radio.people_db, v.radio.people_time_s, v.radio.people_corr_m) == (3.0, 120.0, 1.0)
+    assert replace(v.radio, people_db=0.0, people_time_s=60.0) == load_scenario("lab").radio
+    # a variant of lab-day keeps lab-day's people where it changes none of them
+    p = tmp_path / "w.toml"
+    p.write_text(
+        '[variant]\nschema_version = 2\nname = "w"\nbase = "lab-day"\n[variant.radio]\npeople_corr_m = 2.0\n'
+    )
+    w = load_scenario(p)
+    assert (w.radio.people_db, w.radio.people_corr_m) == (5.0, 2.0)
+
+
+@pytest.mark.parametrize(
+    "version, radio, message",
+    [
+        (1, "people_db = 5.0", "variant.radio needs variant.schema_version 2"),
+        (3, "people_db = 5.0", "variant.schema_version is 3; this magfuse reads variant versions 1 and 2"),
+        (2, "shadowing_sigma_db = 3.0", "variant.radio.shadowing_sigma_db is not a key a variant may change"),
+        (2, "people_db = -1.0", "variant.radio.people_db must not be negative"),
+        (2, "people_time_s = 0", "variant.radio.people_time_s must be positive"),
+        (2, 'people_corr_m = "1"', "variant.radio.people_corr_m must be float"),
+    ],
+)
+def test_bad_variant_radio_is_refused_in_one_sentence(tmp_path, version, radio, message):
+    with pytest.raises(UserError, match=message) as exc:
+        load_scenario(_variant(tmp_path, version, radio))
+    assert "\n" not in str(exc.value)
+
+
+def test_a_radio_that_is_not_a_table_is_refused(tmp_path):
+    p = tmp_path / "v.toml"
+    p.write_text('[variant]\nschema_version = 2\nname = "v"\nbase = "lab"\nradio = 5\n')
+    with pytest.raises(UserError, match=r"\[variant.radio\] must be a table"):
+        load_scenario(p)

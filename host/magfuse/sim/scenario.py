@@ -32,7 +32,7 @@ from magfuse.sim.rogue import Rogue
 SCHEMA_VERSION = 3
 READS = (1, 2, 3)  # a version-1 file is read as before (it has no building), a version-2 one has no people
 PEOPLE_KEYS = ("people_db", "people_time_s", "people_corr_m")  # [radio] keys of schema version 3
-BUILTIN = ("room", "lab", "office", "office-3f")
+BUILTIN = ("room", "lab", "lab-day", "office", "office-3f")  # lab-day: the lab by day, a variant (people)
 # lab with one change each (magfuse.sim.variant; docs/scenarios.md, "Variants")
 VARIANTS = ("lab-anchor-moved", "lab-anchor-off", "lab-anchor-weak", "lab-cabinet-moved")
 
@@ -238,7 +238,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if "variant" in data:
         from magfuse.sim.variant import parse_variant
 
-        folder = Path(str(name_or_path)).parent if str(name_or_path) not in VARIANTS else None
+        builtin = str(name_or_path) in BUILTIN + VARIANTS
+        folder = None if builtin else Path(str(name_or_path)).parent
         return parse_variant(data, source, folder, sys.modules[__name__])
     return parse_scenario(data, source)
 

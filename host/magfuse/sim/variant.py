@@ -12,7 +12,7 @@ are the base's, moved with it). This is what a map made in the base world, check
 should find changed (magfuse.mapping.change). docs/scenarios.md, "Variants", has the schema:
 
     [variant]
-    schema_version = 1
+    schema_version = 2                 # 1 still reads: it has no [variant.radio]
     name = "lab-anchor-moved"
     base = "lab"                       # a built-in name or a path relative to this file
     description = "..."
@@ -27,6 +27,13 @@ should find changed (magfuse.mapping.change). docs/scenarios.md, "Variants", has
     name = "metal cabinets (west)"     # the base obstacle's name
     dx = 0.0
     dy = 1.5
+
+    [variant.radio]                    # schema_version 2: the people about (RADIO_KEYS), the rest the base's
+    people_db = 5.0
+
+A [variant.radio] table changes what a site's hour changes, the people and robots moving about
+(docs/simulator.md, "People"), not the site's own physics: its other radio keys are refused. The people
+field draws from its own streams, so World(variant, seed) still has the base's shadowing, fading and drift.
 """
 
 from __future__ import annotations
@@ -37,6 +44,15 @@ from types import ModuleType
 from typing import Any
 
 OFF_DB = -300.0  # a switched-off anchor: its power this far down is never above any receiver's sensitivity
+SCHEMA_VERSION = 2  # 2: [variant.radio]
+READS = (1, 2)
+# The radio keys a [variant.radio] may change (the people about, docs/simulator.md "People"), with the
+# bounds parse_scenario holds them to.
+RADIO_KEYS = {
+    "people_db": {"nonneg": True},
+    "people_time_s": {"positive": True},
+    "people_corr_m": {"positive": True},
+}
 
 
 def parse_variant(data: dict, source: str, folder: Path | None, sc: ModuleType) -> Any:
@@ -44,13 +60,17 @@ def parse_variant(data: dict, source: str, folder: Path | None, sc: ModuleType) 
     which calls this for a file holding [variant] (passed in, so the two modules import in one direction)."""
     top = sc._Fields(source, "variant", data.get("variant"))
     version = top.get("schema_version", int)
-    if version != 1:
-        raise top.err("schema_version", f"is {version}; this magfuse reads variant version 1")
+    if version not in READS:
+        raise top.err("schema_version", f"is {version}; this magfuse reads variant versions 1 and 2")
     name = top.get("name", str)
     description = top.get("description", str, "")
     base_name = top.get("base", str)
     anchors_t = top.get("anchors", list, [])
     obstacles_t = top.get("obstacles", list, [])
+    if version < 2 and "radio" in top.table:
+        raise top.err("radio", "needs variant.schema_version 2")
+    top.used.add("radio")
+    radio_t = top.table.get("radio", {})
     top.done()
     extra = sorted(set(data) - {"variant"})
     if extra:
@@ -104,9 +124,21 @@ def parse_variant(data: dict, source: str, folder: Path | None, sc: ModuleType) 
         name=name,
         description=description or base.description,
         source=source,
+        radio=_radio(sc._Fields(source, "variant.radio", radio_t), base.radio),
         anchors=tuple(anchors),
         obstacles=tuple(obstacles),
     )
+
+
+def _radio(f: Any, radio: Any) -> Any:
+    """The base's radio with the [variant.radio] keys changed, each checked as parse_scenario checks it;
+    any other key is refused in one sentence naming the keys a variant may change."""
+    extra = sorted(set(f.table) - set(RADIO_KEYS))
+    if extra:
+        raise f.err(extra[0], f"is not a key a variant may change (it may change {', '.join(RADIO_KEYS)})")
+    changed = {k: f.get(k, float, getattr(radio, k), **bound) for k, bound in RADIO_KEYS.items()}
+    f.done()
+    return replace(radio, **changed)
 
 
 def _find(f: Any, key: str, have: list, value, missing: str) -> int:
@@ -116,4 +148,4 @@ def _find(f: Any, key: str, have: list, value, missing: str) -> int:
     return have.index(value)
 
 
-__all__ = ["OFF_DB", "parse_variant"]
+__all__ = ["OFF_DB", "READS", "SCHEMA_VERSION", "parse_variant"]
