@@ -21,13 +21,20 @@ magfuse's. The summary gives mlp-auto's median and p90 beside its mean, and its 
 val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
 rows), in cm, averaged over folds. Datasets and splits (each table repeats its own):
   room       simulated (world seed 0), every second grid point for training, the others for test (Table 2)
-  lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3)
-  lab-200    the same lab with 200 random test points instead of 20 (not the paper's split: with per-point
-             errors of about 1 m STD, a 20-point MAE has a standard error near 20 cm, a 200-point one 7 cm)
+  lab        simulated (world seed 0), grid for training, the 20 random test points for test (Table 3's
+             split on the quiet floor: no people about, the lab as the robot maps it at night)
+  lab-day    the same split on lab-day, the lab by day with its people and robots about (people_db 5,
+             docs/simulator.md "People"): the paper's conditions, so the paper's Table 3 stands beside it
+  lab-200    the same quiet lab with 200 random test points instead of 20 (not the paper's split: with
+             per-point errors of about 1 m STD, a 20-point MAE has a standard error near 20 cm, a 200-point
+             one 7 cm)
   ipin2016   real (Barsocchi et al.), 8 most-detected APs of campaign 1, both campaigns, location-disjoint
              5-fold cross-validation over 3 m tiles (a place's two visits are one location)
   rtt6/<S>   real (haiyaoyu RTT data set), 6-8 fixed APs + phone magnetometer, every 10th sample,
              location-disjoint 5-fold cross-validation over 3 m tiles of 1 m locations
+The paper's figures stand beside room and lab-day, the paper's conditions (it surveyed and tested its lab
+by day); lab keeps its own section, quiet, beside lab-200, the project's protocol on the floor the reference
+models and the demo use, so its figures stay comparable with earlier runs and with lab-200's.
 Real datasets are read in place from ../shared/datasets and skipped when absent.
 MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (the paper's full 1..100 x 10 with
 --full); the model is picked by its own 70/30 validation split of the training rows. mlp-cells has no sweep
@@ -40,7 +47,7 @@ the same tables, with this description, the command line, the commit and the dat
 Quick configurations (say so when quoting them): --folds N runs only the first N folds of each split,
 --features F only RSSI and the combination F (F is then the best combination, not chosen).
 
-Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
+Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-day,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
        [--rtt-scenarios S,...] [--folds N] [--features F] [--report PATH]
 """
 
@@ -69,7 +76,9 @@ QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
 BEFORE_CM = {"lab-200": 47.7, "ipin2016": 254.9, "rtt6/Laboratory": 160.8}
 OURS = "mlp-auto"
 MLPS = (OURS, "mlp-cells", "mlp-lm-ens", "mlp-deep")  # mlp-deep: measured beside, not a candidate
-PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table 3 (lab, test points)
+# Table 2 (room, every second point, test data) and Table 3 (lab, test points), beside the datasets in the
+# paper's conditions: the room, and the lab by day (lab-day)
+PAPER_TEST_MAE_CM = {
     "room": {
         "rssi": 75.43,
         "bxbybz": 141.48,
@@ -79,7 +88,7 @@ PAPER_TEST_MAE_CM = {  # Table 2 (room, every second point, test data) and Table
         "rssi+bxy_bz": 75.03,
         "rssi+bxyz": 77.79,
     },
-    "lab": {
+    "lab-day": {
         "rssi": 151.58,
         "bxbybz": 130.49,
         "bxy_bz": 232.86,
@@ -96,7 +105,7 @@ def sim_datasets():
 
     from magfuse.sim import World, load_scenario
 
-    for name, split in (("room", "every-second"), ("lab", "grid-test")):
+    for name, split in (("room", "every-second"), ("lab", "grid-test"), ("lab-day", "grid-test")):
         d = Dataset.from_sim(World(load_scenario(name), seed=0).paper_survey())
         yield name, d, split
     lab = load_scenario("lab")
@@ -250,7 +259,7 @@ def bench(
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--full", action="store_true", help="the paper's sweep: hidden 1..100 x 10 restarts")
-    ap.add_argument("--only", default="room,lab,lab-200,ipin2016,rtt6")
+    ap.add_argument("--only", default="room,lab,lab-day,lab-200,ipin2016,rtt6")
     ap.add_argument("--baselines", default="all")
     ap.add_argument("--rtt-scenarios", default="", help="comma list of rtt6 scenarios (default: all six)")
     ap.add_argument(
@@ -278,7 +287,7 @@ def main() -> None:
         f"magfuse accuracy bench; MLP sweep hidden {sweep.hidden[0]}..{sweep.hidden[-1]} "
         f"({len(sweep.hidden)} sizes) x {sweep.restarts} restarts; seeds 0"
     )
-    sources = list(sim_datasets()) if {"room", "lab", "lab-200"} & set(only) else []
+    sources = list(sim_datasets()) if {"room", "lab", "lab-day", "lab-200"} & set(only) else []
     summaries = {}
     for name, d, split in sources:
         if name in only:
@@ -405,7 +414,7 @@ def report(lines: list[str], covered: list[str]) -> str:
             "is `python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
         )
     else:
-        missing = [n for n in ("room", "lab", "lab-200", "ipin2016") if n not in covered]
+        missing = [n for n in ("room", "lab", "lab-day", "lab-200", "ipin2016") if n not in covered]
         rtt = [n for n in covered if n.startswith("rtt6/")]
         if len(rtt) < RTT6_SCENARIOS:
             missing.append(

@@ -112,9 +112,9 @@ def main() -> None:
     for n, rs in rows.items():
         r = rs[0]
         print(
-            f"{n:8} {SCENARIOS[n][1]:>10} {r['points']:5d} {r['test']:4d} {r['rssi_min']:6.1f}..{r['rssi_max']:5.1f}"
-            f" {r['not_heard']:7.1%} {r['b_mean']:8.2f} ± {r['b_std']:5.2f} {r['b_min']:5.1f}..{r['b_max']:5.1f}"
-            f" {r['render_s']:8.3f}"
+            f"{n:8} {SCENARIOS[n][1]:>10} {r['points']:5d} {r['test']:4d}"
+            f" {r['rssi_min']:6.1f}..{r['rssi_max']:5.1f} {r['not_heard']:7.1%}"
+            f" {r['b_mean']:8.2f} ± {r['b_std']:5.2f} {r['b_min']:5.1f}..{r['b_max']:5.1f} {r['render_s']:8.3f}"
         )
     print()
     hdr = (
@@ -132,8 +132,8 @@ def main() -> None:
         paper = PAPER_RSSI_TEST_MAE_CM[site]
         print(
             f"{n:8} {conditions:>10} {paper:14.2f} {r['mae_rssi']:10.2f} {r['mae_rssi'] / paper:9.2f}"
-            f" {r['mae_fused']:11.2f} {r['mae_fused'] / r['mae_rssi']:10.2f} {a.mean():9.2f} ± {a.std():4.1f}"
-            f" {b.mean():11.2f} ± {b.std():4.1f}"
+            f" {r['mae_fused']:11.2f} {r['mae_fused'] / r['mae_rssi']:10.2f}"
+            f" {a.mean():9.2f} ± {a.std():4.1f} {b.mean():11.2f} ± {b.std():4.1f}"
         )
         ratios = r["mae_rssi"] / paper, a.mean() / paper
         within = ["within" if abs(x - 1) <= TARGET else "OUTSIDE" for x in ratios]
@@ -141,21 +141,23 @@ def main() -> None:
             f"{n:8} {ratios[0]:.2f} at seed 0 ({within[0]}), {ratios[1]:.2f} over the seeds ({within[1]})"
             + ("" if judged else ": the quiet floor, not the paper's conditions, not judged")
         )
-    print(f"\nRSSI-only target, sim/paper within 1 ± {TARGET:.2f} in the paper's conditions (room, lab-day):")
+    in_paper = ", ".join(n for n, (_, _, j) in SCENARIOS.items() if j)
+    print(f"\nRSSI-only target, sim/paper within 1 ± {TARGET:.2f} in the paper's conditions ({in_paper}):")
     for line in verdicts:
         print(line)
     print(
         "\nTest MAE, cm, of the magnetic field alone (Bx, By, Bz): the paper's MLP against the WKNN baseline"
     )
     print(
-        f"{'scenario':8} {'conditions':>10} {'paper MLP B':>11} {'WKNN B':>8} {'sim/paper':>9} {'WKNN B over seeds':>18}"
+        f"{'scenario':8} {'conditions':>10} {'paper MLP B':>11} {'WKNN B':>8} {'sim/paper':>9}"
+        f" {'WKNN B over seeds':>18}"
     )
     for n, rs in rows.items():
         c = np.array([x["mae_mag"] for x in rs])
         paper = PAPER_B3_TEST_MAE_CM[SCENARIOS[n][0]]
         print(
-            f"{n:8} {SCENARIOS[n][1]:>10} {paper:11.2f} {rs[0]['mae_mag']:8.2f} {rs[0]['mae_mag'] / paper:9.2f}"
-            f" {c.mean():11.2f} ± {c.std():4.1f}"
+            f"{n:8} {SCENARIOS[n][1]:>10} {paper:11.2f} {rs[0]['mae_mag']:8.2f}"
+            f" {rs[0]['mae_mag'] / paper:9.2f} {c.mean():11.2f} ± {c.std():4.1f}"
         )
     ratio = rows["lab"][0]["b_std"] / rows["room"][0]["b_std"]
     print(f"\nBxyz spread, lab / room: {ratio:.1f}x (target: several times; paper Fig. 8)")
