@@ -136,11 +136,16 @@ def main() -> None:
             f" {a.mean():9.2f} ± {a.std():4.1f} {b.mean():11.2f} ± {b.std():4.1f}"
         )
         ratios = r["mae_rssi"] / paper, a.mean() / paper
-        within = ["within" if abs(x - 1) <= TARGET else "OUTSIDE" for x in ratios]
-        verdicts.append(
-            f"{n:8} {ratios[0]:.2f} at seed 0 ({within[0]}), {ratios[1]:.2f} over the seeds ({within[1]})"
-            + ("" if judged else ": the quiet floor, not the paper's conditions, not judged")
-        )
+        if judged:
+            within = ["within" if abs(x - 1) <= TARGET else "OUTSIDE" for x in ratios]
+            verdicts.append(
+                f"{n:8} {ratios[0]:.2f} at seed 0 ({within[0]}), {ratios[1]:.2f} over the seeds ({within[1]})"
+            )
+        else:
+            verdicts.append(
+                f"{n:8} {ratios[0]:.2f} at seed 0, {ratios[1]:.2f} over the seeds: the quiet floor, not the"
+                " paper's conditions, not judged"
+            )
     in_paper = ", ".join(n for n, (_, _, j) in SCENARIOS.items() if j)
     print(f"\nRSSI-only target, sim/paper within 1 ± {TARGET:.2f} in the paper's conditions ({in_paper}):")
     for line in verdicts:
