@@ -24,6 +24,14 @@ lab-cells: the lab's walks, kidnaps and training walks as above, with mlp-cells 
 tools/build_models.py trains the reference model (the paper survey's grid, seed 0, sized to the board's
 model budget with its grid filter): the grid filter's figures, whatever head mlp-auto chose for models/lab.
 
+compass (rows added to lab, lab-cells and room): the same test walks without odometry, the filter fed the
+compass's displacement instead (magfuse.compasstrack, firmware/lib/trackcompass.py): the training walks' mean
+speed along each fix's compass heading, the heading the fix's calibrated sensor-frame field (the robot's true
+iron removed, as a calibrated node has it) against the survey's field direction in the plan; the filter's
+q, temperature and odo_sigma_frac chosen on the training walks; the compass's error against the robot's
+heading and the direction of travel printed first, and the same filter fed the true heading's displacement
+beside it (a perfect compass).
+
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
 once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every
 test sample within 1 m of any training sample is dropped, keeping the test tracks' remaining stretches as
@@ -37,7 +45,7 @@ port (the 32-bit one where present), while the robot drives a 20 s walk (seed 20
 without odometry (magfuse.demo.drive_node): the node's filtered fixes against the host twin
 (magfuse.track.filter_for) stepped on the same windows' int8 outputs and the node's own fix times.
 
-Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,kidnap,node,rtt6]
+Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,kidnap,node,rtt6,compass]
                                      [--interpreter auto|32|64]
 --quick: 3 test and 2 training tracks per scenario, 10 s node walks, rtt6 only Laboratory (about a minute).
 """
@@ -80,10 +88,12 @@ class Drives:
     xy: np.ndarray
     tracks: tk.Tracks
     odo: np.ndarray
+    mag: np.ndarray | None = None  # (N, 3) uT, each fix's calibrated field in the sensor frame (compass())
+    heading: np.ndarray | None = None  # (N,) rad, the robot's true heading at each fix
 
 
 def drive_fixes(world, bundle, scaler, paths, t0_s, seed0: int) -> Drives:
-    zs, xys, labels, ts, odos = [], [], [], [], []
+    zs, xys, labels, ts, odos, mags, heads = [], [], [], [], [], [], []
     for k, path in enumerate(paths):
         f = tj.render_fixes(world, path, RATE_HZ, seed=seed0 + k, survey_t0_s=t0_s[k])
         rng = np.random.default_rng([seed0 + k, 90])
@@ -96,14 +106,20 @@ def drive_fixes(world, bundle, scaler, paths, t0_s, seed0: int) -> Drives:
         inc = ODOMETRY.increments(path, f.t_s, seed=seed0 + k)
         dr, _ = tj.dead_reckon(inc, f.xy[0], float(f.heading[0]))
         odos.append(np.vstack([[0.0, 0.0], np.diff(dr, axis=0)]))
+        mags.append(f.mag_calibrated_ut)
+        heads.append(f.heading)
+    tracks = tk.Tracks.from_labels(labels, np.concatenate(ts))
     return Drives(
-        np.vstack(zs), np.vstack(xys), tk.Tracks.from_labels(labels, np.concatenate(ts)), np.vstack(odos)
+        np.vstack(zs), np.vstack(xys), tracks, np.vstack(odos), np.vstack(mags), np.concatenate(heads)
     )
 
 
-def simulated(name: str, n_test: int, n_train: int, kidnap: bool, method: str | None = None) -> list[str]:
+def simulated(
+    name: str, n_test: int, n_train: int, kidnap: bool, method: str | None = None, with_compass: bool = False
+) -> list[str]:
     """The reference model's tracks, or (method) those of that method trained here as build_models.py trains
-    the reference model (the paper survey's grid, seed 0, the board's budget)."""
+    the reference model (the paper survey's grid, seed 0, the board's budget); with_compass, the compass
+    section's rows after them (compass())."""
     out = []
     t0 = time.perf_counter()
     scn = load_scenario(name)
@@ -160,9 +176,69 @@ def simulated(name: str, n_test: int, n_train: int, kidnap: bool, method: str | 
             f"p90 ratio {p90:.2f} (target <= 1.00)"
         )
     out.append(bound(head, te))
+    if with_compass:
+        out += compass(label, scn, d, grid, head, z_train, held, tr, te, no_odo)
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+def compass(label, scn, d, grid, head, z_train, held, tr: Drives, te: Drives, no_odo) -> list[str]:
+    """The same test walks without odometry, the filter fed the compass's displacement instead
+    (magfuse.compasstrack: the training walks' mean speed along each fix's compass heading, the heading the
+    calibrated sensor-frame field's direction against the survey's field direction in the plan), every
+    parameter from the survey and the training walks; beside it the same with the robot's true heading
+    (what a perfect compass would give)."""
+    from magfuse import compasstrack as ct
+
+    assert tr.mag is not None and te.mag is not None and te.heading is not None
+    ref = ct.reference_rad(mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg)))
+    h = ct.heading_rad(te.mag, ref)
+    e_true = np.degrees(np.abs(ct.wrap(h - te.heading)))
+    e_trav = []
+    for _, r in te.tracks.groups():
+        dxy = np.diff(te.xy[r], axis=0)
+        e_trav.append(np.degrees(np.abs(ct.wrap(h[r][1:] - np.arctan2(dxy[:, 1], dxy[:, 0])))))
+    e_trav = np.concatenate(e_trav)
+    p, v, how = ct.fit(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.mag, ref)
+    ev = tk.evaluate(
+        head,
+        p,
+        te.z,
+        te.xy,
+        te.tracks,
+        odo=ct.displacements(te.mag, te.tracks, ref, v),
+        name=f"{label}: compass",
+    )
+    # a perfect compass: the true heading's field direction (cos h, sin h) in the sensor frame at the reference
+    perfect = np.column_stack([np.cos(ref - te.heading), np.sin(ref - te.heading), np.zeros(len(te.heading))])
+    ev_true = tk.evaluate(
+        head,
+        p,
+        te.z,
+        te.xy,
+        te.tracks,
+        odo=ct.displacements(20.0 * perfect, te.tracks, ref, v),
+        name=f"{label}: true heading",
+    )
+    out = [
+        f"  compass, no odometry: the heading the node's magnetometer gives (reference {np.degrees(ref):.1f} deg "
+        f"from the survey's field), its error on the test walks against the robot's heading: mean "
+        f"{e_true.mean():.1f} deg, p90 {np.percentile(e_true, 90):.1f}; against the direction of travel between "
+        f"fixes: mean {e_trav.mean():.1f}, p90 {np.percentile(e_trav, 90):.1f}",
+        tk.table(
+            [no_odo, ev, ev_true],
+            f"  {label}: no odometry; the constant-velocity / grid filter, then the same filter fed the "
+            f"compass's displacement, then fed the true heading's; per-fix / filtered [cm]",
+        ),
+        f"  compass parameters: {p} ({how}); {tk.flags_summary(ev)}",
+    ]
+    for e, what in ((ev, "compass"), (ev_true, "true heading")):
+        out.append(
+            f"  {what}: filtered median {100 * (1 - e.filtered['median'] / e.per_fix['median']):+.0f} % below "
+            f"per-fix (target >= 30 %), p90 ratio {e.filtered['p90'] / e.per_fix['p90']:.2f} (target <= 1.00)"
+        )
     return out
 
 
@@ -373,7 +449,7 @@ def main() -> None:
     ap.add_argument(
         "--only",
         default="lab,lab-cells,room,kidnap,node,rtt6",
-        help="comma list of lab, lab-cells, room, kidnap, node, rtt6",
+        help="comma list of lab, lab-cells, room, kidnap, node, rtt6, compass (rows added to lab, lab-cells, room)",
     )
     ap.add_argument(
         "--interpreter",
@@ -387,11 +463,15 @@ def main() -> None:
     print(f"bench_tracking{' --quick' if a.quick else ''}: world seed {WORLD_SEED}; {sys.version.split()[0]}")
     for name in ("lab", "room"):
         if name in only:
-            print("\n".join(simulated(name, n_test, n_train, "kidnap" in only)), flush=True)
+            print(
+                "\n".join(simulated(name, n_test, n_train, "kidnap" in only, None, "compass" in only)),
+                flush=True,
+            )
         if name in only and "node" in only:
             print("\n".join(node(name, 10.0 if a.quick else 20.0, a.interpreter)), flush=True)
         if name == "lab" and "lab-cells" in only:
-            print("\n".join(simulated(name, n_test, n_train, "kidnap" in only, "mlp-cells")), flush=True)
+            rows = simulated(name, n_test, n_train, "kidnap" in only, "mlp-cells", "compass" in only)
+            print("\n".join(rows), flush=True)
     if "rtt6" in only:
         print("\n".join(rtt6(a.quick)), flush=True)
 
