@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab and on real data.
+"""Accuracy of magfuse's fusion MLP against every baseline, on the simulated room and lab (quiet and by day)
+and on real data.
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
