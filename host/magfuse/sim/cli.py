@@ -9,6 +9,9 @@ import numpy as np
 
 
 def register(sub) -> None:
+    from magfuse.sim.scenario import BUILTIN
+
+    scenario_help = f"a built-in scenario ({', '.join(BUILTIN)}) or a scenario .toml file"
     p = sub.add_parser("sim", help="the simulated world: render scenarios, run simulated boards")
     sim = p.add_subparsers(dest="sim_verb", metavar="SIMVERB")
     sim.required = True
@@ -19,7 +22,7 @@ def register(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Example:\n  magfuse sim render --scenario lab --out out/lab",
     )
-    r.add_argument("--scenario", required=True, help="room, lab, or a scenario .toml file")
+    r.add_argument("--scenario", required=True, help=scenario_help)
     r.add_argument("--out", required=True, type=Path, help="folder for the PNG files")
     r.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
     r.set_defaults(func=_render)
@@ -34,7 +37,7 @@ def register(sub) -> None:
             "until Ctrl-C."
         ),
     )
-    b.add_argument("--scenario", required=True, help="room, lab, or a scenario .toml file")
+    b.add_argument("--scenario", required=True, help=scenario_help)
     b.add_argument("--role", choices=("mobile", "anchor"), default="mobile")
     b.add_argument("--id", type=int, help="board id (default 100 for a mobile node, 1 for an anchor)")
     b.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
