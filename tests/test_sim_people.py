@@ -186,3 +186,15 @@ def test_a_radio_that_is_not_a_table_is_refused(tmp_path):
     p.write_text('[variant]\nschema_version = 2\nname = "v"\nbase = "lab"\nradio = 5\n')
     with pytest.raises(UserError, match=r"\[variant.radio\] must be a table"):
         load_scenario(p)
+
+
+def test_the_cli_refuses_a_bad_variant_radio_in_one_sentence_and_writes_nothing(tmp_path, capsys):
+    from magfuse.cli import main
+
+    bad = _variant(tmp_path, 2, "drift_sigma_db = 2.0")
+    out = tmp_path / "plan.csv"
+    assert main(["plan", "grid", "--scenario", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "variant.radio.drift_sigma_db is not a key a variant may change" in err and "\n" not in err
+    assert not out.exists()
+    assert main(["plan", "grid", "--scenario", "lab-day", "--out", str(out)]) == 0 and out.is_file()
