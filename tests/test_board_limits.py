@@ -459,41 +459,34 @@ def test_flow_control_is_what_makes_the_upload_work(demo_artifact):
     assert got["after"] == 3  # the refused upload left the running model in place
 
 
-def _long_command_during_a_sample() -> tuple[int, list]:
-    """Send a 262-byte SET_CONFIG right after the node acknowledges a SAMPLE; its seq, and the ACKs and
-    ERRORs the node sent until it answered the HELLO request that follows."""
-    with SimBoard("room", seed=1) as board:
-        with BoardLink(board.port) as link:
-            link.hello()
-            link.command(
-                {"cmd": wire.CMD_SAMPLE, "n_samples": 10, "timeout_ms": 3000, "point_seq": 1},
-                wire.ACK,
-                5.0,
-            )
-            # While the node samples (1-3 s of board time), a 262-byte SET_CONFIG arrives.
-            text = '{"samples": 10' + " " * 235 + "}"
-            frame = wire.encode(wire.COMMAND, 0, {"cmd": wire.CMD_SET_CONFIG, "json": text})
-            assert len(frame) > boardprofile.get()["uart_rx_bytes"]
-            bad = link.send(wire.COMMAND, {"cmd": wire.CMD_SET_CONFIG, "json": text})
-            assert any(m[0] == wire.FINGERPRINT for m in link.messages(5.0)), "no FINGERPRINT"
-            link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
-            return bad, [(t, m) for t, _s, m in link.messages(2.0) if t in (wire.ACK, wire.ERROR)]
-
-
 def test_a_command_sent_while_the_node_samples_loses_what_overflows_the_uart_buffer():
     """A board reads nothing from its UART while it samples: a frame longer than the 256-byte receive buffer
     sent meanwhile loses its end, so the node never answers it and reports one corrupt frame once the next
     frame's delimiter arrives.
 
-    The simulated board's sampling takes 1-3 s of board time but only milliseconds of this host's time, so
-    on a busy host the frame can reach the node after it has sampled: then it was not sent while the node
-    sampled (the node answers it whole, as the next test shows) and the attempt is made again, three at most."""
-    for _ in range(3):
-        bad, replies = _long_command_during_a_sample()
-        if not any(t == wire.ACK and m["ref_seq"] == bad for t, m in replies):
-            break
-    else:
-        pytest.fail("in three attempts the long frame never reached the node while it sampled")
+    The simulated board samples for some 200 ms of board time (ten beacons from each anchor at 50 Hz) in
+    milliseconds of this host's time, so the world holds the node's radio (WorldServer.paused) from before
+    the SAMPLE until the bridge has put the frame on the node's line: the node has acknowledged the SAMPLE
+    and waits at its first radio call, inside its sampling, however slowly this host runs. With a larger
+    receive buffer the node answers the frame whole, as the next test shows an idle node does."""
+    msg = {"cmd": wire.CMD_SET_CONFIG, "json": '{"samples": 10' + " " * 235 + "}"}
+    with SimBoard("room", seed=1) as board:
+        with BoardLink(board.port) as link:
+            link.hello()
+            with board.server.paused():
+                # The SAMPLE's own ACK (request() awaits the ACK of its seq; the HELLO request's may come
+                # after the HELLO the node said at boot, which hello() took).
+                link.request({"cmd": wire.CMD_SAMPLE, "n_samples": 10, "timeout_ms": 3000, "point_seq": 1})
+                frame = wire.encode(wire.COMMAND, link.seq, msg)
+                assert len(frame) > boardprofile.get()["uart_rx_bytes"]
+                on_line = board.bridge.to_child() + len(frame)  # every byte before it: answered
+                bad = link.send(wire.COMMAND, msg)
+                assert board.bridge.wait_to_child(on_line), "the frame never reached the node's line"
+            assert any(m[0] == wire.FINGERPRINT for m in link.messages(5.0)), "no FINGERPRINT"
+            link.send(wire.COMMAND, {"cmd": wire.CMD_HELLO_REQUEST})
+            replies = [(t, m) for t, _s, m in link.messages(2.0) if t in (wire.ACK, wire.ERROR)]
+    whole = [m for t, m in replies if t == wire.ACK and m["ref_seq"] == bad]
+    assert not whole, f"the node answered the frame whole: {replies}"
     assert [m["code"] for t, m in replies if t == wire.ERROR] == [wire.BAD_FRAME], replies
 
 

@@ -18,6 +18,7 @@ survey clock that drives the radio's slow drift advances by the scenario's secon
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socketserver
@@ -108,6 +109,17 @@ class WorldServer:
         self.scan_rng = np.random.default_rng([seed, 72])
         self.scans: list[tuple[int, int, tuple, list]] = []  # (end ms, floor, (x, y), [(bssid, ch, rssi)])
         self.scan_deaf = 0  # beacons sent while the board's radio was scanning other channels
+
+    @contextlib.contextmanager
+    def paused(self):
+        """While this block runs the world answers none of a board's radio and sensor requests (nor a robot
+        client's): the board waits in that call until the block ends. The wait costs it no board time (its
+        hardware layer charges the firmware's work, not its own calls), so nothing the board sees changes;
+        it holds the board inside a step that runs in milliseconds here but far longer on a board, so that
+        the host can act while the step runs (a SAMPLE waits at its first radio call, and a frame the host
+        sends meanwhile reaches the node while it samples, as on a real one; docs/testing.md)."""
+        with self.lock:
+            yield
 
     # ---------------------------------------------------------------------------------- the robot
 

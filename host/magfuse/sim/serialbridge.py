@@ -47,8 +47,9 @@ _CHUNK = 65536
 _QUICKACK = getattr(socket, "TCP_QUICKACK", None)  # Linux only
 
 
-def _pump(src: int, dst: int, stop_fd: int, on_end, after_read=None) -> None:
-    """Copy bytes from fd `src` to fd `dst` until EOF or error on either side, or `stop_fd` is readable."""
+def _pump(src: int, dst: int, stop_fd: int, on_end, after_read=None, write=os.write) -> None:
+    """Copy bytes from fd `src` to fd `dst` until EOF or error on either side, or `stop_fd` is readable;
+    `write(dst, data)` (os.write's signature) writes them."""
     poller = select.poll()
     poller.register(stop_fd, select.POLLIN)
     pending = b""
@@ -77,7 +78,7 @@ def _pump(src: int, dst: int, stop_fd: int, on_end, after_read=None) -> None:
                 after_read()
             pending = data
         try:
-            pending = pending[os.write(dst, pending) :]
+            pending = pending[write(dst, pending) :]
         except BlockingIOError:
             continue
         except OSError:  # EIO on a dead pty, EPIPE/ECONNRESET on a socket
@@ -86,11 +87,11 @@ def _pump(src: int, dst: int, stop_fd: int, on_end, after_read=None) -> None:
 
 
 def _start_threads(
-    name: str, a: int, b: int, stop_fd: int, on_end, after_read_a=None
+    name: str, a: int, b: int, stop_fd: int, on_end, after_read_a=None, write_b=os.write
 ) -> list[threading.Thread]:
     threads = [
         threading.Thread(
-            target=_pump, args=(a, b, stop_fd, on_end, after_read_a), name=f"{name}>", daemon=True
+            target=_pump, args=(a, b, stop_fd, on_end, after_read_a, write_b), name=f"{name}>", daemon=True
         ),
         threading.Thread(target=_pump, args=(b, a, stop_fd, on_end), name=f"{name}<", daemon=True),
     ]
@@ -158,6 +159,8 @@ class PtyBridge:
         self._fds: list[int] = []
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
+        self._to_child = 0  # bytes from the port written to the child's line (to_child())
+        self._to_child_lock = threading.Lock()
 
     @property
     def port(self) -> str:
@@ -186,8 +189,32 @@ class PtyBridge:
             self.close()
             raise
         os.set_blocking(master, False)
-        self._threads = _start_threads("pty", master, self.child.master, stop_r, lambda: None)
+        self._threads = _start_threads(
+            "pty", master, self.child.master, stop_r, lambda: None, None, self._write_to_child
+        )
         return self
+
+    def _write_to_child(self, fd: int, data: bytes) -> int:
+        with self._to_child_lock:  # held from before the child can read the bytes until they are counted
+            n = os.write(fd, data)
+            self._to_child += n
+            return n
+
+    def to_child(self) -> int:
+        """How many bytes from the port the bridge has written to the child's line so far: all the child
+        can have read. Any answer the child gave to bytes it read is counted in it."""
+        with self._to_child_lock:
+            return self._to_child
+
+    def wait_to_child(self, total: int, timeout_s: float = 5.0) -> bool:
+        """Wait until to_child() reaches `total`, at most timeout_s; whether it has: a test's proof that
+        what it wrote is on the child's line, where the child's next read finds it."""
+        end = time.monotonic() + timeout_s
+        while self.to_child() < total:
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.001)
+        return True
 
     def close(self) -> None:
         with self._lock:
