@@ -21,33 +21,45 @@ from magfuse.learn import tracks as tk
 from magfuse.sim import magnetic as mag
 
 SCRIPT = ROOT / "tests" / "mpy" / "track_compass.py"
-CODE_BYTES, STATE_BYTES = 736, 112  # measured on the 32-bit port, compiled (docs/model-format.md "Tracking")
+CODE_BYTES, STATE_BYTES = 1200, 176  # measured on the 32-bit port, compiled (docs/model-format.md "Tracking")
 
 
-def _cases() -> list[list[int]]:
-    """[rc, rs, v_mm_s, mx, my, dt_ms]: random references, speeds and fields (some beyond the halving's
-    bound), intervals beyond MAX_DT_MS and negative; no field at all; the extremes."""
+def _cases() -> list:
+    """[rc, rs, v_mm_s, still_nt, [[mx, my, mz, dt_ms], ...]]: random references, speeds, thresholds and
+    fields (some beyond the halving's bound, some changing by less than the threshold), intervals beyond
+    MAX_DT_MS and negative; no field at all; the extremes."""
     rng = np.random.default_rng(16)
     out = []
-    for k in range(40):
+    for k in range(12):
         a = rng.uniform(-np.pi, np.pi)
-        m = rng.normal(0, 1, 2) * (20000 if k % 4 else 300000)
-        dt = int(rng.integers(-100, 15000))
-        v = int(rng.integers(0, 1500))
-        out.append([round(math.cos(a) * 16384), round(math.sin(a) * 16384), v, int(m[0]), int(m[1]), dt])
+        steps = []
+        m = rng.normal(0, 1, 3) * 20000
+        for i in range(8):
+            m = m + rng.normal(0, 1, 3) * (150 if i % 3 else 3000)
+            big = 15 if k % 4 == 0 else 1
+            steps.append([int(m[0] * big), int(m[1] * big), int(m[2] * big), int(rng.integers(-100, 15000))])
+        rc, rs = round(math.cos(a) * 16384), round(math.sin(a) * 16384)
+        out.append([rc, rs, int(rng.integers(0, 1500)), int(rng.integers(0, 600)), steps])
     return out + [
-        [16384, 0, 500, 0, 0, 500],
-        [0, 16384, 16383, -(1 << 24), (1 << 24) - 1, 10000],
-        [-16384, 0, 1000, 1, 0, 500],
+        [16384, 0, 500, 300, [[0, 0, 100, 500], [0, 0, 40000, 500]]],
+        [
+            0,
+            16384,
+            16383,
+            16383,
+            [[-(1 << 24), (1 << 24) - 1, 1 << 24, 10000], [1 << 24, 0, -(1 << 24), 500]],
+        ],
+        [-16384, 0, 1000, 0, [[1, 0, 0, 500], [1, 0, 0, 500]]],
     ]
 
 
 def _host(cases):
     got = []
-    for rc, rs, v, mx, my, dt in cases:
-        c = trackcompass.Compass(rc, rs, v)
-        ok = c.run(mx, my, dt)
-        got.append([c.out[0], c.out[1], c.out[2], ok])
+    for rc, rs, v, still, steps in cases:
+        c = trackcompass.Compass(rc, rs, v, still)
+        for mx, my, mz, dt in steps:
+            state = c.run(mx, my, mz, dt)
+            got.append([c.out[0], c.out[1], c.out[2], state])
     return got
 
 
@@ -58,18 +70,43 @@ def test_the_displacement_is_v_dt_along_the_compass_heading():
         v, dt = float(rng.uniform(0.05, 1.5)), int(rng.integers(100, 10000))
         size = float(rng.uniform(5000, 200000))  # nT: a weak field to one the halving must bring down
         c = trackcompass.Compass(*ct.integers(ref, v))
-        assert c.run(round(size * math.cos(ref - h)), round(size * math.sin(ref - h)), dt) == 1
+        mx, my = round(size * math.cos(ref - h)), round(size * math.sin(ref - h))
+        assert c.run(mx, my, 0, dt) == trackcompass.MOVING
         want = round(v * 1000) * dt / 1000 * np.array([math.cos(h), math.sin(h)])  # mm, at its mm/s
         assert np.hypot(c.out[0] - want[0], c.out[1] - want[1]) <= 2 + 0.001 * v * dt, (ref, h, v, dt)
 
 
 def test_no_field_no_displacement_and_the_interval_bounded():
     c = trackcompass.Compass(16384, 0, 1000)
-    assert c.run(0, 0, 500) == 0 and list(c.out) == [0, 0, 0]
-    c.run(-20000, 0, 60000)  # the field against the reference: heading pi, at most MAX_DT_MS of it
-    assert list(c.out) == [-trackcompass.MAX_DT_MS, 0, 1]
-    c.run(20000, 0, -5)
-    assert list(c.out) == [0, 0, 1]
+    assert c.run(0, 0, 30000, 500) == trackcompass.NO_FIELD and list(c.out) == [0, 0, 0]
+    c.run(-20000, 0, 0, 60000)  # the field against the reference: heading pi, at most MAX_DT_MS of it
+    assert list(c.out) == [-trackcompass.MAX_DT_MS, 0, trackcompass.MOVING]
+    c.run(20000, 0, 0, -5)
+    assert list(c.out) == [0, 0, trackcompass.MOVING]
+
+
+def test_a_robot_at_rest_is_not_moved():
+    """Below the threshold of field change since the previous fix the robot stands: no displacement; the
+    first fix of a track (after reset) has no previous field; a change on any axis counts."""
+    c = trackcompass.Compass(16384, 0, 500, 300)
+    assert c.run(20000, 0, -40000, 500) == trackcompass.MOVING  # the first: nothing to compare with
+    assert c.run(20100, 100, -40100, 500) == trackcompass.STILL and list(c.out) == [0, 0, trackcompass.STILL]
+    assert c.run(20100, 100, -40500, 500) == trackcompass.MOVING and c.out[0] == 250
+    c.reset()
+    assert c.run(20100, 100, -40500, 500) == trackcompass.MOVING
+    # the host's displacements: the same rule, the threshold in uT
+    tr = tk.Tracks.from_labels(["a"] * 3, [0.0, 0.5, 1.0])
+    d = ct.displacements(np.array([[20.0, 0, -40], [20.05, 0, -40], [20.5, 0, -40]]), tr, 0.0, 0.5, 0.3)
+    assert np.allclose(d, [[0, 0], [0, 0], [0.25, 0]])
+
+
+def test_the_still_threshold_is_the_spread_of_a_robot_at_rest():
+    rng = np.random.default_rng(2)
+    samples = 25.0 + rng.normal(0, 0.2, (400, 10, 3))
+    assert ct.still_ut(samples) == pytest.approx(ct.STILL_SIGMAS * 0.2 * math.sqrt(0.2), rel=0.03)
+    # two windows' means of a robot at rest differ by less than it in about 95 % of fixes
+    a, b = samples[:, :, :].mean(axis=1), (25.0 + rng.normal(0, 0.2, (400, 10, 3))).mean(axis=1)
+    assert 0.9 < np.mean(np.linalg.norm(a - b, axis=1) < ct.still_ut(samples)) < 0.99
 
 
 @pytest.mark.parametrize("port", ["64", "32"])

@@ -78,6 +78,7 @@ ODOMETRY = tj.Odometry(scale_error=0.02, drift_deg_per_min=2.0, noise_frac=0.01,
 RECOVERED_M = {"lab": 1.0, "room": 0.8}
 KIDNAP_M = {"lab": 5.0, "room": 3.0}  # the room (6.6 x 3.6 m) has few places 5 m from where a walk is
 TILE_M, APART_M, MIN_STRETCH, EVERY = 5.0, 1.0, 10, 2  # rtt6
+STOP_AT_S, STOP_S = 20.0, 20.0  # compass(): the test walks again, with a stop
 
 
 @dataclass
@@ -177,23 +178,29 @@ def simulated(
         )
     out.append(bound(head, te))
     if with_compass:
-        out += compass(label, scn, d, grid, head, z_train, held, tr, te, no_odo)
+        out += compass(label, world, b, scaler, d, grid, head, z_train, held, tr, te, no_odo, p, n_test)
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
     return out
 
 
-def compass(label, scn, d, grid, head, z_train, held, tr: Drives, te: Drives, no_odo) -> list[str]:
+def compass(
+    label, world, b, scaler, d, grid, head, z_train, held, tr: Drives, te: Drives, no_odo, p_plain, n_test
+):
     """The same test walks without odometry, the filter fed the compass's displacement instead
     (magfuse.compasstrack: the training walks' mean speed along each fix's compass heading, the heading the
-    calibrated sensor-frame field's direction against the survey's field direction in the plan), every
-    parameter from the survey and the training walks; beside it the same with the robot's true heading
-    (what a perfect compass would give)."""
+    calibrated sensor-frame field's direction against the survey's field direction in the plan; none where
+    the field has not changed beyond a robot at rest's, from the survey's samples), every parameter from the
+    survey and the training walks; beside it the same with the robot's true heading (what a perfect compass
+    would give); then the test walks with a STOP_S stop at STOP_AT_S, without and with the compass."""
     from magfuse import compasstrack as ct
 
     assert tr.mag is not None and te.mag is not None and te.heading is not None
+    scn = world.scenario
     ref = ct.reference_rad(mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg)))
+    sv = world.paper_survey()
+    still = ct.still_ut(mag.counts_to_ut(sv.mag_counts[grid], sv.gain_code))
     h = ct.heading_rad(te.mag, ref)
     e_true = np.degrees(np.abs(ct.wrap(h - te.heading)))
     e_trav = []
@@ -201,14 +208,14 @@ def compass(label, scn, d, grid, head, z_train, held, tr: Drives, te: Drives, no
         dxy = np.diff(te.xy[r], axis=0)
         e_trav.append(np.degrees(np.abs(ct.wrap(h[r][1:] - np.arctan2(dxy[:, 1], dxy[:, 0])))))
     e_trav = np.concatenate(e_trav)
-    p, v, how = ct.fit(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.mag, ref)
+    p, v, how = ct.fit(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.mag, ref, still)
     ev = tk.evaluate(
         head,
         p,
         te.z,
         te.xy,
         te.tracks,
-        odo=ct.displacements(te.mag, te.tracks, ref, v),
+        odo=ct.displacements(te.mag, te.tracks, ref, v, still),
         name=f"{label}: compass",
     )
     # a perfect compass: the true heading's field direction (cos h, sin h) in the sensor frame at the reference
@@ -219,7 +226,7 @@ def compass(label, scn, d, grid, head, z_train, held, tr: Drives, te: Drives, no
         te.z,
         te.xy,
         te.tracks,
-        odo=ct.displacements(20.0 * perfect, te.tracks, ref, v),
+        odo=ct.displacements(20.0 * perfect, te.tracks, ref, v),  # moving throughout, as the walks are
         name=f"{label}: true heading",
     )
     out = [
@@ -232,14 +239,49 @@ def compass(label, scn, d, grid, head, z_train, held, tr: Drives, te: Drives, no
             f"  {label}: no odometry; the constant-velocity / grid filter, then the same filter fed the "
             f"compass's displacement, then fed the true heading's; per-fix / filtered [cm]",
         ),
-        f"  compass parameters: {p} ({how}); {tk.flags_summary(ev)}",
+        f"  compass parameters: {p} ({how}; at rest below {still:.3f} uT of field change); "
+        f"{tk.flags_summary(ev)}",
     ]
     for e, what in ((ev, "compass"), (ev_true, "true heading")):
         out.append(
             f"  {what}: filtered median {100 * (1 - e.filtered['median'] / e.per_fix['median']):+.0f} % below "
             f"per-fix (target >= 30 %), p90 ratio {e.filtered['p90'] / e.per_fix['p90']:.2f} (target <= 1.00)"
         )
+    walks = [_stopped(tj.random_walk(scn, 100 + k, DURATION_S, SPEED)) for k in range(n_test)]
+    st = drive_fixes(world, b, scaler, walks, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
+    plain = tk.evaluate(head, p_plain, st.z, st.xy, st.tracks, name=f"{label}: stop, no odometry")
+    fed = tk.evaluate(
+        head,
+        p,
+        st.z,
+        st.xy,
+        st.tracks,
+        odo=ct.displacements(st.mag, st.tracks, ref, v, still),
+        name=f"{label}: stop, compass",
+    )
+    out.append(
+        tk.table(
+            [plain, fed],
+            f"  {label}: the test walks with a {STOP_S:g} s stop at {STOP_AT_S:g} s, without odometry: the "
+            "filter alone, then fed the compass's displacement",
+        )
+    )
     return out
+
+
+def _stopped(path: tj.Trajectory) -> tj.Trajectory:
+    """path with a stop of STOP_S at STOP_AT_S (the robot standing where it was), then driven on, as long."""
+    a = path.until(STOP_AT_S)
+    hold = a.t_s[-1] + tj.STEP_S * np.arange(1, int(round(STOP_S / tj.STEP_S)) + 1)
+    rest = path.shifted(STOP_AT_S + tj.STEP_S).until(path.duration_s - STOP_AT_S - STOP_S)
+    n = len(hold)
+    return tj.Trajectory(
+        f"{path.name}, stopped",
+        np.r_[a.t_s, hold, hold[-1] + tj.STEP_S + rest.t_s],
+        np.vstack([a.xy, np.repeat(a.xy[-1:], n, axis=0), rest.xy]),
+        np.r_[a.heading, np.full(n, a.heading[-1]), rest.heading],
+        np.r_[a.s_m, np.full(n, a.s_m[-1]), a.s_m[-1] + rest.s_m - rest.s_m[0]],
+    )
 
 
 def bound(head, te: Drives) -> str:

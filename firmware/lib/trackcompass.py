@@ -1,20 +1,26 @@
 """The compass's stand-in for odometry: a robot's displacement between two fixes as v dt along the heading
-its node's own magnetometer gives, for a robot that reports no odometry (docs/model-format.md, "Tracking").
+its node's own magnetometer gives, for a robot that reports no odometry (docs/tracking.md, "Without
+odometry: the node's compass").
 
-c = trackcompass.Compass(rc, rs, v_mm_s)   # cos and sin of ref in Q14, the speed in mm/s (integers)
-c.run(mx, my, dt_ms)      # the fix's calibrated sensor-frame field (mx, my, any one unit) and the ms since the
-                          # previous fix: c.out = dx_mm, dy_mm (plan frame), ok (0: no horizontal field)
+c = trackcompass.Compass(rc, rs, v_mm_s, still_nt)   # cos and sin of ref in Q14, the speed in mm/s, the
+                                     # field's change below which the robot stands still (nT; integers)
+c.run(mx, my, mz, dt_ms)  # the fix's calibrated sensor-frame field (nT) and the ms since the previous fix:
+                          # c.out = dx_mm, dy_mm (plan frame), state (MOVING, STILL: no displacement, or
+                          # NO_FIELD: no horizontal field, no displacement)
+c.reset()                 # a new track: the next fix has no previous field
 
 The heading h of a level robot is the field's direction in the plan, ref (learnt from the survey, whose
 field is in the plan frame), less its direction in the sensor frame: (cos h, sin h) = (rc mx + rs my,
 rs mx - rc my) / |m| with (rc, rs) = (cos ref, sin ref), given in Q14 (so board and host take the same
-integers: the host computes them, magfuse.compasstrack.integers). Not odometry: no encoder and no gyro, only the
-node's magnetometer, so near steel the heading is off by the field's local bend, and the speed v is the
+integers: the host computes them, magfuse.compasstrack.integers). Not odometry: no encoder and no gyro,
+only the node's magnetometer, so near steel the heading is off by the field's local bend, and the speed v is the
 training tracks' mean, not measured: the filter takes the displacement with the error per metre it was
-fitted with on training tracks (odo_sigma_frac).
+fitted with on training tracks (odo_sigma_frac). A robot standing still would be moved all the same, so
+where the field has changed by less than still_nt since the previous fix (a robot at rest reads the same
+field up to the sensor's noise; one driving reads the floor's field change), the displacement is 0.
 
 run() allocates nothing: integers only, every value below 2^30 (the field scaled below 2^14 per axis, the
-unit vector in Q14, the displacement at most MAX_ODO_MM).
+field's change clamped within 2^14 per axis, the unit vector in Q14, the displacement at most MAX_ODO_MM).
 """
 
 try:  # the host imports this file as magfuse.fw.trackcompass, the board as the top-level trackcompass
@@ -30,27 +36,43 @@ ONE = 16384  # Q14
 FIELD_MAX = 16384  # the field is halved until each axis is below this
 
 
+MOVING, STILL, NO_FIELD = 1, 2, 0  # run()'s state
+
+
 class Compass:
-    def __init__(self, rc, rs, v_mm_s):
+    def __init__(self, rc, rs, v_mm_s, still_nt=0):
         self.rc = max(-ONE, min(ONE, rc))
         self.rs = max(-ONE, min(ONE, rs))
         self.v = max(0, min(16383, v_mm_s))
+        self.still = max(0, min(FIELD_MAX - 1, still_nt))
         self.out = new_array("i", 3)
+        self.prev = new_array("i", 3)  # the previous fix's field, nT
+        self.reset()
 
-    def run(self, mx, my, dt_ms):
-        """The displacement since the previous fix (mm, plan frame) in self.out; returns ok."""
-        o = self.out
+    def reset(self):
+        self.started = False
+
+    def run(self, mx, my, mz, dt_ms):
+        """The displacement since the previous fix (mm, plan frame) and the state in self.out; returns it."""
+        o, p = self.out, self.prev
+        a = min(max(mx - p[0], 1 - FIELD_MAX), FIELD_MAX - 1)
+        b = min(max(my - p[1], 1 - FIELD_MAX), FIELD_MAX - 1)
+        c = min(max(mz - p[2], 1 - FIELD_MAX), FIELD_MAX - 1)
+        still = self.started and a * a + b * b + c * c < self.still * self.still
+        p[0], p[1], p[2] = mx, my, mz
+        self.started = True
         while mx >= FIELD_MAX or mx <= -FIELD_MAX or my >= FIELD_MAX or my <= -FIELD_MAX:
             mx >>= 1
             my >>= 1
         n = isqrt(mx * mx + my * my)
-        if n == 0:
-            o[0] = o[1] = o[2] = 0
-            return 0
+        if n == 0 or still:
+            o[0] = o[1] = 0
+            o[2] = STILL if n else NO_FIELD
+            return o[2]
         d = min((self.v * min(max(dt_ms, 0), MAX_DT_MS) + 500) // 1000, MAX_ODO_MM)
         ux = (self.rc * mx + self.rs * my) // n  # cos h, sin h in Q14
         uy = (self.rs * mx - self.rc * my) // n
         o[0] = (d * ux + 8192) >> 14
         o[1] = (d * uy + 8192) >> 14
-        o[2] = 1
-        return 1
+        o[2] = MOVING
+        return MOVING

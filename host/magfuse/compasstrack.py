@@ -3,8 +3,9 @@ training tracks' mean speed along the compass heading, fed to the node's filters
 
     ref = compasstrack.reference_rad(field_plan_ut)                 # the plan's field direction, from the survey
     h = compasstrack.heading_rad(mag_sensor_ut, ref)                # each fix's compass heading (for reports)
-    odo = compasstrack.displacements(mag_sensor_ut, tracks, ref, v) # (N, 2) m, as evaluate(odo=...) takes it
-    params, v, how = compasstrack.fit(head, z, y, held, train_z, train_xy, train_tracks, train_mag, ref)
+    still = compasstrack.still_ut(survey_samples_ut)                # the field's change of a robot at rest
+    odo = compasstrack.displacements(mag_sensor_ut, tracks, ref, v, still)   # (N, 2) m, evaluate(odo=...)'s
+    params, v, how = compasstrack.fit(head, z, y, held, train_z, train_xy, train_tracks, train_mag, ref, still)
 
 A robot without wheel odometry still drives forward along its heading, and the node's magnetometer gives
 that heading: the calibrated field's horizontal direction in the sensor frame against the plan's field
@@ -17,8 +18,11 @@ metre (odo_sigma_frac) chosen on the training tracks with q and the temperature 
 comes from the survey, the speed and every filter parameter from the training tracks.
 
 What this assumes, and the simulated robot does: the robot drives forward (its heading is its direction of
-travel, up to the slip of a turn) at a roughly steady speed. A robot standing still, reversing or driving
-sideways is moved by this stand-in all the same (docs/model-format.md, "Tracking").
+travel, up to the slip of a turn) at a roughly steady speed when it moves. A robot at rest is told apart by
+its field: where the calibrated field has changed by less than `still` since the previous fix, the
+displacement is 0; `still` is STILL_SIGMAS times the spread of that change for a robot at rest, from the
+survey's points (each one's samples taken at rest: still_ut). A robot reversing or driving sideways is
+moved forward all the same (docs/tracking.md).
 """
 
 from __future__ import annotations
@@ -32,7 +36,9 @@ from magfuse.fw import trackcompass
 from magfuse.fw.hmc5883l import NT_PER_GAUSS, UT_PER_GAUSS
 from magfuse.learn import tracks as tk
 
+STILL_SIGMAS = 2.8  # the chi distribution of 3 degrees of freedom's 95th percentile
 ODO_SIGMA_FRACS = (
+    0.05,
     0.1,
     0.2,
     0.35,
@@ -62,25 +68,44 @@ def heading_rad(mag_sensor_ut: np.ndarray, ref_rad: float) -> np.ndarray:
     return wrap(ref_rad - np.arctan2(m[:, 1], m[:, 0]))
 
 
-def integers(ref_rad: float, v_mps: float) -> tuple[int, int, int]:
-    """trackcompass.Compass's arguments: cos and sin of the reference in Q14, the speed in mm/s."""
+def still_ut(samples_ut: np.ndarray) -> float:
+    """The field's change (uT) between two fixes below which a robot is taken to stand still: STILL_SIGMAS
+    times the spread of the difference of two windows' means at rest, sigma sqrt(2 / n) per axis, sigma
+    the rms spread of the samples (N, n, 3) of points surveyed at rest (NaN: an overflowed sample)."""
+    s = np.asarray(samples_ut, dtype=float)
+    sigma = float(np.sqrt(np.nanmean(np.nanvar(s, axis=1, ddof=1))))
+    return STILL_SIGMAS * sigma * math.sqrt(2.0 / s.shape[1])
+
+
+def integers(ref_rad: float, v_mps: float, still: float = 0.0) -> tuple[int, int, int, int]:
+    """trackcompass.Compass's arguments: cos and sin of the reference in Q14, the speed in mm/s, the
+    still threshold (uT) in nT."""
     one = trackcompass.ONE
-    return round(math.cos(ref_rad) * one), round(math.sin(ref_rad) * one), round(v_mps * 1000)
+    return (
+        round(math.cos(ref_rad) * one),
+        round(math.sin(ref_rad) * one),
+        round(v_mps * 1000),
+        round(still * 1000),
+    )
 
 
-def displacements(mag_sensor_ut: np.ndarray, tracks: tk.Tracks, ref_rad: float, v_mps: float) -> np.ndarray:
+def displacements(
+    mag_sensor_ut: np.ndarray, tracks: tk.Tracks, ref_rad: float, v_mps: float, still: float = 0.0
+) -> np.ndarray:
     """(N, 2) m: each row's displacement since its track's previous row, v_mps times the interval along the
-    row's compass heading, in the node's integers (its field in nT, as the node's statistics give it); 0 for
-    a track's first row and a row on no track."""
-    c = trackcompass.Compass(*integers(ref_rad, v_mps))
+    row's compass heading, 0 where the field changed by less than still (uT) since that row, in the node's
+    integers (its field in nT, as the node's statistics give it); 0 for a track's first row and a row on no
+    track."""
+    c = trackcompass.Compass(*integers(ref_rad, v_mps, still))
     nt = np.round(np.asarray(mag_sensor_ut, dtype=float) * (NT_PER_GAUSS / UT_PER_GAUSS))
     ms = np.round(1000 * np.asarray(tracks.t_s, dtype=float))
     out = np.zeros((len(nt), 2))
     for _, r in tracks.groups():
-        for a, b in zip(r[:-1], r[1:], strict=True):
-            dt = int(ms[b] - ms[a])
-            if np.isfinite(nt[b, :2]).all() and c.run(int(nt[b, 0]), int(nt[b, 1]), dt):
-                out[b] = (c.out[0] / 1000, c.out[1] / 1000)
+        c.reset()
+        for i, b in enumerate(r):
+            if np.isfinite(nt[b]).all():
+                c.run(int(nt[b, 0]), int(nt[b, 1]), int(nt[b, 2]), int(ms[b] - ms[r[i - 1]]) if i else 0)
+                out[b] = (c.out[0] / 1000, c.out[1] / 1000) if i else (0.0, 0.0)
     return out
 
 
@@ -103,6 +128,7 @@ def fit(
     train_tracks: tk.Tracks,
     train_mag: np.ndarray,
     ref_rad: float,
+    still: float = 0.0,
 ) -> tuple[dict, float, str]:
     """(the filter's parameters, the speed v_mps, how) from the training tracks alone: v their mean speed;
     q and the temperature as fit_params chooses them with the training tracks' compass displacements as
@@ -110,7 +136,7 @@ def fit(
     lowest mean filtered error on the training tracks among those whose filtered p90 there is no worse than
     the fixes' (of all where none is)."""
     v = mean_speed(train_xy, train_tracks)
-    odo = displacements(train_mag, train_tracks, ref_rad, v)
+    odo = displacements(train_mag, train_tracks, ref_rad, v, still)
     first, _ = tk.fit_params(head, z, y, held, train_z, train_xy, train_tracks, odo)
     q = float(first.get("q", track.DEFAULTS[2]))
     tried = []

@@ -1,5 +1,6 @@
 # The compass's displacement (firmware/lib/trackcompass.py) under a MicroPython unix port (tests/test_trackcompass.py):
-# the outputs of the cases in a JSON file (each [rc, rs, v_mm_s, mx, my, dt_ms]), one line "out <json>"; the
+# the outputs of the cases in a JSON file (each [rc, rs, v_mm_s, still_nt, [[mx, my, mz, dt_ms], ...]]: one
+# Compass stepped through its fixes), one line "out <json>"; the
 # heap run() allocates per step with the collector off ("run bytes/step N"); and, once the node's own modules
 # are loaded (mlpq, sampling, track, as positioning has them), the heap trackcompass's import takes and a
 # Compass's state ("code N state M").
@@ -19,26 +20,35 @@ import trackcompass  # noqa: E402
 
 gc.collect()
 a1 = gc.mem_alloc()
-c = trackcompass.Compass(cases[0][0], cases[0][1], cases[0][2])
+c = trackcompass.Compass(cases[0][0], cases[0][1], cases[0][2], cases[0][3])
 gc.collect()
 print("code", a1 - a0, "state", gc.mem_alloc() - a1)
 
 out = []
-for rc, rs, v, mx, my, dt in cases:
-    k = trackcompass.Compass(rc, rs, v)
-    ok = k.run(mx, my, dt)
-    out.append([k.out[0], k.out[1], k.out[2], ok])
+for rc, rs, v, still, steps in cases:
+    k = trackcompass.Compass(rc, rs, v, still)
+    for mx, my, mz, dt in steps:
+        state = k.run(mx, my, mz, dt)
+        out.append([k.out[0], k.out[1], k.out[2], state])
 print("out", json.dumps(out))
 
 STEPS = 200
-fields = [(c_[3], c_[4], c_[5]) for c_ in cases]
+fields = [f for c_ in cases for f in c_[4]]
 n = len(fields)
-gc.collect()
-gc.disable()
-b0 = gc.mem_alloc()
-for i in range(STEPS):
-    f = fields[i % n]
-    c.run(f[0], f[1], f[2])
-b1 = gc.mem_alloc()
-gc.enable()
-print("run bytes/step", (b1 - b0) / STEPS)
+for f in fields:  # once before the count: what a first call sets up is not a step's
+    c.run(f[0], f[1], f[2], f[3])
+
+
+def per_step():
+    gc.collect()
+    gc.disable()
+    b0 = gc.mem_alloc()
+    for i in range(STEPS):
+        f = fields[i % n]
+        c.run(f[0], f[1], f[2], f[3])
+    b1 = gc.mem_alloc()
+    gc.enable()
+    return (b1 - b0) / STEPS
+
+
+print("run bytes/step", per_step())
