@@ -152,9 +152,18 @@ def test_update_moves_a_moved_obstacles_fitted_loss_with_it(old):
     kept, kept_notes = update_map(old, new, rep, obstacles=then)
     moved, notes = update_map(old, new, rep, obstacles=then, obstacles_now=now)
     assert update_map(old, new, rep, obstacles=then, obstacles_now=then)[1] == kept_notes  # nothing moved
+    # the map's cells where the cabinet stands now, not driven again, are dropped; none elsewhere
+    x0, y0, x1, y1 = now[k]
+    gone = {tuple(c) for c in kept.ij.tolist()} - {tuple(c) for c in moved.ij.tolist()}
+    inside = {
+        tuple(c) for c, (x, y) in zip(kept.ij.tolist(), kept.xy, strict=True) if x0 < x < x1 and y0 < y < y1
+    }
+    assert gone and gone == inside and any("dropped" in n for n in notes), notes
+    rows = [k_ for k_, c in enumerate(kept.ij.tolist()) if tuple(c) not in gone]
+    kept = replace(kept, rssi_mean=kept.rssi_mean[rows])
     d = (moved.rssi_mean - kept.rssi_mean)[~np.isnan(kept.rssi_mean)]
     loss = fit_walls(old, then).loss_db[k]
-    assert loss > 3.0 and (np.abs(d) > loss - 1e-6).sum() >= 10, notes  # paths now through it, or no longer
+    assert loss > 3.0 and (np.abs(d) > loss - 1e-6).sum() >= 5, notes  # paths now through it, or no longer
     assert np.allclose(np.minimum(np.abs(d), np.abs(np.abs(d) - loss)), 0.0, atol=1e-6)
 
 

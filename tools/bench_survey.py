@@ -30,8 +30,13 @@ every other seed is printed.
    the floor (x 0-3 m: 25 %) a day later (sample seed 7); then 10 unchanged re-drives (sample seeds
    11-20, each quarter of the floor in turn, 6-51 h after the map). After `map update` (update_map) the
    lab-200 MAE (fixes 1 h after the re-drive, in the changed world) against a fresh full drive of the
-   changed lab at the re-drive's time; ratio updated / fresh. Last, lab-anchor-weak re-driven at the
-   unchanged re-drives' times and places: how often the -6 dB is flagged when the drift has moved on.
+   changed lab at the re-drive's time; ratio updated / fresh. Then the guided follow-up: the drives
+   map check proposes from the west quarter's findings (magfuse.mapping.followup: a box round a moved
+   anchor's located position, a changed area and its margin), each driven (coverage) after the one before
+   it (sample seeds 9, 10, ...), their share of the floor, and the MAE after update_map from the re-drive
+   and the follow-ups together (the later winning per cell), against the same fresh drive. Last,
+   lab-anchor-weak re-driven at the unchanged re-drives' times and places: how often the -6 dB is flagged
+   when the drift has moved on. Every unchanged re-drive is also asked for a follow-up (none expected).
 
 Usage: python tools/bench_survey.py [--quick] [--method M] [--features F]
 --quick (say so when quoting it): wknn, one speed/spacing pair less, densification without gpr and the
@@ -63,9 +68,10 @@ from magfuse.mapping.evaluate import (
     format_table,
     gap_table,
 )
+from magfuse.mapping.followup import floor_area, propose_follow_up
 from magfuse.mapping.simchange import QUARTERS, redrive, test_fixes
 from magfuse.mapping.simdrive import densification_case, drive_path, scenario_drive, simulate_drive
-from magfuse.mapping.update import update_map
+from magfuse.mapping.update import latest, update_map
 from magfuse.mapping.walls import plan_boxes
 from magfuse.sim import World, load_scenario
 
@@ -220,18 +226,35 @@ def change_section(args, lab) -> None:
     )
     head = (
         f"{'change':<18} {'expected':<14} {'found':<34} {'ok':>3} {'MAE upd':>8} {'fresh':>7} {'upd/fresh':>9}"
-        f" {'old map':>8}"
+        f" {'old map':>8} {'follow-up':>9} {'MAE f-up':>8} {'f-up/fresh':>10}"
     )
     print(head + "\n" + "-" * len(head))
+    floor = (0.0, 0.0, lab.width_m, lab.depth_m)
+    proposals = []
     for name, expect in CHANGES:
         scn = load_scenario(name)
-        new = bin_samples(
-            redrive(scn, 0, 7, QUARTERS[0], 24.0, pattern=CHANGE_PATTERN), CELL_M, "bin", frame="world"
-        )
+        first = redrive(scn, 0, 7, QUARTERS[0], 24.0, pattern=CHANGE_PATTERN)
+        new = bin_samples(first, CELL_M, "bin", frame="world")
         rep = check_map(old, new)
         fixes = test_fixes(scn, at_h=25.0)
         boxes, now = plan_boxes(lab), plan_boxes(scn)  # the site plan as the map's, and as it is now
-        fixed, _ = update_map(old, new, rep, floor_box=(0, 0, 12, 8), obstacles=boxes, obstacles_now=now)
+        fixed, _ = update_map(old, new, rep, floor_box=floor, obstacles=boxes, obstacles_now=now)
+        follow = propose_follow_up(old, new, rep, floor, boxes)
+        proposals.append((name, follow))
+        drives, at_h = [new], 24.0 + first.duration_s / 3600
+        for k, f in enumerate(
+            follow
+        ):  # each follow-up driven after the drive before it, sample seeds 9, 10, ...
+            d = redrive(scn, 0, 9 + k, f.box, at_h, pattern=CHANGE_PATTERN)
+            drives.append(bin_samples(d, CELL_M, "bin", frame="world"))
+            at_h += d.duration_s / 3600
+        both = latest(drives)
+        rep2 = check_map(old, both) if follow else rep
+        fixed2 = (
+            update_map(old, both, rep2, floor_box=floor, obstacles=boxes, obstacles_now=now)[0]
+            if follow
+            else fixed
+        )
         fresh = bin_samples(
             redrive(scn, 0, 8, None, 24.0, pattern=CHANGE_PATTERN), CELL_M, "bin", frame="world"
         )
@@ -240,24 +263,30 @@ def change_section(args, lab) -> None:
             map_mae(fresh, fixes, args.features, args.method),
         )
         m_old = map_mae(old, fixes, args.features, args.method)
+        m_f = map_mae(fixed2, fixes, args.features, args.method)
+        share = sum(f.area_m2() for f in follow) / floor_area(floor)
         found = ", ".join(
             sorted({f"{f.kind} {f.anchor}" if f.anchor is not None else "area" for f in rep.findings})
         )
         exp = f"{expect[0]} {expect[1]}" if expect[0] != "area" else "area (cabinet)"
         print(
             f"{name:<18} {exp:<14} {found or '-':<34} {'yes' if _correct(rep, expect) else 'NO':>3} "
-            f"{m_upd:>8.3f} {m_fresh:>7.3f} {m_upd / m_fresh:>9.2f} {m_old:>8.3f}"
+            f"{m_upd:>8.3f} {m_fresh:>7.3f} {m_upd / m_fresh:>9.2f} {m_old:>8.3f} "
+            + (f"{100 * share:>8.0f}% {m_f:>8.3f} {m_f / m_fresh:>10.2f}" if follow else f"{'none':>9}")
         )
         if name in NEW_POSITION:
             given, _ = update_map(
-                old, new, rep, floor_box=(0, 0, 12, 8), anchor_at=NEW_POSITION[name], obstacles=boxes
+                old, new, rep, floor_box=floor, anchor_at=NEW_POSITION[name], obstacles=boxes
             )
             m_g = map_mae(given, fixes, args.features, args.method)
             print(
                 f"{'  (position given)':<18} {'':<14} {'':<34} {'':>3} {m_g:>8.3f} {m_fresh:>7.3f} {m_g / m_fresh:>9.2f}"
             )
+    print("\nthe follow-up drives map check proposed (each then driven, coverage, sample seeds 9, ...):")
+    for name, follow in proposals:
+        print(f"  {name}: " + ("; ".join(f"{f.arg()} ({f.why})" for f in follow) or "none"))
     n_null = 5 if args.quick else 10
-    flagged = others = 0
+    flagged = others = proposed = 0
     null_levels, weak_levels = [], []
     print(f"\nunchanged re-drives (lab, sample seeds 11-{10 + n_null}):")
     for k in range(n_null):
@@ -267,6 +296,7 @@ def change_section(args, lab) -> None:
         )
         rep = check_map(old, new)
         flagged += bool(rep.findings)
+        proposed += bool(propose_follow_up(old, new, rep, floor, plan_boxes(lab)))
         null_levels.append([(i["rel"], i["crit"]) for i in rep.anchors.values() if "rel" in i])
         others += any(f.kind != "level" for f in rep.findings)
         levels = " ".join(f"{a}:{i.get('level', float('nan')):+.1f}" for a, i in rep.anchors.items())
@@ -275,7 +305,7 @@ def change_section(args, lab) -> None:
             f"{[f.describe() for f in rep.findings] or ''} (levels dB {levels}; worst area Q/crit "
             f"{max(t[4] for t in rep.tiles):.2f}, worst pattern {max(i.get('q_ratio', 0) for i in rep.anchors.values()):.2f})"
         )
-    print(f"re-drives with any flag: {flagged} of {n_null}")
+    print(f"re-drives with any flag: {flagged} of {n_null}; with a follow-up drive proposed: {proposed}")
     weak = load_scenario("lab-anchor-weak")
     found = 0
     for k in range(n_null):  # the -6 dB anchor at the same times and places: the drift's share

@@ -1,16 +1,22 @@
 """`magfuse map check` and `magfuse map update`: a new drive against a stored map, and the map repaired.
 
 magfuse map check --db S --survey lab-drive --drive new.npz --png changed.png
-magfuse map check --db S --survey lab-drive --from-sim lab-anchor-off --box 0,0,3,8 --at 24
-magfuse map update --db S --survey lab-drive --drive new.npz --out lab-drive-2
+magfuse map check --db S --survey lab-drive --from-sim lab-anchor-moved --box 0,0,3,8 --at 24
+magfuse map update --db S --survey lab-drive --drive new.npz --drive follow-up.npz --out lab-drive-2
+magfuse map update --db S --survey lab-drive --from-sim lab-anchor-moved --box 0,0,3,8 --box 7.7,5.5,12,8 ...
 
-update stores the repaired map as a new survey (--out) and leaves the old one as it was: the store keeps
-every revision, and the new one's notes name the survey it revises and what was repaired.
+check prints the follow-up drive its findings call for (magfuse.mapping.followup) as the --box a drive
+takes; update takes the first re-drive and its follow-ups in the order driven (--drive, or --from-sim's
+--box, repeated), the later one winning per cell. update stores the repaired map as a new survey (--out)
+and leaves the old one as it was: the store keeps every revision, and the new one's notes name the survey
+it revises and what was repaired.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from magfuse import checks
 from magfuse.errors import UserError
@@ -30,11 +36,6 @@ def register(m) -> None:
         "--anchor-at", action="append", default=[], metavar="ID:X,Y", help="a moved anchor's new position, m"
     )
     u.add_argument(
-        "--scenario",
-        help="the site plan (room, lab or a .toml): a moved anchor is mended with its obstacles (the "
-        "multi-wall model); --from-sim's scenario by default",
-    )
-    u.add_argument(
         "--plan-now",
         metavar="SCENARIO",
         help="the site plan as it is now, when an obstacle was moved since the map (room, lab or a .toml, "
@@ -47,12 +48,33 @@ def _drive_args(p) -> None:
     p.add_argument("--db", required=True, type=Path, help="fingerprint store holding the map")
     p.add_argument("--survey", required=True, help="the map: a survey made by `magfuse map bin`")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--drive", type=Path, help="the new drive (.npz, magfuse.mapping.drive)")
+    src.add_argument(
+        "--drive",
+        type=Path,
+        action="append",
+        help="a new drive (.npz, magfuse.mapping.drive); again for a follow-up drive, in the order driven",
+    )
     src.add_argument(
         "--from-sim", metavar="SCENARIO", help="re-drive a simulated scenario (e.g. lab-anchor-off)"
     )
-    p.add_argument("--box", help="x0,y0,x1,y1 m: the part of the floor --from-sim re-drives (default all)")
-    p.add_argument("--at", type=float, default=24.0, help="hours after the map's drive, --from-sim (24)")
+    p.add_argument(
+        "--box",
+        action="append",
+        help="x0,y0,x1,y1 m: the part of the floor --from-sim re-drives (default all); again for a follow-up "
+        "drive after it",
+    )
+    p.add_argument(
+        "--scenario",
+        help="the site plan (room, lab or a .toml): its floor bounds the follow-up boxes, and a moved anchor "
+        "is located and mended with its obstacles (the multi-wall model); --from-sim's scenario by default",
+    )
+    p.add_argument(
+        "--at",
+        type=float,
+        default=24.0,
+        help="hours after the map's drive, --from-sim (24); a follow-up "
+        "starts where the drive before it ended",
+    )
     p.add_argument(
         "--pattern",
         choices=("lawnmower", "coverage"),
@@ -72,15 +94,19 @@ def _drive_args(p) -> None:
     )
 
 
-def _box(text: str | None):
-    if text is None:
-        return None
+def _box(text: str, floor=None):
     try:
         v = [float(s) for s in text.split(",")]
     except ValueError:
         v = []
-    if len(v) != 4 or not (v[0] < v[2] and v[1] < v[3]):
+    if len(v) != 4 or not all(np.isfinite(v)) or not (v[0] < v[2] and v[1] < v[3]):
         raise UserError(f"--box is x0,y0,x1,y1 in metres with x0 < x1 and y0 < y1, not {text!r}")
+    if floor is not None and not (
+        v[0] < floor[2] and floor[0] < v[2] and v[1] < floor[3] and floor[1] < v[3]
+    ):
+        raise UserError(
+            f"--box {text} lies outside the floor (x {floor[0]:g}-{floor[2]:g} m, y {floor[1]:g}-{floor[3]:g} m)"
+        )
     return tuple(v)
 
 
@@ -99,10 +125,12 @@ def _anchor_at(items: list[str], old) -> dict:
 
 
 def _load(args):
-    """(old map, new drive's cells, report, scenario or None) after checking every argument."""
+    """(the map's table, old map, the new drives' cells merged (the later winning per cell), report, scenario
+    or None, floor box) after checking every argument."""
     from magfuse.mapping.binning import bin_samples
     from magfuse.mapping.change import cellmap_from_table, check_map
     from magfuse.mapping.drive import DriveSamples
+    from magfuse.mapping.update import latest
     from magfuse.store import Store
 
     checks.finite("--alpha", args.alpha, 1e-9, 0.5)
@@ -111,9 +139,18 @@ def _load(args):
     checks.finite("--speed", args.speed, 0.2, 1.0, " m/s")
     checks.finite("--spacing", args.spacing, 0.1, 10.0, " m")
     checks.seed(args.world_seed, "--world-seed")
-    box = _box(args.box)
-    if box is not None and args.from_sim is None:
+    if args.box and args.from_sim is None:
         raise UserError("--box chooses where the simulated robot re-drives; it goes with --from-sim")
+    scn = None
+    if args.scenario is not None or args.from_sim is not None:
+        from magfuse.sim.scenario import load_scenario
+
+        scn = load_scenario(args.scenario if args.scenario is not None else args.from_sim)
+    floor = (0.0, 0.0, scn.width_m, scn.depth_m) if scn is not None else None
+    boxes = [_box(b, floor) for b in args.box or []]
+    for d in args.drive or []:
+        if not d.is_file():
+            raise UserError(f"there is no drive file {d}")
     if not args.db.is_file():
         raise UserError(f"there is no store {args.db}")
     with Store.open(args.db, create=False) as st:
@@ -123,17 +160,31 @@ def _load(args):
             raise UserError(f"{args.db} already holds a survey named '{args.out}'; choose another --out name")
         table = st.load_survey(args.survey)
     old = cellmap_from_table(table)
-    scn = None
     if args.from_sim is not None:
         from magfuse.mapping.simchange import redrive
         from magfuse.sim.scenario import load_scenario
 
-        scn = load_scenario(args.from_sim)
-        drive = redrive(scn, args.world_seed, args.seed, box, args.at, args.spacing, args.speed, args.pattern)
+        world = load_scenario(args.from_sim)
+        drives, at_h = [], args.at
+        for k, box in enumerate(boxes or [None]):  # each follow-up starts where the drive before it ended
+            d = redrive(
+                world, args.world_seed, args.seed + k, box, at_h, args.spacing, args.speed, args.pattern
+            )
+            drives.append(d)
+            at_h += d.duration_s / 3600.0
     else:
-        drive = DriveSamples.load(args.drive)
-    new = bin_samples(drive, old.cell_m, "bin", frame=old.frame)
-    return table, old, new, check_map(old, new, args.alpha, drift_db=args.drift_db), scn
+        drives = [DriveSamples.load(p) for p in args.drive]
+    new = latest([bin_samples(d, old.cell_m, "bin", frame=old.frame) for d in drives])
+    if floor is None:  # without a plan: the cells' extent
+        lo, hi = np.vstack([old.xy, new.xy]).min(axis=0), np.vstack([old.xy, new.xy]).max(axis=0)
+        floor = (
+            lo[0] - old.cell_m / 2,
+            lo[1] - old.cell_m / 2,
+            hi[0] + old.cell_m / 2,
+            hi[1] + old.cell_m / 2,
+        )
+    rep = check_map(old, new, args.alpha, drift_db=args.drift_db)
+    return table, old, new, rep, scn, tuple(float(v) for v in floor)
 
 
 def _check(args) -> int:
@@ -141,8 +192,13 @@ def _check(args) -> int:
 
     if args.png is not None:
         checks.output_file(args.png, "--png")
-    _, old, new, rep, scn = _load(args)
+    from magfuse.mapping.followup import format_follow_up, propose_follow_up
+    from magfuse.mapping.walls import plan_boxes
+
+    _, old, new, rep, scn, floor = _load(args)
     print(format_report(rep))
+    plan = plan_boxes(scn) if scn is not None else None
+    print(format_follow_up(propose_follow_up(old, new, rep, floor, plan), floor))
     if args.png is not None:
         _plot(args.png, old, new, rep, scn)
         print(f"changed areas drawn in {args.png}")
@@ -159,13 +215,9 @@ def _update(args) -> int:
 
     if not args.out.strip():
         raise UserError("a survey needs a non-empty name (--out)")
-    table, old, new, rep, scn = _load(args)
+    table, old, new, rep, scn, floor = _load(args)
     print(format_report(rep))
-    if args.scenario is not None:
-        from magfuse.sim.scenario import load_scenario
-
-        scn = load_scenario(args.scenario)
-    box = (0.0, 0.0, scn.width_m, scn.depth_m) if scn is not None else None
+    box = floor if scn is not None else None
     boxes = plan_boxes(scn) if scn is not None else None
     now = None
     if args.plan_now is not None:

@@ -14,17 +14,25 @@ What update_map does (docs/mapping.md, "Change detection and repair"):
   are given, else the log-distance trend (least squares over x, y and P0 with the map's n, scipy), so
   the map keeps its local offsets (walls, clutter) and moves the model; the anchor's new position is
   returned. With the plan as it is now (obstacles_now: an obstacle moved), every anchor's cells take
-  the change of the wall model's losses from the plan then to the plan now.
+  the change of the wall model's losses from the plan then to the plan now, and the map's cells not
+  driven again whose centre lies where a moved obstacle stands now are dropped: the robot can no longer
+  be there, and their stale field and radio would teach the model a place that is now steel.
   The field changes only where the robot drove again (an area test flags only driven cells).
+
+Several new drives (a partial re-drive, then the follow-up drive magfuse.mapping.followup proposes) are
+one new drive to check_map and update_map once merged by latest(): per cell, the later drive's
+fingerprint wins.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 from scipy.optimize import least_squares
 
+from magfuse.errors import UserError
 from magfuse.mapping.binning import CellMap
 from magfuse.mapping.change import ChangeReport, match_cells
 from magfuse.mapping.walls import fit_walls
@@ -32,6 +40,11 @@ from magfuse.mapping.walls import fit_walls
 
 def _distance(xy: np.ndarray, pos: np.ndarray, node_z: float) -> np.ndarray:
     return np.maximum(np.sqrt(((xy - pos[:2]) ** 2).sum(axis=1) + (pos[2] - node_z) ** 2), 0.1)
+
+
+def trend(xy: np.ndarray, p0: float, n: float, pos: np.ndarray, node_z: float) -> np.ndarray:
+    """The log-distance trend P0 - 10 n log10(d) at xy of an anchor at pos."""
+    return p0 - 10 * n * np.log10(_distance(xy, pos, node_z))
 
 
 def _fit_fixed(xy, rssi, pos, node_z) -> tuple[float, float]:
@@ -76,6 +89,7 @@ def update_map(
     not driven again then take the change of the wall model's losses from the plan then to the plan now."""
     anchor_at = anchor_at or {}
     old = _rows(old, old.measured)
+    n_measured = len(old)
     walls = None
     plan_moved = (
         obstacles_now is not None
@@ -89,11 +103,17 @@ def update_map(
     ):
         walls = fit_walls(old, obstacles, node_z)
     flags = rep.flagged_anchors()
+    if plan_moved and obstacles is not None and obstacles_now is not None:
+        old = _rows(old, ~_now_blocked(old, new, obstacles, obstacles_now))
     io, jn = match_cells(old, new)
     new_only = np.setdiff1d(np.flatnonzero(new.measured), jn)
     driven_old = np.zeros(len(old), dtype=bool)
     driven_old[io] = True
     notes = [f"{len(io)} cells replaced and {len(new_only)} added from the new drive"]
+    if len(old) < n_measured:
+        notes.append(
+            f"{n_measured - len(old)} cells not driven again dropped: a moved obstacle stands there now"
+        )
 
     rssi_new = new.rssi_mean.copy()
     anchor_xyz = old.anchor_xyz.copy()
@@ -121,12 +141,12 @@ def update_map(
             rssi_old[und, a], rssi_n[und, a], rssi_spread[und, a] = np.nan, 0, np.nan
             notes.append(f"anchor {aid}: off, not heard in the {int(und.sum())} cells not driven again")
         elif "moved" in kinds and walls is not None:
-            hn = ~np.isnan(new.rssi_mean[:, a]) & new.measured
+            xy_h, rssi_h = toward(old, new, a, partial(walls.predict, a=a, pos=anchor_xyz[a].copy()))
             if aid in anchor_at:
                 pos = np.array([*anchor_at[aid][:2], anchor_xyz[a, 2]])
-                p0n = walls.fit_p0(new.xy[hn], new.rssi_mean[hn, a], a, pos)
+                p0n = walls.fit_p0(xy_h, rssi_h, a, pos)
             else:
-                pos, p0n = walls.locate(new.xy[hn], new.rssi_mean[hn, a], a, anchor_xyz[a, 2], box)
+                pos, p0n = walls.locate(xy_h, rssi_h, a, anchor_xyz[a, 2], box)
             q = old.xy[und]
             rssi_old[und, a] += walls.predict(q, a, pos, p0n) - walls.predict(q, a, anchor_xyz[a])
             notes.append(
@@ -135,20 +155,17 @@ def update_map(
             )
             anchor_xyz[a] = pos
         elif "moved" in kinds and np.isfinite(anchor_xyz[a]).all():
-            ho, hn = ~np.isnan(old.rssi_mean[:, a]), ~np.isnan(new.rssi_mean[:, a]) & new.measured
-            p0o, no = _fit_fixed(old.xy[ho], old.rssi_mean[ho, a], anchor_xyz[a], node_z)
+            p0o, no = _fit_fixed(*heard(old, a), anchor_xyz[a], node_z)
+            then = partial(trend, p0=p0o, n=no, pos=anchor_xyz[a].copy(), node_z=node_z)
+            xy_h, rssi_h = toward(old, new, a, then)
             if aid in anchor_at:
                 pos = np.array([*anchor_at[aid][:2], anchor_xyz[a, 2]])
-                p0n = float(
-                    np.mean(new.rssi_mean[hn, a] + 10 * no * np.log10(_distance(new.xy[hn], pos, node_z)))
-                )
+                p0n = float(np.mean(rssi_h + 10 * no * np.log10(_distance(xy_h, pos, node_z))))
             else:
-                pos, p0n = locate_anchor(new.xy[hn], new.rssi_mean[hn, a], anchor_xyz[a], no, node_z, box)
+                pos, p0n = locate_anchor(xy_h, rssi_h, anchor_xyz[a], no, node_z, box)
             how = "given" if aid in anchor_at else "estimated"
             q = old.xy[und]
-            shift = (p0n - 10 * no * np.log10(_distance(q, pos, node_z))) - (
-                p0o - 10 * no * np.log10(_distance(q, anchor_xyz[a], node_z))
-            )
+            shift = trend(q, p0n, no, pos, node_z) - trend(q, p0o, no, anchor_xyz[a], node_z)
             rssi_old[und, a] += shift
             notes.append(
                 f"anchor {aid}: moved, now {how} at ({pos[0]:.2f}, {pos[1]:.2f}) m; its log-distance trend "
@@ -184,6 +201,64 @@ def update_map(
     return _rows(fixed, np.lexsort((fixed.ij[:, 1], fixed.ij[:, 0]))), notes
 
 
+def heard(cm: CellMap, a: int) -> tuple[np.ndarray, np.ndarray]:
+    """(xy, rssi) of cm's measured cells that hear anchor column a: what a moved anchor is located from."""
+    h = ~np.isnan(cm.rssi_mean[:, a]) & cm.measured
+    return cm.xy[h], cm.rssi_mean[h, a]
+
+
+def toward(old: CellMap, new: CellMap, a: int, model_then) -> tuple[np.ndarray, np.ndarray]:
+    """(xy, values) from new's cells that hear anchor column a, what each says of a moved anchor's model at
+    its new position: a cell the map heard it in too gives new - old + model_then(xy) (the map's local
+    offset there, its fit's residual to model_then, taken out: much of it is the cell's, not the
+    position's), a cell the map did not hear it in its RSSI. A moved anchor is located and its P0 fitted
+    on these (located on the raw RSSI instead, lab-anchor-moved's west-quarter re-drive put it 2.5 m off;
+    on these, 0.3 m)."""
+    h = ~np.isnan(new.rssi_mean[:, a]) & new.measured
+    xy, rssi = new.xy[h], new.rssi_mean[h, a]
+    key = {tuple(c): k for k, c in enumerate(old.ij.tolist()) if old.measured[k]}
+    rows = np.array([key.get(tuple(c), -1) for c in new.ij[h].tolist()], dtype=np.int64)
+    was = np.where(rows >= 0, old.rssi_mean[np.maximum(rows, 0), a], np.nan)
+    both = ~np.isnan(was)
+    out = rssi.copy()
+    out[both] = rssi[both] - was[both] + model_then(xy[both])
+    return xy, out
+
+
+def _now_blocked(old: CellMap, new: CellMap, obstacles, obstacles_now) -> np.ndarray:
+    """(C,) bool: old's cells the new drive did not measure whose centre lies inside an obstacle's new
+    place (the boxes of obstacles_now that differ from obstacles')."""
+    io, _ = match_cells(old, new)
+    out = np.zeros(len(old), dtype=bool)
+    xy = old.xy
+    for then, now in zip(obstacles, obstacles_now, strict=True):
+        if tuple(then) != tuple(now):
+            x0, y0, x1, y1 = now
+            out |= (xy[:, 0] > x0) & (xy[:, 0] < x1) & (xy[:, 1] > y0) & (xy[:, 1] < y1)
+    out[io] = False
+    return out
+
+
+def latest(drives: list[CellMap]) -> CellMap:
+    """Several new drives of the same cells and anchors as one: each cell's fingerprint from the last drive
+    that measured it (a follow-up after a re-drive), the cells in the order of the drive they come from."""
+    last = drives[-1]
+    for d in drives[:-1]:
+        if abs(d.cell_m - last.cell_m) > 1e-9 or tuple(d.anchor_ids) != tuple(last.anchor_ids):
+            raise UserError("the new drives are not binned alike: their cell sizes or anchors differ")
+        if d.frame != last.frame:
+            raise UserError(f"the new drives' fields are in different frames ({d.frame}, {last.frame})")
+    seen: set = set()
+    parts = []
+    for d in reversed(drives):
+        rows = [k for k, c in enumerate(d.ij.tolist()) if d.measured[k] and tuple(c) not in seen]
+        seen.update(tuple(c) for c in d.ij[rows].tolist())
+        parts.append(_rows(d, np.array(rows, dtype=np.int64)))
+    parts.reverse()
+    merged = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ROW_FIELDS}
+    return replace(last, **merged)
+
+
 ROW_FIELDS = ("ij", "rssi_mean", "rssi_n", "rssi_spread", "mag_ut", "mag_n", "mag_spread_ut", "mag_overflow")
 ROW_FIELDS += ("heading_deg", "t_ms", "predicted")
 
@@ -193,4 +268,4 @@ def _rows(cm: CellMap, rows: np.ndarray) -> CellMap:
     return replace(cm, **{k: getattr(cm, k)[rows] for k in ROW_FIELDS})
 
 
-__all__ = ["locate_anchor", "update_map"]
+__all__ = ["heard", "latest", "locate_anchor", "toward", "trend", "update_map"]

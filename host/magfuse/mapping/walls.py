@@ -42,15 +42,22 @@ def crossings(xy: np.ndarray, pos: np.ndarray, boxes) -> np.ndarray:
 
 
 def _through(p: np.ndarray, q: np.ndarray, lo, hi) -> np.ndarray:
-    """(N,) bool: the segment from each p (N, 2) to q (2,) meets the box [lo, hi]: the parameter range
-    t in [0, 1] in which the segment lies between the box's faces, intersected over both axes, is not empty."""
-    d = q[None, :] - p
+    """(N,) bool: the segment from each p (N, 2) to q (2,) meets the box [lo, hi]."""
+    return _through_many(p, np.asarray(q)[None, :], lo, hi)[0]
+
+
+def _through_many(p: np.ndarray, q: np.ndarray, lo, hi) -> np.ndarray:
+    """(M, N) bool: the segment from each p (N, 2) to each q (M, 2) meets the box [lo, hi]: the parameter
+    range t in [0, 1] in which the segment lies between the box's faces, intersected over both axes, is
+    not empty."""
+    d = q[:, None, :] - p[None, :, :]
+    lo, hi = np.asarray(lo)[None, None, :], np.asarray(hi)[None, None, :]
     with np.errstate(divide="ignore", invalid="ignore"):
-        a, b = (np.asarray(lo)[None, :] - p) / d, (np.asarray(hi)[None, :] - p) / d
+        a, b = (lo - p[None]) / d, (hi - p[None]) / d
     flat = np.abs(d) < 1e-12  # parallel to the faces: inside their slab for every t, or for none
-    inside = (p >= np.asarray(lo)[None, :]) & (p <= np.asarray(hi)[None, :])
-    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(a, b)).max(axis=1)
-    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(a, b)).min(axis=1)
+    inside = (p[None] >= lo) & (p[None] <= hi)
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(a, b)).max(axis=-1)
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(a, b)).min(axis=-1)
     return np.maximum(enter, 0.0) <= np.minimum(leave, 1.0)
 
 
@@ -79,19 +86,45 @@ class WallModel:
 
     def locate(self, xy: np.ndarray, rssi: np.ndarray, a: int, z: float, bounds) -> tuple[np.ndarray, float]:
         """((x, y, z), P0): the position on a LOCATE_STEP_M lattice over bounds (x0, y0, x1, y1), at height
-        z, whose model (P0 fitted there) leaves the least squared residual to rssi at xy."""
+        z, whose model (P0 and n fitted there, sse_lattice) leaves the least squared residual to rssi at
+        xy, and the P0 that fits there with the map's n (what predict takes)."""
+        cand, sse = self.sse_lattice(xy, rssi, a, z, bounds)
+        pos = np.array([*cand[int(np.argmin(sse))], z])
+        return pos, self.fit_p0(xy, rssi, a, pos)
+
+    def sse_lattice(
+        self, xy: np.ndarray, rssi: np.ndarray, a: int, z: float, bounds
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (M, 2), SSE (M,)) over the LOCATE_STEP_M lattice of bounds: for each candidate position
+        of anchor column a at height z, the squared residual to rssi at xy of its model with P0 and n fitted
+        there (the walls' losses kept). n is fitted, not kept from the map, because the map's n was fitted
+        at the old position: near the new one it is wrong by the multipath there, and with it kept the
+        cells nearest a candidate outweighed the rest (lab-anchor-moved's follow-up drive round its new
+        place put it 0.4 m off, with n fitted 0.15 m). magfuse.mapping.followup draws its uncertainty
+        region on these."""
         gx = np.arange(bounds[0], bounds[2] + 1e-9, LOCATE_STEP_M)
         gy = np.arange(bounds[1], bounds[3] + 1e-9, LOCATE_STEP_M)
-        best = (np.inf, np.zeros(3), 0.0)
-        for x in gx:
-            for y in gy:
-                pos = np.array([x, y, z])
-                r = rssi - self.predict(xy, a, pos, p0=0.0)
-                p0 = float(r.mean())
-                sse = float(((r - p0) ** 2).sum())
-                if sse < best[0]:
-                    best = (sse, pos, p0)
-        return best[1], best[2]
+        cand = np.array([(x, y) for x in gx for y in gy]).reshape(-1, 2)
+        sse = np.empty(len(cand))
+        for s in range(0, len(cand), 512):  # candidates in chunks, each a least-squares line in log d
+            c = cand[s : s + 512]
+            walls = np.zeros((len(c), len(xy)))
+            for k, (x0, y0, x1, y1) in enumerate(self.boxes):
+                away = ~(
+                    (c[:, 0] >= x0 - 1e-9)
+                    & (c[:, 0] <= x1 + 1e-9)
+                    & (c[:, 1] >= y0 - 1e-9)
+                    & (c[:, 1] <= y1 + 1e-9)
+                )
+                walls += self.loss_db[k] * (_through_many(xy, c, (x0, y0), (x1, y1)) & away[:, None])
+            d2 = ((xy[None, :, :] - c[:, None, :]) ** 2).sum(axis=-1) + (z - self.node_z) ** 2
+            u = -10 * np.log10(np.maximum(np.sqrt(d2), 0.1))
+            v = rssi[None, :] + walls
+            uc, vc = u - u.mean(axis=1, keepdims=True), v - v.mean(axis=1, keepdims=True)
+            suu = (uc**2).sum(axis=1)
+            slope = np.where(suu > 0, (uc * vc).sum(axis=1) / np.where(suu > 0, suu, 1.0), 0.0)
+            sse[s : s + 512] = ((vc - slope[:, None] * uc) ** 2).sum(axis=1)
+        return cand, sse
 
 
 def fit_walls(cm: CellMap, boxes, node_z: float = 0.1) -> WallModel:
