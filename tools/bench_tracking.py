@@ -209,26 +209,16 @@ def compass(
         e_trav.append(np.degrees(np.abs(ct.wrap(h[r][1:] - np.arctan2(dxy[:, 1], dxy[:, 0])))))
     e_trav = np.concatenate(e_trav)
     p, v, how = ct.fit(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.mag, ref, still)
-    ev = tk.evaluate(
-        head,
-        p,
-        te.z,
-        te.xy,
-        te.tracks,
-        odo=ct.displacements(te.mag, te.tracks, ref, v, still),
-        name=f"{label}: compass",
-    )
-    # a perfect compass: the true heading's field direction (cos h, sin h) in the sensor frame at the reference
+
+    def fed(dr: Drives, field, rest: float, what: str):
+        odo = ct.displacements(field, dr.tracks, ref, v, rest)
+        return tk.evaluate(head, p, dr.z, dr.xy, dr.tracks, odo=odo, name=f"{label}: {what}")
+
+    ev = fed(te, te.mag, still, "compass")
+    # a perfect compass: the true heading's field direction (cos h, sin h) in the sensor frame at the reference,
+    # moving throughout (as the walks are)
     perfect = np.column_stack([np.cos(ref - te.heading), np.sin(ref - te.heading), np.zeros(len(te.heading))])
-    ev_true = tk.evaluate(
-        head,
-        p,
-        te.z,
-        te.xy,
-        te.tracks,
-        odo=ct.displacements(20.0 * perfect, te.tracks, ref, v),  # moving throughout, as the walks are
-        name=f"{label}: true heading",
-    )
+    ev_true = fed(te, 20.0 * perfect, 0.0, "true heading")
     out = [
         f"  compass, no odometry: the heading the node's magnetometer gives (reference {np.degrees(ref):.1f} deg "
         f"from the survey's field), its error on the test walks against the robot's heading: mean "
@@ -250,18 +240,9 @@ def compass(
     walks = [_stopped(tj.random_walk(scn, 100 + k, DURATION_S, SPEED)) for k in range(n_test)]
     st = drive_fixes(world, b, scaler, walks, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
     plain = tk.evaluate(head, p_plain, st.z, st.xy, st.tracks, name=f"{label}: stop, no odometry")
-    fed = tk.evaluate(
-        head,
-        p,
-        st.z,
-        st.xy,
-        st.tracks,
-        odo=ct.displacements(st.mag, st.tracks, ref, v, still),
-        name=f"{label}: stop, compass",
-    )
     out.append(
         tk.table(
-            [plain, fed],
+            [plain, fed(st, st.mag, still, "stop, compass")],
             f"  {label}: the test walks with a {STOP_S:g} s stop at {STOP_AT_S:g} s, without odometry: the "
             "filter alone, then fed the compass's displacement",
         )
