@@ -121,26 +121,16 @@ def test_latest_takes_the_later_drives_cells(old):
 
 def test_map_check_prints_the_follow_up_and_update_takes_it(tmp_path, capsys):
     db = tmp_path / "s.sqlite"
-    bin_ = [
-        "map",
-        "bin",
-        "--db",
-        str(db),
-        "--survey",
-        "m",
-        "--from-sim",
-        "lab",
-        "--spacing",
-        "1",
-        "--speed",
-        "1",
-    ]
+    bin_ = ["map", "bin", "--db", str(db), "--survey", "m", "--from-sim", "lab"]
+    bin_ += "--spacing 1 --speed 1".split()
     assert cli.main([*bin_, "--cell", "0.3"]) == 0
     redo = ["--db", str(db), "--survey", "m", "--from-sim", "lab-anchor-moved", "--at", "0.5"]
     redo += ["--spacing", "1", "--speed", "1", "--box", "0,0,3,8"]
     capsys.readouterr()
-    assert cli.main(["map", "check", *redo]) == 0
+    png = tmp_path / "changed.png"
+    assert cli.main(["map", "check", *redo, "--png", str(png)]) == 0  # the follow-up box drawn too
     out = capsys.readouterr().out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("--box"))
     box = line.split()[1]
     x0, y0, x1, y1 = (float(v) for v in box.split(","))

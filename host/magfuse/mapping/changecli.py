@@ -198,9 +198,10 @@ def _check(args) -> int:
     _, old, new, rep, scn, floor = _load(args)
     print(format_report(rep))
     plan = plan_boxes(scn) if scn is not None else None
-    print(format_follow_up(propose_follow_up(old, new, rep, floor, plan), floor))
+    follow = propose_follow_up(old, new, rep, floor, plan)
+    print(format_follow_up(follow, floor))
     if args.png is not None:
-        _plot(args.png, old, new, rep, scn)
+        _plot(args.png, old, new, rep, scn, follow)
         print(f"changed areas drawn in {args.png}")
     return 0
 
@@ -251,7 +252,7 @@ def _update(args) -> int:
     return 0
 
 
-def _plot(path: Path, old, new, rep, scn) -> None:
+def _plot(path: Path, old, new, rep, scn, follow) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -274,6 +275,21 @@ def _plot(path: Path, old, new, rep, scn) -> None:
             ax.add_patch(
                 Rectangle(f.area[:2], f.area[2] - f.area[0], f.area[3] - f.area[1], fc=colour, alpha=0.35)
             )
+    for k, f in enumerate(follow):
+        x0, y0, x1, y1 = f.box
+        ax.add_patch(
+            Rectangle(
+                (x0, y0),
+                x1 - x0,
+                y1 - y0,
+                fill=False,
+                ec="#2ca02c",
+                lw=1.5,
+                ls="--",
+                zorder=5,
+                label="follow-up drive" if k == 0 else None,
+            )
+        )
     for a, aid in enumerate(old.anchor_ids):
         kinds = rep.flagged_anchors().get(aid)
         if kinds:

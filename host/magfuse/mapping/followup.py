@@ -12,7 +12,9 @@ A partial re-drive measures what changed in the part it drove; two findings need
   where the robot drove, and the map near the new position, its multipath, is only measured by driving
   there. The box holds the located position's uncertainty region (with the wall model: the lattice
   positions whose squared residual is within the chi-square quantile CHI2_LEVEL of 2 degrees of freedom
-  of the best, scaled by the best's residual variance) and at least ANCHOR_RADIUS_M round the position.
+  of the best, scaled by the best's residual variance) and at least ANCHOR_RADIUS_M round the position:
+  far enough to reach the obstacles whose shadow the anchor now casts (in the lab, 1.5 m stopped short of
+  the steel workbench south of the moved anchor, and the re-location from both drives was 0.35 m off).
 - **an area changed** (an obstacle moved): the flagged tiles and AREA_MARGIN_M round them, since the
   field of a moved obstacle and the radio shadow it casts reach beyond the cells whose test flagged.
 

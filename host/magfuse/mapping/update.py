@@ -9,8 +9,9 @@ What update_map does (docs/mapping.md, "Change detection and repair"):
   the new drive reached that the map lacked are added;
 - in the cells the new drive did not reach, every anchor follows its level now (its median residual, the
   drift since the map and any power change), an anchor found off is not heard, and an anchor found moved
-  gets the change of its radio model from its old position to its new one (given, or located from the
-  new drive): the multi-wall model fitted to the map (magfuse.mapping.walls) when the plan's obstacles
+  gets the change of its radio model from its old position to its new one (given, or located from what
+  the new drive's cells say of its new model, toward(): their RSSI less the map's local offset there):
+  the multi-wall model fitted to the map (magfuse.mapping.walls) when the plan's obstacles
   are given, else the log-distance trend (least squares over x, y and P0 with the map's n, scipy), so
   the map keeps its local offsets (walls, clutter) and moves the model; the anchor's new position is
   returned. With the plan as it is now (obstacles_now: an obstacle moved), every anchor's cells take
@@ -57,8 +58,9 @@ def _fit_fixed(xy, rssi, pos, node_z) -> tuple[float, float]:
 def locate_anchor(
     xy, rssi, start: np.ndarray, n_exp: float, node_z: float, bounds
 ) -> tuple[np.ndarray, float]:
-    """An anchor's (x, y, z) (z kept from start) and P0 from the RSSI it gave at cell centres xy, with its
-    path-loss exponent n_exp kept from the map (a part of the floor seldom spans the distances to fit n)."""
+    """An anchor's (x, y, z) (z kept from start) and P0 from the RSSI it gave at cell centres xy (or what
+    toward() makes of it), with its path-loss exponent n_exp kept from the map (a part of the floor seldom
+    spans the distances to fit n)."""
 
     def res(p):
         return p[2] - 10 * n_exp * np.log10(_distance(xy, np.array([p[0], p[1], start[2]]), node_z)) - rssi
