@@ -114,6 +114,10 @@ def test_latest_takes_the_later_drives_cells(old):
         src, row = (later, key_l[tuple(c)]) if tuple(c) in key_l else (first, key_f[tuple(c)])
         assert np.array_equal(both.rssi_mean[k], src.rssi_mean[row], equal_nan=True)
         assert np.array_equal(both.mag_ut[k], src.mag_ut[row], equal_nan=True)
+    fixed, _ = update_map(old, both, check_map(old, both))  # and the repaired map holds the later drive's
+    key = {tuple(c): k for k, c in enumerate(fixed.ij.tolist())}
+    for c in shared:
+        assert np.array_equal(fixed.rssi_mean[key[c]], later.rssi_mean[key_l[c]], equal_nan=True)
     assert not all(  # the shared cells really differ between the drives, so the winner is seen
         np.array_equal(first.rssi_mean[key_f[c]], later.rssi_mean[key_l[c]], equal_nan=True) for c in shared
     )
