@@ -215,7 +215,7 @@ def toward(old: CellMap, new: CellMap, a: int, model_then) -> tuple[np.ndarray, 
     offset there, its fit's residual to model_then, taken out: much of it is the cell's, not the
     position's), a cell the map did not hear it in its RSSI. A moved anchor is located and its P0 fitted
     on these (located on the raw RSSI instead, lab-anchor-moved's west-quarter re-drive put it 2.5 m off;
-    on these, 0.3 m)."""
+    on these, 0.25 m)."""
     h = ~np.isnan(new.rssi_mean[:, a]) & new.measured
     xy, rssi = new.xy[h], new.rssi_mean[h, a]
     key = {tuple(c): k for k, c in enumerate(old.ij.tolist()) if old.measured[k]}
