@@ -192,7 +192,7 @@ def compass(
     (magfuse.compasstrack: the training walks' mean speed along each fix's compass heading, the heading the
     calibrated sensor-frame field's direction against the survey's field direction in the plan; none where
     the field has not changed beyond a robot at rest's, from the survey's samples), every parameter from the
-    survey and the training walks; beside it the same with the robot's true heading (what a perfect compass
+    survey and the training walks (with a kidnapped copy of each); beside it the same with the robot's true heading (what a perfect compass
     would give); then the test walks with a STOP_S stop at STOP_AT_S, without and with the compass."""
     from magfuse import compasstrack as ct
 
@@ -208,7 +208,22 @@ def compass(
         dxy = np.diff(te.xy[r], axis=0)
         e_trav.append(np.degrees(np.abs(ct.wrap(h[r][1:] - np.arctan2(dxy[:, 1], dxy[:, 0])))))
     e_trav = np.concatenate(e_trav)
-    p, v, how = ct.fit(head, z_train, d.xy[grid], held, tr.z, tr.xy, tr.tracks, tr.mag, ref, still)
+    # the fit's training walks: the training walks and each of them kidnapped at 30 s (a robot may be carried
+    # away: a filter that trusts its motion model too far would not follow), the speed the plain walks'
+    n_train = len(tr.tracks.groups())
+    kid = [
+        tj.kidnapped(
+            scn, tj.random_walk(scn, 1000 + k, DURATION_S, SPEED), 30.0, KIDNAP_M[scn.name], 1000 + k
+        )[0]
+        for k in range(n_train)
+    ]
+    kt = drive_fixes(world, b, scaler, kid, [3600.0 * (1 + k) + 120.0 for k in range(n_train)], 600)
+    both = _joined(tr, kt)
+    assert both.mag is not None
+    v0 = ct.mean_speed(tr.xy, tr.tracks)
+    p, v, how = ct.fit(
+        head, z_train, d.xy[grid], held, both.z, both.xy, both.tracks, both.mag, ref, still, v0
+    )
 
     def fed(dr: Drives, field, rest: float, what: str):
         odo = ct.displacements(field, dr.tracks, ref, v, rest)
@@ -247,7 +262,26 @@ def compass(
             "filter alone, then fed the compass's displacement",
         )
     )
+    out += kidnapped(
+        scn.name,
+        scn,
+        world,
+        b,
+        scaler,
+        head,
+        p,
+        n_test,
+        lambda dr: ct.displacements(dr.mag, dr.tracks, ref, v, still),
+        "no odometry, the filter fed the compass's displacement",
+    )
     return out
+
+
+def _joined(a: Drives, b: Drives) -> Drives:
+    """The drives of a and of b together (their tracks' labels distinct)."""
+    t = tk.Tracks.from_labels(np.r_[a.tracks.label, b.tracks.label], np.r_[a.tracks.t_s, b.tracks.t_s])
+    parts = [np.vstack([x, y]) for x, y in ((a.z, b.z), (a.xy, b.xy), (a.odo, b.odo), (a.mag, b.mag))]
+    return Drives(parts[0], parts[1], t, parts[2], parts[3], np.r_[a.heading, b.heading])
 
 
 def _stopped(path: tj.Trajectory) -> tj.Trajectory:
@@ -287,18 +321,19 @@ def bound(head, te: Drives) -> str:
     )
 
 
-def kidnapped(name, scn, world, b, scaler, head, p, n_test) -> list[str]:
+def kidnapped(name, scn, world, b, scaler, head, p, n_test, odo_of=None, how="no odometry") -> list[str]:
+    """Fixes to recover per kidnapped walk; odo_of(drives): the odometry the filter is fed (None: none)."""
     fixes = []
     for k in range(n_test):
         walk = tj.random_walk(scn, 100 + k, DURATION_S, SPEED)
         path, jump = tj.kidnapped(scn, walk, 30.0, KIDNAP_M[name], seed=k)
         d = drive_fixes(world, b, scaler, [path], [3600.0 * TEST_T0_H + 120.0 * k], 0)
         after = int(np.searchsorted(d.tracks.t_s, path.t_s[jump]))
-        ev = tk.evaluate(head, p, d.z, d.xy, d.tracks)
+        ev = tk.evaluate(head, p, d.z, d.xy, d.tracks, odo=None if odo_of is None else odo_of(d))
         fixes.append(tk.recovery_fixes(ev.err_filt[0], ev.runs[0].flags, after, RECOVERED_M[name]))
     got = [f for f in fixes if f is not None]
     return [
-        f"  kidnapped robot ({name}, lifted {KIDNAP_M[name]:g} m at 30 s, no odometry): fixes to recover (error < "
+        f"  kidnapped robot ({name}, lifted {KIDNAP_M[name]:g} m at 30 s, {how}): fixes to recover (error < "
         f"{RECOVERED_M[name]} m for 3 fixes) per walk: {fixes}; median {np.median(got) if got else 'n/a'}, "
         f"max {max(got) if got else 'n/a'}, never: {len(fixes) - len(got)}"
     ]

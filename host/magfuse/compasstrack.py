@@ -129,13 +129,14 @@ def fit(
     train_mag: np.ndarray,
     ref_rad: float,
     still: float = 0.0,
+    v_mps: float | None = None,
 ) -> tuple[dict, float, str]:
-    """(the filter's parameters, the speed v_mps, how) from the training tracks alone: v their mean speed;
-    q and the temperature as fit_params chooses them with the training tracks' compass displacements as
+    """(the filter's parameters, the speed v_mps, how) from the training tracks alone: v their mean speed
+    (or v_mps, that of other training tracks: the walks whose kidnapped copies are among these); q and the temperature as fit_params chooses them with the training tracks' compass displacements as
     their odometry; then odo_sigma_frac in ODO_SIGMA_FRACS and q x Q_STEPS of that one, the pair with the
     lowest mean filtered error on the training tracks among those whose filtered p90 there is no worse than
     the fixes' (of all where none is)."""
-    v = mean_speed(train_xy, train_tracks)
+    v = mean_speed(train_xy, train_tracks) if v_mps is None else float(v_mps)
     odo = displacements(train_mag, train_tracks, ref_rad, v, still)
     first, _ = tk.fit_params(head, z, y, held, train_z, train_xy, train_tracks, odo)
     q = float(first.get("q", track.DEFAULTS[2]))
