@@ -195,6 +195,16 @@ def _cases() -> list[Case]:
     add("collect-drive-no-scenario", drv + " --drive lawnmower", "needs --scenario", [])
     add("collect-drive-spacing-0", drv + " --drive lawnmower --scenario room --spacing 0", "--spacing", [])
     add(
+        "collect-drive-box-off-floor",
+        drv + " --drive lawnmower --scenario room --box 20,20,30,30",
+        "outside",
+        [],
+    )
+    add("collect-drive-box-three", drv + " --drive lawnmower --scenario room --box 1,2,3", "x0,y0,x1,y1", [])
+    add("collect-drive-box-tiny", drv + " --drive lawnmower --scenario room --box 1,1,1.1,1.1", "widen", [])
+    add("collect-drive-box-csv", drv + " --drive d.csv --box 0,0,1,1", "drive plan CSV", two)
+    add("collect-plan-box", col + " --box 0,0,1,1", "with --plan", PLAN)
+    add(
         "collect-drive-one-row",
         drv + " --drive d.csv",
         "at least two",

@@ -361,6 +361,16 @@ def test_collect_takes_one_of_plan_and_drive_and_a_robot_that_reports_poses(tmp_
     assert not list(tmp_path.iterdir())
 
 
+def test_a_lawnmower_over_a_box_keeps_to_it():
+    """The follow-up drive map check proposes (a box) is a lawnmower of that part of the floor alone."""
+    scn = load_scenario("lab")
+    whole, part = lawnmower_drive(scn, 0.5, 0.5), lawnmower_drive(scn, 0.5, 0.5, (7.7, 5.5, 12.0, 8.0))
+    # its lanes within the box; a leg routed round an obstacle may leave it by less than a lane spacing
+    assert part.xy[:, 0].min() >= 7.7 - 0.5 and part.xy[:, 1].min() >= 5.5 - 0.5
+    assert np.median(part.xy[:, 0]) > 7.7 and np.median(part.xy[:, 1]) > 5.5
+    assert part.duration_s < 0.25 * whole.duration_s and part.sha256 != whole.sha256
+
+
 def test_a_lawnmower_plan_reads_back_as_written_and_its_options_are_checked(tmp_path):
     scn = load_scenario("room")
     plan = lawnmower_drive(scn, 0.8, 0.5)

@@ -5,6 +5,7 @@ creates, opens or sends anything.
     rate = checks.finite("--rate", args.rate, 0.0, 1000.0)         # a finite number in a range
     checks.output_file(args.out, "--out")                          # a file that can be written there
     checks.seed(args.seed)                                         # 0 .. 2^32 - 1
+    box = checks.box("--box", "0,0,3,8", floor=(0, 0, 12, 8))       # a part of the floor, x0,y0,x1,y1 m
 
 The numeric bounds of the stored and sent formats live here too: SQLite's 64-bit integers, the board's
 u8 anchor ids, the wire's u32 sequence numbers.
@@ -65,6 +66,24 @@ def positive(name: str, value: float, unit: str = "") -> float:
 def seed(value: int, name: str = "--seed") -> int:
     """A seed: a whole number 0 .. 2^32 - 1."""
     return whole(name, value, 0, SEED_MAX)
+
+
+def box(name: str, text: str, floor: tuple | None = None) -> tuple:
+    """(x0, y0, x1, y1) in metres from "x0,y0,x1,y1" with x0 < x1 and y0 < y1, overlapping floor (x0, y0, x1,
+    y1) where given, else a UserError naming name."""
+    try:
+        v = [float(s) for s in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 4 or not all(math.isfinite(x) for x in v) or not (v[0] < v[2] and v[1] < v[3]):
+        raise UserError(f"{name} is x0,y0,x1,y1 in metres with x0 < x1 and y0 < y1, not {text!r}")
+    if floor is not None and not (
+        v[0] < floor[2] and floor[0] < v[2] and v[1] < floor[3] and floor[1] < v[3]
+    ):
+        raise UserError(
+            f"{name} {text} lies outside the floor (x {floor[0]:g}-{floor[2]:g} m, y {floor[1]:g}-{floor[3]:g} m)"
+        )
+    return tuple(v)
 
 
 def anchor_id(value, where: str) -> int:

@@ -38,6 +38,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from magfuse import checks
 from magfuse.checks import whole
 from magfuse.errors import UserError
 from magfuse.fw import wire, wirescan
@@ -311,6 +312,12 @@ def register(sub) -> None:
         "--spacing", type=float, default=1.0, help="--drive lawnmower: lane spacing in m (default 1.0)"
     )
     p.add_argument("--speed", type=float, default=0.5, help="--drive lawnmower: speed in m/s (default 0.5)")
+    p.add_argument(
+        "--box",
+        metavar="X0,Y0,X1,Y1",
+        help="--drive lawnmower: cover only this part of the floor, in metres (the follow-up drive `magfuse map "
+        "check` proposes)",
+    )
     p.add_argument("--db", required=True, help="fingerprint store (SQLite), created if missing")
     p.add_argument("--survey", help="survey name (default: the plan file's name)")
     p.add_argument("--robot", default="manual", help="manual (default), sim://HOST:PORT, pose:FILE or pose:-")
@@ -358,6 +365,10 @@ def _main(args) -> int:
         raise UserError(
             "--scan and --scan-only take a stop-and-go survey (--plan): a scan stops the node for over a second"
         )
+    if args.drive is None and args.box is not None:
+        raise UserError(
+            "--box chooses the part of the floor --drive lawnmower covers; it does not go with --plan"
+        )
     if args.drive is not None:
         from magfuse.drivecollect import LAWNMOWER, collect_drive, lawnmower_drive
 
@@ -367,7 +378,13 @@ def _main(args) -> int:
         if drive == LAWNMOWER:
             if scenario is None:
                 raise UserError("--drive lawnmower needs --scenario (the floor to cover)")
-            drive = lawnmower_drive(scenario, args.spacing, args.speed)
+            floor = (0.0, 0.0, scenario.width_m, scenario.depth_m)
+            box = checks.box("--box", args.box, floor) if args.box is not None else None
+            drive = lawnmower_drive(scenario, args.spacing, args.speed, box)
+        elif args.box is not None:
+            raise UserError(
+                "--box chooses the part of the floor --drive lawnmower covers; a drive plan CSV is its own path"
+            )
         d = collect_drive(
             args.port,
             drive,

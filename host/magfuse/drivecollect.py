@@ -80,17 +80,22 @@ class DriveSummary:
         )
 
 
-def lawnmower_drive(scenario, spacing_m: float, speed_mps: float) -> DrivePlan:
-    """A lawnmower coverage of the scenario's floor: lanes spacing_m apart along x, driven at speed_mps,
-    routed around what blocks them (the simulator's trajectory.lawnmower, docs/simulator.md). The same
-    arguments give the same plan (its sha256), so a re-run resumes it."""
+def lawnmower_drive(scenario, spacing_m: float, speed_mps: float, box: tuple | None = None) -> DrivePlan:
+    """A lawnmower coverage of the scenario's floor (or of box (x0, y0, x1, y1) alone: the follow-up drive
+    `magfuse map check` proposes): lanes spacing_m apart along x, driven at speed_mps, routed around what
+    blocks them (the simulator's trajectory.lawnmower, docs/simulator.md). The same arguments give the same
+    plan (its sha256), so a re-run resumes it."""
     finite("--spacing", spacing_m, *SPACING_M, " m")
     finite("--speed", speed_mps, *SPEED_MPS, " m/s")
     from magfuse.mapping.simdrive import drive_path
 
-    path = drive_path(scenario, "lawnmower", spacing_m=spacing_m, speed_mps=speed_mps)
+    try:
+        path = drive_path(scenario, "lawnmower", spacing_m=spacing_m, speed_mps=speed_mps, box=box)
+    except ValueError as e:
+        raise UserError(f"--box: {e}; widen it or narrow --spacing") from None
     text = drive_plan_text(path.t_s, path.xy, np.degrees(path.heading))
-    return parse_drive_plan(text, f"the lawnmower of {scenario.name}")
+    where = "" if box is None else f" over x {box[0]:g}-{box[2]:g} m, y {box[1]:g}-{box[3]:g} m"
+    return parse_drive_plan(text, f"the lawnmower of {scenario.name}{where}")
 
 
 class SimPoses:

@@ -94,22 +94,6 @@ def _drive_args(p) -> None:
     )
 
 
-def _box(text: str, floor=None):
-    try:
-        v = [float(s) for s in text.split(",")]
-    except ValueError:
-        v = []
-    if len(v) != 4 or not all(np.isfinite(v)) or not (v[0] < v[2] and v[1] < v[3]):
-        raise UserError(f"--box is x0,y0,x1,y1 in metres with x0 < x1 and y0 < y1, not {text!r}")
-    if floor is not None and not (
-        v[0] < floor[2] and floor[0] < v[2] and v[1] < floor[3] and floor[1] < v[3]
-    ):
-        raise UserError(
-            f"--box {text} lies outside the floor (x {floor[0]:g}-{floor[2]:g} m, y {floor[1]:g}-{floor[3]:g} m)"
-        )
-    return tuple(v)
-
-
 def _anchor_at(items: list[str], old) -> dict:
     out = {}
     for text in items:
@@ -147,7 +131,7 @@ def _load(args):
 
         scn = load_scenario(args.scenario if args.scenario is not None else args.from_sim)
     floor = (0.0, 0.0, scn.width_m, scn.depth_m) if scn is not None else None
-    boxes = [_box(b, floor) for b in args.box or []]
+    boxes = [checks.box("--box", b, floor) for b in args.box or []]
     for d in args.drive or []:
         if not d.is_file():
             raise UserError(f"there is no drive file {d}")

@@ -42,13 +42,15 @@ def drive_path(
     speed_mps: float = 0.5,
     seed: int = 0,
     duration_s: float = 600.0,
+    box: tuple | None = None,
 ) -> tj.Trajectory:
     """A lawnmower over the whole floor (lanes spacing_m apart), its every drivable stretch (coverage), or
-    a seeded random walk of duration_s."""
+    a seeded random walk of duration_s; box (x0, y0, x1, y1): the lawnmower or coverage of that part of the
+    floor alone (a follow-up drive, magfuse.mapping.followup)."""
     if pattern == "lawnmower":
-        return tj.lawnmower(scn, spacing_m, speed_mps)
+        return tj.lawnmower(scn, spacing_m, speed_mps, box=box)
     if pattern == "coverage":
-        return coverage(scn, spacing_m, speed_mps)
+        return coverage(scn, spacing_m, speed_mps, box=box)
     if pattern == "random":
         return tj.random_walk(scn, seed, duration_s, speed_mps)
     raise ValueError(f"a drive pattern is one of {PATTERNS}, not {pattern!r}")

@@ -264,6 +264,10 @@ def lawnmower(
             continue
         row = [xs[ok][0], xs[ok][-1]]
         pts += [(x, y) for x in (row if k % 2 == 0 else row[::-1])]
+    if len(pts) < 2:
+        raise ValueError(
+            f"no drivable lane {spacing_m:g} m apart lies in x {x0:g}-{x1:g} m, y {y0:g}-{y1:g} m"
+        )
     return waypoints(scn, pts, speed_mps, "lawnmower")
 
 
