@@ -42,29 +42,39 @@ MLP sweep: by default hidden sizes 2, 5, 10, 15, 20, 30, 40, 50 x 3 restarts (th
 (5 members of hidden 20, alpha 0.1, cells of 4 x the point spacing). Seeds: world 0, splits, folds and
 initial weights 0.
 
-With --report PATH the bench also writes what it prints as a markdown report (docs/accuracy.md is one):
-the same tables, with this description, the command line, the commit and the date.
+With --report PATH the bench also writes what it prints as a markdown report (docs/accuracy.md is one,
+tools/accuracy_report.py its layout): the same tables, with this description and, per dataset, the run that
+printed them (the command line, the commit, the date). With --merge as well it reads the report at PATH
+first (refusing, before any work and in one sentence, a report it cannot read back) and replaces only the
+datasets this run covers: every other dataset keeps its section, its summary and targets rows and its run,
+byte for byte.
+
+Keeping the report current: a full run takes hours on 2 cores, so the report is kept up to date by partial
+reruns. After a change that moves some datasets' figures, rerun those datasets alone with --only (and
+--rtt-scenarios), in the configuration their line in the report's header names, with --report
+docs/accuracy.md --merge; the header then says which run, commit and date each dataset's figures come from,
+so a reader sees which are older than the change. Never edit the report by hand: --merge refuses it after.
 
 Quick configurations (say so when quoting them): --folds N runs only the first N folds of each split,
 --features F only RSSI and the combination F (F is then the best combination, not chosen).
 
 Usage: python tools/bench_accuracy.py [--full] [--only room,lab,lab-day,lab-200,ipin2016,rtt6] [--baselines all|knn,wknn,...]
-       [--rtt-scenarios S,...] [--folds N] [--features F] [--report PATH]
+       [--rtt-scenarios S,...] [--folds N] [--features F] [--report PATH [--merge]]
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import itertools
-import shlex
-import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import accuracy_report
+
 from magfuse.atomic import atomic_write
+from magfuse.checks import output_file
+from magfuse.errors import UserError
 from magfuse.evaluate import Result, run
 from magfuse.features import FEATURE_SETS, LABELS
 from magfuse.learn.dataset import Dataset
@@ -267,11 +277,21 @@ def main() -> None:
         "--datasets", type=Path, default=Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
     )
     ap.add_argument("--report", type=Path, help="also write what the bench prints as a markdown report")
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="with --report: replace only this run's datasets in the report there",
+    )
     ap.add_argument("--folds", type=int, help="a quick configuration: only the first N folds of each split")
     ap.add_argument(
         "--features", help="a quick configuration: RSSI and this combination only (no choice among the seven)"
     )
     args = ap.parse_args()
+    try:
+        old = prepare(args.report, args.merge)
+    except UserError as exc:
+        print(f"bench_accuracy: {exc}", file=sys.stderr)
+        sys.exit(2)
     lines: list[str] = []
 
     def out(text: str = "") -> None:
@@ -295,18 +315,14 @@ def main() -> None:
             summaries[name] = bench(name, d, split, sweep, baselines, out, args.folds, args.features)
     if {"ipin2016", "rtt6"} & set(only):
         if not args.datasets.is_dir():
-            out(f"\nreal datasets skipped: {args.datasets} is absent")
+            print(f"\nreal datasets skipped: {args.datasets} is absent")  # the report names what it lacks
         else:
             chosen = [x for x in args.rtt_scenarios.split(",") if x] or None
             for name, d, split in real_datasets(args.datasets, chosen):
                 if name.split("/")[0] in only:
                     summaries[name] = bench(name, d, split, sweep, baselines, out, args.folds, args.features)
-    out("\n## summary")
-    out(
-        f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'median':>7} {'p90':>7} {'before cm':>9} "
-        f"{'best baseline':>22} {'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13} "
-        f"{'train wall s':>12} {'CPU s':>7}"
-    )
+    out("\n" + accuracy_report.SUMMARY)
+    out(SUMMARY_HEAD)
     for name, s in summaries.items():
         bb = s.get("best_baseline")
         bbs = f"{bb[0]} {100 * bb[1]:.1f}" if bb else "-"
@@ -324,12 +340,39 @@ def main() -> None:
         f"train wall s, CPU s: {OURS} on the best combination, every fold's fit and prediction (CPU includes "
         "joblib's workers; wall depends on what else the 2 cores run)"
     )
-    out("\n## targets (issue #14)")
+    out("\n" + accuracy_report.TARGETS)
     for line in targets(summaries):
         out(line)
     if args.report:
+        new = accuracy_report.from_lines(lines, accuracy_report.this_run())
+        what = (__doc__ or "").split("\nWith --report")[0].strip()
         with atomic_write(args.report) as f:
-            f.write(report(lines, list(summaries)))
+            f.write(accuracy_report.render(accuracy_report.merge(old, new) if old is not None else new, what))
+
+
+SUMMARY_HEAD = (
+    f"{'dataset':22} {'best combination':18} {OURS + ' cm':>14} {'median':>7} {'p90':>7} {'before cm':>9} "
+    f"{'best baseline':>22} {'ratio':>6} {'fusion gain':>11} {'(mlp-lm)':>9} {'heap/budget':>13} "
+    f"{'train wall s':>12} {'CPU s':>7}"
+)
+
+
+def prepare(path: Path | None, merge: bool) -> accuracy_report.Report | None:
+    """Before any work: the report's file checked writable, and with merge the report there read back (None
+    when there is none yet); a UserError, one sentence, for a report --merge cannot read (left as it was)."""
+    if path is None:
+        if merge:
+            raise UserError("--merge needs --report PATH: the report to merge this run into")
+        return None
+    output_file(path, "--report")
+    if not merge or not path.exists():
+        return None
+    try:
+        old = accuracy_report.parse(path.read_text(encoding="utf-8"))
+        accuracy_report.same_columns(old, SUMMARY_HEAD, targets({})[0])
+    except (UserError, OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"--merge refuses {path}, left as it was: {exc}") from exc
+    return old
 
 
 RATIO_TARGET = 0.90  # the default's MAE at most this x the best baseline's
@@ -365,87 +408,6 @@ def targets(summaries: dict) -> list[str]:
         "2 cores shared with other work)"
     )
     return lines
-
-
-# ----------------------------------------------------------------------------------------- the report
-
-ROOT = Path(__file__).resolve().parents[1]
-REAL = ("ipin2016", "rtt6")
-RTT6_SCENARIOS = 6  # the haiyaoyu RTT data set's scenarios
-CODE = ("host", "firmware", "tools/bench_accuracy.py")  # the code the figures depend on
-
-
-def commit() -> str:
-    """The checkout's commit, with "+modified" when the code the bench runs (CODE) differs from it."""
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *CODE], cwd=ROOT).returncode != 0
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown (not a git checkout)"
-    return head + ("+modified" if dirty else "")
-
-
-def command_line() -> str:
-    """How the bench was started, with the script's path relative to the checkout."""
-    script = Path(sys.argv[0]).resolve()
-    name = script.relative_to(ROOT) if script.is_relative_to(ROOT) else script
-    return shlex.join(["python", str(name), *sys.argv[1:]])
-
-
-def report(lines: list[str], covered: list[str]) -> str:
-    """The markdown report of a run: how it was made, what the bench measures (this module's docstring),
-    then the printed lines, "## " lines as headings and the rest as fixed-width blocks."""
-    what = (__doc__ or "").split("\nWith --report")[0].strip()
-    real_run = [n for n in covered if n.split("/")[0] in REAL]
-    head = [
-        "# Accuracy",
-        "",
-        "Generated by `tools/bench_accuracy.py --report`; do not edit: rerun the command below to update it.",
-        "Every figure is one the bench printed in this run (its standard output holds the same tables).",
-        "",
-        f"- command: `{command_line()}`",
-        f"- commit: {commit()}; date: {datetime.datetime.now(datetime.UTC):%Y-%m-%d} (UTC)",
-        f"- datasets in this run: {', '.join(covered) or 'none'}",
-    ]
-    if not real_run:
-        head.append(
-            "- not in this run: the real datasets (ipin2016, rtt6), read from ../shared/datasets; the full run "
-            "is `python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
-        )
-    else:
-        missing = [n for n in ("room", "lab", "lab-day", "lab-200", "ipin2016") if n not in covered]
-        rtt = [n for n in covered if n.startswith("rtt6/")]
-        if len(rtt) < RTT6_SCENARIOS:
-            missing.append(
-                f"the rtt6 scenarios not named above ({RTT6_SCENARIOS - len(rtt)} of {RTT6_SCENARIOS})"
-            )
-        if missing:
-            head.append(
-                f"- not in this run: {', '.join(missing)}; the full run is "
-                "`python tools/bench_accuracy.py --report docs/accuracy.md` (hours on 2 cores)"
-            )
-    head += ["", "## What the bench measures", ""]
-    for para in what.split("\n\n"):  # prose as paragraphs, the indented lists as fixed-width blocks
-        for indented, group in itertools.groupby(para.splitlines(), key=lambda line: line.startswith("  ")):
-            text = list(group)
-            head += ["```text", *text, "```"] if indented else [" ".join(" ".join(text).split())]
-        head.append("")
-    body: list[str] = []
-    block: list[str] = []
-    for line in [*lines, "## end"]:
-        if line.startswith("## "):
-            while block and not block[-1].strip():
-                block.pop()
-            if block:
-                body += ["```text", *block, "```", ""]
-            block = []
-            if line != "## end":
-                body += [line, ""]
-        elif line or block:
-            block.append(line)
-    return "\n".join(head + body).rstrip() + "\n"
 
 
 if __name__ == "__main__":
