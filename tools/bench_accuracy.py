@@ -292,6 +292,7 @@ def main() -> None:
     except UserError as exc:
         print(f"bench_accuracy: {exc}", file=sys.stderr)
         sys.exit(2)
+    run_made = accuracy_report.this_run()  # the commit and the code as the run starts
     lines: list[str] = []
 
     def out(text: str = "") -> None:
@@ -344,7 +345,7 @@ def main() -> None:
     for line in targets(summaries):
         out(line)
     if args.report:
-        new = accuracy_report.from_lines(lines, accuracy_report.this_run())
+        new = accuracy_report.from_lines(lines, run_made)
         what = (__doc__ or "").split("\nWith --report")[0].strip()
         with atomic_write(args.report) as f:
             f.write(accuracy_report.render(accuracy_report.merge(old, new) if old is not None else new, what))
