@@ -45,15 +45,16 @@ initial weights 0.
 With --report PATH the bench also writes what it prints as a markdown report (docs/accuracy.md is one,
 tools/accuracy_report.py its layout): the same tables, with this description and, per dataset, the run that
 printed them (the command line, the commit, the date). With --merge as well it reads the report at PATH
-first (refusing, before any work and in one sentence, a report it cannot read back) and replaces only the
-datasets this run covers: every other dataset keeps its section, its summary and targets rows and its run,
-byte for byte.
+first (refusing, before any work and in one sentence, a report it cannot read back; a PATH not there yet
+starts a new report) and replaces only the datasets this run covers: every other dataset keeps its section,
+its summary and targets rows and its run, byte for byte.
 
 Keeping the report current: a full run takes hours on 2 cores, so the report is kept up to date by partial
 reruns. After a change that moves some datasets' figures, rerun those datasets alone with --only (and
 --rtt-scenarios), in the configuration their line in the report's header names, with --report
 docs/accuracy.md --merge; the header then says which run, commit and date each dataset's figures come from,
-so a reader sees which are older than the change. Never edit the report by hand: --merge refuses it after.
+so a reader sees which are older than the change. Never edit the report by hand: --merge refuses a report
+whose layout an edit changed (a changed figure it cannot tell, and would carry on as the bench's).
 
 Quick configurations (say so when quoting them): --folds N runs only the first N folds of each split,
 --features F only RSSI and the combination F (F is then the best combination, not chosen).
