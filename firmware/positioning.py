@@ -7,7 +7,9 @@ last n magnetometer samples. At the set rate the node averages them exactly as a
 runs the int8 model (mlpq; the viper path on MicroPython) and sends a POSITION frame and, on the robot's
 UART, a `$MFPOS` line (docs/protocol.md, "Positions"). With the fingerprints flag it first sends the
 window's samples as a FINGERPRINT whose point_seq is the POSITION's seq. With the filter flag each fix goes
-through the model's tracking filter (track.Tracker), moved by the robot's SET_ODOMETRY between fixes.
+through the model's tracking filter (track.Tracker), moved by the robot's SET_ODOMETRY between fixes, or,
+where none came and the artifact carries the compass's part (version 9), by the node's compass
+(trackcompass: the training walks' speed along the heading of the fix's calibrated field).
 
 A scan model (its inputs the building's Wi-Fi APs: artifact version 8) takes no beacon and no field: each
 fix is one Wi-Fi scan (scancmd.fix: about 1.2 s on an ESP32, which the fix rate cannot beat), its inputs by
@@ -69,6 +71,7 @@ class Positioner:
         self.filtering = False  # POSITION_MODE's MODE_FILTER: each fix through the model's tracking filter
         # track.Tracker: the model's tracking filter, made as the model loads (loaded())
         self.tracker = None
+        self.compass = None  # trackcompass.Compass of a model whose artifact has the part (loaded())
         self.scan = None  # scancmd while a scan model is loaded (imported with it: its heap counts with it)
         self.seq = 0
         self.due = 0
@@ -122,15 +125,19 @@ class Positioner:
             self.scan = scancmd
         import track
 
-        self._tracker().filter = track.for_model(m)  # None for cells without a grid: prepare() says why
+        f = self._tracker().filter = track.for_model(m)  # None for cells without a grid: prepare() says why
+        if f is not None and m.track[10] is not None:  # the artifact's compass part (version 9)
+            import trackcompass
+
+            self.compass = trackcompass.of_model(m)
         return m
 
     def _drop_filter(self):
         """Let go of what the model brought beside it: its filter, and a scan model's fixes' code."""
         if self.tracker is not None:
             self.tracker.drop()
-        self.scan = None
-        for name in ("scancmd", "scanfeatvec", "wirescan"):
+        self.scan = self.compass = None
+        for name in ("scancmd", "scanfeatvec", "wirescan", "trackcompass"):
             sys.modules.pop(name, None)
 
     def reset_windows(self):
@@ -412,7 +419,10 @@ class Positioner:
                 node.send(wire.FINGERPRINT, fp)
         x, y, cov, flags, missing = fix
         if self.filtering:  # the filter's position and covariance (FLAG_FILTERED), from this inference
-            x, y, cov, f = self._tracker().fix(model, x, y, cov, now, board.ticks_diff)
+            tr = self._tracker()
+            if self.compass is not None:  # its displacement as the fix's odometry, unless one came
+                self.compass.feed(tr, self.win, node, now, board.ticks_diff)
+            x, y, cov, f = tr.fix(model, x, y, cov, now, board.ticks_diff)
             flags |= f
         t = now & 0xFFFFFFFF
         payload = wirepos.pack_position(

@@ -17,7 +17,10 @@ from magfuse.learn.budget import tracking_bytes
 LO = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]]
 
 
-def _cells(centres: np.ndarray, cell: float, h: int = 30) -> bytes:
+COMPASS = {"compass": {"ref_rad": 2.7, "v_mps": 0.486, "still_ut": 0.251}}  # the artifact's compass part
+
+
+def _cells(centres: np.ndarray, cell: float, h: int = 30, track: dict | None = None) -> bytes:
     """A cells model of the given cell centres (random weights: for its size alone)."""
     rng = np.random.default_rng(1)
     c = len(centres)
@@ -25,7 +28,7 @@ def _cells(centres: np.ndarray, cell: float, h: int = 30) -> bytes:
         FloatMLP(
             "rssi+bxbybz", [1, 2, 3, 4, 5], -100.0, LO, LO + 60, rng.normal(0, 0.7, (h, 8)),
             rng.normal(0, 0.3, h), rng.normal(0, 1, (c, h)), rng.normal(0, 0.3, c), -np.ones(2), np.ones(2),
-            np.array([0.3, 0.0, 0.3]), centres, out_planes=1, cell_m=cell,
+            np.array([0.3, 0.0, 0.3]), centres, out_planes=1, cell_m=cell, track=track,
         )
     )  # fmt: skip
 
@@ -37,18 +40,18 @@ def _grid(nx: int, ny: int, cell: float = 0.8, every: int = 1) -> np.ndarray:
     return (np.array(keep, dtype=float) + 0.5) * cell
 
 
-def _position() -> bytes:
+def _position(track: dict | None = None) -> bytes:
     rng = np.random.default_rng(0)
     return int8_artifact(
         FloatMLP(
             "rssi", [1, 2, 3, 4, 5], -100.0, np.full(5, -100.0), np.full(5, -20.0), rng.normal(0, 1, (30, 5)),
             rng.normal(0, 1, 30), rng.normal(0, 0.1, (2, 30)), np.zeros(2), -np.ones(2), np.ones(2),
-            np.array([0.3, 0.0, 0.3]),
+            np.array([0.3, 0.0, 0.3]), track=track,
         )
     )  # fmt: skip
 
 
-def _measure(tmp_path, art: bytes) -> tuple[int, int]:
+def _measure(tmp_path, art: bytes) -> tuple[int, int, tuple[int, int] | None]:
     from conftest import ROOT, require_micropython32
 
     from magfuse.sim import boardsim
@@ -68,7 +71,9 @@ def _measure(tmp_path, art: bytes) -> tuple[int, int]:
     assert p.returncode == 0, p.stdout + p.stderr
     out = p.stdout.split()
     assert out[-2:] == ["why", "None"], p.stdout  # the filter was made
-    return int(out[1]), int(out[3])
+    if out[0] == "compass_code":
+        return int(out[5]), int(out[7]), (int(out[1]), int(out[3]))
+    return int(out[1]), int(out[3]), None
 
 
 @pytest.mark.parametrize(
@@ -78,13 +83,21 @@ def _measure(tmp_path, art: bytes) -> tuple[int, int]:
         ("grid 15x10, every square", _cells(_grid(15, 10), 0.8)),
         ("grid 20x12, every third square", _cells(_grid(20, 12, 0.5, every=3), 0.5)),
         ("grid 6x4", _cells(_grid(6, 4, 1.0), 1.0)),
+        ("kalman with the compass", _position(COMPASS)),
+        ("grid 6x4 with the compass", _cells(_grid(6, 4, 1.0), 1.0, track=COMPASS)),
     ],
 )
 def test_the_filters_heap_is_what_trackheap_predicts(tmp_path, name, art):
     m = mlpq.Model(art)
-    code, state = _measure(tmp_path, art)
+    code, state, compass = _measure(tmp_path, art)
+    assert (compass is not None) == (m.track[10] is not None)
     want = trackheap.of_model(m)
     want_code = trackheap.GRID_CODE_BYTES if m.head == mlpq.HEAD_CELLS else trackheap.KALMAN_CODE_BYTES
+    if compass is not None:  # the compass's code and state beside the filter's
+        want -= trackheap.COMPASS_CODE_BYTES + trackheap.COMPASS_STATE_BYTES
+        assert compass[1] == trackheap.COMPASS_STATE_BYTES, (name, compass)
+        c = trackheap.COMPASS_CODE_BYTES
+        assert c - 512 <= compass[0] <= c + 128, (name, compass)
     assert state == want - want_code, (name, state, want - want_code)
     # The measured code holds the compiled modules' source paths (longer in a deep checkout than the board's
     # lib/track*.mpy): up to 256 bytes over the prediction is the path, not the code.

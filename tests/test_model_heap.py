@@ -45,10 +45,13 @@ SIZES = [  # d, h, cells (0: the position head), anchors, output planes (d: the 
     (8, 24, 0, 8, 2, (24, 24, 24, 24), "relu"),
     (8, 20, 40, 5, 1, (16, 16, 12), "tanh"),
     (8, 40, 110, 5, 1, (30,), "relu"),
+    # the tracking section's compass part (version 9)
+    (5, 8, 0, 5, 2, (), "tanh", True),
+    (8, 20, 40, 5, 1, (), "tanh", True),
 ]
 
 
-def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh"):
+def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh", compass=False):
     rng = np.random.default_rng(seed)
     x = rng.normal(0, 10, (50, d))
     w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
@@ -71,6 +74,8 @@ def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh"):
         fset, ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, y_lo, np.ones(2), np.zeros(3), cent, planes
     )
     m.deep, m.activation = layers, act
+    if compass:
+        m.track = {"compass": {"ref_rad": -1.2, "v_mps": 0.5, "still_ut": 0.25}}
     return int8_artifact(m)
 
 
@@ -105,8 +110,9 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts):
         d, h, head, c, lut_n, na, name_len, planes = map(int, hd[:8])
         deep = [int(w) for w in hd[8].split("-") if w]
         fast = kind == "fast"
+        compass = mlpq.Model(open(path, "rb").read()).track[10] is not None
         want = mlpq.resident_bytes(
-            d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes, deep=deep
+            d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes, deep=deep, compass=compass
         )
         assert -STRAY <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
         # no copy of the artifact: what a read leaves beside the model, its garbage included (the collector

@@ -165,7 +165,7 @@ def test_the_artifact_carries_the_bundle_track_parameters():
     got = dict(zip(names, m.track[:6], strict=True))
     assert got == pytest.approx(want, rel=1e-6)
     assert m.track[6] == pytest.approx(gen_track_vectors.CELL_M) and m.track[7] * m.track[8] >= m.c
-    assert mlpq.Model(POSITION).track[6:] == [0, 0, 0]
+    assert mlpq.Model(POSITION).track[6:] == [0, 0, 0, None, None]  # no lattice, no compass
 
 
 def _recrc(b: bytes) -> bytes:
@@ -309,7 +309,7 @@ def _node_track(scenario: str, art: bytes, at, n_fix: int, odo_after: set):
     return events
 
 
-def _node_model(scenario: str, cells: bool) -> bytes:
+def _node_model(scenario: str, cells: bool, compass: bool = False) -> bytes:
     """A seeded random RSSI network for the scenario's anchors: a cells head over its floor in 2 m squares
     (its grid filter), or a position head (its Kalman filter). The fixes mean nothing; the filtering is
     what is compared."""
@@ -331,23 +331,39 @@ def _node_model(scenario: str, cells: bool) -> bytes:
         cen = np.array([(2 * ix + 1.0, 2 * iy + 1.0) for ix in range(nx) for iy in range(ny)])
         w2, b2 = rng.normal(0, 1.5, (len(cen), 12)), rng.normal(0, 0.5, len(cen))
         fm = FloatMLP("rssi", ids, -100.0, lo, hi, w1, b1, w2, b2, -np.ones(2), np.ones(2), cov, cen, 1, 2.0)
+    if compass:  # no still threshold: the robot standing there is moved along its compass heading
+        params["compass"] = {"ref_rad": 1.1, "v_mps": 0.4, "still_ut": 0.0}
     fm.track = params
     return int8_artifact(fm)
 
 
-@pytest.mark.parametrize("scenario, cells, at", [("lab", True, (6.0, 4.0)), ("room", False, (2.0, 1.8))])
-def test_the_node_filters_its_fixes_as_the_twin_does(scenario, cells, at):
+@pytest.mark.parametrize(
+    "scenario, cells, at, compass",
+    [
+        ("lab", True, (6.0, 4.0), False),
+        ("room", False, (2.0, 1.8), False),
+        ("lab", True, (6.0, 4.0), True),
+        ("room", False, (2.0, 1.8), True),
+    ],
+)
+def test_the_node_filters_its_fixes_as_the_twin_does(scenario, cells, at, compass):
     """A simulated node with MODE_FILTER and odometry (lab: a cells head and its grid filter; room: a
     position head and its Kalman filter): every POSITION is what the host twin's filter makes of the same
-    fixes (recomputed from their FINGERPRINTs by the int8 reference), with the same dt and odometry."""
+    fixes (recomputed from their FINGERPRINTs by the int8 reference), with the same dt and odometry. With
+    the artifact's compass part (version 9) the fixes without a SET_ODOMETRY are moved by the compass's
+    displacement of the fix's field (the FINGERPRINT's calibrated sensor-frame mean), those with one by
+    it (SET_ODOMETRY wins); and the compass moved the track (the filter without it gives other positions)."""
     from magfuse.fw import features as fwf
+    from magfuse.fw import trackcompass
 
-    art = _node_model(scenario, cells)
+    art = _node_model(scenario, cells, compass)
     events = _node_track(scenario, art, at, 10, {3, 4, 7})
     model = mlpq.Model(art)
-    f = twin.filter_for(model)
-    assert f is not None
-    odo, last, n = None, None, 0
+    assert (model.version == trackcompass.VERSION) == compass
+    f, plain = twin.filter_for(model), twin.filter_for(model)  # plain: the same filter without the compass
+    cp = trackcompass.of_model(model) if compass else None
+    assert f is not None and plain is not None
+    odo, last, n, differ = None, None, 0, 0
     for ev in events:
         if ev[0] == "odo":
             odo = ev[1] if odo is None else (odo[0] + ev[1][0], odo[1] + ev[1][1])
@@ -357,12 +373,21 @@ def test_the_node_filters_its_fixes_as_the_twin_does(scenario, cells, at):
         x, y = model.predict(fwf.vector(model.feature_set, rssi, mag, model.floor_dbm))
         grow = 1.0 + p["missing"]
         cov = (model.cov[0] * grow, model.cov[1] * grow, model.cov[2] * grow)
-        dt = 0.0 if last is None else wirepos.ticks_diff(p["t_ms"], last) / 1000
+        dt_ms = 0 if last is None else wirepos.ticks_diff(p["t_ms"], last)
+        dt, plain_odo = dt_ms / 1000, odo
+        if cp is not None:
+            mean = fp["mag"]["mean_nt"]
+            cp.run(mean[0], mean[1], mean[2], dt_ms)
+            if odo is None and last is not None:
+                odo = (cp.out[0] / 1000, cp.out[1] / 1000)
         last = p["t_ms"]
         if model.head == mlpq.HEAD_CELLS:
             got = f.step(np.asarray(model.cell_logits()), dt, odo)
+            alone = plain.step(np.asarray(model.cell_logits()), dt, plain_odo)
         else:
             got = f.step((x, y), cov, dt, odo)
+            alone = plain.step((x, y), cov, dt, plain_odo)
+        differ += abs(got[0] - alone[0]) + abs(got[1] - alone[1]) > 0.01
         odo = None
         n += 1
         assert p["flags"] & wirepos.FLAG_FILTERED and p["flags"] & 0x70 == got[3], (p, got)
@@ -372,3 +397,4 @@ def test_the_node_filters_its_fixes_as_the_twin_does(scenario, cells, at):
         )
         assert np.float32(got[2]).tolist() == list(p["cov"]), (got, p)
     assert n == 10 and sum(ev[0] == "odo" for ev in events) == 3
+    assert (differ > 0) == compass, differ

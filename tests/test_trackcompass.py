@@ -21,7 +21,9 @@ from magfuse.learn import tracks as tk
 from magfuse.sim import magnetic as mag
 
 SCRIPT = ROOT / "tests" / "mpy" / "track_compass.py"
-CODE_BYTES, STATE_BYTES = 1200, 176  # measured on the 32-bit port, compiled (docs/model-format.md "Tracking")
+# measured on the 32-bit port, compiled, beside mlpq, sampling and track (the node's own heap account, with
+# the filter loaded: magfuse.fw.trackheap, tests/test_filter_heap.py)
+CODE_BYTES, STATE_BYTES = 1536, 176
 
 
 def _cases() -> list:

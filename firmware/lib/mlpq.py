@@ -36,6 +36,8 @@ from binascii import crc32
 MAGIC = b"MFQM"
 VERSION = 7  # an anchor model's artifact: what the exporter writes for it (the lowest version that holds it)
 VERSION_SCAN = 8  # version 7 and an AP table after the anchors: a scan model (docs/model-format.md)
+# 9: version 7 and the compass's part (8 bytes) at the tracking section's end: trackcompass.VERSION; a literal
+# here, as no constant more in this module's globals, which the booted node holds
 SCAN_SETS = ("scan:dbm", "scan:rci")  # a scan model's feature sets: 1 and 2 inputs per AP (scanfeatvec)
 AP_BYTES = 7  # an AP table's entry: BSSID (6 bytes), channel (u8)
 MAX_BYTES = 65536  # the largest artifact a board accepts
@@ -240,11 +242,14 @@ class Model:
             raise ValueError("not a magfuse model artifact (bad magic)")
         r.got, r.crc = 4, crc32(MAGIC)
         self.version = r.one("<B")
-        if self.version != VERSION and self.version != VERSION_SCAN:
+        if self.version < VERSION or self.version > 9:
             raise ValueError(
-                "model artifact version " + str(self.version) + "; this firmware reads " + str(VERSION)
-                + " and " + str(VERSION_SCAN)
-            )  # fmt: skip
+                "model artifact version "
+                + str(self.version)
+                + "; this firmware reads "
+                + str(VERSION)
+                + " to 9"
+            )
         n = r.one("<B")
         try:
             self.feature_set = bytes(r.take("<" + str(n) + "s")[0]).decode()
@@ -252,10 +257,10 @@ class Model:
             raise ValueError("model artifact has a feature set name that is not text") from None
         na = r.one("<B")
         self.anchor_ids = _list(r.take("<" + str(na) + "B"))
-        extra = 0  # the AP table's bytes, beyond what file_bytes counts
+        extra = 8 if self.version == 9 else 0  # the compass's part, beyond what file_bytes counts
         if self.version == VERSION_SCAN:
             k = r.one("<B")
-            extra = 1 + AP_BYTES * k
+            extra += 1 + AP_BYTES * k
             self.aps = bytes(r.take("<" + str(AP_BYTES * k) + "s")[0])
         self.floor_dbm = r.one("<f")
         d, h, head, c, planes, layers, act = r.take("<BHBHBBB")
@@ -329,6 +334,8 @@ class Model:
             self.centroids = r.array("h", 2 * c)
         self.cov = r.array("f", 3)
         self._read_track(r, head, c)
+        if self.version == 9:  # rc, rs, v_mm_s, still_nt: trackcompass.Compass's (which clamps them)
+            self.track[10] = r.array("h", 4)
         crc = r.crc & 0xFFFFFFFF
         if r.one("<I") != crc:
             raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
@@ -340,8 +347,9 @@ class Model:
 
     def _read_track(self, r, head, c):
         """The tracking section: track = [temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after,
-        cell_m, nx, ny] (the last three 0 for the position head), and for the cells head a tenth item, each
-        cell's square on the nx x ny lattice (an array of C u16)."""
+        cell_m, nx, ny (these three 0 for the position head), lattice, compass]: lattice, for the cells
+        head each cell's square on the nx x ny lattice (an array of C u16), else None; compass, a version-9
+        artifact's compass part (read after this section: an array of 4 i16), else None."""
         t = r.take("<fffffB" if head == HEAD_POSITION else "<fffffBfHH")  # one read: the load's peak is tight
         if not (
             0 < t[0] <= 4 and 0 < t[1] <= 20 and 0 <= t[2] <= 100 and 0 < t[3] <= 1000 and 0 <= t[4] <= 1
@@ -350,13 +358,13 @@ class Model:
         if t[5] < 1:
             raise ValueError("model artifact has tracking parameters out of range")
         if head == HEAD_POSITION:
-            self.track = [t[0], t[1], t[2], t[3], t[4], t[5], 0, 0, 0]
+            self.track = [t[0], t[1], t[2], t[3], t[4], t[5], 0, 0, 0, None, None]
             return
         n = t[7] * t[8]
         if not (0 < t[6] <= 1000) or n > TRACK_LATTICE_MAX:  # nx = ny = 0: no grid filter
             raise ValueError("model artifact has a cell grid the tracking filter cannot take")
         lat = r.array("H", c)  # in track, not an attribute of its own: the attribute table would step
-        self.track = [t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], lat]  # fmt: skip
+        self.track = [t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], lat, None]  # fmt: skip
         for o in range(c):
             if n and lat[o] >= n:
                 raise ValueError("model artifact has a cell outside its grid")

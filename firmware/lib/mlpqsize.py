@@ -92,13 +92,25 @@ def _floats(n):
 
 
 def resident_bytes(
-    d, h, head, c, lut_n=769, n_anchors=8, name_len=11, fast=True, out_planes=2, deep=(), n_aps=0
+    d,
+    h,
+    head,
+    c,
+    lut_n=769,
+    n_anchors=8,
+    name_len=11,
+    fast=True,
+    out_planes=2,
+    deep=(),
+    n_aps=0,
+    compass=False,
 ):
     """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
     and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
     fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
     out_planes, the output layer's int8 planes (1 or 2); deep, the widths of the hidden layers after the
-    first (h wide); n_aps, a scan model's APs (its AP table: a bytes object of AP_BYTES each)."""
+    first (h wide); n_aps, a scan model's APs (its AP table: a bytes object of AP_BYTES each); compass, a
+    version-9 artifact's compass part (an array of 4 i16 in the tracking list)."""
     n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
     n += _SCAN_ATTR.get((head, bool(fast)), 48) + 16 + _blocks(AP_BYTES * n_aps + 1) if n_aps else 0
     # a hidden layer's weights: the list of its two planes (32 bytes), each a list of arrays of rows
@@ -110,7 +122,8 @@ def resident_bytes(
         prev = w
         widest = w if w > widest else widest
     n += _rows("h", lut_n, LUT_PIECE) + out_planes * _plane(c, prev) + _arr("i", c) + _arr("f", 3)
-    n += 16 + _blocks(4 * (9 if head == HEAD_POSITION else 10)) + 16 * (5 if head == HEAD_POSITION else 6)
+    n += 16 + _blocks(4 * 11) + 16 * (5 if head == HEAD_POSITION else 6)  # the tracking list and its floats
+    n += _arr("h", 4) if compass else 0
     if head == HEAD_POSITION:
         n += 2 * _floats(c) + _floats(4)
     else:
@@ -142,4 +155,6 @@ def header(data):
     }
     if m.aps is not None:
         out["n_aps"] = len(m.aps) // AP_BYTES
+    if m.track[10] is not None:
+        out["compass"] = True
     return out

@@ -8,6 +8,9 @@ c.run(mx, my, mz, dt_ms)  # the fix's calibrated sensor-frame field (nT) and the
                           # c.out = dx_mm, dy_mm (plan frame), state (MOVING, STILL: no displacement, or
                           # NO_FIELD: no horizontal field, no displacement)
 c.reset()                 # a new track: the next fix has no previous field
+c = trackcompass.of_model(model)   # a version-9 artifact's part (mlpq.Model.track[10])
+c.feed(tracker, win, node, now, ticks_diff)  # the node (positioning.py), before track.Tracker.fix:
+                          # the displacement of the fix's field as its odometry, unless a SET_ODOMETRY came
 
 The heading h of a level robot is the field's direction in the plan, ref (learnt from the survey, whose
 field is in the plan frame), less its direction in the sensor frame: (cos h, sin h) = (rc mx + rs my,
@@ -25,10 +28,10 @@ field's change clamped within 2^14 per axis, the unit vector in Q14, the displac
 
 try:  # the host imports this file as magfuse.fw.trackcompass, the board as the top-level trackcompass
     from .mlpq import new_array
-    from .sampling import isqrt
+    from .sampling import isqrt, mag_stats
 except ImportError:
     from mlpq import new_array
-    from sampling import isqrt
+    from sampling import isqrt, mag_stats
 
 MAX_DT_MS = 10000  # a step's motion is that of at most 10 s, as the filters take it
 MAX_ODO_MM = 20000  # and at most 20 m
@@ -37,6 +40,14 @@ FIELD_MAX = 16384  # the field is halved until each axis is below this
 
 
 MOVING, STILL, NO_FIELD = 1, 2, 0  # run()'s state
+VERSION = 9  # the artifact version with the compass's part (mlpq reads it: docs/model-format.md)
+PART_BYTES = 8  # the part: rc, rs (Q14), v_mm_s, still_nt, i16 each, after the tracking section
+
+
+def of_model(model):
+    """The Compass of an artifact's compass part (mlpq.Model.track[10]: rc, rs, v_mm_s, still_nt)."""
+    c = model.track[10]
+    return Compass(c[0], c[1], c[2], c[3])
 
 
 class Compass:
@@ -76,3 +87,21 @@ class Compass:
         o[1] = (d * uy + 8192) >> 14
         o[2] = MOVING
         return MOVING
+
+    def feed(self, tracker, win, node, now, ticks_diff):
+        """Before track.Tracker tracker's fix at tick now: the fix's field (the window win's magnetometer
+        samples, their calibrated mean in the sensor frame in nT, as a FINGERPRINT's without a heading:
+        sampling.mag_stats with node.cal) through run(), and its displacement given to the tracker as
+        odometry for a fix after the track's first when no SET_ODOMETRY came since the previous one (0, 0
+        without a field), as magfuse.compasstrack.displacements gives them to the host's filters. A
+        SET_ODOMETRY wins. A track's first fix compares its field with none (run's still test is moot:
+        that fix takes no odometry)."""
+        mag = None
+        if node.mag is not None and win.mag_count:
+            mag = mag_stats(win.mag_samples(), node.mag.gain, node.cal)[1]
+        first = tracker.last is None
+        if mag is not None:
+            self.run(mag[0], mag[1], mag[2], 0 if first else ticks_diff(now, tracker.last))
+        if not (first or tracker.moved):
+            o = self.out
+            tracker.odometry(o[0] / 1000 if mag else 0.0, o[1] / 1000 if mag else 0.0)

@@ -27,6 +27,10 @@ KALMAN_CODE_BYTES = 6992
 # table and the Tracker; the Kalman filter's state: the instance, its four int32 arrays and the Tracker.
 GRID_FIXED_BYTES = 560
 KALMAN_STATE_BYTES = 368
+# trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
+# when the artifact carries the compass's part (version 9; measured likewise).
+COMPASS_CODE_BYTES = 1568
+COMPASS_STATE_BYTES = 144
 
 
 def filter_bytes(head, c, lattice_n, side=0):
@@ -44,6 +48,13 @@ def filter_bytes(head, c, lattice_n, side=0):
     return GRID_CODE_BYTES + GRID_FIXED_BYTES + state
 
 
+def compass_bytes(has_compass):
+    """Heap bytes of the compass (trackcompass.Compass and its code) a node makes beside its filter."""
+    return COMPASS_CODE_BYTES + COMPASS_STATE_BYTES if has_compass else 0
+
+
 def of_model(m):
-    """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section."""
-    return filter_bytes(m.head, m.c, m.track[7] * m.track[8], max(m.track[7], m.track[8]))
+    """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section, and the compass's
+    heap when the section has its part (a cells model without a grid has no filter, nor a compass)."""
+    n = filter_bytes(m.head, m.c, m.track[7] * m.track[8], max(m.track[7], m.track[8]))
+    return n + compass_bytes(m.track[10] is not None) if n else 0

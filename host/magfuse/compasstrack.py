@@ -89,6 +89,16 @@ def integers(ref_rad: float, v_mps: float, still: float = 0.0) -> tuple[int, int
     )
 
 
+def section(ref_rad: float, v_mps: float, still: float) -> dict:
+    """The bundle's track["compass"] (the artifact's compass part, docs/model-format.md, "Tracking"): the
+    plan's field direction, the speed and the still threshold (uT), as export turns them into integers."""
+    return {
+        "ref_rad": round(float(ref_rad), 6),
+        "v_mps": round(float(v_mps), 4),
+        "still_ut": round(float(still), 4),
+    }
+
+
 def displacements(
     mag_sensor_ut: np.ndarray, tracks: tk.Tracks, ref_rad: float, v_mps: float, still: float = 0.0
 ) -> np.ndarray:

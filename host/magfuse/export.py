@@ -272,8 +272,13 @@ def int8_artifact(m: FloatMLP) -> bytes:
     name = m.feature_set.encode()
     act = mlpq.ACT_RELU if relu else mlpq.ACT_TANH
     out = bytearray(mlpq.MAGIC)
-    # the lowest version that holds the model: 7 for an anchor model, 8 with a scan model's AP table
-    out += struct.pack("<BB", mlpq.VERSION if m.aps is None else mlpq.VERSION_SCAN, len(name)) + name
+    # the lowest version that holds the model: 7 for an anchor model, 8 with a scan model's AP table, 9 for an
+    # anchor model with the compass's part
+    from magfuse.fw import trackcompass
+
+    compass = compass_part(m)
+    version = trackcompass.VERSION if compass else (mlpq.VERSION if m.aps is None else mlpq.VERSION_SCAN)
+    out += struct.pack("<BB", version, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
     if m.aps is not None:
         from magfuse.scanexport import ap_table, check_aps
@@ -298,7 +303,7 @@ def int8_artifact(m: FloatMLP) -> bytes:
         ya, yc = m.output_affine()
         out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes() + _f32(m.position_bound()).tobytes()
     out += _f32(m.cov).tobytes()
-    out += track_section(m)
+    out += track_section(m) + compass
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
 
@@ -320,6 +325,28 @@ def track_section(m: FloatMLP) -> bytes:
     if spec is None:
         return out + struct.pack("<fHH", 1.0, 0, 0) + bytes(2 * len(m.centroids))
     return out + struct.pack("<fHH", spec.cell_m, spec.nx, spec.ny) + spec.lattice.astype("<u2").tobytes()
+
+
+def compass_part(m: FloatMLP) -> bytes:
+    """The tracking section's compass part (version 9: trackcompass.Compass's rc, rs, v_mm_s, still_nt as
+    i16) of a bundle whose "track" has "compass" (magfuse.compasstrack.section), else nothing. UserError
+    for a scan model (its node reads no field) or values the node cannot take."""
+    c = (m.track or {}).get("compass")
+    if c is None:
+        return b""
+    if m.aps is not None:
+        raise UserError("a scan model cannot track with the compass: its fixes read no magnetic field")
+    from magfuse.compasstrack import integers
+
+    try:
+        rc, rs, v, still = integers(float(c["ref_rad"]), float(c["v_mps"]), float(c["still_ut"]))
+    except (KeyError, TypeError, ValueError):
+        raise UserError("the model's track compass needs numbers ref_rad, v_mps and still_ut") from None
+    if not (0 <= v <= 16383 and 0 <= still <= 16383):
+        raise UserError(
+            "the model's track compass is out of range (v_mps in [0, 16.383], still_ut in [0, 16.383])"
+        )
+    return struct.pack("<hhhh", rc, rs, v, still)
 
 
 def board_fit(artifact: bytes, profile="esp32-generic") -> tuple[int, int]:
