@@ -86,7 +86,41 @@ def test_the_filters_allocate_nothing_per_step(port, run_micropython, request):
     assert got["flags seen"] & every == every and got["kalman flags seen"] & every == every, got
 
 
+def _twin_compass(case):
+    """The host's side of a compass case: magfuse.compasstrack.displacements of the fixes' fields (the
+    bundle's compass parameters) as the odometry of the steps without a SET_ODOMETRY, through the twin."""
+    from magfuse import compasstrack
+    from magfuse.learn import tracks as tk
+
+    model = mlpq.Model(bytes.fromhex(DATA["models"][case["model"]]))
+    steps = case["steps"]
+    t_s = np.cumsum([s["dt_ms"] for s in steps]) / 1000
+    field = np.array([[np.nan] * 3 if s["mag"] is None else s["mag"] for s in steps], dtype=float) / 1000
+    p = gen_track_vectors.COMPASS
+    disp = compasstrack.displacements(
+        field,
+        tk.Tracks.from_labels(np.array(["w"] * len(steps)), t_s),
+        p["ref_rad"],
+        p["v_mps"],
+        p["still_ut"],
+    )
+    f = twin.filter_for(model)
+    assert f is not None
+    out = []
+    for i, s in enumerate(steps):
+        x, y = model.predict(s["vec"])
+        odo = s["odo"] if s["odo"] is not None else (None if i == 0 else (disp[i, 0], disp[i, 1]))
+        dt = 0.0 if i == 0 else s["dt_ms"] / 1000
+        if model.head == mlpq.HEAD_CELLS:
+            out.append(f.step(np.asarray(model.cell_logits()), dt, odo))
+        else:
+            out.append(f.step((x, y), tuple(model.cov), dt, odo))
+    return out
+
+
 def _twin_run(case):
+    if case["kind"] == "compass":
+        return _twin_compass(case)
     cells = mlpq.Model(CELLS)
     f = twin.filter_for(mlpq.Model(POSITION) if case["kind"] == "kalman" else cells)
     out = []
@@ -101,6 +135,37 @@ def _twin_run(case):
             logits = s["logits"]
         out.append(f.step(logits, s["dt"], s["odo"]))
     return out
+
+
+def test_the_compass_cases_move_the_robot_stop_it_and_yield_to_odometry():
+    """The compass cases (version-9 models of both heads) hold fixes the compass moved, fixes it held at
+    rest, a fix without a field and SET_ODOMETRYs; the compass moved the filter (the same filter fed no
+    odometry on those fixes gives other positions)."""
+    from magfuse.fw import trackcompass
+
+    cases = _cases("compass")
+    assert {c["model"] for c in cases} == {"cells_compass", "position_compass"}
+    for c in cases:
+        m = mlpq.Model(bytes.fromhex(DATA["models"][c["model"]]))
+        assert m.version == trackcompass.VERSION and m.track[10] is not None
+        cp, states = trackcompass.of_model(m), []
+        for s in c["steps"]:
+            if s["mag"] is not None:
+                states.append(cp.run(*s["mag"], s["dt_ms"]))
+        assert trackcompass.MOVING in states and trackcompass.STILL in states
+        assert any(s["mag"] is None for s in c["steps"]) and any(s["odo"] for s in c["steps"])
+        alone = twin.filter_for(m)
+        assert alone is not None
+        moved = 0
+        for i, (s, w) in enumerate(zip(c["steps"], c["expected"], strict=True)):
+            x, y = m.predict(s["vec"])
+            dt = 0.0 if i == 0 else s["dt_ms"] / 1000
+            if m.head == mlpq.HEAD_CELLS:
+                g = alone.step(np.asarray(m.cell_logits()), dt, s["odo"])
+            else:
+                g = alone.step((x, y), tuple(m.cov), dt, s["odo"])
+            moved += abs(g[0] - w[0]) + abs(g[1] - w[1]) > 0.01
+        assert moved > len(c["steps"]) // 2, moved
 
 
 def test_the_numpy_twin_gives_the_same_tracks():

@@ -23,7 +23,7 @@ from magfuse.sim import magnetic as mag
 SCRIPT = ROOT / "tests" / "mpy" / "track_compass.py"
 # measured on the 32-bit port, compiled, beside mlpq, sampling and track (the node's own heap account, with
 # the filter loaded: magfuse.fw.trackheap, tests/test_filter_heap.py)
-CODE_BYTES, STATE_BYTES = 1536, 176
+CODE_BYTES, STATE_BYTES = 1584, 176
 
 
 def _cases() -> list:

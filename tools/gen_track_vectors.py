@@ -7,6 +7,10 @@ is a track, one step per fix:
   grid:    the cells' integer logits (a likelihood peaked near a simulated robot, seeded noise), dt, odometry;
   kalman:  the fix, its covariance, dt, odometry;
   model:   raw feature vectors through the cells model (its cell_logits) and its grid filter;
+  compass: raw feature vectors through either model fed to the node's Tracker with the compass (the
+           models' version-9 copies, their artifact's compass part), the fix's field (nT, the sensor
+           frame of a robot turning as it walks, a stop, a fix without a field) and now and then a
+           SET_ODOMETRY, which wins;
 with a kidnap (the robot moved 5 m without odometry), outliers, steps with and without odometry. The
 expected outputs come from the firmware's own track module under CPython. tests/test_track.py checks them
 against the numpy twin (magfuse.track) and, through tests/mpy/check_track_vectors.py, under both MicroPython
@@ -23,7 +27,7 @@ import numpy as np
 import vectorfile
 
 from magfuse.export import FloatMLP, int8_artifact
-from magfuse.fw import mlpq, track
+from magfuse.fw import mlpq, track, trackcompass
 from magfuse.track import logits_from_logits
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "track.json"
@@ -37,9 +41,12 @@ PARAMS = {
     "odo_sigma_frac": 0.03,
     "reinit_after": 3,
 }
+COMPASS = {"ref_rad": 0.9, "v_mps": 0.5, "still_ut": 0.25}  # the compass models' part
+FIELD_UT = (22.0, -38.0)  # the horizontal field's strength and the vertical one, uT
 
 
-def _models(rng) -> tuple[bytes, bytes]:
+def _models(rng) -> tuple[bytes, bytes, bytes, bytes]:
+    """The cells and the position model, then each again with the compass's part (version 9)."""
     lo, hi = np.r_[np.full(5, -100.0), [0.0, -60.0]], np.r_[np.full(5, -25.0), [60.0, 0.0]]
     d, h = len(lo), 12
     cov = np.array([0.3, 0.02, 0.25])
@@ -52,6 +59,8 @@ def _models(rng) -> tuple[bytes, bytes]:
     fm = FloatMLP("rssi+bxy_bz", ANCHORS, -100.0, lo, hi, w1, b1, w2, b2, -np.ones(2), np.ones(2), cov, cent)
     fm.out_planes, fm.cell_m, fm.track = 1, CELL_M, PARAMS
     cells_art = int8_artifact(fm)
+    fm.track = {**PARAMS, "compass": COMPASS}
+    cells_compass = int8_artifact(fm)
     w1, b1 = rng.normal(0, 0.7, (h, d)), rng.normal(0, 0.3, h)
     w2, b2 = rng.normal(0, 0.4, (2, h)), rng.normal(0, 0.1, 2)
     fm = FloatMLP(
@@ -69,7 +78,9 @@ def _models(rng) -> tuple[bytes, bytes]:
         cov,
     )
     fm.track = PARAMS
-    return cells_art, int8_artifact(fm)
+    pos_art = int8_artifact(fm)
+    fm.track = {**PARAMS, "compass": COMPASS}
+    return cells_art, pos_art, cells_compass, int8_artifact(fm)
 
 
 def _walk(rng, n: int, kidnap: int | None):
@@ -130,8 +141,61 @@ def _model_case(rng, n: int) -> dict:
     return {"kind": "model", "steps": steps}
 
 
+def _compass_case(rng, model: str, n: int) -> dict:
+    """A robot walking (turning, a stop of 6 fixes at n // 3), its node's field in the sensor frame (nT:
+    the plan's field at COMPASS's reference turned by the heading, with noise), raw feature vectors, a
+    SET_ODOMETRY on every 7th fix, no field at one fix."""
+    walk = _walk(rng, n, None)
+    steps, heading = [], 0.3
+    for i in range(n):
+        if n // 3 <= i < n // 3 + 6:
+            walk[i] = walk[n // 3 - 1]  # at rest
+        elif i:
+            d = walk[i] - walk[i - 1]
+            heading = float(np.arctan2(d[1], d[0]))
+        a = COMPASS["ref_rad"] - heading  # the field's direction in the sensor frame
+        b = FIELD_UT[0] * np.array([np.cos(a), np.sin(a)]) + rng.normal(0, 0.05, 2)
+        mag = [int(round(1000 * b[0])), int(round(1000 * b[1])), int(round(1000 * FIELD_UT[1]))]
+        vec = np.r_[rng.uniform(-95, -30, 5), rng.uniform(5, 55), rng.uniform(-55, -5)]
+        odo = _odo(rng, walk, i, 7)
+        steps.append(
+            {
+                "vec": [round(float(v), 1) for v in vec],
+                "mag": None if i == n - 5 else mag,
+                "dt_ms": 500,
+                "odo": odo,
+            }
+        )
+    return {"kind": "compass", "model": model, "truth": walk.round(4).tolist(), "steps": steps}
+
+
+def run_compass(case: dict, models: dict, cls=None) -> list:
+    """The node's side (track.Tracker with trackcompass.Compass.give, as positioning feeds it) on a compass
+    case: [x, y, [cxx, cxy, cyy], flags] per step."""
+    m = (cls or mlpq.Model)(bytes.fromhex(models[case["model"]]))
+    t = track.Tracker()
+    t.prepare(m)
+    c = trackcompass.of_model(m)
+    now, out = 0, []
+    for s in case["steps"]:
+        now += s["dt_ms"]
+        if s["odo"] is not None:
+            t.odometry(s["odo"][0], s["odo"][1])
+        c.give(t, s["mag"], now, _diff)
+        x, y = m.predict(s["vec"])
+        got = t.fix(m, x, y, (m.cov[0], m.cov[1], m.cov[2]), now, _diff)
+        out.append([got[0], got[1], list(got[2]), got[3]])
+    return out
+
+
+def _diff(a, b):
+    return a - b
+
+
 def run_case(case: dict, models: dict, cls=None) -> list:
     """The firmware's outputs for one case (a list of [x, y, [cxx, cxy, cyy], flags] per step)."""
+    if case["kind"] == "compass":
+        return run_compass(case, models, cls)
     cells = (cls or mlpq.Model)(bytes.fromhex(models["cells"]))
     if case["kind"] == "kalman":
         f = track.for_model((cls or mlpq.Model)(bytes.fromhex(models["position"])))
@@ -155,7 +219,7 @@ def run_case(case: dict, models: dict, cls=None) -> list:
 
 def build() -> dict:
     rng = np.random.default_rng(20261218)
-    cells_art, pos_art = _models(rng)
+    cells_art, pos_art, cells_compass, pos_compass = _models(rng)
     models = {"cells": cells_art.hex(), "position": pos_art.hex()}
     m = mlpq.Model(cells_art)
     g = m.grid
@@ -170,6 +234,9 @@ def build() -> dict:
         _kalman_case(rng, 30, 1),
         _model_case(rng, 12),
     ]
+    models["cells_compass"], models["position_compass"] = cells_compass.hex(), pos_compass.hex()
+    crng = np.random.default_rng(16)  # its own seed: the cases above keep theirs
+    cases += [_compass_case(crng, "cells_compass", 30), _compass_case(crng, "position_compass", 30)]
     for c in cases:
         c["expected"] = run_case(c, models)
     return {"params": PARAMS, "models": models, "cases": cases}

@@ -11,6 +11,7 @@ c.reset()                 # a new track: the next fix has no previous field
 c = trackcompass.of_model(model)   # a version-9 artifact's part (mlpq.Model.track[10])
 c.feed(tracker, win, node, now, ticks_diff)  # the node (positioning.py), before track.Tracker.fix:
                           # the displacement of the fix's field as its odometry, unless a SET_ODOMETRY came
+c.give(tracker, mag, now, ticks_diff)        # the same with the fix's field (nT) given
 
 The heading h of a level robot is the field's direction in the plan, ref (learnt from the survey, whose
 field is in the plan frame), less its direction in the sensor frame: (cos h, sin h) = (rc mx + rs my,
@@ -99,6 +100,10 @@ class Compass:
         mag = None
         if node.mag is not None and win.mag_count:
             mag = mag_stats(win.mag_samples(), node.mag.gain, node.cal)[1]
+        self.give(tracker, mag, now, ticks_diff)
+
+    def give(self, tracker, mag, now, ticks_diff):
+        """feed() with the fix's field mag (nT, x, y, z; None: none) given."""
         first = tracker.last is None
         if mag is not None:
             self.run(mag[0], mag[1], mag[2], 0 if first else ticks_diff(now, tracker.last))

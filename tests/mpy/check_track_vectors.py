@@ -8,6 +8,7 @@ from binascii import unhexlify
 
 import mlpq
 import track
+import trackcompass
 
 data = json.load(open(sys.argv[1]))
 classes = [("plain", mlpq.Model)]
@@ -27,10 +28,39 @@ def same(got, want):
     return True
 
 
+def diff(a, b):
+    return a - b
+
+
+def compass_case(c, cls):
+    """The node's Tracker fed the compass (trackcompass.Compass.give, as positioning feeds it): the
+    first step whose output differs, or -1."""
+    m = cls(unhexlify(data["models"][c["model"]]))
+    t = track.Tracker()
+    t.prepare(m)
+    cp = trackcompass.of_model(m)
+    now = 0
+    for i in range(len(c["steps"])):
+        s = c["steps"][i]
+        now += s["dt_ms"]
+        if s["odo"] is not None:
+            t.odometry(s["odo"][0], s["odo"][1])
+        cp.give(t, s["mag"], now, diff)
+        x, y = m.predict(s["vec"])
+        got = t.fix(m, x, y, (m.cov[0], m.cov[1], m.cov[2]), now, diff)
+        if not same(got, c["expected"][i]):
+            print("mismatch", c["model"], i, got, c["expected"][i])
+            return i
+    return -1
+
+
 bad = total = 0
 for name, cls in classes:
     for c in data["cases"]:
         total += 1
+        if c["kind"] == "compass":
+            bad += compass_case(c, cls) >= 0
+            continue
         cells = cls(unhexlify(data["models"]["cells"]))
         if c["kind"] == "kalman":
             f = track.for_model(cls(unhexlify(data["models"]["position"])))
