@@ -113,5 +113,9 @@ def test_the_budget_counts_the_filter_with_its_model():
     assert tracking_bytes(cen, 0.8) == trackheap.of_model(m) > trackheap.GRID_CODE_BYTES
     assert tracking_bytes() == trackheap.of_model(mlpq.Model(_position()))
     # cells no lattice of the filter's size separates: export writes no grid, and there is no filter to count
+    # the compass's part: its code and state beside the filter, its 4 i16 in the model
+    for plain, with_compass in ((_position(), _position(COMPASS)), (art, _cells(cen, 0.8, track=COMPASS))):
+        more = board_fit(with_compass)[0] - board_fit(plain)[0]
+        assert more == trackheap.COMPASS_CODE_BYTES + trackheap.COMPASS_STATE_BYTES + 32
     far = np.array([[0.0, 0.0], [0.5, 0.0], [40.0, 30.0]])
     assert tracking_bytes(far, 0.5) == 0 == trackheap.of_model(mlpq.Model(_cells(far, 0.5)))

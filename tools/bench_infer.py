@@ -98,7 +98,17 @@ def track_bench(m):
     gc.collect(); a1 = gc.mem_alloc()
     print("track_code", a1 - a0)  # the modules' code, as the board loads them (.mpy)
     f = track.for_model(m)
-    gc.collect(); print("track_held", gc.mem_alloc() - a1)
+    gc.collect(); a2 = gc.mem_alloc()
+    print("track_held", a2 - a1)
+    # trackcompass.py's code and its Compass's state, beside the filter (sampling, which it imports, the
+    # node has loaded already: locate's)
+    import sampling
+    gc.collect(); c0 = gc.mem_alloc()
+    import trackcompass
+    gc.collect(); c1 = gc.mem_alloc()
+    print("compass_code", c1 - c0)
+    cp = trackcompass.Compass(-14750, 7130, 486, 251)
+    gc.collect(); print("compass_held", gc.mem_alloc() - c1)
     fixes = []
     for r in rows:
         x, y = m.predict(r)
@@ -146,6 +156,24 @@ def track_bench(m):
             best = us if best is None or us < best else best
         print(key, best)
     print("track_out", json.dumps([[o[0], o[1], list(o[2]), o[3]] for o in run(2)]))
+    # The compass (an artifact's version-9 part): one run() per fix on a field turning 7 degrees a fix
+    # (the lab's field, nT), the time and what it allocates
+    import math
+    fields = [(round(22000 * math.cos(0.122 * i)), round(22000 * math.sin(0.122 * i)), -38000) for i in range(40)]
+    cp.run(fields[0][0], fields[0][1], fields[0][2], 0)
+    gc.collect(); gc.disable(); b0 = gc.mem_alloc()
+    for b in fields:
+        cp.run(b[0], b[1], b[2], 500)
+    print("compass_alloc", (gc.mem_alloc() - b0) / len(fields))
+    gc.enable()
+    best = None
+    for _ in range(7):
+        t = time.ticks_us()
+        for b in fields:
+            cp.run(b[0], b[1], b[2], 500)
+        us = time.ticks_diff(time.ticks_us(), t) / len(fields)
+        best = us if best is None or us < best else best
+    print("compass_us", best)
 """
 
 
@@ -159,7 +187,7 @@ def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
         cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
         mpy = tmp / "mpy"  # the filter's modules compiled, as a board holds them
         mpy.mkdir()
-        for name in ("track", "trackgrid", "trackkf"):
+        for name in ("track", "trackgrid", "trackkf", "trackcompass"):
             subprocess.run(
                 [str(Path(sys.executable).with_name("mpy-cross")), "-o", str(mpy / f"{name}.mpy"),
                  str(ROOT / "firmware" / "lib" / f"{name}.py")],
@@ -277,6 +305,10 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
         ("track_run_alloc", f"{kind}: allocated per run() (bytes)"),
         ("track_us", f"{kind}: us per step, no odometry"),
         ("track_odo_us", f"{kind}: us per step, odometry"),
+        ("compass_code", "compass: its code, .mpy (bytes)"),
+        ("compass_held", "compass: its state (bytes)"),
+        ("compass_alloc", "compass: allocated per run() (bytes)"),
+        ("compass_us", "compass: us per run()"),
     ):
         print(f"{label:46}" + "".join(f"{float(ports[n][key]):12.0f}" for n in names))
     twin = _twin_outputs(art, rows)

@@ -339,12 +339,39 @@ def kidnapped(name, scn, world, b, scaler, head, p, n_test, odo_of=None, how="no
     ]
 
 
-def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
+def compass_artifact(name: str) -> tuple[bytes, dict]:
+    """The reference model's artifact with the compass's part (version 9): ref and still from the paper
+    survey, v the training walks' mean speed (their planned paths: seeds 1000.., as simulated() drives
+    them); the bundle's other track parameters as they are (not refitted with the compass)."""
+    from magfuse import compasstrack as ct
+    from magfuse.export import from_bundle, int8_artifact
+    from magfuse.learn.dataset import Dataset
+
+    scn = load_scenario(name)
+    sv = World(scn, WORLD_SEED).paper_survey()
+    d = Dataset.from_sim(sv)
+    grid = np.flatnonzero(d.kind == "grid")
+    ref = ct.reference_rad(mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg)))
+    still = ct.still_ut(mag.counts_to_ut(sv.mag_counts[grid], sv.gain_code))
+    paths = [tj.random_walk(scn, 1000 + k, DURATION_S, SPEED) for k in range(TRAIN_TRACKS)]
+    xy = np.concatenate([p.xy for p in paths])
+    t_s = np.concatenate([p.t_s + 3600.0 * k for k, p in enumerate(paths)])
+    labels = np.concatenate([[f"w{k}"] * len(p.t_s) for k, p in enumerate(paths)])
+    v = ct.mean_speed(xy, tk.Tracks.from_labels(labels, t_s))
+    b, model, scaler = load_bundle(ROOT / "models" / name / "model.json")
+    part = ct.section(ref, v, still)
+    b["track"] = {**(b.get("track") or {}), "compass": part}
+    return int8_artifact(from_bundle(b, model, scaler)), part
+
+
+def node(name: str, seconds: float, interpreter: str = "auto", with_compass: bool = False) -> list[str]:
     """The reference model's artifact on a simulated node (the firmware under the unix port) while the robot
-    drives a walk without odometry: the node's filtered fixes against the host twin fed the same windows."""
+    drives a walk without odometry: the node's filtered fixes against the host twin fed the same windows.
+    with_compass: the artifact with the compass's part (compass_artifact), the robot heading along its walk,
+    the twin fed magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's)."""
     from magfuse import demo, track
     from magfuse.errors import UserError
-    from magfuse.fw import mlpq, wirepos
+    from magfuse.fw import mlpq, trackcompass, wirepos
     from magfuse.link import BoardLink
     from magfuse.positioning import position_mode, upload_model
     from magfuse.robot import RobotClient
@@ -352,8 +379,21 @@ def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
 
     t0 = time.perf_counter()
     art = (ROOT / "models" / name / "model.mfq").read_bytes()
+    part = None
+    if with_compass:
+        art, part = compass_artifact(name)
     scn = load_scenario(name)
-    path = tj.random_walk(scn, 200, seconds, SPEED).holding(scn.robot.heading_deg)
+    path = tj.random_walk(scn, 200, seconds, SPEED)
+    if not with_compass:
+        path = path.holding(scn.robot.heading_deg)
+    fields: dict[int, list] = {}  # each POSITION's window's mean field (nT), by seq
+
+    def stream(link):
+        for p, fp in demo.fix_stream(link):
+            if fp is not None and fp["mag"] is not None:
+                fields[p["seq"]] = list(fp["mag"]["mean_nt"])
+            yield p, fp
+
     with SimBoard(scn, seed=WORLD_SEED, interpreter=interpreter) as board:
         robot = RobotClient(board.robot_url)
         robot.move(float(path.xy[0, 0]), float(path.xy[0, 1]), scn.robot.heading_deg)
@@ -366,7 +406,7 @@ def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
                 upload_model(link, art, board=board.profile)
             except UserError as exc:
                 return [f"  node ({name}): not run: {exc}"]
-            run = demo.drive_node(board, link, robot, art, demo.fix_stream(link), path)
+            run = demo.drive_node(board, link, robot, art, stream(link), path)
             position_mode(link, 0)
         where = board.interpreter_text
     # The twin from the node's first filtered fix of the mode, over every fix after it, in order.
@@ -379,22 +419,36 @@ def node(name: str, seconds: float, interpreter: str = "auto") -> list[str]:
     m = mlpq.Model(art)
     f = track.filter_for(m)
     assert f is not None
+    cp = trackcompass.of_model(m) if with_compass else None
     twin = []
     for k, i in enumerate(keep):
-        dt = wirepos.ticks_diff(int(run["ticks"][i]), int(run["ticks"][keep[k - 1]])) / 1000 if k else 0.0
+        dt_ms = wirepos.ticks_diff(int(run["ticks"][i]), int(run["ticks"][keep[k - 1]])) if k else 0
+        dt = dt_ms / 1000
+        odo = None
+        if cp is not None:  # the compass's displacement of the window's field, as the node's Compass.feed
+            b = fields.get(int(run["seq"][i]))
+            if b is not None:
+                cp.run(b[0], b[1], b[2], dt_ms)
+            odo = None if not k else ((cp.out[0] / 1000, cp.out[1] / 1000) if b is not None else (0.0, 0.0))
         x, y = m.predict([float(v) for v in run["x"][i]])
         if isinstance(f, track.GridFilter):
-            out = f.step(m.cell_logits(), dt, None)
+            out = f.step(m.cell_logits(), dt, odo)
         else:
             grow = 1.0 + int(run["missing"][i])  # locate.estimate widens the model's covariance so
-            out = f.step((x, y), tuple(c * grow for c in m.cov), dt, None)
+            out = f.step((x, y), tuple(c * grow for c in m.cov), dt, odo)
         twin.append(out[:2])
     diff = np.abs(np.array(twin) - run["filtered"][keep]).max()
     on = run["t_s"] >= 0
     e_fix = np.hypot(*(run["fix"][on] - run["truth"][on]).T)
     e_flt = np.hypot(*(run["filtered"][on] - run["truth"][on]).T)
+    what = (
+        f"models/{name}/model.json exported with the compass {part} (version {m.version})"
+        if with_compass
+        else f"models/{name}/model.mfq"
+    )
+    walk = "heading along it, the filter fed the compass" if with_compass else "at the survey's heading"
     return [
-        f"  node ({name}, models/{name}/model.mfq on {where}): a {seconds:g} s walk at the survey's heading, "
+        f"  node ({name}, {what} on {where}): a {seconds:g} s walk {walk}, "
         f"no odometry, {int(on.sum())} fixes: per-fix mean {100 * e_fix.mean():.1f} cm, filtered "
         f"{100 * e_flt.mean():.1f} cm; the node's filtered fixes against the host twin on the same windows: "
         f"max |difference| {100 * diff:.2f} cm over {len(keep)} fixes ({gaps} gaps in the sequence; "
@@ -527,6 +581,9 @@ def main() -> None:
             )
         if name in only and "node" in only:
             print("\n".join(node(name, 10.0 if a.quick else 20.0, a.interpreter)), flush=True)
+            if "compass" in only:
+                rows = node(name, 10.0 if a.quick else 20.0, a.interpreter, with_compass=True)
+                print("\n".join(rows), flush=True)
         if name == "lab" and "lab-cells" in only:
             rows = simulated(name, n_test, n_train, "kidnap" in only, "mlp-cells", "compass" in only)
             print("\n".join(rows), flush=True)

@@ -503,6 +503,7 @@ def _export(args) -> int:
             raise UserError(
                 f"{args.out} not written: the model with its tracking filter"
                 + (" and its scans' code" if fm.aps is not None else "")
+                + (" and its compass" if (fm.track or {}).get("compass") else "")
                 + f" would hold {resident} bytes of "
                 f"heap on {args.board}, whose model budget is {budget} bytes; train a smaller model"
             )
