@@ -43,7 +43,11 @@ restarts) on rssi+bxbybz, every 5th sample; the filter's parameters from the tra
 Node: the reference artifact (models/<name>/model.mfq) on a simulated node, the firmware under the unix
 port (the 32-bit one where present), while the robot drives a 20 s walk (seed 200) at the survey's heading
 without odometry (magfuse.demo.drive_node): the node's filtered fixes against the host twin
-(magfuse.track.filter_for) stepped on the same windows' int8 outputs and the node's own fix times.
+(magfuse.track.filter_for) stepped on the same windows' int8 outputs and the node's own fix times. With
+compass too (node,compass): then the reference bundle exported with the compass's part (artifact version 9:
+ref and still from the paper survey, v the training walks' planned mean speed; the bundle's other track
+parameters unchanged) while the robot drives the same walk heading along it, and the twin fed
+magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's mean): node = host.
 
 Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,kidnap,node,rtt6,compass]
                                      [--interpreter auto|32|64]
