@@ -95,11 +95,11 @@ class Compass:
         sampling.mag_stats with node.cal) through run(), and its displacement given to the tracker as
         odometry for a fix after the track's first when no SET_ODOMETRY came since the previous one (0, 0
         without a field), as magfuse.compasstrack.displacements gives them to the host's filters. A
-        SET_ODOMETRY wins. A track's first fix compares its field with none (run's still test is moot:
-        that fix takes no odometry)."""
-        mag = None
-        if node.mag is not None and win.mag_count:
-            mag = mag_stats(win.mag_samples(), node.mag.gain, node.cal)[1]
+        SET_ODOMETRY wins. A board without a magnetometer gives none. A track's first fix compares its
+        field with none (run's still test is moot: that fix takes no odometry)."""
+        if node.mag is None:
+            return  # a board without a magnetometer: the filter's own motion model, as without the compass
+        mag = mag_stats(win.mag_samples(), node.mag.gain, node.cal)[1] if win.mag_count else None
         self.give(tracker, mag, now, ticks_diff)
 
     def give(self, tracker, mag, now, ticks_diff):

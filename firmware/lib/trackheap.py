@@ -29,7 +29,7 @@ GRID_FIXED_BYTES = 560
 KALMAN_STATE_BYTES = 368
 # trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
 # when the artifact carries the compass's part (version 9; measured likewise).
-COMPASS_CODE_BYTES = 1616
+COMPASS_CODE_BYTES = 1632
 COMPASS_STATE_BYTES = 144
 
 
