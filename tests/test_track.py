@@ -168,6 +168,31 @@ def test_the_compass_cases_move_the_robot_stop_it_and_yield_to_odometry():
         assert moved > len(c["steps"]) // 2, moved
 
 
+def test_the_compass_part_is_version_7_and_eight_bytes_more():
+    """A version-9 artifact is its model's version-7 bytes with the version byte 9 and the compass's part
+    (rc, rs, v_mm_s, still_nt, i16) after the tracking section, before the CRC; the version-7 one (no
+    compass in the bundle) is what it was, and older firmware's reading of its section is unchanged."""
+    from magfuse import compasstrack
+    from magfuse.fw import trackcompass
+
+    p = gen_track_vectors.COMPASS
+    part = struct.pack("<hhhh", *compasstrack.integers(p["ref_rad"], p["v_mps"], p["still_ut"]))
+    for plain, name in ((CELLS, "cells_compass"), (POSITION, "position_compass")):
+        v9 = bytes.fromhex(DATA["models"][name])
+        assert plain[4] == mlpq.VERSION and v9[4] == trackcompass.VERSION
+        assert v9[5:-4] == plain[5:-4] + part and len(v9) == len(plain) + trackcompass.PART_BYTES
+        assert struct.unpack("<I", v9[-4:])[0] == crc32(v9[:-4]) & 0xFFFFFFFF
+        a, b = mlpq.Model(plain), mlpq.Model(v9)
+        assert a.track[:10] == b.track[:10] if a.head != mlpq.HEAD_CELLS else a.track[:9] == b.track[:9]
+        assert a.track[10] is None and list(b.track[10]) == list(struct.unpack("<hhhh", part))
+    with pytest.raises(UserError, match="scan model cannot track with the compass"):
+        from magfuse.export import FloatMLP, compass_part
+
+        fm = FloatMLP.__new__(FloatMLP)
+        fm.track, fm.aps = {"compass": p}, [("aa:bb:cc:dd:ee:ff", 6)]
+        compass_part(fm)
+
+
 def test_the_numpy_twin_gives_the_same_tracks():
     for case in DATA["cases"]:
         got = _twin_run(case)
