@@ -37,15 +37,8 @@ from magfuse.fw.hmc5883l import NT_PER_GAUSS, UT_PER_GAUSS
 from magfuse.learn import tracks as tk
 
 STILL_SIGMAS = 2.8  # the chi distribution of 3 degrees of freedom's 95th percentile
-ODO_SIGMA_FRACS = (
-    0.05,
-    0.1,
-    0.2,
-    0.35,
-    0.5,
-    0.7,
-    1.0,
-)  # the displacement's error per metre, tried on training tracks
+# the displacement's error per metre, tried on training tracks
+ODO_SIGMA_FRACS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0)
 Q_STEPS = (0.25, 1.0, 4.0)  # x the q fit_params chose, tried with each
 
 

@@ -72,8 +72,7 @@ def _drive_args(p) -> None:
         "--at",
         type=float,
         default=24.0,
-        help="hours after the map's drive, --from-sim (24); a follow-up "
-        "starts where the drive before it ended",
+        help="hours after the map's drive, --from-sim (24); a follow-up starts where the drive before it ended",
     )
     p.add_argument(
         "--pattern",

@@ -26,14 +26,13 @@ it; nothing is proposed when nothing was flagged.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 from scipy.stats import chi2
 
 from magfuse.mapping.binning import CellMap
 from magfuse.mapping.change import ChangeReport
-from magfuse.mapping.update import _fit_fixed, _rows, heard, locate_anchor, toward, trend
+from magfuse.mapping.update import _rows, evidence, locate_anchor
 from magfuse.mapping.walls import fit_walls
 
 ANCHOR_RADIUS_M = 2.5  # a moved anchor's box reaches at least this far round its located position
@@ -81,15 +80,14 @@ def locate_region(
     z, was = float(old.anchor_xyz[a, 2]), old.anchor_xyz[a]
     if obstacles and np.isfinite(old.anchor_xyz).all():
         walls = fit_walls(old, obstacles, node_z)
-        xy, rssi = toward(old, new, a, partial(walls.predict, a=a, pos=was))
+        xy, rssi, _, _ = evidence(old, new, a, walls, node_z)
         cand, sse = walls.sse_lattice(xy, rssi, a, z, floor)
         k = int(np.argmin(sse))
         var = sse[k] / max(len(rssi) - 4, 1)
         inside = cand[sse <= sse[k] + var * chi2.isf(1 - CHI2_LEVEL, 2)]
         lo, hi = inside.min(axis=0), inside.max(axis=0)
         return np.array([*cand[k], z]), (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-    p0_then, n_exp = _fit_fixed(*heard(old, a), was, node_z)
-    xy, rssi = toward(old, new, a, partial(trend, p0=p0_then, n=n_exp, pos=was, node_z=node_z))
+    xy, rssi, _, n_exp = evidence(old, new, a, None, node_z)
     pos, _ = locate_anchor(xy, rssi, was, n_exp, node_z, floor)
     return pos, None
 

@@ -143,7 +143,7 @@ def update_map(
             rssi_old[und, a], rssi_n[und, a], rssi_spread[und, a] = np.nan, 0, np.nan
             notes.append(f"anchor {aid}: off, not heard in the {int(und.sum())} cells not driven again")
         elif "moved" in kinds and walls is not None:
-            xy_h, rssi_h = toward(old, new, a, partial(walls.predict, a=a, pos=anchor_xyz[a].copy()))
+            xy_h, rssi_h, _, _ = evidence(old, new, a, walls, node_z)
             if aid in anchor_at:
                 pos = np.array([*anchor_at[aid][:2], anchor_xyz[a, 2]])
                 p0n = walls.fit_p0(xy_h, rssi_h, a, pos)
@@ -157,9 +157,7 @@ def update_map(
             )
             anchor_xyz[a] = pos
         elif "moved" in kinds and np.isfinite(anchor_xyz[a]).all():
-            p0o, no = _fit_fixed(*heard(old, a), anchor_xyz[a], node_z)
-            then = partial(trend, p0=p0o, n=no, pos=anchor_xyz[a].copy(), node_z=node_z)
-            xy_h, rssi_h = toward(old, new, a, then)
+            xy_h, rssi_h, p0o, no = evidence(old, new, a, None, node_z)
             if aid in anchor_at:
                 pos = np.array([*anchor_at[aid][:2], anchor_xyz[a, 2]])
                 p0n = float(np.mean(rssi_h + 10 * no * np.log10(_distance(xy_h, pos, node_z))))
@@ -207,6 +205,20 @@ def heard(cm: CellMap, a: int) -> tuple[np.ndarray, np.ndarray]:
     """(xy, rssi) of cm's measured cells that hear anchor column a: what a moved anchor is located from."""
     h = ~np.isnan(cm.rssi_mean[:, a]) & cm.measured
     return cm.xy[h], cm.rssi_mean[h, a]
+
+
+def evidence(
+    old: CellMap, new: CellMap, a: int, walls=None, node_z: float = 0.1
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(xy, values, P0, n) a moved anchor column a is located from: toward() against the map's model of it
+    at its old position, the multi-wall model walls (magfuse.mapping.walls) when given, else the
+    log-distance trend fitted to the map's cells that hear it, whose P0 and n come with it (NaN with
+    walls). update_map and magfuse.mapping.followup both locate on these."""
+    was = old.anchor_xyz[a].copy()
+    if walls is not None:
+        return (*toward(old, new, a, partial(walls.predict, a=a, pos=was)), np.nan, np.nan)
+    p0, n = _fit_fixed(*heard(old, a), was, node_z)
+    return (*toward(old, new, a, partial(trend, p0=p0, n=n, pos=was, node_z=node_z)), p0, n)
 
 
 def toward(old: CellMap, new: CellMap, a: int, model_then) -> tuple[np.ndarray, np.ndarray]:
