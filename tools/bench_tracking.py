@@ -3,8 +3,8 @@
 trajectories through the simulated lab and room, a kidnapped robot, and the real rtt6 walks.
 
 Simulated (world seed 0, magfuse.sim.trajectory): the model the demo deploys, mlp-auto, as the reference
-models in models/ hold it (trained on the paper survey of world seed 0; lab: rssi+bxbybz, its cells head and
-the grid filter; room: rssi+bxy_bz, its position head and the Kalman filter). Test: TEST_TRACKS random walks
+models in models/ hold it (trained on the paper survey of world seed 0, the room on its every-second half;
+lab: rssi+bxbybz, room: rssi+bxy_bz; in both mlp-auto chose the position head: the Kalman filter). Test: TEST_TRACKS random walks
 around the obstacles (trajectory seeds 100..), 60 s each at a 0.5 m/s cruise (braking to 0.2 m/s for
 turns), driven 9 h after the survey began (after the grid and the test points, so on the radio's drift as a
 deployment sees it), the node positioning at 2 Hz, each window's samples taken along the path
@@ -20,9 +20,11 @@ odometry (3 m in the room: few of its places have a drivable point 5 m away); fi
 averaged with those of the previous 8 or 40 fixes of its track, as with perfect odometry; and each track's
 mean error, its bias), printed beside the filter's figures (bound()).
 
-lab-cells: the lab's walks, kidnaps and training walks as above, with mlp-cells trained here as
-tools/build_models.py trains the reference model (the paper survey's grid, seed 0, sized to the board's
-model budget with its grid filter): the grid filter's figures, whatever head mlp-auto chose for models/lab.
+lab-cells, room-cells: that scenario's walks, kidnaps and training walks as above, with mlp-cells trained
+here as tools/build_models.py trains the reference model (the paper survey's training rows, seed 0, sized to
+the board's model budget with its grid filter): the grid filter's figures beside the reference model's.
+The filter's parameters are fitted on the model's training rows (the room's: its every-second half) and the
+training walks, never on the test half or the test walks.
 
 compass (rows added to lab, lab-cells and room): the same test walks without odometry, the filter fed the
 compass's displacement instead (magfuse.compasstrack, firmware/lib/trackcompass.py): the training walks' mean
@@ -49,7 +51,7 @@ ref and still from the paper survey, v the training walks' planned mean speed; t
 parameters unchanged) while the robot drives the same walk heading along it, and the twin fed
 magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's mean): node = host.
 
-Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,kidnap,node,rtt6,compass]
+Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,room-cells,kidnap,node,rtt6,compass]
                                      [--interpreter auto|32|64]
 --quick: 3 test and 2 training tracks per scenario, 10 s node walks, rtt6 only Laboratory (about a minute).
 """
@@ -129,25 +131,25 @@ def simulated(
     t0 = time.perf_counter()
     scn = load_scenario(name)
     world = World(scn, WORLD_SEED)
-    # The training rows as the reference model was trained on them: the paper survey's grid.
+    # The training rows as the reference model was trained on them: its split of the paper survey.
+    from build_models import REFERENCES, SEED
+
     from magfuse.learn.dataset import Dataset
+    from magfuse.learn.splits import make_splits
 
     d = Dataset.from_sim(world.paper_survey())
+    ref = next(r for r in REFERENCES if r.name == name)
+    plan = make_splits(ref.split, d.kind, d.xy, d.location, d.split, SEED)
     if method is None:
         b, model, scaler = load_bundle(ROOT / "models" / name / "model.json")
     else:
-        from build_models import REFERENCES, SEED
-
-        from magfuse.learn.splits import make_splits
         from magfuse.train import train
 
-        ref = next(r for r in REFERENCES if r.name == name)
-        plan = make_splits(ref.split, d.kind, d.xy, d.location, d.split, SEED)
         trained = train(d, ref.features, method, plan, SEED)
         b, model, scaler = trained.bundle, trained.model, trained.scaler
     label = name if method is None else f"{name} {method}"
     head = tk.Head.of(model, b["report"]["error_cov_m2"])
-    grid = np.flatnonzero(d.kind == "grid")
+    grid = plan.splits[0].train  # the model's training rows: the room's test half is not among them
     z_train = scaler.transform(d.features(b["feature_set"])[grid])
     held = validation_residuals(model, z_train, d.xy[grid])  # None: a loaded bundle keeps no held-out part
     train_paths = [tj.random_walk(scn, 1000 + k, DURATION_S, SPEED) for k in range(n_train)]
@@ -564,8 +566,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="3 test and 2 training tracks; rtt6 Laboratory only")
     ap.add_argument(
         "--only",
-        default="lab,lab-cells,room,kidnap,node,rtt6",
-        help="comma list of lab, lab-cells, room, kidnap, node, rtt6, compass (rows added to lab, lab-cells, room)",
+        default="lab,lab-cells,room,room-cells,kidnap,node,rtt6",
+        help="comma list of lab, lab-cells, room, room-cells, kidnap, node, rtt6, compass (rows added to the "
+        "simulated ones)",
     )
     ap.add_argument(
         "--interpreter",
@@ -588,7 +591,7 @@ def main() -> None:
             if "compass" in only:
                 rows = node(name, 10.0 if a.quick else 20.0, a.interpreter, with_compass=True)
                 print("\n".join(rows), flush=True)
-        if name == "lab" and "lab-cells" in only:
+        if f"{name}-cells" in only:
             rows = simulated(name, n_test, n_train, "kidnap" in only, "mlp-cells", "compass" in only)
             print("\n".join(rows), flush=True)
     if "rtt6" in only:
