@@ -529,6 +529,9 @@ def _cases() -> list[Case]:
     add("sim-board-role", "sim board --scenario room --role hub", "invalid choice")
     add("sim-board-floor-3", "sim board --scenario office-3f --floor 3", "0..2")
     add("sim-board-floor-one-storey", "sim board --scenario room --floor 1", "0..0")
+    add("sim-tracks-walks-0", "sim-tracks --scenario room --walks 0 --out t.csv", "--walks")
+    add("sim-tracks-speed", "sim-tracks --scenario room --speed 9 --out t.csv", "--speed")
+    add("train-compass-no-tracks", "train --db s.sqlite --compass --out m.json", "--tracks")
 
     # ---------------------------------------------------------------------------------------- demo
     add("demo-seed-negative", "demo --out o --seed -1", "--seed")

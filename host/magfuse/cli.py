@@ -26,6 +26,7 @@ _VERB_MODULES = (
     "magfuse.positioning",
     "magfuse.board",
     "magfuse.sim.cli",
+    "magfuse.sim.trackscsv",  # sim-tracks
     "magfuse.demo",
     "magfuse.serve.cli",
 )

@@ -167,9 +167,9 @@ def _train_scans(args) -> int:
     from magfuse.scanreport import check_k, load_scans
     from magfuse.train import not_heard_of, plan_of, sweep_of
 
-    if args.features is not None or args.anchors is not None or args.tracks is not None:
+    if args.features is not None or args.anchors is not None or args.tracks is not None or args.compass:
         raise UserError(
-            "train --scans takes --scan-features and --aps, not --features, --anchors or --tracks"
+            "train --scans takes --scan-features and --aps, not --features, --anchors, --tracks or --compass"
         )
     fset = DEFAULT_SET if args.scan_features is None else args.scan_features
     parse_scan_set(fset)

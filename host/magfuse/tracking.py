@@ -3,6 +3,7 @@ through the node's tracking filter (the trajectory protocol), and the tracks a t
 
     magfuse evaluate --model model.json --tracks walks.csv --out out/tracks
     magfuse train --db survey.sqlite --tracks walks.csv --out model.json   # its grid tracks tune the filter
+    magfuse train --db survey.sqlite --tracks walks.csv --compass --out model.json   # and fit the compass
 
 walks.csv is a generic fingerprint CSV with t and track columns (docs/datasets.md): the rows of kind test on
 a track are the test tracks, those of kind grid the training tracks. The filter's parameters are the
@@ -26,6 +27,12 @@ from magfuse.learn.dataset import Dataset
 
 def read(path: Path) -> tuple[Dataset, tk.Tracks]:
     """A generic CSV with tracks as a Dataset (rows in the file's order) and its Tracks."""
+    d, tr, _ = _read(path)
+    return d, tr
+
+
+def _read(path: Path) -> tuple[Dataset, tk.Tracks, np.ndarray]:
+    """read(), and each row's heading_deg (NaN where none)."""
     from magfuse.datasets import generic
 
     data, tracks = generic.read_tracks(path)
@@ -41,7 +48,8 @@ def read(path: Path) -> tuple[Dataset, tk.Tracks]:
             f"{path}: track '{mixed[0]}' has both grid and test rows; a track is for training or for test, "
             "never split between them"
         )
-    return dataset_of(data), tk.Tracks.from_map([p.seq for p in data.points], tracks)
+    heading = np.array([np.nan if p.heading_deg is None else p.heading_deg for p in data.points], dtype=float)
+    return dataset_of(data), tk.Tracks.from_map([p.seq for p in data.points], tracks), heading
 
 
 def dataset_of(imported) -> Dataset:
@@ -84,19 +92,22 @@ def evaluate_cli(args) -> int:
     if not args.model:
         raise UserError("--tracks evaluates a trained model: give it with --model model.json")
     b, model, scaler = load_bundle(args.model)
-    d, tr = read(args.tracks)
+    d, tr, heading = _read(args.tracks)
     z = scaled(b, scaler, d, args.tracks)
     test = np.flatnonzero((d.kind == "test") & (tr.label != ""))
     if not len(test):
         raise UserError(f"{args.tracks} has no test rows on a track (kind test, a track label)")
     head = tk.Head.of(model, b["report"]["error_cov_m2"])
-    ev = tk.evaluate(head, b.get("track"), z, d.xy, tr, test, name=f"{len(tr.groups(test))} test tracks")
+    odo, fed = compass_odometry(b, d, tr, heading, test, args.tracks)
+    ev = tk.evaluate(
+        head, b.get("track"), z, d.xy, tr, test, odo=odo, name=f"{len(tr.groups(test))} test tracks"
+    )
     lines = [
         tk.table(
             [ev],
             f"{args.tracks}: model {args.model} ({b['method']}, {b['feature_set']}); the node's "
             f"{'grid' if head.spec is not None else 'Kalman'} filter with the bundle's parameters "
-            f"{b.get('track') or 'defaults'}; per-fix / filtered [cm]",
+            f"{b.get('track') or 'defaults'}{fed}; per-fix / filtered [cm]",
         ),
         f"{'track':34} {'fixes':>6} {'per-fix mean':>12} {'filtered mean':>13} {'per-fix p90':>11} "
         f"{'filtered p90':>12}",
@@ -122,12 +133,37 @@ def evaluate_cli(args) -> int:
     return 0
 
 
-def training_tracks(path: Path, b: dict, scaler) -> tuple[np.ndarray, np.ndarray, tk.Tracks]:
-    """(scaled inputs, truth, Tracks of the grid rows) of a tracks CSV for fit_params at `magfuse train`."""
-    d, tr = read(path)
+def compass_odometry(b: dict, d: Dataset, tr: tk.Tracks, heading, rows, source) -> tuple:
+    """(the displacement the node's compass gives each row, as evaluate's odo, or None; what the title
+    says of it) for a bundle with the compass's part (its track["compass"]), from the rows' field and
+    heading (magfuse.compasstrain.sensor_field), as the node feeds its filter without SET_ODOMETRY."""
+    c = (b.get("track") or {}).get("compass")
+    if c is None:
+        return None, ""
+    from magfuse import compasstrack as ct
+    from magfuse.compasstrain import sensor_field
+
+    mag = sensor_field(d.mag, heading, rows, source, "test")
+    only = tk.Tracks.from_labels(np.where(np.isin(np.arange(len(tr.label)), rows), tr.label, ""), tr.t_s)
+    odo = ct.displacements(mag, only, float(c["ref_rad"]), float(c["v_mps"]), float(c["still_ut"]))
+    return odo, ", fed its compass's displacement (no odometry)"
+
+
+def training_tracks(
+    path: Path, b: dict, scaler, compass: bool = False
+) -> tuple[np.ndarray, np.ndarray, tk.Tracks, np.ndarray | None]:
+    """(scaled inputs, truth, Tracks of the grid rows, their calibrated sensor-frame field or None) of a
+    tracks CSV for fit_params at `magfuse train`; the field (magfuse.compasstrain.sensor_field) with
+    compass, for the compass's fit."""
+    d, tr, heading = _read(path)
     z = scaled(b, scaler, d, path)
     grid = np.flatnonzero((d.kind == "grid") & (tr.label != ""))
     if not len(grid):
         raise UserError(f"{path} has no training rows on a track (kind grid, a track label)")
     label = np.where(np.isin(np.arange(len(d.kind)), grid), tr.label, "")
-    return z, d.xy, tk.Tracks.from_labels(label, tr.t_s)
+    mag = None
+    if compass:
+        from magfuse.compasstrain import sensor_field
+
+        mag = sensor_field(d.mag, heading, grid, path)
+    return z, d.xy, tk.Tracks.from_labels(label, tr.t_s), mag

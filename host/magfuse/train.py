@@ -1,6 +1,7 @@
 """`magfuse train`: fit one method on a survey's training rows and write its bundle (model.json).
 
     magfuse train --db survey.sqlite --features rssi+bxbybz --split grid-test --out model.json
+    magfuse train --db survey.sqlite --tracks walks.csv --compass --out model.json   # the node's compass too
     magfuse train --scans --db scans.sqlite --scan-features dbm --method kelm --out model.json  # magfuse.scantrain
 
 The scaling is fitted on the training rows only; MLP model selection (hidden size x restarts) uses the
@@ -12,10 +13,11 @@ board reports with each POSITION) and, where the split has test rows, the test m
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,7 +25,7 @@ from magfuse import checks
 from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, FLOOR_DBM, MinMax, parse_feature_set
 from magfuse.fw.boardprofile import PROFILES
-from magfuse.learn.budget import DEFAULT_BOARD
+from magfuse.learn.budget import DEFAULT_BOARD, cells_grid, compass_reserve
 from magfuse.learn.bundle import bundle, save_bundle, zero_times
 from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.ensemble import validation_residuals
@@ -31,6 +33,9 @@ from magfuse.learn.metrics import errors_m, metrics
 from magfuse.learn.mlp_methods import TRAINABLE
 from magfuse.learn.registry import Context, Sweep
 from magfuse.learn.splits import SplitPlan, make_splits
+
+if TYPE_CHECKING:
+    from magfuse.compasstrain import SurveyPart
 
 DEFAULT_FEATURES = "rssi+bxbybz"
 
@@ -56,12 +61,18 @@ def train(
     board: str = DEFAULT_BOARD,
     tracks: Path | None = None,
     top_anchors: int | None = None,
+    compass: SurveyPart | None = None,
 ) -> Trained:
     """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle;
     the tracking filter's parameters from the training rows and the training tracks of `tracks` (a generic
-    CSV with t and track columns, magfuse.tracking), if given."""
+    CSV with t and track columns, magfuse.tracking), if given. With compass (the survey's part of the
+    node's compass, magfuse.compasstrain.survey_part; needs tracks): the board's budget reserves the
+    compass's heap, and the bundle's track["compass"] and the filter's parameters are fitted with the
+    compass's displacements on the training tracks (magfuse.compasstrack.fit)."""
     from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
 
+    if compass is not None and tracks is None:
+        raise UserError("--compass is fitted on training tracks: give them with --tracks walks.csv")
     sweep = sweep or Sweep()
     rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(d.xy))
     if top_anchors is not None:  # the K anchors heard in the most training rows: the bundle's anchors
@@ -70,6 +81,7 @@ def train(
     scaler = MinMax.fit(x[rows])
     z = scaler.transform(x[rows])
     ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
+    ctx.reserve_bytes += compass_reserve(compass is not None)
     model, info = methods.fit(method, ctx, z, d.xy[rows])
     report = {
         "survey": d.name,
@@ -93,13 +105,28 @@ def train(
     from magfuse.learn.tracks import Head, fit_params
 
     b = bundle(d, fset, method, model, scaler, report)
-    tz = txy = walks = None
+    tz = txy = walks = tmag = None
     if tracks is not None:
         from magfuse.tracking import training_tracks
 
-        tz, txy, walks = training_tracks(tracks, b, scaler)
+        tz, txy, walks, tmag = training_tracks(tracks, b, scaler, compass is not None)
+    if compass is not None and getattr(model, "centroids", None) is not None:
+        if cells_grid(model.centroids, getattr(model, "cell_m", None)) is None:
+            raise UserError(
+                "--compass feeds the node's tracking filter, and this cells model has none (its cells lie on "
+                "no grid the node's filter takes): train it without --compass"
+            )
     head = Head.of(model, report["error_cov_m2"])
-    b["track"], report["track_fitted"] = fit_params(head, z, d.xy[rows], held, tz, txy, walks)
+    if compass is None:
+        b["track"], report["track_fitted"] = fit_params(head, z, d.xy[rows], held, tz, txy, walks)
+    else:
+        from magfuse import compasstrack as ct
+
+        assert tz is not None and txy is not None and walks is not None and tmag is not None
+        ref, still = compass.ref_rad, compass.still_ut
+        p, v, how = ct.fit(head, z, d.xy[rows], held, tz, txy, walks, tmag, ref, still)
+        b["track"] = {**p, "compass": ct.section(ref, v, still)}
+        report["track_fitted"] = f"{how}; the compass's {compass.source}"
     # the same survey, method, seed and code give the same bytes: no wall or CPU time in the bundle (info
     # keeps them)
     return Trained(zero_times(b), model, scaler, info, rows)
@@ -226,6 +253,19 @@ def register(sub) -> None:
         type=Path,
         help="a CSV with t and track columns whose grid tracks tune the tracking filter",
     )
+    p.add_argument(
+        "--compass",
+        action="store_true",
+        help="fit the node's compass (odometry for a robot without wheel encoders, docs/tracking.md) from the "
+        "survey and the training tracks of --tracks, whose rows need bx, by, bz and heading_deg; export ships it",
+    )
+    p.add_argument(
+        "--compass-still",
+        type=float,
+        metavar="UT",
+        help="with --compass: the field's change (uT) below which the robot is at rest, for a survey that keeps "
+        "no magnetometer samples (default: from the survey's samples at rest)",
+    )
     p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
     p.set_defaults(func=_train)  # magfuse.scantrain adds --scans and its options to this verb
 
@@ -241,11 +281,13 @@ def _train(args) -> int:
     sweep = sweep_of(args)
     k = anchors_option(args.anchors)
     not_heard = not_heard_of(args)
+    compass_options(args)
     checks.output_file(args.out)
     d = replace(Dataset.from_store(args.db, args.survey), not_heard=not_heard)
     plan = plan_of(args, d)
+    part = compass_of(args, d, plan) if args.compass else None
     t0 = time.perf_counter()
-    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k)
+    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k, part)
     seconds = time.perf_counter() - t0
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info
@@ -264,4 +306,40 @@ def _train(args) -> int:
         + (f"test MAE {100 * test['mae']:.1f} cm on {test['n']} points; " if test else "")
         + f"{seconds:.0f} s; wrote {args.out}"
     )
+    c = (t.bundle.get("track") or {}).get("compass")
+    if c is not None:
+        p = {k: v for k, v in t.bundle["track"].items() if k != "compass"}
+        print(
+            f"compass: reference {math.degrees(c['ref_rad']):.1f} deg, at rest below {c['still_ut']} uT, "
+            f"{c['v_mps']} m/s (the training tracks' mean speed); the filter's {p} fitted with its "
+            f"displacements on the training tracks; {part.source if part else ''}"
+        )
     return 0
+
+
+MAX_STILL_UT = 16.383  # the artifact's compass part holds still in nT as an i16 (docs/model-format.md)
+
+
+def compass_options(args) -> None:
+    """--compass and --compass-still, checked with one sentence before any data is read."""
+    if args.compass_still is not None:
+        if not args.compass:
+            raise UserError("--compass-still applies to the compass: add --compass")
+        if not 0 <= args.compass_still <= MAX_STILL_UT:
+            raise UserError(
+                f"--compass-still takes a field change from 0 to {MAX_STILL_UT} uT, not {args.compass_still!r}"
+            )
+    if args.compass and args.tracks is None:
+        raise UserError("--compass is fitted on training tracks: give them with --tracks walks.csv")
+
+
+def compass_of(args, d: Dataset, plan: SplitPlan):
+    """The survey's part of the node's compass (magfuse.compasstrain.survey_part) over plan's training rows,
+    from the store's survey with its raw samples."""
+    from magfuse.compasstrain import survey_part
+    from magfuse.store import Store
+
+    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(d.xy))
+    with Store.open(args.db, create=False) as st:
+        table = st.load_survey(d.name, samples=True)
+    return survey_part(table, rows, args.compass_still)

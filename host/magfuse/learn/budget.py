@@ -2,7 +2,8 @@
 the board's budget.
 
 The filter (track.py: the grid filter of a cells head, the Kalman filter of a position head) counts with
-the model: POSITION_MODE may switch it on at any time (magfuse.fw.trackheap). mlp-cells sizes itself to the
+the model: POSITION_MODE may switch it on at any time (magfuse.fw.trackheap); so does the compass of a model
+trained with --compass (compass_reserve). mlp-cells sizes itself to the
 budget, and mlp-auto considers only candidates that fit it (magfuse.learn.mlp_methods); export refuses an
 artifact that would not fit (magfuse.export.board_fit).
 """
@@ -33,8 +34,17 @@ def board_budget(board: str) -> int:
 
 def model_budget(ctx) -> int:
     """The heap a model fitted in the registry Context ctx may hold: its board's budget less what ctx
-    reserves beside the model (ctx.reserve_bytes: a scan model's, scan_reserve)."""
+    reserves beside the model (ctx.reserve_bytes: a scan model's, scan_reserve; the compass's,
+    compass_reserve)."""
     return board_budget(ctx.board) - int(getattr(ctx, "reserve_bytes", 0))
+
+
+def compass_reserve(compass: bool) -> int:
+    """What the node's compass holds beside a model that carries its part (`magfuse train --compass`:
+    trackheap.compass_bytes, its code and state), 0 without it."""
+    from magfuse.fw import trackheap
+
+    return trackheap.compass_bytes(compass)
 
 
 def scan_reserve(n_aps: int, board_set: str = "scan:dbm") -> int:
