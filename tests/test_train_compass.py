@@ -273,3 +273,30 @@ def test_a_raw_uncalibrated_survey_is_refused(tmp_path):
 
     with pytest.raises(UserError, match="calibrate the node"):
         survey_part(t, np.arange(len(t.seq)))
+
+
+def test_a_cells_model_trained_with_the_compass_exports_with_it(data, tmp_path):
+    """mlp-cells sizes itself to the budget less the compass's heap: the artifact, its grid filter and its
+    compass fit the board (export checks them: board_fit), whatever train chose."""
+    _, db, walks = data
+    out, art = tmp_path / "c.json", tmp_path / "c.mfq"
+    argv = [
+        "train",
+        "--db",
+        str(db),
+        "--split",
+        "every-second",
+        "--method",
+        "mlp-cells",
+        "--tracks",
+        str(walks),
+    ]
+    assert cli.main([*argv, "--compass", "--out", str(out)]) == 0
+    assert cli.main(["export", "--model", str(out), "--format", "int8", "--out", str(art)]) == 0
+    from magfuse.export import board_fit
+
+    data_ = art.read_bytes()
+    m = mlpq.Model(data_)
+    assert m.version == 9 and m.head == mlpq.HEAD_CELLS and m.track[10] is not None
+    resident, limit = board_fit(data_)
+    assert resident <= limit and trackheap.of_model(m) > trackheap.compass_bytes(True)
