@@ -34,6 +34,17 @@ q, temperature and odo_sigma_frac chosen on the training walks; the compass's er
 heading and the direction of travel printed first, and the same filter fed the true heading's displacement
 beside it (a perfect compass).
 
+fieldmatch (rows added to lab, lab-cells, room and room-cells): matching the survey's magnetic map along the
+track (magfuse.fieldmatch, a host prototype, not on the node): the same test walks through a grid filter over
+a 0.1 m lattice of the scenario's reachable floor (the squares within a grid step of its survey grid), its
+update the fix's likelihood (the position head's Gaussian, the cells head's tempered cells) times the
+likelihood of the fix's plan-frame field (as its features hold it; Bx and By dropped where the heading turned
+by more than 5 degrees since the previous fix) against the map of the model's training rows' field (linear
+between them); without odometry and with it, each with its parameters fitted on the training walks (the
+field's sigma from their residuals against the map; the temperature, q and the field's temperature chosen on
+them), and the same lattice with the field not used; the kidnapped robot with it (with kidnap); the step's
+cost (lattice size, ms per step in numpy, the map's bytes as int8 per axis).
+
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
 once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every
 test sample within 1 m of any training sample is dropped, keeping the test tracks' remaining stretches as
@@ -51,7 +62,8 @@ ref and still from the paper survey, v the training walks' planned mean speed; t
 parameters unchanged) while the robot drives the same walk heading along it, and the twin fed
 magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's mean): node = host.
 
-Usage: python tools/bench_tracking.py [--quick] [--only lab,lab-cells,room,room-cells,kidnap,node,rtt6,compass]
+Usage: python tools/bench_tracking.py [--quick]
+                                     [--only lab,lab-cells,room,room-cells,kidnap,node,rtt6,compass,fieldmatch]
                                      [--interpreter auto|32|64]
 --quick: 3 test and 2 training tracks per scenario, 10 s node walks, rtt6 only Laboratory (about a minute).
 """
@@ -85,6 +97,10 @@ RECOVERED_M = {"lab": 1.0, "room": 0.8}
 KIDNAP_M = {"lab": 5.0, "room": 3.0}  # the room (6.6 x 3.6 m) has few places 5 m from where a walk is
 TILE_M, APART_M, MIN_STRETCH, EVERY = 5.0, 1.0, 10, 2  # rtt6
 STOP_AT_S, STOP_S = 20.0, 20.0  # compass(): the test walks again, with a stop
+FM_H_M = 0.1  # fieldmatch(): the lattice's square, m (the survey's 0.2 m grid halved)
+FM_TURN_DEG = (
+    5.0  # fieldmatch(): a turn between fixes beyond the heading's noise (1 deg rms each) drops Bx, By
+)
 
 
 @dataclass
@@ -97,15 +113,17 @@ class Drives:
     odo: np.ndarray
     mag: np.ndarray | None = None  # (N, 3) uT, each fix's calibrated field in the sensor frame (compass())
     heading: np.ndarray | None = None  # (N,) rad, the robot's true heading at each fix
+    field: np.ndarray | None = None  # (N, 3) uT, each fix's plan-frame field as its features hold it
 
 
 def drive_fixes(world, bundle, scaler, paths, t0_s, seed0: int) -> Drives:
-    zs, xys, labels, ts, odos, mags, heads = [], [], [], [], [], [], []
+    zs, xys, labels, ts, odos, mags, heads, fields = [], [], [], [], [], [], [], []
     for k, path in enumerate(paths):
         f = tj.render_fixes(world, path, RATE_HZ, seed=seed0 + k, survey_t0_s=t0_s[k])
         rng = np.random.default_rng([seed0 + k, 90])
         heading = f.heading + np.radians(world.scenario.robot.heading_sigma_deg) * rng.normal(size=len(f.t_s))
-        x = features_from_arrays(f.rssi, mag.to_world(f.mag_calibrated_ut, heading), bundle["feature_set"])
+        fields.append(mag.to_world(f.mag_calibrated_ut, heading))
+        x = features_from_arrays(f.rssi, fields[-1], bundle["feature_set"])
         zs.append(scaler.transform(x))
         xys.append(f.xy)
         labels += [path.name] * len(f.t_s)
@@ -117,16 +135,28 @@ def drive_fixes(world, bundle, scaler, paths, t0_s, seed0: int) -> Drives:
         heads.append(f.heading)
     tracks = tk.Tracks.from_labels(labels, np.concatenate(ts))
     return Drives(
-        np.vstack(zs), np.vstack(xys), tracks, np.vstack(odos), np.vstack(mags), np.concatenate(heads)
+        np.vstack(zs),
+        np.vstack(xys),
+        tracks,
+        np.vstack(odos),
+        np.vstack(mags),
+        np.concatenate(heads),
+        np.vstack(fields),
     )
 
 
 def simulated(
-    name: str, n_test: int, n_train: int, kidnap: bool, method: str | None = None, with_compass: bool = False
+    name: str,
+    n_test: int,
+    n_train: int,
+    kidnap: bool,
+    method: str | None = None,
+    with_compass: bool = False,
+    with_fieldmatch: bool = False,
 ) -> list[str]:
     """The reference model's tracks, or (method) those of that method trained here as build_models.py trains
     the reference model (the paper survey's grid, seed 0, the board's budget); with_compass, the compass
-    section's rows after them (compass())."""
+    section's rows after them (compass()); with_fieldmatch, the field map's (fieldmatch())."""
     out = []
     t0 = time.perf_counter()
     scn = load_scenario(name)
@@ -185,6 +215,8 @@ def simulated(
     out.append(bound(head, te))
     if with_compass:
         out += compass(label, world, b, scaler, d, grid, head, z_train, held, tr, te, no_odo, p, n_test)
+    if with_fieldmatch:
+        out += fieldmatch(label, world, b, scaler, d, grid, model, head, p, tr, te, no_odo, with_odo, kidnap)
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
@@ -305,6 +337,97 @@ def _stopped(path: tj.Trajectory) -> tj.Trajectory:
     )
 
 
+def fieldmatch(
+    label, world, b, scaler, d, grid, model, head, p, tr: Drives, te: Drives, no_odo, with_odo, kidnap
+):
+    """Matching the field map (magfuse.fieldmatch, the host prototype): the same test walks through a grid
+    filter over an FM_H_M lattice of the scenario's reachable floor (its survey grid's points, a grid step
+    around them), updated by the fix's likelihood times that of the fix's plan-frame field against the map
+    of the model's training rows' field; without and with odometry, each fitted on the training walks (with
+    their odometry for the odometry row), and the same lattice with the field not used (field_temperature 0:
+    what the fine lattice alone gives); beside the node's filter's rows; the kidnapped robot with the field
+    map (no odometry); the step's cost."""
+    from magfuse import fieldmatch as fm
+
+    assert tr.field is not None and te.field is not None
+    scn = world.scenario
+    lat = fm.Lattice.around(scn.grid_points(), FM_H_M, scn.survey.grid_step_m)
+    survey_field = mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg))
+    fmap = fm.FieldMap.from_survey(lat, d.xy[grid], survey_field)
+    cells = None if head.spec is None else fm.cell_of_square(lat, model.centroids, float(model.cell_m))
+
+    def fixes(dr: Drives) -> fm.Fixes:
+        pred = head.predict(dr.z)
+        if cells is None:
+            return fm.Fixes.position(pred, head.cov)
+        return fm.Fixes.cells(pred, head.logits(dr.z), cells)
+
+    # the position head: its covariance / T as the Kalman filter's; the cells head: the calibrated one's multiples
+    temps = (0.125, 0.25, 0.5, 1.0)
+    if cells is not None:
+        temps = tuple(sorted({round(p["temperature"] * f, 4) for f in (0.25, 0.5, 1.0, 2.0)}))
+    ftr, fte = fixes(tr), fixes(te)
+    tr_field, te_field = _steady(tr), _steady(te)
+    rows, fitted, ms = [], {}, []
+    for odo, what in ((None, "no odometry"), (tr.odo, "odometry, 2 % scale")):
+        best, alone, fit_how = fm.fit(fmap, ftr, tr_field, tr.xy, tr.tracks, odo, temps)
+        for pf, how in ((alone, "lattice, no field"), (best, "field map")):
+            t0 = time.perf_counter()
+            te_odo = None if odo is None else te.odo
+            rows.append(
+                fm.evaluate(fmap, pf, fte, te_field, te.xy, te.tracks, te_odo, f"{label}: {how}, {what}")
+            )
+            ms.append(1000 * (time.perf_counter() - t0) / len(te.xy))
+            fitted[f"{how}, {what}"] = pf
+    out = [
+        tk.table(
+            [no_odo, rows[0], rows[1], with_odo, rows[2], rows[3]],
+            f"  {label}: matching the field map (magfuse.fieldmatch, host prototype): the node's filter, the "
+            f"{FM_H_M:g} m lattice without the field, with it; without, then with odometry; per-fix / filtered [cm]",
+        )
+    ]
+    for k, pf in fitted.items():
+        out.append(
+            f"  {k}: temperature {pf.temperature:g}, field_temperature {pf.field_temperature:g}, field_sigma_ut "
+            f"{pf.field_sigma_ut}, q {pf.q:g}, v_max_mps {pf.v_max_mps:g}"
+        )
+    out.append(f"  fitted: {fit_how}; {tk.flags_summary(rows[1])} (field map, no odometry)")
+    for ev, node_ev, target in ((rows[1], no_odo, 0.7), (rows[3], with_odo, 0.5)):
+        med = ev.filtered["median"] / ev.per_fix["median"]
+        out.append(
+            f"  {ev.name}: filtered median {100 * (1 - med):+.0f} % below per-fix (target >= "
+            f"{100 * (1 - target):.0f} %; the node's filter {100 * (1 - node_ev.filtered['median'] / node_ev.per_fix['median']):+.0f} %), "
+            f"p90 ratio {ev.filtered['p90'] / ev.per_fix['p90']:.2f}"
+        )
+    out.append(
+        f"  cost: a {lat.nx} x {lat.ny} lattice of {FM_H_M:g} m, {lat.size} free squares; {np.median(ms):.2f} ms "
+        f"per step in numpy (the test walks' fixes, median of the four runs); on a node the map as int8 per axis "
+        f"{fmap.int8_bytes()} bytes, the posterior as int16 {2 * lat.size} bytes"
+    )
+    if kidnap:
+        pf = fitted["field map, no odometry"]
+        out += kidnapped(
+            scn.name, scn, world, b, scaler, head, p, len(te.tracks.groups()),
+            how="no odometry, matching the field map",
+            ev_of=lambda dr: fm.evaluate(fmap, pf, fixes(dr), _steady(dr), dr.xy, dr.tracks),
+        )  # fmt: skip
+    return out
+
+
+def _steady(dr: Drives) -> np.ndarray:
+    """Each fix's plan-frame field, its horizontal components NaN (not used) where the heading the node was
+    given (the field's rotation from the sensor frame) turned by more than FM_TURN_DEG since the track's
+    previous fix: the window's samples, taken in the sensor frame while the robot turned, rotated by one
+    heading, are off by a good part of the horizontal field."""
+    assert dr.field is not None and dr.mag is not None
+    h = np.arctan2(dr.field[:, 1], dr.field[:, 0]) - np.arctan2(dr.mag[:, 1], dr.mag[:, 0])
+    out = dr.field.copy()
+    for _, r in dr.tracks.groups():
+        turn = np.abs(np.angle(np.exp(1j * np.diff(h[r]))))
+        out[r[1:][turn > np.radians(FM_TURN_DEG)], :2] = np.nan
+    return out
+
+
 def bound(head, te: Drives) -> str:
     """What averaging the fixes can give at best: each fix's error vector averaged with those of the
     previous n - 1 fixes of its track, as a filter fed perfect odometry would (the truth's own displacement),
@@ -327,15 +450,21 @@ def bound(head, te: Drives) -> str:
     )
 
 
-def kidnapped(name, scn, world, b, scaler, head, p, n_test, odo_of=None, how="no odometry") -> list[str]:
-    """Fixes to recover per kidnapped walk; odo_of(drives): the odometry the filter is fed (None: none)."""
+def kidnapped(
+    name, scn, world, b, scaler, head, p, n_test, odo_of=None, how="no odometry", ev_of=None
+) -> list[str]:
+    """Fixes to recover per kidnapped walk; odo_of(drives): the odometry the filter is fed (None: none);
+    ev_of(drives): the walk's TrackEval by another filter than the node's (fieldmatch())."""
     fixes = []
     for k in range(n_test):
         walk = tj.random_walk(scn, 100 + k, DURATION_S, SPEED)
         path, jump = tj.kidnapped(scn, walk, 30.0, KIDNAP_M[name], seed=k)
         d = drive_fixes(world, b, scaler, [path], [3600.0 * TEST_T0_H + 120.0 * k], 0)
         after = int(np.searchsorted(d.tracks.t_s, path.t_s[jump]))
-        ev = tk.evaluate(head, p, d.z, d.xy, d.tracks, odo=None if odo_of is None else odo_of(d))
+        if ev_of is not None:
+            ev = ev_of(d)
+        else:
+            ev = tk.evaluate(head, p, d.z, d.xy, d.tracks, odo=None if odo_of is None else odo_of(d))
         fixes.append(tk.recovery_fixes(ev.err_filt[0], ev.runs[0].flags, after, RECOVERED_M[name]))
     got = [f for f in fixes if f is not None]
     return [
@@ -567,8 +696,8 @@ def main() -> None:
     ap.add_argument(
         "--only",
         default="lab,lab-cells,room,room-cells,kidnap,node,rtt6",
-        help="comma list of lab, lab-cells, room, room-cells, kidnap, node, rtt6, compass (rows added to the "
-        "simulated ones)",
+        help="comma list of lab, lab-cells, room, room-cells, kidnap, node, rtt6, compass, fieldmatch (the "
+        "last two: rows added to the simulated ones)",
     )
     ap.add_argument(
         "--interpreter",
@@ -583,7 +712,11 @@ def main() -> None:
     for name in ("lab", "room"):
         if name in only:
             print(
-                "\n".join(simulated(name, n_test, n_train, "kidnap" in only, None, "compass" in only)),
+                "\n".join(
+                    simulated(
+                        name, n_test, n_train, "kidnap" in only, None, "compass" in only, "fieldmatch" in only
+                    )
+                ),
                 flush=True,
             )
         if name in only and "node" in only:
@@ -592,7 +725,9 @@ def main() -> None:
                 rows = node(name, 10.0 if a.quick else 20.0, a.interpreter, with_compass=True)
                 print("\n".join(rows), flush=True)
         if f"{name}-cells" in only:
-            rows = simulated(name, n_test, n_train, "kidnap" in only, "mlp-cells", "compass" in only)
+            rows = simulated(
+                name, n_test, n_train, "kidnap" in only, "mlp-cells", "compass" in only, "fieldmatch" in only
+            )
             print("\n".join(rows), flush=True)
     if "rtt6" in only:
         print("\n".join(rtt6(a.quick)), flush=True)
