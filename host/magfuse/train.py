@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     from magfuse.compasstrain import SurveyPart
 
 DEFAULT_FEATURES = "rssi+bxbybz"
+COMPASS_NEEDS_TRACKS = "--compass is fitted on training tracks: give them with --tracks walks.csv"
 
 
 @dataclass
@@ -49,6 +50,11 @@ class Trained:
     scaler: MinMax  # fitted on the training rows
     info: dict  # what the fit did (also in bundle["report"])
     train_rows: np.ndarray
+
+
+def training_rows(plan: SplitPlan, n: int) -> np.ndarray:
+    """The rows a model is fitted on: the training rows of plan, or all n when it has several folds."""
+    return plan.splits[0].train if len(plan.splits) == 1 else np.arange(n)
 
 
 def train(
@@ -72,9 +78,9 @@ def train(
     from magfuse.learn import methods  # scikit-learn: loaded when a model is fitted, not at start-up
 
     if compass is not None and tracks is None:
-        raise UserError("--compass is fitted on training tracks: give them with --tracks walks.csv")
+        raise UserError(COMPASS_NEEDS_TRACKS)
     sweep = sweep or Sweep()
-    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(d.xy))
+    rows = training_rows(plan, len(d.xy))
     if top_anchors is not None:  # the K anchors heard in the most training rows: the bundle's anchors
         d = d.top_anchors(rows, top_anchors)
     x = d.features(fset)
@@ -330,7 +336,7 @@ def compass_options(args) -> None:
                 f"--compass-still takes a field change from 0 to {MAX_STILL_UT} uT, not {args.compass_still!r}"
             )
     if args.compass and args.tracks is None:
-        raise UserError("--compass is fitted on training tracks: give them with --tracks walks.csv")
+        raise UserError(COMPASS_NEEDS_TRACKS)
 
 
 def compass_of(args, d: Dataset, plan: SplitPlan):
@@ -339,7 +345,7 @@ def compass_of(args, d: Dataset, plan: SplitPlan):
     from magfuse.compasstrain import survey_part
     from magfuse.store import Store
 
-    rows = plan.splits[0].train if len(plan.splits) == 1 else np.arange(len(d.xy))
+    rows = training_rows(plan, len(d.xy))
     with Store.open(args.db, create=False) as st:
         table = st.load_survey(d.name, samples=True)
     return survey_part(table, rows, args.compass_still)
