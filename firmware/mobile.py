@@ -177,7 +177,7 @@ class Mobile:
             self.hello()
         elif cmd == wire.CMD_STATUS:
             self.ack(seq)
-            self.send(wire.STATUS, self.rare("status"))
+            self.send(wire.STATUS, self.rare("status"))  # the payload, packed by wirestatus
         elif cmd == wire.CMD_REPL:
             self.ack(seq)
             self.leave = True

@@ -1,6 +1,7 @@
 """The mobile node's rarely used commands, loaded for the call and let go after (mobile.Mobile.rare):
 SET_CONFIG's checks, MAG_STREAM, SET_CALIBRATION and loading calib.json at boot, the STATUS reply, and
-resuming the positioning settings at boot (positioning.py keeps them: every POSITION_MODE may).
+resuming the positioning settings at boot (positioning.py keeps them: every POSITION_MODE may). The encoders
+of the STATUS and MAGRAW messages (wirestatus) come and go with it.
 
 Resident, their bytecode would hold about 2.5 KB of the heap a model needs (docs/hardware.md, "A node that
 never stops"); loaded from flash when one comes, it costs a few milliseconds.
@@ -17,12 +18,13 @@ import mobile
 import positioning
 import sampling
 import wire
+import wirestatus
 
 MAG_STREAM_MAX_INTERVAL_MS = 1000  # MAG_STREAM's interval_ms limit: a stream keeps the node busy
 
 
 def status(node):
-    """The STATUS message: the health counters, the link's and what the node cannot do now."""
+    """The STATUS message's payload: the health counters, the link's and what the node cannot do now."""
     c = node.health.counters
     c["frames_bad"] = node.deframer.frames_bad
     c["positioning"] = 1 if node.pos.active() else 0
@@ -35,7 +37,7 @@ def status(node):
     for problem in (node.pos.why_off(), node.mag_error, node.cal_error, node.health.note):
         if problem:
             why.append(problem)
-    return {"counters": c, "note": "; ".join(why)}
+    return wirestatus.pack_status({"counters": c, "note": "; ".join(why)})
 
 
 def set_config(node, seq, text):
@@ -110,7 +112,8 @@ def mag_stream(node, seq, n, interval_ms):
                 board.sleep_ms(5)
         node.mag_ok()
         over = hmc5883l.overflowed(raw)
-        node.send(wire.MAGRAW, {"index": i, "gain": node.mag.gain, "raw": raw, "overflow": over})
+        msg = {"index": i, "gain": node.mag.gain, "raw": raw, "overflow": over}
+        node.send(wire.MAGRAW, wirestatus.pack_magraw(msg))
         if interval_ms:
             board.sleep_ms(interval_ms)
 

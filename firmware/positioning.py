@@ -18,18 +18,18 @@ flag the scan goes first as a SCAN frame whose scan_seq is the POSITION's seq, a
 for any model of its head (docs/scan.md, "Positioning on the node from scans").
 
 A new model arrives over the link (MODEL_BEGIN, MODEL_CHUNK, MODEL_COMMIT) and is written to flash as it
-comes (model.mfq.tmp), never held in RAM whole. At MODEL_COMMIT the file's size and CRC are checked; then
-the running model is let go and the new one is loaded from flash (one model in the heap at a time, so a
-model that fits the board's budget can always replace another), checked against the board, and renamed to
-model.mfq. A refused model (corrupt, for other anchors, too large for the heap) leaves the previous one
-running: it is loaded again from model.mfq.
+comes (model.mfq.tmp), never held in RAM whole, by modelxfer: imported for the transfer and let go when it
+ends. At MODEL_COMMIT the file's size and CRC are checked; then the running model is let go and the new
+one is loaded from flash (one model in the heap at a time, so a model that fits the board's budget can
+always replace another), checked against the board, and renamed to model.mfq. A refused model (corrupt,
+for other anchors, too large for the heap) leaves the previous one running: it is loaded again from
+model.mfq.
 """
 
 import gc
 import json
 import os
 import sys
-from binascii import crc32
 
 import locate
 import mlpq
@@ -170,20 +170,17 @@ class Positioner:
             self.node.error(seq, wire.BAD_ARGUMENT, str(e))
             return True
         try:
-            if cmd == wirepos.CMD_MODEL_BEGIN:
-                self.begin(seq, a["size"], a["crc"])
-            elif cmd == wirepos.CMD_MODEL_CHUNK:
-                self.chunk(seq, a["offset"], a["data"])
-            elif cmd == wirepos.CMD_MODEL_COMMIT:
-                self.commit(seq)
-            elif cmd == wirepos.CMD_SET_ODOMETRY:
+            if cmd == wirepos.CMD_SET_ODOMETRY:
                 self.odometry(seq, a)
-            else:
+            elif cmd == wirepos.CMD_POSITION_MODE:
                 self.mode(seq, a["rate_dhz"], a["text"], a["fingerprints"], a["filter"])
+            elif self.transfer(seq, cmd, a):  # MODEL_COMMIT of a whole, intact file: load it
+                self.commit(seq)
         except MemoryError:
             # Out of heap while receiving or loading a model: that model is refused, the previous one kept.
-            self._abort_upload()
-            _remove(UPLOAD_PATH)
+            self.abort_upload()
+            sys.modules.pop("modelxfer", None)
+            remove(UPLOAD_PATH)
             gc.collect()
             if self.model is None:
                 self.load_stored()
@@ -196,54 +193,33 @@ class Positioner:
                 self.node.error(seq, wire.MODEL_MISMATCH, why)
         return True
 
-    def _abort_upload(self):
+    def abort_upload(self):
+        """Close and remove the upload file of a transfer in progress, if any."""
         up, self.upload = self.upload, None
         if up is not None:
             up[3].close()
-            try:
-                os.remove(UPLOAD_PATH)
-            except OSError:
-                pass
+            remove(UPLOAD_PATH)
 
-    def begin(self, seq, size, crc):
-        self._abort_upload()
-        if size <= 0 or size > mlpq.MAX_BYTES:
-            return self.node.error(seq, wire.BAD_ARGUMENT, "model of " + str(size) + " bytes refused")
-        try:
-            f = open(UPLOAD_PATH, "wb")
-        except OSError as e:
-            return self.node.error(seq, wire.SENSOR_FAILURE, "cannot write " + UPLOAD_PATH + ": " + str(e))
-        self.upload = [size, crc, 0, f, 0]  # ... and the length of the last chunk (a resend is acked again)
-        self.node.ack(seq)
+    def transfer(self, seq, cmd, a):
+        """MODEL_BEGIN, MODEL_CHUNK or MODEL_COMMIT's checks (modelxfer, held while a transfer is open and
+        let go when it ends); True for a MODEL_COMMIT whose file is whole and intact, to be loaded."""
+        import modelxfer
 
-    def chunk(self, seq, offset, data):
-        up = self.upload
-        if up is not None and offset + len(data) == up[2] and len(data) == up[4]:
-            return self.node.ack(seq)  # the last chunk again (its ACK was lost): already written
-        if up is None or offset != up[2] or offset + len(data) > up[0]:
-            return self.node.error(
-                seq, wire.BAD_ARGUMENT, "MODEL_CHUNK out of order or outside the announced model"
-            )
         try:
-            self.node.board.flash_write(up[3], data)
-        except OSError as e:
-            self._abort_upload()
-            return self.node.error(seq, wire.SENSOR_FAILURE, "cannot write " + UPLOAD_PATH + ": " + str(e))
-        up[2] += len(data)
-        up[4] = len(data)
-        self.node.ack(seq)
+            if cmd == wirepos.CMD_MODEL_BEGIN:
+                modelxfer.begin(self, seq, a["size"], a["crc"])
+            elif cmd == wirepos.CMD_MODEL_CHUNK:
+                modelxfer.chunk(self, seq, a["offset"], a["data"])
+            else:
+                return modelxfer.complete(self, seq)
+            return False
+        finally:
+            if self.upload is None:  # no transfer open: its code goes before a committed model loads
+                sys.modules.pop("modelxfer", None)
 
     def commit(self, seq):
-        up = self.upload
-        if up is None:
-            return self.node.error(seq, wire.BAD_ARGUMENT, "MODEL_COMMIT without MODEL_BEGIN")
-        up[3].close()
-        self.upload = None
-        if up[2] != up[0] or _file_crc(UPLOAD_PATH) != up[1]:
-            _remove(UPLOAD_PATH)
-            return self.node.error(
-                seq, wire.BAD_FRAME, "model transfer corrupted (size or CRC mismatch); previous model kept"
-            )
+        """MODEL_COMMIT of the checked upload file: the running model let go, the new one loaded and checked
+        and renamed to MODEL_PATH; a refused one leaves the previous model running (loaded again)."""
         had = self.model is not None
         self.model = None  # one model in the heap at a time: the new one gets the old one's room
         self._drop_filter()  # its filter too
@@ -261,15 +237,12 @@ class Positioner:
             why = "the model does not load (" + type(e).__name__ + ": " + str(e) + ")"
         if m is None:
             gc.collect()
-            _remove(UPLOAD_PATH)
+            remove(UPLOAD_PATH)
             if had:
                 self.load_stored()  # first, into the heap the refused one left: the count's dict may grow
             self.node.health.count("model_load_failures")
             return self.node.error(seq, wire.MODEL_MISMATCH, why + "; previous model kept")
-        try:
-            os.remove(MODEL_PATH)
-        except OSError:
-            pass
+        remove(MODEL_PATH)
         os.rename(UPLOAD_PATH, MODEL_PATH)
         self.model = m
         self.model_error = None
@@ -348,7 +321,7 @@ class Positioner:
         try:
             with open(tmp, "w") as f:
                 self.node.board.flash_write(f, json.dumps(doc))
-            _remove(SETTINGS_PATH)
+            remove(SETTINGS_PATH)
             os.rename(tmp, SETTINGS_PATH)
             self._saved = doc
             return
@@ -447,21 +420,9 @@ class Positioner:
         self.seq = (self.seq + 1) & 0xFFFFFFFF
 
 
-def _remove(path):
+def remove(path):
+    """os.remove, a missing file no error."""
     try:
         os.remove(path)
     except OSError:
         pass
-
-
-def _file_crc(path, block=256):
-    """CRC-32 of a file, read in blocks into one buffer."""
-    buf = bytearray(block)
-    view = memoryview(buf)
-    crc = 0
-    with open(path, "rb") as f:
-        while True:
-            n = f.readinto(buf)
-            if not n:
-                return crc & 0xFFFFFFFF
-            crc = crc32(view[:n], crc)

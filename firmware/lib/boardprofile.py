@@ -69,21 +69,23 @@ PROFILES = {
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
         "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
         # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
-        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 66608
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 63360
         # bytes without a hardware layer of its own; the host's halves of the wire codec, wirehost and
-        # wireposhost, are not on the board, and boardcfg is let go once board.json is read) plus
-        # hal_heap_bytes, rounded up. tests/test_board_limits.py holds it to the measurement.
+        # wireposhost, are not on the board, boardcfg is let go once board.json is read, and the code a node
+        # runs once or rarely is loaded for it and let go: tools/boot_heap_table.py) plus hal_heap_bytes:
+        # 68180, 3500 bytes under this figure, the room the firmware may grow into before the model budget
+        # shrinks. tests/test_board_limits.py holds the measurement to at most this and at least 4 KB under.
         "firmware_heap_bytes": 70 * 1024,
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
-        # free heap is ~36 KB, but ~23 KB of that lies in runs shorter than 1 KB (mlpq reads a model in
+        # free heap is ~39 KB, but ~23 KB of that lies in runs shorter than 1 KB (mlpq reads a model in
         # arrays of at most 256 bytes, the largest first). On the 32-bit port (tests/mpy/node_heap.py:
-        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 22352
-        # bytes with its filter goes through and one of 22576 is not loaded again after the refused one
-        # (cells over 110 cells: 19024 and 19760): the budget is 2.6-6.0 KB under what the node goes
+        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 25664
+        # bytes with its filter goes through and one of 26048 is not loaded again after the refused one
+        # (cells over 110 cells: 24976 and 25536): the budget is 8.6-9.3 KB under what the node goes
         # through with (tests/test_board_limits.py runs the largest models export allows). The rest: a
         # load's transients (~2.6 KB), the link's frame and chunk buffers, inference, and the code the node
-        # imports per call and lets go (nodecmd for STATUS and the rest: 4 KB, boardcfg with SET_CONFIG;
-        # mlpqcheck at a model's load: 4.1 KB). At 20 KB (and 1 KB arrays), a model of the budget's size
+        # imports per call and lets go (nodecmd for STATUS and the rest: 4.4 KB, boardcfg with SET_CONFIG;
+        # mlpqcheck at a model's load: 4.1 KB; modelxfer while a model's transfer lasts). At 20 KB (and 1 KB arrays), a model of the budget's size
         # left SET_CONFIG a MemoryError and POSITION_MODE out of memory (tests/test_node_faults.py); at 24
         # KB they run. The tracking filter is not in it: it counts with its model (trackheap.py).
         "reserve_bytes": 24 * 1024,

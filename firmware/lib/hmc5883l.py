@@ -12,13 +12,16 @@ Runs unchanged on MicroPython and CPython (the host imports it as ``magfuse.fw.h
     ok, st = mag.self_test()           # datasheet "Self Test Operation"; configuration is restored
 
 The driver only talks to the bus object (readfrom_mem_into / readfrom_mem / writeto_mem / scan), so
-firmware/hal/hmc5883l_model.py drives it in tests. Waits go through ``sleep_ms`` (injectable).
+firmware/hal/hmc5883l_model.py drives it in tests. Waits go through ``sleep_ms`` (injectable). The checks of
+the chip, its identification when the driver is made and the self test, are hmc5883lcheck's: imported for
+each and let go after on MicroPython (a node runs them once or never).
 
 This file is the one home of the chip's units: GAIN_LSB_PER_GAUSS, OVERFLOW, UT_PER_GAUSS and NT_PER_GAUSS
 (and counts_to_ut) are imported from here by sampling, the register model, the simulator and the host.
 """
 
 import struct
+import sys
 import time
 
 try:
@@ -31,7 +34,6 @@ except ImportError:  # CPython: the host imports this very file as magfuse.fw.hm
 
 import errno
 
-_ENODEV = getattr(errno, "ENODEV", 19)
 _ETIMEDOUT = getattr(errno, "ETIMEDOUT", 110)
 
 ADDRESS = const(0x1E)
@@ -66,23 +68,14 @@ OVERFLOW = const(-4096)
 UT_PER_GAUSS = 100.0  # 1 gauss = 100 uT
 NT_PER_GAUSS = const(100000)  # = 100000 nT (an int: sampling's arithmetic is integer only)
 
-# Self test (datasheet "Self Test Operation"): gain 5, limits for that gain only.
-SELF_TEST_GAIN = const(5)
-SELF_TEST_MIN = const(243)
-SELF_TEST_MAX = const(575)
-
 _REG_CRA = const(0x00)
 _REG_CRB = const(0x01)
 _REG_MODE = const(0x02)
 _REG_DATA = const(0x03)  # X MSB; six bytes X, Z, Y, each big-endian two's complement
 _REG_STATUS = const(0x09)
-_REG_ID = const(0x0A)  # 'H', '4', '3' at 0x0A..0x0C
-_QMC_REG_ID = const(0x0D)
 _STATUS_RDY = const(0x01)
 _STATUS_LOCK = const(0x02)
-_CRA_SELF_TEST_POS = const(0x71)  # 8-average, 15 Hz, positive bias (datasheet self-test step 1)
-_CRA_SELF_TEST_NEG = const(0x72)
-_MEASURE_MS = const(6)  # "wait 6 ms" after a mode write before data is ready
+MEASURE_MS = const(6)  # "wait 6 ms" after a mode write before data is ready
 _NAN = float("nan")
 # Output period per rate code, ms, rounded up.
 _PERIOD_MS = (1334, 667, 334, 134, 67, 34, 14)
@@ -177,37 +170,7 @@ class HMC5883L:
     # --- identification -------------------------------------------------------------------------------------
 
     def _check_id(self):
-        ident = bytearray(3)
-        try:
-            self._i2c.readfrom_mem_into(self._addr, _REG_ID, ident)
-        except OSError:
-            raise OSError(_ENODEV, self._absent_message()) from None
-        if ident != b"H43":
-            raise OSError(
-                _ENODEV,
-                f"HMC5883L: the device at 0x{self._addr:02X} has ID {_hex(ident)}, expected "
-                "48 34 33 ('H43'); a clone such as the QMC5883L 'version A' / DA5883?",
-            )
-
-    def _absent_message(self):
-        # Most "GY-271 HMC5883L" boards carry a QMC5883L (or the newer QMC5883P): name it, it is the usual cause.
-        try:
-            found = self._i2c.scan()
-        except OSError:
-            found = []
-        where = f"HMC5883L: nothing answers at 0x{self._addr:02X}; "
-        if QMC5883L_ADDRESS in found:
-            return where + (
-                "found a QMC5883L clone at 0x0D, not an HMC5883L; it needs a QMC5883L driver "
-                "(data X, Y, Z little-endian at 0x00, ID register 0x0D reads 0xFF)"
-            )
-        if QMC5883P_ADDRESS in found:
-            return where + (
-                "found a QMC5883P clone at 0x2C, not an HMC5883L; it needs a QMC5883P driver "
-                "(chip ID 0x80 at register 0x00)"
-            )
-        seen = ", ".join(f"0x{a:02X}" for a in found) if found else "no devices"
-        return where + f"check SDA/SCL wiring, 3.3 V supply and pull-ups (bus scan: {seen})"
+        _checks("check_id", self)
 
     # --- configuration --------------------------------------------------------------------------------------
 
@@ -300,7 +263,7 @@ class HMC5883L:
         """Poll RDY until set; OSError(ETIMEDOUT) after timeout_ms."""
         limit = self._timeout_ms
         if limit is None:
-            limit = 3 * _PERIOD_MS[self.rate] + 2 * _MEASURE_MS
+            limit = 3 * _PERIOD_MS[self.rate] + 2 * MEASURE_MS
         waited = 0
         while not (self._period_passed() and self.status() & _STATUS_RDY):
             if waited >= limit:
@@ -316,7 +279,7 @@ class HMC5883L:
         while True:
             if self._mode == MODE_SINGLE:
                 self._write(_REG_MODE, MODE_SINGLE)
-                self._sleep(_MEASURE_MS)
+                self._sleep(MEASURE_MS)
             self.wait_ready()
             # All six bytes in one transfer: a partial read sets LOCK and blocks new data.
             self._i2c.readfrom_mem_into(self._addr, _REG_DATA, buf)
@@ -346,27 +309,20 @@ class HMC5883L:
     def self_test(self, negative=False):
         """Datasheet self test at gain 5; returns (passed, (x, y, z) counts). Configuration is restored.
 
-        Positive bias must read 243..575 on every axis (about +452 X/Y, +421 Z); negative bias the mirror.
+        Positive bias must read 243..575 on every axis (about +452 X/Y, +421 Z); negative bias the mirror
+        (hmc5883lcheck.self_test).
         """
-        cra, gain, mode = self._cra, self.gain, self._mode
-        try:
-            # The shadow follows the chip, so waits are timed for the self test's 15 Hz, not the user's rate.
-            self._cra = _CRA_SELF_TEST_NEG if negative else _CRA_SELF_TEST_POS
-            self._write(_REG_CRA, self._cra)
-            self.set_gain(SELF_TEST_GAIN)  # also arranges to drop the first (old-gain) reading
-            self._write(_REG_MODE, MODE_CONTINUOUS)
-            self._mode = MODE_CONTINUOUS
-            self._sleep(_MEASURE_MS)
-            counts = self.read_raw()
-        finally:
-            self._cra = cra
-            self._write(_REG_CRA, cra)
-            self.set_gain(gain)
-            self.set_mode(mode)
-        lo, hi = (-SELF_TEST_MAX, -SELF_TEST_MIN) if negative else (SELF_TEST_MIN, SELF_TEST_MAX)
-        passed = lo <= counts[0] <= hi and lo <= counts[1] <= hi and lo <= counts[2] <= hi
-        return passed, counts
+        return _checks("self_test", self, negative)
 
 
-def _hex(data):
-    return " ".join(f"{b:02X}" for b in data)
+def _checks(name, *args):
+    """hmc5883lcheck.<name>(*args): the module imported for the call and, on MicroPython, let go after."""
+    try:  # the host imports this file as magfuse.fw.hmc5883l, MicroPython as the top-level hmc5883l
+        from . import hmc5883lcheck
+    except ImportError:
+        import hmc5883lcheck
+    try:
+        return getattr(hmc5883lcheck, name)(*args)
+    finally:
+        if sys.implementation.name == "micropython":
+            sys.modules.pop("hmc5883lcheck", None)

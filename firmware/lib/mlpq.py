@@ -412,103 +412,31 @@ class Model:
         if self.feature_set != "rssi" and not has_mag:
             raise ValueError("model uses '" + self.feature_set + "' but the board has no magnetometer")
 
-    def quantize(self, vec):
-        """Raw feature vector -> int16 inputs."""
-        q = []
-        for i in range(self.d):
-            z = self.in_a[i] * vec[i] + self.in_c[i]
-            q.append(Q_IN if z >= Q_IN else (-Q_IN if z <= -Q_IN else round(z)))
-        return q
-
     @property
     def h_out(self):
         """The width of the last hidden layer: what the output layer takes."""
         return count(self.deep[-1][1]) if self.deep else self.h
 
-    def hidden(self, q):
-        """int16 inputs -> int16 activations of the last hidden layer (every layer in turn, _dense)."""
-        a = self._dense(self.w1, self.b1, self.m1, self.s1, self.d, q)
-        for layer in self.deep:
-            a = self._dense(layer[0], layer[1], layer[2], layer[3], len(a), a)
-        return a
+    # The plain path's inference, the host's int8 reference: its code is mlpqplain's, imported at the first
+    # plain inference. The board's FastModel overrides all four, so the booted node never holds it.
 
-    def _dense(self, ws, b, m, s, d, q):
-        """One hidden layer (its weights ws: [hi, lo], each a list of arrays of rows_per_chunk(d) rows; b, m,
-        s lists of arrays of rows_per_piece(d) neurons): neuron j's t = requant(hi + lo >> 7). tanh: t is
-        the table index in 1/256 entries; the activation interpolates linearly between the two entries
-        around it, with odd symmetry for negative t, and saturates at the table's end. relu: t is the
-        activation, clamped to 0 .. Q_H."""
-        lut, relu = self.lut, self.act == ACT_RELU
-        per, pp = rows_per_chunk(d), rows_per_piece(d)
-        top = count(lut) - 1
-        last = lut[top >> LUT_SHIFT][top & LUT_MASK] if top >= 0 else 0
-        out = []
-        for j in range(count(b)):
-            w, wl = ws[0][j // per], ws[1][j // per]
-            k, jp = j // pp, j % pp
-            s_hi = b[k][jp]
-            s_lo = 0
-            base = (j % per) * d
-            for i in range(d):
-                s_hi += w[base + i] * q[i]
-                s_lo += wl[base + i] * q[i]
-            t = requant(s_hi + (s_lo >> 7), m[k][jp], s[k][jp])
-            if relu:
-                out.append(0 if t < 0 else (Q_H if t > Q_H else t))
-                continue
-            neg = t < 0
-            if neg:
-                t = -t
-            e = t >> 8
-            if e >= top:
-                v = last
-            else:
-                v = lut[e >> LUT_SHIFT][e & LUT_MASK]
-                e += 1
-                v += ((lut[e >> LUT_SHIFT][e & LUT_MASK] - v) * (t & 255) + 128) >> 8
-            out.append(-v if neg else v)
-        return out
+    def quantize(self, vec):
+        """Raw feature vector -> int16 inputs."""
+        return _plain().quantize(self, vec)
+
+    def hidden(self, q):
+        """int16 inputs -> int16 activations of the last hidden layer (every layer in turn)."""
+        return _plain().hidden(self, q)
 
     def outputs(self, a):
         """int16 activations -> the output accumulators: C hi ones (b2 in them), then with two planes C lo
         ones."""
-        h, c = self.h_out, self.c
-        acc = list(self.b2) + [0] * (c * (self.out_planes - 1))
-        per = rows_per_chunk(h)
-        for o in range(self.out_planes * c):
-            w = (self.w2 if o < c else self.w2_lo)[(o % c) // per]  # pyright: ignore[reportOptionalSubscript]
-            base = (o % c % per) * h
-            s = 0
-            for j in range(h):
-                s += w[base + j] * a[j]
-            acc[o] += s
-        return acc
+        return _plain().outputs(self, a)
 
     def softmax_sums(self, acc):
         """The cells head in integers: (sw, sx_hi, sx_lo, sy_hi, sy_lo), the softmax weights' sum and the
         weighted centroid sums split at 2^16 (so each fits an int32 on the board)."""
-        c = self.c
-        logit = self._logit
-        for o in range(c):
-            u = acc[o] + (acc[c + o] >> 7) if self.out_planes == 2 else acc[o]
-            logit[o] = requant(u, self.m2[o], self.s2[o])
-        top = max(logit)
-        cen = self.centroids
-        sw = sxh = sxl = syh = syl = 0
-        for o in range(c):
-            dd = top - logit[o]
-            n = dd >> LOGIT_BITS
-            if n > 15:
-                continue
-            p = ((EXP2_HI[(dd >> 5) & 31] * EXP2_LO[dd & 31] + 16384) >> 15) >> n
-            sw += p
-            v = p * cen[2 * o]
-            sxh += v >> 16
-            sxl += v & 0xFFFF
-            v = p * cen[2 * o + 1]
-            syh += v >> 16
-            syl += v & 0xFFFF
-        return sw, sxh, sxl, syh, syl
+        return _plain().softmax_sums(self, acc)
 
     def position(self, acc):
         """(x, y) in metres: the two outputs, or the cells' centroids weighted by the softmax of the logits."""
@@ -536,6 +464,14 @@ class Model:
     def predict(self, vec):
         """(x, y) in metres for one raw feature vector."""
         return self.position(self.outputs(self.hidden(self.quantize(vec))))
+
+
+def _plain():
+    try:  # the host imports this file as magfuse.fw.mlpq, the board as the top-level mlpq
+        from . import mlpqplain
+    except ImportError:
+        import mlpqplain
+    return mlpqplain
 
 
 def _checks():

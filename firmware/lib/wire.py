@@ -9,7 +9,9 @@
 
 One codec for both ends: MicroPython runs it on the ESP32 (top-level `wire`), CPython on the host
 (`magfuse.fw.wire`). This file is what the node needs: the encoders of what it sends, COMMAND's decoder,
-framing, Writer and Deframer. The host's half, the decoders of what the node sends, COMMAND's encoder,
+framing, Writer and Deframer; the encoders of STATUS and MAGRAW, which a node sends only for a rare
+command, are wirestatus.py's (the node packs those payloads with it and sends them as bytes; wirehost adds
+them to pack() on the host). The host's half, the decoders of what the node sends, COMMAND's encoder,
 the names of types and codes and COBS alone, is wirehost.py: importing it adds them to pack() and unpack() here (the host's magfuse.fw imports it, so
 the example above holds there; a board without it decodes every type but COMMAND as its payload bytes),
 and `magfuse board install` leaves it off the board. Hence plain dicts, struct for signed fields (MicroPython's int.from_bytes ignores
@@ -494,55 +496,13 @@ def pack_log(msg):
 
 def pack_position(msg):
     """The payload is the given bytes, unchanged: wirepos.pack_position lays them out (and
-    wirestream.Batch a STREAM's, wirescan.pack_scan a SCAN's)."""
+    wirestream.Batch a STREAM's, wirescan.pack_scan a SCAN's, wirestatus a STATUS's and a MAGRAW's on the
+    node)."""
     return bytes(msg)
 
 
 def unpack_position(p):
     return bytes(p)
-
-
-def pack_magraw(msg):
-    """{"index": u16, "gain": 0..7, "raw": (x, y, z) int16 counts, "overflow": bool} -> payload."""
-    raw = msg["raw"]
-    return struct.pack(
-        "<HBhhhB",
-        _int(msg["index"], 0, 65535, "index"),
-        _int(msg["gain"], 0, 7, "gain"),
-        _int(raw[0], -32768, 32767, "raw count"),
-        _int(raw[1], -32768, 32767, "raw count"),
-        _int(raw[2], -32768, 32767, "raw count"),
-        1 if msg["overflow"] else 0,
-    )
-
-
-# --------------------------------------------------------------------------------------------- STATUS
-# n u8, then n x (name_len u8, name, value u32) with the names in strictly increasing order, then the
-# node's note (UTF-8, at most MAX_TEXT bytes, may be empty).
-
-
-def _counter_name_ok(b):
-    if len(b) < 1 or len(b) > MAX_COUNTER_NAME:
-        return False
-    for c in b:
-        if not (0x61 <= c <= 0x7A or 0x30 <= c <= 0x39 or c == 0x5F):
-            return False
-    return True
-
-
-def pack_status(msg):
-    """{"counters": {name: u32}, "note": str} -> payload; names a..z 0..9 _, 1..24 bytes, sorted on the wire."""
-    counters = msg["counters"]
-    names = sorted(counters)
-    if len(names) > MAX_COUNTERS:
-        raise ValueError("more than " + str(MAX_COUNTERS) + " STATUS counters")
-    out = bytearray((len(names),))
-    for k in names:
-        b = k.encode("utf-8")
-        if not _counter_name_ok(b):
-            raise ValueError("STATUS counter name " + repr(k) + " is not 1..24 of a-z 0-9 _")
-        out += bytes((len(b),)) + b + struct.pack("<I", _int(counters[k], 0, 4294967295, "counter " + k))
-    return bytes(out) + _text_out(msg["note"], MAX_TEXT, "STATUS note", True)
 
 
 _PACK = {
@@ -552,8 +512,8 @@ _PACK = {
     ERROR: pack_error,
     LOG: pack_log,
     POSITION: pack_position,
-    MAGRAW: pack_magraw,
-    STATUS: pack_status,
+    MAGRAW: pack_position,  # wirestatus packs it (the node's nodecmd, for MAG_STREAM; wirehost on the host)
+    STATUS: pack_position,  # wirestatus packs it (the node's nodecmd, for CMD_STATUS; wirehost on the host)
     STREAM: pack_position,
     SCAN: pack_position,
 }

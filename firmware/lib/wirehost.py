@@ -1,6 +1,7 @@
 """The host's half of the wire codec (docs/protocol.md): the decoders of what a node sends, the encoder of
 the COMMAND the host sends, the names of message types and error codes, and COBS alone. wire.py holds the rest, all a node needs; importing this module adds these to
-wire.pack() and wire.unpack(), so wire.encode, wire.decode and wire.Deframer speak every message type.
+wire.pack() and wire.unpack(), and wirestatus's STATUS and MAGRAW encoders to wire.pack(), so wire.encode,
+wire.decode and wire.Deframer speak every message type.
 
     from magfuse.fw import wire           # on the host: magfuse.fw imports wirehost, nothing else to do
     import wire, wirehost                 # under MicroPython (the parity checks of tests/mpy)
@@ -13,9 +14,10 @@ two interpreters run it (tests/vectors/wire.json).
 import struct
 
 try:  # the host imports this file as magfuse.fw.wirehost, MicroPython as the top-level wirehost
-    from . import wire
+    from . import wire, wirestatus
 except ImportError:
     import wire
+    import wirestatus
 
 _FLT_MAX = 3.4028234663852886e38
 
@@ -251,7 +253,7 @@ def unpack_status(p):
         if o >= len(p) or o + 1 + p[o] + 4 > len(p):
             raise wire._bad("STATUS truncated")
         k = bytes(p[o + 1 : o + 1 + p[o]])
-        if not wire._counter_name_ok(k) or k <= last:
+        if not wirestatus.counter_name_ok(k) or k <= last:
             raise wire._bad("STATUS counter names must be a-z 0-9 _ in increasing order")
         last = k
         o += 1 + len(k)
@@ -261,6 +263,8 @@ def unpack_status(p):
 
 
 wire._PACK[wire.COMMAND] = pack_command
+wire._PACK[wire.MAGRAW] = wirestatus.pack_magraw
+wire._PACK[wire.STATUS] = wirestatus.pack_status
 wire._UNPACK[wire.HELLO] = unpack_hello
 wire._UNPACK[wire.FINGERPRINT] = unpack_fingerprint
 wire._UNPACK[wire.ACK] = unpack_ack

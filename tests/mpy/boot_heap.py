@@ -1,6 +1,7 @@
 # The heap a booted mobile node holds without a model ("boot"), or what the simulated hardware layer's own
 # modules and Board take ("sim-only"); run on the 32-bit unix port against a world server (MAGFUSE_SIM),
-# from the compiled firmware tree, in a folder holding board.json.
+# from the compiled firmware tree, in a folder holding board.json. "boot map": micropython.mem_info(1)'s
+# block map of that heap first (tools/boot_heap_table.py reads its free runs).
 import gc
 import sys
 
@@ -33,4 +34,8 @@ else:
     board = hal.Board(cfg)
     node = mobile.Mobile(board, cfg)
 gc.collect()
+if sys.argv[-1] == "map":
+    import micropython
+
+    micropython.mem_info(1)
 print("alloc", gc.mem_alloc() - base)
