@@ -43,7 +43,8 @@ by more than 5 degrees since the previous fix) against the map of the model's tr
 between them); without odometry and with it, each with its parameters fitted on the training walks (the
 field's sigma from their residuals against the map; the temperature, q and the field's temperature chosen on
 them), and the same lattice with the field not used; the kidnapped robot with it (with kidnap); the step's
-cost (lattice size, ms per step in numpy, the map's bytes as int8 per axis).
+cost (lattice size, ms per step in numpy, the map's bytes as int8 per axis); --fieldmatch-lattice 0.2: the
+survey grid's own spacing.
 
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
 once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every
@@ -691,6 +692,7 @@ def _stretches(t: tk.Tracks, rows, gap_s: float = 2.0) -> tk.Tracks:
 
 
 def main() -> None:
+    global FM_H_M
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="3 test and 2 training tracks; rtt6 Laboratory only")
     ap.add_argument(
@@ -705,7 +707,14 @@ def main() -> None:
         choices=("auto", "32", "64"),
         help="the node's unix port (default auto)",
     )
+    ap.add_argument(
+        "--fieldmatch-lattice",
+        type=float,
+        default=FM_H_M,
+        help=f"fieldmatch's lattice square, m (default {FM_H_M:g})",
+    )
     a = ap.parse_args()
+    FM_H_M = a.fieldmatch_lattice
     only = set(a.only.split(","))
     n_test, n_train = (3, 2) if a.quick else (TEST_TRACKS, TRAIN_TRACKS)
     print(f"bench_tracking{' --quick' if a.quick else ''}: world seed {WORLD_SEED}; {sys.version.split()[0]}")
