@@ -6,8 +6,14 @@ field; nothing of it runs on the node yet.
     lat = Lattice.around(scenario_grid_points, h_m=0.1, reach_m=0.2)   # the squares the robot can stand on
     fmap = FieldMap.from_survey(lat, xy_train, field_train)              # the training rows' plan-frame field
     fx = Fixes.position(pred, error_cov)  or  Fixes.cells(pred, logits, cell_of_square(lat, cen, cell_m))
-    params, how = fit(fmap, fx_train, field_train_walks, xy_train_walks, tracks_train, odo_train, ...)
+    params, no_field, how = fit(fmap, fx_walks, field_walks, xy_walks, tracks_walks, odo_walks)  # training walks
     ev = evaluate(fmap, params, fx_test, field_test, xy_test, tracks_test, odo=None, name="lab: field map")
+    f = FieldMatchFilter(fmap, params)                                   # or step by step:
+    x, y, (cxx, cxy, cyy), flags = f.step(fx.loglik(lat, i), field_i, dt_s, odo=None)
+
+field: each fix's plan-frame field (3,) uT as the node's features take it, NaN for a component not to be
+used (tools/bench_tracking.py drops Bx, By where the robot turned); odo: (dx, dy) m in the plan frame since
+the previous fix, or None.
 
 The filter (FieldMatchFilter.step, one fix):
 - predict: the posterior shifted by the odometry's plan-frame displacement and blurred by a Gaussian of
