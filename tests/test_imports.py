@@ -30,6 +30,8 @@ COMPOSITION = ("magfuse.cli", "magfuse.demo", "magfuse.serve.demo", "magfuse.map
 COMPOSITION += ("magfuse.mapping.simchange",)
 # The simulated building's Wi-Fi survey handed to learning as its ScanData (magfuse.learn.scan).
 COMPOSITION += ("magfuse.sim.scan",)
+# The sim-tracks verb: the simulator's walks written as a tracks CSV, with the app's argument checks.
+COMPOSITION += ("magfuse.sim.trackscsv",)
 
 
 def _name(path: Path, root: Path, package: str) -> str:
