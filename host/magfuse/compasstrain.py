@@ -28,6 +28,7 @@ import numpy as np
 
 from magfuse import compasstrack as ct
 from magfuse.errors import UserError
+from magfuse.fw import hmc5883l
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,6 @@ class SurveyPart:
 
 def plan_field(t, rows: np.ndarray) -> np.ndarray:
     """(len(rows), 3) uT: the field of the store survey t's rows (each with a field) in the plan frame."""
-    from magfuse.sim.magnetic import to_world
-
     raw = rows[~t.mag_calibrated[rows] & (t.mag_gain[rows] >= 0)]
     if len(raw):
         raise UserError(
@@ -58,15 +57,13 @@ def plan_field(t, rows: np.ndarray) -> np.ndarray:
             "holds it in the sensor frame without a heading to turn it by"
         )
     m = t.mag_ut[rows]
-    return np.where(turn[:, None], to_world(m, np.radians(np.nan_to_num(h))), m)
+    return np.where(turn[:, None], _turned(m, np.radians(np.nan_to_num(h))), m)
 
 
 def survey_part(t, rows, still_ut: float | None = None) -> SurveyPart:
     """ref (the circular mean of the training points' horizontal field direction in the plan frame) and
     still (compasstrack.still_ut of their raw samples at rest, or still_ut where given) of the store survey
     t (a SurveyTable loaded with samples=True), over its training rows."""
-    from magfuse.sim.magnetic import counts_to_ut
-
     rows = np.asarray(rows, dtype=np.int64)
     rows = rows[t.has_mag[rows]]
     if not len(rows):
@@ -85,12 +82,7 @@ def survey_part(t, rows, still_ut: float | None = None) -> SurveyPart:
             "its training points (an imported or drive survey): give it with --compass-still UT"
         )
     # every sample in uT at its point's gain (NaN: padding or an overflowed axis)
-    ut = np.stack(
-        [
-            counts_to_ut(np.nan_to_num(c, nan=-4096), int(g))
-            for c, g in zip(counts[kept], t.mag_gain[rows][kept], strict=True)
-        ]
-    )
+    ut = np.stack([_ut(c, int(g)) for c, g in zip(counts[kept], t.mag_gain[rows][kept], strict=True)])
     still = ct.still_ut(ut)
     return SurveyPart(
         ref, still, f"ref from {where}, still from the raw samples of {int(kept.sum())} of them (at rest)"
@@ -100,8 +92,6 @@ def survey_part(t, rows, still_ut: float | None = None) -> SurveyPart:
 def sensor_field(field_plan_ut, heading_deg, rows, source, kind: str = "grid") -> np.ndarray:
     """(N, 3) uT: the tracks CSV's field turned back into the sensor frame by its heading_deg on the rows
     (its track rows of that kind), NaN elsewhere; one sentence where a row has no field or no heading."""
-    from magfuse.sim.magnetic import to_body
-
     n = len(heading_deg)
     f = np.full((n, 3), np.nan) if field_plan_ut is None else np.asarray(field_plan_ut, dtype=float)
     h = np.asarray(heading_deg, dtype=float)
@@ -112,5 +102,19 @@ def sensor_field(field_plan_ut, heading_deg, rows, source, kind: str = "grid") -
             "on a track without bx, by, bz or heading_deg (docs/datasets.md, Tracks)"
         )
     out = np.full((n, 3), np.nan)
-    out[rows] = to_body(f[rows], np.radians(h[rows]))
+    out[rows] = _turned(f[rows], -np.radians(h[rows]))
     return out
+
+
+def _turned(m: np.ndarray, angle_rad) -> np.ndarray:
+    """Vectors (N, 3) turned anticlockwise about z by angle_rad: a level sensor's field at heading h into the
+    plan frame (angle h), as the node's world-frame mode turns it (firmware/lib/sampling.py), and back (-h)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.stack([c * m[..., 0] - s * m[..., 1], s * m[..., 0] + c * m[..., 1], m[..., 2]], axis=-1)
+
+
+def _ut(counts: np.ndarray, gain_code: int) -> np.ndarray:
+    """A point's samples (S, 3) in counts at its gain code, in uT; NaN (padding) and overflowed axes NaN."""
+    c = np.asarray(counts, dtype=float)
+    ut = c / hmc5883l.GAIN_LSB_PER_GAUSS[gain_code] * hmc5883l.UT_PER_GAUSS
+    return np.where(np.isnan(c) | (c == hmc5883l.OVERFLOW), np.nan, ut)
