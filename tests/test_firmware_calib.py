@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import FIRMWARE, ROOT
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from magfuse.fw import hmc5883l, sampling
@@ -125,6 +125,14 @@ _counts = st.integers(-2048, 2047)
     st.lists(st.floats(-300, 300), min_size=3, max_size=3),
     st.one_of(st.none(), st.integers(0, 35999)),
 )
+# b's rounding through a turned, skewed M: 1.08 nT off, within its bound, beyond a flat 1 nT
+@example(
+    [(0, 0, 0)] * 5 + [(0, 0, 1)],
+    2,
+    [0.0, 0.046875, 0.125, 0.0625, 0.125, 0.0, 0.0, 0.0, 0.0],
+    [1.14453125, -0.11847649729713881, 0.0],
+    1626,
+)
 def test_calibrated_stats_match_numpy(raw, gain, dm, b, cdeg):
     m = (np.eye(3).ravel() + np.array(dm)).tolist()
     cal = sampling.calibration(m, b)
@@ -132,9 +140,11 @@ def test_calibrated_stats_match_numpy(raw, gain, dm, b, cdeg):
     n, mean, spread, overflow = sampling.mag_stats(raw, gain, cal, rot)
     want_mean, want_std = numpy_stats(raw, gain, m, b, None if cdeg is None else cdeg / 100)
     assert n == len(raw) and not overflow
-    # M is held to 2**-20 and b to 1 nT, cos and sin to 2**-30, the result rounded to 1 nT once
-    tol = 1.0 + 2e-6 * np.abs(want_mean).max()
-    assert np.abs(np.array(mean) - want_mean).max() <= tol
+    # M is held to 2**-20 and b to 1 nT, cos and sin to 2**-30, the result rounded to 1 nT once: b's half
+    # nT reaches each output through the rotation and M (the row sums of |R M|), the rounding adds half a nT
+    r = np.eye(3) if cdeg is None else mag.to_world(np.eye(3), np.radians(cdeg / 100)).T
+    tol = 0.5 + 0.5 * np.abs(r @ np.reshape(m, (3, 3))).sum(axis=1) + 2e-6 * np.abs(want_mean).max()
+    assert (np.abs(np.array(mean) - want_mean) <= tol).all()
     assert np.abs(np.array(spread) - want_std).max() <= 1.0 + 2e-6 * np.abs(want_std).max()
 
 
