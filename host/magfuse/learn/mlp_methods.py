@@ -120,9 +120,11 @@ class SweptMLP(TrainedMethod):
 
 
 def _reserved(ctx) -> str:
-    """What the budget a message names leaves out: ctx.reserve_bytes, said; nothing where none."""
+    """What the budget a message names leaves out: ctx.reserve_bytes and what holds them, said; nothing
+    where none."""
     n = int(getattr(ctx, "reserve_bytes", 0))
-    return f" ({n + model_budget(ctx)} less the {n} bytes a scan model holds beside it)" if n else ""
+    what = getattr(ctx, "reserve_for", "") or "the node"
+    return f" ({n + model_budget(ctx)} less the {n} bytes {what} holds beside it)" if n else ""
 
 
 class CellMLPMethod(TrainedMethod):

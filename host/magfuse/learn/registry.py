@@ -116,6 +116,7 @@ class Context:
     # heap the model must leave free on the board beside it (a scan model's AP table and positioning code:
     # magfuse.learn.budget.scan_reserve), taken off the board's model budget (budget.model_budget)
     reserve_bytes: int = 0
+    reserve_for: str = ""  # what holds it, for messages: "a scan model", "the compass"
 
 
 class TrainedMethod(ABC):

@@ -188,4 +188,13 @@ def context_of(
     # what the board holds beside a model of these inputs: a set the board runs (dBm, RCI) carries an AP
     # table and its positioning code instead of an anchor list; a set it does not run reserves nothing
     reserve = scan_reserve(len(enc.bssids), BOARD_SETS[enc.fset]) if enc.fset in BOARD_SETS else 0
-    return Context(d, "rssi", seed, sweep or Sweep(), board, groups=train.location, reserve_bytes=reserve)
+    return Context(
+        d,
+        "rssi",
+        seed,
+        sweep or Sweep(),
+        board,
+        groups=train.location,
+        reserve_bytes=reserve,
+        reserve_for="a scan model",
+    )
