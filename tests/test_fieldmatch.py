@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from magfuse import fieldmatch as fm
 from magfuse.fw import wirepos
 from magfuse.learn import tracks as tk
+
+sys.path.insert(0, str(ROOT / "tools"))
+import gen_track_vectors  # noqa: E402
 
 
 def floor(w_m: float, d_m: float, step_m: float) -> np.ndarray:
@@ -17,16 +22,7 @@ def floor(w_m: float, d_m: float, step_m: float) -> np.ndarray:
     return np.column_stack([xs.ravel(), ys.ravel()])
 
 
-def field_of(xy: np.ndarray) -> np.ndarray:
-    """A static field varying over decimetres (uT), three components."""
-    x, y = xy[:, 0], xy[:, 1]
-    return np.column_stack(
-        [
-            20 + 2 * np.sin(3.1 * x) * np.cos(2.3 * y),
-            5 + 2 * np.cos(2.7 * x + 1.1 * y),
-            -40 + 1.5 * np.sin(1.9 * x - 2.9 * y),
-        ]
-    )
+field_of = gen_track_vectors.field_ut  # a static field varying over decimetres (uT), three components
 
 
 def test_a_fix_alone_is_the_plain_gaussian_update():

@@ -65,12 +65,14 @@ def _on_port(port, script, run_micropython, request) -> str:
 def test_micropython_gives_the_same_tracks(port, run_micropython, request):
     out = _on_port(port, CHECK, run_micropython, request)
     assert f"{2 * len(DATA['cases'])} passed, 0 failed" in out
+    assert f"field {len(DATA['field_cases'])} passed, 0 failed" in out  # trackfield's run(), exactly
 
 
 @pytest.mark.parametrize("port", ["64", "32"])
 def test_the_filters_allocate_nothing_per_step(port, run_micropython, request):
-    """GridFilter.run and KalmanFilter.run, 200 steps each with and without odometry, gated and restarted
-    ones among them, with the collector off (tests/mpy/track_alloc.py): gc.mem_alloc() does not move (the
+    """GridFilter.run, KalmanFilter.run and FieldFilter.run, 200 steps each with and without odometry,
+    gated and restarted ones among them, with the collector off (tests/mpy/track_alloc.py): gc.mem_alloc()
+    does not move (the
     32-bit port's small integers are 31-bit, as the ESP32's). The same measurement sees the floats that
     their step() boxes."""
     got = {}
@@ -80,10 +82,12 @@ def test_the_filters_allocate_nothing_per_step(port, run_micropython, request):
             got[name] = float(value)
         elif "flags seen" in line:
             got[line.rsplit(" ", 1)[0]] = int(line.split()[-1])
-    assert got["grid run"] == 0.0 and got["kalman run"] == 0.0, got
+    assert got["grid run"] == 0.0 and got["kalman run"] == 0.0 and got["field run"] == 0.0, got
     assert got["grid step"] > 0 and got["kalman step"] > 0, got
     every = wirepos.FLAG_FILTERED | wirepos.FLAG_OUTLIER | wirepos.FLAG_REINIT
     assert got["flags seen"] & every == every and got["kalman flags seen"] & every == every, got
+    assert got["field flags seen"] & every == every, got
+    assert got["field ends"] == 0.0, got  # its largest lattice, finest map, farthest fix: small integers only
 
 
 def _twin_compass(case):

@@ -23,11 +23,15 @@ Rows, per model:
                  (magfuse.track) on the same fixes
   ESP32 estimate unix-port time x (host clock / 240 MHz) x 2 (an in-order LX6 against an out-of-order x86
                  core): an estimate from the clock ratio, not a measurement; time it on a board with ticks_us
+  field map      the position head's field-map filter (firmware/lib/trackfield.py) on the room's and the
+                 lab's 0.2 m lattice with its survey's map: code, state, bytes per run(), us per step, node =
+                 host twin (--field-only: this section alone)
   depth          position MLPs of 1, 2 and 3 hidden layers of --depth-width neurons, tanh and ReLU (trained
                  by scikit-learn's MLPRegressor, adam, seed 0, on the same grid): int8 against float p95 on
                  the test and grid points, test MAE, artifact and resident bytes, us per inference (viper)
                  under each port, and each beside its activation's one-layer row as a ratio
 Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3] [--depth-width 24] [--depth-only | --no-depth]
+                                  [--field-only]
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -177,6 +182,19 @@ def track_bench(m):
 """
 
 
+def _compiled(tmp: Path, names) -> Path:
+    """firmware/lib's modules names compiled by mpy-cross into tmp/mpy, as a board holds them."""
+    mpy = tmp / "mpy"
+    mpy.mkdir()
+    for name in names:
+        subprocess.run(
+            [str(Path(sys.executable).with_name("mpy-cross")), "-o", str(mpy / f"{name}.mpy"),
+             str(ROOT / "firmware" / "lib" / f"{name}.py")],
+            check=True,
+        )  # fmt: skip
+    return mpy
+
+
 def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
     """The MPY_SCRIPT figures of one unix port for one artifact."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -184,25 +202,23 @@ def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
         (tmp / "x.json").write_text(json.dumps({"x": rows}))
         (tmp / "m.mfq").write_bytes(art)
         (tmp / "bench.py").write_text(MPY_SCRIPT.replace("outs = {}", TRACK_SCRIPT + "\nouts = {}"))
-        cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
-        mpy = tmp / "mpy"  # the filter's modules compiled, as a board holds them
-        mpy.mkdir()
-        for name in ("track", "trackgrid", "trackkf", "trackcompass"):
-            subprocess.run(
-                [str(Path(sys.executable).with_name("mpy-cross")), "-o", str(mpy / f"{name}.mpy"),
-                 str(ROOT / "firmware" / "lib" / f"{name}.py")],
-                check=True,
-            )  # fmt: skip
-        out = subprocess.run(
-            [*cmd, str(tmp / "bench.py"), str(tmp / "x.json"), str(tmp / "m.mfq")],
-            capture_output=True,
-            text=True,
-            env={"MICROPYPATH": f"{mpy}:{ROOT / 'firmware' / 'lib'}"},
-            timeout=900,
-        )
-        if out.returncode:
-            raise SystemExit(out.stdout + out.stderr)
-        return dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
+        mpy = _compiled(tmp, ("track", "trackgrid", "trackkf", "trackcompass"))
+        return _figures(binary, heap, mpy, tmp / "bench.py", tmp / "x.json", tmp / "m.mfq")
+
+
+def _figures(binary: str, heap: str | None, mpy: Path, *script: Path) -> dict:
+    """A bench script's `key value` lines under a unix port (heap size heap), mpy's modules first."""
+    cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
+    out = subprocess.run(
+        [*cmd, *map(str, script)],
+        capture_output=True,
+        text=True,
+        env={"MICROPYPATH": f"{mpy}:{ROOT / 'firmware' / 'lib'}"},
+        timeout=900,
+    )
+    if out.returncode:
+        raise SystemExit(out.stdout + out.stderr)
+    return dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
 
 
 def _twin_outputs(art: bytes, rows) -> list:
@@ -233,6 +249,137 @@ def _same(node: list, twin: list) -> bool:
         if a[3] != b[3] or any(abs(u - v) > 1e-9 * (1 + abs(v)) for u, v in zip(va, vb, strict=True)):
             return False
     return True
+
+
+FIELD_SCRIPT = r"""
+import gc, json, sys, time
+from binascii import unhexlify
+import mlpq
+d = json.load(open(sys.argv[1]))
+import wirepos, trackgrid  # the node holds them already (positioning, the track module): not the field filter's cost
+gc.collect(); a0 = gc.mem_alloc()
+import trackfield
+gc.collect(); a1 = gc.mem_alloc()
+print("field_code", a1 - a0)
+s = d["spec"]
+fmap = mlpq.new_array("b", len(s[6]))
+for i in range(len(s[6])):
+    fmap[i] = s[6][i]
+spec = (s[0], s[1], s[2], s[3], s[4], unhexlify(s[5]), fmap, s[7], s[8], s[9], s[10])
+gc.collect(); a1 = gc.mem_alloc()
+f = trackfield.FieldFilter(spec, tuple(d["params"]), tuple(d["cov"]))
+gc.collect(); print("field_held", gc.mem_alloc() - a1)  # its state (the map itself: the artifact's)
+ms = []
+for st in d["steps"]:
+    a = mlpq.new_array("i", 6)
+    for j in range(6):
+        a[j] = st[j]
+    ms.append(a)
+def run(odo):
+    f.reset()
+    out = []
+    for i in range(len(ms)):
+        o = odo and i % 2 == 0
+        f.run(ms[i], 500, 100 if o else 0, -50 if o else 0, o)
+        out.append(list(f.out))
+    return out
+run(True)
+gc.collect(); gc.disable(); b0 = gc.mem_alloc()
+f.reset()
+for i in range(len(ms)):
+    f.run(ms[i], 500, 100, -50, i % 2 == 0)
+print("field_run_alloc", (gc.mem_alloc() - b0) / len(ms))
+gc.enable()
+for odo, key in ((False, "field_us"), (True, "field_odo_us")):
+    rounds = []
+    for _ in range(3):
+        t = time.ticks_us()
+        run(odo)
+        rounds.append(time.ticks_diff(time.ticks_us(), t))
+    print(key, min(rounds) / len(ms))
+print("field_out", json.dumps(run(True)))
+"""
+
+
+def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
+    """The position head's field-map filter (firmware/lib/trackfield.py) on each scenario's 0.2 m lattice
+    of its reachable floor and the map of its survey grid's field (world seed 0): its code and state on each
+    port, bytes allocated per run(), us per step without and with odometry (every other fix), the fastest of
+    3 rounds over the survey's first 60 grid rows taken as one track at 2 Hz (each fix the truth plus 0.5 m
+    of seeded noise, each field the row's own), and whether its outputs equal the host twin's (magfuse.fieldmatch.NodeFilter)."""
+    from magfuse import fieldmatch as fmatch
+    from magfuse.fw import trackfield, trackheap
+    from magfuse.learn.dataset import Dataset
+    from magfuse.sim import World, load_scenario
+    from magfuse.sim import magnetic as mag
+
+    print("\n### field-map filter (trackfield.py, the position head), 0.2 m lattice, world seed 0\n")
+    names = list(ports)
+    print(f"{'':52}" + "".join(f"{n:>12}" for n in names))
+    factor = host_mhz() / 1000 / 0.24 * 2
+    for scenario in ("room", "lab"):
+        scn = load_scenario(scenario)
+        d = Dataset.from_sim(World(scn, seed=0).paper_survey())
+        grid = d.kind == "grid"
+        lat = fmatch.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
+        rot = np.radians(scn.robot.heading_deg)
+        fmap = fmatch.FieldMap.from_survey(lat, d.xy[grid], mag.to_world(d.mag[grid], rot))
+        p = fmatch.MatchParams(
+            temperature=0.25, field_temperature=0.5, field_sigma_ut=(0.4, 0.4, 0.4), q=0.0125
+        )
+        spec = fmatch.node_spec(fmap, p)
+        cov = (0.25, 0.0, 0.25)
+        track = np.flatnonzero(grid)[:60]  # the survey's first 60 grid rows, in the order it drove them
+        truth = d.xy[track]
+        fix = truth + np.random.default_rng(0).normal(0, 0.5, truth.shape)
+        field = mag.to_world(d.mag[track], rot)
+        twin = trackfield.FieldFilter(spec, fmatch.node_params(p), cov)
+        steps = [
+            twin.measure(float(a[0]), float(a[1]), [float(v) for v in b], True)
+            for a, b in zip(fix, field, strict=True)
+        ]
+        steps = [list(m) for m in steps]
+        want = []
+        for i, m in enumerate(steps):
+            o = i % 2 == 0
+            twin.run(array("i", m), 500, 100 if o else 0, -50 if o else 0, o)
+            want.append(list(twin.out))
+        doc = {
+            "spec": [*spec[:5], bytes(spec[5]).hex(), list(spec[6]), *spec[7:]],
+            "params": list(fmatch.node_params(p)),
+            "cov": list(cov),
+            "steps": steps,
+        }
+        got = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = Path(tmp)
+            (tmp / "f.json").write_text(json.dumps(doc))
+            (tmp / "bench.py").write_text(FIELD_SCRIPT)
+            mpy = _compiled(tmp, ("trackfield", "trackgrid", "track"))
+            for n, (binary, heap) in ports.items():
+                got[n] = _figures(binary, heap, mpy, tmp / "bench.py", tmp / "f.json")
+        title = f"{scenario} {lat.nx} x {lat.ny}, {lat.size} free"
+        for key, label in (
+            ("field_code", "its code, .mpy (bytes)"),
+            ("field_held", "its state (bytes)"),
+            ("field_run_alloc", "allocated per run() (bytes)"),
+            ("field_us", "us per step, no odometry"),
+            ("field_odo_us", "us per step, odometry"),
+        ):
+            print(f"{title + ': ' + label:52}" + "".join(f"{float(got[n][key]):12.0f}" for n in names))
+        same = [json.loads(got[n]["field_out"]) == want for n in names]
+        print(f"{title + ': node = host twin':52}" + "".join(f"{str(v):>12}" for v in same))
+        us = float(got["64-bit"]["field_us"]), float(got["64-bit"]["field_odo_us"])
+        print(
+            f"  ESP32 estimate at 240 MHz: {us[0] * factor / 1000:.0f} ms per step without odometry, "
+            f"{us[1] * factor / 1000:.0f} ms with (64-bit unix-port time x the clock ratio x 2, as above; an "
+            f"estimate, not a measurement)"
+        )
+        print(
+            f"  {scenario}: the map {3 * lat.size} bytes int8 (+ {(lat.nx * lat.ny + 7) // 8} of free-square mask), "
+            f"the filter with its map {trackheap.field_bytes(lat.nx, lat.ny, lat.size)} bytes on a 32-bit board "
+            f"(trackheap.field_bytes: code, state, map)"
+        )
 
 
 def host_mhz() -> float:
@@ -416,7 +563,11 @@ def main() -> None:
     ap.add_argument("--depth-width", type=int, default=24)
     ap.add_argument("--depth-only", action="store_true", help="only the depth section")
     ap.add_argument("--no-depth", action="store_true", help="leave the depth section out")
+    ap.add_argument("--field-only", action="store_true", help="only the field-map filter's section")
     args = ap.parse_args()
+    if args.field_only:
+        field_bench(field_ports())
+        return
 
     from magfuse.export import FloatMLP, int8_artifact
     from magfuse.features import MinMax
@@ -456,6 +607,21 @@ def main() -> None:
     h = c.history["member_hidden"]
     title = f"magfuse MLP (mlp-cells), {c.members} x {h} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
     bench(title, fc, int8_artifact(fc), size, x, d.xy, grid, test)
+    field_bench(field_ports())
+
+
+def field_ports() -> dict[str, tuple[str, str | None]]:
+    """The unix ports the field-map filter's section runs on: (binary, heap size) by column."""
+    from magfuse.fw import boardprofile
+    from magfuse.sim.boardsim import micropython32
+
+    ports: dict[str, tuple[str, str | None]] = {
+        "64-bit": (str(Path(sys.executable).with_name("micropython")), None)
+    }
+    mpy32 = micropython32()
+    if mpy32:
+        ports["32-bit"] = (mpy32, str(boardprofile.get()["heap_bytes"]))
+    return ports
 
 
 if __name__ == "__main__":

@@ -11,8 +11,11 @@ is a track, one step per fix:
            models' version-9 copies, their artifact's compass part), the fix's field (nT, the sensor
            frame of a robot turning as it walks, a stop, a fix without a field) and now and then a
            SET_ODOMETRY, which wins;
-with a kidnap (the robot moved 5 m without odometry), outliers, steps with and without odometry. The
-expected outputs come from the firmware's own track module under CPython. tests/test_track.py checks them
+with a kidnap (the robot moved 5 m without odometry), outliers, steps with and without odometry. And the
+position head's field-map filter (trackfield.FieldFilter, "field_filter": its spec as
+magfuse.fieldmatch.node_spec makes it from a synthetic map on a 6 x 4 m floor at 0.2 m, "field_cases":
+walks whose steps are run()'s integers, the fix and its plan-frame field, Bz alone on a turn, none now and
+then; the expected its out). The expected outputs come from the firmware's own modules under CPython. tests/test_track.py checks them
 against the numpy twin (magfuse.track) and, through tests/mpy/check_track_vectors.py, under both MicroPython
 unix ports (plain and viper inference).
 Usage: python tools/gen_track_vectors.py [--check]
@@ -192,6 +195,84 @@ def _diff(a, b):
     return a - b
 
 
+def field_ut(xy: np.ndarray) -> np.ndarray:
+    """A static plan-frame field varying over decimetres (uT)."""
+    x, y = xy[:, 0], xy[:, 1]
+    return np.column_stack(
+        [
+            20 + 2 * np.sin(3.1 * x) * np.cos(2.3 * y),
+            5 + 2 * np.cos(2.7 * x + 1.1 * y),
+            -40 + 1.5 * np.sin(1.9 * x - 2.9 * y),
+        ]
+    )
+
+
+def _field_filter() -> tuple[dict, object]:
+    """The field filter's spec on a 6 x 4 m floor at 0.2 m (a 1 x 1 m obstacle in it), as JSON, and the map."""
+    from magfuse import fieldmatch as fm
+
+    xs, ys = np.meshgrid(np.arange(0.1, 6.0, 0.2), np.arange(0.1, 4.0, 0.2))
+    survey = np.column_stack([xs.ravel(), ys.ravel()])
+    survey = survey[
+        ~((survey[:, 0] > 2.0) & (survey[:, 0] < 3.0) & (survey[:, 1] > 1.0) & (survey[:, 1] < 2.0))
+    ]
+    lat = fm.Lattice.around(survey, 0.2, 0.2)
+    fmap = fm.FieldMap.from_survey(lat, survey, field_ut(survey))
+    p = fm.MatchParams(temperature=0.5, field_temperature=0.5, field_sigma_ut=(0.3, 0.35, 0.25), q=0.01)
+    spec = list(fm.node_spec(fmap, p))
+    spec[5], spec[6] = bytes(spec[5]).hex(), list(spec[6])
+    spec[7:10] = [list(v) for v in spec[7:10]]
+    return {"spec": spec, "params": list(fm.node_params(p)), "cov": [0.12, 0.01, 0.1]}, fmap
+
+
+def _field_case(rng, filt: dict, fmap, n: int, odo_every: int, kidnap=None, dt_ms=500) -> dict:
+    """A walk through the field filter's floor: each fix 0.35 m off the truth (now and then 3 m), its
+    field the map's at the truth with 0.2 uT of noise (nT), Bz alone on some (a turn), none on a few;
+    odometry (mm) every odo_every-th step."""
+    walk = _walk(rng, n, kidnap) * np.array([6.0 / 9.0, 4.0 / 6.0])
+    field = fmap.at(walk) + rng.normal(0, 0.2, (n, 3))
+    steps = []
+    for i, p in enumerate(walk):
+        z = p + rng.normal(0, 0.35, 2)
+        if rng.random() < 0.1:
+            z = z + rng.normal(0, 3.0, 2)
+        u = rng.random()
+        use = 0 if u < 0.05 else 1 if u < 0.25 else 3
+        b = [0, 0, 0] if use == 0 else [int(round(1000 * v)) for v in field[i]]
+        odo = None if kidnap == i else _odo(rng, walk, i, odo_every)
+        steps.append(
+            {
+                "m": [int(round(1000 * z[0])), int(round(1000 * z[1])), *b, use],
+                "dt_ms": dt_ms,
+                "odo_mm": None if odo is None else [int(round(1000 * odo[0])), int(round(1000 * odo[1]))],
+            }
+        )
+    return {"kind": "field", "truth": walk.round(4).tolist(), "steps": steps}
+
+
+def field_filter(filt: dict):
+    """The node's field filter (magfuse.fw.trackfield under CPython) of a case's filter spec."""
+    from array import array
+
+    from magfuse.fw import trackfield
+
+    s = list(filt["spec"])
+    s[5], s[6] = bytes.fromhex(s[5]), array("b", s[6])
+    return trackfield.FieldFilter(tuple(s), tuple(filt["params"]), tuple(filt["cov"]))
+
+
+def run_field(case: dict, filt: dict) -> list:
+    """The field filter's run() on a field case: its out (x_mm, y_mm, vxx, vxy, vyy, flags) per step."""
+    from array import array
+
+    f, out = field_filter(filt), []
+    for s in case["steps"]:
+        o = s["odo_mm"]
+        f.run(array("i", s["m"]), s["dt_ms"], *(o if o else (0, 0)), o is not None)
+        out.append(list(f.out))
+    return out
+
+
 def run_case(case: dict, models: dict, cls=None) -> list:
     """The firmware's outputs for one case (a list of [x, y, [cxx, cxy, cyy], flags] per step)."""
     if case["kind"] == "compass":
@@ -239,7 +320,16 @@ def build() -> dict:
     cases += [_compass_case(crng, "cells_compass", 30), _compass_case(crng, "position_compass", 30)]
     for c in cases:
         c["expected"] = run_case(c, models)
-    return {"params": PARAMS, "models": models, "cases": cases}
+    filt, fmap = _field_filter()
+    frng = np.random.default_rng(1616)  # its own seed: the cases above keep theirs
+    field = [
+        _field_case(frng, filt, fmap, 40, 0, kidnap=25),  # no odometry; kidnapped
+        _field_case(frng, filt, fmap, 30, 1),  # odometry every step
+        _field_case(frng, filt, fmap, 20, 3, dt_ms=1500),  # now and then, a slow rate
+    ]
+    for c in field:
+        c["expected"] = run_field(c, filt)
+    return {"params": PARAMS, "models": models, "cases": cases, "field_filter": filt, "field_cases": field}
 
 
 if __name__ == "__main__":

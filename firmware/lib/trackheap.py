@@ -29,6 +29,12 @@ GRID_FIXED_BYTES = 560
 KALMAN_STATE_BYTES = 368
 # trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
 # when the artifact carries the compass's part (version 9; measured likewise).
+# trackfield.py's code (.mpy, beside track.py's and trackgrid.py's, which it imports) and the field filter's
+# fixed state: its kernel, out, m, cv, fw, flim (int32), the instance and its attribute table (the 32-bit
+# unix port, tools/bench_infer.py --field-only: the code 3184-3280 as the string pool grows, the state the
+# same 720 bytes on the room's and the lab's lattice).
+FIELD_CODE_BYTES = 3280
+FIELD_FIXED_BYTES = 720
 COMPASS_CODE_BYTES = 1632
 COMPASS_STATE_BYTES = 144
 
@@ -46,6 +52,16 @@ def filter_bytes(head, c, lattice_n, side=0):
     s = subdivision(lattice_n, 1)
     state = _arr("h", lattice_n * s * s) + _arr("i", side * s) + _arr("h", lattice_n) + _arr("H", c)
     return GRID_CODE_BYTES + GRID_FIXED_BYTES + state
+
+
+def field_bytes(nx, ny, n_free):
+    """Heap bytes of the position head's field-map filter (trackfield.FieldFilter) on an nx x ny lattice
+    with n_free free squares: its code, its state (the posterior int16 and the likelihood u16 per square,
+    a row or column and each axis's exponents int32) and the map it reads (int8, three per free square, and
+    the free squares' bit mask)."""
+    n = nx * ny
+    state = _arr("h", n) + _arr("H", n) + _arr("i", max(nx, ny)) + _arr("i", nx) + _arr("i", ny)
+    return FIELD_CODE_BYTES + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
 
 
 def compass_bytes(has_compass):

@@ -1,7 +1,8 @@
 """Magnetic map matching along a track: a grid (histogram) filter over a fine lattice of the floor whose
 update multiplies the fix's likelihood by the likelihood of the field the node measured against the survey's
-field map. The host prototype: a measurement of what the node's filters (magfuse.track) could gain from the
-field; nothing of it runs on the node yet.
+field map. The host prototype in numpy (FieldMatchFilter), and the node's integer port of it for the
+position head (magfuse.fw.trackfield.FieldFilter: NodeFilter runs it here in FieldMatchFilter's place, and
+node_spec makes its lattice and int8 map; evaluate(..., node=True)).
 
     lat = Lattice.around(scenario_grid_points, h_m=0.1, reach_m=0.2)   # the squares the robot can stand on
     fmap = FieldMap.from_survey(lat, xy_train, field_train)              # the training rows' plan-frame field
@@ -48,6 +49,7 @@ chooses q and the temperature).
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -275,6 +277,69 @@ class FieldMatchFilter:
         return float(m[0]), float(m[1]), (float(cxx), float(cxy), float(cyy)), int(flags)
 
 
+def node_spec(fmap: FieldMap, params: MatchParams) -> tuple:
+    """The node's field filter's spec (magfuse.fw.trackfield.FieldFilter) of a map and its parameters: the
+    lattice in whole millimetres, its free squares as a bit mask, the map int8 per axis with the axis's
+    offset (its range's middle) and scale (the least whole nT per step that keeps it within +-127)."""
+    lat = fmap.lattice
+    n = lat.nx * lat.ny
+    order = np.argsort(lat.iy * lat.nx + lat.ix, kind="stable")
+    idx = (lat.iy * lat.nx + lat.ix)[order]
+    free = bytearray((n + 7) // 8)
+    for i in idx.tolist():
+        free[i >> 3] |= 1 << (i & 7)
+    f_nt = fmap.field[order] * 1000
+    lo, hi = f_nt.min(axis=0), f_nt.max(axis=0)
+    off = np.round((lo + hi) / 2).astype(int)
+    scale = np.maximum(1, np.ceil((hi - lo) / 254)).astype(int)
+    q = np.clip(np.round((f_nt - off) / scale), -127, 127).astype(np.int8)
+    return (
+        round(lat.h * 1000),
+        round(lat.x0 * 1000),
+        round(lat.y0 * 1000),
+        lat.nx,
+        lat.ny,
+        bytes(free),
+        array("b", q.ravel().tolist()),
+        tuple(int(v) for v in off),
+        tuple(int(v) for v in scale),
+        tuple(float(v) for v in params.field_sigma_ut),
+        float(params.field_temperature),
+    )
+
+
+def node_params(params: MatchParams) -> tuple:
+    """The node filters' parameter tuple (magfuse.fw.track.DEFAULTS's order) of MatchParams."""
+    p = params
+    return (p.temperature, p.v_max_mps, p.q, p.gate, p.odo_sigma_frac, p.reinit_after)
+
+
+class NodeFilter:
+    """The node's field filter (magfuse.fw.trackfield.FieldFilter, its integers under CPython) in
+    FieldMatchFilter's place: the position head's fixes (their single-shot xy, the model's covariance cov)
+    and each fix's plan-frame field (NaN: a component not used; Bx, By NaN: Bz alone)."""
+
+    takes_xy = True
+
+    def __init__(self, fmap: FieldMap, params: MatchParams, cov):
+        from magfuse.fw import trackfield
+
+        self.f = trackfield.FieldFilter(node_spec(fmap, params), node_params(params), tuple(cov))
+
+    def reset(self) -> None:
+        self.f.reset()
+
+    def step(self, xy, field, dt_s: float, odo=None):
+        b = None if field is None else np.asarray(field, dtype=float)
+        if b is not None and np.isnan(b[2]):
+            b = None
+        use_xy = b is not None and not np.isnan(b[:2]).any()
+        if b is not None and not use_xy:
+            b = np.where(np.isnan(b), 0.0, b)
+        m = self.f.measure(float(xy[0]), float(xy[1]), None if b is None else b.tolist(), use_xy)
+        return self.f.step(m, dt_s, None if odo is None else (float(odo[0]), float(odo[1])))
+
+
 def _blur(a: np.ndarray, shift: float, var: float, axis: int) -> np.ndarray:
     """a (2-D) convolved along axis with a Gaussian of variance var (squares^2, at least SD_MIN^2) centred
     at shift squares, each tap the Gaussian's mass over its square (a fractional shift is kept): mass moves
@@ -302,17 +367,27 @@ def run(fmap: FieldMap, params: MatchParams, fixes: Fixes, field, t_s, odo=None,
     for i in range(n):
         dt = float(t_s[i] - t_s[i - 1]) if i else 0.0
         o = None if odo is None or i == 0 else odo[i]
-        x, y, c, fl = f.step(fixes.loglik(fmap.lattice, i), None if field is None else field[i], dt, o)
+        fix = fixes.pred[i] if getattr(f, "takes_xy", False) else fixes.loglik(fmap.lattice, i)
+        x, y, c, fl = f.step(fix, None if field is None else field[i], dt, o)
         xy[i], cov[i], flags[i] = (x, y), c, fl
     return tk.FilterRun(xy, cov, flags)
 
 
 def evaluate(
-    fmap: FieldMap, params: MatchParams, fixes: Fixes, field, truth, tracks: tk.Tracks, odo=None, name=""
+    fmap: FieldMap,
+    params: MatchParams,
+    fixes: Fixes,
+    field,
+    truth,
+    tracks: tk.Tracks,
+    odo=None,
+    name="",
+    node=False,
 ) -> tk.TrackEval:
-    """Per-fix and filtered errors over each track (magfuse.learn.tracks.TrackEval, for tracks.table)."""
+    """Per-fix and filtered errors over each track (magfuse.learn.tracks.TrackEval, for tracks.table);
+    node: through the node's integer filter (NodeFilter: the position head's fixes) rather than numpy's."""
     ev = tk.TrackEval(name, {}, {})
-    filt = FieldMatchFilter(fmap, params)
+    filt = NodeFilter(fmap, params, fixes.cov) if node else FieldMatchFilter(fmap, params)
     for label, r in tracks.groups():
         b = None if field is None else field[r]
         fr = run(fmap, params, fixes.rows(r), b, tracks.t_s[r], None if odo is None else odo[r], filt)

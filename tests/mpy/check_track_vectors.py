@@ -83,4 +83,36 @@ for name, cls in classes:
                 print("mismatch", name, c["kind"], i, got, c["expected"][i])
                 break
 print(str(total - bad) + " passed, " + str(bad) + " failed")
-sys.exit(1 if bad else 0)
+
+
+def field_filter(filt):
+    """The field filter of the vectors' spec (tools/gen_track_vectors.py field_filter)."""
+    import trackfield
+
+    s = list(filt["spec"])
+    s[5], s[6] = unhexlify(s[5]), mlpq.new_array("b", len(s[6]))
+    for i in range(len(filt["spec"][6])):
+        s[6][i] = filt["spec"][6][i]
+    return trackfield.FieldFilter(tuple(s), tuple(filt["params"]), tuple(filt["cov"]))
+
+
+# the field filter's cases: its run()'s integers, exactly
+fbad = 0
+m = mlpq.new_array("i", 6)
+for c in data["field_cases"]:
+    f = field_filter(data["field_filter"])
+    for i in range(len(c["steps"])):
+        s = c["steps"][i]
+        for j in range(6):
+            m[j] = s["m"][j]
+        o = s["odo_mm"]
+        if o is None:
+            f.run(m, s["dt_ms"], 0, 0, False)
+        else:
+            f.run(m, s["dt_ms"], o[0], o[1], True)
+        if list(f.out) != c["expected"][i]:
+            fbad += 1
+            print("mismatch field", i, list(f.out), c["expected"][i])
+            break
+print("field " + str(len(data["field_cases"]) - fbad) + " passed, " + str(fbad) + " failed")
+sys.exit(1 if bad or fbad else 0)

@@ -2,7 +2,8 @@
 # tests/vectors/track.json, its grid filter stepped STEPS times through run() (integers in, self.out out)
 # with the collector off, and gc.mem_alloc() read before and after; the position model's Kalman filter
 # likewise through its run() (fixes, odometry, outliers and restarts among them); and both through step()
-# (the floats the POSITION frame takes), whose figures are printed, not held to zero.
+# (the floats the POSITION frame takes), whose figures are printed, not held to zero; and the field filter
+# (trackfield.py) of the vectors' field map through run() on its first case's fixes.
 #     micropython tests/mpy/track_alloc.py tests/vectors/track.json
 import gc
 import json
@@ -29,15 +30,15 @@ z = (1.0, 2.0)
 r = (0.3, 0.0, 0.3)
 
 
-def per_step(fn):
+def per_step(fn, steps=STEPS):
     gc.collect()
     gc.disable()
     a0 = gc.mem_alloc()
-    for i in range(STEPS):
+    for i in range(steps):
         fn(i)
     a1 = gc.mem_alloc()
     gc.enable()
-    return (a1 - a0) / STEPS
+    return (a1 - a0) / steps
 
 
 def grid_run(i):
@@ -90,6 +91,68 @@ def grid_flags(i):
     flags |= g.out[5]
 
 
+# the field filter (trackfield.FieldFilter) of the vectors' spec, through run() on its first case's steps
+import trackfield  # noqa: E402
+
+ff = data["field_filter"]
+spec = list(ff["spec"])
+spec[5], spec[6] = unhexlify(spec[5]), mlpq.new_array("b", len(ff["spec"][6]))
+for j in range(len(ff["spec"][6])):
+    spec[6][j] = ff["spec"][6][j]
+fld = trackfield.FieldFilter(tuple(spec), tuple(ff["params"]), tuple(ff["cov"]))
+fsteps = data["field_cases"][0]["steps"]
+fms = []
+for s in fsteps:
+    a = mlpq.new_array("i", 6)
+    for j in range(6):
+        a[j] = s["m"][j]
+    fms.append(a)
+fld.run(fms[0], 0, 0, 0, False)
+fflags = 0
+
+
+def field_run(i):
+    global fflags
+    if i % 3:
+        fld.run(fms[i % len(fms)], 500, 120 - (i % 5) * 40, 60, True)
+    else:
+        fld.run(fms[i % len(fms)], 500, 0, 0, False)
+    fflags |= fld.out[5]
+
+
+# the ends of its ranges: the largest lattice (SIDE_MAX x SQUARES_MAX // SIDE_MAX, every square free), the
+# map at +-127 with the finest scale and a sigma below it, a fix and a field far off, the longest step and
+# odometry: no value grows beyond a small integer (which would allocate on the 32-bit port)
+bx, by = trackfield.SIDE_MAX, trackfield.SQUARES_MAX // trackfield.SIDE_MAX
+big = mlpq.new_array("b", 3 * bx * by)
+for j in range(len(big)):
+    big[j] = 127 if (j * 7) % 3 else -127
+ends = trackfield.FieldFilter(
+    (200, -5000, 3000, bx, by, bytes([255] * ((bx * by + 7) // 8)), big, (0, 0, 0), (1, 1, 1),
+     (0.0001, 0.0001, 0.0001), 1.0), (4.0, 20.0, 10.0, 13.8, 0.5, 3), (1e-6, 0.0, 1e-6)
+)  # fmt: skip
+far = [mlpq.new_array("i", 6) for _ in range(3)]
+for j, v in enumerate((1000000, -1000000, 50000000, -50000000, 50000000, 3)):
+    far[0][j] = v
+for j, v in enumerate((-5000, 3000, -127, 127, -127, 3)):
+    far[1][j] = v
+for j, v in enumerate((7000, 8000, 0, 0, 90000, 1)):
+    far[2][j] = v
+
+
+def ends_run(i):
+    global fflags
+    if i % 2:
+        ends.run(far[i % 3], 10000, 20000 if i % 4 == 1 else -20000, -20000, True)
+    else:
+        ends.run(far[i % 3], 10000, 0, 0, False)
+    fflags |= ends.out[5]
+
+
+ends.run(far[0], 0, 0, 0, False)
+print("field ends bytes/step", per_step(ends_run, 12))
+print("field run bytes/step", per_step(field_run))
+print("field flags seen", fflags)
 print("grid run bytes/step", per_step(grid_run))
 per_step(grid_flags)  # the same steps again, their flags kept: restarts and gated fixes among them
 print("grid step bytes/step", per_step(grid_step))

@@ -1,0 +1,203 @@
+"""The position head's field-map grid filter: matching the survey's magnetic map along the track.
+
+f = trackfield.FieldFilter(spec, params, cov)       # spec: the lattice and the map (below); cov: the fix's
+m = f.measure(x_m, y_m, field_ut, use_xy)           # the fix and its plan-frame field into f.m (floats in)
+x, y, cov, flags = f.step(m, dt_s, odo)             # floats, as the POSITION frame takes them
+flags = f.run(m, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only: f.out as trackgrid's
+
+spec = (h_mm, ox_mm, oy_mm, nx, ny, free, fmap, off_nt, scale_nt, sigma_ut, field_temperature): an nx x ny
+lattice of squares of h_mm whose first square's lower-left corner is (ox_mm, oy_mm) in the plan; free its
+free squares as a bit mask (square i = y nx + x is bit i & 7 of byte i >> 3); fmap the map, int8, three per
+free square (Bx, By, Bz in the plan frame, the free squares in order of i), the field off_nt[k] +
+scale_nt[k] q in nT (integers); sigma_ut the field's sigma per component (the map's error and the sensor's
+noise) and field_temperature the field likelihood's exponent. params = track.DEFAULTS's tuple
+(temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after); cov = (cxx, cxy, cyy) m^2, the model's
+error covariance, the fix's Gaussian taken as diag(cxx + |cxy|, cyy + |cxy|) / temperature (a bound above
+it, as the Kalman filter takes it). m = [x_mm, y_mm, bx_nt, by_nt, bz_nt, use]: use 3 for all three
+components, 1 for Bz alone (the robot turned: turned()), 0 for no field.
+
+One step is trackgrid.GridFilter.run() on this lattice (its predict: the shift by odometry and the
+separable blur; its gate on the fix's likelihood; its restart; this class gives it the fix's Gaussian as
+the likelihood of each square), then the field's update: the posterior times the field's likelihood at
+each free square (a Gaussian in the components used around the map's value, its exponent cut at the
+chi-square's 99th percentile of their number, raised to field_temperature), applied also where the fix was
+gated out, then the moments. Squares off the free ones take no likelihood: what the blur puts there is lost.
+Integers only in run(), every value below 2^30 (nx, ny at most SIDE_MAX), nothing allocated per step.
+"""
+
+try:  # the host imports this file as magfuse.fw.trackfield, the board as the top-level trackfield
+    from .mlpq import new_array
+    from .trackgrid import GridFilter, exp2q
+except ImportError:
+    from mlpq import new_array
+    from trackgrid import GridFilter, exp2q
+
+SIDE_MAX = 64  # squares per side at most (the moments' sums stay below 2^30)
+SQUARES_MAX = 2560  # squares of the lattice at most, free or not (the lab's 60 x 40 at 0.2 m)
+TURN_DEG = 5  # a turn since the previous fix beyond this drops Bx, By (the window's samples rotated by one
+#               heading are off by a good part of the horizontal field)
+CUT_CHI2 = (0.0, 6.63, 9.21, 11.34)  # the chi-square's 99th percentile for 0..3 components
+_EMAX = 1 << 17  # an exponent beyond any that gives a weight (2^-128)
+_L2 = 2.0 * 0.6931471805599453  # 2 ln 2: a Gaussian's u^2 / 2 in base-2 exponent units is u^2 / _L2
+
+
+def _coef(var16):
+    """k and the largest u^2 for (k u u) >> 14, the exponent (1/1024 of a base-2 exponent) of a Gaussian
+    of variance var16 at u, both in 1/16 of the unit: k u u stays below 2^29."""
+    k = max(1, min(1 << 29, round(16384 * 1024 / (_L2 * var16))))
+    return k, (1 << 29) // k
+
+
+class FieldFilter(GridFilter):
+    def __init__(self, spec, params, cov):
+        h_mm, ox, oy, nx, ny, free, fmap, off, scale, sigma, ftemp = spec
+        if not (0 < nx <= SIDE_MAX and 0 < ny <= SIDE_MAX and nx * ny <= SQUARES_MAX):
+            raise ValueError(
+                "a field map of " + str(nx) + " x " + str(ny) + " squares is larger than the filter takes"
+            )
+        self.s, self.fx, self.fy, self.nx = 1, nx, ny, nx
+        self.p = params
+        h = h_mm / 1000
+        self.rho = round(2.718281828459045 ** (-params[3] / 2) * 32768)
+        self.k_v = round(params[1] / (2 * h) * 256)
+        self.k_q = min(65535, round(params[2] * 256 / (h * h) * 1.024))
+        self.k_s = round(params[4] * 256)
+        self.h16 = h_mm * 16
+        self.var_m2 = h * h / 256
+        self.ox, self.oy, self.h_mm = ox, oy, h_mm
+        self.free, self.map = free, fmap
+        n = nx * ny
+        self.a = new_array("h", n)
+        self.lik = new_array("H", n)  # each square's likelihood, Q15: the fix's, then the field's
+        self.line = new_array("i", max(nx, ny))
+        self.g = new_array("i", 17)  # trackgrid.KMAX each side
+        self.out = new_array("i", 6)
+        self.m = new_array("i", 6)  # measure()'s
+        self.ex = new_array("i", nx)  # the fix's exponent along each column, then row
+        self.ey = new_array("i", ny)
+        t = params[0]
+        cv = new_array("i", 4)  # kx, limx, ky, limy: the fix's Gaussian per axis, 1/16 square
+        for j in range(2):
+            var = (cov[2 * j] + abs(cov[1])) / t / (h * h) * 256
+            cv[2 * j], cv[2 * j + 1] = _coef(max(var, 1e-3))
+        self.cv = cv
+        # the field per component: the map's offset and scale (nT), its weight and limit in 1/16 map steps
+        fw = new_array("i", 9)
+        for k in range(3):
+            fw[3 * k] = off[k]
+            fw[3 * k + 1] = scale[k]
+            w = _coef((sigma[k] * 1000 * 16 / scale[k]) ** 2 / ftemp)[0] if ftemp > 0 else 0
+            fw[3 * k + 2] = w
+        self.fw = fw
+        self.flim = new_array("i", 3)
+        for k in range(3):
+            self.flim[k] = (1 << 29) // fw[3 * k + 2] if fw[3 * k + 2] else 0
+        self.cut1 = round(ftemp * CUT_CHI2[1] * 1024 / _L2)  # Bz alone
+        self.cut3 = round(ftemp * CUT_CHI2[3] * 1024 / _L2)
+        self.ft = ftemp > 0
+        self.head = None  # the heading of the previous fix (turned())
+        self.reset()
+
+    def measure(self, x_m, y_m, field_ut, use_xy):
+        """The fix (m) and its plan-frame field (uT, or None) into self.m; Bx, By used where use_xy."""
+        m = self.m
+        m[0], m[1] = round(x_m * 1000), round(y_m * 1000)
+        if field_ut is None:
+            m[2] = m[3] = m[4] = m[5] = 0
+        else:
+            m[2], m[3], m[4] = round(field_ut[0] * 1000), round(field_ut[1] * 1000), round(field_ut[2] * 1000)
+            m[5] = 3 if use_xy else 1
+        return m
+
+    def turned(self, heading_deg):
+        """Whether the heading (degrees, None: not known) turned by more than TURN_DEG since the previous
+        call's (True also where either is not known); keeps it for the next."""
+        prev, self.head = self.head, heading_deg
+        if prev is None or heading_deg is None:
+            return True
+        d = (heading_deg - prev) % 360
+        return min(d, 360 - d) > TURN_DEG
+
+    def _likelihood(self, m):
+        """The fix's Gaussian at each free square into lik, its largest over them 2^15 (0 off them)."""
+        fx, fy, h = self.fx, self.fy, self.h_mm  # (at most three names at once: a longer tuple allocates)
+        cv, ex, ey = self.cv, self.ex, self.ey
+        lik, free = self.lik, self.free
+        px = (max(-(1 << 20), min(m[0] - self.ox, 1 << 20)) << 4) // h  # 1/16 square
+        py = (max(-(1 << 20), min(m[1] - self.oy, 1 << 20)) << 4) // h
+        for x in range(fx):
+            u = min(abs((x << 4) + 8 - px), 1 << 14)
+            ex[x] = (cv[0] * u * u) >> 14 if u * u < cv[1] else _EMAX
+        for y in range(fy):
+            u = min(abs((y << 4) + 8 - py), 1 << 14)
+            ey[y] = (cv[2] * u * u) >> 14 if u * u < cv[3] else _EMAX
+        lo = 2 * _EMAX
+        i = 0
+        for y in range(fy):
+            for x in range(fx):
+                if (free[i >> 3] >> (i & 7)) & 1 and ex[x] + ey[y] < lo:
+                    lo = ex[x] + ey[y]
+                i += 1
+        i = 0
+        for y in range(fy):
+            for x in range(fx):
+                lik[i] = exp2q(ex[x] + ey[y] - lo) if (free[i >> 3] >> (i & 7)) & 1 else 0
+                i += 1
+
+    def _field(self, m):
+        """The field's likelihood at each free square into lik (0 off them); False where m has no field."""
+        use = m[5]
+        if not use or not self.ft:
+            return False
+        fw, lim, fmap = self.fw, self.flim, self.map
+        free, lik = self.free, self.lik
+        k0 = 0 if use == 3 else 2
+        cut = self.cut3 if use == 3 else self.cut1
+        b0 = ((max(-(1 << 20), min(m[2] - fw[0], 1 << 20))) << 4) // fw[1]  # 1/16 map step
+        b1 = ((max(-(1 << 20), min(m[3] - fw[3], 1 << 20))) << 4) // fw[4]
+        b2 = ((max(-(1 << 20), min(m[4] - fw[6], 1 << 20))) << 4) // fw[7]
+        j = 0  # the free square's place in the map
+        for i in range(self.fx * self.fy):
+            if not (free[i >> 3] >> (i & 7)) & 1:
+                lik[i] = 0
+                continue
+            e = 0
+            for k in range(k0, 3):
+                u = (fmap[3 * j + k] << 4) - (b0 if k == 0 else b1 if k == 1 else b2)
+                u = min(abs(u), 1 << 14)
+                e += (fw[3 * k + 2] * u * u) >> 14 if u * u < lim[k] else _EMAX
+            lik[i] = exp2q(e if e < cut else cut)
+            j += 1
+        return True
+
+    def _fine(self, x, y):
+        """The likelihood of square (x, y), Q15 (0 off the lattice)."""
+        if x < 0 or y < 0 or x >= self.fx or y >= self.fy:
+            return 0
+        return self.lik[y * self.fx + x]
+
+    def _moments(self, flags):
+        return flags  # GridFilter.run's own call: run() takes the moments after the field's update
+
+    def run(self, m, dt_ms, ox_mm, oy_mm, has_odo):
+        """One fix in integers: m as measure() fills it, the milliseconds since the previous fix and the
+        odometry since it (mm, plan frame; has_odo False: none). The result in self.out; returns its flags."""
+        flags = GridFilter.run(self, m, dt_ms, ox_mm, oy_mm, has_odo)
+        if self._field(m):
+            a, fx = self.a, self.fx
+            top = 0
+            for y in range(self.fy):
+                for x in range(fx):
+                    u = a[y * fx + x]
+                    if u:
+                        u *= self._at(x, y)
+                        if u > top:
+                            top = u
+            if top:  # else (no square the posterior holds has a field's weight) the field is not applied
+                d = (top + 16383) >> 14  # the product's largest to (at most) 2^14
+                for y in range(self.fy):
+                    for x in range(fx):
+                        u = a[y * fx + x]
+                        if u:
+                            a[y * fx + x] = u * self._at(x, y) // d
+        return GridFilter._moments(self, flags)

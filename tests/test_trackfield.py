@@ -1,0 +1,96 @@
+"""The position head's field-map filter on the node (firmware/lib/trackfield.py): its host twin
+(magfuse.fieldmatch.NodeFilter, the same class under CPython) gives tests/vectors/track.json's field cases
+exactly (the MicroPython ports: tests/test_track.py); what it does on a walk: the field brings the biased
+fixes onto the path, as the numpy prototype's does; its bounds."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import ROOT, VECTORS
+
+from magfuse import fieldmatch as fm
+from magfuse.fw import trackfield, wirepos
+
+sys.path.insert(0, str(ROOT / "tools"))
+sys.path.insert(0, str(ROOT / "tests"))
+import gen_track_vectors  # noqa: E402
+from test_fieldmatch import floor, synthetic_tracks  # noqa: E402
+
+DATA = json.loads((VECTORS / "track.json").read_text())
+
+
+def test_the_host_twin_gives_the_vectors_field_cases_exactly():
+    """NodeFilter builds the vectors' spec from the generator's map (node_spec) and, fed the fixes in metres
+    and the fields in uT (NaN for a component not used), gives the node's integers step for step."""
+    filt, fmap = gen_track_vectors._field_filter()
+    assert filt == DATA["field_filter"]
+    spec = DATA["field_filter"]["spec"]
+    p = fm.MatchParams(temperature=0.5, field_temperature=spec[10], field_sigma_ut=tuple(spec[9]), q=0.01)
+    for case in DATA["field_cases"]:
+        twin = fm.NodeFilter(fmap, p, DATA["field_filter"]["cov"])
+        for s, want in zip(case["steps"], case["expected"], strict=True):
+            m = s["m"]
+            b = [np.nan] * 3 if m[5] == 0 else [v / 1000 for v in m[2:5]]
+            if m[5] == 1:
+                b[0] = b[1] = np.nan
+            odo = None if s["odo_mm"] is None else (s["odo_mm"][0] / 1000, s["odo_mm"][1] / 1000)
+            x, y, cov, flags = twin.step((m[0] / 1000, m[1] / 1000), b, s["dt_ms"] / 1000, odo)
+            assert list(twin.f.out) == want
+            assert (x, y, flags) == (want[0] / 1000, want[1] / 1000, want[5])
+
+
+def test_the_field_cases_cover_restarts_outliers_turns_and_odometry():
+    flags = [o[5] for c in DATA["field_cases"] for o in c["expected"]]
+    assert all(f & wirepos.FLAG_FILTERED for f in flags)
+    assert any(f & wirepos.FLAG_OUTLIER for f in flags)
+    assert any(
+        i > 0 and o[5] & wirepos.FLAG_REINIT for c in DATA["field_cases"] for i, o in enumerate(c["expected"])
+    )
+    uses = {s["m"][5] for c in DATA["field_cases"] for s in c["steps"]}
+    assert uses == {0, 1, 3}
+    odo = [s["odo_mm"] is not None for c in DATA["field_cases"] for s in c["steps"]]
+    assert any(odo) and not all(odo)
+
+
+def test_the_node_filter_follows_the_path_the_biased_fixes_miss():
+    """test_fieldmatch's biased walks with odometry on a 0.2 m lattice: the node's integer filter matching
+    the field ends near the true path, as the numpy prototype does; without the field it stays on the bias."""
+    survey = floor(4.0, 3.0, 0.2)
+    lat = fm.Lattice.around(survey, 0.2, 0.2)
+    fmap = fm.FieldMap.from_survey(lat, survey, gen_track_vectors.field_ut(survey))
+    pred, xy, field, tracks, odo = synthetic_tracks(3, seed=1)
+    field = gen_track_vectors.field_ut(xy) + np.random.default_rng(3).normal(0, 0.1, field.shape)
+    fixes = fm.Fixes.position(pred, (0.2, 0.0, 0.2))
+    p = fm.MatchParams(temperature=0.5, field_sigma_ut=fm.field_sigma(fmap, field, xy), field_temperature=0.5)
+    p = replace(p, q=0.002)
+    node = fm.evaluate(fmap, p, fixes, field, xy, tracks, odo, node=True)
+    proto = fm.evaluate(fmap, p, fixes, field, xy, tracks, odo)
+    alone = fm.evaluate(fmap, replace(p, field_temperature=0.0), fixes, field, xy, tracks, odo, node=True)
+    assert node.per_fix["median"] > 0.5 and alone.filtered["median"] > 0.4
+    assert node.filtered["median"] < 0.15 and proto.filtered["median"] < 0.15
+    assert max(float(np.median(e[-10:])) for e in node.err_filt) < 0.15
+
+
+def test_a_lattice_beyond_the_node_s_bounds_is_refused():
+    spec = list(DATA["field_filter"]["spec"])
+    spec[5], spec[6] = bytes.fromhex(spec[5]), spec[6]
+    for nx, ny in ((trackfield.SIDE_MAX + 1, 4), (4, trackfield.SIDE_MAX + 1), (64, 41)):
+        s = list(spec)
+        s[3], s[4] = nx, ny
+        with pytest.raises(ValueError, match="larger than the filter takes"):
+            trackfield.FieldFilter(tuple(s), tuple(DATA["field_filter"]["params"]), (0.1, 0.0, 0.1))
+
+
+def test_the_turn_rule_drops_the_horizontal_field_beyond_five_degrees():
+    f = gen_track_vectors.field_filter(DATA["field_filter"])
+    assert f.turned(10.0)  # no previous heading
+    assert not f.turned(14.0)
+    assert f.turned(20.0)
+    assert not f.turned(17.0)
+    assert not f.turned(-340.0)  # 357 -> 20 deg: 3 degrees across 0
+    assert f.turned(None) and f.turned(0.0)
