@@ -139,8 +139,8 @@ def test_a_scan_model_is_a_version_8_artifact_with_its_ap_table_and_anchor_model
     a = mlpq.Model(int8_artifact(anchor))
     assert a.version == mlpq.VERSION == 7 and a.aps is None  # unchanged bytes: version-7 firmware takes it
     bad = bytearray(int8_artifact(_scan_float(7, 10)))
-    bad[4] = 10
-    with pytest.raises(ValueError, match=r"^model artifact version 10; this firmware reads 7 to 9$"):
+    bad[4] = 11
+    with pytest.raises(ValueError, match=r"^model artifact version 11; this firmware reads 7 to 10$"):
         mlpq.Model(_recrc(bytes(bad)))
 
 

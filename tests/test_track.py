@@ -65,7 +65,8 @@ def _on_port(port, script, run_micropython, request) -> str:
 def test_micropython_gives_the_same_tracks(port, run_micropython, request):
     out = _on_port(port, CHECK, run_micropython, request)
     assert f"{2 * len(DATA['cases'])} passed, 0 failed" in out
-    assert f"field {len(DATA['field_cases'])} passed, 0 failed" in out  # trackfield's run(), exactly
+    # trackfield's run(), exactly: of the vectors' spec and of the two version-10 models' field map part
+    assert f"field {3 * len(DATA['field_cases'])} passed, 0 failed" in out
 
 
 @pytest.mark.parametrize("port", ["64", "32"])
@@ -259,7 +260,7 @@ def test_the_artifact_carries_the_bundle_track_parameters():
     got = dict(zip(names, m.track[:6], strict=True))
     assert got == pytest.approx(want, rel=1e-6)
     assert m.track[6] == pytest.approx(gen_track_vectors.CELL_M) and m.track[7] * m.track[8] >= m.c
-    assert mlpq.Model(POSITION).track[6:] == [0, 0, 0, None, None]  # no lattice, no compass
+    assert mlpq.Model(POSITION).track[6:] == [0, 0, 0, None, None, None]  # no lattice, compass, field map
 
 
 def _recrc(b: bytes) -> bytes:

@@ -6,7 +6,9 @@ fixes onto the path, as the numpy prototype's does; its bounds."""
 from __future__ import annotations
 
 import json
+import struct
 import sys
+from binascii import crc32
 from dataclasses import replace
 
 import numpy as np
@@ -14,7 +16,7 @@ import pytest
 from conftest import ROOT, VECTORS
 
 from magfuse import fieldmatch as fm
-from magfuse.fw import trackfield, wirepos
+from magfuse.fw import mlpq, trackcompass, trackfield, trackfieldpart, trackheap, wirepos
 
 sys.path.insert(0, str(ROOT / "tools"))
 sys.path.insert(0, str(ROOT / "tests"))
@@ -94,3 +96,84 @@ def test_the_turn_rule_drops_the_horizontal_field_beyond_five_degrees():
     assert not f.turned(17.0)
     assert not f.turned(-340.0)  # 357 -> 20 deg: 3 degrees across 0
     assert f.turned(None) and f.turned(0.0)
+
+
+# ------------------------------------------------------------------------------- the artifact's part
+
+
+def _recrc(b: bytes) -> bytes:
+    return b[:-4] + struct.pack("<I", crc32(b[:-4]) & 0xFFFFFFFF)
+
+
+def _position_fm():
+    rng = np.random.default_rng(20261218)
+    return gen_track_vectors._models(rng)[4]
+
+
+def test_the_field_part_is_version_10_and_the_spec_the_filter_takes():
+    """A bundle's track["field"] makes export write version 10, its part read back (mlpq, the loader) as
+    the spec node_spec made; without it the same model is version 7, with the compass alone version 9,
+    and both parts keep the compass's part as version 9 has it."""
+    pos = mlpq.Model(bytes.fromhex(DATA["models"]["position"]))
+    comp = mlpq.Model(bytes.fromhex(DATA["models"]["position_compass"]))
+    assert (pos.version, comp.version) == (mlpq.VERSION, trackcompass.VERSION) and pos.track[11] is None
+    for name, has_compass in (("position_field", False), ("position_field_compass", True)):
+        m = mlpq.Model(bytes.fromhex(DATA["models"][name]))
+        assert m.version == trackfieldpart.VERSION == 10
+        assert (m.track[10] is not None) == has_compass
+        if has_compass:
+            assert list(m.track[10]) == list(comp.track[10])
+        spec = DATA["field_filter"]["spec"]
+        f = m.track[11]
+        assert [f[0], f[1], f[2], f[3], f[4]] == spec[:5] and f[5].hex() == spec[5] and list(f[6]) == spec[6]
+        assert [list(f[7]), list(f[8]), list(f[9]), f[10]] == spec[7:]
+        assert m.predict([-60.0] * 5 + [20.0, -40.0]) == pos.predict([-60.0] * 5 + [20.0, -40.0])
+
+
+def test_the_heap_account_counts_the_field_filter_in_the_kalman_filter_s_place():
+    m = mlpq.Model(bytes.fromhex(DATA["models"]["position_field"]))
+    f = m.track[11]
+    assert trackheap.of_model(m) == trackheap.field_bytes(f[3], f[4], len(f[6]) // 3)
+    both = mlpq.Model(bytes.fromhex(DATA["models"]["position_field_compass"]))
+    assert trackheap.of_model(both) == trackheap.of_model(m) + trackheap.compass_bytes(True)
+    assert trackheap.of_model(m) > trackheap.of_model(mlpq.Model(bytes.fromhex(DATA["models"]["position"])))
+
+
+def test_a_damaged_field_part_is_refused_in_one_sentence():
+    art = bytes.fromhex(DATA["models"]["position_field"])
+    n_free = len(mlpq.Model(art).track[11][6]) // 3
+    at = art.index(struct.pack("<BBBH", 0, 31, 21, n_free))  # its header after the anchors
+    body = len(art) - 4 - 3 * n_free - (31 * 21 + 7) // 8 - trackfieldpart.PART_BYTES
+    mask = body + trackfieldpart.PART_BYTES
+    assert art[mask] == 0xFF
+    cases = [
+        (art[:mask] + b"\xfe" + art[mask + 1 :], "free squares are not its header's"),  # one square less
+        (art[: at + 1] + bytes([65]) + art[at + 2 :], "corrupt or truncated"),  # a lattice 65 wide
+    ]
+    for off, value, msg in (
+        (0, struct.pack("<H", 5), "lattice out of range"),  # h_mm 5
+        (22, struct.pack("<H", 0), "offset, scale or sigma out of range"),  # a scale of 0 nT
+        (40, struct.pack("<f", 9.0), "temperature out of range"),
+    ):
+        cases.append((art[: body + off] + value + art[body + off + len(value) :], msg))
+    for bad, msg in cases:
+        with pytest.raises(ValueError, match=msg):
+            mlpq.Model(_recrc(bad))
+
+
+def test_export_refuses_a_field_map_the_node_cannot_take():
+    from magfuse.errors import UserError
+    from magfuse.export import int8_artifact
+
+    fm_ = _position_fm()
+    _, fmap = gen_track_vectors._field_filter()
+    sec = fm.section(fmap, fm.MatchParams(field_sigma_ut=(0.3, 0.3, 0.3), field_temperature=0.5))
+    big = dict(sec, nx=70, free=[i for i in sec["free"]])
+    for track, msg in (
+        ({"field": big}, "larger than the node's filter takes"),
+        ({"field": {"nx": 3}}, "needs h_m, x0_m"),
+        ({"field": dict(sec, free=sec["free"][::-1])}, "malformed"),
+    ):
+        fm_.track = track
+        with pytest.raises(UserError, match=msg):
+            int8_artifact(fm_)

@@ -378,7 +378,7 @@ def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
         print(
             f"  {scenario}: the map {3 * lat.size} bytes int8 (+ {(lat.nx * lat.ny + 7) // 8} of free-square mask), "
             f"the filter with its map {trackheap.field_bytes(lat.nx, lat.ny, lat.size)} bytes on a 32-bit board "
-            f"(trackheap.field_bytes: code, state, map)"
+            f"(trackheap.field_bytes: its code with track.py's and trackgrid.py's, state, map)"
         )
 
 

@@ -24,6 +24,7 @@ Usage: python tools/gen_track_vectors.py [--check]
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,11 +46,13 @@ PARAMS = {
     "reinit_after": 3,
 }
 COMPASS = {"ref_rad": 0.9, "v_mps": 0.5, "still_ut": 0.25}  # the compass models' part
+FIELD_SPEC = ((0.3, 0.35, 0.25), 0.5)  # the field filter's sigma (uT) and temperature
 FIELD_UT = (22.0, -38.0)  # the horizontal field's strength and the vertical one, uT
 
 
-def _models(rng) -> tuple[bytes, bytes, bytes, bytes]:
-    """The cells and the position model, then each again with the compass's part (version 9)."""
+def _models(rng) -> tuple[bytes, bytes, bytes, bytes, FloatMLP]:
+    """The cells and the position model, then each again with the compass's part (version 9); the position
+    model's FloatMLP (field_models())."""
     lo, hi = np.r_[np.full(5, -100.0), [0.0, -60.0]], np.r_[np.full(5, -25.0), [60.0, 0.0]]
     d, h = len(lo), 12
     cov = np.array([0.3, 0.02, 0.25])
@@ -83,7 +86,8 @@ def _models(rng) -> tuple[bytes, bytes, bytes, bytes]:
     fm.track = PARAMS
     pos_art = int8_artifact(fm)
     fm.track = {**PARAMS, "compass": COMPASS}
-    return cells_art, pos_art, cells_compass, int8_artifact(fm)
+    pos_compass = int8_artifact(fm)
+    return cells_art, pos_art, cells_compass, pos_compass, fm
 
 
 def _walk(rng, n: int, kidnap: int | None):
@@ -218,7 +222,9 @@ def _field_filter() -> tuple[dict, object]:
     ]
     lat = fm.Lattice.around(survey, 0.2, 0.2)
     fmap = fm.FieldMap.from_survey(lat, survey, field_ut(survey))
-    p = fm.MatchParams(temperature=0.5, field_temperature=0.5, field_sigma_ut=(0.3, 0.35, 0.25), q=0.01)
+    p = fm.MatchParams(temperature=0.5, field_temperature=FIELD_SPEC[1], field_sigma_ut=FIELD_SPEC[0], q=0.01)
+    fmap, fp = fm.from_section(fm.section(fmap, p))  # as a bundle's track["field"] gives it to export
+    p = replace(p, field_sigma_ut=fp.field_sigma_ut, field_temperature=fp.field_temperature)
     spec = list(fm.node_spec(fmap, p))
     spec[5], spec[6] = bytes(spec[5]).hex(), list(spec[6])
     spec[7:10] = [list(v) for v in spec[7:10]]
@@ -261,6 +267,19 @@ def field_filter(filt: dict):
     return trackfield.FieldFilter(tuple(s), tuple(filt["params"]), tuple(filt["cov"]))
 
 
+def field_models(fm: FloatMLP, fmap) -> tuple[bytes, bytes]:
+    """The position model with the field map's part (version 10: the field filter's spec), then with the
+    compass's part too."""
+    from magfuse import fieldmatch
+
+    spec = FIELD_SPEC
+    sec = fieldmatch.section(fmap, fieldmatch.MatchParams(field_sigma_ut=spec[0], field_temperature=spec[1]))
+    fm.track = {**PARAMS, "field": sec}
+    with_field = int8_artifact(fm)
+    fm.track = {**PARAMS, "field": sec, "compass": COMPASS}
+    return with_field, int8_artifact(fm)
+
+
 def run_field(case: dict, filt: dict) -> list:
     """The field filter's run() on a field case: its out (x_mm, y_mm, vxx, vxy, vyy, flags) per step."""
     from array import array
@@ -300,7 +319,7 @@ def run_case(case: dict, models: dict, cls=None) -> list:
 
 def build() -> dict:
     rng = np.random.default_rng(20261218)
-    cells_art, pos_art, cells_compass, pos_compass = _models(rng)
+    cells_art, pos_art, cells_compass, pos_compass, pos_fm = _models(rng)
     models = {"cells": cells_art.hex(), "position": pos_art.hex()}
     m = mlpq.Model(cells_art)
     g = m.grid
@@ -321,6 +340,7 @@ def build() -> dict:
     for c in cases:
         c["expected"] = run_case(c, models)
     filt, fmap = _field_filter()
+    models["position_field"], models["position_field_compass"] = (a.hex() for a in field_models(pos_fm, fmap))
     frng = np.random.default_rng(1616)  # its own seed: the cases above keep theirs
     field = [
         _field_case(frng, filt, fmap, 40, 0, kidnap=25),  # no odometry; kidnapped

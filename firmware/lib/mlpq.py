@@ -36,7 +36,8 @@ from binascii import crc32
 MAGIC = b"MFQM"
 VERSION = 7  # an anchor model's artifact: what the exporter writes for it (the lowest version that holds it)
 VERSION_SCAN = 8  # version 7 and an AP table after the anchors: a scan model (docs/model-format.md)
-# 9: version 7 and the compass's part (8 bytes) at the tracking section's end: trackcompass.VERSION; a literal
+# 9: version 7 and the compass's part (8 bytes) at the tracking section's end: trackcompass.VERSION; 10:
+# version 7 with its parts (the compass's, optional, and the field map's: trackfieldpart.VERSION). Literals
 # here, as no constant more in this module's globals, which the booted node holds
 SCAN_SETS = ("scan:dbm", "scan:rci")  # a scan model's feature sets: 1 and 2 inputs per AP (scanfeatvec)
 AP_BYTES = 7  # an AP table's entry: BSSID (6 bytes), channel (u8)
@@ -242,13 +243,13 @@ class Model:
             raise ValueError("not a magfuse model artifact (bad magic)")
         r.got, r.crc = 4, crc32(MAGIC)
         self.version = r.one("<B")
-        if self.version < VERSION or self.version > 9:
+        if self.version < VERSION or self.version > 10:
             raise ValueError(
                 "model artifact version "
                 + str(self.version)
                 + "; this firmware reads "
                 + str(VERSION)
-                + " to 9"
+                + " to 10"
             )
         n = r.one("<B")
         try:
@@ -258,6 +259,10 @@ class Model:
         na = r.one("<B")
         self.anchor_ids = _list(r.take("<" + str(na) + "B"))
         extra = 8 if self.version == 9 else 0  # the compass's part, beyond what file_bytes counts
+        parts = fnx = fny = nfree = 0
+        if self.version == 10:  # its parts (bit 0: the compass's), the field map's lattice and free squares
+            parts, fnx, fny, nfree = r.take("<BBBH")
+            extra = 49 + (8 if parts & 1 else 0) + (fnx * fny + 7) // 8 + 3 * nfree
         if self.version == VERSION_SCAN:
             k = r.one("<B")
             extra += 1 + AP_BYTES * k
@@ -334,8 +339,15 @@ class Model:
             self.centroids = r.array("h", 2 * c)
         self.cov = r.array("f", 3)
         self._read_track(r, head, c)
-        if self.version == 9:  # rc, rs, v_mm_s, still_nt: trackcompass.Compass's (which clamps them)
+        # the compass's part: rc, rs, v_mm_s, still_nt, trackcompass.Compass's (it clamps them)
+        if self.version == 9 or parts & 1:
             self.track[10] = r.array("h", 4)
+        if self.version == 10:  # the field map's part: trackfield's spec
+            try:
+                from . import trackfieldpart
+            except ImportError:
+                import trackfieldpart
+            self.track[11] = trackfieldpart.read_part(r, fnx, fny, nfree)
         crc = r.crc & 0xFFFFFFFF
         if r.one("<I") != crc:
             raise ValueError("model artifact is corrupt or truncated (CRC mismatch)")
@@ -347,9 +359,10 @@ class Model:
 
     def _read_track(self, r, head, c):
         """The tracking section: track = [temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after,
-        cell_m, nx, ny (these three 0 for the position head), lattice, compass]: lattice, for the cells
-        head each cell's square on the nx x ny lattice (an array of C u16), else None; compass, a version-9
-        artifact's compass part (read after this section: an array of 4 i16), else None."""
+        cell_m, nx, ny (these three 0 for the position head), lattice, compass, field]: lattice, for the
+        cells head each cell's square on the nx x ny lattice (an array of C u16), else None; compass, a
+        version-9 artifact's compass part (read after this section: an array of 4 i16), else None; field, a
+        version-10 artifact's field map (trackfieldpart.read_part's spec, read after the compass), else None."""
         t = r.take("<fffffB" if head == HEAD_POSITION else "<fffffBfHH")  # one read: the load's peak is tight
         if not (
             0 < t[0] <= 4 and 0 < t[1] <= 20 and 0 <= t[2] <= 100 and 0 < t[3] <= 1000 and 0 <= t[4] <= 1
@@ -358,13 +371,13 @@ class Model:
         if t[5] < 1:
             raise ValueError("model artifact has tracking parameters out of range")
         if head == HEAD_POSITION:
-            self.track = [t[0], t[1], t[2], t[3], t[4], t[5], 0, 0, 0, None, None]
+            self.track = [t[0], t[1], t[2], t[3], t[4], t[5], 0, 0, 0, None, None, None]
             return
         n = t[7] * t[8]
         if not (0 < t[6] <= 1000) or n > TRACK_LATTICE_MAX:  # nx = ny = 0: no grid filter
             raise ValueError("model artifact has a cell grid the tracking filter cannot take")
         lat = r.array("H", c)  # in track, not an attribute of its own: the attribute table would step
-        self.track = [t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], lat, None]  # fmt: skip
+        self.track = [t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], lat, None, None]  # fmt: skip
         for o in range(c):
             if n and lat[o] >= n:
                 raise ValueError("model artifact has a cell outside its grid")
@@ -505,6 +518,7 @@ def validate(m, profile=None):
     finally:
         if _MPY:
             sys.modules.pop("mlpqcheck", None)
+            sys.modules.pop("trackfieldpart", None)  # a version-10 part's reading and checks
 
 
 def load(path, cls=None):

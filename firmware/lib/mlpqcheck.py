@@ -126,6 +126,12 @@ def validate(m, profile=None):
     if m.cov[0] < 0 or m.cov[2] < 0:
         raise ValueError("model artifact has a negative variance in its covariance")
     _weights(m)
+    if m.track[11] is not None:  # the field map's checks (trackfieldpart: its code for such a model only)
+        try:
+            from . import trackfieldpart
+        except ImportError:
+            import trackfieldpart
+        trackfieldpart.check(m)
     if profile is not None:
         need = mlpq.resident_bytes(
             m.d, m.h, m.head, m.c, mlpq.count(m.lut), len(ids), len(fs), True, m.out_planes,

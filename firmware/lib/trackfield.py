@@ -34,6 +34,7 @@ except ImportError:
 
 SIDE_MAX = 64  # squares per side at most (the moments' sums stay below 2^30)
 SQUARES_MAX = 2560  # squares of the lattice at most, free or not (the lab's 60 x 40 at 0.2 m)
+
 TURN_DEG = 5  # a turn since the previous fix beyond this drops Bx, By (the window's samples rotated by one
 #               heading are off by a good part of the horizontal field)
 CUT_CHI2 = (0.0, 6.63, 9.21, 11.34)  # the chi-square's 99th percentile for 0..3 components

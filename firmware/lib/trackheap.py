@@ -31,9 +31,9 @@ KALMAN_STATE_BYTES = 368
 # when the artifact carries the compass's part (version 9; measured likewise).
 # trackfield.py's code (.mpy, beside track.py's and trackgrid.py's, which it imports) and the field filter's
 # fixed state: its kernel, out, m, cv, fw, flim (int32), the instance and its attribute table (the 32-bit
-# unix port, tools/bench_infer.py --field-only: the code 3184-3280 as the string pool grows, the state the
+# unix port, tools/bench_infer.py --field-only: the code 3168-3312 as the string pool grows, the state the
 # same 720 bytes on the room's and the lab's lattice).
-FIELD_CODE_BYTES = 3280
+FIELD_CODE_BYTES = 3312
 FIELD_FIXED_BYTES = 720
 COMPASS_CODE_BYTES = 1632
 COMPASS_STATE_BYTES = 144
@@ -56,12 +56,14 @@ def filter_bytes(head, c, lattice_n, side=0):
 
 def field_bytes(nx, ny, n_free):
     """Heap bytes of the position head's field-map filter (trackfield.FieldFilter) on an nx x ny lattice
-    with n_free free squares: its code, its state (the posterior int16 and the likelihood u16 per square,
-    a row or column and each axis's exponents int32) and the map it reads (int8, three per free square, and
-    the free squares' bit mask)."""
+    with n_free free squares: its code and that of track.py and trackgrid.py, which it builds on, its state
+    (the posterior int16 and the likelihood u16 per square, a row or column and each axis's exponents
+    int32) and the map it reads (int8, three per free square, and the free squares' bit mask: the
+    artifact's part, which the model holds)."""
     n = nx * ny
     state = _arr("h", n) + _arr("H", n) + _arr("i", max(nx, ny)) + _arr("i", nx) + _arr("i", ny)
-    return FIELD_CODE_BYTES + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
+    code = GRID_CODE_BYTES + FIELD_CODE_BYTES
+    return code + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
 
 
 def compass_bytes(has_compass):
@@ -70,7 +72,12 @@ def compass_bytes(has_compass):
 
 
 def of_model(m):
-    """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section, and the compass's
-    heap when the section has its part (a cells model without a grid has no filter, nor a compass)."""
-    n = filter_bytes(m.head, m.c, m.track[7] * m.track[8], max(m.track[7], m.track[8]))
+    """filter_bytes of a parsed artifact (mlpq.Model), from its head and tracking section (field_bytes for
+    one with the field map's part), and the compass's heap when the section has its part (a cells model
+    without a grid has no filter, nor a compass)."""
+    f = m.track[11]  # a version-10 artifact's field map: its filter in the Kalman filter's place
+    if f is not None:
+        n = field_bytes(f[3], f[4], len(f[6]) // 3)
+    else:
+        n = filter_bytes(m.head, m.c, m.track[7] * m.track[8], max(m.track[7], m.track[8]))
     return n + compass_bytes(m.track[10] is not None) if n else 0

@@ -278,8 +278,13 @@ def int8_artifact(m: FloatMLP) -> bytes:
 
     compass = compass_part(m)
     version = trackcompass.VERSION if compass else (mlpq.VERSION if m.aps is None else mlpq.VERSION_SCAN)
+    field = field_part(m)  # version 10: its header after the anchors, its body after the compass's part
+    if field is not None:
+        version = mlpq_field_version()
     out += struct.pack("<BB", version, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
+    if field is not None:
+        out += struct.pack("<BBBH", 1 if compass else 0, field[0], field[1], field[2])
     if m.aps is not None:
         from magfuse.scanexport import ap_table, check_aps
 
@@ -303,7 +308,7 @@ def int8_artifact(m: FloatMLP) -> bytes:
         ya, yc = m.output_affine()
         out += _f32(ya * unit2).tobytes() + _f32(yc).tobytes() + _f32(m.position_bound()).tobytes()
     out += _f32(m.cov).tobytes()
-    out += track_section(m) + compass
+    out += track_section(m) + compass + (b"" if field is None else field[3])
     out += struct.pack("<I", crc32(out) & 0xFFFFFFFF)
     return bytes(out)
 
@@ -347,6 +352,43 @@ def compass_part(m: FloatMLP) -> bytes:
             "the model's track compass is out of range (v_mps in [0, 16.383], still_ut in [0, 16.383])"
         )
     return struct.pack("<hhhh", rc, rs, v, still)
+
+
+def mlpq_field_version() -> int:
+    from magfuse.fw import trackfieldpart
+
+    return trackfieldpart.VERSION
+
+
+def field_part(m: FloatMLP) -> tuple[int, int, int, bytes] | None:
+    """The field map's part (version 10: magfuse.fieldmatch.part, (nx, ny, n_free, bytes)) of a bundle whose
+    "track" has "field" (magfuse.fieldmatch.section), else None. UserError for a scan or a cells model (the
+    position head's filter takes it), a malformed one, or a lattice larger than the node's filter takes."""
+    f = (m.track or {}).get("field")
+    if f is None:
+        return None
+    if m.aps is not None:
+        raise UserError("a scan model cannot match the field map: its fixes read no magnetic field")
+    if m.centroids is not None:
+        raise UserError("the field map is the position head's filter's; this model has the cells head")
+    from magfuse import fieldmatch
+    from magfuse.fw import trackfield
+
+    try:
+        fmap, p = fieldmatch.from_section(f)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    lat = fmap.lattice
+    if not (
+        lat.nx <= trackfield.SIDE_MAX
+        and lat.ny <= trackfield.SIDE_MAX
+        and lat.nx * lat.ny <= trackfield.SQUARES_MAX
+    ):
+        raise UserError(
+            f"the model's field map is {lat.nx} x {lat.ny} squares, larger than the node's filter takes "
+            f"(at most {trackfield.SIDE_MAX} a side, {trackfield.SQUARES_MAX} in all): use larger squares"
+        )
+    return fieldmatch.part(fmap, p)
 
 
 def board_fit(artifact: bytes, profile="esp32-generic") -> tuple[int, int]:

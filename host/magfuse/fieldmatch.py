@@ -280,7 +280,8 @@ class FieldMatchFilter:
 def node_spec(fmap: FieldMap, params: MatchParams) -> tuple:
     """The node's field filter's spec (magfuse.fw.trackfield.FieldFilter) of a map and its parameters: the
     lattice in whole millimetres, its free squares as a bit mask, the map int8 per axis with the axis's
-    offset (its range's middle) and scale (the least whole nT per step that keeps it within +-127)."""
+    offset (its range's middle) and scale (the least whole nT per step that keeps it within +-127), the
+    sigmas and temperature in float32 (as the artifact holds them: the filter's constants are the same)."""
     lat = fmap.lattice
     n = lat.nx * lat.ny
     order = np.argsort(lat.iy * lat.nx + lat.ix, kind="stable")
@@ -303,9 +304,69 @@ def node_spec(fmap: FieldMap, params: MatchParams) -> tuple:
         array("b", q.ravel().tolist()),
         tuple(int(v) for v in off),
         tuple(int(v) for v in scale),
-        tuple(float(v) for v in params.field_sigma_ut),
-        float(params.field_temperature),
+        tuple(float(np.float32(v)) for v in params.field_sigma_ut),  # as the artifact's float32 holds them
+        float(np.float32(params.field_temperature)),
     )
+
+
+def section(fmap: FieldMap, params: MatchParams) -> dict:
+    """The bundle's track["field"] (docs/model-format.md, "Tracking"): the lattice (h_m, x0_m, y0_m, nx,
+    ny and its free squares, each iy nx + ix, ascending), the map at each free square in that order (uT,
+    plan frame), the field's sigma per component and its temperature."""
+    lat = fmap.lattice
+    flat = lat.iy * lat.nx + lat.ix
+    order = np.argsort(flat, kind="stable")
+    return {
+        "h_m": float(lat.h),
+        "x0_m": round(float(lat.x0), 6),
+        "y0_m": round(float(lat.y0), 6),
+        "nx": int(lat.nx),
+        "ny": int(lat.ny),
+        "free": [int(v) for v in flat[order]],
+        "map_ut": np.round(fmap.field[order], 4).tolist(),
+        "sigma_ut": [float(v) for v in params.field_sigma_ut],
+        "field_temperature": float(params.field_temperature),
+    }
+
+
+def from_section(d) -> tuple[FieldMap, MatchParams]:
+    """The map and the field's parameters (field_sigma_ut, field_temperature; the rest MatchParams' defaults)
+    of a bundle's track["field"]; ValueError, one sentence, for one that is not section()'s."""
+    try:
+        nx, ny, free = int(d["nx"]), int(d["ny"]), np.asarray(d["free"], dtype=int)
+        field = np.asarray(d["map_ut"], dtype=float).reshape(len(free), 3)
+        sigma = tuple(float(v) for v in d["sigma_ut"])
+        lat = Lattice(
+            float(d["h_m"]), float(d["x0_m"]), float(d["y0_m"]), nx, ny, free % max(nx, 1), free // max(nx, 1)
+        )
+        ft = float(d["field_temperature"])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(
+            "the model's track field needs h_m, x0_m, y0_m, nx, ny, free, map_ut (3 per free square), sigma_ut and field_temperature"
+        ) from None
+    if (
+        len(sigma) != 3
+        or not len(free)
+        or np.any(np.diff(free) <= 0)
+        or free[0] < 0
+        or free[-1] >= nx * ny
+        or not np.all(np.isfinite(field))
+        or not lat.h > 0
+    ):
+        raise ValueError(
+            "the model's track field is malformed (free squares ascending within nx x ny, a finite map, 3 sigmas, h_m > 0)"
+        )
+    return FieldMap(lat, field), MatchParams(field_sigma_ut=sigma, field_temperature=ft)
+
+
+def part(fmap: FieldMap, params: MatchParams) -> tuple[int, int, int, bytes]:
+    """The artifact's field-map part (docs/model-format.md, version 10) of node_spec: (nx, ny, n_free, its
+    bytes after the tracking section: h_mm ... field_temperature, the mask, the map)."""
+    import struct
+
+    s = node_spec(fmap, params)
+    body = struct.pack("<HiiiiiHHHffff", s[0], s[1], s[2], *s[7], *s[8], *s[9], s[10])
+    return s[3], s[4], fmap.lattice.size, body + bytes(s[5]) + bytes(s[6])
 
 
 def node_params(params: MatchParams) -> tuple:

@@ -67,10 +67,12 @@ class TrackParams:
     @classmethod
     def from_dict(cls, d: dict | None) -> TrackParams:
         """The parameters of a bundle's "track" dict; a key absent takes its default, "fitted" (a note of
-        how they were fitted) and "compass" (the compass's part, compasstrack.section) are not the filter's. UserError for a key not known or a value out of range."""
+        how they were fitted), "compass" (the compass's part, compasstrack.section) and "field" (the field map's,
+        fieldmatch.section) are not the filter's. UserError for a key not known or a value out of range."""
         d = dict(d or {})
         d.pop("fitted", None)  # how they were fitted: a note, no parameter
         d.pop("compass", None)  # the compass's part (magfuse.compasstrack.section): the artifact's version 9
+        d.pop("field", None)  # the field map's part (magfuse.fieldmatch.section): the artifact's version 10
         known = {f.name for f in fields(cls)}
         extra = sorted(set(d) - known)
         if extra:

@@ -96,11 +96,22 @@ def field_filter(filt):
     return trackfield.FieldFilter(tuple(s), tuple(filt["params"]), tuple(filt["cov"]))
 
 
-# the field filter's cases: its run()'s integers, exactly
+# the field filter's cases: its run()'s integers, exactly; the filter of the vectors' spec, then those of
+# the version-10 models' field map part (as mlpq reads it: the same spec)
+import trackfield  # noqa: E402
+
 fbad = 0
 m = mlpq.new_array("i", 6)
-for c in data["field_cases"]:
-    f = field_filter(data["field_filter"])
+makers = [lambda: field_filter(data["field_filter"])]
+for name in ("position_field", "position_field_compass"):
+    makers.append(
+        lambda name=name: trackfield.FieldFilter(
+            mlpq.Model(unhexlify(data["models"][name])).track[11], tuple(data["field_filter"]["params"]),
+            tuple(data["field_filter"]["cov"]))
+    )  # fmt: skip
+runs = [(c, mk) for c in data["field_cases"] for mk in makers]
+for c, mk in runs:
+    f = mk()
     for i in range(len(c["steps"])):
         s = c["steps"][i]
         for j in range(6):
@@ -114,5 +125,5 @@ for c in data["field_cases"]:
             fbad += 1
             print("mismatch field", i, list(f.out), c["expected"][i])
             break
-print("field " + str(len(data["field_cases"]) - fbad) + " passed, " + str(fbad) + " failed")
+print("field " + str(len(runs) - fbad) + " passed, " + str(fbad) + " failed")
 sys.exit(1 if bad or fbad else 0)
