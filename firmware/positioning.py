@@ -250,12 +250,25 @@ class Positioner:
 
     def odometry(self, seq, a):
         """SET_ODOMETRY: the robot's plan-frame displacement since its previous one, summed until the next fix
-        (dtheta is taken and not used: the filters track the position alone)."""
+        (dtheta too: the field filter's turn rule; the filters track the position alone)."""
         if a["age_ms"] > wirepos.ODOMETRY_MAX_AGE_MS:
             return self.node.error(seq, wire.BAD_ARGUMENT, "odometry " + str(a["age_ms"]) + " ms old: stale")
         if self.filtering:
-            self._tracker().odometry(a["dx_m"], a["dy_m"])
+            self._tracker().odometry(a["dx_m"], a["dy_m"], a["dtheta_rad"])
         self.node.ack(seq)
+
+    def _field(self, rot):
+        """The field filter's inputs: the window's calibrated mean field in uT (locate.estimate's, in the plan
+        frame with the heading's rotation rot, else the sensor frame's) or None, and the heading (centidegrees)
+        where it is in the plan frame, else None (the filter then takes Bz alone)."""
+        import features
+        import sampling
+
+        node = self.node
+        if node.mag is None or not self.win.mag_count:
+            return None, None
+        mean = sampling.mag_stats(self.win.mag_samples(), node.mag.gain, node.cal, rot)[1]
+        return features.microtesla(mean), None if rot is None or node.heading is None else node.heading[0]
 
     def _tracker(self):
         if self.tracker is None:
@@ -375,6 +388,7 @@ class Positioner:
         node, model, board = self.node, self.model, self.node.board
         if model is None:
             return
+        rot = None  # the heading's rotation of the window's field (none for a scan)
         if self.scan is not None:  # one scan (none of the model's APs heard: no fix)
             fix, now = self.scan.fix(self)
             if fix is None:
@@ -395,7 +409,10 @@ class Positioner:
             tr = self._tracker()
             if self.compass is not None:  # its displacement as the fix's odometry, unless one came
                 self.compass.feed(tr, self.win, node, now, board.ticks_diff)
-            x, y, cov, f = tr.fix(model, x, y, cov, now, board.ticks_diff)
+            field = head = None
+            if model.track[11] is not None and self.scan is None:  # the field map's filter: the fix's field
+                field, head = self._field(rot)
+            x, y, cov, f = tr.fix(model, x, y, cov, now, board.ticks_diff, field, head)
             flags |= f
         t = now & 0xFFFFFFFF
         payload = wirepos.pack_position(

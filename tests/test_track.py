@@ -404,9 +404,9 @@ def _node_track(scenario: str, art: bytes, at, n_fix: int, odo_after: set):
     return events
 
 
-def _node_model(scenario: str, cells: bool, compass: bool = False) -> bytes:
+def _node_model(scenario: str, cells: bool, compass: bool = False, field: dict | None = None) -> bytes:
     """A seeded random RSSI network for the scenario's anchors: a cells head over its floor in 2 m squares
-    (its grid filter), or a position head (its Kalman filter). The fixes mean nothing; the filtering is
+    (its grid filter), or a position head (its Kalman filter; with field, its field map's filter). The fixes mean nothing; the filtering is
     what is compared."""
     from magfuse.export import FloatMLP, int8_artifact
     from magfuse.sim import load_scenario
@@ -428,6 +428,8 @@ def _node_model(scenario: str, cells: bool, compass: bool = False) -> bytes:
         fm = FloatMLP("rssi", ids, -100.0, lo, hi, w1, b1, w2, b2, -np.ones(2), np.ones(2), cov, cen, 1, 2.0)
     if compass:  # no still threshold: the robot standing there is moved along its compass heading
         params["compass"] = {"ref_rad": 1.1, "v_mps": 0.4, "still_ut": 0.0}
+    if field is not None:  # the field map's part (fieldmatch.section): version 10
+        params["field"] = field
     fm.track = params
     return int8_artifact(fm)
 

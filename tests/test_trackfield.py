@@ -16,6 +16,7 @@ import pytest
 from conftest import ROOT, VECTORS
 
 from magfuse import fieldmatch as fm
+from magfuse import track as twin
 from magfuse.fw import mlpq, trackcompass, trackfield, trackfieldpart, trackheap, wirepos
 
 sys.path.insert(0, str(ROOT / "tools"))
@@ -90,12 +91,15 @@ def test_a_lattice_beyond_the_node_s_bounds_is_refused():
 
 def test_the_turn_rule_drops_the_horizontal_field_beyond_five_degrees():
     f = gen_track_vectors.field_filter(DATA["field_filter"])
-    assert f.turned(10.0)  # no previous heading
-    assert not f.turned(14.0)
-    assert f.turned(20.0)
-    assert not f.turned(17.0)
-    assert not f.turned(-340.0)  # 357 -> 20 deg: 3 degrees across 0
-    assert f.turned(None) and f.turned(0.0)
+    assert f.turned(1000)  # no previous heading
+    assert not f.turned(1400)
+    assert f.turned(2000)
+    assert not f.turned(1700)
+    assert f.turned(1700, 90) and not f.turned(1700, -80)  # the odometry's dtheta, mrad
+    assert f.turned(35900) and not f.turned(200)  # then 359 -> 2 deg across 0: 3 deg
+    assert f.turned(None) and f.turned(0)  # not known: a turn
+    f.reset()
+    assert f.turned(0)
 
 
 # ------------------------------------------------------------------------------- the artifact's part
@@ -177,3 +181,68 @@ def test_export_refuses_a_field_map_the_node_cannot_take():
         fm_.track = track
         with pytest.raises(UserError, match=msg):
             int8_artifact(fm_)
+
+
+# --------------------------------------------------------------------------------------------- the node
+
+
+def _room_field_model() -> bytes:
+    """test_track's seeded position model for the room with the field map's part: the map of the room's
+    survey grid (world seed 0) on its 0.2 m lattice, in the plan frame."""
+    from test_track import _node_model
+
+    from magfuse.learn.dataset import Dataset
+    from magfuse.sim import World, load_scenario
+    from magfuse.sim import magnetic as mag
+
+    scn = load_scenario("room")
+    d = Dataset.from_sim(World(scn, seed=0).paper_survey())
+    lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
+    fmap = fm.FieldMap.from_survey(lat, d.xy, mag.to_world(d.mag, np.radians(scn.robot.heading_deg)))
+    sec = fm.section(fmap, fm.MatchParams(field_sigma_ut=(0.5, 0.5, 0.3), field_temperature=0.5))
+    return _node_model("room", False, field=sec)
+
+
+def test_the_node_filters_its_fixes_with_the_field_map_as_the_twin_does():
+    """A simulated node (room) running a version-10 position model with MODE_FILTER and odometry (its
+    dtheta a turn: Bz alone at that fix; no SET_HEADING: the window's field is in the sensor frame, Bz
+    alone throughout): every POSITION is what the host twin's field filter (the node's class, fed as
+    track.Tracker feeds it) makes of the same fixes and fields (recomputed from their FINGERPRINTs), with
+    the same dt and odometry; and the field moved the track (the same filter without the field differs)."""
+    from test_track import _node_track
+
+    from magfuse.fw import features as fwf
+
+    art = _room_field_model()
+    model = mlpq.Model(art)
+    assert model.version == trackfieldpart.VERSION and model.track[11] is not None
+    events = _node_track("room", art, (2.0, 1.8), 10, {3, 4, 7})
+    f = twin.filter_for(model)
+    blind = twin.filter_for(model)  # the same filter never given a field
+    assert isinstance(f, trackfield.FieldFilter)
+    odo, turn, last, n, differ = None, 0, None, 0, 0
+    for ev in events:
+        if ev[0] == "odo":
+            odo = ev[1] if odo is None else (odo[0] + ev[1][0], odo[1] + ev[1][1])
+            turn += 100  # _node_track's dtheta, 0.1 rad
+            continue
+        _, p, fp = ev
+        rssi, mag = fwf.from_fingerprint(fp, model.anchor_ids)
+        x, y = model.predict(fwf.vector(model.feature_set, rssi, mag, model.floor_dbm))
+        dt_ms = 0 if last is None else wirepos.ticks_diff(p["t_ms"], last)
+        last = p["t_ms"]
+        use_xy = not f.turned(None, turn)
+        blind.turned(None, turn)
+        got = f.step(f.measure(x, y, mag, use_xy), dt_ms / 1000, odo)
+        alone = blind.step(blind.measure(x, y, None, False), dt_ms / 1000, odo)
+        differ += abs(got[0] - alone[0]) + abs(got[1] - alone[1]) > 0.01
+        odo, turn = None, 0
+        n += 1
+        assert mag is not None
+        assert p["flags"] & wirepos.FLAG_FILTERED and p["flags"] & 0x70 == got[3], (p, got)
+        assert (round(got[0] * 1000), round(got[1] * 1000)) == (
+            round(p["x_m"] * 1000),
+            round(p["y_m"] * 1000),
+        )
+        assert np.float32(got[2]).tolist() == list(p["cov"]), (got, p)
+    assert n == 10 and differ > 0

@@ -1,6 +1,7 @@
 """The position head's field-map grid filter: matching the survey's magnetic map along the track.
 
 f = trackfield.FieldFilter(spec, params, cov)       # spec: the lattice and the map (below); cov: the fix's
+use_xy = not f.turned(heading_cdeg, dtheta_mrad)    # the turn rule: Bx, By only without a turn
 m = f.measure(x_m, y_m, field_ut, use_xy)           # the fix and its plan-frame field into f.m (floats in)
 x, y, cov, flags = f.step(m, dt_s, odo)             # floats, as the POSITION frame takes them
 flags = f.run(m, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only: f.out as trackgrid's
@@ -14,7 +15,7 @@ noise) and field_temperature the field likelihood's exponent. params = track.DEF
 (temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after); cov = (cxx, cxy, cyy) m^2, the model's
 error covariance, the fix's Gaussian taken as diag(cxx + |cxy|, cyy + |cxy|) / temperature (a bound above
 it, as the Kalman filter takes it). m = [x_mm, y_mm, bx_nt, by_nt, bz_nt, use]: use 3 for all three
-components, 1 for Bz alone (the robot turned: turned()), 0 for no field.
+components, 1 for Bz alone (the robot turned, or the field is in the sensor frame: turned()), 0 for no field.
 
 One step is trackgrid.GridFilter.run() on this lattice (its predict: the shift by odometry and the
 separable blur; its gate on the fix's likelihood; its restart; this class gives it the fix's Gaussian as
@@ -37,6 +38,7 @@ SQUARES_MAX = 2560  # squares of the lattice at most, free or not (the lab's 60 
 
 TURN_DEG = 5  # a turn since the previous fix beyond this drops Bx, By (the window's samples rotated by one
 #               heading are off by a good part of the horizontal field)
+_TURN_MRAD = 87  # TURN_DEG in mrad
 CUT_CHI2 = (0.0, 6.63, 9.21, 11.34)  # the chi-square's 99th percentile for 0..3 components
 _EMAX = 1 << 17  # an exponent beyond any that gives a weight (2^-128)
 _L2 = 2.0 * 0.6931471805599453  # 2 ln 2: a Gaussian's u^2 / 2 in base-2 exponent units is u^2 / _L2
@@ -96,8 +98,7 @@ class FieldFilter(GridFilter):
         self.cut1 = round(ftemp * CUT_CHI2[1] * 1024 / _L2)  # Bz alone
         self.cut3 = round(ftemp * CUT_CHI2[3] * 1024 / _L2)
         self.ft = ftemp > 0
-        self.head = None  # the heading of the previous fix (turned())
-        self.reset()
+        self.reset()  # and the heading of the previous fix (turned()): none
 
     def measure(self, x_m, y_m, field_ut, use_xy):
         """The fix (m) and its plan-frame field (uT, or None) into self.m; Bx, By used where use_xy."""
@@ -110,14 +111,19 @@ class FieldFilter(GridFilter):
             m[5] = 3 if use_xy else 1
         return m
 
-    def turned(self, heading_deg):
-        """Whether the heading (degrees, None: not known) turned by more than TURN_DEG since the previous
-        call's (True also where either is not known); keeps it for the next."""
-        prev, self.head = self.head, heading_deg
-        if prev is None or heading_deg is None:
+    def reset(self):
+        GridFilter.reset(self)
+        self.head = None
+
+    def turned(self, heading_cdeg, dtheta_mrad=0):
+        """Whether the robot turned by more than TURN_DEG since the previous call: the heading it was given
+        (centidegrees, SET_HEADING; None: not known, which counts as a turn) against the previous call's,
+        or its odometry's heading change since then (mrad); keeps the heading for the next call."""
+        prev, self.head = self.head, heading_cdeg
+        if prev is None or heading_cdeg is None or not (-_TURN_MRAD <= dtheta_mrad <= _TURN_MRAD):
             return True
-        d = (heading_deg - prev) % 360
-        return min(d, 360 - d) > TURN_DEG
+        d = (heading_cdeg - prev) % 36000
+        return min(d, 36000 - d) > TURN_DEG * 100
 
     def _likelihood(self, m):
         """The fix's Gaussian at each free square into lik, its largest over them 2^15 (0 off them)."""

@@ -198,10 +198,16 @@ class KalmanFilter(trackkf.KalmanFilter):
 
 def filter_for(model):
     """The filter of an int8 artifact's head (an mlpq.Model), with its tracking section's parameters; None
-    for a cells model whose cells have no grid (nx = ny = 0)."""
+    for a cells model whose cells have no grid (nx = ny = 0). A position model with the field map's part
+    (version 10) gets the node's field filter (magfuse.fw.trackfield.FieldFilter, fed as track.Tracker
+    feeds it: turned(), measure(), step())."""
     params = tuple(model.track[:6])
     if model.head == mlpq.HEAD_CELLS:
         if not model.track[7]:
             return None
         return GridFilter(GridSpec.from_model(model), params)
+    if model.track[11] is not None:  # a version-10 artifact's field map: the node's field filter itself
+        from magfuse.fw import trackfield
+
+        return trackfield.FieldFilter(model.track[11], params, tuple(model.cov))
     return KalmanFilter(params)
