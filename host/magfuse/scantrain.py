@@ -167,6 +167,8 @@ def _train_scans(args) -> int:
     from magfuse.scanreport import check_k, load_scans
     from magfuse.train import not_heard_of, plan_of, sweep_of
 
+    if args.field_map:
+        raise UserError("a scan model cannot match the field map: its fixes read no magnetic field")
     if args.features is not None or args.anchors is not None or args.tracks is not None or args.compass:
         raise UserError(
             "train --scans takes --scan-features and --aps, not --features, --anchors, --tracks or --compass"

@@ -2,6 +2,7 @@
 
     magfuse train --db survey.sqlite --features rssi+bxbybz --split grid-test --out model.json
     magfuse train --db survey.sqlite --tracks walks.csv --compass --out model.json   # the node's compass too
+    magfuse train --db survey.sqlite --tracks walks.csv --field-map --out model.json   # its field map filter
     magfuse train --scans --db scans.sqlite --scan-features dbm --method kelm --out model.json  # magfuse.scantrain
 
 The scaling is fitted on the training rows only; MLP model selection (hidden size x restarts) uses the
@@ -25,7 +26,7 @@ from magfuse import checks
 from magfuse.errors import UserError
 from magfuse.features import FEATURE_SETS, FLOOR_DBM, MinMax, parse_feature_set
 from magfuse.fw.boardprofile import PROFILES
-from magfuse.learn.budget import DEFAULT_BOARD, cells_grid, compass_reserve
+from magfuse.learn.budget import DEFAULT_BOARD, board_budget, cells_grid, compass_reserve, field_reserve
 from magfuse.learn.bundle import bundle, save_bundle, zero_times
 from magfuse.learn.dataset import Dataset, anchors_option
 from magfuse.learn.ensemble import validation_residuals
@@ -68,6 +69,7 @@ def train(
     tracks: Path | None = None,
     top_anchors: int | None = None,
     compass: SurveyPart | None = None,
+    field_map: bool = False,
 ) -> Trained:
     """Fit `method` on the training rows of plan (all rows when it has several folds) and build its bundle;
     the tracking filter's parameters from the training rows and the training tracks of `tracks` (a generic
@@ -79,6 +81,12 @@ def train(
 
     if compass is not None and tracks is None:
         raise UserError(COMPASS_NEEDS_TRACKS)
+    if field_map and (tracks is None or compass is not None):
+        from magfuse.fieldtrain import FIELD_NEEDS_TRACKS
+
+        raise UserError(
+            FIELD_NEEDS_TRACKS if tracks is None else "--field-map and --compass are not fitted together"
+        )
     sweep = sweep or Sweep()
     rows = training_rows(plan, len(d.xy))
     if top_anchors is not None:  # the K anchors heard in the most training rows: the bundle's anchors
@@ -88,6 +96,13 @@ def train(
     z = scaler.transform(x[rows])
     ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
     ctx.reserve_bytes += compass_reserve(compass is not None)
+    fmap = None
+    if field_map:  # the training rows' field map, its filter's heap reserved beyond the Kalman filter's
+        from magfuse import fieldtrain
+
+        lat, fmap = fieldtrain.survey_map(d, rows)
+        fieldtrain.check_fits(lat, board_budget(board))
+        ctx.reserve_bytes += field_reserve(lat.nx, lat.ny, lat.size)
     model, info = methods.fit(method, ctx, z, d.xy[rows])
     report = {
         "survey": d.name,
@@ -123,7 +138,19 @@ def train(
                 "no grid the node's filter takes): train it without --compass"
             )
     head = Head.of(model, report["error_cov_m2"])
-    if compass is None:
+    if fmap is not None:
+        from magfuse import fieldtrain
+
+        if getattr(model, "centroids", None) is not None:
+            raise UserError(
+                "--field-map is the position head's filter, and this model has the cells head: train it with a "
+                "position method (mlp-lm) or without --field-map"
+            )
+        assert tracks is not None
+        b["track"], report["track_fitted"] = fieldtrain.fit(
+            model, b, scaler, fmap, report["error_cov_m2"], tracks
+        )
+    elif compass is None:
         b["track"], report["track_fitted"] = fit_params(head, z, d.xy[rows], held, tz, txy, walks)
     else:
         from magfuse import compasstrack as ct
@@ -272,6 +299,12 @@ def register(sub) -> None:
         help="with --compass: the field's change (uT) below which the robot is at rest, for a survey that keeps "
         "no magnetometer samples (default: from the survey's samples at rest)",
     )
+    p.add_argument(
+        "--field-map",
+        action="store_true",
+        help="fit the position head's field map for the node (docs/tracking.md) from the survey's training points "
+        "and the training tracks of --tracks; export ships it (artifact version 10)",
+    )
     p.add_argument("--out", required=True, type=Path, help="model bundle (JSON)")
     p.set_defaults(func=_train)  # magfuse.scantrain adds --scans and its options to this verb
 
@@ -293,7 +326,19 @@ def _train(args) -> int:
     plan = plan_of(args, d)
     part = compass_of(args, d, plan) if args.compass else None
     t0 = time.perf_counter()
-    t = train(d, args.features, args.method, plan, args.seed, sweep, args.board, args.tracks, k, part)
+    t = train(
+        d,
+        args.features,
+        args.method,
+        plan,
+        args.seed,
+        sweep,
+        args.board,
+        args.tracks,
+        k,
+        part,
+        args.field_map,
+    )
     seconds = time.perf_counter() - t0
     save_bundle(args.out, t.bundle)
     test, info = t.bundle["report"].get("test"), t.info

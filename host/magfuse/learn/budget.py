@@ -3,7 +3,8 @@ the board's budget.
 
 The filter (track.py: the grid filter of a cells head, the Kalman filter of a position head) counts with
 the model: POSITION_MODE may switch it on at any time (magfuse.fw.trackheap); so does the compass of a model
-trained with --compass (compass_reserve). mlp-cells sizes itself to the
+trained with --compass (compass_reserve), and the field map's filter of one trained with --field-map
+(field_reserve). mlp-cells sizes itself to the
 budget, and mlp-auto considers only candidates that fit it (magfuse.learn.mlp_methods); export refuses an
 artifact that would not fit (magfuse.export.board_fit).
 """
@@ -45,6 +46,15 @@ def compass_reserve(compass: bool) -> int:
     from magfuse.fw import trackheap
 
     return trackheap.compass_bytes(compass)
+
+
+def field_reserve(nx: int, ny: int, n_free: int) -> int:
+    """What the field map's filter holds beside a model trained with `--field-map` (its map on an nx x ny
+    lattice with n_free free squares) beyond the Kalman filter the model's resident bytes already count:
+    trackheap.field_bytes less the position head's filter_bytes."""
+    from magfuse.fw import mlpq, trackheap
+
+    return trackheap.field_bytes(nx, ny, n_free) - trackheap.filter_bytes(mlpq.HEAD_POSITION, 2, 0)
 
 
 def scan_reserve(n_aps: int, board_set: str = "scan:dbm") -> int:

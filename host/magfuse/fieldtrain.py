@@ -1,0 +1,104 @@
+"""`magfuse train --tracks walks.csv --field-map`: the position head's field map for the node (artifact
+version 10), fitted from training data only.
+
+    lat, fmap = survey_map(d, rows)                      # the training rows' plan-frame field on a 0.2 m lattice
+    reserve = budget.field_reserve(lat.nx, lat.ny, lat.size)   # its filter's heap beyond the Kalman's
+    track, how = fit(model, b, scaler, fmap, cov, walks_csv)   # the bundle's track, with track["field"]
+
+The lattice: squares of H_M (0.2 m, the survey grid's own spacing: tracking.md measured 0.1 m no better)
+within one square of a training row (the floor the survey reached). The map: the training rows' field
+(the store's, in the plan frame) linear between them (magfuse.fieldmatch.FieldMap). The parameters
+(fieldmatch.fit): the field's sigma from the training tracks' field against the map at their positions,
+v_max from their speeds, the temperature, q and the field's temperature chosen on them; each training
+track's horizontal field is dropped after a turn of more than trackfield.TURN_DEG in its heading_deg (the
+node's turn rule). Nothing of a test row or a test track is read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from magfuse import fieldmatch as fm
+from magfuse.errors import UserError
+
+H_M = 0.2
+FIELD_NEEDS_TRACKS = "--field-map is fitted on training tracks: give them with --tracks walks.csv"
+
+
+def survey_map(d, rows) -> tuple[fm.Lattice, fm.FieldMap]:
+    """The lattice and map of the survey's training rows (a Dataset and its row indices); UserError for a
+    survey without a field or a lattice larger than the node's field filter takes."""
+    from magfuse.fw import trackfield
+
+    mag = None if d.mag is None else np.asarray(d.mag, dtype=float)[rows]
+    if mag is None or not len(mag) or np.isnan(mag).any():
+        raise UserError(
+            "--field-map needs the survey's field at every training point, and this survey has none"
+        )
+    lat = fm.Lattice.around(d.xy[rows], H_M, H_M)
+    if (
+        lat.nx > trackfield.SIDE_MAX
+        or lat.ny > trackfield.SIDE_MAX
+        or lat.nx * lat.ny > trackfield.SQUARES_MAX
+    ):
+        raise UserError(
+            f"the survey's floor is a {lat.nx} x {lat.ny} lattice of {H_M:g} m, larger than the node's field "
+            f"filter takes (at most {trackfield.SIDE_MAX} squares a side, {trackfield.SQUARES_MAX} in all)"
+        )
+    return lat, fm.FieldMap.from_survey(lat, d.xy[rows], mag)
+
+
+def check_fits(lat: fm.Lattice, budget_bytes: int) -> None:
+    """UserError, one sentence, where the field filter's heap leaves the board's model budget no room."""
+    from magfuse.fw import trackheap
+
+    need = trackheap.field_bytes(lat.nx, lat.ny, lat.size)
+    if need >= budget_bytes:
+        raise UserError(
+            f"the field map's filter on a {lat.nx} x {lat.ny} lattice of {H_M:g} m holds {need} bytes of heap, "
+            f"and the board's model budget is {budget_bytes} bytes: no model fits beside it"
+        )
+
+
+def fit(model, b: dict, scaler, fmap: fm.FieldMap, cov, walks: Path) -> tuple[dict, str]:
+    """(the bundle's track: the field filter's parameters and track["field"], how they were fitted) from the
+    training tracks of walks (kind grid, on a track) through the trained position model."""
+    from magfuse.tracking import read, training_tracks
+
+    tz, txy, tracks, _ = training_tracks(walks, b, scaler)
+    td, _ = read(walks)
+    field = _turns_dropped(np.asarray(td.mag, dtype=float), _headings(walks), tracks)
+    fixes = fm.Fixes.position(model.predict(tz), tuple(cov))
+    best, _, how = fm.fit(fmap, fixes, field, txy, tracks)
+    p = {
+        "temperature": best.temperature,
+        "v_max_mps": best.v_max_mps,
+        "q": best.q,
+        "gate": best.gate,
+        "odo_sigma_frac": best.odo_sigma_frac,
+        "reinit_after": best.reinit_after,
+    }
+    return {**p, "field": fm.section(fmap, best)}, f"field map: {how}"
+
+
+def _headings(walks: Path) -> np.ndarray:
+    from magfuse.datasets import generic
+
+    data, _ = generic.read_tracks(walks)
+    return np.array([np.nan if p.heading_deg is None else p.heading_deg for p in data.points], dtype=float)
+
+
+def _turns_dropped(field: np.ndarray, heading_deg: np.ndarray, tracks) -> np.ndarray:
+    """The training tracks' field with Bx, By NaN where the heading turned by more than TURN_DEG since the
+    track's previous row, or is not known (the node's turn rule, trackfield.FieldFilter.turned)."""
+    from magfuse.fw import trackfield
+
+    out = field.copy()
+    for _, r in tracks.groups():
+        h = heading_deg[r]
+        turn = np.abs((np.diff(h) + 180.0) % 360.0 - 180.0)
+        drop = np.r_[True, ~(turn <= trackfield.TURN_DEG)] | np.isnan(h)
+        out[r[drop], :2] = np.nan
+    return out

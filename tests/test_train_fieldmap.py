@@ -1,0 +1,100 @@
+"""`magfuse train --tracks --field-map`: the position head's field map fitted from training data only
+(magfuse.fieldtrain: the training rows' field on a 0.2 m lattice, fieldmatch.fit on the training tracks), its
+filter's heap reserved in the board's budget, shipped by export as artifact version 10. The simulated room
+of tests/test_train_compass.py (world seed 0, every second grid point; walks seeds 1000..)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import test_train_compass as tc
+from test_train_compass import FAST, data  # noqa: F401 (the module's fixture)
+
+from magfuse import cli, fieldtrain
+from magfuse import fieldmatch as fm
+from magfuse.errors import UserError
+from magfuse.fw import mlpq, trackfieldpart, trackheap
+from magfuse.learn import budget
+from magfuse.learn.dataset import Dataset
+from magfuse.learn.registry import Sweep
+from magfuse.learn.splits import make_splits
+from magfuse.train import train
+
+
+def test_the_room_s_field_filter_does_not_fit_the_board_in_one_sentence(data, tmp_path, capsys):  # noqa: F811
+    """On esp32-generic (a model budget of 16384 bytes) the room's 0.2 m lattice's filter with its map holds
+    more than the whole budget: refused before any fit, exit 2, nothing written."""
+    _, db, walks = data
+    out = tmp_path / "m.json"
+    argv = ["train", "--db", str(db), *FAST, "--tracks", str(walks), "--field-map", "--out", str(out)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "the field map's filter on a" in err and "no model fits beside it" in err
+    assert err.count("\n") == 1 and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--field-map"], "--field-map is fitted on training tracks: give them with --tracks walks.csv"),
+        (["--field-map", "--tracks", "W", "--compass"], "--field-map and --compass are not fitted together"),
+        (["--scans", "--field-map"], "a scan model cannot match the field map"),
+    ],
+)
+def test_bad_field_map_options_are_one_sentence_and_exit_2(data, tmp_path, capsys, extra, message):  # noqa: F811
+    tc.test_bad_compass_options_are_one_sentence_and_exit_2(data, tmp_path, capsys, extra, message)
+
+
+def test_a_survey_without_a_field_is_refused():
+    rows = np.arange(3)
+
+    class NoField:
+        mag = np.full((3, 3), np.nan)
+        xy = np.zeros((3, 2))
+
+    with pytest.raises(UserError, match="needs the survey's field at every training point"):
+        fieldtrain.survey_map(NoField(), rows)
+
+
+def test_train_fits_the_field_map_on_training_data_and_reserves_its_heap(data, monkeypatch):  # noqa: F811
+    """With a board budget the room's filter fits in (monkeypatched: esp32-generic's does not hold it), the
+    bundle's track["field"] is the map of the training rows' field (the test half never read), its
+    sigma the training tracks' residuals against it (fieldmatch.field_sigma, Bx and By dropped after a
+    turn), the method's budget smaller by the field filter's heap beyond the Kalman filter's, and export
+    writes version 10 with the map as the node reads it."""
+    from magfuse.export import FloatMLP, int8_artifact
+    from magfuse.learn import methods
+
+    _, db, walks = data
+    big = 65536
+    monkeypatch.setattr(budget, "board_budget", lambda board: big)
+    monkeypatch.setattr("magfuse.train.board_budget", lambda board: big)
+    budgets = []  # the budget each fit was given: methods.fit wrapped
+    fit = methods.fit
+    monkeypatch.setattr(methods, "fit", lambda *a: budgets.append(budget.model_budget(a[1])) or fit(*a))
+    d = Dataset.from_store(db, "room")
+    plan = make_splits("every-second", d.kind, d.xy, d.location, d.split, 0)
+    rows = plan.splits[0].train
+    t = train(d, "rssi+bxbybz", "mlp-lm", plan, 0, Sweep((6,), 1), tracks=walks, field_map=True)
+    lat, fmap = fieldtrain.survey_map(d, rows)
+    assert budgets == [big - budget.field_reserve(lat.nx, lat.ny, lat.size)]
+    assert (
+        budget.field_reserve(lat.nx, lat.ny, lat.size)
+        == trackheap.field_bytes(lat.nx, lat.ny, lat.size) - 7360
+    )
+    tr = t.bundle["track"]
+    sec = tr["field"]
+    back, fp = fm.from_section(json.loads(json.dumps(sec)))
+    assert np.allclose(back.field, fm.from_section(fm.section(fmap, fp))[0].field)
+    held_out = np.setdiff1d(np.arange(len(d.xy)), rows)
+    assert len(held_out) and not np.allclose(fmap.at(d.xy[held_out]), d.mag[held_out], atol=1e-6)
+    assert "field map: field_sigma_ut from the training walks" in t.bundle["report"]["track_fitted"]
+    assert 0 < fp.field_sigma_ut[2] < 5 and tr["temperature"] in (0.125, 0.25, 0.5, 1.0)
+    fmlp = FloatMLP.from_model(
+        t.model, t.scaler, "rssi+bxbybz", d.anchor_ids, cov=t.bundle["report"]["error_cov_m2"], track=tr
+    )
+    m = mlpq.Model(int8_artifact(fmlp))
+    assert m.version == trackfieldpart.VERSION and m.track[11][3:5] == (lat.nx, lat.ny)
+    assert len(m.track[11][6]) == 3 * lat.size
