@@ -35,7 +35,7 @@ heading and the direction of travel printed first, and the same filter fed the t
 beside it (a perfect compass).
 
 fieldmatch (rows added to lab, lab-cells, room and room-cells): matching the survey's magnetic map along the
-track (magfuse.fieldmatch, a host prototype, not on the node): the same test walks through a grid filter over
+track (magfuse.fieldmatch, the host prototype): the same test walks through a grid filter over
 a 0.1 m lattice of the scenario's reachable floor (the squares within a grid step of its survey grid), its
 update the fix's likelihood (the position head's Gaussian, the cells head's tempered cells) times the
 likelihood of the fix's plan-frame field (as its features hold it; Bx and By dropped where the heading turned
@@ -44,7 +44,10 @@ between them); without odometry and with it, each with its parameters fitted on 
 field's sigma from their residuals against the map; the temperature, q and the field's temperature chosen on
 them), and the same lattice with the field not used; the kidnapped robot with it (with kidnap); the step's
 cost (lattice size, ms per step in numpy, the map's bytes as int8 per axis); --fieldmatch-lattice 0.2: the
-survey grid's own spacing.
+survey grid's own spacing. For the position head also the rows "field map (node)": the same test walks
+through the node's integer field filter (firmware/lib/trackfield.py under CPython, the host twin) on the
+survey grid's 0.2 m lattice with the prototype's parameters fitted on the training walks (as train
+--field-map fits them), and its heap beside the model against the board's model budget.
 
 Real data (rtt6, read in place from ../shared/datasets): per scenario, the walks (one phone walking the loop
 once: "c<circle>-u<user>") split by circle: the even-indexed circles train, the others test; then every
@@ -380,9 +383,12 @@ def fieldmatch(
             )
             ms.append(1000 * (time.perf_counter() - t0) / len(te.xy))
             fitted[f"{how}, {what}"] = pf
+    node_rows = []
+    if cells is None:  # the position head: the node's own filter (trackfield, the host twin) at 0.2 m
+        node_rows, node_note = _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te, te_field)
     out = [
         tk.table(
-            [no_odo, rows[0], rows[1], with_odo, rows[2], rows[3]],
+            [no_odo, rows[0], rows[1], *node_rows[:1], with_odo, rows[2], rows[3], *node_rows[1:]],
             f"  {label}: matching the field map (magfuse.fieldmatch, host prototype): the node's filter, the "
             f"{FM_H_M:g} m lattice without the field, with it; without, then with odometry; per-fix / filtered [cm]",
         )
@@ -405,6 +411,8 @@ def fieldmatch(
         f"per step in numpy (the test walks' fixes, median of the four runs); on a node the map as int8 per axis "
         f"{fmap.int8_bytes()} bytes, the posterior as int16 {2 * lat.size} bytes"
     )
+    if node_rows:
+        out.append(node_note)
     if kidnap:
         pf = fitted["field map, no odometry"]
         out += kidnapped(
@@ -413,6 +421,46 @@ def fieldmatch(
             ev_of=lambda dr: fm.evaluate(fmap, pf, fixes(dr), _steady(dr), dr.xy, dr.tracks),
         )  # fmt: skip
     return out
+
+
+def _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te: Drives, te_field):
+    """The "field map (node)" rows: the test walks through the node's integer field filter
+    (magfuse.fw.trackfield under CPython: fieldmatch.evaluate(node=True)) on the survey grid's 0.2 m lattice,
+    with the prototype's parameters fitted on the training walks (fieldmatch.fit, as train --field-map
+    fits them); and its heap beside the model against the board's model budget."""
+    from magfuse import fieldmatch as fm
+    from magfuse.fw import boardprofile, trackheap
+
+    lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
+    fmap = fm.FieldMap.from_survey(lat, d.xy[grid], survey_field)
+    rows = []
+    for odo, what in ((None, "no odometry"), (te.odo, "odometry, 2 % scale")):
+        pf = fitted[f"field map, {what}"]
+        rows.append(
+            fm.evaluate(
+                fmap,
+                pf,
+                fte,
+                te_field,
+                te.xy,
+                te.tracks,
+                odo,
+                f"{label}: field map (node), {what}",
+                node=True,
+            )
+        )
+    need = trackheap.field_bytes(lat.nx, lat.ny, lat.size)
+    budget = int(boardprofile.get()["model_budget_bytes"])
+    note = (
+        f"  field map (node): a {lat.nx} x {lat.ny} lattice of 0.2 m, {lat.size} free squares; the filter with its map "
+        f"{need} bytes of heap beside the model (trackheap.field_bytes), the model budget {budget}: "
+        + (
+            "fits beside a model of " + str(budget - need) + " bytes"
+            if need < budget
+            else "DOES NOT FIT beside any model"
+        )
+    )
+    return rows, note
 
 
 def _steady(dr: Drives) -> np.ndarray:
