@@ -9,7 +9,9 @@ UART, a `$MFPOS` line (docs/protocol.md, "Positions"). With the fingerprints fla
 window's samples as a FINGERPRINT whose point_seq is the POSITION's seq. With the filter flag each fix goes
 through the model's tracking filter (track.Tracker), moved by the robot's SET_ODOMETRY between fixes, or,
 where none came and the artifact carries the compass's part (version 9), by the node's compass
-(trackcompass: the training walks' speed along the heading of the fix's calibrated field).
+(trackcompass: the training walks' speed along the heading of the fix's calibrated field). A position model
+with the field map's part (version 10) is filtered by its field filter (trackfield), fed each fix's window
+field (_field) and the heading the node was given.
 
 A scan model (its inputs the building's Wi-Fi APs: artifact version 8) takes no beacon and no field: each
 fix is one Wi-Fi scan (scancmd.fix: about 1.2 s on an ESP32, which the fix rate cannot beat), its inputs by

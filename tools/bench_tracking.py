@@ -548,11 +548,37 @@ def compass_artifact(name: str) -> tuple[bytes, dict]:
     return int8_artifact(from_bundle(b, model, scaler)), part
 
 
-def node(name: str, seconds: float, interpreter: str = "auto", with_compass: bool = False) -> list[str]:
+def field_artifact(name: str) -> bytes:
+    """The reference model's artifact with the field map's part (version 10): the paper survey's grid field
+    in the plan frame on its 0.2 m lattice, sigma 0.5 uT and field temperature 0.5 (not fitted: for the
+    node's parity with its twin), the bundle's track parameters as they are."""
+    from magfuse import fieldmatch as fm
+    from magfuse.export import from_bundle, int8_artifact
+    from magfuse.learn.dataset import Dataset
+
+    scn = load_scenario(name)
+    d = Dataset.from_sim(World(scn, WORLD_SEED).paper_survey())
+    grid = np.flatnonzero(d.kind == "grid")
+    lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
+    fmap = fm.FieldMap.from_survey(
+        lat, d.xy[grid], mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg))
+    )
+    b, model, scaler = load_bundle(ROOT / "models" / name / "model.json")
+    sec = fm.section(fmap, fm.MatchParams(field_sigma_ut=(0.5, 0.5, 0.5), field_temperature=0.5))
+    b["track"] = {**(b.get("track") or {}), "field": sec}
+    return int8_artifact(from_bundle(b, model, scaler))
+
+
+def node(
+    name: str, seconds: float, interpreter: str = "auto", with_compass: bool = False, with_field: bool = False
+) -> list[str]:
     """The reference model's artifact on a simulated node (the firmware under the unix port) while the robot
     drives a walk without odometry: the node's filtered fixes against the host twin fed the same windows.
     with_compass: the artifact with the compass's part (compass_artifact), the robot heading along its walk,
-    the twin fed magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's)."""
+    the twin fed magfuse.fw.trackcompass's displacement of each window's field (its FINGERPRINT's).
+    with_field: the artifact with the field map's part (field_artifact), sent beyond the board profile's
+    model budget, which it exceeds (the simulated node's heap holds it), the twin fed each window's field
+    (no SET_HEADING: the sensor frame, Bz alone)."""
     from magfuse import demo, track
     from magfuse.errors import UserError
     from magfuse.fw import mlpq, trackcompass, wirepos
@@ -566,6 +592,8 @@ def node(name: str, seconds: float, interpreter: str = "auto", with_compass: boo
     part = None
     if with_compass:
         art, part = compass_artifact(name)
+    if with_field:
+        art = field_artifact(name)
     scn = load_scenario(name)
     path = tj.random_walk(scn, 200, seconds, SPEED)
     if not with_compass:
@@ -587,7 +615,7 @@ def node(name: str, seconds: float, interpreter: str = "auto", with_compass: boo
             r = scn.robot
             link.set_calibration(np.linalg.inv(np.array(r.soft_iron)), np.array(r.hard_iron_ut))
             try:
-                upload_model(link, art, board=board.profile)
+                upload_model(link, art, board=board.profile, validate=not with_field)
             except UserError as exc:
                 return [f"  node ({name}): not run: {exc}"]
             run = demo.drive_node(board, link, robot, art, stream(link), path)
@@ -617,6 +645,11 @@ def node(name: str, seconds: float, interpreter: str = "auto", with_compass: boo
         x, y = m.predict([float(v) for v in run["x"][i]])
         if isinstance(f, track.GridFilter):
             out = f.step(m.cell_logits(), dt, odo)
+        elif with_field:  # as track.Tracker feeds the node's field filter
+            b = fields.get(int(run["seq"][i]))
+            use_xy = not f.turned(None, 0)  # pyright: ignore[reportAttributeAccessIssue]
+            ut = None if b is None else [v / 1000 for v in b]
+            out = f.step(f.measure(x, y, ut, use_xy), dt, odo)  # pyright: ignore[reportAttributeAccessIssue, reportCallIssue]
         else:
             grow = 1.0 + int(run["missing"][i])  # locate.estimate widens the model's covariance so
             out = f.step((x, y), tuple(c * grow for c in m.cov), dt, odo)
@@ -630,6 +663,10 @@ def node(name: str, seconds: float, interpreter: str = "auto", with_compass: boo
         if with_compass
         else f"models/{name}/model.mfq"
     )
+    if with_field:
+        what = (
+            f"models/{name}/model.json exported with the field map (version {m.version}, beyond the budget)"
+        )
     walk = "heading along it, the filter fed the compass" if with_compass else "at the survey's heading"
     return [
         f"  node ({name}, {what} on {where}): a {seconds:g} s walk {walk}, "
@@ -780,6 +817,9 @@ def main() -> None:
             print("\n".join(node(name, 10.0 if a.quick else 20.0, a.interpreter)), flush=True)
             if "compass" in only:
                 rows = node(name, 10.0 if a.quick else 20.0, a.interpreter, with_compass=True)
+                print("\n".join(rows), flush=True)
+            if "fieldmatch" in only:
+                rows = node(name, 10.0 if a.quick else 20.0, a.interpreter, with_field=True)
                 print("\n".join(rows), flush=True)
         if f"{name}-cells" in only:
             rows = simulated(
