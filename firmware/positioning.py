@@ -127,7 +127,16 @@ class Positioner:
             self.scan = scancmd
         import track
 
-        f = self._tracker().filter = track.for_model(m)  # None for cells without a grid: prepare() says why
+        if (
+            m.track[11] is not None
+        ):  # a version-10 artifact's field map: its filter in the Kalman filter's place
+            import trackfield
+
+            f = self._tracker().filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)
+        else:
+            f = self._tracker().filter = track.for_model(
+                m
+            )  # None for cells without a grid: prepare() says why
         if f is not None and m.track[10] is not None:  # the artifact's compass part (version 9)
             import trackcompass
 
@@ -256,7 +265,10 @@ class Positioner:
         if a["age_ms"] > wirepos.ODOMETRY_MAX_AGE_MS:
             return self.node.error(seq, wire.BAD_ARGUMENT, "odometry " + str(a["age_ms"]) + " ms old: stale")
         if self.filtering:
-            self._tracker().odometry(a["dx_m"], a["dy_m"], a["dtheta_rad"])
+            tr = self._tracker()
+            tr.odometry(a["dx_m"], a["dy_m"])
+            if self.model is not None and self.model.track[11] is not None and tr.filter is not None:
+                tr.filter.turn += a["dtheta_rad"]  # pyright: ignore[reportAttributeAccessIssue]
         self.node.ack(seq)
 
     def _field(self, rot):
@@ -411,10 +423,9 @@ class Positioner:
             tr = self._tracker()
             if self.compass is not None:  # its displacement as the fix's odometry, unless one came
                 self.compass.feed(tr, self.win, node, now, board.ticks_diff)
-            field = head = None
-            if model.track[11] is not None and self.scan is None:  # the field map's filter: the fix's field
-                field, head = self._field(rot)
-            x, y, cov, f = tr.fix(model, x, y, cov, now, board.ticks_diff, field, head)
+            if model.track[11] is not None and tr.filter is not None:  # the field filter: the fix's field
+                tr.filter.given(*self._field(rot))  # pyright: ignore[reportAttributeAccessIssue]
+            x, y, cov, f = tr.fix(model, x, y, cov, now, board.ticks_diff)
             flags |= f
         t = now & 0xFFFFFFFF
         payload = wirepos.pack_position(

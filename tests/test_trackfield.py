@@ -207,7 +207,7 @@ def test_the_node_filters_its_fixes_with_the_field_map_as_the_twin_does():
     """A simulated node (room) running a version-10 position model with MODE_FILTER and odometry (its
     dtheta a turn: Bz alone at that fix; no SET_HEADING: the window's field is in the sensor frame, Bz
     alone throughout): every POSITION is what the host twin's field filter (the node's class, fed as
-    track.Tracker feeds it) makes of the same fixes and fields (recomputed from their FINGERPRINTs), with
+    positioning and track.Tracker feed it: given(), then the step) makes of the same fixes and fields (recomputed from their FINGERPRINTs), with
     the same dt and odometry; and the field moved the track (the same filter without the field differs)."""
     from test_track import _node_track
 
@@ -220,23 +220,23 @@ def test_the_node_filters_its_fixes_with_the_field_map_as_the_twin_does():
     f = twin.filter_for(model)
     blind = twin.filter_for(model)  # the same filter never given a field
     assert isinstance(f, trackfield.FieldFilter)
-    odo, turn, last, n, differ = None, 0, None, 0, 0
+    odo, last, n, differ = None, None, 0, 0
     for ev in events:
         if ev[0] == "odo":
             odo = ev[1] if odo is None else (odo[0] + ev[1][0], odo[1] + ev[1][1])
-            turn += 100  # _node_track's dtheta, 0.1 rad
+            f.turn += 0.1  # _node_track's dtheta, as positioning sums it
             continue
         _, p, fp = ev
         rssi, mag = fwf.from_fingerprint(fp, model.anchor_ids)
         x, y = model.predict(fwf.vector(model.feature_set, rssi, mag, model.floor_dbm))
         dt_ms = 0 if last is None else wirepos.ticks_diff(p["t_ms"], last)
         last = p["t_ms"]
-        use_xy = not f.turned(None, turn)
-        blind.turned(None, turn)
-        got = f.step(f.measure(x, y, mag, use_xy), dt_ms / 1000, odo)
+        m = f.given(mag, None)  # as positioning gives it, then track.Tracker's run()
+        m[0], m[1] = round(x * 1000), round(y * 1000)
+        got = f.step(m, dt_ms / 1000, odo)
         alone = blind.step(blind.measure(x, y, None, False), dt_ms / 1000, odo)
         differ += abs(got[0] - alone[0]) + abs(got[1] - alone[1]) > 0.01
-        odo, turn = None, 0
+        odo = None
         n += 1
         assert mag is not None
         assert p["flags"] & wirepos.FLAG_FILTERED and p["flags"] & 0x70 == got[3], (p, got)

@@ -647,9 +647,9 @@ def node(
             out = f.step(m.cell_logits(), dt, odo)
         elif with_field:  # as track.Tracker feeds the node's field filter
             b = fields.get(int(run["seq"][i]))
-            use_xy = not f.turned(None, 0)  # pyright: ignore[reportAttributeAccessIssue]
-            ut = None if b is None else [v / 1000 for v in b]
-            out = f.step(f.measure(x, y, ut, use_xy), dt, odo)  # pyright: ignore[reportAttributeAccessIssue, reportCallIssue]
+            fm = f.given(None if b is None else [v / 1000 for v in b], None)  # pyright: ignore[reportAttributeAccessIssue]
+            fm[0], fm[1] = round(x * 1000), round(y * 1000)
+            out = f.step(fm, dt, odo)  # pyright: ignore[reportCallIssue]
         else:
             grow = 1.0 + int(run["missing"][i])  # locate.estimate widens the model's covariance so
             out = f.step((x, y), tuple(c * grow for c in m.cov), dt, odo)

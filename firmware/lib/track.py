@@ -11,8 +11,9 @@ that grows with the model: every array is allocated once, in the constructor).
     k = trackkf.KalmanFilter(params)         # the position head: a constant-velocity Kalman filter
     k.step((x, y), (cxx, cxy, cyy), dt_s, odo=None)
     k.run(x_mm, y_mm, cxx, cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same in integers (mm^2)
-    h = trackfield.FieldFilter(model.track[11], params, model.cov)   # the position head with a field map
-                                             # (version 10) in the Kalman filter's place: trackfield.py
+    h = trackfield.FieldFilter(model.track[11], params_of(model), model.cov)   # a position model with the
+    h.given(field_ut, heading_cdeg); h.run(x_mm, y_mm, ...)   # field map (version 10), made by positioning
+                                             # in the Kalman filter's place: the fix's field, then as it
 
 params = (temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after), defaults DEFAULTS; spec =
 (cell_m, nx, ny, lattice, centres_cm) as trackgrid.grid_spec() builds it from an artifact. odo = (dx_m, dy_m), the
@@ -75,24 +76,19 @@ def params_of(model):
 def for_model(model):
     """The filter of a model's head, with its tracking section's parameters; None for a cells model whose
     cells have no grid (nx = ny = 0). Each filter is a module of its own, imported here: the board holds
-    the code of the one its model needs."""
+    the code of the one its model needs. A version-10 model's field filter (trackfield.FieldFilter) is
+    positioning's to make as the model loads, here none of its code (the budget counts this module's)."""
     try:
         from . import trackgrid, trackkf
     except ImportError:
         if model.head == HEAD_CELLS:
             import trackgrid
-        elif model.track[11] is None:
+        else:
             import trackkf
     if model.head == HEAD_CELLS:
         if not model.track[7]:
             return None
         return trackgrid.GridFilter(trackgrid.grid_spec(model), params_of(model))  # pyright: ignore[reportPossiblyUnbound]
-    if model.track[11] is not None:  # the field map's part (version 10): its filter in the Kalman's place
-        try:
-            from . import trackfield
-        except ImportError:
-            import trackfield
-        return trackfield.FieldFilter(model.track[11], params_of(model), model.cov)
     return trackkf.KalmanFilter(params_of(model))  # pyright: ignore[reportPossiblyUnbound]
 
 
@@ -105,14 +101,12 @@ class Tracker:
         why = t.prepare(model)                    # None, or why the model has no filter on this board
         t.odometry(dx_m, dy_m)                    # each SET_ODOMETRY: a plan-frame displacement
         x, y, cov, flags = t.fix(model, x, y, cov, now_ms, ticks_diff)   # after locate.estimate's inference
-        t.fix(model, x, y, cov, now_ms, ticks_diff, field_ut, heading_cdeg)   # a field filter's model
         t.drop()                                  # the model is let go: so is its filter
     """
 
     def __init__(self):
         self.filter = None
         self.dx = self.dy = 0.0
-        self.turn = 0  # the odometry's heading change since the previous fix, mrad (the field filter's)
         self.moved = False  # an odometry since the previous fix
         self.last = None  # the tick of the previous fix
 
@@ -125,14 +119,12 @@ class Tracker:
         if self.filter is not None:
             self.filter.reset()
         self.dx = self.dy = 0.0
-        self.turn = 0
         self.moved = False
         self.last = None
 
-    def odometry(self, dx, dy, dtheta=0.0):
+    def odometry(self, dx, dy):
         self.dx += dx
         self.dy += dy
-        self.turn += round(dtheta * 1000)
         self.moved = True
 
     def prepare(self, model):
@@ -148,11 +140,9 @@ class Tracker:
                 return "the model's cells have no grid for the tracking filter"
         return None
 
-    def fix(self, model, x, y, cov, now, ticks_diff, field=None, heading_cdeg=None):
+    def fix(self, model, x, y, cov, now, ticks_diff):
         """The filtered fix of the model's last inference (its single-shot x, y, cov): (x, y, cov, flags).
-        Without a filter (prepare() said why) the fix unchanged, flags 0. The field filter (a version-10
-        model's) also takes the fix's field (uT, the window's calibrated mean: in the plan frame where the
-        node had a heading, heading_cdeg; None without a field) and the turn rule (trackfield)."""
+        Without a filter (prepare() said why) the fix unchanged, flags 0."""
         f = self.filter
         if f is None:
             return x, y, cov, 0
@@ -165,10 +155,6 @@ class Tracker:
         # either filter in integers: its run() allocates nothing
         if model.head == HEAD_CELLS:
             f.run(model.cell_logits(), dt_ms, ox, oy, moved)  # pyright: ignore[reportCallIssue]
-        elif model.track[11] is not None:
-            use_xy = not f.turned(heading_cdeg, self.turn)  # pyright: ignore[reportAttributeAccessIssue]
-            self.turn = 0
-            f.run(f.measure(x, y, field, use_xy), dt_ms, ox, oy, moved)  # pyright: ignore[reportAttributeAccessIssue, reportCallIssue]
         else:
             a, b, c = round(cov[0] * 1000000), round(cov[1] * 1000000), round(cov[2] * 1000000)  # mm^2
             f.run(round(x * 1000), round(y * 1000), a, b, c, dt_ms, ox, oy, moved)  # pyright: ignore[reportCallIssue]

@@ -5,6 +5,8 @@ use_xy = not f.turned(heading_cdeg, dtheta_mrad)    # the turn rule: Bx, By only
 m = f.measure(x_m, y_m, field_ut, use_xy)           # the fix and its plan-frame field into f.m (floats in)
 x, y, cov, flags = f.step(m, dt_s, odo)             # floats, as the POSITION frame takes them
 flags = f.run(m, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only: f.out as trackgrid's
+f.turn += dtheta_rad; f.given(field_ut, heading_cdeg)  # the node: its odometry's turn, the fix's field, then
+f.run(x_mm, y_mm, cxx, cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # as track.Tracker runs the Kalman filter
 
 spec = (h_mm, ox_mm, oy_mm, nx, ny, free, fmap, off_nt, scale_nt, sigma_ut, field_temperature): an nx x ny
 lattice of squares of h_mm whose first square's lower-left corner is (ox_mm, oy_mm) in the plan; free its
@@ -102,8 +104,21 @@ class FieldFilter(GridFilter):
 
     def measure(self, x_m, y_m, field_ut, use_xy):
         """The fix (m) and its plan-frame field (uT, or None) into self.m; Bx, By used where use_xy."""
-        m = self.m
+        m = self._put(field_ut, use_xy)
         m[0], m[1] = round(x_m * 1000), round(y_m * 1000)
+        return m
+
+    def given(self, field_ut, heading_cdeg):
+        """The next fix's field (uT, the window's calibrated mean, or None) and the heading the node had
+        (centidegrees, None: none, the field then in the sensor frame) into self.m, the turn rule applied
+        with the odometry's heading change summed in self.turn (rad; zeroed): positioning's call before
+        track.Tracker.fix, whose run() (the Kalman filter's arguments) takes the fix."""
+        use_xy = not self.turned(heading_cdeg, round(self.turn * 1000))
+        self.turn = 0.0
+        return self._put(field_ut, use_xy)
+
+    def _put(self, field_ut, use_xy):
+        m = self.m
         if field_ut is None:
             m[2] = m[3] = m[4] = m[5] = 0
         else:
@@ -114,6 +129,7 @@ class FieldFilter(GridFilter):
     def reset(self):
         GridFilter.reset(self)
         self.head = None
+        self.turn = 0.0  # the odometry's heading change since the previous fix, rad (given())
 
     def turned(self, heading_cdeg, dtheta_mrad=0):
         """Whether the robot turned by more than TURN_DEG since the previous call: the heading it was given
@@ -186,9 +202,19 @@ class FieldFilter(GridFilter):
     def _moments(self, flags):
         return flags  # GridFilter.run's own call: run() takes the moments after the field's update
 
-    def run(self, m, dt_ms, ox_mm, oy_mm, has_odo):
-        """One fix in integers: m as measure() fills it, the milliseconds since the previous fix and the
-        odometry since it (mm, plan frame; has_odo False: none). The result in self.out; returns its flags."""
+    def run(self, a, b, c, d, e, dt_ms=None, ox_mm=0, oy_mm=0, has_odo=False):
+        """One fix in integers, the result in self.out; returns its flags. run(m, dt_ms, odo_x_mm, odo_y_mm,
+        has_odo): m as measure() fills it, the milliseconds since the previous fix and the odometry since it
+        (mm, plan frame; has_odo False: none), as GridFilter.run and step() call it. run(x_mm, y_mm, cxx,
+        cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo): the Kalman filter's arguments, as track.Tracker.fix
+        gives them, the field given() before (the covariance is the constructor's: the model's)."""
+        if dt_ms is None:
+            return self._run(a, b, c, d, e)
+        m = self.m
+        m[0], m[1] = a, b
+        return self._run(m, dt_ms, ox_mm, oy_mm, has_odo)
+
+    def _run(self, m, dt_ms, ox_mm, oy_mm, has_odo):
         flags = GridFilter.run(self, m, dt_ms, ox_mm, oy_mm, has_odo)
         if self._field(m):
             a, fx = self.a, self.fx

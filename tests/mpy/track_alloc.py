@@ -113,10 +113,15 @@ fflags = 0
 
 def field_run(i):
     global fflags
-    if i % 3:
-        fld.run(fms[i % len(fms)], 500, 120 - (i % 5) * 40, 60, True)
+    m = fms[i % len(fms)]
+    if i % 3 == 2:  # as track.Tracker runs it: the Kalman filter's arguments, the field given before
+        for j in range(2, 6):  # (the harness's own: a tuple of four would allocate)
+            fld.m[j] = m[j]
+        fld.run(m[0], m[1], 0, 0, 0, 500, 80, -40, True)
+    elif i % 3:
+        fld.run(m, 500, 120 - (i % 5) * 40, 60, True)
     else:
-        fld.run(fms[i % len(fms)], 500, 0, 0, False)
+        fld.run(m, 500, 0, 0, False)
     fflags |= fld.out[5]
 
 
