@@ -96,6 +96,7 @@ def train(
     z = scaler.transform(x[rows])
     ctx = Context(d, fset, seed, sweep, board, groups=d.location[rows])
     ctx.reserve_bytes += compass_reserve(compass is not None)
+    ctx.reserve_for = "the compass" if compass is not None else ""
     fmap = None
     if field_map:  # the training rows' field map, its filter's heap reserved beyond the Kalman filter's
         from magfuse import fieldtrain
@@ -103,6 +104,7 @@ def train(
         lat, fmap = fieldtrain.survey_map(d, rows)
         fieldtrain.check_fits(lat, board_budget(board))
         ctx.reserve_bytes += field_reserve(lat.nx, lat.ny, lat.size)
+        ctx.reserve_for = "the field map's filter"
     model, info = methods.fit(method, ctx, z, d.xy[rows])
     report = {
         "survey": d.name,
