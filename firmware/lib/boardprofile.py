@@ -69,11 +69,11 @@ PROFILES = {
         # the WLAN, ESPNow, I2C and UART objects (~300 bytes). From the source, not measured on a board.
         "hal_heap_bytes": _ESPNOW_RXBUF + ESPNOW_MAX_DATA_LEN + 384,
         # What the booted mobile firmware holds without a model (modules, buffers, state), hardware layer
-        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 63360
+        # included: measured on the 32-bit unix port from the compiled tree (tests/mpy/boot_heap.py: 63920
         # bytes without a hardware layer of its own; the host's halves of the wire codec, wirehost and
         # wireposhost, are not on the board, boardcfg is let go once board.json is read, and the code a node
         # runs once or rarely is loaded for it and let go: tools/boot_heap_table.py) plus hal_heap_bytes:
-        # 68180, 3500 bytes under this figure, the room the firmware may grow into before the model budget
+        # 68740, 2940 bytes under this figure, the room the firmware may grow into before the model budget
         # shrinks. tests/test_board_limits.py holds the measurement to at most this and at least 4 KB under.
         "firmware_heap_bytes": 70 * 1024,
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
