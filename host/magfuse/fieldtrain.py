@@ -65,11 +65,11 @@ def check_fits(lat: fm.Lattice, budget_bytes: int) -> None:
 def fit(model, b: dict, scaler, fmap: fm.FieldMap, cov, walks: Path) -> tuple[dict, str]:
     """(the bundle's track: the field filter's parameters and track["field"], how they were fitted) from the
     training tracks of walks (kind grid, on a track) through the trained position model."""
-    from magfuse.tracking import read, training_tracks
+    from magfuse.tracking import read_with_headings, training_tracks
 
     tz, txy, tracks, _ = training_tracks(walks, b, scaler)
-    td, _ = read(walks)
-    field = _turns_dropped(np.asarray(td.mag, dtype=float), _headings(walks), tracks)
+    td, _, heading = read_with_headings(walks)
+    field = _turns_dropped(np.asarray(td.mag, dtype=float), heading, tracks)
     fixes = fm.Fixes.position(model.predict(tz), tuple(cov))
     best, _, how = fm.fit(fmap, fixes, field, txy, tracks)
     p = {
@@ -81,13 +81,6 @@ def fit(model, b: dict, scaler, fmap: fm.FieldMap, cov, walks: Path) -> tuple[di
         "reinit_after": best.reinit_after,
     }
     return {**p, "field": fm.section(fmap, best)}, f"field map: {how}"
-
-
-def _headings(walks: Path) -> np.ndarray:
-    from magfuse.datasets import generic
-
-    data, _ = generic.read_tracks(walks)
-    return np.array([np.nan if p.heading_deg is None else p.heading_deg for p in data.points], dtype=float)
 
 
 def _turns_dropped(field: np.ndarray, heading_deg: np.ndarray, tracks) -> np.ndarray:

@@ -27,11 +27,11 @@ from magfuse.learn.dataset import Dataset
 
 def read(path: Path) -> tuple[Dataset, tk.Tracks]:
     """A generic CSV with tracks as a Dataset (rows in the file's order) and its Tracks."""
-    d, tr, _ = _read(path)
+    d, tr, _ = read_with_headings(path)
     return d, tr
 
 
-def _read(path: Path) -> tuple[Dataset, tk.Tracks, np.ndarray]:
+def read_with_headings(path: Path) -> tuple[Dataset, tk.Tracks, np.ndarray]:
     """read(), and each row's heading_deg (NaN where none)."""
     from magfuse.datasets import generic
 
@@ -92,7 +92,7 @@ def evaluate_cli(args) -> int:
     if not args.model:
         raise UserError("--tracks evaluates a trained model: give it with --model model.json")
     b, model, scaler = load_bundle(args.model)
-    d, tr, heading = _read(args.tracks)
+    d, tr, heading = read_with_headings(args.tracks)
     z = scaled(b, scaler, d, args.tracks)
     test = np.flatnonzero((d.kind == "test") & (tr.label != ""))
     if not len(test):
@@ -155,7 +155,7 @@ def training_tracks(
     """(scaled inputs, truth, Tracks of the grid rows, their calibrated sensor-frame field or None) of a
     tracks CSV for fit_params at `magfuse train`; the field (magfuse.compasstrain.sensor_field) with
     compass, for the compass's fit."""
-    d, tr, heading = _read(path)
+    d, tr, heading = read_with_headings(path)
     z = scaled(b, scaler, d, path)
     grid = np.flatnonzero((d.kind == "grid") & (tr.label != ""))
     if not len(grid):
