@@ -24,6 +24,7 @@ Usage: python tools/gen_track_vectors.py [--check]
 from __future__ import annotations
 
 import sys
+from array import array
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import numpy as np
 import vectorfile
 
 from magfuse.export import FloatMLP, int8_artifact
-from magfuse.fw import mlpq, track, trackcompass
+from magfuse.fw import mlpq, track, trackcompass, trackfield
 from magfuse.track import logits_from_logits
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "vectors" / "track.json"
@@ -231,7 +232,7 @@ def _field_filter() -> tuple[dict, object]:
     return {"spec": spec, "params": list(fm.node_params(p)), "cov": [0.12, 0.01, 0.1]}, fmap
 
 
-def _field_case(rng, filt: dict, fmap, n: int, odo_every: int, kidnap=None, dt_ms=500) -> dict:
+def _field_case(rng, fmap, n: int, odo_every: int, kidnap=None, dt_ms=500) -> dict:
     """A walk through the field filter's floor: each fix 0.35 m off the truth (now and then 3 m), its
     field the map's at the truth with 0.2 uT of noise (nT), Bz alone on some (a turn), none on a few;
     odometry (mm) every odo_every-th step."""
@@ -258,10 +259,6 @@ def _field_case(rng, filt: dict, fmap, n: int, odo_every: int, kidnap=None, dt_m
 
 def field_filter(filt: dict):
     """The node's field filter (magfuse.fw.trackfield under CPython) of a case's filter spec."""
-    from array import array
-
-    from magfuse.fw import trackfield
-
     s = list(filt["spec"])
     s[5], s[6] = bytes.fromhex(s[5]), array("b", s[6])
     return trackfield.FieldFilter(tuple(s), tuple(filt["params"]), tuple(filt["cov"]))
@@ -282,8 +279,6 @@ def field_models(fm: FloatMLP, fmap) -> tuple[bytes, bytes]:
 
 def run_field(case: dict, filt: dict) -> list:
     """The field filter's run() on a field case: its out (x_mm, y_mm, vxx, vxy, vyy, flags) per step."""
-    from array import array
-
     f, out = field_filter(filt), []
     for s in case["steps"]:
         o = s["odo_mm"]
@@ -343,9 +338,9 @@ def build() -> dict:
     models["position_field"], models["position_field_compass"] = (a.hex() for a in field_models(pos_fm, fmap))
     frng = np.random.default_rng(1616)  # its own seed: the cases above keep theirs
     field = [
-        _field_case(frng, filt, fmap, 40, 0, kidnap=25),  # no odometry; kidnapped
-        _field_case(frng, filt, fmap, 30, 1),  # odometry every step
-        _field_case(frng, filt, fmap, 20, 3, dt_ms=1500),  # now and then, a slow rate
+        _field_case(frng, fmap, 40, 0, kidnap=25),  # no odometry; kidnapped
+        _field_case(frng, fmap, 30, 1),  # odometry every step
+        _field_case(frng, fmap, 20, 3, dt_ms=1500),  # now and then, a slow rate
     ]
     for c in field:
         c["expected"] = run_field(c, filt)
