@@ -280,7 +280,9 @@ def int8_artifact(m: FloatMLP) -> bytes:
     version = trackcompass.VERSION if compass else (mlpq.VERSION if m.aps is None else mlpq.VERSION_SCAN)
     field = field_part(m)  # version 10: its header after the anchors, its body after the compass's part
     if field is not None:
-        version = mlpq_field_version()
+        from magfuse.fw import trackfieldpart
+
+        version = trackfieldpart.VERSION
     out += struct.pack("<BB", version, len(name)) + name
     out += struct.pack("<B", len(m.anchor_ids)) + bytes(m.anchor_ids)
     if field is not None:
@@ -354,12 +356,6 @@ def compass_part(m: FloatMLP) -> bytes:
     return struct.pack("<hhhh", rc, rs, v, still)
 
 
-def mlpq_field_version() -> int:
-    from magfuse.fw import trackfieldpart
-
-    return trackfieldpart.VERSION
-
-
 def field_part(m: FloatMLP) -> tuple[int, int, int, bytes] | None:
     """The field map's part (version 10: magfuse.fieldmatch.part, (nx, ny, n_free, bytes)) of a bundle whose
     "track" has "field" (magfuse.fieldmatch.section), else None. UserError for a scan or a cells model (the
@@ -379,11 +375,7 @@ def field_part(m: FloatMLP) -> tuple[int, int, int, bytes] | None:
     except ValueError as e:
         raise UserError(str(e)) from None
     lat = fmap.lattice
-    if not (
-        lat.nx <= trackfield.SIDE_MAX
-        and lat.ny <= trackfield.SIDE_MAX
-        and lat.nx * lat.ny <= trackfield.SQUARES_MAX
-    ):
+    if not lat.node_takes():
         raise UserError(
             f"the model's field map is {lat.nx} x {lat.ny} squares, larger than the node's filter takes "
             f"(at most {trackfield.SIDE_MAX} a side, {trackfield.SQUARES_MAX} in all): use larger squares"

@@ -97,6 +97,17 @@ class Lattice:
     def size(self) -> int:
         return len(self.ix)
 
+    def node_takes(self) -> bool:
+        """Whether the node's field filter takes a lattice of this shape (trackfield.SIDE_MAX squares a side,
+        SQUARES_MAX in all), as its constructor checks it."""
+        from magfuse.fw import trackfield
+
+        return (
+            self.nx <= trackfield.SIDE_MAX
+            and self.ny <= trackfield.SIDE_MAX
+            and (self.nx * self.ny <= trackfield.SQUARES_MAX)
+        )
+
     @cached_property
     def centres(self) -> np.ndarray:
         return np.column_stack([self.x0 + (self.ix + 0.5) * self.h, self.y0 + (self.iy + 0.5) * self.h])

@@ -38,11 +38,7 @@ def survey_map(d, rows) -> tuple[fm.Lattice, fm.FieldMap]:
             "--field-map needs the survey's field at every training point, and this survey has none"
         )
     lat = fm.Lattice.around(d.xy[rows], H_M, H_M)
-    if (
-        lat.nx > trackfield.SIDE_MAX
-        or lat.ny > trackfield.SIDE_MAX
-        or lat.nx * lat.ny > trackfield.SQUARES_MAX
-    ):
+    if not lat.node_takes():
         raise UserError(
             f"the survey's floor is a {lat.nx} x {lat.ny} lattice of {H_M:g} m, larger than the node's field "
             f"filter takes (at most {trackfield.SIDE_MAX} squares a side, {trackfield.SQUARES_MAX} in all)"
