@@ -144,8 +144,7 @@ def compass_odometry(b: dict, d: Dataset, tr: tk.Tracks, heading, rows, source) 
     from magfuse.compasstrain import sensor_field
 
     mag = sensor_field(d.mag, heading, rows, source, "test")
-    only = tk.Tracks.from_labels(np.where(np.isin(np.arange(len(tr.label)), rows), tr.label, ""), tr.t_s)
-    odo = ct.displacements(mag, only, float(c["ref_rad"]), float(c["v_mps"]), float(c["still_ut"]))
+    odo = ct.displacements(mag, tr.only(rows), float(c["ref_rad"]), float(c["v_mps"]), float(c["still_ut"]))
     return odo, ", fed its compass's displacement (no odometry)"
 
 
@@ -160,10 +159,9 @@ def training_tracks(
     grid = np.flatnonzero((d.kind == "grid") & (tr.label != ""))
     if not len(grid):
         raise UserError(f"{path} has no training rows on a track (kind grid, a track label)")
-    label = np.where(np.isin(np.arange(len(d.kind)), grid), tr.label, "")
     mag = None
     if compass:
         from magfuse.compasstrain import sensor_field
 
         mag = sensor_field(d.mag, heading, grid, path)
-    return z, d.xy, tk.Tracks.from_labels(label, tr.t_s), mag
+    return z, d.xy, tr.only(grid), mag

@@ -76,6 +76,12 @@ class Tracks:
             ["" if g is None else g[0] for g in got], [np.nan if g is None else g[1] for g in got]
         )
 
+    def only(self, rows) -> Tracks:
+        """These tracks with every row not among rows on none."""
+        label = np.full(len(self.label), "", dtype=self.label.dtype)
+        label[rows] = self.label[rows]
+        return Tracks(label, self.t_s)
+
     def groups(self, rows=None) -> list[tuple[str, np.ndarray]]:
         """(label, its rows in time order) of every track among rows (default all)."""
         rows = np.arange(len(self.label)) if rows is None else np.asarray(rows)
