@@ -84,6 +84,7 @@ from pathlib import Path
 import numpy as np
 
 from magfuse.features import features_from_arrays
+from magfuse.fw import trackfield
 from magfuse.learn import tracks as tk
 from magfuse.learn.bundle import load_bundle
 from magfuse.learn.ensemble import validation_residuals
@@ -102,9 +103,6 @@ KIDNAP_M = {"lab": 5.0, "room": 3.0}  # the room (6.6 x 3.6 m) has few places 5 
 TILE_M, APART_M, MIN_STRETCH, EVERY = 5.0, 1.0, 10, 2  # rtt6
 STOP_AT_S, STOP_S = 20.0, 20.0  # compass(): the test walks again, with a stop
 FM_H_M = 0.1  # fieldmatch(): the lattice's square, m (the survey's 0.2 m grid halved)
-FM_TURN_DEG = (
-    5.0  # fieldmatch(): a turn between fixes beyond the heading's noise (1 deg rms each) drops Bx, By
-)
 
 
 @dataclass
@@ -355,9 +353,7 @@ def fieldmatch(
 
     assert tr.field is not None and te.field is not None
     scn = world.scenario
-    lat = fm.Lattice.around(scn.grid_points(), FM_H_M, scn.survey.grid_step_m)
-    survey_field = mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg))
-    fmap = fm.FieldMap.from_survey(lat, d.xy[grid], survey_field)
+    lat, fmap = _survey_map(scn, d, grid, FM_H_M)
     cells = None if head.spec is None else fm.cell_of_square(lat, model.centroids, float(model.cell_m))
 
     def fixes(dr: Drives) -> fm.Fixes:
@@ -385,7 +381,7 @@ def fieldmatch(
             fitted[f"{how}, {what}"] = pf
     node_rows = []
     if cells is None:  # the position head: the node's own filter (trackfield, the host twin) at 0.2 m
-        node_rows, node_note = _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te, te_field)
+        node_rows, node_note = _node_field_rows(label, scn, d, grid, fitted, fte, te, te_field)
     out = [
         tk.table(
             [no_odo, rows[0], rows[1], *node_rows[:1], with_odo, rows[2], rows[3], *node_rows[1:]],
@@ -423,7 +419,7 @@ def fieldmatch(
     return out
 
 
-def _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te: Drives, te_field):
+def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field):
     """The "field map (node)" rows: the test walks through the node's integer field filter
     (magfuse.fw.trackfield under CPython: fieldmatch.evaluate(node=True)) on the survey grid's 0.2 m lattice,
     with the prototype's parameters fitted on the training walks (fieldmatch.fit, as train --field-map
@@ -431,8 +427,7 @@ def _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te: Drives,
     from magfuse import fieldmatch as fm
     from magfuse.fw import boardprofile, trackheap
 
-    lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
-    fmap = fm.FieldMap.from_survey(lat, d.xy[grid], survey_field)
+    lat, fmap = _survey_map(scn, d, grid, 0.2)
     rows = []
     for odo, what in ((None, "no odometry"), (te.odo, "odometry, 2 % scale")):
         pf = fitted[f"field map, {what}"]
@@ -463,17 +458,28 @@ def _node_field_rows(label, scn, d, grid, survey_field, fitted, fte, te: Drives,
     return rows, note
 
 
+def _survey_map(scn, d, rows, h_m: float):
+    """The lattice of h_m squares over the scenario's reachable floor (its survey grid's points, a grid step
+    around them) and the map of the survey rows' plan-frame field on it (magfuse.fieldmatch)."""
+    from magfuse import fieldmatch as fm
+
+    lat = fm.Lattice.around(scn.grid_points(), h_m, scn.survey.grid_step_m)
+    return lat, fm.FieldMap.from_survey(
+        lat, d.xy[rows], mag.to_world(d.mag[rows], np.radians(scn.robot.heading_deg))
+    )
+
+
 def _steady(dr: Drives) -> np.ndarray:
     """Each fix's plan-frame field, its horizontal components NaN (not used) where the heading the node was
-    given (the field's rotation from the sensor frame) turned by more than FM_TURN_DEG since the track's
-    previous fix: the window's samples, taken in the sensor frame while the robot turned, rotated by one
-    heading, are off by a good part of the horizontal field."""
+    given (the field's rotation from the sensor frame) turned by more than trackfield.TURN_DEG (the node's
+    turn rule) since the track's previous fix: the window's samples, taken in the sensor frame while the
+    robot turned, rotated by one heading, are off by a good part of the horizontal field."""
     assert dr.field is not None and dr.mag is not None
     h = np.arctan2(dr.field[:, 1], dr.field[:, 0]) - np.arctan2(dr.mag[:, 1], dr.mag[:, 0])
     out = dr.field.copy()
     for _, r in dr.tracks.groups():
         turn = np.abs(np.angle(np.exp(1j * np.diff(h[r]))))
-        out[r[1:][turn > np.radians(FM_TURN_DEG)], :2] = np.nan
+        out[r[1:][turn > np.radians(trackfield.TURN_DEG)], :2] = np.nan
     return out
 
 
@@ -558,11 +564,7 @@ def field_artifact(name: str) -> bytes:
 
     scn = load_scenario(name)
     d = Dataset.from_sim(World(scn, WORLD_SEED).paper_survey())
-    grid = np.flatnonzero(d.kind == "grid")
-    lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
-    fmap = fm.FieldMap.from_survey(
-        lat, d.xy[grid], mag.to_world(d.mag[grid], np.radians(scn.robot.heading_deg))
-    )
+    _, fmap = _survey_map(scn, d, np.flatnonzero(d.kind == "grid"), 0.2)
     b, model, scaler = load_bundle(ROOT / "models" / name / "model.json")
     sec = fm.section(fmap, fm.MatchParams(field_sigma_ut=(0.5, 0.5, 0.5), field_temperature=0.5))
     b["track"] = {**(b.get("track") or {}), "field": sec}
