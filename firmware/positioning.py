@@ -127,16 +127,14 @@ class Positioner:
             self.scan = scancmd
         import track
 
-        if (
-            m.track[11] is not None
-        ):  # a version-10 artifact's field map: its filter in the Kalman filter's place
+        # a version-10 artifact's field map: its filter in the Kalman filter's place; for_model's is None for
+        # cells without a grid (prepare() says why)
+        if m.track[11] is not None:
             import trackfield
 
             f = self._tracker().filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)
         else:
-            f = self._tracker().filter = track.for_model(
-                m
-            )  # None for cells without a grid: prepare() says why
+            f = self._tracker().filter = track.for_model(m)
         if f is not None and m.track[10] is not None:  # the artifact's compass part (version 9)
             import trackcompass
 
@@ -144,7 +142,7 @@ class Positioner:
         return m
 
     def _drop_filter(self):
-        """Let go of what the model brought beside it: its filter, and a scan model's fixes' code."""
+        """Let go of what the model brought beside it: its filter, its compass's code, a scan model's fixes'."""
         if self.tracker is not None:
             self.tracker.drop()
         self.scan = self.compass = None
