@@ -27,14 +27,14 @@ KALMAN_CODE_BYTES = 6992
 # table and the Tracker; the Kalman filter's state: the instance, its four int32 arrays and the Tracker.
 GRID_FIXED_BYTES = 560
 KALMAN_STATE_BYTES = 368
-# trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
-# when the artifact carries the compass's part (version 9; measured likewise).
 # trackfield.py's code (.mpy, beside track.py's and trackgrid.py's, which it imports) and the field filter's
 # fixed state: its kernel, out, m, cv, fw, flim (int32), the instance and its attribute table (the 32-bit
 # unix port, tools/bench_infer.py --field-only: the code 3168-3312 as the string pool grows, the state the
 # same 720 bytes on the room's and the lab's lattice).
 FIELD_CODE_BYTES = 3312
 FIELD_FIXED_BYTES = 720
+# trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
+# when the artifact carries the compass's part (version 9; measured likewise).
 COMPASS_CODE_BYTES = 1632
 COMPASS_STATE_BYTES = 144
 
