@@ -261,7 +261,7 @@ class Model:
         extra = 8 if self.version == 9 else 0  # the compass's part, beyond what file_bytes counts
         parts = fnx = fny = nfree = 0
         if self.version == 10:  # its parts (bit 0: the compass's), the field map's lattice and free squares
-            parts, fnx, fny, nfree = r.take("<BBBH")
+            parts, fnx, fny, nfree = r.take("<BBBH")  # 49: these 5 bytes and trackfieldpart.PART_BYTES
             extra = 49 + (8 if parts & 1 else 0) + (fnx * fny + 7) // 8 + 3 * nfree
         if self.version == VERSION_SCAN:
             k = r.one("<B")
