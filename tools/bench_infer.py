@@ -408,15 +408,11 @@ def bench(title: str, fm, art: bytes, float_bytes: int, x: np.ndarray, truth: np
 
     from magfuse.export import board_fit
     from magfuse.fw import boardprofile, mlpq
-    from magfuse.sim.boardsim import micropython32
 
     rows = x[test].tolist()
-    ports = {"64-bit": run_port(str(Path(sys.executable).with_name("micropython")), None, rows, art)}
-    mpy32 = micropython32()
+    ports = {n: run_port(binary, heap, rows, art) for n, (binary, heap) in unix_ports().items()}
     prof = boardprofile.get()
-    if mpy32:
-        ports["32-bit"] = run_port(mpy32, str(prof["heap_bytes"]), rows, art)
-    else:
+    if "32-bit" not in ports:
         print("(the 32-bit port is absent: its column is left out)")
     rounds = []
     for _ in range(7):
@@ -509,14 +505,11 @@ def _deep_model(z, y, layers: int, act: str, width: int):
 def depth_table(x, truth, grid, test, scaler, fset, anchor_ids, width: int) -> None:
     """The depth section (module docstring): 1, 2, 3 hidden layers of tanh and ReLU side by side."""
     from magfuse.export import FloatMLP, int8_artifact, int8_predict
-    from magfuse.fw import boardprofile, mlpq
+    from magfuse.fw import mlpq
     from magfuse.learn.network import activate
-    from magfuse.sim.boardsim import micropython32
 
     z = scaler.transform(x[grid])
-    mpy64 = str(Path(sys.executable).with_name("micropython"))
-    mpy32 = micropython32()
-    heap = str(boardprofile.get()["heap_bytes"])
+    ports = unix_ports()
     print(f"\n### depth: position MLPs of {width} neurons a layer (sklearn adam, seed 0)\n")
     cols = ["p95 test", "p95 grid", "MAE float", "MAE int8", "artifact", "resident", "us 64", "us 32"]
     print("int8 against float p95, test MAE, .mfq bytes, mlpq.resident_bytes (FastModel, 32-bit, no filter),")
@@ -542,8 +535,10 @@ def depth_table(x, truth, grid, test, scaler, fset, anchor_ids, width: int) -> N
                 for p in (fm.predict(x[test]), int8_predict(art, x[test]))
             ]
             rows = x[test].tolist()
-            us = [float(run_port(mpy64, None, rows, art)["viper_us"])]
-            us.append(float(run_port(mpy32, heap, rows, art)["viper_us"]) if mpy32 else float("nan"))
+            us = [
+                float(run_port(*ports[n], rows, art)["viper_us"]) if n in ports else float("nan")
+                for n in ("64-bit", "32-bit")
+            ]
             vals = [*p95, *mae, len(art), mlpq.resident_bytes(**mlpq.header(art)), *us]
             print(
                 f"{act + ' x ' + str(layers):12}"
@@ -566,7 +561,7 @@ def main() -> None:
     ap.add_argument("--field-only", action="store_true", help="only the field-map filter's section")
     args = ap.parse_args()
     if args.field_only:
-        field_bench(field_ports())
+        field_bench(unix_ports())
         return
 
     from magfuse.export import FloatMLP, int8_artifact
@@ -607,11 +602,12 @@ def main() -> None:
     h = c.history["member_hidden"]
     title = f"magfuse MLP (mlp-cells), {c.members} x {h} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
     bench(title, fc, int8_artifact(fc), size, x, d.xy, grid, test)
-    field_bench(field_ports())
+    field_bench(unix_ports())
 
 
-def field_ports() -> dict[str, tuple[str, str | None]]:
-    """The unix ports the field-map filter's section runs on: (binary, heap size) by column."""
+def unix_ports() -> dict[str, tuple[str, str | None]]:
+    """The unix ports the sections run on, (binary, heap size) by column: the 64-bit one, then the 32-bit one
+    at the board profile's heap where present."""
     from magfuse.fw import boardprofile
     from magfuse.sim.boardsim import micropython32
 
