@@ -1,7 +1,8 @@
-# Checks tests/vectors/track.json under MicroPython: the node's tracking filters (track.py), fed by the plain
-# and the viper inference, give the firmware's answers under CPython: both filters compute in integers, so
-# their outputs are the same integers, here as floats (mm / 1000 ...) to within 1e-12: MicroPython's float
-# parser may read the file's decimals one ulp away from CPython's.
+# Checks tests/vectors/track.json under MicroPython: the node's tracking filters (track.py; with the compass,
+# trackcompass.py, on the compass cases), fed by the plain and the viper inference, give the firmware's answers
+# under CPython: both filters compute in integers, so their outputs are the same integers, here as floats
+# (mm / 1000 ...) to within 1e-12: MicroPython's float parser may read the file's decimals one ulp away from
+# CPython's. The field filter's cases (trackfield.py) are checked on its run()'s integers, exactly.
 import json
 import sys
 from binascii import unhexlify
@@ -9,6 +10,7 @@ from binascii import unhexlify
 import mlpq
 import track
 import trackcompass
+import trackfield
 
 data = json.load(open(sys.argv[1]))
 classes = [("plain", mlpq.Model)]
@@ -87,8 +89,6 @@ print(str(total - bad) + " passed, " + str(bad) + " failed")
 
 def field_filter(filt):
     """The field filter of the vectors' spec (tools/gen_track_vectors.py field_filter)."""
-    import trackfield
-
     s = list(filt["spec"])
     s[5], s[6] = unhexlify(s[5]), mlpq.new_array("b", len(s[6]))
     for i in range(len(filt["spec"][6])):
@@ -98,8 +98,6 @@ def field_filter(filt):
 
 # the field filter's cases: its run()'s integers, exactly; the filter of the vectors' spec, then those of
 # the version-10 models' field map part (as mlpq reads it: the same spec)
-import trackfield  # noqa: E402
-
 fbad = 0
 m = mlpq.new_array("i", 6)
 makers = [lambda: field_filter(data["field_filter"])]
