@@ -723,7 +723,7 @@ def rtt6(quick: bool) -> list[str]:
         head = tk.Head.of(trained.model, trained.bundle["report"]["error_cov_m2"])
         held = validation_residuals(trained.model, z[train_rows], d.xy[train_rows])
         params, _ = tk.fit_params(
-            head, z[train_rows], d.xy[train_rows], held, z, d.xy, _only(tr_all, train_rows)
+            head, z[train_rows], d.xy[train_rows], held, z, d.xy, tr_all.only(train_rows)
         )
         ev = tk.evaluate(head, params, z, d.xy, te_tracks, name=f"rtt6 {scenario}")
         out.append(
@@ -758,12 +758,6 @@ def _dataset(imp):
         magv,
         tuple(ids),
     )
-
-
-def _only(t: tk.Tracks, rows) -> tk.Tracks:
-    lab = np.full(len(t.label), "", dtype=object)
-    lab[rows] = t.label[rows]
-    return tk.Tracks.from_labels(lab, t.t_s)
 
 
 def _stretches(t: tk.Tracks, rows, gap_s: float = 2.0) -> tk.Tracks:
