@@ -5,7 +5,7 @@
     >>> p["heap_bytes"], p["uart_rx_bytes"], p["espnow_rx_beacons"]
     (112640, 256, 80)
     >>> p["model_budget_bytes"]               # heap_bytes - firmware_heap_bytes - reserve_bytes
-    16384
+    20480
 
 One place for every figure, each with its source in docs/board-profiles.md. The firmware proper never
 imports this module (a real board is its own profile); the simulated hardware layer, the world server,
@@ -81,14 +81,18 @@ PROFILES = {
         # arrays of at most 256 bytes, the largest first). On the 32-bit port (tests/mpy/node_heap.py:
         # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 25664
         # bytes with its filter goes through and one of 26048 is not loaded again after the refused one
-        # (cells over 110 cells: 24976 and 25536): the budget is 8.6-9.3 KB under what the node goes
-        # through with (tests/test_board_limits.py runs the largest models export allows). The rest: a
-        # load's transients (~2.6 KB), the link's frame and chunk buffers, inference, and the code the node
-        # imports per call and lets go (nodecmd for STATUS and the rest: 4.4 KB, boardcfg with SET_CONFIG;
-        # mlpqcheck at a model's load: 4.1 KB; modelxfer while a model's transfer lasts). At 20 KB (and 1 KB arrays), a model of the budget's size
-        # left SET_CONFIG a MemoryError and POSITION_MODE out of memory (tests/test_node_faults.py); at 24
-        # KB they run. The tracking filter is not in it: it counts with its model (trackheap.py).
-        "reserve_bytes": 24 * 1024,
+        # (cells over 110 cells: 24976 and 25536): the budget is 4496-5184 bytes under what the node goes
+        # through with. The rest: a load's transients (~2.6 KB), the link's frame and chunk buffers,
+        # inference, and the code the node imports per call and lets go (nodecmd for STATUS and the rest:
+        # 4.4 KB, boardcfg with SET_CONFIG; mlpqcheck at a model's load: 4.1 KB; modelxfer while a model's
+        # transfer lasts). Re-measured with 256-byte arrays and the 68740-byte boot: with models sized to
+        # the budget (tests/test_node_faults.py, tests/test_board_limits.py, slow ones included) all pass at
+        # 20 KB; at 16 KB four fail: the soak's stored model is not used at boot and the largest cells
+        # model is not loaded again after a refused one ("it does not fit this board's heap"), and the
+        # demo's model upload resends 8 chunks. 20 KB, not 16: the margin is kept for what the unix port
+        # does not show (the ESP32's heap is split in regions, so its free runs are shorter). The
+        # tracking filter is not in it: it counts with its model (trackheap.py).
+        "reserve_bytes": 20 * 1024,
     },
 }
 
