@@ -5,14 +5,19 @@ code within the steps in which the interpreter's string pool grows."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 
 import numpy as np
 import pytest
+from conftest import VECTORS
 
 from magfuse.export import FloatMLP, board_fit, int8_artifact
 from magfuse.fw import mlpq, trackheap
+from magfuse.fw.mlpqsize import _arr
 from magfuse.learn.budget import tracking_bytes
+
+VECTOR_MODELS = json.loads((VECTORS / "track.json").read_text())["models"]  # their field-map artifacts
 
 LO = np.r_[np.full(5, -100.0), [-40.0, -40.0, -60.0]]
 
@@ -60,8 +65,9 @@ def _measure(tmp_path, art: bytes) -> tuple[int, int, tuple[int, int] | None]:
     cmd, arch, _ = boardsim.interpreter("32")
     fw = boardsim.compiled_firmware(arch)
     (tmp_path / "model.mfq").write_bytes(art)
+    field = ["field"] if mlpq.Model(art).track[11] is not None else []
     p = subprocess.run(
-        [*cmd, str(ROOT / "tests" / "mpy" / "filter_heap.py"), "model.mfq"],
+        [*cmd, str(ROOT / "tests" / "mpy" / "filter_heap.py"), "model.mfq", *field],
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -85,14 +91,31 @@ def _measure(tmp_path, art: bytes) -> tuple[int, int, tuple[int, int] | None]:
         ("grid 6x4", _cells(_grid(6, 4, 1.0), 1.0)),
         ("kalman with the compass", _position(COMPASS)),
         ("grid 6x4 with the compass", _cells(_grid(6, 4, 1.0), 1.0, track=COMPASS)),
+        ("field map 31x21 (the vectors')", bytes.fromhex(VECTOR_MODELS["position_field"])),
+        ("field map 31x21 with the compass", bytes.fromhex(VECTOR_MODELS["position_field_compass"])),
     ],
 )
 def test_the_filters_heap_is_what_trackheap_predicts(tmp_path, name, art):
+    _holds_to_the_prediction(tmp_path, name, art)
+
+
+def test_the_room_s_field_filter_heap_is_what_trackheap_predicts(tmp_path):
+    """The field map of the room's survey grid on its 0.2 m lattice (33 x 18, 498 free squares)."""
+    from test_trackfield import _room_field_model
+
+    _holds_to_the_prediction(tmp_path, "field map of the room", _room_field_model())
+
+
+def _holds_to_the_prediction(tmp_path, name: str, art: bytes) -> None:
     m = mlpq.Model(art)
     code, state, compass = _measure(tmp_path, art)
     assert (compass is not None) == (m.track[10] is not None)
     want = trackheap.of_model(m)
     want_code = trackheap.GRID_CODE_BYTES if m.head == mlpq.HEAD_CELLS else trackheap.KALMAN_CODE_BYTES
+    f = m.track[11]
+    if f is not None:  # the field filter's code; its map and mask are the model's, loaded before
+        want_code = trackheap.FIELD_CODE_BYTES
+        want -= _arr("b", len(f[6])) + _arr("B", len(f[5]))
     if compass is not None:  # the compass's code and state beside the filter's
         want -= trackheap.COMPASS_CODE_BYTES + trackheap.COMPASS_STATE_BYTES
         assert compass[1] == trackheap.COMPASS_STATE_BYTES, (name, compass)

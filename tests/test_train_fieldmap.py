@@ -24,8 +24,8 @@ from magfuse.train import train
 
 
 def test_the_room_s_field_filter_does_not_fit_the_board_in_one_sentence(data, tmp_path, capsys):  # noqa: F811
-    """On esp32-generic (a model budget of 16384 bytes) the room's 0.2 m lattice's filter with its map holds
-    more than the whole budget: refused before any fit, exit 2, nothing written."""
+    """On esp32-generic the room's 0.2 m lattice's filter with its map leaves the model budget less than the
+    smallest position model of the survey's inputs holds: refused before any fit, exit 2, nothing written."""
     _, db, walks = data
     out = tmp_path / "m.json"
     argv = ["train", "--db", str(db), *FAST, "--tracks", str(walks), "--field-map", "--out", str(out)]
@@ -80,10 +80,9 @@ def test_train_fits_the_field_map_on_training_data_and_reserves_its_heap(data, m
     t = train(d, "rssi+bxbybz", "mlp-lm", plan, 0, Sweep((6,), 1), tracks=walks, field_map=True)
     lat, fmap = fieldtrain.survey_map(d, rows)
     assert budgets == [big - budget.field_reserve(lat.nx, lat.ny, lat.size)]
-    assert (
-        budget.field_reserve(lat.nx, lat.ny, lat.size)
-        == trackheap.field_bytes(lat.nx, lat.ny, lat.size) - 7360
-    )
+    assert budget.field_reserve(lat.nx, lat.ny, lat.size) == trackheap.field_bytes(
+        lat.nx, lat.ny, lat.size
+    ) - trackheap.filter_bytes(mlpq.HEAD_POSITION, 2, 0)
     tr = t.bundle["track"]
     sec = tr["field"]
     back, fp = fm.from_section(json.loads(json.dumps(sec)))

@@ -381,7 +381,9 @@ def fieldmatch(
             fitted[f"{how}, {what}"] = pf
     node_rows = []
     if cells is None:  # the position head: the node's own filter (trackfield, the host twin) at 0.2 m
-        node_rows, node_note = _node_field_rows(label, scn, d, grid, fitted, fte, te, te_field)
+        node_rows, node_note = _node_field_rows(
+            label, scn, d, grid, fitted, fte, te, te_field, b["feature_set"]
+        )
     out = [
         tk.table(
             [no_odo, rows[0], rows[1], *node_rows[:1], with_odo, rows[2], rows[3], *node_rows[1:]],
@@ -419,15 +421,16 @@ def fieldmatch(
     return out
 
 
-def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field):
+def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field, fset: str):
     """The "field map (node)" rows: the test walks through the node's integer field filter
     (magfuse.fw.trackfield under CPython: fieldmatch.evaluate(node=True)) on the survey grid's 0.2 m lattice,
     with the prototype's parameters fitted on the training walks (fieldmatch.fit, as train --field-map
     fits them); and its heap beside the model against the board's model budget."""
     from magfuse import fieldmatch as fm
-    from magfuse.fw import boardprofile, trackheap
+    from magfuse import fieldtrain
+    from magfuse.fw import boardprofile
 
-    lat, fmap = _survey_map(scn, d, grid, 0.2)
+    lat, fmap = _survey_map(scn, d, grid, fieldtrain.H_M)
     rows = []
     for odo, what in ((None, "no odometry"), (te.odo, "odometry, 2 % scale")):
         pf = fitted[f"field map, {what}"]
@@ -444,14 +447,15 @@ def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field):
                 node=True,
             )
         )
-    need = trackheap.field_bytes(lat.nx, lat.ny, lat.size)
+    need, least = fieldtrain.heap(lat, d.features(fset).shape[1], len(d.anchor_ids), fset)
     budget = int(boardprofile.get()["model_budget_bytes"])
     note = (
         f"  field map (node): a {lat.nx} x {lat.ny} lattice of 0.2 m, {lat.size} free squares; the filter with its map "
-        f"{need} bytes of heap beside the model (trackheap.field_bytes), the model budget {budget}: "
+        f"{need} bytes of heap beside the model (trackheap.field_bytes), the model budget {budget}, the "
+        f"smallest position model of {fset} {least} (one hidden neuron, its Kalman filter counted): "
         + (
-            "fits beside a model of " + str(budget - need) + " bytes"
-            if need < budget
+            "leaves a model " + str(budget - need) + " bytes"
+            if need + least <= budget
             else "DOES NOT FIT beside any model"
         )
     )

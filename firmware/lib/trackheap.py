@@ -25,14 +25,15 @@ GRID_CODE_BYTES = 8560
 KALMAN_CODE_BYTES = 6992
 # The grid filter's fixed state: its kernel (17 int32), its output (6 int32), the instance, its attribute
 # table and the Tracker; the Kalman filter's state: the instance, its four int32 arrays and the Tracker.
-GRID_FIXED_BYTES = 560
-KALMAN_STATE_BYTES = 368
-# trackfield.py's code (.mpy, beside track.py's and trackgrid.py's, which it imports) and the field filter's
-# fixed state: its kernel, out, m, cv, fw, flim (int32), the instance and its attribute table (the 32-bit
-# unix port, tools/bench_infer.py --field-only: the code 3168-3312 as the string pool grows, the state the
-# same 720 bytes on the room's and the lab's lattice).
-FIELD_CODE_BYTES = 3312
-FIELD_FIXED_BYTES = 720
+GRID_FIXED_BYTES = 512
+KALMAN_STATE_BYTES = 320
+# The field filter (a version-10 model's, trackfield.FieldFilter): the code of track.py, trackgrid.py and
+# trackfield.py imported together (as positioning does with such a model: the sum of the three measured
+# apart is ~500 bytes short, the string pool growing in between), and its fixed state: its kernel, out, m,
+# cv, fw, flim (int32), the instance, its attribute table and the Tracker (the same 752 bytes on the room's
+# and the vectors' lattices). Measured like the others (tests/test_filter_heap.py).
+FIELD_CODE_BYTES = 12400
+FIELD_FIXED_BYTES = 752
 # trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
 # when the artifact carries the compass's part (version 9; measured likewise).
 COMPASS_CODE_BYTES = 1632
@@ -62,8 +63,7 @@ def field_bytes(nx, ny, n_free):
     artifact's part, which the model holds)."""
     n = nx * ny
     state = _arr("h", n) + _arr("H", n) + _arr("i", max(nx, ny)) + _arr("i", nx) + _arr("i", ny)
-    code = GRID_CODE_BYTES + FIELD_CODE_BYTES
-    return code + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
+    return FIELD_CODE_BYTES + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
 
 
 def compass_bytes(has_compass):

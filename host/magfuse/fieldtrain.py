@@ -2,6 +2,7 @@
 version 10), fitted from training data only.
 
     lat, fmap = survey_map(d, rows)                      # the training rows' plan-frame field on a 0.2 m lattice
+    check_fits(lat, budget_bytes, n_in, n_anchors, fset)  # UserError where no model fits beside its filter
     reserve = budget.field_reserve(lat.nx, lat.ny, lat.size)   # its filter's heap beyond the Kalman's
     track, how = fit(model, b, scaler, fmap, cov, walks_csv)   # the bundle's track, with track["field"]
 
@@ -46,15 +47,24 @@ def survey_map(d, rows) -> tuple[fm.Lattice, fm.FieldMap]:
     return lat, fm.FieldMap.from_survey(lat, d.xy[rows], mag)
 
 
-def check_fits(lat: fm.Lattice, budget_bytes: int) -> None:
-    """UserError, one sentence, where the field filter's heap leaves the board's model budget no room."""
-    from magfuse.fw import trackheap
+def heap(lat: fm.Lattice, n_in: int, n_anchors: int, fset: str) -> tuple[int, int]:
+    """(the field filter's heap with its map, trackheap.field_bytes; the smallest position model of these
+    inputs, one hidden neuron: its int8 artifact's resident bytes with the Kalman filter they count)."""
+    from magfuse.fw import mlpq, trackheap
 
-    need = trackheap.field_bytes(lat.nx, lat.ny, lat.size)
-    if need >= budget_bytes:
+    least = mlpq.resident_bytes(n_in, 1, mlpq.HEAD_POSITION, 2, n_anchors=n_anchors, name_len=len(fset))
+    return trackheap.field_bytes(lat.nx, lat.ny, lat.size), least
+
+
+def check_fits(lat: fm.Lattice, budget_bytes: int, n_in: int, n_anchors: int, fset: str) -> None:
+    """UserError, one sentence, where the field filter's heap leaves the board's model budget no room for
+    even the smallest position model of these inputs (heap())."""
+    need, least = heap(lat, n_in, n_anchors, fset)
+    if need + least > budget_bytes:
         raise UserError(
             f"the field map's filter on a {lat.nx} x {lat.ny} lattice of {H_M:g} m holds {need} bytes of heap, "
-            f"and the board's model budget is {budget_bytes} bytes: no model fits beside it"
+            f"and the board's model budget is {budget_bytes} bytes: no model fits beside it (the smallest "
+            f"position model of these inputs holds {least})"
         )
 
 

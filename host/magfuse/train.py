@@ -102,7 +102,7 @@ def train(
         from magfuse import fieldtrain
 
         lat, fmap = fieldtrain.survey_map(d, rows)
-        fieldtrain.check_fits(lat, board_budget(board))
+        fieldtrain.check_fits(lat, board_budget(board), z.shape[1], len(d.anchor_ids), fset)
         ctx.reserve_bytes += field_reserve(lat.nx, lat.ny, lat.size)
         ctx.reserve_for = "the field map's filter"
     model, info = methods.fit(method, ctx, z, d.xy[rows])
