@@ -79,15 +79,16 @@ PROFILES = {
         # Kept free beside firmware and model. Most of it is the booted firmware's own fragmentation: its
         # free heap is ~39 KB, but ~23 KB of that lies in runs shorter than 1 KB (mlpq reads a model in
         # arrays of at most 256 bytes, the largest first). On the 32-bit port (tests/mpy/node_heap.py:
-        # upload, filter, fixes, a refused model, the filter again) a position model of board_fit 25664
-        # bytes with its filter goes through and one of 26048 is not loaded again after the refused one
-        # (cells over 110 cells: 24976 and 25536): the budget is 4496-5184 bytes under what the node goes
-        # through with. The rest: a load's transients (~2.6 KB), the link's frame and chunk buffers,
-        # inference, and the code the node imports per call and lets go (nodecmd for STATUS and the rest:
-        # 4.4 KB, boardcfg with SET_CONFIG; mlpqcheck at a model's load: 4.1 KB; modelxfer while a model's
-        # transfer lasts). Re-measured with 256-byte arrays and the 68740-byte boot: with models sized to
-        # the budget (tests/test_node_faults.py, tests/test_board_limits.py, slow ones included) all pass at
-        # 20 KB; at 16 KB four fail: the soak's stored model is not used at boot and the largest cells
+        # upload, filter, fixes, a refused model, the filter again; the 68740-byte boot) a position model
+        # of 450 hidden (board_fit 24848 bytes with its filter, 22832 held) goes through and one of 455
+        # (24960) is not loaded again after the refused one (cells over 110 cells: 44 hidden, 23296, goes
+        # through; 45, 23696, not): the budget is 2816-4368 bytes under what the node goes through with.
+        # The rest: a load's transients (~2.6 KB), the link's frame and chunk buffers, inference, and the
+        # code the node imports per call and lets go (nodecmd for STATUS and the rest: 4.4 KB, boardcfg with
+        # SET_CONFIG; mlpqcheck at a model's load: 4.1 KB; modelxfer while a model's transfer lasts).
+        # Re-measured with 256-byte arrays and that boot: with models sized to the budget
+        # (tests/test_node_faults.py, tests/test_board_limits.py, slow ones included) all pass at 20 KB;
+        # at 16 KB four fail: the soak's stored model is not used at boot and the largest cells
         # model is not loaded again after a refused one ("it does not fit this board's heap"), and the
         # demo's model upload resends 8 chunks. 20 KB, not 16: the margin is kept for what the unix port
         # does not show (the ESP32's heap is split in regions, so its free runs are shorter). The
