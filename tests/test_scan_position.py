@@ -592,10 +592,23 @@ def test_scan_reserve_is_what_a_scan_model_holds_beyond_the_anchor_model_trainin
     assert counted + scan_reserve(k, fset) == board_fit(art)[0]
 
 
+def _fits_as_anchor_model_alone(k: int) -> int:
+    """The fewest hidden neurons (in steps of 5) whose model of k APs' dBm fits the board's budget as an anchor
+    model of k anchors, but not beside a scan model's AP table and code (budget.scan_reserve)."""
+    from magfuse.learn.budget import board_budget, scan_reserve, tracking_bytes
+
+    budget = board_budget("esp32-generic")
+    for h in range(5, 1000, 5):
+        counted = mlpq.resident_bytes(k, h, mlpq.HEAD_POSITION, 2, 769, k, len("rssi")) + tracking_bytes()
+        if counted <= budget < counted + scan_reserve(k, "scan:dbm"):
+            return h
+    raise AssertionError("no hidden count fits as an anchor model alone")
+
+
 def test_mlp_auto_on_every_ap_chooses_a_model_export_takes(office, capsys):
     """On all 24 APs of the office `train --scans --method mlp-auto` chooses a model `magfuse export`
-    writes; a sweep of 70 hidden alone (16112 bytes: it fits 16 KB as an anchor model, not beside a scan
-    model's AP table and code) is refused in one sentence that says why, and nothing is written."""
+    writes; a sweep of one hidden count alone whose model fits the budget as an anchor model, not beside a
+    scan model's AP table and code, is refused in one sentence that says why, and nothing is written."""
     tmp, _ = office
     model, art = tmp / "auto.json", tmp / "auto.mfq"
     argv = ["train", "--scans", "--db", str(tmp / "s.sqlite"), "--scan-features", "dbm", "--aps", "all"]
@@ -606,7 +619,7 @@ def test_mlp_auto_on_every_ap_chooses_a_model_export_takes(office, capsys):
     )
     resident, budget = board_fit(art.read_bytes())
     assert resident <= budget
-    assert main(argv + ["70", "--out", str(tmp / "none.json")]) == 2
+    assert main(argv + [str(_fits_as_anchor_model_alone(24)), "--out", str(tmp / "none.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "less the" in err[0] and "a scan model holds beside it" in err[0], err
     assert not (tmp / "none.json").exists()
