@@ -132,7 +132,7 @@ class Positioner:
         if m.track[11] is not None:
             import trackfield
 
-            f = self._tracker().filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)
+            f = self._tracker().filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)  # pyright: ignore[reportAttributeAccessIssue]
         else:
             f = self._tracker().filter = track.for_model(m)
         if f is not None and m.track[10] is not None:  # the artifact's compass part (version 9)

@@ -188,7 +188,8 @@ def test_export_refuses_a_field_map_the_node_cannot_take():
 
 def _room_field_model() -> bytes:
     """test_track's seeded position model for the room with the field map's part: the map of the room's
-    survey grid (world seed 0) on its 0.2 m lattice, in the plan frame."""
+    survey grid (world seed 1, _node_track's) on its 0.2 m lattice, in the plan frame, as the node's
+    uncalibrated sensor measures it."""
     from test_track import _node_model
 
     from magfuse.learn.dataset import Dataset
@@ -196,9 +197,13 @@ def _room_field_model() -> bytes:
     from magfuse.sim import magnetic as mag
 
     scn = load_scenario("room")
-    d = Dataset.from_sim(World(scn, seed=0).paper_survey())
+    d = Dataset.from_sim(World(scn, seed=1).paper_survey())  # the world _node_track's node is in
     lat = fm.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
-    fmap = fm.FieldMap.from_survey(lat, d.xy, mag.to_world(d.mag, np.radians(scn.robot.heading_deg)))
+    # the field as the node's sensor gives it: _node_track's node has no calibration (its robot's iron in)
+    seen = mag.apply_iron(
+        np.asarray(d.mag), np.asarray(scn.robot.soft_iron), np.asarray(scn.robot.hard_iron_ut)
+    )
+    fmap = fm.FieldMap.from_survey(lat, d.xy, mag.to_world(seen, np.radians(scn.robot.heading_deg)))
     sec = fm.section(fmap, fm.MatchParams(field_sigma_ut=(0.5, 0.5, 0.3), field_temperature=0.5))
     return _node_model("room", False, field=sec)
 

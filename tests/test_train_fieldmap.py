@@ -1,5 +1,5 @@
 """`magfuse train --tracks --field-map`: the position head's field map fitted from training data only
-(magfuse.fieldtrain: the training rows' field on a 0.2 m lattice, fieldmatch.fit on the training tracks), its
+(magfuse.fieldtrain: the training rows' field on the finest lattice the board holds, fieldmatch.fit on the training tracks), its
 filter's heap reserved in the board's budget, shipped by export as artifact version 10. The simulated room
 of tests/test_train_compass.py (world seed 0, every second grid point; walks seeds 1000..)."""
 
@@ -23,15 +23,56 @@ from magfuse.learn.splits import make_splits
 from magfuse.train import train
 
 
-def test_the_room_s_field_filter_does_not_fit_the_board_in_one_sentence(data, tmp_path, capsys):  # noqa: F811
-    """On esp32-generic the room's 0.2 m lattice's filter with its map leaves the model budget less than the
-    smallest position model of the survey's inputs holds: refused before any fit, exit 2, nothing written."""
+def test_the_room_s_field_map_trains_and_exports_within_the_board_s_heap(data, tmp_path):  # noqa: F811
+    """On esp32-generic: train --field-map writes a bundle with the field map's part on the room's 0.2 m
+    lattice, and export writes version 10 within the board's model budget (export.board_fit)."""
+    from magfuse.export import board_fit
+
     _, db, walks = data
+    out, art = tmp_path / "m.json", tmp_path / "m.mfq"
+    argv = ["train", "--db", str(db), *FAST, "--tracks", str(walks), "--field-map", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert json.loads(out.read_text())["track"]["field"]["h_m"] == 0.2
+    assert cli.main(["export", "--model", str(out), "--format", "int8", "--out", str(art)]) == 0
+    m = mlpq.Model(art.read_bytes())
+    assert m.version == trackfieldpart.VERSION
+    resident, budget_bytes = board_fit(art.read_bytes())
+    assert resident <= budget_bytes
+
+
+@pytest.mark.parametrize(("scenario", "h_m"), [("room", 0.2), ("lab", 0.4)])
+def test_the_lattice_is_the_finest_that_leaves_the_model_a_quarter_of_the_budget(scenario, h_m):
+    """The room's floor takes the survey grid's 0.2 m; the lab's (12 x 8 m) filter at 0.2 m or 0.3 m would
+    leave the model less than a quarter of esp32-generic's budget, so it takes 0.4 m."""
+    from magfuse.sim import load_scenario
+
+    scn = load_scenario(scenario)
+    b = budget.board_budget("esp32-generic")
+    n_anchors = len(scn.anchor_ids)
+    lat = fieldtrain.lattice(scn.grid_points(), b, n_anchors + 3, n_anchors, "rssi+bxbybz")
+    assert lat.h == h_m
+    need = trackheap.field_bytes(lat.nx, lat.ny, lat.size)
+    assert b - need >= b // 4
+    for finer in (h for h in fieldtrain.H_CHOICES if h < h_m):
+        f = fm.Lattice.around(scn.grid_points(), finer, fieldtrain.REACH_M)
+        assert b - trackheap.field_bytes(f.nx, f.ny, f.size) < b // 4
+
+
+def test_a_filter_that_leaves_the_model_too_little_is_refused_in_one_sentence(
+    data,  # noqa: F811
+    tmp_path,
+    capsys,
+    monkeypatch,
+):
+    """Where even the coarsest lattice's filter leaves the model less than a quarter of the budget: refused
+    before any fit, exit 2, nothing written."""
+    _, db, walks = data
+    monkeypatch.setattr("magfuse.train.board_budget", lambda board: 12000)
     out = tmp_path / "m.json"
     argv = ["train", "--db", str(db), *FAST, "--tracks", str(walks), "--field-map", "--out", str(out)]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
-    assert "the field map's filter on a" in err and "no model fits beside it" in err
+    assert "(the coarsest it takes)" in err and "the board's model budget is 12000 bytes" in err
     assert err.count("\n") == 1 and not out.exists()
 
 
@@ -55,11 +96,11 @@ def test_a_survey_without_a_field_is_refused():
         xy = np.zeros((3, 2))
 
     with pytest.raises(UserError, match="needs the survey's field at every training point"):
-        fieldtrain.survey_map(NoField(), rows)
+        fieldtrain.survey_map(NoField(), rows, 20480, 8, 5, "rssi+bxbybz")
 
 
 def test_train_fits_the_field_map_on_training_data_and_reserves_its_heap(data, monkeypatch):  # noqa: F811
-    """With a board budget the room's filter fits in (monkeypatched: esp32-generic's does not hold it), the
+    """With a larger board budget (monkeypatched: the lattice then the finest, 0.2 m), the
     bundle's track["field"] is the map of the training rows' field (the test half never read), its
     sigma the training tracks' residuals against it (fieldmatch.field_sigma, Bx and By dropped after a
     turn), the method's budget smaller by the field filter's heap beyond the Kalman filter's, and export
@@ -78,7 +119,7 @@ def test_train_fits_the_field_map_on_training_data_and_reserves_its_heap(data, m
     plan = make_splits("every-second", d.kind, d.xy, d.location, d.split, 0)
     rows = plan.splits[0].train
     t = train(d, "rssi+bxbybz", "mlp-lm", plan, 0, Sweep((6,), 1), tracks=walks, field_map=True)
-    lat, fmap = fieldtrain.survey_map(d, rows)
+    lat, fmap = fieldtrain.survey_map(d, rows, big, 8, len(d.anchor_ids), "rssi+bxbybz")
     assert budgets == [big - budget.field_reserve(lat.nx, lat.ny, lat.size)]
     assert budget.field_reserve(lat.nx, lat.ny, lat.size) == trackheap.field_bytes(
         lat.nx, lat.ny, lat.size

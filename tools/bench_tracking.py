@@ -423,14 +423,19 @@ def fieldmatch(
 
 def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field, fset: str):
     """The "field map (node)" rows: the test walks through the node's integer field filter
-    (magfuse.fw.trackfield under CPython: fieldmatch.evaluate(node=True)) on the survey grid's 0.2 m lattice,
+    (magfuse.fw.trackfield under CPython: fieldmatch.evaluate(node=True)) on the lattice train --field-map takes (fieldtrain.lattice),
     with the prototype's parameters fitted on the training walks (fieldmatch.fit, as train --field-map
     fits them); and its heap beside the model against the board's model budget."""
     from magfuse import fieldmatch as fm
     from magfuse import fieldtrain
     from magfuse.fw import boardprofile
 
-    lat, fmap = _survey_map(scn, d, grid, fieldtrain.H_M)
+    budget = int(boardprofile.get()["model_budget_bytes"])
+    n_in, n_anchors = d.features(fset).shape[1], len(d.anchor_ids)
+    lat = fieldtrain.lattice(
+        scn.grid_points(), budget, n_in, n_anchors, fset
+    )  # as train --field-map takes it
+    lat, fmap = _survey_map(scn, d, grid, lat.h)
     rows = []
     for odo, what in ((None, "no odometry"), (te.odo, "odometry, 2 % scale")):
         pf = fitted[f"field map, {what}"]
@@ -447,10 +452,9 @@ def _node_field_rows(label, scn, d, grid, fitted, fte, te: Drives, te_field, fse
                 node=True,
             )
         )
-    need, least = fieldtrain.heap(lat, d.features(fset).shape[1], len(d.anchor_ids), fset)
-    budget = int(boardprofile.get()["model_budget_bytes"])
+    need, least = fieldtrain.heap(lat, n_in, n_anchors, fset)
     note = (
-        f"  field map (node): a {lat.nx} x {lat.ny} lattice of 0.2 m, {lat.size} free squares; the filter with its map "
+        f"  field map (node): a {lat.nx} x {lat.ny} lattice of {lat.h:g} m, {lat.size} free squares; the filter with its map "
         f"{need} bytes of heap beside the model (trackheap.field_bytes), the model budget {budget}, the "
         f"smallest position model of {fset} {least} (one hidden neuron, its Kalman filter counted): "
         + (

@@ -4,7 +4,7 @@ f = trackfield.FieldFilter(spec, params, cov)       # spec: the lattice and the 
 use_xy = not f.turned(heading_cdeg, dtheta_mrad)    # the turn rule: Bx, By only without a turn
 m = f.measure(x_m, y_m, field_ut, use_xy)           # the fix and its plan-frame field into f.m (floats in)
 x, y, cov, flags = f.step(m, dt_s, odo)             # floats, as the POSITION frame takes them
-flags = f.run(m, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only: f.out as trackgrid's
+flags = f.run(m, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same step, integers only: f.out as tracklattice's
 f.turn += dtheta_rad; f.given(field_ut, heading_cdeg)  # the node: its odometry's turn, the fix's field, then
 f.run(x_mm, y_mm, cxx, cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # as track.Tracker runs the Kalman filter
 
@@ -19,21 +19,23 @@ error covariance, the fix's Gaussian taken as diag(cxx + |cxy|, cyy + |cxy|) / t
 it, as the Kalman filter takes it). m = [x_mm, y_mm, bx_nt, by_nt, bz_nt, use]: use 3 for all three
 components, 1 for Bz alone (the robot turned, or the field is in the sensor frame: turned()), 0 for no field.
 
-One step is trackgrid.GridFilter.run() on this lattice (its predict: the shift by odometry and the
+One step is tracklattice.Lattice.run() on this lattice (its predict: the shift by odometry and the
 separable blur; its gate on the fix's likelihood; its restart; this class gives it the fix's Gaussian as
-the likelihood of each square), then the field's update: the posterior times the field's likelihood at
-each free square (a Gaussian in the components used around the map's value, its exponent cut at the
-chi-square's 99th percentile of their number, raised to field_temperature), applied also where the fix was
-gated out, then the moments. Squares off the free ones take no likelihood: what the blur puts there is lost.
-Integers only in run(), every value below 2^30 (nx, ny at most SIDE_MAX), nothing allocated per step.
+the likelihood of each square, taken at the square moved by the posterior's offset), then the field's
+update: the posterior times the field's likelihood at each free square (a Gaussian in the components used
+around the map's value, its exponent cut at the chi-square's 99th percentile of their number, raised to
+field_temperature), applied also where the fix was gated out, then the moments. Squares off the free ones
+take no likelihood: what the blur puts there is lost. Neither likelihood is stored per square (each is
+computed where the step needs it: the heap is the posterior's). Integers only in run(), every value below
+2^30 (nx, ny at most SIDE_MAX), nothing allocated per step.
 """
 
 try:  # the host imports this file as magfuse.fw.trackfield, the board as the top-level trackfield
     from .mlpq import new_array
-    from .trackgrid import GridFilter, exp2q
+    from .tracklattice import KMAX, Lattice, exp2q
 except ImportError:
     from mlpq import new_array
-    from trackgrid import GridFilter, exp2q
+    from tracklattice import KMAX, Lattice, exp2q
 
 SIDE_MAX = 64  # squares per side at most (the moments' sums stay below 2^30)
 SQUARES_MAX = 2560  # squares of the lattice at most, free or not (the lab's 60 x 40 at 0.2 m)
@@ -53,7 +55,7 @@ def _coef(var16):
     return k, (1 << 29) // k
 
 
-class FieldFilter(GridFilter):
+class FieldFilter(Lattice):
     def __init__(self, spec, params, cov):
         h_mm, ox, oy, nx, ny, free, fmap, off, scale, sigma, ftemp = spec
         if not (0 < nx <= SIDE_MAX and 0 < ny <= SIDE_MAX and nx * ny <= SQUARES_MAX):
@@ -73,13 +75,13 @@ class FieldFilter(GridFilter):
         self.free, self.map = free, fmap
         n = nx * ny
         self.a = new_array("h", n)
-        self.lik = new_array("H", n)  # each square's likelihood, Q15: the fix's, then the field's
         self.line = new_array("i", max(nx, ny))
-        self.g = new_array("i", 17)  # trackgrid.KMAX each side
+        self.g = new_array("i", 2 * KMAX + 1)  # the spread kernel
         self.out = new_array("i", 6)
         self.m = new_array("i", 6)  # measure()'s
-        self.ex = new_array("i", nx)  # the fix's exponent along each column, then row
+        self.ex = new_array("i", nx)  # the fix's exponent along each column, then row, less lo (_likelihood)
         self.ey = new_array("i", ny)
+        self.z = self.m  # the measurement of the step in hand (_likelihood)
         t = params[0]
         cv = new_array("i", 4)  # kx, limx, ky, limy: the fix's Gaussian per axis, 1/16 square
         for j in range(2):
@@ -127,7 +129,7 @@ class FieldFilter(GridFilter):
         return m
 
     def reset(self):
-        GridFilter.reset(self)
+        Lattice.reset(self)
         self.head = None
         self.turn = 0.0  # the odometry's heading change since the previous fix, rad (given())
 
@@ -142,12 +144,15 @@ class FieldFilter(GridFilter):
         return min(d, 36000 - d) > TURN_DEG * 100
 
     def _likelihood(self, m):
-        """The fix's Gaussian at each free square into lik, its largest over them 2^15 (0 off them)."""
+        """The fix's Gaussian at the posterior's squares moved by its offset (rx, ry): per column and row its
+        exponent into ex, ey, their sum's least over the free squares taken from ex (so that _fine's largest
+        is 2^15). Computed where a step needs it, nothing per square is stored."""
+        self.z = m
         fx, fy, h = self.fx, self.fy, self.h_mm  # (at most three names at once: a longer tuple allocates)
         cv, ex, ey = self.cv, self.ex, self.ey
-        lik, free = self.lik, self.free
-        px = (max(-(1 << 20), min(m[0] - self.ox, 1 << 20)) << 4) // h  # 1/16 square
-        py = (max(-(1 << 20), min(m[1] - self.oy, 1 << 20)) << 4) // h
+        free = self.free
+        px = (max(-(1 << 20), min(m[0] - self.ox, 1 << 20)) << 4) // h - (self.rx >> 4)  # 1/16 square
+        py = (max(-(1 << 20), min(m[1] - self.oy, 1 << 20)) << 4) // h - (self.ry >> 4)
         for x in range(fx):
             u = min(abs((x << 4) + 8 - px), 1 << 14)
             ex[x] = (cv[0] * u * u) >> 14 if u * u < cv[1] else _EMAX
@@ -161,51 +166,73 @@ class FieldFilter(GridFilter):
                 if (free[i >> 3] >> (i & 7)) & 1 and ex[x] + ey[y] < lo:
                     lo = ex[x] + ey[y]
                 i += 1
-        i = 0
-        for y in range(fy):
-            for x in range(fx):
-                lik[i] = exp2q(ex[x] + ey[y] - lo) if (free[i >> 3] >> (i & 7)) & 1 else 0
-                i += 1
+        for x in range(fx):
+            ex[x] -= lo
 
-    def _field(self, m):
-        """The field's likelihood at each free square into lik (0 off them); False where m has no field."""
+    def _fine(self, x, y):
+        """The fix's likelihood at square (x, y) moved by the offset, Q15 (0 off the free squares)."""
+        if x < 0 or y < 0 or x >= self.fx or y >= self.fy:
+            return 0
+        i = y * self.fx + x
+        if not (self.free[i >> 3] >> (i & 7)) & 1:
+            return 0
+        e = self.ex[x] + self.ey[y]
+        return exp2q(e) if e >= 0 else 32768
+
+    def _at(self, x, y):
+        return self._fine(x, y)  # the offset is in ex, ey already: no interpolation
+
+    def _restart(self):
+        """The posterior from the fix alone, its offset zeroed (the fix's Gaussian taken again at it)."""
+        if self.rx or self.ry:
+            self.rx = self.ry = 0
+            self._likelihood(self.z)
+        Lattice._restart(self)
+
+    def _field(self, m, d):
+        """The field's update of the posterior a: d 0, the largest of each free square's posterior times the
+        field's likelihood there (Q15), 0 where m has no field or none has a field's weight; d > 0, each
+        such product divided by d into a, 0 off the free squares. The map is the square's own value: the
+        posterior's offset (under half a square) is not interpolated."""
         use = m[5]
         if not use or not self.ft:
-            return False
+            return 0
         fw, lim, fmap = self.fw, self.flim, self.map
-        free, lik = self.free, self.lik
+        free, a = self.free, self.a
         k0 = 0 if use == 3 else 2
         cut = self.cut3 if use == 3 else self.cut1
         b0 = ((max(-(1 << 20), min(m[2] - fw[0], 1 << 20))) << 4) // fw[1]  # 1/16 map step
         b1 = ((max(-(1 << 20), min(m[3] - fw[3], 1 << 20))) << 4) // fw[4]
         b2 = ((max(-(1 << 20), min(m[4] - fw[6], 1 << 20))) << 4) // fw[7]
+        top = 0
         j = 0  # the free square's place in the map
         for i in range(self.fx * self.fy):
             if not (free[i >> 3] >> (i & 7)) & 1:
-                lik[i] = 0
+                if d:  # off the free squares: no field, no weight
+                    a[i] = 0
                 continue
-            e = 0
-            for k in range(k0, 3):
-                u = (fmap[3 * j + k] << 4) - (b0 if k == 0 else b1 if k == 1 else b2)
-                u = min(abs(u), 1 << 14)
-                e += (fw[3 * k + 2] * u * u) >> 14 if u * u < lim[k] else _EMAX
-            lik[i] = exp2q(e if e < cut else cut)
+            p = a[i]
+            if p:
+                e = 0
+                for k in range(k0, 3):
+                    u = (fmap[3 * j + k] << 4) - (b0 if k == 0 else b1 if k == 1 else b2)
+                    u = min(abs(u), 1 << 14)
+                    e += (fw[3 * k + 2] * u * u) >> 14 if u * u < lim[k] else _EMAX
+                p *= exp2q(e if e < cut else cut)
+                if d:
+                    a[i] = p // d
+                elif p > top:
+                    top = p
             j += 1
-        return True
-
-    def _fine(self, x, y):
-        """The likelihood of square (x, y), Q15 (0 off the lattice)."""
-        if x < 0 or y < 0 or x >= self.fx or y >= self.fy:
-            return 0
-        return self.lik[y * self.fx + x]
+        return top
 
     def _moments(self, flags):
-        return flags  # GridFilter.run's own call: run() takes the moments after the field's update
+        return flags  # Lattice.run's own call: run() takes the moments after the field's update
 
     def run(self, a, b, c, d, e, dt_ms=None, ox_mm=0, oy_mm=0, has_odo=False):
         """One fix in integers, the result in self.out; returns its flags. run(m, dt_ms, odo_x_mm, odo_y_mm,
         has_odo): m as measure() fills it, the milliseconds since the previous fix and the odometry since it
-        (mm, plan frame; has_odo False: none), as GridFilter.run and step() call it. run(x_mm, y_mm, cxx,
+        (mm, plan frame; has_odo False: none), as Lattice.run and step() call it. run(x_mm, y_mm, cxx,
         cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo): the Kalman filter's arguments, as track.Tracker.fix
         gives them, the field given() before (the covariance is the constructor's: the model's)."""
         if dt_ms is None:
@@ -215,22 +242,8 @@ class FieldFilter(GridFilter):
         return self._run(m, dt_ms, ox_mm, oy_mm, has_odo)
 
     def _run(self, m, dt_ms, ox_mm, oy_mm, has_odo):
-        flags = GridFilter.run(self, m, dt_ms, ox_mm, oy_mm, has_odo)
-        if self._field(m):
-            a, fx = self.a, self.fx
-            top = 0
-            for y in range(self.fy):
-                for x in range(fx):
-                    u = a[y * fx + x]
-                    if u:
-                        u *= self._at(x, y)
-                        if u > top:
-                            top = u
-            if top:  # else (no square the posterior holds has a field's weight) the field is not applied
-                d = (top + 16383) >> 14  # the product's largest to (at most) 2^14
-                for y in range(self.fy):
-                    for x in range(fx):
-                        u = a[y * fx + x]
-                        if u:
-                            a[y * fx + x] = u * self._at(x, y) // d
-        return GridFilter._moments(self, flags)
+        flags = Lattice.run(self, m, dt_ms, ox_mm, oy_mm, has_odo)
+        top = self._field(m, 0)
+        if top:  # else (no square the posterior holds has a field's weight) the field is not applied
+            self._field(m, (top + 16383) >> 14)  # the product's largest to (at most) 2^14
+        return Lattice._moments(self, flags)

@@ -18,21 +18,21 @@ except ImportError:
     from mlpqsize import _arr
     from trackgrid import subdivision
 
-# track.py with trackgrid.py, and with trackkf.py: the heap their import takes on the 32-bit unix port once
+# track.py with trackgrid.py (and tracklattice.py, which it builds on), and with trackkf.py: the heap their import takes on the 32-bit unix port once
 # the firmware has booted and loaded a model (tests/test_filter_heap.py; the interpreter's string pool
 # grows in steps, which this includes).
-GRID_CODE_BYTES = 8560
+GRID_CODE_BYTES = 9072
 KALMAN_CODE_BYTES = 6992
 # The grid filter's fixed state: its kernel (17 int32), its output (6 int32), the instance, its attribute
 # table and the Tracker; the Kalman filter's state: the instance, its four int32 arrays and the Tracker.
 GRID_FIXED_BYTES = 512
 KALMAN_STATE_BYTES = 320
-# The field filter (a version-10 model's, trackfield.FieldFilter): the code of track.py, trackgrid.py and
-# trackfield.py imported together (as positioning does with such a model: the sum of the three measured
-# apart is ~500 bytes short, the string pool growing in between), and its fixed state: its kernel, out, m,
-# cv, fw, flim (int32), the instance, its attribute table and the Tracker (the same 752 bytes on the room's
-# and the vectors' lattices). Measured like the others (tests/test_filter_heap.py).
-FIELD_CODE_BYTES = 12400
+# The field filter (a version-10 model's, trackfield.FieldFilter): the code of track.py, tracklattice.py and
+# trackfield.py imported together (as positioning does with such a model; measured apart, the sum comes out
+# short, the string pool growing in between), and its fixed state: its kernel, out, m, cv, fw, flim
+# (int32), the instance, its attribute table and the Tracker (the same 752 bytes on the room's and the
+# vectors' lattices). Measured like the others (tests/test_filter_heap.py).
+FIELD_CODE_BYTES = 11152
 FIELD_FIXED_BYTES = 752
 # trackcompass.py's code and its Compass (the instance, out and prev: 3 int32 each), made beside the filter
 # when the artifact carries the compass's part (version 9; measured likewise).
@@ -57,12 +57,12 @@ def filter_bytes(head, c, lattice_n, side=0):
 
 def field_bytes(nx, ny, n_free):
     """Heap bytes of the position head's field-map filter (trackfield.FieldFilter) on an nx x ny lattice
-    with n_free free squares: its code and that of track.py and trackgrid.py, which it builds on, its state
-    (the posterior int16 and the likelihood u16 per square, a row or column and each axis's exponents
-    int32) and the map it reads (int8, three per free square, and the free squares' bit mask: the
-    artifact's part, which the model holds)."""
+    with n_free free squares: its code and that of track.py and tracklattice.py, which it builds on, its
+    state (the posterior int16 per square, a row or column and each axis's exponents int32) and the map it
+    reads (int8, three per free square, and the free squares' bit mask: the artifact's part, which the model
+    holds)."""
     n = nx * ny
-    state = _arr("h", n) + _arr("H", n) + _arr("i", max(nx, ny)) + _arr("i", nx) + _arr("i", ny)
+    state = _arr("h", n) + _arr("i", max(nx, ny)) + _arr("i", nx) + _arr("i", ny)
     return FIELD_CODE_BYTES + FIELD_FIXED_BYTES + state + _arr("b", 3 * n_free) + _arr("B", (n + 7) // 8)
 
 

@@ -1,18 +1,19 @@
 """`magfuse train --tracks walks.csv --field-map`: the position head's field map for the node (artifact
 version 10), fitted from training data only.
 
-    lat, fmap = survey_map(d, rows)                      # the training rows' plan-frame field on a 0.2 m lattice
-    check_fits(lat, budget_bytes, n_in, n_anchors, fset)  # UserError where no model fits beside its filter
+    lat, fmap = survey_map(d, rows, budget_bytes, n_in, n_anchors, fset)  # the lattice the board holds
     reserve = budget.field_reserve(lat.nx, lat.ny, lat.size)   # its filter's heap beyond the Kalman's
     track, how = fit(model, b, scaler, fmap, cov, walks_csv)   # the bundle's track, with track["field"]
 
-The lattice: squares of H_M (0.2 m, the survey grid's own spacing: tracking.md measured 0.1 m no better)
-within one square of a training row (the floor the survey reached). The map: the training rows' field
-(the store's, in the plan frame) linear between them (magfuse.fieldmatch.FieldMap). The parameters
-(fieldmatch.fit): the field's sigma from the training tracks' field against the map at their positions,
-v_max from their speeds, the temperature, q and the field's temperature chosen on them; each training
-track's horizontal field is dropped after a turn of more than trackfield.TURN_DEG in its heading_deg (the
-node's turn rule). Nothing of a test row or a test track is read.
+The lattice: squares within REACH_M (the survey grid's spacing) of a training row (the floor the survey
+reached), of the finest side in H_CHOICES whose filter leaves the model at least a quarter of the board's
+model budget (MODEL_SHARE): 0.2 m is the survey grid's own spacing (tracking.md measured 0.1 m no better);
+a larger floor takes a coarser one (docs/tracking.md, "Matching the field map"). The map: the training
+rows' field (the store's, in the plan frame) linear between them (magfuse.fieldmatch.FieldMap). The
+parameters (fieldmatch.fit): the field's sigma from the training tracks' field against the map at their
+positions, v_max from their speeds, the temperature, q and the field's temperature chosen on them; each
+training track's horizontal field is dropped after a turn of more than trackfield.TURN_DEG in its
+heading_deg (the node's turn rule). Nothing of a test row or a test track is read.
 """
 
 from __future__ import annotations
@@ -24,27 +25,49 @@ import numpy as np
 from magfuse import fieldmatch as fm
 from magfuse.errors import UserError
 
-H_M = 0.2
+H_CHOICES = (0.2, 0.3, 0.4)  # the lattice's side, m, finest first
+REACH_M = 0.2  # a square is on the floor within this of a training row (the survey grid's spacing)
+MODEL_SHARE = 0.25  # the least share of the model budget the field filter leaves the model
 FIELD_NEEDS_TRACKS = "--field-map is fitted on training tracks: give them with --tracks walks.csv"
 
 
-def survey_map(d, rows) -> tuple[fm.Lattice, fm.FieldMap]:
-    """The lattice and map of the survey's training rows (a Dataset and its row indices); UserError for a
-    survey without a field or a lattice larger than the node's field filter takes."""
-    from magfuse.fw import trackfield
-
+def survey_map(
+    d, rows, budget_bytes: int, n_in: int, n_anchors: int, fset: str
+) -> tuple[fm.Lattice, fm.FieldMap]:
+    """The lattice (lattice()) and map of the survey's training rows (a Dataset and its row indices);
+    UserError for a survey without a field."""
     mag = None if d.mag is None else np.asarray(d.mag, dtype=float)[rows]
     if mag is None or not len(mag) or np.isnan(mag).any():
         raise UserError(
             "--field-map needs the survey's field at every training point, and this survey has none"
         )
-    lat = fm.Lattice.around(d.xy[rows], H_M, H_M)
+    lat = lattice(d.xy[rows], budget_bytes, n_in, n_anchors, fset)
+    return lat, fm.FieldMap.from_survey(lat, d.xy[rows], mag)
+
+
+def lattice(xy, budget_bytes: int, n_in: int, n_anchors: int, fset: str) -> fm.Lattice:
+    """The field filter's lattice over the floor of the points xy: the finest of H_CHOICES the node's filter
+    takes (trackfield.SIDE_MAX, SQUARES_MAX) whose heap (heap()) leaves a position model of these inputs
+    at least MODEL_SHARE of the board's model budget. UserError, one sentence, where none does."""
+    from magfuse.fw import trackfield
+
+    lat = None
+    for h in H_CHOICES:
+        lat = fm.Lattice.around(xy, h, REACH_M)
+        need, least = heap(lat, n_in, n_anchors, fset)
+        if lat.node_takes() and budget_bytes - need >= max(least, MODEL_SHARE * budget_bytes):
+            return lat
+    assert lat is not None
     if not lat.node_takes():
         raise UserError(
-            f"the survey's floor is a {lat.nx} x {lat.ny} lattice of {H_M:g} m, larger than the node's field "
-            f"filter takes (at most {trackfield.SIDE_MAX} squares a side, {trackfield.SQUARES_MAX} in all)"
+            f"the survey's floor is a {lat.nx} x {lat.ny} lattice of {lat.h:g} m, larger than the node's "
+            f"field filter takes (at most {trackfield.SIDE_MAX} squares a side, {trackfield.SQUARES_MAX} in all)"
         )
-    return lat, fm.FieldMap.from_survey(lat, d.xy[rows], mag)
+    raise UserError(
+        f"the field map's filter on a {lat.nx} x {lat.ny} lattice of {lat.h:g} m (the coarsest it takes) holds "
+        f"{need} bytes of heap, and the board's model budget is {budget_bytes} bytes: it leaves a model less "
+        f"than a quarter of it"
+    )
 
 
 def heap(lat: fm.Lattice, n_in: int, n_anchors: int, fset: str) -> tuple[int, int]:
@@ -54,18 +77,6 @@ def heap(lat: fm.Lattice, n_in: int, n_anchors: int, fset: str) -> tuple[int, in
 
     least = mlpq.resident_bytes(n_in, 1, mlpq.HEAD_POSITION, 2, n_anchors=n_anchors, name_len=len(fset))
     return trackheap.field_bytes(lat.nx, lat.ny, lat.size), least
-
-
-def check_fits(lat: fm.Lattice, budget_bytes: int, n_in: int, n_anchors: int, fset: str) -> None:
-    """UserError, one sentence, where the field filter's heap leaves the board's model budget no room for
-    even the smallest position model of these inputs (heap())."""
-    need, least = heap(lat, n_in, n_anchors, fset)
-    if need + least > budget_bytes:
-        raise UserError(
-            f"the field map's filter on a {lat.nx} x {lat.ny} lattice of {H_M:g} m holds {need} bytes of heap, "
-            f"and the board's model budget is {budget_bytes} bytes: no model fits beside it (the smallest "
-            f"position model of these inputs holds {least})"
-        )
 
 
 def fit(model, b: dict, scaler, fmap: fm.FieldMap, cov, walks: Path) -> tuple[dict, str]:

@@ -101,8 +101,7 @@ def train(
     if field_map:  # the training rows' field map, its filter's heap reserved beyond the Kalman filter's
         from magfuse import fieldtrain
 
-        lat, fmap = fieldtrain.survey_map(d, rows)
-        fieldtrain.check_fits(lat, board_budget(board), z.shape[1], len(d.anchor_ids), fset)
+        lat, fmap = fieldtrain.survey_map(d, rows, board_budget(board), z.shape[1], len(d.anchor_ids), fset)
         ctx.reserve_bytes += field_reserve(lat.nx, lat.ny, lat.size)
         ctx.reserve_for = "the field map's filter"
     model, info = methods.fit(method, ctx, z, d.xy[rows])
