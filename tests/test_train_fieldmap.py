@@ -138,3 +138,14 @@ def test_train_fits_the_field_map_on_training_data_and_reserves_its_heap(data, m
     m = mlpq.Model(int8_artifact(fmlp))
     assert m.version == trackfieldpart.VERSION and m.track[11][3:5] == (lat.nx, lat.ny)
     assert len(m.track[11][6]) == 3 * lat.size
+
+
+def test_mlp_auto_with_the_field_map_considers_the_position_head_alone(data):  # noqa: F811
+    """The field map's filter is the position head's: mlp-auto, trained with it, scores no cells candidate
+    (which train would then have to refuse) and chooses a position head."""
+    _, db, walks = data
+    d = Dataset.from_store(db, "room")
+    plan = make_splits("every-second", d.kind, d.xy, d.location, d.split, 0)
+    t = train(d, "rssi+bxbybz", "mlp-auto", plan, 0, Sweep((4,), 1), tracks=walks, field_map=True)
+    assert t.info["candidates_mae_m"] and not any("mlp-cells" in k for k in t.info["candidates_mae_m"])
+    assert t.info["chosen"] == "mlp-lm-ens" and "field" in t.bundle["track"]

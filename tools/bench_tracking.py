@@ -219,6 +219,8 @@ def simulated(
         out += compass(label, world, b, scaler, d, grid, head, z_train, held, tr, te, no_odo, p, n_test)
     if with_fieldmatch:
         out += fieldmatch(label, world, b, scaler, d, grid, model, head, p, tr, te, no_odo, with_odo, kidnap)
+        if method is None:  # the model train --field-map gives, as the demo deploys it
+            out += field_model(label, world, d, plan, ref.features, test_paths, n_test, n_train)
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
@@ -418,6 +420,64 @@ def fieldmatch(
             how="no odometry, matching the field map",
             ev_of=lambda dr: fm.evaluate(fmap, pf, fixes(dr), _steady(dr), dr.xy, dr.tracks),
         )  # fmt: skip
+    return out
+
+
+def field_model(label, world, d, plan, fset: str, test_paths, n_test: int, n_train: int) -> list[str]:
+    """The model `magfuse train --tracks walks.csv --field-map` gives, as the demo trains it: mlp-auto on the
+    reference model's training rows and inputs, its budget less the field filter's heap (the lattice
+    fieldtrain.lattice takes), the filter's parameters fitted by fieldtrain.fit on n_train training walks
+    (magfuse.sim.trackscsv: the bench's training walks, seeds 1000.., as `magfuse sim-tracks` writes them);
+    its int8 artifact's heap on the board (export.board_fit); the same test walks through the node's field
+    filter (the host twin) with the parameters the artifact carries, without odometry and with it."""
+    import tempfile
+
+    from build_models import SEED
+
+    from magfuse import fieldmatch as fm
+    from magfuse.export import board_fit, from_bundle, int8_artifact
+    from magfuse.fw import mlpq
+    from magfuse.sim import trackscsv
+    from magfuse.train import train
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        walks = Path(tmp) / "walks.csv"
+        trackscsv.write(walks, world, n_train, 1000, DURATION_S, SPEED, "grid")
+        trained = train(d, fset, "mlp-auto", plan, SEED, tracks=walks, field_map=True)
+    b, model, scaler = trained.bundle, trained.model, trained.scaler
+    art = int8_artifact(from_bundle(b, model, scaler))
+    resident, budget = board_fit(art)
+    head = tk.Head.of(model, b["report"]["error_cov_m2"])
+    te = drive_fixes(world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
+    tr = b["track"]
+    fmap, fp = fm.from_section(tr["field"])
+    keys = ("temperature", "v_max_mps", "q", "gate", "odo_sigma_frac", "reinit_after")
+    params = fm.MatchParams(field_sigma_ut=fp.field_sigma_ut, field_temperature=fp.field_temperature,
+                            **{k: tr[k] for k in keys})  # fmt: skip
+    fixes = fm.Fixes.position(head.predict(te.z), head.cov)
+    rows = [
+        fm.evaluate(fmap, params, fixes, _steady(te), te.xy, te.tracks, odo, f"{label}: {what}", node=True)
+        for odo, what in ((None, "field-map model, no odometry"), (te.odo, "field-map model, odometry 2 %"))
+    ]
+    lat = fmap.lattice
+    out = [
+        tk.table(
+            rows,
+            f"  {label}: the model train --tracks --field-map gives ({b['method']}: {trained.info.get('chosen', '')}, "
+            f"{fset}; {n_train} training walks), the node's field filter (host twin) on its "
+            f"{lat.nx} x {lat.ny} lattice of {lat.h:g} m; per-fix / filtered [cm]",
+        ),
+        f"  its int8 artifact {len(art)} bytes, version {mlpq.Model(art).version}: {resident} bytes resident with its field filter "
+        f"(export.board_fit) of the {budget}-byte model budget; parameters {params}",
+    ]
+    for ev, target in zip(rows, (0.7, 0.5), strict=True):
+        med = ev.filtered["median"] / ev.per_fix["median"]
+        out.append(
+            f"  {ev.name}: filtered median {100 * (1 - med):+.0f} % below per-fix (target >= "
+            f"{100 * (1 - target):.0f} %), p90 ratio {ev.filtered['p90'] / ev.per_fix['p90']:.2f} (target <= 1.00)"
+        )
+    out.append(f"  ({time.perf_counter() - t0:.0f} s)")
     return out
 
 

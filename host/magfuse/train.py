@@ -104,6 +104,7 @@ def train(
         lat, fmap = fieldtrain.survey_map(d, rows, board_budget(board), z.shape[1], len(d.anchor_ids), fset)
         ctx.reserve_bytes += field_reserve(lat.nx, lat.ny, lat.size)
         ctx.reserve_for = "the field map's filter"
+        ctx.position_only = True
     model, info = methods.fit(method, ctx, z, d.xy[rows])
     report = {
         "survey": d.name,

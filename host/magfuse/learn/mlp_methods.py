@@ -215,7 +215,8 @@ class AutoMLP(TrainedMethod):
     stopping split, the cell members' folds), and scored on the rows it held out: each predicted by networks
     that never saw its tile. The best of those that fit the board is refitted on every training row as the
     method fits by itself (its held-out part whole locations). So the magnetometer is used only where it
-    lowered the error in tiles the candidates never saw.
+    lowered the error in tiles the candidates never saw. For a model that feeds the field map's filter
+    (Context.position_only, `train --field-map`) only the position head is a candidate.
 
     The cost is one fit per candidate and one refit (info["candidates_seconds"] says where the time went).
     The check is not blind for mlp-lm-ens: its members were picked by their error on the same held-out
@@ -245,6 +246,8 @@ class AutoMLP(TrainedMethod):
         for inputs, off in inputs_of.items():
             x = _without(X, off)
             for head in AUTO_CANDIDATES:
+                if ctx.position_only and head == "mlp-cells":
+                    continue  # the field map's filter is the position head's
                 key = f"{head} on {inputs}"
                 t0 = time.perf_counter()
                 try:

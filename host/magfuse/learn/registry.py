@@ -117,6 +117,7 @@ class Context:
     # magfuse.learn.budget.scan_reserve), taken off the board's model budget (budget.model_budget)
     reserve_bytes: int = 0
     reserve_for: str = ""  # what holds it, for messages: "a scan model", "the compass"
+    position_only: bool = False  # the model feeds a position head's filter (--field-map): no cells head
 
 
 class TrainedMethod(ABC):
