@@ -2,17 +2,36 @@
 
     magfuse demo --scenario lab --out out/demo
 
-    plan (magfuse plan)  -> collect through the real firmware on a simulated mobile node (magfuse collect)
-      -> the store and its figures -> train mlp-auto on the grid points (magfuse train: train.train)
-      -> the int8 artifact (magfuse export: export.from_bundle, int8_artifact, board_fit)
-      -> upload it to the node (magfuse upload-model: positioning.upload_model) -> drive the robot through
-      the test points and score the node's own fixes (positioning.position_mode) -> drive one trajectory
-      (magfuse.sim.trajectory), the robot sending its odometry (positioning.send_odometry), and score the
-      node's filtered track against its single-shot fixes (track.png)
+    calibrate the node's magnetometer (magfuse calibrate: the simulator turns the sensor through its dance)
+      -> plan (magfuse plan, at the scenario's survey heading) -> collect through the real firmware on a
+      simulated mobile node (magfuse collect) -> the store and its figures -> training walks of the same
+      world (magfuse sim-tracks: magfuse.sim.trackscsv) -> train mlp-auto on the grid points with the
+      field map's filter fitted on the walks (magfuse train --tracks --field-map: train.train), or, where
+      train refuses the field map (its filter does not fit the board's budget beside a model; a cells
+      model), that one sentence and mlp-auto with its filter fitted on the same walks
+      -> the int8 artifact (magfuse export: export.from_bundle, int8_artifact, board_fit; version 10 with
+      the field map) -> upload it to the node (magfuse upload-model: positioning.upload_model) -> drive the
+      robot through the test points and score the node's own fixes (positioning.position_mode) -> drive one
+      trajectory (magfuse.sim.trajectory), the robot sending its odometry (positioning.send_odometry), and
+      score the node's filtered track (field map, lattice or Kalman filter) against its single-shot fixes
+      (track.png)
 
-It leaves in OUT the plan, the store (survey.sqlite), the figures, the bundle (model.json), the artifact
-(model.mfq) and the driven trajectory's plot (track.png). This module composes the app with the simulated
-world (magfuse.sim), so it lives outside both.
+The heading. The robot holds the scenario's survey heading throughout (the survey, the test stops, the
+training walks and the drive: a holonomic robot), and the node is told that heading before every sample
+and every fix (SET_HEADING), which turns the window's calibrated field into the plan frame. It turns the
+model's own input too (locate.estimate rotates the field it feeds the model by the heading), so the survey
+is told the same heading (the plan's heading_deg, which the collector sends): the store holds the
+calibrated plan-frame field (docs/store.md, world_frame), the model learns that, and at the test stops and
+on the drive its input is turned exactly as at the survey. The field filter then gets the plan-frame
+field, Bx and By with Bz, which is what the survey's map holds and what the training walks' rows hold (the
+calibrated field turned by the robot's reported heading); its turn rule keeps Bx and By, the heading
+never turning. A heading needs the calibration (the node refuses to turn an uncalibrated field), hence
+the dance first; without a heading the window would stay in the sensor frame and the field filter take Bz
+alone.
+
+It leaves in OUT the plan, the store (survey.sqlite, with the calibration), the figures, the training
+walks (walks.csv), the bundle (model.json), the artifact (model.mfq) and the driven trajectory's plot
+(track.png). This module composes the app with the simulated world (magfuse.sim), so it lives outside both.
 """
 
 from __future__ import annotations
@@ -24,10 +43,14 @@ import numpy as np
 
 FSET = "rssi+bxbybz"
 METHOD = "mlp-auto"
-SWEEP_HIDDEN, SWEEP_RESTARTS = (10, 20, 30), 2  # mlp-auto's mlp-lm-ens candidate: a short sweep
+# mlp-auto's mlp-lm-ens candidate: a short sweep, its sizes small enough that the ensemble fits beside the
+# field map's filter (the lab's: 19920 of esp32-generic's 20480 bytes; at 10, 20, 30 it held 13520 of the
+# 12960 the filter leaves)
+SWEEP_HIDDEN, SWEEP_RESTARTS = (5, 10, 15), 2
 REPEATS = 5  # the node's fixes scored at each test stop
 DRIVE_S, DRIVE_SPEED = 30.0, 0.5  # the trajectory driven after the test points, and its cruise speed
 ODOMETRY = (0.02, 2.0)  # the simulated robot's odometry: scale error, heading drift in degrees per minute
+WALKS, WALK_S, WALK_SEED = 4, 60.0, 1000  # the training walks: how many, each one's length, walk k's seed - k
 
 
 def register(sub) -> None:
@@ -45,7 +68,10 @@ def register(sub) -> None:
 
 
 def _demo(args) -> int:
-    """Survey the scenario's plan through the simulated node into a store, draw it, then _on_device."""
+    """Calibrate the simulated node, survey the scenario's plan through it into a store at the survey's
+    heading (module docstring), draw it, then _on_device."""
+    from magfuse.calibrate import calibrate
+    from magfuse.calibrate import summary as calibrated
     from magfuse.collect import collect
     from magfuse.plan import grid_plan, write_plan
     from magfuse.sim import load_scenario
@@ -55,7 +81,7 @@ def _demo(args) -> int:
 
     scn = load_scenario(args.scenario)
     args.out.mkdir(parents=True, exist_ok=True)
-    points = grid_plan(scn, with_test=True)[: args.limit]
+    points = grid_plan(scn, with_test=True, heading_deg=scn.robot.heading_deg)[: args.limit]
     plan_path = args.out / "plan.csv"
     write_plan(plan_path, points)
     db = args.out / "survey.sqlite"
@@ -64,6 +90,8 @@ def _demo(args) -> int:
     )
     with SimBoard(scn, seed=args.seed) as board:
         print(f"  board on {board.port}, robot at {board.robot_url}; firmware on {board.interpreter_text}")
+        result, cal_id = calibrate(board.port, board.robot_url, db=db, seed=args.seed, out=lambda _: None)
+        print("  " + calibrated(result, result.quality["board_id"], cal_id))
         summary = collect(board.port, plan_path, db, scn.name, board.robot_url, scenario=scn)
         print("  " + summary.line())
         with Store.open(db, create=False) as store:
@@ -89,7 +117,8 @@ def _demo(args) -> int:
 
 
 def _on_device(args, board, t) -> None:
-    """Train on the collected grid, export int8, upload to the node, drive through the test points.
+    """Make the training walks, train on the collected grid and them (field map or, refused, without), export
+    int8, upload to the node, drive through the test points, then drive_track.
 
     At each test stop the node sends, before each POSITION, the FINGERPRINT of exactly the samples that fix
     averaged (POSITION_MODE's fingerprints flag), so the host's float model is scored on the very samples the
@@ -99,7 +128,7 @@ def _on_device(args, board, t) -> None:
     from magfuse.atomic import atomic_write
     from magfuse.export import board_fit, from_bundle, int8_artifact, int8_predict
     from magfuse.features import features_from_arrays
-    from magfuse.fw import boardprofile, wirepos
+    from magfuse.fw import boardprofile, mlpq, wirepos
     from magfuse.fw import features as fw_features
     from magfuse.learn.bundle import save_bundle
     from magfuse.learn.dataset import Dataset
@@ -108,14 +137,25 @@ def _on_device(args, board, t) -> None:
     from magfuse.link import BoardLink
     from magfuse.positioning import position_mode, upload_model
     from magfuse.robot import RobotClient
-    from magfuse.train import train
+    from magfuse.sim import World, trackscsv
 
+    scn = board.server.scn
+    heading = scn.robot.heading_deg
     d = Dataset.from_table(t)
     x = d.features(FSET)
     plan = make_splits("grid-test", d.kind, d.xy, d.location, d.split, args.seed)
     grid, test = plan.splits[0].train, plan.splits[0].test
+    walks = args.out / "walks.csv"
+    n = trackscsv.write(
+        walks, World(scn, args.seed), WALKS, WALK_SEED, WALK_S, DRIVE_SPEED, "grid", hold_deg=heading
+    )
+    print(
+        f"  training walks {walks}: {WALKS} simulated random walks of the same world (world seed "
+        f"{args.seed}, walk seeds {WALK_SEED}..{WALK_SEED + WALKS - 1}), {WALK_S:g} s each at {DRIVE_SPEED} "
+        f"m/s at the survey's heading, {n} fixes at {trackscsv.RATE_HZ:g} Hz (magfuse sim-tracks)"
+    )
     t0 = time.monotonic()
-    trained = train(d, FSET, METHOD, plan, args.seed, Sweep(SWEEP_HIDDEN, SWEEP_RESTARTS))
+    trained = train_for_node(d, FSET, METHOD, plan, args.seed, Sweep(SWEEP_HIDDEN, SWEEP_RESTARTS), walks)
     info = trained.info
     save_bundle(args.out / "model.json", trained.bundle)
     fm = from_bundle(trained.bundle, trained.model, trained.scaler)
@@ -127,8 +167,9 @@ def _on_device(args, board, t) -> None:
     held = ", ".join(f"{k} {100 * v:.1f} cm" for k, v in info["candidates_mae_m"].items())
     print(
         f"  trained {METHOD} on the {len(grid)} grid points ({FSET}): chose {info['chosen']} ({held}; "
-        f"{info['choice']}); sweep {info['sweep']}; {time.monotonic() - t0:.0f} s; "
-        f"int8 artifact {len(art)} bytes, {resident / 1024:.1f} KB resident on the board "
+        f"{info['choice']}); sweep {info['sweep']}; the node's {filter_name(art)} fitted on the training "
+        f"walks; {time.monotonic() - t0:.0f} s; int8 artifact version {mlpq.Model(art).version}, {len(art)} "
+        f"bytes, {resident / 1024:.1f} KB resident on the board with its filter "
         f"(the {boardprofile.get(board.profile)['name']} model budget: {budget / 1024:.1f} KB)"
     )
     robot = RobotClient(board.robot_url)
@@ -137,15 +178,18 @@ def _on_device(args, board, t) -> None:
         link.hello()
         sent = upload_model(link, art, board=board.profile)
         position_mode(link, 2.0, fingerprints=True)
-        stream = fix_stream(link)
+        stream = fix_stream(link, heading)
         for i in test:
-            robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]))
+            robot.move(float(d.xy[i, 0]), float(d.xy[i, 1]), heading)
             first, _ = next(stream)
             # Five positions one second of board time apart, the first two seconds on: by then no beacon in
-            # the windows (anchor_timeout_ms 1500) was heard before the robot arrived here.
+            # the windows (anchor_timeout_ms 1500) was heard before the robot arrived here. (A FINGERPRINT
+            # read while the host awaited SET_HEADING's ACK is not kept: its position is skipped.)
             t_next = wirepos.ticks_add(first["t_ms"], 1000)
             for _ in range(REPEATS):
-                p, fp = next(q for q in stream if wirepos.ticks_diff(q[0]["t_ms"], t_next) >= 1000)
+                p, fp = next(
+                    q for q in stream if q[1] is not None and wirepos.ticks_diff(q[0]["t_ms"], t_next) >= 1000
+                )
                 t_next = p["t_ms"]
                 node.append(np.hypot(p["x_m"] - d.xy[i, 0], p["y_m"] - d.xy[i, 1]))
                 rssi_dbm, mag_ut = fw_features.from_fingerprint(fp)
@@ -168,13 +212,32 @@ def _on_device(args, board, t) -> None:
         position_mode(link, 0)
 
 
-def fix_stream(link):
+def train_for_node(d, fset: str, method: str, plan, seed: int, sweep, walks: Path, out=print):
+    """train.train's model with the field map's filter fitted on the training walks (--tracks walks
+    --field-map); where train refuses that (the filter leaves the board's budget no room for a model, the
+    method chose the cells head), its one sentence to out and the model without the field map, its filter
+    fitted on the same walks (--tracks walks)."""
+    from magfuse.errors import UserError
+    from magfuse.train import train
+
+    try:
+        return train(d, fset, method, plan, seed, sweep, tracks=walks, field_map=True)
+    except UserError as exc:
+        out(f"  no field map: {exc}; {method} without it instead")
+    return train(d, fset, method, plan, seed, sweep, tracks=walks)
+
+
+def fix_stream(link, heading_deg: float | None = None):
     """(POSITION, the FINGERPRINT of its samples or None), as the node sends them (POSITION_MODE's
-    fingerprints flag); SystemExit when the node sends no position for 10 s."""
+    fingerprints flag); SystemExit when the node sends no position for 10 s. With heading_deg the node is
+    told the robot's heading (SET_HEADING, age 0) before the first position and after each, so that every
+    window's field is turned by it (the node drops a heading 2 s old)."""
     from magfuse.fw import wire, wireposhost
 
     windows: dict[int, dict] = {}
     while True:
+        if heading_deg is not None:
+            link.set_heading(heading_deg)
         got = False
         for mtype, _seq, msg in link.messages(10.0):
             if mtype == wire.FINGERPRINT:
@@ -213,14 +276,27 @@ def drive_track(args, board, link, robot, art: bytes, stream, start) -> None:
     on = run["t_s"] >= 0
     e_fix = metrics(np.hypot(*(run["fix"][on] - run["truth"][on]).T))
     e_filt = metrics(np.hypot(*(run["filtered"][on] - run["truth"][on]).T))
+    fix_err, filt_err = (
+        f"mean {100 * e['mae']:.1f} cm, median {100 * e['median']:.1f}, p90 {100 * e['p90']:.1f}"
+        for e in (e_fix, e_filt)
+    )
     print(
         f"  drove {path.length_m():.1f} m in {path.duration_s:.0f} s (a random walk at {DRIVE_SPEED} m/s at the "
-        f"survey's heading, odometry {100 * ODOMETRY[0]:.0f} % scale error, {ODOMETRY[1]:g} deg/min drift): "
-        f"{e_fix['n']} fixes on the node, single-shot mean {100 * e_fix['mae']:.1f} cm, median "
-        f"{100 * e_fix['median']:.1f}, p90 {100 * e_fix['p90']:.1f}; filtered mean {100 * e_filt['mae']:.1f} "
-        f"cm, median {100 * e_filt['median']:.1f}, p90 {100 * e_filt['p90']:.1f}; plot {args.out / 'track.png'}"
+        f"survey's heading, odometry {100 * ODOMETRY[0]:.0f} % scale error, {ODOMETRY[1]:g} deg/min drift), the "
+        f"node filtering with its {filter_name(art)}: {e_fix['n']} fixes on the node, single-shot {fix_err}; "
+        f"filtered {filt_err}; plot {args.out / 'track.png'}"
     )
     _plot_track(args.out / "track.png", scn, path.xy, run["fix"][on], run["filtered"][on], run["cov"][on])
+
+
+def filter_name(art: bytes) -> str:
+    """The tracking filter the node makes for the artifact's model as it loads (positioning.py)."""
+    from magfuse.fw import mlpq
+
+    m = mlpq.Model(art)
+    if m.track is not None and len(m.track) > 11 and m.track[11] is not None:
+        return "field map filter"
+    return "lattice (grid) filter" if m.head == mlpq.HEAD_CELLS else "Kalman filter"
 
 
 def drive_node(board, link, robot, art: bytes, stream, path, odometry=None, seed: int = 0) -> dict:

@@ -12,7 +12,9 @@ tools/bench_tracking.py drives its walks). Each row: the true position, the mean
 not heard), the calibrated field in the plan frame (bx, by, bz: the node's calibrated sensor-frame field
 turned by the robot's reported heading, as a world-frame node stores it) and that reported heading
 (heading_deg: the true one with the scenario's heading_sigma_deg of error, seeded [walk seed, 90]), the
-kind, t (s from the walk's start) and track (the walk's name).
+kind, t (s from the walk's start) and track (the walk's name). With hold_deg (rows(), write()) each walk is
+driven at that constant heading instead (Trajectory.holding: a holonomic robot keeping the survey's
+heading, as `magfuse demo` drives).
 """
 
 from __future__ import annotations
@@ -29,7 +31,15 @@ from magfuse.errors import UserError
 RATE_HZ = 2.0  # fixes per second (the node's default positioning rate in the benches)
 
 
-def rows(world, walks: int, walk_seed: int, duration_s: float, speed: float, kind: str) -> list[list]:
+def rows(
+    world,
+    walks: int,
+    walk_seed: int,
+    duration_s: float,
+    speed: float,
+    kind: str,
+    hold_deg: float | None = None,
+) -> list[list]:
     """The CSV rows (after the header) of `walks` simulated walks (module docstring)."""
     from magfuse.sim import magnetic as mag
     from magfuse.sim import trajectory as tj
@@ -39,6 +49,8 @@ def rows(world, walks: int, walk_seed: int, duration_s: float, speed: float, kin
     for k in range(walks):
         seed = walk_seed + k
         path = tj.random_walk(scn, seed, duration_s, speed)
+        if hold_deg is not None:
+            path = path.holding(hold_deg)
         f = tj.render_fixes(world, path, RATE_HZ, seed=seed, survey_t0_s=3600.0 * (1 + k))
         rng = np.random.default_rng([seed, 90])
         told = f.heading + np.radians(scn.robot.heading_sigma_deg) * rng.normal(size=len(f.t_s))
@@ -85,16 +97,23 @@ def _sim_tracks(args) -> int:
         raise UserError(f"--speed takes 0.05 to 2 m/s, not {args.speed!r}")
     checks.output_file(args.out)
     world = World(load_scenario(args.scenario), args.seed)
-    body = rows(world, args.walks, args.walk_seed, args.duration, args.speed, args.kind)
+    n = write(args.out, world, args.walks, args.walk_seed, args.duration, args.speed, args.kind)
+    print(
+        f"{world.scenario.name}: {args.walks} walks of {args.duration:g} s at {args.speed:g} m/s (seeds "
+        f"{args.walk_seed}..{args.walk_seed + args.walks - 1}), {n} fixes of kind {args.kind}; wrote {args.out}"
+    )
+    return 0
+
+
+def write(out: Path, world, *walk, hold_deg: float | None = None) -> int:
+    """The tracks CSV of rows(world, *walk, hold_deg) (walk: walks, walk_seed, duration_s, speed, kind) written
+    to out whole (atomic_write); returns how many fixes it holds."""
+    body = rows(world, *walk, hold_deg=hold_deg)
     ids = world.scenario.anchor_ids
-    with atomic_write(args.out, newline="") as fh:
+    with atomic_write(out, newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(
             ["x", "y", *(f"rssi_{a}" for a in ids), "bx", "by", "bz", "heading_deg", "kind", "t", "track"]
         )
         w.writerows(body)
-    print(
-        f"{world.scenario.name}: {args.walks} walks of {args.duration:g} s at {args.speed:g} m/s (seeds "
-        f"{args.walk_seed}..{args.walk_seed + args.walks - 1}), {len(body)} fixes of kind {args.kind}; wrote {args.out}"
-    )
-    return 0
+    return len(body)
