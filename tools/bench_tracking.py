@@ -220,7 +220,7 @@ def simulated(
     if with_fieldmatch:
         out += fieldmatch(label, world, b, scaler, d, grid, model, head, p, tr, te, no_odo, with_odo, kidnap)
         if method is None:  # the model train --field-map gives, as the demo deploys it
-            out += field_model(label, world, d, plan, ref.features, test_paths, n_test, n_train)
+            out += field_model(label, world, d, plan, ref.features, test_paths, n_test)
     if kidnap:
         out += kidnapped(name, scn, world, b, scaler, head, p, n_test)
     out.append(f"  ({time.perf_counter() - t0:.0f} s)")
@@ -423,28 +423,33 @@ def fieldmatch(
     return out
 
 
-def field_model(label, world, d, plan, fset: str, test_paths, n_test: int, n_train: int) -> list[str]:
-    """The model `magfuse train --tracks walks.csv --field-map` gives, as the demo trains it: mlp-auto on the
-    reference model's training rows and inputs, its budget less the field filter's heap (the lattice
-    fieldtrain.lattice takes), the filter's parameters fitted by fieldtrain.fit on n_train training walks
-    (magfuse.sim.trackscsv: the bench's training walks, seeds 1000.., as `magfuse sim-tracks` writes them);
-    its int8 artifact's heap on the board (export.board_fit); the same test walks through the node's field
-    filter (the host twin) with the parameters the artifact carries, without odometry and with it."""
+def field_model(label, world, d, plan, fset: str, test_paths, n_test: int) -> list[str]:
+    """The model `magfuse train --tracks walks.csv --field-map` gives, as the demo trains it (magfuse.demo:
+    mlp-auto with its sweep, its training walks: WALKS of WALK_S from WALK_SEED at the survey's heading, as
+    `magfuse sim-tracks` writes them) on the reference model's training rows and inputs, its budget less the
+    field filter's heap (the lattice fieldtrain.lattice takes), the filter's parameters fitted by
+    fieldtrain.fit on those walks; its int8 artifact's heap on the board (export.board_fit); the same test
+    walks through the node's field filter (the host twin) with the parameters the artifact carries, without
+    odometry and with it."""
     import tempfile
 
     from build_models import SEED
 
+    from magfuse import demo
     from magfuse import fieldmatch as fm
     from magfuse.export import board_fit, from_bundle, int8_artifact
     from magfuse.fw import mlpq
+    from magfuse.learn.registry import Sweep
     from magfuse.sim import trackscsv
     from magfuse.train import train
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         walks = Path(tmp) / "walks.csv"
-        trackscsv.write(walks, world, n_train, 1000, DURATION_S, SPEED, "grid")
-        trained = train(d, fset, "mlp-auto", plan, SEED, tracks=walks, field_map=True)
+        hold = world.scenario.robot.heading_deg
+        trackscsv.write(walks, world, demo.WALKS, demo.WALK_SEED, demo.WALK_S, SPEED, "grid", hold_deg=hold)
+        sweep = Sweep(demo.SWEEP_HIDDEN, demo.SWEEP_RESTARTS)
+        trained = train(d, fset, demo.METHOD, plan, SEED, sweep, tracks=walks, field_map=True)
     b, model, scaler = trained.bundle, trained.model, trained.scaler
     art = int8_artifact(from_bundle(b, model, scaler))
     resident, budget = board_fit(art)
@@ -465,7 +470,7 @@ def field_model(label, world, d, plan, fset: str, test_paths, n_test: int, n_tra
         tk.table(
             rows,
             f"  {label}: the model train --tracks --field-map gives ({b['method']}: {trained.info.get('chosen', '')}, "
-            f"{fset}; {n_train} training walks), the node's field filter (host twin) on its "
+            f"{fset}; the demo's sweep and {demo.WALKS} training walks), the node's field filter (host twin) on its "
             f"{lat.nx} x {lat.ny} lattice of {lat.h:g} m; per-fix / filtered [cm]",
         ),
         f"  its int8 artifact {len(art)} bytes, version {mlpq.Model(art).version}: {resident} bytes resident with its field filter "
