@@ -256,7 +256,7 @@ import gc, json, sys, time
 from binascii import unhexlify
 import mlpq
 d = json.load(open(sys.argv[1]))
-import wirepos, trackgrid  # the node holds them already (positioning, the track module): not the field filter's cost
+import wirepos, tracklattice  # the node holds wirepos; tracklattice (with track.py) is counted apart: trackfield's own cost
 gc.collect(); a0 = gc.mem_alloc()
 import trackfield
 gc.collect(); a1 = gc.mem_alloc()
@@ -302,18 +302,22 @@ print("field_out", json.dumps(run(True)))
 
 
 def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
-    """The position head's field-map filter (firmware/lib/trackfield.py) on each scenario's 0.2 m lattice
-    of its reachable floor and the map of its survey grid's field (world seed 0): its code and state on each
+    """The position head's field-map filter (firmware/lib/trackfield.py) on the lattice `train --field-map`
+    takes for each scenario's reachable floor (magfuse.fieldtrain.lattice on esp32-generic's budget: the
+    room 0.2 m, the lab 0.4 m) and the map of its survey grid's field (world seed 0): its code and state on each
     port, bytes allocated per run(), us per step without and with odometry (every other fix), the fastest of
     3 rounds over the survey's first 60 grid rows taken as one track at 2 Hz (each fix the truth plus 0.5 m
     of seeded noise, each field the row's own), and whether its outputs equal the host twin's (magfuse.fieldmatch.NodeFilter)."""
     from magfuse import fieldmatch as fmatch
-    from magfuse.fw import trackfield, trackheap
+    from magfuse import fieldtrain
+    from magfuse.fw import boardprofile, trackfield, trackheap
     from magfuse.learn.dataset import Dataset
     from magfuse.sim import World, load_scenario
     from magfuse.sim import magnetic as mag
 
-    print("\n### field-map filter (trackfield.py, the position head), 0.2 m lattice, world seed 0\n")
+    print(
+        "\n### field-map filter (trackfield.py, the position head), train --field-map's lattice, world seed 0\n"
+    )
     names = list(ports)
     print(f"{'':52}" + "".join(f"{n:>12}" for n in names))
     factor = host_mhz() / 1000 / 0.24 * 2
@@ -321,7 +325,9 @@ def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
         scn = load_scenario(scenario)
         d = Dataset.from_sim(World(scn, seed=0).paper_survey())
         grid = d.kind == "grid"
-        lat = fmatch.Lattice.around(scn.grid_points(), 0.2, scn.survey.grid_step_m)
+        n = len(scn.anchor_ids)
+        budget = boardprofile.get()["model_budget_bytes"]
+        lat = fieldtrain.lattice(scn.grid_points(), budget, n + 3, n, "rssi+bxbybz")
         rot = np.radians(scn.robot.heading_deg)
         fmap = fmatch.FieldMap.from_survey(lat, d.xy[grid], mag.to_world(d.mag[grid], rot))
         p = fmatch.MatchParams(
@@ -355,10 +361,10 @@ def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
             tmp = Path(tmp)
             (tmp / "f.json").write_text(json.dumps(doc))
             (tmp / "bench.py").write_text(FIELD_SCRIPT)
-            mpy = _compiled(tmp, ("trackfield", "trackgrid", "track"))
+            mpy = _compiled(tmp, ("trackfield", "tracklattice", "track"))
             for n, (binary, heap) in ports.items():
                 got[n] = _figures(binary, heap, mpy, tmp / "bench.py", tmp / "f.json")
-        title = f"{scenario} {lat.nx} x {lat.ny}, {lat.size} free"
+        title = f"{scenario} {lat.nx} x {lat.ny} of {lat.h:g} m, {lat.size} free"
         for key, label in (
             ("field_code", "its code, .mpy (bytes)"),
             ("field_held", "its state (bytes)"),
@@ -378,7 +384,7 @@ def field_bench(ports: dict[str, tuple[str, str | None]]) -> None:
         print(
             f"  {scenario}: the map {3 * lat.size} bytes int8 (+ {(lat.nx * lat.ny + 7) // 8} of free-square mask), "
             f"the filter with its map {trackheap.field_bytes(lat.nx, lat.ny, lat.size)} bytes on a 32-bit board "
-            f"(trackheap.field_bytes: its code with track.py's and trackgrid.py's, state, map)"
+            f"(trackheap.field_bytes: its code with track.py's and tracklattice.py's, state, map)"
         )
 
 
