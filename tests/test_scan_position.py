@@ -264,15 +264,17 @@ def test_export_refuses_in_one_sentence_what_the_board_cannot_run(office, what, 
 
 
 def test_export_refuses_a_scan_model_that_does_not_fit_beside_its_filter_and_code(office, capsys):
-    """The office's bundle with a 200-neuron hidden layer (random weights): the model alone is within the
-    budget, with its filter and its scans' code it is not; export says so in one sentence, writes nothing."""
+    """The office's bundle with a 300-neuron hidden layer (random weights): the model alone is within the
+    budget (20480 bytes), with its filter and its scans' code it is not; export says so in one sentence,
+    writes nothing."""
     tmp, _ = office
     rng = np.random.default_rng(3)
+    h = 300
 
     def widen(b):
         m = b["model"]
-        m["W1"], m["b1"] = rng.normal(0, 0.3, (200, 7)).tolist(), rng.normal(0, 0.1, 200).tolist()
-        m["W2"], m["hidden"], m["params"]["hidden"] = rng.normal(0, 0.1, (2, 200)).tolist(), 200, 200
+        m["W1"], m["b1"] = rng.normal(0, 0.3, (h, 7)).tolist(), rng.normal(0, 0.1, h).tolist()
+        m["W2"], m["hidden"], m["params"]["hidden"] = rng.normal(0, 0.1, (2, h)).tolist(), h, h
         m.pop("act_max", None)
 
     path, out = _bundle_with(tmp, "wide.json", widen), tmp / "wide.mfq"
@@ -280,6 +282,9 @@ def test_export_refuses_a_scan_model_that_does_not_fit_beside_its_filter_and_cod
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "with its tracking filter and its scans' code would hold" in err[0], err
     assert not out.exists()
+    held = int(err[0].split("would hold ")[1].split()[0])
+    beside = trackheap.filter_bytes(mlpq.HEAD_POSITION, 2, 0) + SCAN_CODE_BYTES
+    assert held - beside < boardprofile.get()["model_budget_bytes"] < held  # alone it would fit
 
 
 def test_the_exported_scan_model_is_the_bundles_mlp_on_the_hosts_encoder(office):
