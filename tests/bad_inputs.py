@@ -531,6 +531,7 @@ def _cases() -> list[Case]:
     add("sim-board-floor-one-storey", "sim board --scenario room --floor 1", "0..0")
     add("sim-tracks-walks-0", "sim-tracks --scenario room --walks 0 --out t.csv", "--walks")
     add("sim-tracks-speed", "sim-tracks --scenario room --speed 9 --out t.csv", "--speed")
+    add("sim-tracks-odometry", "sim-tracks --scenario room --odometry 2% --out t.csv", "--odometry")
     add("train-compass-no-tracks", "train --db s.sqlite --compass --out m.json", "--tracks")
 
     # ---------------------------------------------------------------------------------------- demo

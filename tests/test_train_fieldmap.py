@@ -149,3 +149,36 @@ def test_mlp_auto_with_the_field_map_considers_the_position_head_alone(data):  #
     t = train(d, "rssi+bxbybz", "mlp-auto", plan, 0, Sweep((4,), 1), tracks=walks, field_map=True)
     assert t.info["candidates_mae_m"] and not any("mlp-cells" in k for k in t.info["candidates_mae_m"])
     assert t.info["chosen"] == "mlp-lm-ens" and "field" in t.bundle["track"]
+
+
+def test_the_walks_odometry_fits_the_filter_of_a_robot_that_sends_it(data, tmp_path):  # noqa: F811
+    """sim-tracks --odometry writes odo_dx, odo_dy (each track's first row 0), generic.read_odometry reads
+    them back, and train --field-map fits the filter with them (its report says so); walks with odometry
+    on some training rows only are refused in one sentence."""
+    from magfuse.datasets import generic
+
+    _, db, _ = data
+    walks = tmp_path / "odo.csv"
+    argv = ["sim-tracks", "--scenario", "room", "--walks", "2", "--duration", "20", "--odometry", "0.02,2"]
+    assert cli.main([*argv, "--out", str(walks)]) == 0
+    header = walks.read_text().splitlines()[0].split(",")
+    assert header[-2:] == ["odo_dx", "odo_dy"]
+    odo = generic.read_odometry(walks)
+    assert odo is not None and not np.isnan(odo).any() and np.allclose(odo[0], 0.0)
+    step = np.hypot(*odo[1:].T)
+    assert 0.05 < np.median(step) < 0.5  # about 0.5 m/s at 2 Hz
+    d = Dataset.from_store(db, "room")
+    plan = make_splits("every-second", d.kind, d.xy, d.location, d.split, 0)
+    t = train(d, "rssi+bxbybz", "mlp-lm", plan, 0, Sweep((6,), 1), tracks=walks, field_map=True)
+    assert "with the training walks' odometry" in t.bundle["report"]["track_fitted"]
+    lines = walks.read_text().splitlines()
+    cells = lines[5].split(",")
+    lines[5] = ",".join(cells[:-2] + ["", ""])
+    holes = tmp_path / "holes.csv"
+    holes.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UserError, match="odometry .* on some training rows and not on others"):
+        train(d, "rssi+bxbybz", "mlp-lm", plan, 0, Sweep((6,), 1), tracks=holes, field_map=True)
+    lines[5] = ",".join(cells[:-1] + [""])
+    holes.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UserError, match="has one of odo_dx, odo_dy and not the other"):
+        generic.read_odometry(holes)

@@ -428,9 +428,10 @@ def field_model(label, world, d, plan, fset: str, test_paths, n_test: int) -> li
     mlp-auto with its sweep, its training walks: WALKS of WALK_S from WALK_SEED at the survey's heading, as
     `magfuse sim-tracks` writes them) on the reference model's training rows and inputs, its budget less the
     field filter's heap (the lattice fieldtrain.lattice takes), the filter's parameters fitted by
-    fieldtrain.fit on those walks; its int8 artifact's heap on the board (export.board_fit); the same test
-    walks through the node's field filter (the host twin) with the parameters the artifact carries, without
-    odometry and with it."""
+    fieldtrain.fit on those walks: once on walks without odometry, for the row without, and once on walks
+    with the robot's odometry (the demo's model), for the row with; each int8 artifact's heap on the board
+    (export.board_fit); the same test walks through the node's field filter (the host twin) with the
+    parameters its artifact carries."""
     import tempfile
 
     from build_models import SEED
@@ -444,37 +445,50 @@ def field_model(label, world, d, plan, fset: str, test_paths, n_test: int) -> li
     from magfuse.train import train
 
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        walks = Path(tmp) / "walks.csv"
-        hold = world.scenario.robot.heading_deg
-        trackscsv.write(walks, world, demo.WALKS, demo.WALK_SEED, demo.WALK_S, SPEED, "grid", hold_deg=hold)
-        sweep = Sweep(demo.SWEEP_HIDDEN, demo.SWEEP_RESTARTS)
-        trained = train(d, fset, demo.METHOD, plan, SEED, sweep, tracks=walks, field_map=True)
-    b, model, scaler = trained.bundle, trained.model, trained.scaler
-    art = int8_artifact(from_bundle(b, model, scaler))
-    resident, budget = board_fit(art)
-    head = tk.Head.of(model, b["report"]["error_cov_m2"])
-    te = drive_fixes(world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0)
-    tr = b["track"]
-    fmap, fp = fm.from_section(tr["field"])
-    keys = ("temperature", "v_max_mps", "q", "gate", "odo_sigma_frac", "reinit_after")
-    params = fm.MatchParams(field_sigma_ut=fp.field_sigma_ut, field_temperature=fp.field_temperature,
-                            **{k: tr[k] for k in keys})  # fmt: skip
-    fixes = fm.Fixes.position(head.predict(te.z), head.cov)
-    rows = [
-        fm.evaluate(fmap, params, fixes, _steady(te), te.xy, te.tracks, odo, f"{label}: {what}", node=True)
-        for odo, what in ((None, "field-map model, no odometry"), (te.odo, "field-map model, odometry 2 %"))
-    ]
-    lat = fmap.lattice
+    hold = world.scenario.robot.heading_deg
+    sweep = Sweep(demo.SWEEP_HIDDEN, demo.SWEEP_RESTARTS)
+    rows, notes = [], []
+    # a robot without odometry: its walks carry none; one that sends it (the demo's): they carry its own
+    for odometry, what in ((None, "no odometry"), (demo.ODOMETRY, "odometry 2 %")):
+        with tempfile.TemporaryDirectory() as tmp:
+            walks = Path(tmp) / "walks.csv"
+            trackscsv.write(
+                walks, world, demo.WALKS, demo.WALK_SEED, demo.WALK_S, SPEED, "grid", hold_deg=hold,
+                odometry=odometry,
+            )  # fmt: skip
+            trained = train(d, fset, demo.METHOD, plan, SEED, sweep, tracks=walks, field_map=True)
+        b, model, scaler = trained.bundle, trained.model, trained.scaler
+        art = int8_artifact(from_bundle(b, model, scaler))
+        resident, budget = board_fit(art)
+        head = tk.Head.of(model, b["report"]["error_cov_m2"])
+        te = drive_fixes(
+            world, b, scaler, test_paths, [3600.0 * TEST_T0_H + 120.0 * k for k in range(n_test)], 0
+        )
+        tr = b["track"]
+        fmap, fp = fm.from_section(tr["field"])
+        keys = ("temperature", "v_max_mps", "q", "gate", "odo_sigma_frac", "reinit_after")
+        params = fm.MatchParams(field_sigma_ut=fp.field_sigma_ut, field_temperature=fp.field_temperature,
+                                **{k: tr[k] for k in keys})  # fmt: skip
+        fixes = fm.Fixes.position(head.predict(te.z), head.cov)
+        odo = None if odometry is None else te.odo
+        rows.append(
+            fm.evaluate(fmap, params, fixes, _steady(te), te.xy, te.tracks, odo, f"{label}: field-map model, {what}", node=True)
+        )  # fmt: skip
+        notes.append(
+            f"  {what}: {b['method']} chose {trained.info.get('chosen', '')}; its int8 artifact {len(art)} bytes, version "
+            f"{mlpq.Model(art).version}: {resident} bytes resident with its field filter (export.board_fit) of the "
+            f"{budget}-byte model budget; parameters {params}"
+        )
+    lat = fmap.lattice  # pyright: ignore[reportPossiblyUnbound]
     out = [
         tk.table(
             rows,
-            f"  {label}: the model train --tracks --field-map gives ({b['method']}: {trained.info.get('chosen', '')}, "
-            f"{fset}; the demo's sweep and {demo.WALKS} training walks), the node's field filter (host twin) on its "
-            f"{lat.nx} x {lat.ny} lattice of {lat.h:g} m; per-fix / filtered [cm]",
+            f"  {label}: the model train --tracks --field-map gives ({fset}; the demo's sweep and {demo.WALKS} "
+            f"training walks, without odometry for the first row, with the robot's for the second: the demo's), "
+            f"the node's field filter (host twin) on its {lat.nx} x {lat.ny} lattice of {lat.h:g} m; per-fix / "
+            "filtered [cm]",
         ),
-        f"  its int8 artifact {len(art)} bytes, version {mlpq.Model(art).version}: {resident} bytes resident with its field filter "
-        f"(export.board_fit) of the {budget}-byte model budget; parameters {params}",
+        *notes,
     ]
     for ev, target in zip(rows, (0.7, 0.5), strict=True):
         med = ev.filtered["median"] / ev.per_fix["median"]

@@ -147,12 +147,22 @@ def _on_device(args, board, t) -> None:
     grid, test = plan.splits[0].train, plan.splits[0].test
     walks = args.out / "walks.csv"
     n = trackscsv.write(
-        walks, World(scn, args.seed), WALKS, WALK_SEED, WALK_S, DRIVE_SPEED, "grid", hold_deg=heading
+        walks,
+        World(scn, args.seed),
+        WALKS,
+        WALK_SEED,
+        WALK_S,
+        DRIVE_SPEED,
+        "grid",
+        hold_deg=heading,
+        odometry=ODOMETRY,
     )
     print(
         f"  training walks {walks}: {WALKS} simulated random walks of the same world (world seed "
         f"{args.seed}, walk seeds {WALK_SEED}..{WALK_SEED + WALKS - 1}), {WALK_S:g} s each at {DRIVE_SPEED} "
-        f"m/s at the survey's heading, {n} fixes at {trackscsv.RATE_HZ:g} Hz (magfuse sim-tracks)"
+        f"m/s at the survey's heading, with the robot's odometry ({100 * ODOMETRY[0]:g} % scale error, "
+        f"{ODOMETRY[1]:g} deg/min drift, as it drives below), {n} fixes at {trackscsv.RATE_HZ:g} Hz (magfuse "
+        "sim-tracks --odometry)"
     )
     t0 = time.monotonic()
     trained = train_for_node(d, FSET, METHOD, plan, args.seed, Sweep(SWEEP_HIDDEN, SWEEP_RESTARTS), walks)

@@ -11,7 +11,8 @@ model budget (MODEL_SHARE): 0.2 m is the survey grid's own spacing (tracking.md 
 a larger floor takes a coarser one (docs/tracking.md, "Matching the field map"). The map: the training
 rows' field (the store's, in the plan frame) linear between them (magfuse.fieldmatch.FieldMap). The
 parameters (fieldmatch.fit): the field's sigma from the training tracks' field against the map at their
-positions, v_max from their speeds, the temperature, q and the field's temperature chosen on them; each
+positions, v_max from their speeds, the temperature, q and the field's temperature chosen on them (with their
+odometry where the walks carry it, odo_dx and odo_dy: for a robot that sends SET_ODOMETRY); each
 training track's horizontal field is dropped after a turn of more than trackfield.TURN_DEG in its
 heading_deg (the node's turn rule). Nothing of a test row or a test track is read.
 """
@@ -82,13 +83,22 @@ def heap(lat: fm.Lattice, n_in: int, n_anchors: int, fset: str) -> tuple[int, in
 def fit(model, b: dict, scaler, fmap: fm.FieldMap, cov, walks: Path) -> tuple[dict, str]:
     """(the bundle's track: the field filter's parameters and track["field"], how they were fitted) from the
     training tracks of walks (kind grid, on a track) through the trained position model."""
+    from magfuse.datasets import generic
     from magfuse.tracking import read_with_headings, training_tracks
 
     tz, txy, tracks, _ = training_tracks(walks, b, scaler)
     td, _, heading = read_with_headings(walks)
     field = _turns_dropped(np.asarray(td.mag, dtype=float), heading, tracks)
     fixes = fm.Fixes.position(model.predict(tz), tuple(cov))
-    best, _, how = fm.fit(fmap, fixes, field, txy, tracks)
+    odo = generic.read_odometry(walks)
+    rows = np.concatenate([r for _, r in tracks.groups()])
+    if odo is not None and np.isnan(odo[rows]).any():
+        raise UserError(
+            f"{walks} has odometry (odo_dx, odo_dy) on some training rows and not on others: the field map's "
+            "filter is fitted for a robot that sends it or for one that does not"
+        )
+    best, _, how = fm.fit(fmap, fixes, field, txy, tracks, odo)
+    how += "; with the training walks' odometry (odo_dx, odo_dy)" if odo is not None else "; no odometry"
     p = {
         "temperature": best.temperature,
         "v_max_mps": best.v_max_mps,

@@ -33,7 +33,9 @@ from magfuse.store import SurveyTable
 
 # ------------------------------------------------------------------------------------------- reading
 
-COLUMNS = ("seq", "kind", "x", "y", "heading_deg", "split", "location", "bx", "by", "bz", "t", "track")
+COLUMNS = (
+    "seq", "kind", "x", "y", "heading_deg", "split", "location", "bx", "by", "bz", "t", "track", "odo_dx", "odo_dy",
+)  # fmt: skip
 _RSSI_COLUMN = re.compile(r"rssi_(\d+)")
 
 
@@ -145,6 +147,41 @@ def read_tracks(path: str | os.PathLike, missing: float | None = None) -> tuple[
     data = read(path, missing)
     cells = _track_cells(Path(path))
     return data, {p.seq: c for p, c in zip(data.points, cells, strict=True) if c is not None}
+
+
+def read_odometry(path: str | os.PathLike) -> np.ndarray | None:
+    """The odo_dx, odo_dy columns of a tracks CSV (docs/datasets.md): per data row the robot's odometry, its
+    displacement in the plan frame (m) since the track's previous row, NaN where the cells are empty; None
+    without the columns. DatasetError naming the line: one column without the other, a cell that is not a
+    finite number, or one of a row's two cells empty."""
+    path = Path(path)
+    header: list[str] | None = None
+    out: list[tuple[float, float]] = []
+    for line, cells in csv_rows(path):
+        if cells[0].lstrip().startswith("#"):
+            continue
+        if header is None:
+            header = [c.strip().lower() for c in cells]
+            if ("odo_dx" in header) != ("odo_dy" in header):
+                raise DatasetError(
+                    f"{path}, line {line}: odo_dx and odo_dy come together (the odometry in m)"
+                )
+            if "odo_dx" not in header:
+                return None
+            jx, jy = header.index("odo_dx"), header.index("odo_dy")
+            continue
+        a, b = cells[jx].strip(), cells[jy].strip()  # pyright: ignore[reportPossiblyUnbound]
+        if bool(a) != bool(b):
+            raise DatasetError(f"{path}, line {line}: the row has one of odo_dx, odo_dy and not the other")
+        out.append(
+            (
+                number(a, f"{path}, line {line}, column {jx + 1} 'odo_dx'"),
+                number(b, f"{path}, line {line}, column {jy + 1} 'odo_dy'"),
+            )  # pyright: ignore[reportPossiblyUnbound]
+            if a
+            else (np.nan, np.nan)
+        )
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def _track_cells(path: Path) -> list[tuple[str, float] | None]:

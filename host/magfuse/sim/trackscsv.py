@@ -14,7 +14,9 @@ turned by the robot's reported heading, as a world-frame node stores it) and tha
 (heading_deg: the true one with the scenario's heading_sigma_deg of error, seeded [walk seed, 90]), the
 kind, t (s from the walk's start) and track (the walk's name). With hold_deg (rows(), write()) each walk is
 driven at that constant heading instead (Trajectory.holding: a holonomic robot keeping the survey's
-heading, as `magfuse demo` drives).
+heading, as `magfuse demo` drives). With --odometry SCALE,DRIFT each row also carries the robot's
+odometry since the walk's previous row (odo_dx, odo_dy, m in the plan frame: magfuse.sim.trajectory.Odometry
+dead-reckoned from the walk's start, seeded [walk seed, 70]), for a filter fitted for a robot that sends it.
 """
 
 from __future__ import annotations
@@ -39,8 +41,11 @@ def rows(
     speed: float,
     kind: str,
     hold_deg: float | None = None,
+    odometry: tuple[float, float] | None = None,
 ) -> list[list]:
-    """The CSV rows (after the header) of `walks` simulated walks (module docstring)."""
+    """The CSV rows (after the header) of `walks` simulated walks (module docstring); with odometry (scale
+    error, heading drift in degrees per minute) each row ends with the robot's odometry since the walk's
+    previous row (odo_dx, odo_dy)."""
     from magfuse.sim import magnetic as mag
     from magfuse.sim import trajectory as tj
 
@@ -52,6 +57,12 @@ def rows(
         if hold_deg is not None:
             path = path.holding(hold_deg)
         f = tj.render_fixes(world, path, RATE_HZ, seed=seed, survey_t0_s=3600.0 * (1 + k))
+        odo = [[] for _ in f.t_s]
+        if odometry is not None:  # as the robot reports it (tools/bench_tracking.py's drives)
+            inc = tj.Odometry(odometry[0], odometry[1]).increments(path, f.t_s, seed=seed)
+            dr, _ = tj.dead_reckon(inc, f.xy[0], float(f.heading[0]))
+            step = np.vstack([[0.0, 0.0], np.diff(dr, axis=0)])
+            odo = [[f"{a:.4f}", f"{b:.4f}"] for a, b in step]
         rng = np.random.default_rng([seed, 90])
         told = f.heading + np.radians(scn.robot.heading_sigma_deg) * rng.normal(size=len(f.t_s))
         field = mag.to_world(f.mag_calibrated_ut, told)
@@ -61,7 +72,7 @@ def rows(
             b = ["" if np.isnan(v) else f"{v:.4f}" for v in field[i]]
             out.append(
                 [f"{f.xy[i, 0]:.4f}", f"{f.xy[i, 1]:.4f}", *rssi, *b, f"{deg[i]:.3f}", kind]
-                + [f"{f.t_s[i]:.3f}", path.name]
+                + [f"{f.t_s[i]:.3f}", path.name, *odo[i]]
             )
     return out
 
@@ -82,6 +93,12 @@ def register(sub) -> None:
     p.add_argument("--kind", choices=("grid", "test"), default="grid", help="the rows' kind (default grid)")
     p.add_argument("--walk-seed", type=int, default=1000, help="walk k's seed is this + k (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0, the survey's)")
+    p.add_argument(
+        "--odometry",
+        metavar="SCALE,DRIFT",
+        help="write the robot's odometry (odo_dx, odo_dy) with this scale error and heading drift in degrees "
+        "per minute, e.g. 0.02,2 (default: none)",
+    )
     p.add_argument("--out", required=True, type=Path, help="the tracks CSV to write")
     p.set_defaults(func=_sim_tracks)
 
@@ -95,9 +112,22 @@ def _sim_tracks(args) -> int:
         raise UserError(f"--duration takes 5 to 3600 seconds, not {args.duration!r}")
     if not 0.05 <= args.speed <= 2.0:
         raise UserError(f"--speed takes 0.05 to 2 m/s, not {args.speed!r}")
+    odometry = None
+    if args.odometry is not None:
+        try:
+            scale, drift = (float(v) for v in args.odometry.split(","))
+        except ValueError:
+            raise UserError(f"--odometry takes SCALE,DRIFT (e.g. 0.02,2), not {args.odometry!r}") from None
+        if not (0.0 <= scale <= 0.2 and 0.0 <= drift <= 60.0):
+            raise UserError(
+                f"--odometry takes a scale error of 0 to 0.2 and a drift of 0 to 60 deg/min, not {args.odometry!r}"
+            )
+        odometry = (scale, drift)
     checks.output_file(args.out)
     world = World(load_scenario(args.scenario), args.seed)
-    n = write(args.out, world, args.walks, args.walk_seed, args.duration, args.speed, args.kind)
+    n = write(
+        args.out, world, args.walks, args.walk_seed, args.duration, args.speed, args.kind, odometry=odometry
+    )
     print(
         f"{world.scenario.name}: {args.walks} walks of {args.duration:g} s at {args.speed:g} m/s (seeds "
         f"{args.walk_seed}..{args.walk_seed + args.walks - 1}), {n} fixes of kind {args.kind}; wrote {args.out}"
@@ -105,15 +135,16 @@ def _sim_tracks(args) -> int:
     return 0
 
 
-def write(out: Path, world, *walk, hold_deg: float | None = None) -> int:
-    """The tracks CSV of rows(world, *walk, hold_deg) (walk: walks, walk_seed, duration_s, speed, kind) written
-    to out whole (atomic_write); returns how many fixes it holds."""
-    body = rows(world, *walk, hold_deg=hold_deg)
+def write(out: Path, world, *walk, hold_deg: float | None = None, odometry=None) -> int:
+    """The tracks CSV of rows(world, *walk, hold_deg, odometry) (walk: walks, walk_seed, duration_s, speed,
+    kind) written to out whole (atomic_write); returns how many fixes it holds."""
+    body = rows(world, *walk, hold_deg=hold_deg, odometry=odometry)
     ids = world.scenario.anchor_ids
     with atomic_write(out, newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(
             ["x", "y", *(f"rssi_{a}" for a in ids), "bx", "by", "bz", "heading_deg", "kind", "t", "track"]
+            + (["odo_dx", "odo_dy"] if odometry is not None else [])
         )
         w.writerows(body)
     return len(body)
