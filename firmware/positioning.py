@@ -127,14 +127,7 @@ class Positioner:
             self.scan = scancmd
         import track
 
-        # a version-10 artifact's field map: its filter in the Kalman filter's place; for_model's is None for
-        # cells without a grid (prepare() says why)
-        if m.track[11] is not None:
-            import trackfield
-
-            f = self._tracker().filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)  # pyright: ignore[reportAttributeAccessIssue]
-        else:
-            f = self._tracker().filter = track.for_model(m)
+        f = self._tracker().filter = track.for_model(m)  # None for cells without a grid: prepare() says why
         if f is not None and m.track[10] is not None:  # the artifact's compass part (version 9)
             import trackcompass
 

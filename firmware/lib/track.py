@@ -12,8 +12,8 @@ that grows with the model: every array is allocated once, in the constructor).
     k.step((x, y), (cxx, cxy, cyy), dt_s, odo=None)
     k.run(x_mm, y_mm, cxx, cxy, cyy, dt_ms, odo_x_mm, odo_y_mm, has_odo)   # the same in integers (mm^2)
     h = trackfield.FieldFilter(model.track[11], params_of(model), model.cov)   # a position model with the
-    h.given(field_ut, heading_cdeg); h.run(x_mm, y_mm, ...)   # field map (version 10), made by positioning
-                                             # in the Kalman filter's place: the fix's field, then as it
+    h.given(field_ut, heading_cdeg); h.run(x_mm, y_mm, ...)   # field map (version 10), for_model's in the
+                                             # Kalman filter's place: the fix's field, then as it
 
 params = (temperature, v_max_mps, q, gate, odo_sigma_frac, reinit_after), defaults DEFAULTS; spec =
 (cell_m, nx, ny, lattice, centres_cm) as trackgrid.grid_spec() builds it from an artifact. odo = (dx_m, dy_m), the
@@ -76,8 +76,14 @@ def params_of(model):
 def for_model(model):
     """The filter of a model's head, with its tracking section's parameters; None for a cells model whose
     cells have no grid (nx = ny = 0). Each filter is a module of its own, imported here: the board holds
-    the code of the one its model needs. A version-10 model's field filter (trackfield.FieldFilter) is
-    positioning's to make as the model loads, here none of its code (the budget counts this module's)."""
+    the code of the one its model needs: a version-10 model's (its field map's part) is the field filter,
+    trackfield.FieldFilter, in the Kalman filter's place."""
+    if model.track[11] is not None:
+        try:
+            from . import trackfield
+        except ImportError:
+            import trackfield
+        return trackfield.FieldFilter(model.track[11], params_of(model), model.cov)
     try:
         from . import trackgrid, trackkf
     except ImportError:

@@ -207,7 +207,7 @@ def filter_for(model):
             return None
         return GridFilter(GridSpec.from_model(model), params)
     if model.track[11] is not None:  # a version-10 artifact's field map: the node's field filter itself
-        from magfuse.fw import trackfield
+        from magfuse.fw import track as node_track
 
-        return trackfield.FieldFilter(model.track[11], params, tuple(model.cov))
+        return node_track.for_model(model)
     return KalmanFilter(params)

@@ -1,6 +1,6 @@
 # The heap the node's tracking filter takes beside its model: the code of track.py and the model's filter
-# module, then the filter's state (track.Tracker.prepare; a version-10 model's field filter as positioning
-# makes it: trackfield.FieldFilter, the map its model's), on the 32-bit unix port from the compiled tree;
+# module, then the filter's state (track.Tracker.prepare; a version-10 model's is the field filter,
+# trackfield.FieldFilter, the map its model's), on the 32-bit unix port from the compiled tree;
 # for an artifact with the compass's part then the code of trackcompass.py (sampling, which it imports, is
 # loaded first: the node has it, locate's) and the Compass's state.
 # A field model's code is measured before the model loads (its part's reader, trackfieldpart, imports
@@ -19,7 +19,7 @@ gc.collect()
 a0 = gc.mem_alloc()
 if field:  # before the model loads: its part's reader (trackfieldpart) imports trackfield
     import track
-    import trackfield
+    import trackfield  # noqa: F401
 
     gc.collect()
     code = gc.mem_alloc() - a0
@@ -38,8 +38,6 @@ if not field:
 gc.collect()
 a1 = gc.mem_alloc()
 t = track.Tracker()
-if field:  # positioning's: the field filter in the Kalman filter's place
-    t.filter = trackfield.FieldFilter(m.track[11], track.params_of(m), m.cov)  # pyright: ignore[reportPossiblyUnbound]
 why = t.prepare(m)
 gc.collect()
 a2 = gc.mem_alloc()

@@ -155,51 +155,51 @@ def read_odometry(path: str | os.PathLike) -> np.ndarray | None:
     without the columns. DatasetError naming the line: one column without the other, a cell that is not a
     finite number, or one of a row's two cells empty."""
     path = Path(path)
+    header, at, body = _header_and_rows(path)
+    if ("odo_dx" in header) != ("odo_dy" in header):
+        raise DatasetError(f"{path}, line {at}: odo_dx and odo_dy come together (the odometry in m)")
+    if "odo_dx" not in header:
+        return None
+    jx, jy = header.index("odo_dx"), header.index("odo_dy")
+    out = np.full((len(body), 2), np.nan)
+    for i, (line, cells) in enumerate(body):
+        a, b = cells[jx].strip(), cells[jy].strip()
+        if bool(a) != bool(b):
+            raise DatasetError(f"{path}, line {line}: the row has one of odo_dx, odo_dy and not the other")
+        if a:
+            out[i] = (
+                number(a, f"{path}, line {line}, column {jx + 1} 'odo_dx'"),
+                number(b, f"{path}, line {line}, column {jy + 1} 'odo_dy'"),
+            )
+    return out
+
+
+def _header_and_rows(path: Path) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
+    """(the header's column names, lowercased; its line; each data row's (line, cells)), comment lines
+    skipped: for the columns read() leaves to others (t, track, odo_dx, odo_dy)."""
     header: list[str] | None = None
-    out: list[tuple[float, float]] = []
+    at, body = 0, []
     for line, cells in csv_rows(path):
         if cells[0].lstrip().startswith("#"):
             continue
         if header is None:
-            header = [c.strip().lower() for c in cells]
-            if ("odo_dx" in header) != ("odo_dy" in header):
-                raise DatasetError(
-                    f"{path}, line {line}: odo_dx and odo_dy come together (the odometry in m)"
-                )
-            if "odo_dx" not in header:
-                return None
-            jx, jy = header.index("odo_dx"), header.index("odo_dy")
-            continue
-        a, b = cells[jx].strip(), cells[jy].strip()  # pyright: ignore[reportPossiblyUnbound]
-        if bool(a) != bool(b):
-            raise DatasetError(f"{path}, line {line}: the row has one of odo_dx, odo_dy and not the other")
-        out.append(
-            (
-                number(a, f"{path}, line {line}, column {jx + 1} 'odo_dx'"),
-                number(b, f"{path}, line {line}, column {jy + 1} 'odo_dy'"),
-            )  # pyright: ignore[reportPossiblyUnbound]
-            if a
-            else (np.nan, np.nan)
-        )
-    return np.array(out, dtype=float).reshape(-1, 2)
+            header, at = [c.strip().lower() for c in cells], line
+        else:
+            body.append((line, cells))
+    return header or [], at, body
 
 
 def _track_cells(path: Path) -> list[tuple[str, float] | None]:
     """(track, t) of each data row (None without a track label), checked: t a finite number, a track
     label needs a t, and the rows of one track come in increasing t."""
-    header: list[str] | None = None
+    header, at, body = _header_and_rows(path)
+    if "track" in header and "t" not in header:
+        raise DatasetError(f"{path}, line {at}: a track column needs a t column (seconds)")
+    jt = header.index("t") if "t" in header else None
+    jk = header.index("track") if "track" in header else None
     out: list[tuple[str, float] | None] = []
     last: dict[str, tuple[float, int]] = {}  # track -> (t, line) of its latest row
-    for line, cells in csv_rows(path):
-        if cells[0].lstrip().startswith("#"):
-            continue
-        if header is None:
-            header = [c.strip().lower() for c in cells]
-            if "track" in header and "t" not in header:
-                raise DatasetError(f"{path}, line {line}: a track column needs a t column (seconds)")
-            continue
-        jt = header.index("t") if "t" in header else None
-        jk = header.index("track") if "track" in header else None
+    for line, cells in body:
         text = cells[jt].strip() if jt is not None else ""
         t = number(text, f"{path}, line {line}, column {jt + 1} 't'") if text and jt is not None else None
         label = cells[jk].strip() if jk is not None else ""

@@ -59,9 +59,7 @@ def rows(
         f = tj.render_fixes(world, path, RATE_HZ, seed=seed, survey_t0_s=3600.0 * (1 + k))
         odo = [[] for _ in f.t_s]
         if odometry is not None:  # as the robot reports it (tools/bench_tracking.py's drives)
-            inc = tj.Odometry(odometry[0], odometry[1]).increments(path, f.t_s, seed=seed)
-            dr, _ = tj.dead_reckon(inc, f.xy[0], float(f.heading[0]))
-            step = np.vstack([[0.0, 0.0], np.diff(dr, axis=0)])
+            step = tj.Odometry(*odometry).steps(path, f.t_s, f.xy[0], float(f.heading[0]), seed=seed)
             odo = [[f"{a:.4f}", f"{b:.4f}"] for a, b in step]
         rng = np.random.default_rng([seed, 90])
         told = f.heading + np.radians(scn.robot.heading_sigma_deg) * rng.normal(size=len(f.t_s))

@@ -354,6 +354,13 @@ class Odometry:
         )
         return np.vstack([np.zeros((1, 3)), np.column_stack([fwd, left, dth])])
 
+    def steps(self, path: Trajectory, times, xy0, heading0: float, seed: int = 0) -> np.ndarray:
+        """(N, 2): the robot's odometry at each of times as SET_ODOMETRY carries it, its plan-frame
+        displacement since the previous time (the first row zero): the increments dead-reckoned from the
+        pose (xy0, heading0)."""
+        dr, _ = dead_reckon(self.increments(path, times, seed=seed), xy0, heading0)
+        return np.vstack([[0.0, 0.0], np.diff(dr, axis=0)])
+
 
 def dead_reckon(inc: np.ndarray, xy0, heading0: float) -> tuple[np.ndarray, np.ndarray]:
     """Integrate robot-frame increments (Odometry.increments) from a start pose: (xy (N, 2), heading (N,))."""
