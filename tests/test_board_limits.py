@@ -330,6 +330,14 @@ def test_the_largest_cells_model_filters_beside_its_heap_and_after_a_refused_one
     _held_beside_its_filter(tmp_path, demo_artifact, 200)
 
 
+def test_a_field_map_model_filters_beside_its_heap_and_after_a_refused_one(tmp_path):
+    """A version-10 position model with the room's field map (its filter the field filter) on the 32-bit
+    port at the board's heap: uploaded, filtering with odometry at a stable heap, a refused model, again."""
+    from test_trackfield import _room_field_model
+
+    _held_beside_its_filter(tmp_path, _room_field_model(), 300)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("head", ["cells", "position"])
 def test_the_largest_models_filter_thousands_of_fixes_with_the_heap_stable(
