@@ -12,8 +12,10 @@ softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp
 sweep's five best networks by validation error averaged into one), mlp-deep (two ReLU layers by Adam, as
 wide as the board allows; not one of mlp-auto's candidates) and every baseline, side by side, each
 with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio
-of magfuse's MAE to the best baseline's. magfuse's MLP also runs on RSSI alone and on the three RSSI +
-magnetic combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
+of magfuse's MAE to the best baseline's, and a ceiling line: every method's positions averaged, and the
+best average of up to 4 methods chosen on the test rows themselves (an oracle, not a method: the most that
+averaging up to 4 of them gives). magfuse's MLP also runs on RSSI alone and on the three RSSI + magnetic
+combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
 board's model heap (mlp-cells sizes itself to it; the summary gives the chosen model's heap and the budget,
 and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its
 validation error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for
@@ -72,6 +74,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import accuracy_report
+import numpy as np
 
 from magfuse.atomic import atomic_write
 from magfuse.checks import output_file
@@ -226,6 +229,8 @@ def bench(
         )
     ok = {b: r.metrics["mae"] for b, r in base.items() if not isinstance(r, Exception) and b not in MLPS}
     ours = cells[best].metrics["mae"]  # base[OURS]
+    if ok:
+        out(ceiling({b: r for b, r in base.items() if not isinstance(r, Exception)}, min(ok.values())))
     folds = cells[best].info.get("folds", [cells[best].info])
     fit = max(i["resident_bytes"] for i in folds), folds[0]["budget_bytes"]
     dropped = sorted({m for i in folds for m in i.get("too_large_bytes", {})})
@@ -350,6 +355,39 @@ def main() -> None:
         what = (__doc__ or "").split("\nWith --report")[0].strip()
         with atomic_write(args.report) as f:
             f.write(accuracy_report.render(accuracy_report.merge(old, new) if old is not None else new, what))
+
+
+CEILING_K = 4  # the committees the ceiling line tries: averages of up to this many methods
+
+
+def ceiling(results: dict[str, Result], best_baseline: float) -> str:
+    """How far the methods of a table can reach together, as a line: the MAE of every method's position
+    averaged, and of the best committee of up to CEILING_K of them (their positions averaged), that committee
+    chosen on the test rows themselves: an oracle no method can be (a method has only its training rows): the
+    most that averaging up to CEILING_K of these methods gives, each as a ratio to the best baseline."""
+    from itertools import combinations
+
+    names = list(results)
+    P = np.stack([results[n].pred for n in names])  # (methods, rows, 2): the same rows in every result
+    truth = results[names[0]].truth
+
+    def mae(idx) -> float:
+        return float(np.mean(np.linalg.norm(P[list(idx)].mean(axis=0) - truth, axis=1)))
+
+    top = min(
+        (c for k in range(2, CEILING_K + 1) for c in combinations(range(len(names)), k)),
+        key=mae,
+        default=None,
+    )
+    every = mae(range(len(names)))
+    line = f"ceiling: all {len(names)} methods averaged {100 * every:.2f} cm ({every / best_baseline:.3f})"
+    if top is not None:
+        line += (
+            f"; the best average of up to {CEILING_K}, chosen on the test rows (an oracle, not a method): "
+            f"{', '.join(names[i] for i in top)} {100 * mae(top):.2f} cm ({mae(top) / best_baseline:.3f} of "
+            "the best baseline)"
+        )
+    return line
 
 
 SUMMARY_HEAD = (
