@@ -12,9 +12,9 @@ softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp
 sweep's five best networks by validation error averaged into one), mlp-deep (two ReLU layers by Adam, as
 wide as the board allows; not one of mlp-auto's candidates) and every baseline, side by side, each
 with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio
-of magfuse's MAE to the best baseline's, and a ceiling line: every method's positions averaged, and the
-best average of up to 4 methods chosen on the test rows themselves (an oracle, not a method: the most that
-averaging up to 4 of them gives). magfuse's MLP also runs on RSSI alone and on the three RSSI + magnetic
+of magfuse's MAE to the best baseline's, and a ceiling line: the best average of 2 to 4 of the table's methods,
+chosen on the test rows themselves (an oracle, not a method: the most that averaging up to 4 of them
+gives). magfuse's MLP also runs on RSSI alone and on the three RSSI + magnetic
 combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
 board's model heap (mlp-cells sizes itself to it; the summary gives the chosen model's heap and the budget,
 and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its
@@ -361,10 +361,10 @@ CEILING_K = 4  # the committees the ceiling line tries: averages of up to this m
 
 
 def ceiling(results: dict[str, Result], best_baseline: float) -> str:
-    """How far the methods of a table can reach together, as a line: the MAE of every method's position
-    averaged, and of the best committee of up to CEILING_K of them (their positions averaged), that committee
-    chosen on the test rows themselves: an oracle no method can be (a method has only its training rows): the
-    most that averaging up to CEILING_K of these methods gives, each as a ratio to the best baseline."""
+    """How far the methods of a table can reach together, as a line: the best committee of 2 to CEILING_K of
+    them (their positions averaged) chosen on the test rows themselves, an oracle no method can be (a
+    method has only its training rows): the most that averaging up to CEILING_K of these methods gives, as
+    a ratio to the best baseline."""
     from itertools import combinations
 
     names = list(results)
@@ -374,20 +374,15 @@ def ceiling(results: dict[str, Result], best_baseline: float) -> str:
     def mae(idx) -> float:
         return float(np.mean(np.linalg.norm(P[list(idx)].mean(axis=0) - truth, axis=1)))
 
-    top = min(
-        (c for k in range(2, CEILING_K + 1) for c in combinations(range(len(names)), k)),
-        key=mae,
-        default=None,
+    combos = [c for k in range(2, CEILING_K + 1) for c in combinations(range(len(names)), k)]
+    if not combos:
+        return "ceiling: one method, nothing to combine"
+    top = min(combos, key=mae)
+    return (
+        f"ceiling: the best average of 2 to {CEILING_K} of these {len(names)} methods, chosen on the test "
+        f"rows (an oracle, not a method): {', '.join(names[i] for i in top)} {100 * mae(top):.2f} cm, "
+        f"{mae(top) / best_baseline:.3f} of the best baseline"
     )
-    every = mae(range(len(names)))
-    line = f"ceiling: all {len(names)} methods averaged {100 * every:.2f} cm ({every / best_baseline:.3f})"
-    if top is not None:
-        line += (
-            f"; the best average of up to {CEILING_K}, chosen on the test rows (an oracle, not a method): "
-            f"{', '.join(names[i] for i in top)} {100 * mae(top):.2f} cm ({mae(top) / best_baseline:.3f} of "
-            "the best baseline)"
-        )
-    return line
 
 
 SUMMARY_HEAD = (
