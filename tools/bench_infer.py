@@ -30,8 +30,18 @@ Rows, per model:
                  by scikit-learn's MLPRegressor, adam, seed 0, on the same grid): int8 against float p95 on
                  the test and grid points, test MAE, artifact and resident bytes, us per inference (viper)
                  under each port, and each beside its activation's one-layer row as a ratio
+  datasets       the model mlp-auto (the default method) chooses on each dataset of tools/bench_accuracy.py
+                 (room, lab, lab-day, lab-200, ipin2016 and the six rtt6 scenarios, the real ones read in place
+                 from --datasets-root and skipped, in one line, where absent), on RSSI + Bx, By, Bz and its
+                 split's first fold, exported as `magfuse export --format int8` exports it: a row per dataset
+                 of int8 against float on the fold's test rows (mean, p95, max) against the 2 cm target, test
+                 MAE, artifact bytes, board_fit against the budget, the FastModel's resident heap measured
+                 under each port (the 32-bit one at the board's heap), plain == viper and node == host
+                 outputs, then for how many every condition held (tools/infer_datasets.py; --datasets LIST:
+                 this section alone on the comma list LIST; it takes 15-25 minutes on 2 cores for all)
 Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3] [--depth-width 24] [--depth-only | --no-depth]
-                                  [--field-only]
+                                  [--field-only] [--datasets [room,lab,...,ipin2016,rtt6,rtt6/S] | --no-datasets]
+                                  [--datasets-root PATH]
 """
 
 from __future__ import annotations
@@ -46,6 +56,7 @@ import time
 from array import array
 from pathlib import Path
 
+import infer_datasets
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -208,14 +219,7 @@ def run_port(binary: str, heap: str | None, rows, art: bytes) -> dict:
 
 def _figures(binary: str, heap: str | None, mpy: Path, *script: Path) -> dict:
     """A bench script's `key value` lines under a unix port (heap size heap), mpy's modules first."""
-    cmd = [binary] + (["-X", f"heapsize={heap}"] if heap else [])
-    out = subprocess.run(
-        [*cmd, *map(str, script)],
-        capture_output=True,
-        text=True,
-        env={"MICROPYPATH": f"{mpy}:{ROOT / 'firmware' / 'lib'}"},
-        timeout=900,
-    )
+    out = infer_datasets.port_run(binary, heap, f"{mpy}:{ROOT / 'firmware' / 'lib'}", *script)
     if out.returncode:
         raise SystemExit(out.stdout + out.stderr)
     return dict(line.split(" ", 1) for line in out.stdout.strip().splitlines())
@@ -565,9 +569,31 @@ def main() -> None:
     ap.add_argument("--depth-only", action="store_true", help="only the depth section")
     ap.add_argument("--no-depth", action="store_true", help="leave the depth section out")
     ap.add_argument("--field-only", action="store_true", help="only the field-map filter's section")
+    ap.add_argument(
+        "--datasets",
+        nargs="?",
+        const="all",
+        metavar="LIST",
+        help="only the datasets section, on the comma list LIST (room, lab, lab-day, lab-200, ipin2016, rtt6, "
+        "rtt6/SCENARIO; default all)",
+    )
+    ap.add_argument("--no-datasets", action="store_true", help="leave the datasets section out")
+    ap.add_argument(
+        "--datasets-root",
+        type=Path,
+        default=ROOT.parent / "shared" / "datasets",
+        help="where the real datasets are (default ../shared/datasets, as bench_accuracy's)",
+    )
     args = ap.parse_args()
+    try:
+        names = infer_datasets.dataset_names(args.datasets or "all")
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.field_only:
         field_bench(unix_ports())
+        return
+    if args.datasets:
+        infer_datasets.bench(names, args.datasets_root, unix_ports())
         return
 
     from magfuse.export import FloatMLP, int8_artifact
@@ -609,6 +635,8 @@ def main() -> None:
     title = f"magfuse MLP (mlp-cells), {c.members} x {h} hidden, {len(c.centroids)} cells of {c.cell_m:.2f} m"
     bench(title, fc, int8_artifact(fc), size, x, d.xy, grid, test)
     field_bench(unix_ports())
+    if not args.no_datasets:
+        infer_datasets.bench(None, args.datasets_root, unix_ports())
 
 
 def unix_ports() -> dict[str, tuple[str, str | None]]:
