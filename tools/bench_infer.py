@@ -38,7 +38,7 @@ Rows, per model:
                  MAE, artifact bytes, board_fit against the budget, the FastModel's resident heap measured
                  under each port (the 32-bit one at the board's heap), plain == viper and node == host
                  outputs, then for how many every condition held (tools/infer_datasets.py; --datasets LIST:
-                 this section alone on the comma list LIST; it takes 15-25 minutes on 2 cores for all)
+                 this section alone on the comma list LIST; all of them took 9 minutes on 2 cores)
 Usage: python tools/bench_infer.py [--hidden 10,20,30] [--restarts 3] [--depth-width 24] [--depth-only | --no-depth]
                                   [--field-only] [--datasets [room,lab,...,ipin2016,rtt6,rtt6/S] | --no-datasets]
                                   [--datasets-root PATH]
