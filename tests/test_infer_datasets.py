@@ -13,7 +13,7 @@ from conftest import ROOT, micropython_binary, require_micropython32
 
 from magfuse.errors import UserError
 from magfuse.export import FloatMLP, int8_predict
-from magfuse.fw import boardprofile, mlpq
+from magfuse.fw import boardprofile, mlpq, mlpqsize
 
 sys.path.insert(0, str(ROOT / "tools"))
 import infer_datasets as ids  # noqa: E402
@@ -64,8 +64,10 @@ def test_a_model_runs_alike_on_both_ports_and_the_host(cells):
     assert same and node
     assert runs["32-bit"]["viper"].shape == (len(x), 2)
     # the resident heap measured on the board's word size is what the host counts (mlpq.resident_bytes,
-    # held to the port by test_model_heap) to within a few 16-byte GC blocks
-    assert abs(int(heaps["32-bit"]) - mlpq.resident_bytes(**mlpq.header(art), fast=True)) <= 64
+    # held to the port by test_model_heap): never more, at most its 32-byte margin less (a process's first
+    # FastModel load, as here, holds up to 16 bytes of it)
+    want = mlpq.resident_bytes(**mlpq.header(art), fast=True)
+    assert 0 <= want - int(heaps["32-bit"]) <= mlpqsize._MARGIN, (heaps, want)
     wrong = q.copy()
     wrong[7, 1] += 1e-6  # a micrometre off: not the host's
     assert not ids.port_columns(runs, wrong)[2]

@@ -1,9 +1,13 @@
 """The heap a loaded model holds on a 32-bit board: mlpq.resident_bytes against the 32-bit unix port.
 
-Artifacts of both heads and several sizes are loaded with mlpq.load (plain Model and FastModel) under the
-32-bit port at the board profile's heap; gc.mem_alloc() after gc.collect() before and after the load is the
-resident heap. Tolerance: the formula may over-predict by at most 96 bytes (its 32-byte margin, and on the
-node the feature-set string can be an interned one) and never under-predict. Also held: loading holds no copy of the artifact
+Artifacts of both heads, several sizes and depths and every feature set are loaded with mlpq.load's steps
+(plain Model and FastModel) under the 32-bit port at the board profile's heap; gc.mem_alloc() after
+gc.collect() before and after the load is the resident heap (each class loaded and run once before: what a
+process's first load interns once is not the model's). The formula is exact to the block: it is
+mlpqsize._MARGIN (32 bytes, room for that once and a stray block) above what each load holds (a stray
+block of the measurement aside, STRAY). The feature-set name costs nothing where the
+node holds it interned (mlpqsize.INTERNED) and a str and its data where not: on the 64-bit port too, where
+every object is twice the size. Also held: loading holds no copy of the artifact
 (what the load allocates beyond the model, collector off, stays under 4.25 KB for a 30 KB artifact: 4.1 KB
 measured), and an
 inference on the fast path allocates a constant few hundred bytes whatever the hidden and cell counts.
@@ -19,9 +23,8 @@ import pytest
 from conftest import ROOT, require_micropython32
 
 from magfuse.export import FloatMLP, board_fit, int8_artifact
-from magfuse.fw import boardprofile, mlpq, trackheap
+from magfuse.fw import boardprofile, features, mlpq, mlpqsize, trackheap
 
-TOLERANCE = 96  # bytes the formula may over-predict
 # bytes a measurement may read above the formula: one GC block, which MicroPython's conservative collector
 # can keep alive by chance (a stale word on the C stack that looks like a pointer into the heap): seen once
 # in about a dozen runs (26384 measured against 26368), never twice in a run
@@ -49,9 +52,19 @@ SIZES = [  # d, h, cells (0: the position head), anchors, output planes (d: the 
     (5, 8, 0, 5, 2, (), "tanh", True),
     (8, 20, 40, 5, 1, (), "tanh", True),
 ]
+# every feature set on 5 anchors (d: its width), the position head, a deeper one and the cells head
+SIZES += [
+    (features.width(fs, 5), h, cells, 5, planes, deep, act, False, fs)
+    for fs in features.SETS
+    for h, cells, planes, deep, act in (
+        (20, 0, 2, (), "tanh"),
+        (12, 0, 2, (10,), "relu"),
+        (20, 30, 1, (), "tanh"),
+    )
+]
 
 
-def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh", compass=False):
+def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh", compass=False, fset=None):
     rng = np.random.default_rng(seed)
     x = rng.normal(0, 10, (50, d))
     w1, b1 = rng.normal(0, 0.5, (h, d)), rng.normal(0, 0.3, h)
@@ -66,10 +79,10 @@ def _artifact(seed, d, h, cells, na, planes=2, deep=(), act="tanh", compass=Fals
             rng.normal(0, 0.5, cells),
             rng.uniform(0, 9, (cells, 2)),
         )
-        fset, y_lo = "rssi+bxbybz", -np.ones(2)
+        fset, y_lo = fset or "rssi+bxbybz", -np.ones(2)
     else:
         w2, b2 = rng.normal(0, 0.2, (2, h)), rng.normal(0, 0.1, 2)
-        fset, y_lo, cent = "rssi", np.zeros(2), None
+        fset, y_lo, cent = fset or "rssi", np.zeros(2), None
     m = FloatMLP(
         fset, ids, -100.0, x.min(0), x.max(0), w1, b1, w2, b2, y_lo, np.ones(2), np.zeros(3), cent, planes
     )
@@ -90,31 +103,42 @@ def artifacts(tmp_path_factory):
     return paths
 
 
-def test_the_formula_holds_to_the_32_bit_port(artifacts):
+def _measured(binary, arch, paths, heap=None):
+    """tests/mpy/model_heap.py's rows for the artifacts at paths under a unix port (the firmware compiled
+    for its arch, as the board gets it: mpy-cross): path, class, what it held, ... (its header fields)."""
     from magfuse.sim.boardsim import compiled_firmware
 
-    heap = boardprofile.get()["heap_bytes"]
-    lib = compiled_firmware("x86") / "lib"  # the modules as the board gets them (mpy-cross)
+    lib = compiled_firmware(arch) / "lib"
     proc = subprocess.run(
-        [require_micropython32(), "-X", f"heapsize={heap}", str(ROOT / "tests" / "mpy" / "model_heap.py")]
-        + [str(p) for p in artifacts],
+        [binary, *(["-X", f"heapsize={heap}"] if heap else []), str(ROOT / "tests" / "mpy" / "model_heap.py")]
+        + [str(p) for p in paths],
         env=dict(os.environ, MICROPYPATH=str(lib)),
         capture_output=True,
         timeout=120,
     )
     assert proc.returncode == 0, proc.stdout.decode() + proc.stderr.decode()
     rows = [line.split() for line in proc.stdout.decode().splitlines()]
-    assert len(rows) == 2 * len(artifacts)
+    assert [r[1] for r in rows] == ["plain", "fast"] * len(paths), rows
+    return rows
+
+
+def _formula(path, fast=True, exact=True):
+    """resident_bytes of the artifact at path: with its feature set's name (exact), or from header() alone."""
+    data = open(path, "rb").read()
+    name = {"feature_set": mlpq.Model(data).feature_set} if exact else {}
+    return mlpq.resident_bytes(**mlpq.header(data), fast=fast, **name)
+
+
+def test_the_formula_holds_to_the_32_bit_port(artifacts):
+    rows = _measured(require_micropython32(), "x86", artifacts, boardprofile.get()["heap_bytes"])
+    margin = mlpqsize._MARGIN
     per_inference = {}
     for path, kind, resident, peak, per, check, *hd in rows:
-        d, h, head, c, lut_n, na, name_len, planes = map(int, hd[:8])
-        deep = [int(w) for w in hd[8].split("-") if w]
+        d, head = int(hd[0]), int(hd[2])
         fast = kind == "fast"
-        compass = mlpq.Model(open(path, "rb").read()).track[10] is not None
-        want = mlpq.resident_bytes(
-            d, h, head, c, lut_n, na, name_len, fast=fast, out_planes=planes, deep=deep, compass=compass
-        )
-        assert -STRAY <= want - int(resident) <= TOLERANCE, (path, kind, resident, want)
+        want = _formula(path, fast)
+        # exact to the block: every feature set, head, depth and output plane count alike
+        assert margin - STRAY <= want - int(resident) <= margin, (path, kind, resident, want)
         # no copy of the artifact: what a read leaves beside the model, its garbage included (the collector
         # is off): 2.6 KB, and some 50 bytes per array of the weights, biases, rescalings and tanh table
         # (the CRC's long int, each array of mlpq.CHUNK_BYTES at most)
@@ -130,9 +154,59 @@ def test_the_formula_holds_to_the_32_bit_port(artifacts):
             assert int(per) <= 32 * d + 256, (path, per)
             per_inference.setdefault((head, d), set()).add(int(per))
             data = open(path, "rb").read()
-            assert board_fit(data)[0] == want + trackheap.of_model(mlpq.Model(data))  # its filter counts too
+            # export's count: the model by its header (the name by its length) and its filter
+            upper = _formula(path, exact=False)
+            assert upper - want == (32 if mlpq.Model(data).feature_set in mlpqsize.INTERNED else 0)
+            assert board_fit(data)[0] == upper + trackheap.of_model(mlpq.Model(data))
     # the same inputs, any hidden or cell count: the same allocation per inference
     assert len(per_inference[(0, 8)]) == len(per_inference[(1, 8)]) == 1, per_inference
+
+
+# Feature sets of one input width d, each on as many anchors as gives it (anchor lists of the same blocks
+# on both word sizes): models of one shape whose heaps differ by their names alone.
+NAME_GROUPS = [
+    [("rssi", 8), ("rssi+bxbybz", 5), ("rssi+bxy_bz", 6), ("rssi+bxyz", 7)],
+    [("rssi", 3), ("bxbybz", 3), ("rssi+bxyz", 2)],
+    [("rssi", 2), ("bxy_bz", 2), ("rssi+bxyz", 1)],
+    [("rssi", 1), ("bxyz", 1)],
+]
+
+
+def test_the_feature_set_names_cost_the_same_on_the_64_bit_port(tmp_path):
+    """The name term (none for an interned name, a str and its data else) holds on the 64-bit unix port
+    too, where each object and GC block is twice its 32-bit size: within a group of one shape, the heaps
+    differ by twice what the formula's do."""
+    from conftest import micropython_binary
+
+    paths, groups = [], []
+    for g in NAME_GROUPS:
+        for cells, planes in ((0, 2), (30, 1)):
+            group = []
+            for fs, na in g:
+                p = tmp_path / f"{fs}-{na}-{cells}.mfq"
+                p.write_bytes(_artifact(7, features.width(fs, na), 20, cells, na, planes, fset=fs))
+                group.append(p)
+            paths += group
+            groups.append(group)
+    rows = _measured(micropython_binary(), "x64", paths)
+    held = {(r[0], r[1]): int(r[2]) for r in rows}
+    for group in groups:
+        base = group[0]
+        for p in group[1:]:
+            for kind in ("plain", "fast"):
+                want = _formula(p, kind == "fast") - _formula(base, kind == "fast")
+                assert held[(str(p), kind)] - held[(str(base), kind)] == 2 * want, (p, kind, held)
+    # a name the node does not hold interned costs its str and data: 32 bytes more on the 32-bit board
+    rssi, fused = groups[0][0], groups[0][1]
+    assert _formula(fused) - _formula(rssi) == 32, (rssi, fused)
+
+
+def test_a_name_given_only_by_its_length_counts_as_not_interned():
+    """Callers that know only the name's length (header(), export's board_fit, training's sizing) get an
+    upper bound: one str more for an interned name, the exact count for any other."""
+    for fset, want in (("rssi", 32), ("bxyz", 32), ("rssi+bxyz", 0), ("rssi+bxbybz", 0)):
+        hd = mlpq.header(_artifact(0, features.width(fset, 5), 20, 0, 5, fset=fset))
+        assert mlpq.resident_bytes(**hd) - mlpq.resident_bytes(**hd, feature_set=fset) == want, fset
 
 
 def test_board_fit_gives_the_profile_budget():

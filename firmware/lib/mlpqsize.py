@@ -68,22 +68,38 @@ def _neurons(w, h):
 
 
 # The part of a loaded model on a 32-bit board that does not grow with its size: the instance, its attribute
-# table (its size steps with the attribute count: FastModel's position head has one step more) and the
-# floor_dbm float, per (head, fast), measured on the 32-bit unix port, plus 32 bytes of margin (the first
-# FastModel load of a process allocates 32 bytes once). tests/test_model_heap.py holds resident_bytes to
-# measurement.
+# table (its size steps with the attribute count) and the floor_dbm float, per (head, fast), measured on the
+# 32-bit unix port (a model loaded after the process's first, every feature set and depth alike), plus
+# _MARGIN: the first FastModel load of a process holds 16 bytes more once, and a stray GC block may stay.
+# tests/test_model_heap.py holds resident_bytes to measurement: _MARGIN above it, to the block.
 _MARGIN = 32
 _FIXED = {
-    (HEAD_POSITION, False): 240 + _MARGIN,  # version 7: act, deep, bound step the table
-    (HEAD_POSITION, True): 240 + _MARGIN,
-    (HEAD_CELLS, False): 272 + _MARGIN,  # version 6's track and lattice (and _logit) step the table
-    (HEAD_CELLS, True): 336 + _MARGIN,
+    (HEAD_POSITION, False): 288 + _MARGIN,
+    (HEAD_POSITION, True): 288 + _MARGIN,
+    (HEAD_CELLS, False): 288 + _MARGIN,  # its track list's lattice and _logit step the table
+    (HEAD_CELLS, True): 352 + _MARGIN,
 }
 
 
-# A scan model's instance attribute aps steps its attribute table: 48 bytes, the fast path's position head
-# (one attribute from its next step) 112; measured on the 32-bit port (tests/test_scan_position.py).
-_SCAN_ATTR = {(HEAD_POSITION, True): 112}
+# A scan model's instance attribute aps steps its attribute table only on the fast path's position head
+# (its 29 attributes fill a table of 29 slots: the next holds 37, 64 bytes more); measured on the 32-bit
+# port (tests/test_scan_position.py).
+_SCAN_ATTR = {(HEAD_POSITION, True): 64}
+
+
+# The feature-set names the node holds interned (qstrs) by the time a model's name is read: "rssi" (mlpq's
+# check compares it) and the magnetic sets alone (features.MAG_WIDTH's keys; mlpq.load imports the checks'
+# module, which imports features, before the read). Reading an interned name gives the qstr and allocates
+# nothing; any other name (the "rssi+..." sets: in features only inside its SETS tuple, a constant that
+# mpy-cross stores as str objects) is a str object and its bytes' data, kept. The scan sets count as not
+# interned: "scan:rci" is, once a scan model's checks have imported scanfeatvec (32 bytes over after that).
+INTERNED = ("rssi", "bxbybz", "bxy_bz", "bxyz")
+
+
+def _name(name_len, feature_set):
+    """Heap bytes of the feature-set name on a 32-bit board: none for an INTERNED one, else the str (one
+    block) and its data; without the name itself (feature_set None), as if not interned (an upper bound)."""
+    return 0 if feature_set in INTERNED else 16 + _blocks(name_len + 1)
 
 
 def _floats(n):
@@ -104,18 +120,22 @@ def resident_bytes(
     deep=(),
     n_aps=0,
     compass=False,
+    feature_set=None,
 ):
     """Heap bytes a loaded model holds on a 32-bit board (ESP32): each array's object (one 16-byte GC block)
     and its items (in whole blocks), the lists of floats, the feature-set string and the anchor list, the
     fixed part, and with fast the FastModel's preallocated buffers. Arguments: the header fields (header());
     out_planes, the output layer's int8 planes (1 or 2); deep, the widths of the hidden layers after the
     first (h wide); n_aps, a scan model's APs (its AP table: a bytes object of AP_BYTES each); compass, a
-    version-9 artifact's compass part (an array of 4 i16 in the tracking list)."""
-    n = _FIXED[(head, bool(fast))] + 16 + _blocks(name_len + 1) + 16 + _blocks(4 * n_anchors)
-    n += _SCAN_ATTR.get((head, bool(fast)), 48) + 16 + _blocks(AP_BYTES * n_aps + 1) if n_aps else 0
+    version-9 artifact's compass part (an array of 4 i16 in the tracking list); feature_set, the name itself
+    (exact; without it, as from header() alone, the name counts as not interned: 32 bytes over for an
+    INTERNED one). Exact to the block on the 32-bit port: _MARGIN above each load measured
+    (tests/test_model_heap.py)."""
+    n = _FIXED[(head, bool(fast))] + _name(name_len, feature_set) + 16 + _blocks(4 * max(4, n_anchors))
+    n += _SCAN_ATTR.get((head, bool(fast)), 0) + 16 + _blocks(AP_BYTES * n_aps + 1) if n_aps else 0
     # a hidden layer's weights: the list of its two planes (32 bytes), each a list of arrays of rows
     n += 2 * _floats(d) + 32 + 2 * _plane(h, d) + _neurons(h, d)
-    n += 16 + (_blocks(4 * len(deep)) if deep else 0)  # the list of the deeper layers
+    n += 16 + _blocks(4 * max(4, len(deep)))  # the list of the deeper layers (room for 4 at least)
     prev = widest = h
     for w in deep:  # each: a list of its four arrays
         n += 16 + 16 + 32 + 2 * _plane(w, prev) + _neurons(w, prev)
@@ -139,7 +159,8 @@ def resident_bytes(
 
 def header(data):
     """The header fields of an artifact's bytes as a dict (d, h, head, c, lut_n, n_anchors, name_len,
-    out_planes, deep, and a scan model's n_aps), for resident_bytes; ValueError as Model gives for a damaged
+    out_planes, deep, a scan model's n_aps, compass), for resident_bytes (the name by its length: add
+    feature_set=mlpq.Model(data).feature_set for the exact count); ValueError as Model gives for a damaged
     one."""
     m = Model(data)
     out = {

@@ -2,7 +2,7 @@
 # before and after a load (plain Model and FastModel, mlpq.load's steps one by one), the bytes allocated
 # while reading with the collector off (the read's peak, transients included), the bytes the validation
 # allocates (mlpqcheck, imported and let go, once the file is closed), and bytes allocated per inference.
-# One line each: path class resident peak per_inference check
+# One line each: path class resident peak per_inference check, and its header fields.
 import gc
 import os
 import sys
@@ -47,7 +47,12 @@ def measure(path, cls):
 # module (mlpqcheck, imported for each load's validation and let go after it) interns once per process.
 import features  # noqa: E402, F401
 
-mlpq.load(sys.argv[1])
+# Both classes loaded and run once: what a process's first loads and inferences intern or allocate once
+# (16 bytes seen; mlpqsize's margin holds it) is not the measured model's.
+for cls in (mlpq.Model, mlpq_fast.FastModel):
+    m = mlpq.load(sys.argv[1], cls)
+    m.predict([-60.0] * m.d)
+m = None
 gc.collect()
 
 for path in sys.argv[1:]:

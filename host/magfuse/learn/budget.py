@@ -105,7 +105,9 @@ def tracking_bytes(centroids=None, cell_m: float | None = None) -> int:
 def resident_bytes(model, n_anchors: int | None, fset: str) -> int | None:
     """The heap the model's int8 artifact and its tracking filter hold once loaded on a board
     (mlpq.resident_bytes + tracking_bytes), or None for a model that does not export (not an MLP). n_anchors
-    is the survey's anchor count (None: the model's input count, the largest it can be)."""
+    is the survey's anchor count (None: the model's input count, the largest it can be). The feature-set name
+    counts by its length, as export's board_fit counts it (mlpq.header): a str the node allocates, 32 bytes
+    over what the node holds for a name it holds interned (mlpqsize.INTERNED)."""
     from magfuse.fw import mlpq
 
     if getattr(model, "W1", None) is None:
