@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magfuse.errors import UserError
-from magfuse.learn.mlp_methods import auto_inputs, check_tile_m, check_tiles, zero_inputs
+from magfuse.learn.mlp_methods import AUTO_CANDIDATES, auto_inputs, check_tile_m, check_tiles, zero_inputs
 
 
 def _field(n_side=12, repeats=2, seed=0, step=0.2):
@@ -70,7 +70,7 @@ def test_mlp_auto_chooses_head_and_inputs_by_the_error_in_held_out_tiles():
     for inputs, off in (("rssi", [3]), ("rssi+bxyz", [])):
         x = X.copy()
         x[:, off] = 0.0
-        for head in ("mlp-lm-ens", "mlp-cells"):
+        for head in AUTO_CANDIDATES:
             # each candidate holds out whole check tiles itself and is scored on the rows it held out
             sub = Context(None, "rssi+bxyz", 0, ctx.sweep, groups=loc, tiles=tiles)
             _, cinfo = fit(head, sub, x, Y)
@@ -100,7 +100,9 @@ def test_mlp_auto_considers_only_candidates_that_fit_the_board(monkeypatch):
     monkeypatch.setitem(boardprofile.PROFILES, "tiny", tiny)
     ctx = Context(None, "rssi", 0, Sweep((3, 6), 1, n_jobs=1), "tiny", groups=X[:, 0] * 0 + loc)
     _, info = fit("mlp-auto", ctx, X[:, :3], Y)
-    assert info["chosen"] == "mlp-lm-ens" and list(info["candidates_mae_m"]) == ["mlp-lm-ens on rssi"]
+    # the two position heads fit, the cells head does not
+    assert info["chosen"] in ("mlp-lm-ens", "mlp-mix")
+    assert list(info["candidates_mae_m"]) == ["mlp-lm-ens on rssi", "mlp-mix on rssi"]
     assert (
         "mlp-cells on rssi" in info["too_large_bytes"]
         and "not considered, too large for the board" in info["choice"]

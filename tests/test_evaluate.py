@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from magfuse.cli import main
+from magfuse.learn.mlp_methods import AUTO_CANDIDATES
 from magfuse.sim import World, load_scenario
 
 
@@ -117,10 +118,10 @@ def test_train_writes_a_bundle_that_exports_and_evaluates(store, capsys, method)
     assert b["report"]["architecture"] in printed  # the real architecture, not the merged width alone
     if method is None:
         r = b["report"]
-        assert r["chosen"] in ("mlp-cells", "mlp-lm-ens") and r["inputs"] in ("rssi", "rssi+bxy_bz")
+        assert r["chosen"] in AUTO_CANDIDATES and r["inputs"] in ("rssi", "rssi+bxy_bz")
         assert b["model"]["class"] == ("CellMLP" if r["chosen"] == "mlp-cells" else "LMMLP")
         assert set(r["candidates_mae_m"]) == {
-            f"{h} on {i}" for h in ("mlp-lm-ens", "mlp-cells") for i in ("rssi", "rssi+bxy_bz")
+            f"{h} on {i}" for h in AUTO_CANDIDATES for i in ("rssi", "rssi+bxy_bz")
         }
         assert f"check MAE in held-out {r['check_tile_m']:.2f} m tiles" in printed
         W1 = np.asarray(b["model"]["W1"])

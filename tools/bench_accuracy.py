@@ -4,22 +4,23 @@ and on real data.
 
 For each dataset: the seven input combinations of Sarcevic et al. 2023 with the LM-trained MLP (the paper's
 method, mlp-lm), then on the best combination (the lowest validation error of the paper's MLP: no test data
-chooses it) magfuse's MLP (mlp-auto, the default: its two heads, mlp-cells and mlp-lm-ens, on the
-combination and on RSSI alone within it, each fitted with check tiles of the training rows (1/16 of the
-site, at least 3 x the point spacing) as the unit its early stopping and folds hold out and scored on the
-rows in tiles it never saw, the best refitted on all), the two heads alone (mlp-cells: the same tanh network with a
-softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's
-sweep's five best networks by validation error averaged into one), mlp-deep (two ReLU layers by Adam, as
-wide as the board allows; not one of mlp-auto's candidates) and every baseline, side by side, each
-with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio
-of magfuse's MAE to the best baseline's, and a ceiling line: the best average of 2 to 4 of the table's methods,
-chosen on the test rows themselves (an oracle, not a method: the most that averaging up to 4 of them
-gives). magfuse's MLP also runs on RSSI alone and on the three RSSI + magnetic
-combinations; mlp-auto chooses only among candidates whose int8 model fits the esp32-generic
-board's model heap (mlp-cells sizes itself to it; the summary gives the chosen model's heap and the budget,
-and the MAE before the board check); the fusion gain is each MLP's best RSSI + magnetic combination (by its
-validation error) against its own RSSI alone (the paper's comparison), for the paper's MLP and for
-magfuse's. The summary gives mlp-auto's median and p90 beside its mean, and its training cost per dataset.
+chooses it) magfuse's MLP (mlp-auto, the default: its three candidates, mlp-cells, mlp-lm-ens and mlp-mix, on
+the combination and on RSSI alone within it, each fitted with check tiles of the training rows (1/16 of the
+site, at least 3 x the point spacing) as the unit its early stopping and folds hold out and scored on the rows
+in tiles it never saw, the best refitted on all), the three alone (mlp-cells: the same tanh network with a
+softmax over floor cells, five members merged into one, magfuse.learn.cells; mlp-lm-ens: the paper's sweep's
+five best networks by validation error averaged into one; mlp-mix: mlp-lm-ens with virtual rows interpolated
+between neighbouring places in each network's training part, magfuse.learn.augment), mlp-deep (two ReLU layers
+by Adam, as wide as the board allows; not one of mlp-auto's candidates) and every baseline, side by side, each
+with its wall and CPU seconds (every fold's fit and prediction, joblib's workers included), and the ratio of
+magfuse's MAE to the best baseline's, and a ceiling line: the best average of 2 to 4 of the table's methods,
+chosen on the test rows themselves (an oracle, not a method: the most that averaging up to 4 of them gives).
+magfuse's MLP also runs on RSSI alone and on the three RSSI + magnetic combinations; mlp-auto chooses only
+among candidates whose int8 model fits the esp32-generic board's model heap (mlp-cells sizes itself to it; the
+summary gives the chosen model's heap and the budget, and the MAE before the board check); the fusion gain is
+each MLP's best RSSI + magnetic combination (by its validation error) against its own RSSI alone (the paper's
+comparison), for the paper's MLP and for magfuse's. The summary gives mlp-auto's median and p90 beside its
+mean, and its training cost per dataset.
 
 val MAE is the MAE on the training rows the MLP held out (its validation rows, out-of-bag or out-of-fold
 rows), in cm, averaged over folds. Datasets and splits (each table repeats its own):
@@ -90,7 +91,7 @@ QUICK_HIDDEN = (2, 5, 10, 15, 20, 30, 40, 50)
 # 4 x the spacing, no board check), from this bench's earlier runs: the summary prints them beside today's.
 BEFORE_CM = {"lab-200": 47.7, "ipin2016": 254.9, "rtt6/Laboratory": 160.8}
 OURS = "mlp-auto"
-MLPS = (OURS, "mlp-cells", "mlp-lm-ens", "mlp-deep")  # mlp-deep: measured beside, not a candidate
+MLPS = (OURS, "mlp-cells", "mlp-lm-ens", "mlp-mix", "mlp-deep")  # mlp-deep: measured beside, not a candidate
 # Table 2 (room, every second point, test data) and Table 3 (lab, test points), beside the datasets in the
 # paper's conditions: the room, and the lab by day (lab-day)
 PAPER_TEST_MAE_CM = {

@@ -26,7 +26,8 @@ def merge(models: list) -> LMMLP:
         if not (np.array_equal(m.y_lo, first.y_lo) and np.array_equal(m.y_hi, first.y_hi)):
             raise ValueError("networks trained on different targets cannot be merged")
     k = len(models)
-    out = LMMLP(sum(m.hidden for m in models), seed=first.seed)
+    # the members' training settings (their virtual rows among them), the width theirs side by side
+    out = LMMLP(**{**first.params(), "hidden": sum(m.hidden for m in models)})
     out._set_weights(
         np.vstack([m.W1 for m in models]),
         np.concatenate([m.b1 for m in models]),

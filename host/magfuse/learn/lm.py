@@ -160,8 +160,22 @@ class LMMLP(MLP):
         mu_inc: float = 10.0,
         mu_max: float = 1e10,
         goal: float = 0.0,
+        mix: int = 0,
+        mix_noise: float = 0.02,
+        mix_neighbours: int = 30,
+        mix_drop: float = 0.0,
+        mix_drop_cols: int = 0,
     ):
         super().__init__(hidden, seed, val_frac)
+        if mix < 0 or mix_noise < 0 or mix_neighbours < 1 or not 0 <= mix_drop < 1 or mix_drop_cols < 0:
+            raise UserError(
+                "LM's virtual rows need mix >= 0, mix_noise >= 0, mix_neighbours >= 1, 0 <= mix_drop < 1 and "
+                "mix_drop_cols >= 0"
+            )
+        # virtual rows per training row, interpolated between spatial neighbours, jittered, anchors dropped
+        # from the first mix_drop_cols inputs (magfuse.learn.augment)
+        self.mix, self.mix_noise, self.mix_neighbours = int(mix), float(mix_noise), int(mix_neighbours)
+        self.mix_drop, self.mix_drop_cols = float(mix_drop), int(mix_drop_cols)
         if max_epochs < 0 or max_fail < 1 or not (0 < mu_dec < 1 < mu_inc) or mu <= 0 or mu_max <= 0:
             raise UserError("LM needs max_epochs >= 0, max_fail >= 1, mu > 0 and 0 < mu_dec < 1 < mu_inc")
         self.max_epochs, self.max_fail = int(max_epochs), int(max_fail)
@@ -175,7 +189,9 @@ class LMMLP(MLP):
 
     def params(self) -> dict:
         keys = ("hidden", "seed", "max_epochs", "max_fail", "min_grad", "val_frac", "mu", "mu_dec", "mu_inc")
-        return {k: getattr(self, k) for k in (*keys, "mu_max", "goal")}
+        # a plain network's dict as before
+        mix = ("mix", "mix_noise", "mix_neighbours", "mix_drop", "mix_drop_cols") if self.mix else ()
+        return {k: getattr(self, k) for k in (*keys, "mu_max", "goal", *mix)}
 
     def fit(self, X, Y, groups=None, split_seed: int | None = None) -> LMMLP:
         """Train on X (N, F) scaled to [-1, 1] and Y (N, 2) metres; groups keep a location on one side."""
@@ -184,7 +200,22 @@ class LMMLP(MLP):
         W1, b1, W2, b2 = _nguyen_widrow(X, self.hidden, np.random.default_rng(self.seed))
         w = np.concatenate([np.column_stack([W1, b1]).ravel(), np.column_stack([W2, b2]).ravel()])
         X1 = np.column_stack([X, np.ones(len(X))])
-        w, hist = self._train(w, X1[tr], T[tr], X1[va], T[va])
+        Xt, Tt = X1[tr], T[tr]
+        if self.mix:  # virtual rows between the training part's places; the validation rows stay as surveyed
+            from magfuse.learn.augment import interpolated
+
+            Xt, Tt = interpolated(
+                Xt,
+                Tt,
+                np.asarray(Y, dtype=float)[tr],
+                self.mix,
+                self.mix_noise,
+                self.mix_neighbours,
+                self.seed,
+                self.mix_drop,
+                self.mix_drop_cols,
+            )
+        w, hist = self._train(w, Xt, Tt, X1[va], T[va])
         H, F1 = self.hidden, X1.shape[1]
         W1a, W2a = w[: H * F1].reshape(H, F1), w[H * F1 :].reshape(2, H + 1)
         self._set_weights(W1a[:, :-1], W1a[:, -1], W2a[:, :-1], W2a[:, -1])

@@ -3,6 +3,8 @@
     mlp-lm, mlp-lbfgs, mlp-adam  the paper's MLP swept over hidden sizes x restarts, the network with the
                                  lowest validation error kept (SweptMLP; magfuse.learn.lm, .sklearn_mlp, .sweep)
     mlp-lm-ens                   the same sweep, the ENSEMBLE_K best merged into one network (magfuse.learn.ensemble)
+    mlp-mix                      mlp-lm-ens with each network's training part grown by virtual rows interpolated
+                                 between neighbouring places (MIX; magfuse.learn.augment)
     mlp-cells                    magfuse's MLP with a softmax over floor cells, sized to the board (CellMLPMethod;
                                  magfuse.learn.cells)
     mlp-deep                     DEEP["layers"] hidden ReLU layers trained by Adam, stopped early on held-out
@@ -48,11 +50,15 @@ __all__ = [
     "zero_inputs",
 ]
 
-MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
+MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-mix": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 ENSEMBLE_K = 5
+# mlp-mix's virtual rows (magfuse.learn.augment): per training row, interpolated towards one of its
+# neighbours nearest surveyed rows, inputs jittered by noise (scaled units), each anchor's RSSI dropped
+# with probability drop
+MIX = {"copies": 3, "noise": 0.02, "neighbours": 30, "drop": 0.0}
 # the heads mlp-auto chooses between (on each input choice); mlp-deep is not one: chosen by the same check
 # tiles it lowered the error there but raised it on the test tiles (docs/accuracy.md)
-AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-cells")
+AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-mix", "mlp-cells")
 # mlp-deep's network: hidden layers, the widest width (narrowed until it fits the board, not below the
 # narrowest), activation, L2 penalty, Adam's mini-batch
 DEEP = {"layers": 2, "width": 64, "min_width": 16, "activation": "relu", "alpha": 0.1, "batch_size": 200}
@@ -77,11 +83,24 @@ class SweptMLP(TrainedMethod):
             "hidden": list(s.hidden),
             "restarts": s.restarts,
             "seed": self.ctx.seed,
+            **({"virtual_rows": MIX} if self.name == "mlp-mix" else {}),
         }
 
     def fit(self, X, Y) -> SweptMLP:
-        sweep, ens = self.ctx.sweep, self.name == "mlp-lm-ens"
+        sweep, ens = self.ctx.sweep, self.name in ("mlp-lm-ens", "mlp-mix")
         make_net = LMMLP if self.solver == "lm" else partial(SklearnMLP, solver=self.solver)
+        if self.name == "mlp-mix":
+            from magfuse.fw.features import MAG_WIDTH, parse
+
+            uses_rssi, mag = parse(self.ctx.fset)
+            make_net = partial(
+                LMMLP,
+                mix=MIX["copies"],
+                mix_noise=MIX["noise"],
+                mix_neighbours=MIX["neighbours"],
+                mix_drop=MIX["drop"],
+                mix_drop_cols=X.shape[1] - MAG_WIDTH[mag] if uses_rssi else 0,  # RSSI first, then the field
+            )
         res = run_sweep(
             X,
             Y,
@@ -104,6 +123,11 @@ class SweptMLP(TrainedMethod):
             )
         else:
             model = res.best
+        if self.name == "mlp-mix":
+            how += (
+                f"; each network's training part grown by {MIX['copies']} virtual rows per row, interpolated "
+                f"towards one of its {MIX['neighbours']} nearest (magfuse.learn.augment)"
+            )
         self.network_ = model
         members = model.history.get("members") if ens else None
         self.info_ = {
@@ -216,7 +240,7 @@ class AutoMLP(TrainedMethod):
     that never saw its tile. The best of those that fit the board is refitted on every training row as the
     method fits by itself (its held-out part whole locations). So the magnetometer is used only where it
     lowered the error in tiles the candidates never saw. For a model that feeds the field map's filter
-    (Context.position_only, `train --field-map`) only the position head is a candidate.
+    (Context.position_only, `train --field-map`) only the position heads are candidates.
 
     The cost is one fit per candidate and one refit (info["candidates_seconds"] says where the time went).
     The check is not blind for mlp-lm-ens: its members were picked by their error on the same held-out
@@ -263,7 +287,7 @@ class AutoMLP(TrainedMethod):
                     too_big[key] = resident  # cannot run on the board: not considered
                     continue
                 scores[key] = float(cinfo["held_out_mae_m"])
-        # ties go to the first: RSSI alone before fusion, mlp-lm-ens before mlp-cells
+        # ties go to the first: RSSI alone before fusion, mlp-lm-ens before mlp-mix before mlp-cells
         for key in sorted(scores, key=lambda k: scores[k]):
             head, inputs = key.split(" on ")
             off = inputs_of[inputs]
