@@ -117,15 +117,21 @@ class FloatMLP:
     def output_affine(self):
         return (self.y_hi - self.y_lo) / 2.0, (self.y_hi + self.y_lo) / 2.0
 
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        """Positions (N, 2) of raw feature vectors x (N, D): inputs scaled and clipped to +-IN_RANGE, the
-        hidden layers, then the head (the position head's output clipped to position_bound)."""
+    def hidden(self, x: np.ndarray) -> np.ndarray:
+        """The last hidden layer's activations (N, H_L) of raw feature vectors x (N, D): inputs scaled and
+        clipped to +-IN_RANGE, then every hidden layer."""
         from magfuse.learn.network import activate
 
         a, c = self.input_affine()
         h = np.clip(x * a + c, -IN_RANGE, IN_RANGE)
         for w, b in self.layers():
             h = activate(h @ w.T + b, self.activation)
+        return h
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Positions (N, 2) of raw feature vectors x (N, D): the hidden layers' activations, then the head
+        (the position head's output clipped to position_bound)."""
+        h = self.hidden(x)
         if self.centroids is not None:
             from magfuse.learn.cells import softmax_position
 
@@ -264,9 +270,17 @@ def int8_artifact(m: FloatMLP) -> bytes:
             "<i2"
         )
     hl = widths[-1]
-    s2, hi2, lo2 = planes(m.w2 * g[None, :], np.abs(m.b2) / _bias_room(hl) * mlpq.Q_H * 1.001)
+    w2 = m.w2 * g[None, :]  # on the last hidden layer's int16 activations in 1 / Q_H of each neuron's range
+    floor2 = np.abs(m.b2) / _bias_room(hl) * mlpq.Q_H * 1.001
+    s2, hi2, lo2 = planes(w2, floor2)
+    b2 = m.b2
+    if m.out_planes == 1:  # one plane: GPTQ on activations of the training box, the bias taking the mean
+        from magfuse.gptq import box_activations, one_plane
+
+        z = np.clip(box_activations(m) / g[None, :], -1.0, 1.0)  # as the board's activations saturate
+        hi2, b2 = one_plane(w2, s2, z, m.b2, free=s2 > floor2)
     unit2 = s2 / mlpq.Q_H  # output of one hi-plane accumulator step, before the de-scaling
-    b2q = np.round(m.b2 / unit2).astype(np.int64)
+    b2q = np.round(b2 / unit2).astype(np.int64)
     if not _accumulators_fit(b2q, hl):
         raise UserError("a bias does not fit the int32 accumulator; the model's weights are degenerate")
     name = m.feature_set.encode()
