@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT, micropython_binary, require_micropython32
 
 from magfuse.errors import UserError
-from magfuse.export import FloatMLP, int8_predict
+from magfuse.export import FloatMLP, board_artifact, int8_predict
 from magfuse.fw import boardprofile, mlpq, mlpqsize
 
 sys.path.insert(0, str(ROOT / "tools"))
@@ -48,13 +48,13 @@ def test_export_refuses_a_model_beyond_the_boards_budget():
     fm, _ = _random_mlp(100, cells=150)  # one plane of 150 x 100 weights: beyond the 20 kB budget
     budget = boardprofile.get()["model_budget_bytes"]
     with pytest.raises(UserError, match=f"would hold [0-9]+ bytes .* model budget is {budget} bytes"):
-        ids.export_int8(fm)
+        board_artifact(fm)
 
 
 @pytest.mark.parametrize("cells", [0, 30])
 def test_a_model_runs_alike_on_both_ports_and_the_host(cells):
     fm, x = _random_mlp(20, cells)
-    art, resident, budget = ids.export_int8(fm)
+    art, resident, budget = board_artifact(fm)
     assert resident <= budget
     heap = str(boardprofile.get()["heap_bytes"])
     ports = {"64-bit": (micropython_binary(), None), "32-bit": (require_micropython32(), heap)}
@@ -75,7 +75,7 @@ def test_a_model_runs_alike_on_both_ports_and_the_host(cells):
 
 def test_a_port_that_fails_is_a_failed_column():
     fm, x = _random_mlp(20)
-    art = ids.export_int8(fm)[0]
+    art = board_artifact(fm)[0]
     runs = {"64-bit": ids.port_check(micropython_binary(), "4K", "x64", art, x)}  # no room for the model
     assert "MemoryError" in runs["64-bit"]["error"]
     heaps, same, node = ids.port_columns(runs, int8_predict(art, x))

@@ -6,8 +6,8 @@ and the six rtt6 scenarios, read in place), its split (magfuse.learn.splits.make
 spec, seed 0), the first fold only, RSSI + Bx, By, Bz. mlp-auto is fitted as magfuse.evaluate.run fits a
 method (MinMax on the training rows, a Context whose groups are their locations, magfuse.learn.methods.fit;
 the sweep bench_accuracy uses by default), its network exported as `magfuse export --format int8` exports it
-(export.FloatMLP.from_model, int8_artifact with its folding of degenerate neurons, the checks export makes
-before it writes), and measured on the fold's test rows:
+(export.FloatMLP.from_model, export.board_artifact: int8_artifact with its folding of degenerate neurons, and
+the checks export makes before it writes), and measured on the fold's test rows:
   int8 vs float  position difference between the int8 reference (the firmware's mlpq under CPython) and
                  the float model, same inputs: mean, p95, max cm; p95 against issue #14's 2 cm
   MAE            test MAE of the float and of the int8 model, cm
@@ -113,28 +113,6 @@ def sources(names: list[str] | None, root: Path):
             print(f"{n} skipped: {root} does not hold it")
 
 
-def export_int8(fm) -> tuple[bytes, int, int]:
-    """(artifact, board_fit resident bytes, model budget) of a FloatMLP as `magfuse export --format int8`
-    makes it (export.int8_artifact: degenerate neurons folded), after the checks export makes before it
-    writes: the largest artifact a board accepts, the firmware's validation with the board profile, the
-    model budget. UserError, one sentence, for what export would refuse."""
-    from magfuse.errors import UserError
-    from magfuse.export import board_fit, int8_artifact
-    from magfuse.fw import boardprofile, mlpq
-
-    art = int8_artifact(fm)
-    if len(art) > mlpq.MAX_BYTES:
-        raise UserError(f"the artifact would be {len(art)} bytes; a board accepts at most {mlpq.MAX_BYTES}")
-    try:
-        mlpq.validate(mlpq.Model(art), boardprofile.get())
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    resident, budget = board_fit(art)
-    if resident > budget:
-        raise UserError(f"the model and its tracking filter would hold {resident} of {budget} bytes of heap")
-    return art, resident, budget
-
-
 def port_run(binary: str, heap: str | None, path: str, *script: Path) -> subprocess.CompletedProcess:
     """A bench script (and its arguments) under a unix port of heap size heap (None: its default), its
     modules found on path (MICROPYPATH)."""
@@ -206,7 +184,7 @@ HEAD = (
 def row(name: str, d, split: str, sweep, ports: dict[str, tuple[str, str | None]]) -> bool:
     """The section's row of one dataset (module docstring), printed; whether every condition held."""
     from magfuse.errors import UserError
-    from magfuse.export import FloatMLP, int8_predict
+    from magfuse.export import FloatMLP, board_artifact, int8_predict
     from magfuse.features import MinMax
     from magfuse.fw import mlpq
     from magfuse.learn import methods
@@ -228,7 +206,7 @@ def row(name: str, d, split: str, sweep, ports: dict[str, tuple[str, str | None]
     fm = FloatMLP.from_model(model, scaler, fset, d.anchor_ids, d.not_heard)
     chosen = f"{info['chosen']} on {info['inputs']}"
     try:
-        art, resident, budget = export_int8(fm)
+        art, resident, budget = board_artifact(fm)
     except UserError as exc:
         print(f"{name:20} {chosen}: not exported: {exc}")
         return False

@@ -515,6 +515,32 @@ def register(sub) -> None:
     p.set_defaults(func=_export)
 
 
+def board_artifact(m: FloatMLP, board: str = "esp32-generic") -> tuple[bytes, int, int]:
+    """(the int8 artifact, its board_fit resident bytes, the board's model budget) of m, after the checks a
+    board would make: the largest artifact it accepts, the firmware's own checks (mlpqcheck) with the board's
+    profile, and the model budget; UserError, one sentence, for what it would refuse."""
+    data = int8_artifact(m)
+    if len(data) > mlpq.MAX_BYTES:
+        raise UserError(
+            f"the int8 artifact would be {len(data)} bytes and a board accepts at most {mlpq.MAX_BYTES}; "
+            "train a smaller model (fewer hidden neurons, or fewer cells) or export ONNX for a host"
+        )
+    try:
+        mlpq.validate(mlpq.Model(data), boardprofile.get(board))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    resident, budget = board_fit(data, board)
+    if resident > budget:
+        raise UserError(
+            "the model with its tracking filter"
+            + (" and its scans' code" if m.aps is not None else "")
+            + (" and its compass" if (m.track or {}).get("compass") else "")
+            + f" would hold {resident} bytes of heap on {board}, whose model budget is {budget} bytes; train a "
+            "smaller model"
+        )
+    return data, resident, budget
+
+
 def _load(path: Path):
     """(bundle, model, scaler) of an anchor model's bundle or a one-floor scan model's (scanexport)."""
     from magfuse.learn.bundle import load_bundle, read_bundle
@@ -536,25 +562,10 @@ def _export(args) -> int:
         raise UserError(f"{args.model} holds a {b['method']} model; only MLPs export")
     fm = from_bundle(b, model, scaler)
     if args.format == "int8":
-        data = int8_artifact(fm)
-        if len(data) > mlpq.MAX_BYTES:
-            raise UserError(
-                f"the int8 artifact would be {len(data)} bytes and a board accepts at most {mlpq.MAX_BYTES}; "
-                "train a smaller model (fewer hidden neurons, or fewer cells) or export ONNX for a host"
-            )
-        try:  # the firmware's own checks (mlpqcheck) and the board's model budget: nothing written if not
-            mlpq.validate(mlpq.Model(data), boardprofile.get(args.board))
-        except ValueError as exc:
+        try:
+            data, resident, budget = board_artifact(fm, args.board)
+        except UserError as exc:
             raise UserError(f"{args.out} not written: {exc}") from None
-        resident, budget = board_fit(data, args.board)
-        if resident > budget:
-            raise UserError(
-                f"{args.out} not written: the model with its tracking filter"
-                + (" and its scans' code" if fm.aps is not None else "")
-                + (" and its compass" if (fm.track or {}).get("compass") else "")
-                + f" would hold {resident} bytes of "
-                f"heap on {args.board}, whose model budget is {budget} bytes; train a smaller model"
-            )
     else:
         data = onnx_model(fm).SerializeToString()
     with atomic_write(args.out, "wb") as f:

@@ -52,10 +52,9 @@ __all__ = [
 
 MLP_SOLVERS = {"mlp-lm": "lm", "mlp-lm-ens": "lm", "mlp-mix": "lm", "mlp-lbfgs": "lbfgs", "mlp-adam": "adam"}
 ENSEMBLE_K = 5
-# mlp-mix's virtual rows (magfuse.learn.augment): per training row, interpolated towards one of its
-# neighbours nearest surveyed rows, inputs jittered by noise (scaled units), each anchor's RSSI dropped
-# with probability drop
-MIX = {"copies": 3, "noise": 0.02, "neighbours": 30, "drop": 0.0}
+# mlp-mix's virtual rows (magfuse.learn.augment), LMMLP's settings: per training row mix of them, each interpolated
+# towards one of its mix_neighbours nearest surveyed rows, the inputs jittered by mix_noise (scaled units)
+MIX = {"mix": 3, "mix_noise": 0.02, "mix_neighbours": 30}
 # the heads mlp-auto chooses between (on each input choice); mlp-deep is not one: chosen by the same check
 # tiles it lowered the error there but raised it on the test tiles (docs/accuracy.md)
 AUTO_CANDIDATES = ("mlp-lm-ens", "mlp-mix", "mlp-cells")
@@ -90,17 +89,7 @@ class SweptMLP(TrainedMethod):
         sweep, ens = self.ctx.sweep, self.name in ("mlp-lm-ens", "mlp-mix")
         make_net = LMMLP if self.solver == "lm" else partial(SklearnMLP, solver=self.solver)
         if self.name == "mlp-mix":
-            from magfuse.fw.features import MAG_WIDTH, parse
-
-            uses_rssi, mag = parse(self.ctx.fset)
-            make_net = partial(
-                LMMLP,
-                mix=MIX["copies"],
-                mix_noise=MIX["noise"],
-                mix_neighbours=MIX["neighbours"],
-                mix_drop=MIX["drop"],
-                mix_drop_cols=X.shape[1] - MAG_WIDTH[mag] if uses_rssi else 0,  # RSSI first, then the field
-            )
+            make_net = partial(LMMLP, **MIX)
         res = run_sweep(
             X,
             Y,
@@ -125,8 +114,8 @@ class SweptMLP(TrainedMethod):
             model = res.best
         if self.name == "mlp-mix":
             how += (
-                f"; each network's training part grown by {MIX['copies']} virtual rows per row, interpolated "
-                f"towards one of its {MIX['neighbours']} nearest (magfuse.learn.augment)"
+                f"; each network's training part grown by {MIX['mix']} virtual rows per row, interpolated "
+                f"towards one of its {MIX['mix_neighbours']} nearest (magfuse.learn.augment)"
             )
         self.network_ = model
         members = model.history.get("members") if ens else None
